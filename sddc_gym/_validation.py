@@ -1,0 +1,92 @@
+"""Input validation shared by every constructor.
+
+Each check raises one ``ValueError`` that names the field and the rule it broke,
+so that bad input never surfaces as a traceback from deep inside numpy or cvxpy.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+#: Tolerance for "rows sum to one" checks on probability tables.
+STOCHASTIC_TOL = 1e-9
+
+
+def as_float_array(value: Any, field: str, ndim: int | None = None, shape: tuple[int | None, ...] | None = None) -> np.ndarray:
+    """Convert ``value`` to a read-only float64 array and check its shape.
+
+    :param value: anything ``numpy.asarray`` accepts.
+    :param field: name used in error messages.
+    :param ndim: required number of dimensions, if any.
+    :param shape: required shape; ``None`` entries match any size.
+    :return: a new, non-writeable float64 array.
+    """
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{field}: must be a numeric array ({exc})") from None
+    if ndim is not None and arr.ndim != ndim:
+        raise ValueError(f"{field}: must have {ndim} dimension(s), got shape {arr.shape}")
+    if shape is not None:
+        if arr.ndim != len(shape) or any(want is not None and got != want for got, want in zip(arr.shape, shape)):
+            want_txt = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
+            raise ValueError(f"{field}: must have shape {want_txt}, got {arr.shape}")
+    if arr.size == 0:
+        raise ValueError(f"{field}: must not be empty")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{field}: must be finite")
+    arr.setflags(write=False)
+    return arr
+
+
+def check_stochastic(arr: np.ndarray, field: str, axis: int = -1) -> None:
+    """Entries in [0, 1] and every slice along ``axis`` summing to 1 within ``STOCHASTIC_TOL``."""
+    if np.any(arr < 0.0) or np.any(arr > 1.0):
+        raise ValueError(f"{field}: probabilities must lie in [0, 1]")
+    sums = arr.sum(axis=axis)
+    worst = float(np.max(np.abs(sums - 1.0)))
+    if worst > STOCHASTIC_TOL:
+        raise ValueError(f"{field}: rows must sum to 1 (tolerance {STOCHASTIC_TOL:g}); worst row is off by {worst:.3g}")
+
+
+def check_nonnegative(arr: np.ndarray, field: str) -> None:
+    if np.any(arr < 0.0):
+        raise ValueError(f"{field}: must be >= 0")
+
+
+def check_positive(value: float, field: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field}: must be a positive number, got {value!r}") from None
+    if not np.isfinite(v) or v <= 0.0:
+        raise ValueError(f"{field}: must be a finite number > 0, got {value!r}")
+    return v
+
+
+def check_nonnegative_scalar(value: float, field: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field}: must be a number >= 0, got {value!r}") from None
+    if not np.isfinite(v) or v < 0.0:
+        raise ValueError(f"{field}: must be a finite number >= 0, got {value!r}")
+    return v
+
+
+def check_open_unit(value: float, field: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{field}: must be a number in (0, 1), got {value!r}") from None
+    if not (0.0 < v < 1.0):
+        raise ValueError(f"{field}: must lie in the open interval (0, 1), got {value!r}")
+    return v
+
+
+def check_positive_int(value: Any, field: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or int(value) <= 0:
+        raise ValueError(f"{field}: must be a positive integer, got {value!r}")
+    return int(value)
