@@ -19,6 +19,7 @@ with RK4, ``n_sub`` substeps per interval.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 import pinocchio as pin
@@ -193,6 +194,29 @@ class LoopConfig:
         object.__setattr__(self, "disturbance", check_nonnegative_scalar(self.disturbance, "disturbance"))
 
 
+def rk4(
+    accel: Callable[[float | np.ndarray, np.ndarray, np.ndarray], np.ndarray],
+    t: float | np.ndarray,
+    q: np.ndarray,
+    qd: np.ndarray,
+    h: float,
+    n_steps: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Classical RK4 for the second-order system ``qdd = accel(t, q, qd)``, ``n_steps`` steps of size ``h``.
+
+    Works on single states and on batches (any leading shape) alike.
+    """
+    for i in range(n_steps):
+        t0 = t + i * h
+        k1q, k1v = qd, accel(t0, q, qd)
+        k2q, k2v = qd + 0.5 * h * k1v, accel(t0 + 0.5 * h, q + 0.5 * h * k1q, qd + 0.5 * h * k1v)
+        k3q, k3v = qd + 0.5 * h * k2v, accel(t0 + 0.5 * h, q + 0.5 * h * k2q, qd + 0.5 * h * k2v)
+        k4q, k4v = qd + h * k3v, accel(t0 + h, q + h * k3q, qd + h * k3v)
+        q = q + (h / 6.0) * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
+        qd = qd + (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+    return q, qd
+
+
 def tracking_error(t: float | np.ndarray, q: np.ndarray, qd: np.ndarray, params: ArmParameters) -> np.ndarray:
     """Safety state ``x = [q - q_d; qd - qd_d]``, shape ``q.shape[:-1] + (4,)``."""
     q_ref, qd_ref, _ = reference(t, params)
@@ -237,14 +261,7 @@ class NetworkedArm:
             tau = Mh @ (a_ref - kp @ (qh - q_ref) - kd @ (vh - v_ref)) + bias
             return dyn.forward_dynamics(qq, vv, tau)
 
-        for i in range(self.loop.n_sub):
-            t0 = t + i * h
-            k1q, k1v = qd, accel(t0, q, qd)
-            k2q, k2v = qd + 0.5 * h * k1v, accel(t0 + 0.5 * h, q + 0.5 * h * k1q, qd + 0.5 * h * k1v)
-            k3q, k3v = qd + 0.5 * h * k2v, accel(t0 + 0.5 * h, q + 0.5 * h * k2q, qd + 0.5 * h * k2v)
-            k4q, k4v = qd + h * k3v, accel(t0 + h, q + h * k3q, qd + h * k3v)
-            q = q + (h / 6.0) * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
-            qd = qd + (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+        q, qd = rk4(accel, t, q, qd, h, self.loop.n_sub)
         return q, qd, qh, vh
 
 
@@ -284,12 +301,5 @@ def batched_step(
         tau = np.einsum("bij,bj->bi", Mh, cmd) + bias
         return forward_dynamics(qq, vv, tau, params)
 
-    for i in range(loop.n_sub):
-        t0 = t + i * h
-        k1q, k1v = qd, accel(t0, q, qd)
-        k2q, k2v = qd + 0.5 * h * k1v, accel(t0 + 0.5 * h, q + 0.5 * h * k1q, qd + 0.5 * h * k1v)
-        k3q, k3v = qd + 0.5 * h * k2v, accel(t0 + 0.5 * h, q + 0.5 * h * k2q, qd + 0.5 * h * k2v)
-        k4q, k4v = qd + h * k3v, accel(t0 + h, q + h * k3q, qd + h * k3v)
-        q = q + (h / 6.0) * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
-        qd = qd + (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+    q, qd = rk4(accel, t, q, qd, h, loop.n_sub)
     return q, qd, qh, vh

@@ -1,0 +1,240 @@
+"""Exact sub-problems shared by the solvers: LPs that are exact, not relaxations.
+
+* the unconstrained MDP optimum (LP on occupation measures),
+* the least achievable ``kappa`` (MODEL.md section 5: exact infeasibility test),
+* the power best response to a fixed forklift policy (for fixed ``pi`` the
+  co-design problem is an LP in ``u``: ``d`` is fixed, cost and certificate rows
+  are linear in ``u``), used to turn any candidate ``pi`` into a feasible point,
+* a local polish of an incumbent with SLSQP on ``(pi, u)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linprog, minimize
+
+from ..forklift import policy_transition_matrix
+from .problem import CodesignInstance
+
+#: HiGHS options for the exact LPs: tight feasibility so that returned policies satisfy kappa <= xi to ~1e-12.
+LP_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
+#: The best-response LP targets ``xi - FEAS_MARGIN`` so that rounding never pushes kappa above xi.
+FEAS_MARGIN = 1e-11
+
+
+def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, bounds=None):
+    """``scipy.optimize.linprog(method="highs")`` with :data:`LP_OPTIONS`; returns the OptimizeResult.
+
+    :param c: objective.
+    :param A_ub: inequality matrix (``A_ub x <= b_ub``).
+    :param b_ub: inequality right-hand side.
+    :param A_eq: equality matrix.
+    :param b_eq: equality right-hand side.
+    :param bounds: variable bounds.
+    """
+    return linprog(c, A_ub=A_ub, b_ub=b_ub, A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs", options=LP_OPTIONS)
+
+
+def flow_matrix(inst: CodesignInstance) -> tuple[np.ndarray, np.ndarray]:
+    """Flow constraints on ``delta`` flattened as ``s * M + a``: ``sum_a delta[s'][a] - alpha sum P[a][s][s'] delta[s][a] = (1-alpha) D0[s']``.
+
+    :param inst: the instance.
+    :return: ``(A, b)`` with ``A`` of shape ``(N, N*M)``.
+    """
+    n, m = inst.n_states, inst.n_actions
+    # P[a][s][s'] -> column (s, a), row s'
+    A = -inst.alpha * np.transpose(inst.P, (2, 1, 0)).reshape(n, n * m)
+    A[np.repeat(np.arange(n), m), np.arange(n * m)] += 1.0
+    return A, (1.0 - inst.alpha) * inst.mdp.initial
+
+
+def policy_from_occupation(delta: np.ndarray, fallback: np.ndarray | None = None) -> np.ndarray:
+    """``pi[s][a] = delta[s][a] / sum_a delta[s][a]``; rows with no mass take ``fallback`` (default uniform).
+
+    :param delta: shape ``(N, M)``, non-negative.
+    :param fallback: policy rows used where ``d[s]`` is ~0.
+    """
+    delta = np.clip(np.asarray(delta, dtype=float), 0.0, None)
+    d = delta.sum(axis=1, keepdims=True)
+    n, m = delta.shape
+    fb = np.full((n, m), 1.0 / m) if fallback is None else np.asarray(fallback, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        pi = np.where(d > 1e-14, delta / np.where(d > 0, d, 1.0), fb)
+    return normalise_rows(pi)
+
+
+def normalise_rows(x: np.ndarray) -> np.ndarray:
+    """Clip to ``>= 0`` and rescale every row to sum to 1 (uniform if a row is all zero).
+
+    :param x: 2-D array.
+    """
+    x = np.clip(np.asarray(x, dtype=float), 0.0, None)
+    s = x.sum(axis=1, keepdims=True)
+    return np.where(s > 0, x / np.where(s > 0, s, 1.0), 1.0 / x.shape[1])
+
+
+def mdp_optimum(inst: CodesignInstance) -> tuple[np.ndarray, float]:
+    """Forklift alone: ``pi`` minimising ``sum delta c`` (no power, no safety), by the occupation LP.
+
+    :param inst: the instance.
+    :return: ``(pi, value)``; rows of states with zero occupation pick the cheapest action.
+    """
+    n, m = inst.n_states, inst.n_actions
+    A, b = flow_matrix(inst)
+    res = solve_lp(inst.mdp.cost.reshape(-1), A_eq=A, b_eq=b, bounds=[(0.0, None)] * (n * m))
+    if res.status != 0:  # pragma: no cover - the flow polytope is never empty
+        raise RuntimeError(f"MDP LP failed: {res.message}")
+    greedy = np.eye(m)[np.argmin(inst.mdp.cost, axis=1)]
+    pi = policy_from_occupation(res.x.reshape(n, m), fallback=greedy)
+    return pi, float(res.fun)
+
+
+def certificate_weights(inst: CodesignInstance) -> np.ndarray:
+    """Per-source outage weight that multiplies ``P_pi`` in the least-kappa LP.
+
+    ``aggregated``: ``theta[s][L-1]`` (maximum power gives the least outage; rows are
+    monotone in ``theta_eff``); ``paper``: ``sum_l theta[s][l]``.
+
+    :param inst: the instance.
+    """
+    return inst.theta.min(axis=1) if inst.norm == "aggregated" else inst.theta.sum(axis=1)
+
+
+def least_kappa(inst: CodesignInstance) -> tuple[float, np.ndarray, np.ndarray]:
+    """The least achievable ``kappa`` over all stationary policy pairs (exact LP).
+
+    ``aggregated``: maximum power everywhere, then ``min_pi max_s' sum_s P_pi[s][s'] theta[s][L-1]``.
+    ``paper``: uniform ``u`` (``max_l' u[s'][l'] >= 1/L``), then the same LP with
+    ``sum_l theta[s][l]``, divided by ``L``.
+
+    :param inst: the instance.
+    :return: ``(kappa_min, pi, u)`` attaining it.
+    """
+    n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
+    w = certificate_weights(inst)
+    # variables: pi (N*M), k ; rows s': sum_{s,a} P[a][s][s'] w[s] pi[s][a] - k <= 0
+    coef = np.transpose(inst.P, (2, 1, 0)) * w[None, :, None]  # [s'][s][a]
+    A_ub = np.hstack([coef.reshape(n, n * m), -np.ones((n, 1))])
+    A_eq = np.hstack([np.kron(np.eye(n), np.ones((1, m))), np.zeros((n, 1))])
+    c = np.zeros(n * m + 1)
+    c[-1] = 1.0
+    res = solve_lp(c, A_ub, np.zeros(n), A_eq, np.ones(n), [(0.0, 1.0)] * (n * m) + [(0.0, None)])
+    if res.status != 0:  # pragma: no cover
+        raise RuntimeError(f"least-kappa LP failed: {res.message}")
+    pi = normalise_rows(res.x[:-1].reshape(n, m))
+    if inst.norm == "aggregated":
+        u = np.zeros((n, lv))
+        u[:, lv - 1] = 1.0
+    else:
+        u = np.full((n, lv), 1.0 / lv)
+    # report the exact kappa of the returned pair (equals the LP value up to rounding)
+    return inst.kappa(pi, u), pi, u
+
+
+def best_response_power(inst: CodesignInstance, pi: np.ndarray, margin: float = FEAS_MARGIN) -> np.ndarray | None:
+    """Cheapest power policy for a fixed forklift policy subject to ``kappa(pi, u) <= xi - margin`` (exact LP).
+
+    :param inst: the instance.
+    :param pi: forklift policy ``(N, M)``.
+    :param margin: safety margin subtracted from ``xi``.
+    :return: ``u`` of shape ``(N, L)``, or ``None`` if no power policy certifies ``pi``.
+    """
+    n, lv = inst.n_states, inst.n_levels
+    P_pi = policy_transition_matrix(inst.P, pi)
+    d = inst.occupation(pi)
+    c = inst.weight * (np.clip(d, 0.0, None)[:, None] * inst.channel.power_cost[None, :]).reshape(-1)
+    rhs = inst.xi - margin
+    if inst.norm == "aggregated":
+        # row s': sum_{s,l} P_pi[s][s'] theta[s][l] u[s][l]
+        A_ub = (P_pi.T[:, :, None] * inst.theta[None, :, :]).reshape(n, n * lv)
+        b_ub = np.full(n, rhs)
+    else:
+        r = P_pi.T @ inst.theta.sum(axis=1)  # row (s', l'): u[s'][l'] r[s']
+        A_ub = np.diag(np.repeat(r, lv))
+        b_ub = np.full(n * lv, rhs)
+    A_eq = np.kron(np.eye(n), np.ones((1, lv)))
+    res = solve_lp(c, A_ub, b_ub, A_eq, np.ones(n), [(0.0, 1.0)] * (n * lv))
+    if res.status != 0:
+        return None
+    u = normalise_rows(res.x.reshape(n, lv))
+    return u if inst.kappa(pi, u) <= inst.xi else None
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """A feasible policy pair with its exact cost and certificate.
+
+    :param cost: exact ``J(pi, u)``.
+    :param pi: forklift policy.
+    :param u: power policy.
+    :param kappa: exact ``kappa(pi, u)`` (``<= xi``).
+    """
+
+    cost: float
+    pi: np.ndarray
+    u: np.ndarray
+    kappa: float
+
+
+def candidate_from_pi(inst: CodesignInstance, pi: np.ndarray) -> Candidate | None:
+    """Repair a (possibly slightly infeasible) forklift policy into a feasible pair via the power best response.
+
+    :param inst: the instance.
+    :param pi: any non-negative ``(N, M)`` array (rows are renormalised).
+    :return: the candidate, or ``None`` if no power policy certifies ``pi``.
+    """
+    pi = normalise_rows(pi)
+    u = best_response_power(inst, pi)
+    if u is None:
+        return None
+    return Candidate(cost=inst.cost(pi, u), pi=pi, u=u, kappa=inst.kappa(pi, u))
+
+
+def polish(inst: CodesignInstance, cand: Candidate, maxiter: int = 200) -> Candidate:
+    """Local improvement of a feasible pair: SLSQP on ``(pi, u)`` followed by the exact power best response.
+
+    The SLSQP point is only a starting guess; the returned pair is re-certified exactly, and
+    the input is returned when nothing better is found.
+
+    :param inst: the instance.
+    :param cand: a feasible candidate.
+    :param maxiter: SLSQP iteration cap.
+    """
+    n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
+    P, theta, c, cp, D0, al, lam = inst.P, inst.theta, inst.mdp.cost, inst.channel.power_cost, inst.mdp.initial, inst.alpha, inst.weight
+    k = n * m
+
+    def split(x):
+        return x[:k].reshape(n, m), x[k:].reshape(n, lv)
+
+    def J(x):
+        pi, u = split(x)
+        P_pi = np.einsum("sa,ast->st", pi, P)
+        d = (1 - al) * np.linalg.solve(np.eye(n) - al * P_pi.T, D0)
+        return float(d @ ((pi * c).sum(1) + lam * u @ cp))
+
+    def rows(x):
+        pi, u = split(x)
+        P_pi = np.einsum("sa,ast->st", pi, P)
+        if inst.norm == "aggregated":
+            return P_pi.T @ (u * theta).sum(1)
+        return (u * (P_pi.T @ theta.sum(1))[:, None]).reshape(-1)
+
+    A_eq = np.zeros((2 * n, k + n * lv))
+    for s in range(n):
+        A_eq[s, s * m:(s + 1) * m] = 1.0
+        A_eq[n + s, k + s * lv:k + (s + 1) * lv] = 1.0
+    cons = [
+        {"type": "eq", "fun": lambda x: A_eq @ x - 1.0, "jac": lambda x: A_eq},
+        {"type": "ineq", "fun": lambda x: inst.xi - rows(x)},
+    ]
+    x0 = np.concatenate([cand.pi.reshape(-1), cand.u.reshape(-1)])
+    try:
+        res = minimize(J, x0, method="SLSQP", bounds=[(0.0, 1.0)] * x0.size, constraints=cons, options={"maxiter": maxiter, "ftol": 1e-12})
+        x = res.x
+    except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - defensive
+        return cand
+    new = candidate_from_pi(inst, split(x)[0])
+    return new if new is not None and new.cost < cand.cost else cand

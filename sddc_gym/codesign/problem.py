@@ -1,0 +1,312 @@
+"""Co-design problem instances (MODEL.md sections 4, 5 and 7).
+
+A :class:`CodesignInstance` bundles the forklift MDP, the SDDC channel, the power
+weight ``lambda``, the discount ``alpha``, the transmission interval ``T``, the
+safety constants and the certificate norm. It reads and writes exactly the
+instance file of MODEL.md section 7.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .._validation import check_nonnegative_scalar, check_open_unit, check_positive, check_positive_int
+from ..certificate import NormMode, SafetyConstants, certificate_rows, check_norm, mati, xi
+from ..channel import SDDCChannel, paper_channel
+from ..forklift import FiniteMDP, check_policy, discounted_cost, occupation_measure, paper_two_state
+
+#: Keys an instance file may carry (MODEL.md section 7); "name"/"description"/"comment" are tolerated as metadata.
+REQUIRED_KEYS = ("theta", "transitions", "cost", "power_cost", "alpha", "initial", "T")
+OPTIONAL_KEYS = ("lambda", "safety", "norm")
+META_KEYS = ("name", "description", "comment")
+
+
+@dataclass(frozen=True)
+class CodesignInstance:
+    """One instance of the co-design oracle problem (Problem 2).
+
+    :param mdp: the forklift MDP (``N`` states, ``M`` actions).
+    :param channel: the SDDC channel (``N`` states, ``L`` power levels).
+    :param weight: ``lambda >= 0``, weight of the power cost.
+    :param alpha: discount factor in (0, 1).
+    :param T: transmission interval ``> 0``.
+    :param safety: constants of Theorem 3.1 (defaults L1 = L2 = 5, gamma1 = w_bar = 1).
+    :param norm: ``"aggregated"`` (default, what *certified* means) or ``"paper"``.
+    """
+
+    mdp: FiniteMDP
+    channel: SDDCChannel
+    weight: float = 1.0
+    alpha: float = 0.8
+    T: float = 0.05
+    safety: SafetyConstants = field(default_factory=SafetyConstants)
+    norm: NormMode = "aggregated"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.mdp, FiniteMDP):
+            raise ValueError(f"mdp: must be a FiniteMDP, got {type(self.mdp).__name__}")
+        if not isinstance(self.channel, SDDCChannel):
+            raise ValueError(f"channel: must be an SDDCChannel, got {type(self.channel).__name__}")
+        if self.mdp.n_states != self.channel.n_states:
+            raise ValueError(
+                f"channel: outage table has {self.channel.n_states} states but the MDP has {self.mdp.n_states}; they must agree on N"
+            )
+        if not isinstance(self.safety, SafetyConstants):
+            raise ValueError(f"safety: must be a SafetyConstants, got {type(self.safety).__name__}")
+        object.__setattr__(self, "weight", check_nonnegative_scalar(self.weight, "lambda"))
+        object.__setattr__(self, "alpha", check_open_unit(self.alpha, "alpha"))
+        object.__setattr__(self, "T", check_positive(self.T, "T"))
+        object.__setattr__(self, "norm", check_norm(self.norm))
+
+    # ---- sizes and data views -------------------------------------------------
+    @property
+    def n_states(self) -> int:
+        """``N``."""
+        return self.mdp.n_states
+
+    @property
+    def n_actions(self) -> int:
+        """``M``."""
+        return self.mdp.n_actions
+
+    @property
+    def n_levels(self) -> int:
+        """``L``."""
+        return self.channel.n_levels
+
+    @property
+    def P(self) -> np.ndarray:
+        """``P[a][s][s']``."""
+        return self.mdp.transitions
+
+    @property
+    def theta(self) -> np.ndarray:
+        """Outage table ``theta[s][l]``."""
+        return self.channel.outage
+
+    @property
+    def xi(self) -> float:
+        """Certificate threshold ``xi(T)`` (may be <= 0 for large ``T``: then nothing is feasible)."""
+        return float(xi(self.T, self.safety))
+
+    def with_T(self, T: float) -> "CodesignInstance":
+        """Copy with another transmission interval.
+
+        :param T: new ``T > 0``.
+        """
+        return replace(self, T=T)
+
+    def with_norm(self, norm: NormMode) -> "CodesignInstance":
+        """Copy with another certificate norm.
+
+        :param norm: ``"aggregated"`` or ``"paper"``.
+        """
+        return replace(self, norm=norm)
+
+    # ---- exact evaluation -----------------------------------------------------
+    def check_policies(self, forklift_policy: Any, power_policy: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Validate a policy pair; returns float arrays ``(pi, u)``.
+
+        :param forklift_policy: ``pi[s][a]``, shape ``(N, M)``, rows stochastic.
+        :param power_policy: ``u[s][l]``, shape ``(N, L)``, rows stochastic.
+        """
+        pi = check_policy(forklift_policy, (self.n_states, self.n_actions), "forklift_policy")
+        u = check_policy(power_policy, (self.n_states, self.n_levels), "power_policy")
+        return np.array(pi), np.array(u)
+
+    def kappa(self, forklift_policy: Any, power_policy: Any) -> float:
+        """Certificate value ``kappa(pi, u)`` in this instance's norm mode.
+
+        :param forklift_policy: ``pi[s][a]``.
+        :param power_policy: ``u[s][l]``.
+        """
+        pi, u = self.check_policies(forklift_policy, power_policy)
+        return float(np.max(certificate_rows(self.P, self.theta, pi, u, self.norm)))
+
+    def cost(self, forklift_policy: Any, power_policy: Any) -> float:
+        """Normalised discounted cost ``J(pi, u)`` (``forklift.discounted_cost``).
+
+        :param forklift_policy: ``pi[s][a]``.
+        :param power_policy: ``u[s][l]``.
+        """
+        return discounted_cost(self.mdp, self.channel, forklift_policy, power_policy, self.alpha, self.weight)
+
+    def occupation(self, forklift_policy: Any) -> np.ndarray:
+        """Discounted state occupation ``d`` of a forklift policy.
+
+        :param forklift_policy: ``pi[s][a]``.
+        """
+        pi = check_policy(forklift_policy, (self.n_states, self.n_actions), "forklift_policy")
+        return occupation_measure(self.mdp, pi, self.alpha)
+
+    def is_certified(self, forklift_policy: Any, power_policy: Any, tol: float = 0.0) -> bool:
+        """``kappa(pi, u) <= xi(T) + tol``.
+
+        :param forklift_policy: ``pi[s][a]``.
+        :param power_policy: ``u[s][l]``.
+        :param tol: absolute slack.
+        """
+        return self.kappa(forklift_policy, power_policy) <= self.xi + tol
+
+    def mati_of(self, kappa_value: float) -> float:
+        """MATI ``tau*(kappa)`` with this instance's constants (0 when ``kappa >= 1``).
+
+        :param kappa_value: a certificate value ``>= 0``.
+        """
+        return float(mati(kappa_value, self.safety))
+
+    # ---- file format ------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """The MODEL.md section 7 instance object (all keys written)."""
+        s = self.safety
+        return {
+            "theta": self.theta.tolist(),
+            "transitions": self.P.tolist(),
+            "cost": self.mdp.cost.tolist(),
+            "power_cost": self.channel.power_cost.tolist(),
+            "lambda": self.weight,
+            "alpha": self.alpha,
+            "initial": self.mdp.initial.tolist(),
+            "T": self.T,
+            "safety": {"L1": s.L1, "L2": s.L2, "gamma1": s.gamma1, "w_bar": s.w_bar},
+            "norm": self.norm,
+        }
+
+    def to_json(self, path: str | Path) -> None:
+        """Write :meth:`to_dict` as JSON.
+
+        :param path: destination file.
+        """
+        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "CodesignInstance":
+        """Build from a MODEL.md section 7 instance object.
+
+        :param data: mapping with ``theta``, ``transitions``, ``cost``, ``power_cost``,
+            ``alpha``, ``initial``, ``T`` and optional ``lambda``, ``safety``, ``norm``.
+        :raises ValueError: one line naming the offending field and rule.
+        """
+        if not isinstance(data, Mapping):
+            raise ValueError(f"instance: must be a JSON object, got {type(data).__name__}")
+        missing = [k for k in REQUIRED_KEYS if k not in data]
+        if missing:
+            raise ValueError(f"instance: missing required key(s) {', '.join(missing)}")
+        unknown = sorted(set(data) - set(REQUIRED_KEYS) - set(OPTIONAL_KEYS) - set(META_KEYS))
+        if unknown:
+            raise ValueError(f"instance: unknown key(s) {', '.join(unknown)}")
+        mdp = FiniteMDP(transitions=data["transitions"], cost=data["cost"], initial=data["initial"])
+        channel = SDDCChannel(outage=data["theta"], power_cost=data["power_cost"])
+        safety_raw = data.get("safety", None)
+        if safety_raw is None:
+            safety = SafetyConstants()
+        else:
+            if not isinstance(safety_raw, Mapping):
+                raise ValueError("safety: must be an object with keys L1, L2, gamma1, w_bar")
+            bad = sorted(set(safety_raw) - {"L1", "L2", "gamma1", "w_bar"})
+            if bad:
+                raise ValueError(f"safety: unknown key(s) {', '.join(bad)}")
+            safety = SafetyConstants(**{k: safety_raw[k] for k in safety_raw})
+        return cls(
+            mdp=mdp,
+            channel=channel,
+            weight=data.get("lambda", 1.0),
+            alpha=data["alpha"],
+            T=data["T"],
+            safety=safety,
+            norm=data.get("norm", "aggregated"),
+        )
+
+    @classmethod
+    def from_json(cls, source: str | Path | Mapping[str, Any]) -> "CodesignInstance":
+        """Read an instance file (or an already parsed mapping).
+
+        :param source: path to a JSON file, or a mapping.
+        :raises ValueError: missing file, bad JSON or invalid content (one line).
+        """
+        if isinstance(source, Mapping):
+            return cls.from_dict(source)
+        path = Path(source)
+        try:
+            text = path.read_text()
+        except FileNotFoundError:
+            raise ValueError(f"instance: file not found: {path}") from None
+        except OSError as exc:
+            raise ValueError(f"instance: cannot read {path}: {exc.strerror}") from None
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"instance: {path} is not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
+        return cls.from_dict(data)
+
+
+def paper_instance(T: float = 0.05, norm: NormMode = "aggregated", slip: float = 0.0, weight: float = 1.0) -> CodesignInstance:
+    """The paper's two-state forklift with the paper's channel, ``alpha = 0.8``, ``lambda = 1``.
+
+    :param T: transmission interval (default 0.05, the Monte Carlo section's value).
+    :param norm: certificate norm mode.
+    :param slip: forklift slip probability (0 gives the paper's deterministic moves).
+    :param weight: ``lambda``.
+    """
+    return CodesignInstance(mdp=paper_two_state(slip), channel=paper_channel(), weight=weight, alpha=0.8, T=T, norm=norm)
+
+
+def random_instance(
+    n_states: int,
+    n_actions: int,
+    n_levels: int,
+    seed: int,
+    tightness: float = 0.5,
+    norm: NormMode = "aggregated",
+    alpha: float = 0.8,
+) -> CodesignInstance:
+    """A random, feasible instance whose safety constraint is (usually) binding.
+
+    Transitions are Dirichlet(0.5) rows, costs uniform on [0, 2], outage rows sorted
+    decreasing in (0.02, 0.95), power costs increasing. ``T`` is chosen so that
+    ``xi(T) = k_min + tightness (k_free - k_min)``, where ``k_min`` is the least
+    achievable ``kappa`` and ``k_free`` is ``kappa`` of the unconstrained MDP optimum
+    with the cheapest power; ``tightness`` in (0, 1) keeps it feasible and binding.
+
+    :param n_states: ``N >= 1``.
+    :param n_actions: ``M >= 1``.
+    :param n_levels: ``L >= 1``.
+    :param seed: seed of ``numpy.random.default_rng``.
+    :param tightness: position of ``xi`` between ``k_min`` and ``k_free``.
+    :param norm: certificate norm mode.
+    :param alpha: discount factor.
+    """
+    from .exact import least_kappa, mdp_optimum  # local import: exact depends on this module
+
+    n, m, lv = (check_positive_int(v, f) for v, f in ((n_states, "n_states"), (n_actions, "n_actions"), (n_levels, "n_levels")))
+    rng = np.random.default_rng(seed)
+    P = rng.dirichlet(np.full(n, 0.5), size=(m, n))
+    P = P / P.sum(axis=2, keepdims=True)
+    cost = np.round(rng.uniform(0.0, 2.0, size=(n, m)), 3)
+    theta = -np.sort(-rng.uniform(0.02, 0.95, size=(n, lv)), axis=1)
+    theta = np.round(theta, 3).clip(0.01, 0.99)
+    power_cost = np.round(np.sort(rng.uniform(0.0, 2.0, size=lv)), 3)
+    d0 = rng.dirichlet(np.ones(n))
+    d0 = d0 / d0.sum()
+    inst = CodesignInstance(
+        mdp=FiniteMDP(transitions=P, cost=cost, initial=d0),
+        channel=SDDCChannel(outage=theta, power_cost=power_cost),
+        weight=1.0,
+        alpha=alpha,
+        T=0.01,
+        norm=norm,
+    )
+    k_min = least_kappa(inst)[0]
+    pi_free = mdp_optimum(inst)[0]
+    u_cheap = np.zeros((n, lv))
+    u_cheap[:, int(np.argmin(power_cost))] = 1.0
+    k_free = inst.kappa(pi_free, u_cheap)
+    target = k_min + float(tightness) * max(k_free - k_min, 0.0)
+    target = min(target, 0.999)
+    T = max(float(mati(target, inst.safety)), 1e-6) if target > k_min else max(float(mati(k_min, inst.safety)) * 0.999, 1e-6)
+    return inst.with_T(T)

@@ -1,0 +1,16 @@
+"""Shared fixtures and statistical helpers for the test suite."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+
+def binomial_halfwidth(p: float, n: int, z: float = 4.0) -> float:
+    """Half-width of a ``z``-sigma normal interval for a binomial proportion (z=4: ~6e-5 two-sided)."""
+    return z * np.sqrt(p * (1.0 - p) / n)
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)
