@@ -1,0 +1,41 @@
+"""Gymnasium environments of sddc-gym.
+
+* :class:`ArmForkliftEnv` - the scalar env (Pinocchio plant), id ``SDDC-ArmForklift-v0``;
+* :class:`ArmForkliftVectorEnv` - its native vector env (next-step autoreset, numba kernel);
+* :class:`SB3VecEnvAdapter` / :func:`make_sb3_vec_env` - the vector env as a Stable-Baselines3
+  ``VecEnv`` (imported lazily: importing this package does not import SB3 or torch).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ._common import AGE_CAP, EPISODE_SECONDS, OBS_ERROR_CLIP, OBS_MODES, EnvConfig, EnvInstance, InstanceLike, paper_env_instance
+from .arm_forklift import ArmForkliftEnv
+from .vector import ArmForkliftVectorEnv
+
+ENV_ID = "SDDC-ArmForklift-v0"
+
+__all__ = [
+    "AGE_CAP",
+    "ENV_ID",
+    "EPISODE_SECONDS",
+    "OBS_ERROR_CLIP",
+    "OBS_MODES",
+    "ArmForkliftEnv",
+    "ArmForkliftVectorEnv",
+    "EnvConfig",
+    "EnvInstance",
+    "InstanceLike",
+    "SB3VecEnvAdapter",
+    "make_sb3_vec_env",
+    "paper_env_instance",
+]
+
+
+def __getattr__(name: str) -> Any:
+    if name in ("SB3VecEnvAdapter", "make_sb3_vec_env"):
+        from . import sb3
+
+        return getattr(sb3, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,295 @@
+"""``SDDC-ArmForklift-v0``: schedule a forklift and a radio so that a networked arm stays safe."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from ._common import EnvConfig, build_observation, make_spaces, sample_initial_arm
+from ._pinocchio import PinocchioIntegrator
+
+
+class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
+    """
+    ## Description
+
+    A two-link robot arm tracks a sinusoidal reference under a feedback-linearising controller
+    whose sensor measurements travel over a wireless link, the State-Dependent Dropout Channel
+    (SDDC) of Hu, Wang, Orlik, Koike-Akino and Guo, "Co-design of Safe and Efficient Networked
+    Control Systems in Factory Automation with State-dependent Wireless Fading Channels". A
+    forklift moves between a region of good channel and a shadow region; where it is, and the
+    transmit power chosen, set the probability that a packet is lost (``theta[s][l]``). The
+    agent schedules the forklift (which has its own task cost) and the radio power (which costs
+    energy) and must keep the arm's tracking error inside the safe set. The model is fixed by
+    ``MODEL.md`` (sections 1-4); the oracle of ``sddc_gym.codesign`` solves the stationary
+    co-design problem exactly.
+
+    One step is one transmission interval ``T``. At step ``k`` (time ``t_k = k T``), with the
+    forklift in state ``s_k`` and the action ``(a_k, l_k)``:
+
+    1. the packet ``(q(t_k), qd(t_k))`` is delivered with probability ``1 - theta[s_k][l_k]``
+       (drawn from the env's ``np_random`` only); if delivered the controller's held measurement
+       is reset to it, else the old one is kept;
+    2. the arm is integrated over ``[t_k, t_k + T)`` through Pinocchio (RK4, ``n_sub`` substeps,
+       ``pinocchio.aba``) with the controller acting on the held measurement;
+    3. the forklift moves: ``s_{k+1} ~ P[a_k][s_k]``.
+
+    ## Action Space
+
+    ``MultiDiscrete([M, L])``: ``action[0]`` is the forklift action ``a`` (paper: 0 stay,
+    1 go), ``action[1]`` the power level ``l`` (paper: 0 low ``pL``, 1 high ``pH``).
+
+    ## Observation Space
+
+    ``Box`` of float32. With ``obs_mode="full"`` (shape ``(N + 6,)``, ``N`` forklift states):
+
+    | Num       | Observation                                                  | Min   | Max  |
+    |-----------|--------------------------------------------------------------|-------|------|
+    | 0..N-1    | one-hot forklift state ``s_k``                               | 0     | 1    |
+    | N..N+1    | ``(q - q_d) / r_safe`` per joint, clipped                    | -10   | 10   |
+    | N+2..N+3  | ``(qd - qd_d) / r_safe`` per joint, clipped                  | -10   | 10   |
+    | N+4       | age of the held measurement, ``min(age, 50) / 50`` (intervals) | 0   | 1    |
+    | N+5       | last packet delivered (1) or lost (0)                        | 0     | 1    |
+
+    The age is the number of intervals since the measurement the controller holds was taken:
+    1 after a delivery, +1 per loss, 0 right after reset. With ``obs_mode="forklift"`` the
+    observation is the one-hot alone (shape ``(N,)``), which is what the oracle's stationary
+    policies are functions of. Non-finite errors (after a divergence) are mapped to the clip
+    value, so observations are always finite and inside the space.
+
+    ## Rewards
+
+    ``reward_k = -(c[s_k][a_k] + lambda * c_p[l_k])`` (forklift task cost plus weighted power
+    cost), so ``(1 - alpha) sum_k alpha^k (-reward_k)`` estimates the oracle's objective ``J``.
+    On a divergence the terminating step also charges ``divergence_penalty`` (default: the
+    worst per-step cost times the steps left to truncation), so an agent cannot escape costs by
+    crashing the arm. Safety is not in the reward: ``info["cost"]`` is ``1.0`` when
+    ``|x(t_{k+1})|_inf > r_safe`` (Safety-Gymnasium convention), else ``0.0``.
+
+    ``info`` (per step): ``cost``, ``step_cost`` (``c + lambda c_p``, no penalty), ``delivered``,
+    ``outage`` (= not delivered), ``forklift_state`` (``s_k``), ``forklift_action``,
+    ``power_level``, ``next_forklift_state`` (``s_{k+1}``), ``tracking_error`` (``x(t_{k+1})``,
+    shape ``(4,)``, unscaled), ``diverged``, ``age``, ``time`` (``t_{k+1}``).
+
+    ## Starting State
+
+    ``s_0 ~ D0``. The arm starts at the reference plus a uniform perturbation:
+    ``q(0) = q_d(0) + U(-0.05, 0.05)`` rad and ``qd(0) = qd_d(0) + U(-0.05, 0.05)`` rad/s per
+    joint (``init_q_noise``, ``init_qd_noise``). The controller's held measurement starts at the
+    true initial state (age 0, last-delivery flag 1). ``reset(options=...)`` accepts
+    ``forklift_state``, ``q`` and ``qd`` to fix the start.
+
+    ## Episode End
+
+    1. Termination (divergence): ``|x(t_{k+1})|_inf > divergence_bound`` (default ``1e3``) or
+       ``x`` non-finite. ``info["diverged"]`` is ``True`` and the observation is finite.
+    2. Truncation: after ``max_episode_steps = ceil(8 s / T)`` steps (160 at ``T = 0.05``). The
+       env truncates itself at its own horizon (so a custom ``T`` gets the right one); the
+       registration also sets ``max_episode_steps=160`` for the default ``T`` (a warning is
+       issued at reset if a ``TimeLimit`` disagrees with the env's horizon).
+
+    ## Arguments
+
+    ```python
+    >>> import gymnasium as gym, sddc_gym
+    >>> env = gym.make("SDDC-ArmForklift-v0", obs_mode="full", render_mode="rgb_array")
+    >>> envs = gym.make_vec("SDDC-ArmForklift-v0", num_envs=1024)  # native vector env
+    ```
+
+    | Parameter            | Type            | Default       | Description                                              |
+    |----------------------|-----------------|---------------|----------------------------------------------------------|
+    | `instance`           | co-design inst. | paper's       | anything with `mdp, channel, weight, alpha, T`           |
+    | `T`                  | float           | `instance.T`  | transmission interval (s), > 0                           |
+    | `n_sub`              | int             | 10            | RK4 substeps per interval                                |
+    | `r_safe`             | float           | 0.5           | safe-set radius for `info["cost"]`                       |
+    | `obs_mode`           | str             | `"full"`      | `"full"` or `"forklift"`                                 |
+    | `max_episode_steps`  | int or None     | `ceil(8/T)`   | truncation horizon                                       |
+    | `divergence_bound`   | float           | 1e3           | termination threshold on `abs(x).max()`                  |
+    | `divergence_penalty` | float or None   | None          | extra cost on divergence (None: worst cost x steps left) |
+    | `init_q_noise`       | float           | 0.05          | half-width of the initial angle perturbation (rad)       |
+    | `init_qd_noise`      | float           | 0.05          | half-width of the initial velocity perturbation (rad/s)  |
+    | `disturbance`        | float           | 0.0           | `M_w`: torque `U[-M_w, M_w]^2` per interval (E2/P2)      |
+    | `arm`                | ArmParameters   | paper's       | arm and controller parameters                            |
+    | `render_mode`        | str or None     | None          | `"rgb_array"` (matplotlib Agg)                           |
+
+    Testing hook: ``env.unwrapped.step(action, delivered=True/False)`` forces the fate of the
+    packet (the uniform is still drawn, so the random stream does not shift).
+
+    ## Vectorized environment
+
+    ``gym.make_vec("SDDC-ArmForklift-v0", num_envs=n)`` builds
+    :class:`~sddc_gym.envs.vector.ArmForkliftVectorEnv` (next-step autoreset, compiled kernel);
+    :func:`sddc_gym.envs.make_sb3_vec_env` wraps it for Stable-Baselines3.
+
+    ## Version History
+
+    * v0: Initial version (MODEL.md sections 1-4; Pinocchio plant; SDDC from the env's RNG).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(
+        self,
+        instance: Any = None,
+        T: float | None = None,
+        n_sub: int = 10,
+        r_safe: float = 0.5,
+        obs_mode: str = "full",
+        max_episode_steps: int | None = None,
+        render_mode: str | None = None,
+        **config_kwargs: Any,
+    ) -> None:
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode: must be None or 'rgb_array', got {render_mode!r}")
+        self.cfg = EnvConfig(
+            instance=instance, T=T, n_sub=n_sub, r_safe=r_safe, obs_mode=obs_mode, max_episode_steps=max_episode_steps, **config_kwargs
+        )
+        cfg = self.cfg
+        self.render_mode = render_mode
+        self.max_episode_steps = cfg.max_episode_steps
+        self.observation_space, self.action_space = make_spaces(cfg)
+        inst = cfg.instance
+        self._outage = inst.channel.outage.tolist()
+        self._cdf = np.cumsum(inst.mdp.transitions, axis=2).tolist()
+        self._d0_cdf = np.cumsum(inst.mdp.initial)
+        self._cost = cfg.step_cost_table.tolist()
+        self._n_actions, self._n_levels, self._n_states = cfg.n_actions, cfg.n_levels, cfg.n_states
+        self._arm = PinocchioIntegrator(cfg.arm, cfg.T, cfg.n_sub)
+        p = cfg.arm
+        self._om = 2.0 * math.pi * p.frequency
+        self._amp = p.amplitude.tolist()
+        self._state = 0
+        self._k = 0
+        self._age = 0
+        self._last_delivered = True
+        self._last_level = -1
+        self._x = np.zeros(4)
+        self._needs_reset = True
+        self._warned_horizon = False
+
+    # --- helpers -------------------------------------------------------------------------------
+
+    def _error(self, t: float) -> list[float]:
+        s, c = math.sin(self._om * t), math.cos(self._om * t)
+        (a0, a1), (q0, q1), (v0, v1) = self._amp, self._arm.q, self._arm.qd
+        return [q0 - a0 * s, q1 - a1 * s, v0 - a0 * self._om * c, v1 - a1 * self._om * c]
+
+    def _obs(self) -> np.ndarray:
+        return build_observation(
+            self.cfg, np.array([self._state]), self._x[None, :], np.array([self._age]), np.array([self._last_delivered])
+        )[0]
+
+    @property
+    def arm_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(q, qd, qh, vh)`` of the arm (copies)."""
+        a = self._arm
+        return np.array(a.q), np.array(a.qd), a.qh.copy(), a.vh.copy()
+
+    @property
+    def forklift_state(self) -> int:
+        """Current forklift state ``s_k``."""
+        return self._state
+
+    # --- Gymnasium API -------------------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode (``options``: ``forklift_state``, ``q``, ``qd`` to fix the start)."""
+        super().reset(seed=seed)
+        rng = self.np_random
+        s0 = int(min(np.searchsorted(self._d0_cdf, rng.random(), side="right"), self._n_states - 1))
+        q0, qd0 = sample_initial_arm(self.cfg, rng, 1)
+        q0, qd0 = q0[0], qd0[0]
+        if options:
+            unknown = set(options) - {"forklift_state", "q", "qd"}
+            if unknown:
+                raise ValueError(f"options: unknown keys {sorted(unknown)} (allowed: forklift_state, q, qd)")
+            if "forklift_state" in options:
+                s0 = int(options["forklift_state"])
+                if not 0 <= s0 < self._n_states:
+                    raise ValueError(f"options.forklift_state: must lie in 0..{self._n_states - 1}, got {s0}")
+            if "q" in options:
+                q0 = np.asarray(options["q"], dtype=float).reshape(2)
+            if "qd" in options:
+                qd0 = np.asarray(options["qd"], dtype=float).reshape(2)
+        self._state = s0
+        self._arm.set_state(q0, qd0)
+        self._k = 0
+        self._age = 0
+        self._last_delivered = True
+        self._last_level = -1
+        self._x = np.array(self._error(0.0))
+        self._needs_reset = False
+        if not self._warned_horizon and self.spec is not None and self.spec.max_episode_steps not in (None, self.max_episode_steps):
+            gym.logger.warn(
+                f"SDDC-ArmForklift: the TimeLimit ({self.spec.max_episode_steps} steps) differs from the env's horizon "
+                f"ceil(8 s / T) = {self.max_episode_steps}; pass max_episode_steps={self.max_episode_steps} to gym.make."
+            )
+            self._warned_horizon = True
+        return self._obs(), {"forklift_state": s0, "tracking_error": self._x.copy()}
+
+    def step(self, action: np.ndarray, delivered: bool | None = None) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Advance one transmission interval (see the class docstring).
+
+        :param action: ``(a_k, l_k)``.
+        :param delivered: testing hook: force the packet's fate (the uniform is drawn anyway).
+        """
+        if self._needs_reset:
+            raise RuntimeError("Call reset before step (and after an episode ends).")
+        a, lvl = int(action[0]), int(action[1])
+        if not (0 <= a < self._n_actions and 0 <= lvl < self._n_levels):
+            raise ValueError(f"action: {action!r} is outside MultiDiscrete([{self._n_actions}, {self._n_levels}])")
+        cfg = self.cfg
+        rng = self.np_random
+        u_d, u_s = rng.random(2).tolist()
+        s = self._state
+        dl = u_d >= self._outage[s][lvl] if delivered is None else bool(delivered)
+        w = rng.uniform(-cfg.disturbance, cfg.disturbance, size=2) if cfg.disturbance > 0.0 else None
+        self._arm.step(self._k * cfg.T, dl, w)
+        cdf = self._cdf[a][s]
+        s_next = 0
+        while s_next < self._n_states - 1 and u_s >= cdf[s_next]:
+            s_next += 1
+        step_cost = self._cost[s][a][lvl]
+        self._k += 1
+        x = self._error(self._k * cfg.T)
+        err = max(abs(x[0]), abs(x[1]), abs(x[2]), abs(x[3]))
+        diverged = not (err <= cfg.divergence_bound) or not all(map(math.isfinite, x))
+        cost = 1.0 if (diverged or err > cfg.r_safe) else 0.0
+        self._age = 1 if dl else self._age + 1
+        self._last_delivered = dl
+        self._last_level = lvl
+        self._x = np.array(x)
+        self._state = s_next
+        reward = -step_cost
+        if diverged:
+            reward -= float(cfg.penalty(np.array(self._k)))
+        terminated = diverged
+        truncated = (not terminated) and self._k >= cfg.max_episode_steps
+        self._needs_reset = terminated or truncated
+        info = {
+            "cost": cost,
+            "step_cost": step_cost,
+            "delivered": dl,
+            "outage": not dl,
+            "forklift_state": s,
+            "forklift_action": a,
+            "power_level": lvl,
+            "next_forklift_state": s_next,
+            "tracking_error": self._x.copy(),
+            "diverged": diverged,
+            "age": self._age,
+            "time": self._k * cfg.T,
+        }
+        return self._obs(), float(reward), terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        """An RGB frame (``render_mode="rgb_array"``): arm and reference, forklift region, power, packet fate."""
+        if self.render_mode is None:
+            gym.logger.warn('render() called without render_mode; use gym.make(..., render_mode="rgb_array")')
+            return None
+        from .render import render_frame
+
+        return render_frame(self.cfg, self._k * self.cfg.T, np.array(self._arm.q), self._x, self._state, self._last_level, self._last_delivered, self._age)

@@ -1,0 +1,255 @@
+"""Native vectorised ``SDDC-ArmForklift-v0``: every sub-env advanced together (numpy + numba kernel).
+
+Semantics are those of :class:`~sddc_gym.envs.ArmForkliftEnv` (see its docstring); the arm is
+integrated by the compiled closed-form kernel :func:`sddc_gym.kernels.arm_interval` instead of
+Pinocchio (``tests/test_env_vector.py`` holds the two to 1e-9 given the same delivery flags).
+
+Autoreset follows Gymnasium's ``AutoresetMode.NEXT_STEP`` (as ``CartPoleVectorEnv``): the step
+after a sub-env reports ``terminated or truncated`` resets it, ignores its action and returns its
+first observation with reward 0 and both flags ``False`` (``info["autoreset"]`` marks it).
+
+For Stable-Baselines3 use :class:`~sddc_gym.envs.sb3.SB3VecEnvAdapter`, which builds on the
+lower-level :meth:`ArmForkliftVectorEnv.advance` / :meth:`ArmForkliftVectorEnv.reset_envs`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from .. import kernels
+from ..arm import reference
+from ._common import EnvConfig, build_observation, make_spaces, sample_initial_arm
+
+
+class ArmForkliftVectorEnv(VectorEnv):
+    """``num_envs`` copies of the arm-forklift env stepped as one batch.
+
+    :param num_envs: number of sub-environments, positive integer.
+    :param instance: co-design instance (mdp, channel, weight, alpha, T); ``None``: the paper's.
+    :param T: transmission interval (s); ``None`` takes ``instance.T``.
+    :param n_sub: RK4 substeps per interval.
+    :param r_safe: safe-set radius for ``info["cost"]``.
+    :param obs_mode: ``"full"`` or ``"forklift"``.
+    :param max_episode_steps: truncation horizon; ``None`` gives ``ceil(8 s / T)``.
+    :param render_mode: ``None`` or ``"rgb_array"`` (renders every sub-env).
+    :param parallel: use the multi-threaded (``prange``) kernel; default ``False`` (on a shared,
+        loaded machine the threaded build was slower than the serial one); ``None`` decides by
+        batch size (threads from ``kernels.PARALLEL_MIN_BATCH`` envs).
+    :param config_kwargs: further :class:`~sddc_gym.envs._common.EnvConfig` fields
+        (``divergence_bound``, ``init_q_noise``, ``init_qd_noise``, ``disturbance``,
+        ``divergence_penalty``, ``arm``).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20, "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        instance: Any = None,
+        T: float | None = None,
+        n_sub: int = 10,
+        r_safe: float = 0.5,
+        obs_mode: str = "full",
+        max_episode_steps: int | None = None,
+        render_mode: str | None = None,
+        parallel: bool | None = False,
+        **config_kwargs: Any,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs <= 0:
+            raise ValueError(f"num_envs: must be a positive integer, got {num_envs!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode: must be None or 'rgb_array', got {render_mode!r}")
+        self.cfg = EnvConfig(
+            instance=instance, T=T, n_sub=n_sub, r_safe=r_safe, obs_mode=obs_mode, max_episode_steps=max_episode_steps, **config_kwargs
+        )
+        cfg = self.cfg
+        self.num_envs = int(num_envs)
+        self.render_mode = render_mode
+        self.parallel = parallel
+        self.max_episode_steps = cfg.max_episode_steps
+        self.single_observation_space, self.single_action_space = make_spaces(cfg)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+
+        inst = cfg.instance
+        self._params = kernels.pack_params(cfg.arm)
+        self._outage = np.ascontiguousarray(inst.channel.outage)
+        self._cdf = np.cumsum(inst.mdp.transitions, axis=2)  # [a][s][s']
+        self._d0_cdf = np.cumsum(inst.mdp.initial)
+        self._cost = cfg.step_cost_table  # [s][a][l]
+        B = self.num_envs
+        self.q = np.zeros((B, 2))
+        self.qd = np.zeros((B, 2))
+        self.qh = np.zeros((B, 2))
+        self.vh = np.zeros((B, 2))
+        self.x = np.zeros((B, 4))
+        self.state = np.zeros(B, dtype=np.int64)
+        self.steps = np.zeros(B, dtype=np.int64)
+        self.age = np.zeros(B, dtype=np.int64)
+        self.last_delivered = np.ones(B, dtype=bool)
+        self.last_level = np.full(B, -1, dtype=np.int64)
+        self.prev_done = np.zeros(B, dtype=bool)
+        self._w = np.zeros((B, 2))
+        self._obs = np.zeros((B, cfg.obs_dim), dtype=np.float32)
+        self._has_reset = False
+
+    # --- low-level API (also used by the SB3 adapter) ---------------------------------------
+
+    def reset_envs(self, mask: np.ndarray | None = None, options: dict[str, Any] | None = None) -> None:
+        """Draw fresh starting states for the sub-envs in ``mask`` (all if ``None``) from ``np_random``.
+
+        ``s_0 ~ D0``; ``q(0) = q_d(0) + U(+-init_q_noise)``, ``qd(0) = qd_d(0) + U(+-init_qd_noise)``;
+        the held measurement starts at the true initial state (age 0, last flag 1).
+
+        :param options: optional overrides, each broadcast to the selected envs:
+            ``"forklift_state"`` (int or ``(k,)``), ``"q"`` and ``"qd"`` (``(2,)`` or ``(k, 2)``).
+        """
+        idx = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
+        n = idx.size
+        if n == 0:
+            return
+        rng = self.np_random
+        s0 = np.minimum(np.searchsorted(self._d0_cdf, rng.random(n), side="right"), self.cfg.n_states - 1)
+        q0, qd0 = sample_initial_arm(self.cfg, rng, n)
+        if options:
+            unknown = set(options) - {"forklift_state", "q", "qd"}
+            if unknown:
+                raise ValueError(f"options: unknown keys {sorted(unknown)} (allowed: forklift_state, q, qd)")
+            if "forklift_state" in options:
+                s0 = np.broadcast_to(np.asarray(options["forklift_state"], dtype=np.int64), (n,)).copy()
+                if np.any(s0 < 0) or np.any(s0 >= self.cfg.n_states):
+                    raise ValueError(f"options.forklift_state: must lie in 0..{self.cfg.n_states - 1}")
+            if "q" in options:
+                q0 = np.broadcast_to(np.asarray(options["q"], dtype=float), (n, 2)).copy()
+            if "qd" in options:
+                qd0 = np.broadcast_to(np.asarray(options["qd"], dtype=float), (n, 2)).copy()
+        self.state[idx] = s0
+        self.q[idx] = q0
+        self.qd[idx] = qd0
+        self.qh[idx] = q0
+        self.vh[idx] = qd0
+        q_ref, qd_ref, _ = reference(0.0, self.cfg.arm)
+        self.x[idx, :2] = q0 - q_ref
+        self.x[idx, 2:] = qd0 - qd_ref
+        self.steps[idx] = 0
+        self.age[idx] = 0
+        self.last_delivered[idx] = True
+        self.last_level[idx] = -1
+        self.prev_done[idx] = False
+
+    def observations(self) -> np.ndarray:
+        """Current observations of all sub-envs (a new float32 array)."""
+        return build_observation(self.cfg, self.state, self.x, self.age, self.last_delivered)
+
+    def advance(self, actions: np.ndarray, delivered: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        """One transmission interval for every sub-env, **without** any autoreset.
+
+        :param actions: int array ``(num_envs, 2)``: forklift action ``a_k``, power level ``l_k``.
+        :param delivered: testing hook: bool ``(num_envs,)`` packet fates to use instead of the
+            sampled ones (the uniforms are drawn anyway, so the random stream is unchanged).
+        :return: ``(reward, terminated, truncated, info)``; ``info`` holds one array per key.
+        """
+        cfg = self.cfg
+        B = self.num_envs
+        actions = np.asarray(actions)
+        if actions.shape != (B, 2):
+            raise ValueError(f"actions: must have shape ({B}, 2), got {actions.shape}")
+        a = actions[:, 0].astype(np.int64)
+        lvl = actions[:, 1].astype(np.int64)
+        if np.any(a < 0) or np.any(a >= cfg.n_actions) or np.any(lvl < 0) or np.any(lvl >= cfg.n_levels):
+            raise ValueError(f"actions: forklift action must lie in 0..{cfg.n_actions - 1}, power level in 0..{cfg.n_levels - 1}")
+        rng = self.np_random
+        u = rng.random((2, B))
+        s = self.state
+        if delivered is None:
+            dl = u[0] >= self._outage[s, lvl]
+        else:
+            dl = np.array(np.broadcast_to(np.asarray(delivered, dtype=bool), (B,)))
+        if cfg.disturbance > 0.0:
+            self._w = rng.uniform(-cfg.disturbance, cfg.disturbance, size=(B, 2))
+        t = self.steps * cfg.T
+        kernels.arm_interval(self._params, t, self.q, self.qd, self.qh, self.vh, self._w, dl, cfg.T, cfg.n_sub, self.parallel)
+        cdf = self._cdf[a, s]
+        s_next = np.minimum((u[1][:, None] >= cdf).sum(axis=1), cfg.n_states - 1)
+        step_cost = self._cost[s, a, lvl]
+        self.steps += 1
+        q_ref, qd_ref, _ = reference(self.steps * cfg.T, cfg.arm)
+        x = self.x
+        np.subtract(self.q, q_ref, out=x[:, :2])
+        np.subtract(self.qd, qd_ref, out=x[:, 2:])
+        err = np.abs(x).max(axis=1)
+        diverged = ~(err <= cfg.divergence_bound)  # NaN counts as diverged
+        cost = ((err > cfg.r_safe) | diverged).astype(np.float64)
+        self.age = np.where(dl, 1, self.age + 1)
+        self.last_delivered = dl.copy()
+        self.last_level = lvl.copy()
+        reward = -step_cost
+        if diverged.any():
+            reward = reward - np.where(diverged, cfg.penalty(self.steps), 0.0)
+        terminated = diverged
+        truncated = (self.steps >= cfg.max_episode_steps) & ~terminated
+        info = {
+            "cost": cost,
+            "step_cost": step_cost,
+            "delivered": dl,
+            "outage": ~dl,
+            "forklift_state": s,
+            "forklift_action": a,
+            "power_level": lvl,
+            "next_forklift_state": s_next,
+            "tracking_error": x.copy(),
+            "diverged": diverged.copy(),
+            "age": self.age.copy(),
+        }
+        self.state = s_next
+        return reward, terminated, truncated, info
+
+    # --- Gymnasium VectorEnv API --------------------------------------------------------------
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every sub-env (``options``: see :meth:`reset_envs`)."""
+        super().reset(seed=seed)
+        self.reset_envs(None, options)
+        self._has_reset = True
+        return self.observations(), {}
+
+    def step(self, actions: np.ndarray, delivered: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step all sub-envs with next-step autoreset.
+
+        :param actions: ``(num_envs, 2)`` ints in the action space.
+        :param delivered: testing hook, see :meth:`advance`.
+        :return: ``(obs, reward, terminated, truncated, info)``, reward float64 ``(num_envs,)``.
+        """
+        if not self._has_reset:
+            raise RuntimeError("Call reset before step.")
+        reset_mask = self.prev_done.copy()
+        reward, terminated, truncated, info = self.advance(actions, delivered)
+        if reset_mask.any():
+            self.reset_envs(reset_mask)
+            reward[reset_mask] = 0.0
+            terminated[reset_mask] = False
+            truncated[reset_mask] = False
+            for key in ("cost", "step_cost"):
+                info[key][reset_mask] = 0.0
+            for key in ("delivered", "outage", "diverged"):
+                info[key][reset_mask] = False
+            info["tracking_error"][reset_mask] = self.x[reset_mask]
+            info["next_forklift_state"][reset_mask] = self.state[reset_mask]
+        info["autoreset"] = reset_mask
+        self.prev_done = terminated | truncated
+        return self.observations(), reward, terminated, truncated, info
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One RGB frame per sub-env (``render_mode="rgb_array"``)."""
+        if self.render_mode is None:
+            return None
+        from .render import render_frame
+
+        return tuple(
+            render_frame(self.cfg, float(self.steps[i] * self.cfg.T), self.q[i], self.x[i], int(self.state[i]), int(self.last_level[i]), bool(self.last_delivered[i]), int(self.age[i]))
+            for i in range(self.num_envs)
+        )
