@@ -138,6 +138,7 @@ def main() -> None:
     rows.append(("CartPole-v1, scalar", scalar_env_rate("CartPole-v1", S)))
     rows.append(("CartPole-v1, native vector env, 1024", vector_rate(lambda: gym.make_vec("CartPole-v1", num_envs=1024, vectorization_mode="vector_entry_point"), S)))
     rows.append(("SDDC-ArmForklift-v0, scalar (Pinocchio RK4)", scalar_env_rate("SDDC-ArmForklift-v0", S)))
+    rows.append(("SDDC-ArmForklift-v0, scalar, dynamics=\"compiled\"", scalar_env_rate("SDDC-ArmForklift-v0", S, dynamics="compiled")))
     for B in (8, 64, 1024):
         rows.append((f"SDDC-ArmForklift-v0, vector env, {B} (serial kernel, default)", vector_rate(lambda B=B: ArmForkliftVectorEnv(B), S)))
     rows.append(("SDDC-ArmForklift-v0, vector env, 1024 (parallel=True, 2 threads)", vector_rate(lambda: ArmForkliftVectorEnv(1024, parallel=True), S)))

@@ -185,3 +185,22 @@ def test_codesign_instance_plugs_in() -> None:
     _, r, _, _, info = env.step(np.array([1, 0]))
     s = info["forklift_state"]
     assert r == pytest.approx(-(inst.mdp.cost[s, 1] + inst.weight * inst.channel.power_cost[0]))
+
+
+def test_compiled_dynamics_follow_the_pinocchio_dynamics():
+    """``dynamics="compiled"`` (the vector env's kernel) reproduces the Pinocchio scalar env to 1e-9."""
+    envs = [ArmForkliftEnv(dynamics=d) for d in ("pinocchio", "compiled")]
+    for env in envs:
+        env.reset(seed=11)
+    actions = np.random.default_rng(4).integers(0, 2, size=(160, 2))
+    for a in actions:
+        outs = [env.step(a) for env in envs]
+        np.testing.assert_allclose(outs[1][4]["tracking_error"], outs[0][4]["tracking_error"], atol=1e-9, rtol=0)
+        assert outs[0][1] == outs[1][1] and outs[0][4]["delivered"] == outs[1][4]["delivered"]
+        if outs[0][2] or outs[0][3]:
+            break
+
+
+def test_unknown_dynamics_is_rejected():
+    with pytest.raises(ValueError, match="dynamics"):
+        ArmForkliftEnv(dynamics="mujoco")

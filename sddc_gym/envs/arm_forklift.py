@@ -9,7 +9,10 @@ import gymnasium as gym
 import numpy as np
 
 from ._common import EnvConfig, build_observation, make_spaces, sample_initial_arm
+from ._compiled import CompiledIntegrator
 from ._pinocchio import PinocchioIntegrator
+
+DYNAMICS = ("pinocchio", "compiled")
 
 
 class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -114,6 +117,7 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     | `disturbance`        | float           | 0.0           | `M_w`: torque `U[-M_w, M_w]^2` per interval (E2/P2)      |
     | `arm`                | ArmParameters   | paper's       | arm and controller parameters                            |
     | `render_mode`        | str or None     | None          | `"rgb_array"` (matplotlib Agg)                           |
+    | `dynamics`           | str             | `"pinocchio"` | `"pinocchio"` (RK4 on `pinocchio.aba`) or `"compiled"` (the vector env's kernel, batch of one) |
 
     Testing hook: ``env.unwrapped.step(action, delivered=True/False)`` forces the fate of the
     packet (the uniform is still drawn, so the random stream does not shift).
@@ -140,10 +144,13 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         obs_mode: str = "full",
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
+        dynamics: str = "pinocchio",
         **config_kwargs: Any,
     ) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: must be None or 'rgb_array', got {render_mode!r}")
+        if dynamics not in DYNAMICS:
+            raise ValueError(f"dynamics: must be one of {DYNAMICS}, got {dynamics!r}")
         self.cfg = EnvConfig(
             instance=instance, T=T, n_sub=n_sub, r_safe=r_safe, obs_mode=obs_mode, max_episode_steps=max_episode_steps, **config_kwargs
         )
@@ -157,7 +164,9 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         self._d0_cdf = np.cumsum(inst.mdp.initial)
         self._cost = cfg.step_cost_table.tolist()
         self._n_actions, self._n_levels, self._n_states = cfg.n_actions, cfg.n_levels, cfg.n_states
-        self._arm = PinocchioIntegrator(cfg.arm, cfg.T, cfg.n_sub)
+        integrator = PinocchioIntegrator if dynamics == "pinocchio" else CompiledIntegrator
+        self._arm = integrator(cfg.arm, cfg.T, cfg.n_sub)
+        self.dynamics = dynamics
         p = cfg.arm
         self._om = 2.0 * math.pi * p.frequency
         self._amp = p.amplitude.tolist()
