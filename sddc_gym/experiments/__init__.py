@@ -1,0 +1,1 @@
+"""Experiments: reproduction of the paper's Section VI (``python -m sddc_gym.experiments.paper``)."""

@@ -1,0 +1,130 @@
+"""The paper reproduction (``python -m sddc_gym.experiments.paper``): quick end-to-end run and its building blocks."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sddc_gym.arm import LoopConfig
+from sddc_gym.channel import paper_channel
+from sddc_gym.experiments import paper
+from sddc_gym.experiments.montecarlo import (
+    TrialOutcome,
+    WindowStats,
+    converge_test,
+    env_backend_available,
+    monte_carlo,
+    necessary_mati,
+    settle_test,
+    window_stats,
+)
+from sddc_gym.forklift import paper_two_state, stay_policy
+
+VERDICTS = ("holds", "does not hold", "partly holds", "differs because", "not run")
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """One ``--quick`` run with ``--docs`` into a temporary folder (the test suite's run)."""
+    root = tmp_path_factory.mktemp("paper")
+    out, docs = root / "out", root / "docs" / "paper-reproduction.md"
+    assert paper.main(["--quick", "--out", str(out), "--docs", str(docs), "--no-progress"]) == 0
+    return out, docs
+
+
+def test_quick_run_writes_figures_csvs_and_report(quick_run: tuple[Path, Path]) -> None:
+    out, docs = quick_run
+    report = (out / "paper-reproduction.md").read_text()
+    pngs = re.findall(r"!\[[^\]]*\]\(([^)]+\.png)\)", report)
+    assert len(pngs) >= 8
+    for name in pngs:
+        assert (out / name).stat().st_size > 5000, name
+    for name in re.findall(r"`([a-z0-9_]+\.csv)`", report):
+        assert (out / name).stat().st_size > 0, name
+    for needed in ("fig3a_sinusoid.png", "fig3b_mati.png", "disturbance.png", "fig4_bounds.png", "fig5_policies.png"):
+        assert needed in pngs
+    # the docs copy references its figures by relative path, and they exist there
+    doc_text = docs.read_text()
+    for name in re.findall(r"!\[[^\]]*\]\(([^)]+\.png)\)", doc_text):
+        assert not name.startswith("/") and name.startswith("figures/paper/")
+        assert (docs.parent / name).is_file()
+
+
+def test_quick_run_has_a_verdict_for_every_claim(quick_run: tuple[Path, Path]) -> None:
+    report = (quick_run[0] / "paper-reproduction.md").read_text()
+    rows = [ln for ln in report.splitlines() if ln.startswith("| ") and " | **" in ln]
+    claims = {ln.split(" | ")[0][2:].split(".")[0].split(" ")[0] for ln in rows}
+    assert {"1", "1'", "2-i", "2-ii", "2-iii", "2b-i", "2b-ii", "3", "4", "5"} <= claims, claims
+    for ln in rows:
+        verdict = re.search(r"\*\*([^*]+)\*\*", ln).group(1)
+        assert verdict.startswith(VERDICTS), ln
+    assert "QUICK settings" in report and "Wall time" in report
+
+
+def test_quick_run_constant_reference_converges_sinusoid_does_not(quick_run: tuple[Path, Path]) -> None:
+    report = (quick_run[0] / "paper-reproduction.md").read_text()
+    assert re.search(r"\| 1\. .*\| \*\*does not hold\*\*", report)
+    assert re.search(r"\| 1'\. .*\| \*\*holds\*\*", report)
+
+
+def test_window_stats_and_tests_on_synthetic_paths() -> None:
+    t = np.linspace(0.0, 8.0, 161)
+    decaying = np.tile(0.05 * np.exp(-t), (3, 1))
+    settled = np.tile(0.03 + 0.01 * np.sin(2 * np.pi * t), (3, 1))
+    growing = np.tile(0.01 * np.exp(0.5 * t), (3, 1))
+    assert converge_test(t, decaying, 0.1).passed
+    assert not converge_test(t, settled, 0.1).passed
+    assert settle_test(t, settled, 0.1).passed
+    out = settle_test(t, growing, 0.1)
+    assert not out.passed and "r_safe" in out.reason
+    diverged = decaying.copy()
+    diverged[0, -1] = np.inf
+    assert converge_test(t, diverged, 0.1).reason == "a path diverged"
+    st = window_stats(t, settled, 2.0)
+    assert isinstance(st, WindowStats) and st.finite and st.frac_unsafe_last == 0.0
+    with pytest.raises(ValueError, match="window"):
+        window_stats(t, settled, 5.0)
+
+
+def test_necessary_mati_search_finds_the_threshold() -> None:
+    def evaluate(T: float) -> TrialOutcome:
+        st = WindowStats(True, 0.0, 0.0, 0.0, 0.0, 0.0)
+        return TrialOutcome(T, T <= 0.1234, st)
+
+    res = necessary_mati(evaluate, 0.01, 0.01, 0.001, 1.0)
+    assert res.T_necessary == pytest.approx(0.123)
+    assert res.first_failure == pytest.approx(0.124)
+    assert [o.T for o in res.outcomes] == sorted(o.T for o in res.outcomes)
+    never = necessary_mati(lambda T: TrialOutcome(T, True, evaluate(T).stats), 0.1, 0.1, 0.1, 0.5)
+    assert never.T_necessary == pytest.approx(0.5) and never.first_failure == float("inf")
+    with pytest.raises(ValueError, match="search grid"):
+        necessary_mati(evaluate, 0.0, 0.01, 0.001, 1.0)
+
+
+@pytest.mark.skipif(not env_backend_available(), reason="vector env not importable")
+def test_backends_agree_in_distribution() -> None:
+    mdp, ch = paper_two_state(), paper_channel()
+    pi, u = stay_policy(0.6, 0.4), np.array([[0.0, 1.0], [0.0, 1.0]])
+    stats = {}
+    for backend in ("env", "numpy"):
+        b = monte_carlo(mdp, ch, pi, u, 400, 4.0, LoopConfig(T=0.05), seed=1, backend=backend)
+        assert b.error.shape == (400, 81, 4)
+        stats[backend] = (window_stats(b.time, b.error_norm, 1.0).mean_last, b.delivered.mean(), (b.forklift_state == 1).mean())
+    (m_env, d_env, s_env), (m_np, d_np, s_np) = stats["env"], stats["numpy"]
+    assert m_env == pytest.approx(m_np, rel=0.1)
+    assert d_env == pytest.approx(d_np, abs=0.02)
+    assert s_env == pytest.approx(s_np, abs=0.03)
+
+
+def test_cli_rejects_bad_arguments(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        paper.main(["--items", "9"])
+    assert exc.value.code == 2
+    assert "--items" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        paper.main(["--paths", "0"])
+    with pytest.raises(ValueError, match="backend"):
+        monte_carlo(paper_two_state(), paper_channel(), stay_policy(0.5, 0.5), np.full((2, 2), 0.5), 2, 1.0, LoopConfig(), backend="gpu")
