@@ -16,7 +16,10 @@ import numpy as np
 from scipy.optimize import linprog, minimize
 
 from ..forklift import policy_transition_matrix
+from ._highs import new_highs, solve_dense
 from .problem import CodesignInstance
+
+_BR_HIGHS = None  # reused HiGHS object for the power best-response LP
 
 #: HiGHS options for the exact LPs: tight feasibility so that returned policies satisfy kappa <= xi to ~1e-12.
 LP_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
@@ -155,8 +158,16 @@ def best_response_power(inst: CodesignInstance, pi: np.ndarray, margin: float = 
         A_ub = np.diag(np.repeat(r, lv))
         b_ub = np.full(n * lv, rhs)
     A_eq = np.kron(np.eye(n), np.ones((1, lv)))
-    res = solve_lp(c, A_ub, b_ub, A_eq, np.ones(n), [(0.0, 1.0)] * (n * lv))
-    if res.status != 0:
+    global _BR_HIGHS
+    if _BR_HIGHS is None:
+        _BR_HIGHS = new_highs()
+        _BR_HIGHS.setOptionValue("primal_feasibility_tolerance", 1e-10)
+        _BR_HIGHS.setOptionValue("dual_feasibility_tolerance", 1e-10)
+    res = solve_dense(
+        _BR_HIGHS, c, np.vstack([A_ub, A_eq]), np.concatenate([np.full(b_ub.size, -np.inf), np.ones(n)]),
+        np.concatenate([b_ub, np.ones(n)]), np.zeros(n * lv), np.ones(n * lv),
+    )
+    if res.status != "optimal":
         return None
     u = normalise_rows(res.x.reshape(n, lv))
     return u if inst.kappa(pi, u) <= inst.xi else None

@@ -1,0 +1,101 @@
+"""Thin, quiet wrapper around ``highspy`` for the many tiny LPs of the B&B.
+
+``scipy.optimize.linprog`` spends most of its time validating options for LPs
+this small; talking to HiGHS directly is several times faster. The lower bound
+taken from a solve is *safe*: it is recomputed from the duals by weak duality
+over the finite column box, so it does not rely on the solver's tolerances.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from dataclasses import dataclass
+
+import highspy
+import numpy as np
+
+_BANNER_DONE = False
+
+
+def new_highs() -> highspy.Highs:
+    """A silent ``Highs`` object (the one-time C++ banner on stdout is swallowed)."""
+    global _BANNER_DONE
+    if not _BANNER_DONE:
+        sys.stdout.flush()
+        saved = os.dup(1)
+        try:
+            with open(os.devnull, "w") as null:
+                os.dup2(null.fileno(), 1)
+                h = highspy.Highs()
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+        _BANNER_DONE = True
+    else:
+        h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    h.setOptionValue("presolve", "off")  # these LPs are tiny: presolve costs more than it saves
+    h.setOptionValue("primal_feasibility_tolerance", 1e-9)
+    h.setOptionValue("dual_feasibility_tolerance", 1e-9)
+    return h
+
+
+@dataclass
+class LPResult:
+    """Outcome of :func:`solve_dense`.
+
+    :param status: ``"optimal"``, ``"infeasible"`` or ``"error"``.
+    :param x: primal solution (``None`` unless optimal).
+    :param objective: solver objective value.
+    :param safe_bound: a valid lower bound (weak duality over the box); ``-inf`` if unavailable.
+    """
+
+    status: str
+    x: np.ndarray | None
+    objective: float
+    safe_bound: float
+
+
+def solve_dense(h: highspy.Highs, c: np.ndarray, A: np.ndarray, row_lo: np.ndarray, row_hi: np.ndarray, col_lo: np.ndarray, col_hi: np.ndarray) -> LPResult:
+    """Solve ``min c.x  s.t.  row_lo <= A x <= row_hi,  col_lo <= x <= col_hi`` (finite column bounds).
+
+    :param h: a Highs object from :func:`new_highs` (reused across calls).
+    :param c: objective, shape ``(n,)``.
+    :param A: dense constraint matrix ``(m, n)``.
+    :param row_lo: row lower bounds (``-inf`` allowed).
+    :param row_hi: row upper bounds (``+inf`` allowed).
+    :param col_lo: finite column lower bounds.
+    :param col_hi: finite column upper bounds.
+    """
+    m, n = A.shape
+    lp = highspy.HighsLp()
+    lp.num_col_, lp.num_row_ = n, m
+    lp.col_cost_, lp.col_lower_, lp.col_upper_ = c, col_lo, col_hi
+    lp.row_lower_, lp.row_upper_ = row_lo, row_hi
+    mask = A != 0.0
+    cols, rows = np.nonzero(mask.T)
+    mat = lp.a_matrix_
+    mat.format_ = highspy.MatrixFormat.kColwise
+    mat.start_ = np.concatenate([[0], np.cumsum(mask.sum(axis=0))]).astype(np.int32)
+    mat.index_ = rows.astype(np.int32)
+    mat.value_ = A.T[mask.T]
+    lp.a_matrix_ = mat
+    h.clearSolver()
+    h.passModel(lp)
+    h.run()
+    st = h.getModelStatus()
+    if st == highspy.HighsModelStatus.kInfeasible:
+        return LPResult("infeasible", None, np.inf, np.inf)
+    if st != highspy.HighsModelStatus.kOptimal:
+        return LPResult("error", None, np.nan, float(np.sum(np.minimum(c * col_lo, c * col_hi))))
+    sol = h.getSolution()
+    x = np.array(sol.col_value)
+    y = np.array(sol.row_dual)
+    # a dual multiplier may only use the finite side of its row
+    y = np.where((y > 0) & ~np.isfinite(row_lo), 0.0, y)
+    y = np.where((y < 0) & ~np.isfinite(row_hi), 0.0, y)
+    red = c - A.T @ y
+    row_part = np.where(y > 0, y * np.where(np.isfinite(row_lo), row_lo, 0.0), y * np.where(np.isfinite(row_hi), row_hi, 0.0))
+    safe = float(row_part.sum() + np.sum(np.minimum(red * col_lo, red * col_hi)))
+    return LPResult("optimal", x, float(h.getInfo().objective_function_value), min(safe, float(h.getInfo().objective_function_value)))

@@ -1,0 +1,141 @@
+"""Command line of the oracle (MODEL.md section 7).
+
+``python -m sddc_gym.codesign solve INSTANCE.json [--gap G] [--method M] [--json]``
+``python -m sddc_gym.codesign separation INSTANCE.json [--json]``
+``python -m sddc_gym.codesign evaluate INSTANCE.json POLICY.json [--json]``
+
+Bad input exits with code 2 and one line on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from .problem import CodesignInstance
+from .separation import separation
+from .solver import METHODS, solve
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage + message otherwise)
+        sys.stderr.write(f"error: {message}\n")
+        raise SystemExit(2)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m sddc_gym.codesign", description="Co-design oracle for the SDDC forklift/arm problem.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    s = sub.add_parser("solve", help="globally optimal forklift and power policies")
+    s.add_argument("instance", type=Path)
+    s.add_argument("--gap", type=float, default=1e-4, help="relative optimality gap (default 1e-4)")
+    s.add_argument("--abs-gap", type=float, default=1e-6, help="absolute optimality gap (default 1e-6)")
+    s.add_argument("--method", choices=METHODS, default="mccormick")
+    s.add_argument("--time-limit", type=float, default=600.0)
+    s.add_argument("--max-nodes", type=int, default=200_000)
+    s.add_argument("--progress", action="store_true", help="tqdm progress bar on stderr")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    e = sub.add_parser("separation", help="separation designs (worst case and sequential)")
+    e.add_argument("instance", type=Path)
+    e.add_argument("--json", action="store_true")
+    v = sub.add_parser("evaluate", help="cost and kappa of a given policy pair")
+    v.add_argument("instance", type=Path)
+    v.add_argument("policy", type=Path)
+    v.add_argument("--json", action="store_true")
+    return p
+
+
+def _clean(obj: Any) -> Any:
+    """JSON-safe: NaN/inf become null."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+def _load_policy(path: Path) -> tuple[Any, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"policy: file not found: {path}") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"policy: {path} is not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
+    if not isinstance(data, dict) or "forklift_policy" not in data or "power_policy" not in data:
+        raise ValueError("policy: must be a JSON object with keys forklift_policy and power_policy")
+    return data["forklift_policy"], data["power_policy"]
+
+
+def _table(title: str, rows: list[tuple[str, Any]]) -> None:
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    t = Table(title=escape(title), show_header=False)
+    t.add_column("field", style="bold")
+    t.add_column("value")
+    for k, v in rows:
+        if isinstance(v, np.ndarray) or isinstance(v, list):
+            v = np.array2string(np.asarray(v, dtype=float), precision=6, suppress_small=True)
+        elif isinstance(v, float):
+            v = f"{v:.10g}"
+        t.add_row(escape(k), "-" if v is None else escape(str(v)))
+    Console().print(t)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit code.
+
+    :param argv: arguments (default ``sys.argv[1:]``).
+    """
+    args = _parser().parse_args(argv)
+    try:
+        inst = CodesignInstance.from_json(args.instance)
+        if args.command == "solve":
+            if not (math.isfinite(args.gap) and args.gap >= 0):
+                raise ValueError(f"--gap: must be a finite number >= 0, got {args.gap}")
+            res = solve(inst, method=args.method, abs_gap=args.abs_gap, rel_gap=args.gap, max_nodes=args.max_nodes,
+                        time_limit=args.time_limit, progress=args.progress)
+            out = res.to_json_dict()
+            if args.json:
+                print(json.dumps(_clean(out)))
+            else:
+                _table(f"co-design ({res.method}, norm {inst.norm}, T = {inst.T:g})", [
+                    ("status", res.status), ("cost J", res.cost), ("lower bound", res.lower_bound), ("gap", res.gap),
+                    ("kappa", res.kappa), ("xi(T)", res.xi), ("least kappa", res.least_kappa),
+                    ("largest feasible T", res.largest_feasible_T), ("forklift policy pi[s][a]", res.forklift_policy),
+                    ("power policy u[s][l]", res.power_policy), ("nodes", res.nodes), ("seconds", res.seconds), ("eps", res.eps),
+                ])
+        elif args.command == "separation":
+            sep = separation(inst)
+            out = sep.to_json_dict()
+            if args.json:
+                print(json.dumps(_clean(out)))
+            else:
+                for name, d in (("worst case", sep.worst_case), ("sequential", sep.sequential)):
+                    _table(f"separation design: {name} (norm {inst.norm}, T = {inst.T:g})", [
+                        ("status", d.status), ("cost J", d.cost), ("kappa", d.kappa), ("xi(T)", d.xi),
+                        ("forklift policy", d.forklift_policy), ("power policy", d.power_policy),
+                    ])
+        else:
+            pi_raw, u_raw = _load_policy(args.policy)
+            pi, u = inst.check_policies(pi_raw, u_raw)
+            k = inst.kappa(pi, u)
+            out = {"cost": inst.cost(pi, u), "kappa": k, "xi": inst.xi, "certified": bool(k <= inst.xi), "mati": inst.mati_of(k)}
+            if args.json:
+                print(json.dumps(_clean(out)))
+            else:
+                _table(f"policy evaluation (norm {inst.norm}, T = {inst.T:g})", list(out.items()))
+    except ValueError as exc:
+        msg = " ".join(str(exc).split())
+        sys.stderr.write(f"error: {msg}\n")
+        return 2
+    return 0
