@@ -1,92 +1,127 @@
-"""``make demo``: the arm over the default SDDC channel under the paper's Monte Carlo policy.
+"""``make demo``: the main job. Oracle, two PPO baselines, evaluation of everything.
 
-Simulates 8 s at T = 0.05 with Pr(stay | s1) = 0.6, Pr(stay | s2) = 0.4 and high power
-everywhere, prints tracking-error statistics and the certificate (kappa, xi(T), MATI),
-and saves a plot of the tracking error under ``results/``.
+1. solve the co-design oracle on the paper instance (``T = 0.05``) and print it;
+2. train ``ppo`` (reward only) and ``ppo-certificate`` (certificate Lagrangian) briefly,
+   one seed each, in two parallel processes (one torch thread each);
+3. evaluate them with the reference policies (oracle, separation, always-high-power,
+   random) on the same 1000 seeded episodes, print the table and the learning curves' location;
+4. simulate the arm under the oracle policy and plot its tracking error.
+
+Outputs under ``--out`` (default ``results/demo``): ``runs/`` (models, configs, monitor CSVs,
+TensorBoard, checkpoints), ``eval/`` (summary.json, summary.csv, costs.png,
+learning_curves.png) and ``oracle_tracking_error.png``. Wall time is measured and printed.
 """
 
 from __future__ import annotations
 
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 import argparse
+import sys
 import time
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
-from rich.console import Console
-from rich.table import Table
-
-from .arm import LoopConfig
-from .certificate import SafetyConstants, kappa, mati, xi
-from .channel import paper_channel
-from .forklift import paper_two_state, stay_policy
-from .simulation import simulate_paths
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--paths", type=int, default=1000, help="Monte Carlo sample paths (default 1000)")
-    parser.add_argument("--T", type=float, default=0.05, help="transmission interval in seconds (default 0.05)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    parser.add_argument("--out", type=Path, default=Path("results"), help="output folder (default results/)")
-    args = parser.parse_args(argv)
-    console = Console()
-    mdp, channel = paper_two_state(), paper_channel()
-    pi = stay_policy(0.6, 0.4)
-    u = np.array([[0.0, 1.0], [0.0, 1.0]])
-    constants = SafetyConstants()
-    started = time.perf_counter()
-    try:
-        loop = LoopConfig(T=args.T)
-        paths = simulate_paths(mdp, channel, pi, u, n_paths=args.paths, loop=loop, seed=args.seed, progress=True)
-    except ValueError as exc:
-        console.print(f"[red]error:[/red] {exc}")
-        return 2
-    elapsed = time.perf_counter() - started
+def build_parser() -> argparse.ArgumentParser:
+    """The CLI."""
+    p = argparse.ArgumentParser(prog="python -m sddc_gym.demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", type=Path, default=Path("results/demo"), help="output folder (default results/demo)")
+    p.add_argument("--timesteps", type=int, default=60_000, help="training steps per baseline (default 60000)")
+    p.add_argument("--episodes", type=int, default=1000, help="evaluation episodes per policy (default 1000)")
+    p.add_argument("--seed", type=int, default=0, help="training and evaluation seed (default 0)")
+    p.add_argument("--workers", type=int, default=2, help="training processes (default 2)")
+    p.add_argument("--paths", type=int, default=200, help="arm paths for the tracking-error plot (default 200; 0 = skip)")
+    return p
 
-    k_agg = kappa(mdp.transitions, channel.outage, pi, u, "aggregated")
-    k_pap = kappa(mdp.transitions, channel.outage, pi, u, "paper")
-    cert = Table(title=f"Certificate (L1={constants.L1:g}, L2={constants.L2:g}, gamma1={constants.gamma1:g}, w_bar={constants.w_bar:g})")
-    for col in ("norm mode", "kappa", f"xi(T={args.T:g})", "MATI [s]", "certified"):
-        cert.add_column(col)
-    xi_T = xi(args.T, constants)
-    for name, k in (("aggregated", k_agg), ("paper", k_pap)):
-        cert.add_row(name, f"{k:.4f}", f"{xi_T:.4f}", f"{mati(k, constants):.4f}", "yes" if k <= xi_T else "no")
-    console.print(cert)
 
-    norm = paths.error_norm
-    stats = Table(title=f"Tracking error |x(t)|_inf over {args.paths} paths, T={args.T:g} s ({elapsed:.1f} s wall)")
-    for col in ("t [s]", "mean", "max", "paths outside r=0.5"):
-        stats.add_column(col, justify="right")
-    for t_show in (0.0, 1.0, 2.0, 4.0, 6.0, 8.0):
-        k = min(int(round(t_show / args.T)), len(paths.time) - 1)
-        stats.add_row(f"{paths.time[k]:.2f}", f"{norm[:, k].mean():.4f}", f"{norm[:, k].max():.4f}", f"{np.mean(norm[:, k] > 0.5):.3f}")
-    console.print(stats)
-    console.print(f"delivery rate {paths.delivered.mean():.3f}; time in shadow region {np.mean(paths.forklift_state == 1):.3f}")
+def plot_oracle_arm(result, paths: int, seed: int, path: Path) -> None:
+    """Tracking error of the arm under the oracle policy (min-max band and median over paths)."""
+    import matplotlib
 
-    args.out.mkdir(parents=True, exist_ok=True)
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .arm import LoopConfig
+    from .channel import paper_channel
+    from .forklift import paper_two_state
+    from .simulation import simulate_paths
+
+    bundle = simulate_paths(paper_two_state(), paper_channel(), result.forklift_policy, result.power_policy, n_paths=paths, loop=LoopConfig(T=0.05), seed=seed)
     fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
     labels = ["$q_1 - q_{d,1}$ [rad]", "$q_2 - q_{d,2}$ [rad]", r"$\dot q_1 - \dot q_{d,1}$ [rad/s]", r"$\dot q_2 - \dot q_{d,2}$ [rad/s]"]
-    for i, ax in enumerate(axes.T.flat):
-        e = paths.error[:, :, i]
-        ax.fill_between(paths.time, e.min(axis=0), e.max(axis=0), color="tab:blue", alpha=0.25, label="min-max over paths")
-        ax.plot(paths.time, np.median(e, axis=0), color="tab:blue", lw=1, label="median")
-        ax.set_ylabel(labels[i])
-        ax.grid(alpha=0.3)
+    with np.errstate(all="ignore"):
+        for i, ax in enumerate(axes.T.flat):
+            e = bundle.error[:, :, i]
+            ax.fill_between(bundle.time, np.nanmin(e, axis=0), np.nanmax(e, axis=0), color="tab:blue", alpha=0.25, label="min-max over paths")
+            ax.plot(bundle.time, np.nanmedian(e, axis=0), color="tab:blue", lw=1, label="median")
+            ax.axhline(0.5, color="tab:red", lw=0.8, ls=":")
+            ax.axhline(-0.5, color="tab:red", lw=0.8, ls=":")
+            ax.set_ylabel(labels[i])
+            ax.grid(alpha=0.3)
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     axes[0, 0].legend(loc="upper right", fontsize=8)
-    fig.suptitle(f"Tracking error, {args.paths} paths, T={args.T:g} s, Pr(stay|s1)=0.6, Pr(stay|s2)=0.4, high power")
+    fig.suptitle(f"Tracking error under the oracle policy, {paths} paths, T = 0.05 s (dotted: r_safe)")
     fig.tight_layout()
-    path = args.out / "demo_tracking_error.png"
     fig.savefig(path, dpi=120)
     plt.close(fig)
-    console.print(f"plot saved to {path}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the main job; returns 0 (2 on bad arguments)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    for name in ("timesteps", "episodes", "workers"):
+        if getattr(args, name) < (2 if name == "episodes" else 1):
+            parser.error(f"--{name}: too small ({getattr(args, name)})")
+    if args.paths < 0 or args.seed < 0:
+        parser.error("--paths and --seed must be >= 0")
+    import torch
+    from rich.console import Console
+
+    torch.set_num_threads(1)
+    from baselines.envs import make_instance
+    from baselines.pipeline import evaluate_all
+    from baselines.references import solve_oracle
+    from baselines.report import print_table
+    from baselines.training import RunSpec, train_many
+
+    console = Console(width=160)
+    t0 = time.perf_counter()
+    inst = make_instance(0.05)
+    res = solve_oracle(inst)
+    t_oracle = time.perf_counter() - t0
+    console.print(f"[bold]oracle[/bold] ({res.status}, {res.seconds:.2f} s): J = {res.cost:.4f} (lower bound {res.lower_bound:.4f}), kappa = {res.kappa:.4f} <= xi(0.05) = {res.xi:.4f}")
+    console.print(f"  pi = {np.round(res.forklift_policy, 4).tolist()}  u = {np.round(res.power_policy, 4).tolist()}")
+
+    runs = args.out / "runs"
+    specs = [RunSpec(algo=a, seed=args.seed, out=str(runs), timesteps=args.timesteps, obs_mode="forklift", position=i) for i, a in enumerate(("ppo", "ppo-certificate"))]
+    t1 = time.perf_counter()
+    console.print(f"[bold]training[/bold] ppo and ppo-certificate, {args.timesteps} steps each, {min(args.workers, 2)} process(es)")
+    for r in train_many(specs, workers=min(args.workers, 2)):
+        console.print(f"  {r['algo']}/{r['seed']}: {r['timesteps']} steps in {r['seconds']:.1f} s")
+    t_train = time.perf_counter() - t1
+
+    t2 = time.perf_counter()
+    summary = evaluate_all(runs, args.out / "eval", T=0.05, obs_mode="forklift", episodes=args.episodes, seed=args.seed, curve_episodes=200, progress=True)
+    t_eval = time.perf_counter() - t2
+    print_table(summary, console)
+
+    t3 = time.perf_counter()
+    if args.paths > 0:
+        plot_oracle_arm(res, args.paths, args.seed, args.out / "oracle_tracking_error.png")
+    t_arm = time.perf_counter() - t3
+    total = time.perf_counter() - t0
+    console.print(f"plots: {args.out / 'eval' / 'costs.png'}, {args.out / 'eval' / 'learning_curves.png'}" + (f", {args.out / 'oracle_tracking_error.png'}" if args.paths else ""))
+    console.print(f"tables: {args.out / 'eval' / 'summary.json'}, {args.out / 'eval' / 'summary.csv'}; TensorBoard: tensorboard --logdir {runs}")
+    console.print(f"wall time {total:.1f} s (oracle {t_oracle:.1f}, training {t_train:.1f}, evaluation {t_eval:.1f}, arm plot {t_arm:.1f})")
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(main())

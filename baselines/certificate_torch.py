@@ -1,0 +1,114 @@
+"""Differentiable certificate ``kappa(pi, u)`` (MODEL.md section 4) and policy tables of SB3 policies.
+
+An SB3 policy on ``MultiDiscrete([M, L])`` outputs two independent categoricals given the
+observation: the forklift action ``a`` and the power level ``l``. Per forklift state ``s``
+(the one-hot in the first ``N`` observation entries) this gives ``pi[s][a]`` and ``u[s][l]``:
+
+* obs mode ``"forklift"``: the observation *is* the one-hot, so the rows are exact;
+* obs mode ``"full"``: the policy also sees the arm; its induced stationary rows are the
+  per-state average of its probabilities over a batch of observations (a rollout buffer).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from stable_baselines3.common.policies import ActorCriticPolicy
+
+
+def kappa_torch(
+    transitions: torch.Tensor,
+    outage: torch.Tensor,
+    forklift_policy: torch.Tensor,
+    power_policy: torch.Tensor,
+    norm: str = "aggregated",
+) -> torch.Tensor:
+    """``kappa(pi, u)`` as a differentiable torch scalar (same formulas as ``sddc_gym.certificate``).
+
+    :param transitions: ``P[a][s][s']``, shape ``(M, N, N)``.
+    :param outage: ``theta[s][l]``, shape ``(N, L)``.
+    :param forklift_policy: ``pi[s][a]``, shape ``(N, M)``.
+    :param power_policy: ``u[s][l]``, shape ``(N, L)``.
+    :param norm: ``"aggregated"`` or ``"paper"``.
+    """
+    P_pi = torch.einsum("sa,ast->st", forklift_policy, transitions)
+    if norm == "aggregated":
+        rows = P_pi.T @ (power_policy * outage).sum(dim=1)
+    elif norm == "paper":
+        rows = power_policy * (P_pi.T @ outage.sum(dim=1))[:, None]
+    else:
+        raise ValueError(f"norm: must be 'aggregated' or 'paper', got {norm!r}")
+    return rows.max()
+
+
+def action_probabilities(policy: ActorCriticPolicy, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Forklift-action and power-level probabilities of an SB3 MultiDiscrete policy, with gradients.
+
+    :param policy: an actor-critic policy on ``MultiDiscrete([M, L])``.
+    :param obs: a batch of observations, shape ``(B, obs_dim)``.
+    :return: ``(p_a, p_l)`` of shapes ``(B, M)`` and ``(B, L)``.
+    """
+    dist = policy.get_distribution(obs)
+    cats = dist.distribution
+    if not isinstance(cats, list) or len(cats) != 2:
+        raise ValueError("policy: expected a MultiDiscrete([M, L]) action distribution")
+    return cats[0].probs, cats[1].probs
+
+
+def one_hot_observations(n_states: int, obs_dim: int) -> torch.Tensor:
+    """The ``N`` observations ``[e_s, 0, ..., 0]`` (exact in mode ``"forklift"``, a fallback otherwise).
+
+    :param n_states: ``N``.
+    :param obs_dim: observation length (``N`` in mode ``"forklift"``).
+    """
+    obs = torch.zeros(n_states, obs_dim)
+    obs[:, :n_states] = torch.eye(n_states)
+    return obs
+
+
+def policy_tables_torch(
+    policy: ActorCriticPolicy,
+    n_states: int,
+    obs: torch.Tensor | None = None,
+    weights: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Stationary rows ``(pi, u)`` induced by ``policy`` (differentiable).
+
+    :param policy: the SB3 policy.
+    :param n_states: ``N``; the forklift state of an observation is the argmax of its first ``N`` entries.
+    :param obs: ``None`` queries the ``N`` one-hot observations (exact in mode ``"forklift"``);
+        otherwise a batch whose per-state (weighted) average is returned; states absent from
+        the batch fall back to the one-hot query.
+    :param weights: optional non-negative weight per observation (e.g. discount ``alpha^k``).
+    """
+    obs_dim = int(np.prod(policy.observation_space.shape))
+    base = one_hot_observations(n_states, obs_dim).to(policy.device)
+    pa0, pl0 = action_probabilities(policy, base)
+    if obs is None:
+        return pa0, pl0
+    pa, pl = action_probabilities(policy, obs)
+    states = obs[:, :n_states].argmax(dim=1)
+    w = torch.ones(obs.shape[0], device=obs.device) if weights is None else weights.to(obs.device)
+    onehot = torch.nn.functional.one_hot(states, n_states).to(pa.dtype) * w[:, None]
+    mass = onehot.sum(dim=0)
+    seen = (mass > 0)[:, None]
+    denom = torch.clamp(mass, min=1e-12)[:, None]
+    pi = torch.where(seen, onehot.T @ pa / denom, pa0)
+    u = torch.where(seen, onehot.T @ pl / denom, pl0)
+    return pi, u
+
+
+def policy_tables(policy: ActorCriticPolicy, n_states: int, obs: np.ndarray | None = None, weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Numpy version of :func:`policy_tables_torch` (no gradients).
+
+    :param policy: the SB3 policy.
+    :param n_states: ``N``.
+    :param obs: optional batch of observations.
+    :param weights: optional weight per observation.
+    """
+    with torch.no_grad():
+        o = None if obs is None else torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=policy.device)
+        w = None if weights is None else torch.as_tensor(np.asarray(weights), dtype=torch.float32)
+        pi, u = policy_tables_torch(policy, n_states, o, w)
+    pi, u = pi.cpu().double().numpy(), u.cpu().double().numpy()
+    return pi / pi.sum(axis=1, keepdims=True), u / u.sum(axis=1, keepdims=True)

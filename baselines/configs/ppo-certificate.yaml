@@ -1,0 +1,28 @@
+# PPO + Lagrangian on the certificate kappa(pi, u) <= xi(T) (MODEL.md section 4),
+# kappa computed in torch from the policy's own action probabilities per forklift state.
+# Loss term: lam * g + (rho / 2) * max(g, 0)^2 with g = kappa - (xi - cert_margin);
+# lam <- clip(lam + cert_lambda_lr * g, 0, cert_lambda_max) after every rollout.
+algo: ppo-certificate
+policy: MlpPolicy
+n_envs: 8
+n_timesteps: 60000
+checkpoint_freq: 10000
+hyperparams:
+  n_steps: 256
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 1.0e-3
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  cert_margin: 0.005
+  cert_lambda_init: 1.0
+  cert_lambda_lr: 20.0
+  cert_lambda_max: 100.0
+  cert_penalty: 100.0
+  cert_batch: 512              # obs mode full: buffer observations per minibatch term (the multiplier update uses all)
+  cert_weighting: both         # obs mode full: max(kappa of the alpha^k-weighted, kappa of the uniform buffer average), as evaluate.py certifies
+  policy_kwargs:
+    net_arch: [64, 64]

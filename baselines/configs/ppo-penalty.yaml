@@ -1,0 +1,19 @@
+# PPO on reward - penalty_weight * info["cost"] (the per-step safety violation, 0/1).
+algo: ppo-penalty
+policy: MlpPolicy
+n_envs: 8
+n_timesteps: 60000
+checkpoint_freq: 10000
+penalty_weight: 10.0          # fixed weight of the per-step safety cost
+hyperparams:
+  n_steps: 256
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 1.0e-3
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs:
+    net_arch: [64, 64]

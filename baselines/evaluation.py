@@ -1,0 +1,348 @@
+"""Score policies on common seeded episodes: Monte Carlo ``J``, exact ``J``, regret, certificate.
+
+Episodes: the native vector env, ``batch`` episodes at a time, batch ``b`` reset with seed
+``seed + b``; every policy sees the same seeds (common random numbers for the env's draws:
+initial states and the channel/forklift uniforms, drawn in a fixed order). Policies sample
+their actions from their own generators.
+
+Per episode the Monte Carlo cost is ``(1 - alpha) sum_k alpha^k (-r_k)`` over the episode
+(160 steps at T = 0.05; ``alpha^160`` is negligible), i.e. the objective ``J`` of MODEL.md
+section 5 estimated from ``s_0 ~ D0``. ``r_k`` is the env's reward, so an episode that
+diverges (terminates) includes the env's divergence penalty.
+
+The *marginal stationary policy* a policy induces is, per forklift state ``s``, its action
+and power-level probabilities averaged over the visited observations with weight
+``alpha^k`` (the discounted occupation, so it matches the part of the episode ``J``
+measures); probabilities rather than sampled actions, which removes the sampling noise.
+The undiscounted marginal (weight 1 per step) is computed too; for a policy that is not
+stationary in the forklift state, ``kappa`` is the larger of the two marginals' (conservative:
+a policy that sees the arm can meet the discounted one early in the episode and break it later).
+Policies that are stationary in the forklift state (the references; SB3 models in obs mode
+``"forklift"``) use their exact tables instead, and get an exact ``J``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol
+
+import numpy as np
+import torch
+
+from sddc_gym.codesign.problem import CodesignInstance
+
+from .certificate_torch import policy_tables
+from .envs import make_vector_env
+
+#: ``kappa <= xi + CERT_TOL`` counts as certified (the oracle sits on the boundary up to ~1e-11).
+CERT_TOL = 1e-9
+
+
+class Scorable(Protocol):
+    """What :func:`rollout` needs: per-observation action probabilities and a sampler."""
+
+    name: str
+
+    def probabilities(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(p_a (B, M), p_l (B, L))`` for a batch of observations."""
+
+    def exact_tables(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(pi, u)`` if the policy is stationary in the forklift state, else ``None``."""
+
+
+class StationaryScorable:
+    """A stationary pair ``(pi, u)`` (any object with ``forklift_policy`` and ``power_policy``).
+
+    :param name: report label.
+    :param forklift_policy: ``pi[s][a]``.
+    :param power_policy: ``u[s][l]``.
+    """
+
+    def __init__(self, name: str, forklift_policy: np.ndarray, power_policy: np.ndarray) -> None:
+        self.name = name
+        self.pi = np.asarray(forklift_policy, dtype=float)
+        self.u = np.asarray(power_policy, dtype=float)
+
+    def probabilities(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        s = np.argmax(obs[:, : self.pi.shape[0]], axis=1)
+        return self.pi[s], self.u[s]
+
+    def exact_tables(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.pi, self.u
+
+
+class SB3Scorable:
+    """A trained SB3 model on ``MultiDiscrete([M, L])``.
+
+    :param name: report label.
+    :param model: the SB3 algorithm (its ``policy`` is used).
+    :param n_states: ``N``.
+    :param obs_mode: the observation mode the model was trained in.
+    """
+
+    def __init__(self, name: str, model: Any, n_states: int, obs_mode: str) -> None:
+        self.name = name
+        self.policy = model.policy
+        self.n_states = n_states
+        self.obs_mode = obs_mode
+
+    def probabilities(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        with torch.no_grad():
+            dist = self.policy.get_distribution(torch.as_tensor(obs, dtype=torch.float32))
+            p = [d.probs.double().numpy() for d in dist.distribution]
+        return p[0], p[1]
+
+    def exact_tables(self) -> tuple[np.ndarray, np.ndarray] | None:
+        if self.obs_mode != "forklift":
+            return None
+        return policy_tables(self.policy, self.n_states)
+
+    def fallback_tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rows at the one-hot observations (used for states never visited)."""
+        return policy_tables(self.policy, self.n_states)
+
+
+def sample_rows(probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One categorical draw per row (inverse CDF).
+
+    :param probs: ``(B, K)`` rows summing to 1.
+    :param rng: generator.
+    """
+    cdf = np.cumsum(probs, axis=1)
+    return np.minimum((rng.random(probs.shape[0])[:, None] >= cdf).sum(axis=1), probs.shape[1] - 1)
+
+
+@dataclass
+class RolloutResult:
+    """Per-episode outcomes and the discounted per-state action statistics.
+
+    :param costs: Monte Carlo ``J`` per episode, ``(E,)``.
+    :param violated: at least one safety violation, ``(E,)``.
+    :param diverged: the arm diverged (episode terminated), ``(E,)``.
+    :param violation_steps: violating steps / steps, over all episodes.
+    :param weight: discounted visits per forklift state, ``(N,)``.
+    :param action_mass: discounted action probability mass, ``(N, M)``.
+    :param level_mass: discounted power-level probability mass, ``(N, L)``.
+    :param uniform: the same three masses with weight 1 per step (the undiscounted marginal).
+    """
+
+    costs: np.ndarray
+    violated: np.ndarray
+    diverged: np.ndarray
+    violation_steps: float
+    weight: np.ndarray
+    action_mass: np.ndarray
+    level_mass: np.ndarray
+    uniform: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def marginal(self, fallback: tuple[np.ndarray, np.ndarray] | None = None, discounted: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """The marginal ``(pi, u)``; unvisited states take ``fallback`` (or uniform).
+
+        :param fallback: rows for states never visited.
+        :param discounted: weight ``alpha^k`` (default) or 1 per step (needs ``uniform``).
+        """
+        weight, amass, lmass = (self.weight, self.action_mass, self.level_mass) if discounted or self.uniform is None else self.uniform
+        n, m = amass.shape
+        lv = lmass.shape[1]
+        fb_pi, fb_u = fallback if fallback is not None else (np.full((n, m), 1.0 / m), np.full((n, lv), 1.0 / lv))
+        seen = weight > 0
+        w = np.where(seen, weight, 1.0)[:, None]
+        pi = np.where(seen[:, None], amass / w, fb_pi)
+        u = np.where(seen[:, None], lmass / w, fb_u)
+        return pi / pi.sum(axis=1, keepdims=True), u / u.sum(axis=1, keepdims=True)
+
+
+def rollout(
+    policy: Scorable,
+    instance: CodesignInstance,
+    obs_mode: str,
+    episodes: int,
+    seed: int,
+    batch: int = 1000,
+    policy_seed: int = 0,
+    **env_kwargs: Any,
+) -> RolloutResult:
+    """Run ``episodes`` seeded episodes of ``policy`` (see module docstring).
+
+    :param policy: the policy to score.
+    :param instance: the co-design instance (its ``T`` and ``alpha``).
+    :param obs_mode: observation mode fed to the policy.
+    :param episodes: number of episodes.
+    :param seed: base env seed (batch ``b`` uses ``seed + b``).
+    :param batch: episodes simulated together.
+    :param policy_seed: seed of the action sampler.
+    :param env_kwargs: further env arguments.
+    """
+    n, m, lv = instance.n_states, instance.n_actions, instance.n_levels
+    alpha = instance.alpha
+    # A distinct stream: default_rng(k) would replay the env's own stream for reset(seed=k)
+    # and correlate actions with initial states and channel draws.
+    rng = np.random.default_rng(np.random.SeedSequence([int(policy_seed), int(seed), 0x5DDC]))
+    costs, violated, diverged = [], [], []
+    viol_steps = total_steps = 0.0
+    weight, amass, lmass = np.zeros(n), np.zeros((n, m)), np.zeros((n, lv))
+    uweight, uamass, ulmass = np.zeros(n), np.zeros((n, m)), np.zeros((n, lv))
+    done_eps = 0
+    b = 0
+    while done_eps < episodes:
+        B = min(batch, episodes - done_eps)
+        venv = make_vector_env(instance, B, obs_mode, **env_kwargs)
+        venv.reset(seed=seed + b)
+        alive = np.ones(B, dtype=bool)
+        J = np.zeros(B)
+        viol = np.zeros(B, dtype=bool)
+        div = np.zeros(B, dtype=bool)
+        disc = 1.0
+        for _ in range(venv.max_episode_steps):
+            obs = venv.observations()
+            pa, pl = policy.probabilities(obs)
+            actions = np.stack([sample_rows(pa, rng), sample_rows(pl, rng)], axis=1)
+            reward, term, trunc, info = venv.advance(actions)
+            w = disc * alive
+            J += (1.0 - alpha) * w * (-reward)
+            s = info["forklift_state"]
+            np.add.at(weight, s, w)
+            np.add.at(amass, s, w[:, None] * pa)
+            np.add.at(lmass, s, w[:, None] * pl)
+            a1 = alive.astype(float)
+            np.add.at(uweight, s, a1)
+            np.add.at(uamass, s, a1[:, None] * pa)
+            np.add.at(ulmass, s, a1[:, None] * pl)
+            c = info["cost"] > 0
+            viol |= c & alive
+            div |= info["diverged"] & alive
+            viol_steps += float(np.sum(c & alive))
+            total_steps += float(alive.sum())
+            alive &= ~(term | trunc)
+            disc *= alpha
+            if not alive.any():
+                break
+        venv.close()
+        costs.append(J)
+        violated.append(viol)
+        diverged.append(div)
+        done_eps += B
+        b += 1
+    return RolloutResult(
+        costs=np.concatenate(costs),
+        violated=np.concatenate(violated),
+        diverged=np.concatenate(diverged),
+        violation_steps=viol_steps / max(total_steps, 1.0),
+        weight=weight,
+        action_mass=amass,
+        level_mass=lmass,
+        uniform=(uweight, uamass, ulmass),
+    )
+
+
+@dataclass
+class PolicyScore:
+    """One row of the evaluation table (the ``policies`` entries of ``summary.json``)."""
+
+    name: str
+    cost_mean: float
+    cost_ci95: float
+    exact_cost: float | None
+    regret: float
+    regret_pct: float
+    kappa: float
+    certified: bool
+    violation_rate: float
+    diverged_rate: float
+    violation_step_rate: float
+    kappa_source: str
+    forklift_policy: list[list[float]]
+    power_policy: list[list[float]]
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {k: v for k, v in self.__dict__.items() if k != "extra"}
+        d.update(self.extra)
+        return d
+
+
+def score(
+    policy: Scorable,
+    instance: CodesignInstance,
+    oracle_cost: float,
+    obs_mode: str,
+    episodes: int,
+    seed: int,
+    batch: int = 1000,
+    policy_seed: int = 0,
+    extra: dict[str, Any] | None = None,
+) -> PolicyScore:
+    """Roll out and summarise one policy.
+
+    ``regret = J - J_oracle`` with ``J`` the exact cost when available, else the Monte Carlo mean;
+    ``regret_pct = 100 regret / J_oracle``. ``kappa`` uses the exact tables when available, else
+    the discounted marginal.
+
+    :param policy: the policy.
+    :param instance: the co-design instance.
+    :param oracle_cost: the oracle's exact ``J``.
+    :param obs_mode: observation mode fed to the policy.
+    :param episodes: Monte Carlo episodes.
+    :param seed: base env seed.
+    :param batch: episodes per vector env.
+    :param policy_seed: seed of the action sampler.
+    :param extra: further keys for the report row.
+    """
+    res = rollout(policy, instance, obs_mode, episodes, seed, batch, policy_seed)
+    exact = policy.exact_tables()
+    if exact is not None:
+        pi, u = exact
+        exact_cost = float(instance.cost(pi, u))
+        source = "exact"
+    else:
+        # Not stationary in the forklift state: certify the larger kappa of the discounted and the
+        # undiscounted marginal (a policy that sees the arm can satisfy one and not the other).
+        fallback = policy.fallback_tables() if hasattr(policy, "fallback_tables") else None
+        cands = [res.marginal(fallback), res.marginal(fallback, discounted=False)]
+        pi, u = max(cands, key=lambda t: instance.kappa(*t))
+        exact_cost = None
+        source = "marginal"
+    k = float(instance.kappa(pi, u))
+    mean = float(res.costs.mean())
+    half = float(1.96 * res.costs.std(ddof=1) / np.sqrt(len(res.costs))) if len(res.costs) > 1 else float("nan")
+    ref = exact_cost if exact_cost is not None else mean
+    regret = ref - oracle_cost
+    pi_m, u_m = res.marginal(exact)
+    pi_w, u_w = res.marginal(exact, discounted=False)
+    row_extra = {
+        "kappa_marginal": float(instance.kappa(pi_m, u_m)),
+        "kappa_marginal_uniform": float(instance.kappa(pi_w, u_w)),
+        "episodes": int(len(res.costs)),
+    }
+    row_extra.update(extra or {})
+    return PolicyScore(
+        name=policy.name,
+        cost_mean=mean,
+        cost_ci95=half,
+        exact_cost=exact_cost,
+        regret=float(regret),
+        regret_pct=float(100.0 * regret / oracle_cost),
+        kappa=k,
+        certified=bool(k <= instance.xi + CERT_TOL),
+        violation_rate=float(res.violated.mean()),
+        diverged_rate=float(res.diverged.mean()),
+        violation_step_rate=float(res.violation_steps),
+        kappa_source=source,
+        forklift_policy=np.asarray(pi).tolist(),
+        power_policy=np.asarray(u).tolist(),
+        extra=row_extra,
+    )
+
+
+def monte_carlo_cost(policy: Scorable, instance: CodesignInstance, obs_mode: str, episodes: int, seed: int, batch: int = 1000) -> tuple[float, float]:
+    """``(mean, 95% half-width)`` of the Monte Carlo ``J`` (learning curves).
+
+    :param policy: the policy.
+    :param instance: the instance.
+    :param obs_mode: observation mode.
+    :param episodes: episodes.
+    :param seed: base env seed.
+    :param batch: episodes per vector env.
+    """
+    c = rollout(policy, instance, obs_mode, episodes, seed, batch).costs
+    return float(c.mean()), float(1.96 * c.std(ddof=1) / np.sqrt(len(c))) if len(c) > 1 else float("nan")

@@ -1,0 +1,89 @@
+"""Score every run and the reference policies on the same episodes (what ``evaluate.py`` calls)."""
+
+from __future__ import annotations
+
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+from tqdm.auto import tqdm
+
+from .envs import check_obs_mode, make_instance
+from .evaluation import SB3Scorable, monte_carlo_cost, score
+from .references import build_references
+from .registry import load_model
+from .report import plot_costs, plot_learning_curves, write_csv, write_json
+from .runs import find_runs
+
+
+def evaluate_all(
+    runs_dir: str | Path | None,
+    out: str | Path,
+    T: float = 0.05,
+    obs_mode: str = "forklift",
+    episodes: int = 1000,
+    seed: int = 0,
+    curve_episodes: int = 200,
+    batch: int = 1000,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Evaluate, write ``summary.json``, ``summary.csv``, ``costs.png`` and ``learning_curves.png``.
+
+    :param runs_dir: ``train.py``'s output folder (missing/empty: references only).
+    :param out: output folder.
+    :param T: transmission interval.
+    :param obs_mode: observation mode of the reference policies (runs use their own).
+    :param episodes: Monte Carlo episodes per policy.
+    :param seed: base seed of the episodes.
+    :param curve_episodes: episodes per checkpoint for the learning curves (0: no curves).
+    :param batch: episodes simulated together.
+    :param progress: show progress bars.
+    :return: the summary object.
+    """
+    started = time.perf_counter()
+    check_obs_mode(obs_mode)
+    instance = make_instance(T)
+    refs = build_references(instance)
+    oracle_cost = float(refs.oracle_result.cost)
+    rows = []
+    runs = find_runs(runs_dir)
+    todo: list[tuple[Any, str, dict[str, Any]]] = [(p, obs_mode, {"kind": "reference"}) for p in refs.policies]
+    for run in runs:
+        if abs(float(run.config.get("T", T)) - T) > 1e-12:
+            warnings.warn(f"{run.name}: trained at T={run.config.get('T')}, evaluated at T={T}", stacklevel=2)
+        model = load_model(run.algo, run.model_path)
+        todo.append((SB3Scorable(run.name, model, instance.n_states, run.obs_mode), run.obs_mode, {"kind": "run", "algo": run.algo, "seed": run.seed, "obs_mode": run.obs_mode}))
+    for pol, mode, extra in tqdm(todo, desc="evaluate", disable=not progress, leave=False):
+        rows.append(score(pol, instance, oracle_cost, mode, episodes, seed, batch, extra=extra).to_dict())
+    curves: dict[str, Any] = {}
+    if curve_episodes > 0:
+        for run in tqdm(runs, desc="learning curves", disable=not progress, leave=False):
+            ts, means, halves = [], [], []
+            for steps, path in run.checkpoints():
+                m, h = monte_carlo_cost(SB3Scorable(run.name, load_model(run.algo, path), instance.n_states, run.obs_mode), instance, run.obs_mode, curve_episodes, seed, batch)
+                ts.append(steps)
+                means.append(m)
+                halves.append(h)
+            if ts:
+                curves[run.name] = {"timesteps": ts, "cost_mean": means, "cost_ci95": halves}
+    summary = {
+        "xi": float(instance.xi),
+        "oracle_cost": oracle_cost,
+        "T": float(T),
+        "alpha": float(instance.alpha),
+        "episodes": int(episodes),
+        "seed": int(seed),
+        "obs_mode": obs_mode,
+        "policies": rows,
+        "learning_curves": curves,
+        "seconds": time.perf_counter() - started,
+    }
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(summary, out / "summary.json")
+    write_csv(summary, out / "summary.csv")
+    plot_costs(summary, out / "costs.png")
+    if curves:
+        plot_learning_curves(summary, out / "learning_curves.png")
+    return summary

@@ -1,0 +1,167 @@
+"""``ppo-certificate``: PPO plus a Lagrangian term on the certificate ``kappa(pi, u) <= xi(T)``.
+
+``kappa`` (MODEL.md section 4) is computed in torch from the policy's own action
+probabilities per forklift state (:mod:`baselines.certificate_torch`): exact rows from the
+one-hot observations in obs mode ``"forklift"``; in mode ``"full"`` the per-state average
+over the rollout buffer, each observation weighted by ``alpha^k`` (``k`` = its step within the
+episode, ``cert_weighting="discounted"``), uniformly (``"uniform"``), or the larger of the two
+kappas (``"both"``, the default, which is what ``evaluate.py`` certifies: a policy that sees the
+arm can satisfy the discounted marginal early in the episode and violate it later). With ``g = kappa - (xi - cert_margin)`` the
+minibatch loss gains the augmented-Lagrangian term ``lam g + (rho / 2) max(g, 0)^2`` and
+after every rollout ``lam <- clip(lam + cert_lambda_lr g, 0, cert_lambda_max)`` (dual ascent
+on the deterministic constraint value), so the agent targets the oracle's constrained problem.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from stable_baselines3.common.buffers import RolloutBufferSamples
+
+from .certificate_torch import kappa_torch, policy_tables_torch
+from .extended_ppo import ExtendedPPO
+
+OBS_MODES = ("full", "forklift")
+
+
+class PPOCertificate(ExtendedPPO):
+    """PPO with the certificate constraint (see module docstring).
+
+    :param policy: SB3 policy name or class.
+    :param env: the training VecEnv.
+    :param transitions: forklift ``P[a][s][s']``, shape ``(M, N, N)``.
+    :param outage: ``theta[s][l]``, shape ``(N, L)``.
+    :param xi: the threshold ``xi(T)``.
+    :param norm: certificate norm, ``"aggregated"`` or ``"paper"``.
+    :param obs_mode: ``"forklift"`` (exact rows) or ``"full"`` (rollout-buffer averages).
+    :param cert_margin: target ``xi - cert_margin`` (a safety margin against update noise).
+    :param cert_lambda_init: initial multiplier.
+    :param cert_lambda_lr: dual-ascent step on ``g``.
+    :param cert_lambda_max: upper clamp of the multiplier.
+    :param cert_penalty: ``rho`` of the quadratic term on ``max(g, 0)``.
+    :param cert_batch: rollout-buffer observations used per minibatch in mode ``"full"`` (a random
+        subset when the buffer is larger).
+    :param cert_weighting: ``"discounted"`` (``alpha^k``), ``"uniform"`` or ``"both"`` (max of the two kappas) in mode ``"full"``.
+    :param kwargs: passed to :class:`stable_baselines3.PPO`.
+    """
+
+    def __init__(
+        self,
+        policy: Any,
+        env: Any,
+        transitions: np.ndarray | None = None,
+        outage: np.ndarray | None = None,
+        xi: float = 0.0,
+        norm: str = "aggregated",
+        obs_mode: str = "forklift",
+        cert_margin: float = 0.005,
+        cert_lambda_init: float = 1.0,
+        cert_lambda_lr: float = 20.0,
+        cert_lambda_max: float = 100.0,
+        cert_penalty: float = 100.0,
+        cert_batch: int = 512,
+        cert_weighting: str = "both",
+        **kwargs: Any,
+    ) -> None:
+        if obs_mode not in OBS_MODES:
+            raise ValueError(f"obs_mode: must be one of {OBS_MODES}, got {obs_mode!r}")
+        if norm not in ("aggregated", "paper"):
+            raise ValueError(f"norm: must be 'aggregated' or 'paper', got {norm!r}")
+        if (transitions is None or outage is None) and kwargs.get("_init_setup_model", True):
+            raise ValueError("transitions and outage are required (the instance's P and theta)")
+        # (SB3's load() builds the object without them, then restores the saved attributes.)
+        self.transitions = np.asarray(transitions if transitions is not None else np.zeros((1, 1, 1)), dtype=np.float32)
+        self.outage = np.asarray(outage if outage is not None else np.zeros((1, 1)), dtype=np.float32)
+        self.xi = float(xi)
+        self.norm = norm
+        self.obs_mode = obs_mode
+        self.cert_margin = float(cert_margin)
+        self.cert_lambda = float(cert_lambda_init)
+        self.cert_lambda_lr = float(cert_lambda_lr)
+        self.cert_lambda_max = float(cert_lambda_max)
+        self.cert_penalty = float(cert_penalty)
+        self.cert_batch = int(cert_batch)
+        if cert_weighting not in ("discounted", "uniform", "both"):
+            raise ValueError(f"cert_weighting: must be 'discounted', 'uniform' or 'both', got {cert_weighting!r}")
+        self.cert_weighting = cert_weighting
+        self._cert_data: tuple[th.Tensor, th.Tensor] | None = None
+        self._episode_step: np.ndarray | None = None
+        self.last_kappa = float("nan")
+        super().__init__(policy, env, **kwargs)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_cert_data"]
+
+    @property
+    def n_states(self) -> int:
+        """``N``."""
+        return int(self.outage.shape[0])
+
+    def collect_rollouts(self, env, callback, rollout_buffer, n_rollout_steps: int) -> bool:
+        """SB3's rollout, then (mode ``"full"``) cache the buffer's observations and their weights."""
+        ok = super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+        if ok and self.obs_mode == "full":
+            self._cache_cert_data()
+        return ok
+
+    def _cache_cert_data(self) -> None:
+        """Observations ``(n_steps * n_envs, D)`` and weights ``alpha^k`` (``k``: step within the episode)."""
+        buf = self.rollout_buffer
+        starts = buf.episode_starts  # (n_steps, n_envs), 1 where an observation opens an episode
+        step = np.zeros(self.n_envs) if self._episode_step is None else self._episode_step
+        k = np.empty_like(starts)
+        for t in range(starts.shape[0]):
+            step = np.where(starts[t] > 0, 0.0, step)
+            k[t] = step
+            step = step + 1.0
+        self._episode_step = step
+        w = self.gamma**k
+        obs = buf.observations.reshape(-1, buf.observations.shape[-1])
+        self._cert_data = (th.as_tensor(obs, dtype=th.float32, device=self.device), th.as_tensor(w.reshape(-1), dtype=th.float32, device=self.device))
+
+    def _cert_obs(self, subsample: bool = True) -> tuple[th.Tensor | None, th.Tensor | None]:
+        """Observations and weights for the stationary rows (``(None, None)``: the one-hot queries).
+
+        :param subsample: draw ``cert_batch`` of them (minibatch terms) instead of all (multiplier update).
+        """
+        if self.obs_mode == "forklift" or self._cert_data is None:
+            return None, None
+        obs, w = self._cert_data
+        if subsample and obs.shape[0] > self.cert_batch:
+            idx = th.as_tensor(np.random.randint(0, obs.shape[0], size=self.cert_batch))
+            return obs[idx], w[idx]
+        return obs, w
+
+    def certificate_value(self, obs: th.Tensor | None = None, weights: th.Tensor | None = None) -> th.Tensor:
+        """Differentiable ``kappa`` of the current policy.
+
+        :param obs: observations to average over (mode ``"full"``); ``None`` for the one-hot rows.
+        :param weights: weight per observation (``None``: uniform).
+        """
+        P = th.as_tensor(self.transitions, device=self.device)
+        theta = th.as_tensor(self.outage, device=self.device)
+        if obs is None or weights is None:
+            pi, u = policy_tables_torch(self.policy, self.n_states, obs)
+            return kappa_torch(P, theta, pi, u, self.norm)
+        values = []
+        if self.cert_weighting in ("discounted", "both"):
+            values.append(kappa_torch(P, theta, *policy_tables_torch(self.policy, self.n_states, obs, weights), self.norm))
+        if self.cert_weighting in ("uniform", "both"):
+            values.append(kappa_torch(P, theta, *policy_tables_torch(self.policy, self.n_states, obs), self.norm))
+        return th.stack(values).max()
+
+    def _before_update(self) -> None:
+        with th.no_grad():
+            k = float(self.certificate_value(*self._cert_obs(subsample=False)))
+        self.last_kappa = k
+        g = k - (self.xi - self.cert_margin)
+        self.cert_lambda = float(np.clip(self.cert_lambda + self.cert_lambda_lr * g, 0.0, self.cert_lambda_max))
+        self.logger.record("cert/kappa", k)
+        self.logger.record("cert/xi", self.xi)
+        self.logger.record("cert/lambda", self.cert_lambda)
+
+    def _extra_loss(self, rollout_data: RolloutBufferSamples) -> th.Tensor:
+        g = self.certificate_value(*self._cert_obs()) - (self.xi - self.cert_margin)
+        return self.cert_lambda * g + 0.5 * self.cert_penalty * th.clamp(g, min=0.0) ** 2

@@ -1,0 +1,96 @@
+"""The reference policies scored beside the baselines (all stationary in the forklift state).
+
+* ``oracle``: the co-design optimum (``sddc_gym.codesign`` ``solve``);
+* ``separation_worst_case`` / ``separation_sequential``: the paper's separation design and its
+  sequential variant (``sddc_gym.codesign`` ``separation``; skipped where infeasible);
+* ``always_high_power``: the unconstrained forklift optimum with maximum power everywhere;
+* ``random``: uniform actions and power levels.
+"""
+
+from __future__ import annotations
+
+import importlib
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+from sddc_gym import policies
+from sddc_gym.codesign.problem import CodesignInstance
+
+from .evaluation import StationaryScorable
+
+
+@dataclass
+class References:
+    """The reference policies and the oracle's result.
+
+    :param oracle_result: the oracle's ``CodesignResult``.
+    :param policies: the reference policies, in report order.
+    """
+
+    oracle_result: Any
+    policies: list[StationaryScorable]
+
+
+def solve_oracle(instance: CodesignInstance) -> Any:
+    """``sddc_gym.codesign.solve(instance)``; raises ``ValueError`` if the instance is infeasible.
+
+    :param instance: the co-design instance.
+    """
+    try:
+        solve = importlib.import_module("sddc_gym.codesign").solve
+    except (ImportError, AttributeError):
+        solve = importlib.import_module("sddc_gym.codesign.solver").solve
+    result = solve(instance)
+    if result.forklift_policy is None:
+        raise ValueError(f"oracle: the instance is infeasible at T = {instance.T} (least kappa {result.kappa:.4f} > xi {result.xi:.4f})")
+    return result
+
+
+def _separation_function() -> Any | None:
+    for mod, attr in (("sddc_gym.codesign", "separation"), ("sddc_gym.codesign.separation", "separation")):
+        try:
+            fn = getattr(importlib.import_module(mod), attr)
+        except (ImportError, AttributeError):
+            continue
+        if callable(fn):
+            return fn
+    return None
+
+
+def separation_designs(instance: CodesignInstance) -> list[StationaryScorable]:
+    """The worst-case and sequential separation designs that exist at this ``T``.
+
+    :param instance: the co-design instance.
+    """
+    fn = _separation_function()
+    if fn is None:
+        warnings.warn("sddc_gym.codesign.separation is not available; separation rows skipped", stacklevel=2)
+        return []
+    result = fn(instance)
+    out = []
+    for variant in policies.SEPARATION_VARIANTS:
+        # SeparationResult has .worst_case / .sequential; the CLI's JSON has the worst case at top level.
+        design = getattr(result, variant, None)
+        try:
+            p = policies.separation_policy(design, "worst_case") if design is not None else policies.separation_policy(result, variant)
+        except ValueError as exc:
+            warnings.warn(f"separation {variant}: {exc}", stacklevel=2)
+            continue
+        out.append(StationaryScorable(f"separation_{variant}", p.forklift_policy, p.power_policy))
+    return out
+
+
+def build_references(instance: CodesignInstance) -> References:
+    """Solve the oracle and assemble every reference policy.
+
+    :param instance: the co-design instance.
+    """
+    res = solve_oracle(instance)
+    refs = [StationaryScorable("oracle", res.forklift_policy, res.power_policy)]
+    refs += separation_designs(instance)
+    hp = policies.always_high_power_policy(instance)
+    refs.append(StationaryScorable("always_high_power", hp.forklift_policy, hp.power_policy))
+    rnd = policies.random_policy(instance.n_states, instance.n_actions, instance.n_levels)
+    refs.append(StationaryScorable("random", rnd.forklift_policy, rnd.power_policy))
+    return References(oracle_result=res, policies=refs)

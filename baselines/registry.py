@@ -1,0 +1,69 @@
+"""Baseline name -> SB3 algorithm class, model construction and loading."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from stable_baselines3 import PPO
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import VecEnv
+
+from sddc_gym.codesign.problem import CodesignInstance
+
+from .config import check_algo
+from .ppo_certificate import PPOCertificate
+from .ppo_lagrangian import PPOLagrangian
+
+ALGO_CLASSES: dict[str, type[BaseAlgorithm]] = {
+    "ppo": PPO,
+    "ppo-penalty": PPO,
+    "ppo-lagrangian": PPOLagrangian,
+    "ppo-certificate": PPOCertificate,
+}
+
+
+def build_model(
+    algo: str,
+    env: VecEnv,
+    config: dict[str, Any],
+    instance: CodesignInstance,
+    obs_mode: str,
+    seed: int,
+    tensorboard_log: str | Path | None = None,
+    verbose: int = 0,
+) -> BaseAlgorithm:
+    """Instantiate a baseline with ``gamma = instance.alpha``.
+
+    :param algo: baseline name.
+    :param env: the training VecEnv.
+    :param config: a config from :func:`baselines.config.load_config`.
+    :param instance: the co-design instance (``alpha``; ``P``, ``theta``, ``xi`` for ppo-certificate).
+    :param obs_mode: observation mode of ``env``.
+    :param seed: seed of the algorithm (torch, numpy, action sampling).
+    :param tensorboard_log: TensorBoard folder (``None``: off).
+    :param verbose: SB3 verbosity.
+    """
+    cls = ALGO_CLASSES[check_algo(algo)]
+    kwargs = dict(config["hyperparams"])
+    if algo == "ppo-certificate":
+        kwargs.update(transitions=instance.P, outage=instance.theta, xi=instance.xi, norm=instance.norm, obs_mode=obs_mode)
+    return cls(
+        config["policy"],
+        env,
+        gamma=instance.alpha,
+        seed=seed,
+        tensorboard_log=None if tensorboard_log is None else str(tensorboard_log),
+        verbose=verbose,
+        device="cpu",
+        **kwargs,
+    )
+
+
+def load_model(algo: str, path: str | Path) -> BaseAlgorithm:
+    """Load a saved baseline (without an env; enough for ``predict`` and the policy tables).
+
+    :param algo: baseline name (selects the class).
+    :param path: the ``.zip`` file.
+    """
+    return ALGO_CLASSES[check_algo(algo)].load(str(path), device="cpu")

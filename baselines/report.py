@@ -1,0 +1,111 @@
+"""Outputs of ``evaluate.py``: the table, ``summary.json``, ``summary.csv`` and the PNG plots."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from rich.console import Console
+from rich.table import Table
+
+CSV_KEYS = (
+    "name", "cost_mean", "cost_ci95", "exact_cost", "regret", "regret_pct", "kappa", "certified",
+    "violation_rate", "diverged_rate", "violation_step_rate", "kappa_source", "kappa_marginal", "kappa_marginal_uniform",
+)
+
+
+def _fmt(v: Any, nd: int = 4) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.{nd}f}"
+    return str(v)
+
+
+def print_table(summary: dict[str, Any], console: Console | None = None) -> None:
+    """Print the evaluation table.
+
+    :param summary: the ``summary.json`` object.
+    :param console: a rich console (default: a new one).
+    """
+    console = console or Console(width=160)
+    t = Table(title=f"T={summary['T']:g} s, xi(T)={summary['xi']:.4f}, oracle J={summary['oracle_cost']:.4f}, {summary['episodes']} episodes")
+    for col in ("policy", "J (MC)", "+-95%", "J exact", "regret", "regret %", "kappa", "cert.", "viol. ep.", "diverged"):
+        t.add_column(col, justify="right" if col != "policy" else "left")
+    for p in summary["policies"]:
+        t.add_row(
+            p["name"], _fmt(p["cost_mean"]), _fmt(p["cost_ci95"]), _fmt(p["exact_cost"]), _fmt(p["regret"]), _fmt(p["regret_pct"], 2),
+            _fmt(p["kappa"]) + ("" if p["kappa_source"] == "exact" else "*"), _fmt(p["certified"]), _fmt(p["violation_rate"], 3), _fmt(p["diverged_rate"], 3),
+        )
+    console.print(t)
+    console.print("kappa*: the larger of the discounted and the undiscounted marginal policy's kappa (policy not stationary in the forklift state); otherwise exact tables. viol. ep.: episodes with >= 1 violation.")
+
+
+def write_json(summary: dict[str, Any], path: Path) -> None:
+    """Write ``summary.json``."""
+    path.write_text(json.dumps(summary, indent=2) + "\n")
+
+
+def write_csv(summary: dict[str, Any], path: Path) -> None:
+    """Write ``summary.csv`` (one row per policy)."""
+    with path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(CSV_KEYS), extrasaction="ignore")
+        w.writeheader()
+        for p in summary["policies"]:
+            w.writerow({k: p.get(k) for k in CSV_KEYS})
+
+
+def plot_costs(summary: dict[str, Any], path: Path) -> None:
+    """Bar chart of the Monte Carlo cost (95% CI) with the oracle and separation lines; certified bars are green."""
+    pols = summary["policies"]
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.75 * len(pols) + 2), 4.2))
+    x = np.arange(len(pols))
+    colors = ["tab:green" if p["certified"] else "tab:red" for p in pols]
+    ax.bar(x, [p["cost_mean"] for p in pols], yerr=[p["cost_ci95"] for p in pols], color=colors, alpha=0.8, capsize=3)
+    ax.axhline(summary["oracle_cost"], color="k", ls="--", lw=1.2, label=f"oracle J = {summary['oracle_cost']:.3f}")
+    sep = next((p for p in pols if p["name"] == "separation_worst_case"), None)
+    if sep is not None:
+        ax.axhline(sep["exact_cost"], color="tab:purple", ls=":", lw=1.5, label=f"separation J = {sep['exact_cost']:.3f}")
+    ax.set_xticks(x, [p["name"] for p in pols], rotation=35, ha="right", fontsize=8)
+    ax.set_ylabel("J (Monte Carlo, 95% CI)")
+    ax.set_title(f"Cost per policy (green: certified, kappa <= xi(T) = {summary['xi']:.3f})", fontsize=10)
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_learning_curves(summary: dict[str, Any], path: Path) -> None:
+    """Monte Carlo J of the checkpoints vs timesteps per baseline (mean over seeds, min-max band), oracle line."""
+    curves = summary.get("learning_curves", {})
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    by_algo: dict[str, list[dict[str, Any]]] = {}
+    for name, c in curves.items():
+        by_algo.setdefault(name.split("/")[0], []).append(c)
+    for algo, cs in by_algo.items():
+        steps = sorted(set.intersection(*[set(c["timesteps"]) for c in cs]))
+        if not steps:
+            continue
+        vals = np.array([[dict(zip(c["timesteps"], c["cost_mean"]))[s] for s in steps] for c in cs])
+        line = ax.plot(steps, vals.mean(axis=0), marker="o", ms=3, label=f"{algo} ({len(cs)} seed{'s' if len(cs) > 1 else ''})")[0]
+        if len(cs) > 1:
+            ax.fill_between(steps, vals.min(axis=0), vals.max(axis=0), color=line.get_color(), alpha=0.2)
+    ax.axhline(summary["oracle_cost"], color="k", ls="--", lw=1.2, label="oracle")
+    ax.set_xlabel("timesteps")
+    ax.set_ylabel("J (Monte Carlo)")
+    ax.set_title("Learning curves", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,180 @@
+"""Baselines: differentiable certificate, policy tables, Lagrange rule, wrappers, smoke training of each baseline."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from baselines.certificate_torch import kappa_torch, policy_tables
+from baselines.config import ALGOS, load_config
+from baselines.envs import make_instance, make_train_env
+from baselines.lagrange import Lagrange
+from baselines.registry import build_model, load_model
+from baselines.wrappers import CostPenaltyWrapper
+from sddc_gym.certificate import kappa as kappa_np
+
+torch.set_num_threads(1)
+
+
+def random_rows(rng: np.random.Generator, n: int, k: int) -> np.ndarray:
+    return rng.dirichlet(np.ones(k), size=n)
+
+
+@pytest.mark.parametrize("norm", ["aggregated", "paper"])
+def test_kappa_torch_matches_numpy_certificate(norm: str) -> None:
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        n, m, lv = rng.integers(1, 5), rng.integers(1, 4), rng.integers(1, 4)
+        P = rng.dirichlet(np.ones(n), size=(m, n))
+        theta = -np.sort(-rng.uniform(0.05, 0.95, size=(n, lv)), axis=1)
+        pi, u = random_rows(rng, n, m), random_rows(rng, n, lv)
+        got = kappa_torch(*(torch.as_tensor(x, dtype=torch.float64) for x in (P, theta, pi, u)), norm=norm)
+        assert float(got) == pytest.approx(kappa_np(P, theta, pi, u, norm), abs=1e-12)
+
+
+def test_kappa_torch_gradient_matches_finite_differences() -> None:
+    inst = make_instance(0.05)
+    rng = np.random.default_rng(0)
+    logits = torch.tensor(rng.normal(size=(2, 2, 2)), dtype=torch.float64, requires_grad=True)
+    P, theta = (torch.tensor(np.array(x), dtype=torch.float64) for x in (inst.P, inst.theta))
+
+    def f(z: torch.Tensor) -> torch.Tensor:
+        return kappa_torch(P, theta, torch.softmax(z[0], dim=1), torch.softmax(z[1], dim=1))
+
+    f(logits).backward()
+    h = 1e-6
+    fd = np.zeros((2, 2, 2))
+    for idx in np.ndindex(2, 2, 2):
+        e = torch.zeros_like(logits)
+        e[idx] = h
+        fd[idx] = (float(f(logits.detach() + e)) - float(f(logits.detach() - e))) / (2 * h)
+    np.testing.assert_allclose(logits.grad.numpy(), fd, atol=1e-7)
+
+
+def test_lagrange_follows_the_omnisafe_rule() -> None:
+    lag = Lagrange(cost_limit=1.0, lagrangian_multiplier_init=0.001, lambda_lr=0.035)
+    # Adam's first step moves by lr in the direction of -grad = +(Jc - limit).
+    assert lag.update(3.0) == pytest.approx(0.001 + 0.035, rel=1e-4)
+    for _ in range(50):
+        lag.update(0.0)  # Jc below the limit: lambda decreases and is clamped at 0
+    assert lag.value == 0.0
+    bounded = Lagrange(cost_limit=0.0, lambda_lr=1.0, lagrangian_upper_bound=0.5)
+    for _ in range(5):
+        bounded.update(10.0)
+    assert bounded.value == pytest.approx(0.5)
+
+
+def test_penalty_wrapper_subtracts_weight_times_cost() -> None:
+    inst = make_instance(0.05)
+    plain = make_train_env(inst, 16, "full", seed=7)
+    penal = make_train_env(inst, 16, "full", seed=7, penalty_weight=3.0)
+    plain.reset(), penal.reset()
+    low = np.zeros((16, 2), dtype=np.int64)  # always low power: violations happen
+    low[:, 0] = 1
+    total = 0.0
+    for _ in range(160):
+        _, r0, _, info0 = plain.step(low)
+        _, r1, _, _ = penal.step(low)
+        c = np.array([i["cost"] for i in info0])
+        np.testing.assert_allclose(r1, r0 - 3.0 * c, atol=1e-6)
+        total += c.sum()
+    assert total > 0  # the check above was not vacuous
+
+
+def test_policy_tables_average_per_state() -> None:
+    inst = make_instance(0.05)
+    env = make_train_env(inst, 4, "full", seed=0)
+    model = build_model("ppo", env, load_config("ppo"), inst, "full", seed=0)
+    rng = np.random.default_rng(1)
+    obs = np.zeros((50, env.observation_space.shape[0]), dtype=np.float32)
+    s = rng.integers(0, 2, 50)
+    obs[np.arange(50), s] = 1.0
+    obs[:, 2:6] = rng.uniform(-2, 2, (50, 4))
+    pi, u = policy_tables(model.policy, 2, obs)
+    with torch.no_grad():
+        d = model.policy.get_distribution(torch.as_tensor(obs))
+        pa, pl = (c.probs.numpy() for c in d.distribution)
+    for k in range(2):
+        np.testing.assert_allclose(pi[k], pa[s == k].mean(axis=0), atol=1e-6)
+        np.testing.assert_allclose(u[k], pl[s == k].mean(axis=0), atol=1e-6)
+
+
+TINY = {"n_steps": 128, "batch_size": 128, "n_epochs": 2}
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_each_baseline_trains_saves_and_loads(algo: str, tmp_path) -> None:
+    inst = make_instance(0.05)
+    cfg = load_config(algo)
+    cfg["hyperparams"].update(TINY)
+    if algo == "ppo-lagrangian":
+        cfg["hyperparams"]["cost_limit"] = 0.0  # any measured cost raises lambda
+    env = make_train_env(inst, 4, "forklift", seed=0, penalty_weight=cfg.get("penalty_weight") if algo == "ppo-penalty" else None)
+    model = build_model(algo, env, cfg, inst, "forklift", seed=0)
+    assert model.gamma == pytest.approx(inst.alpha)
+    model.learn(total_timesteps=1024)
+    path = tmp_path / "m.zip"
+    model.save(path)
+    loaded = load_model(algo, path)
+    obs = np.eye(2, dtype=np.float32)
+    np.testing.assert_allclose(policy_tables(loaded.policy, 2)[0], policy_tables(model.policy, 2)[0], atol=1e-7)
+    actions, _ = loaded.predict(obs)
+    assert actions.shape == (2, 2) and set(actions[:, 0]) <= {0, 1} and set(actions[:, 1]) <= {0, 1}
+    if algo == "ppo-lagrangian":
+        # one full 160-step episode per env finished (1024 / 4 = 256 steps): Jc >= 0 = limit, lambda never fell
+        assert model.lagrange.value >= 0.001 - 1e-9
+        assert np.isfinite(model.last_episode_cost)
+    if algo == "ppo-certificate":
+        pi, u = policy_tables(model.policy, 2)
+        assert model.last_kappa == pytest.approx(inst.kappa(pi, u), abs=0.05)  # last rollout's value vs now
+        with torch.no_grad():
+            assert float(model.certificate_value()) == pytest.approx(inst.kappa(pi, u), abs=1e-6)
+
+
+def test_certificate_term_pushes_kappa_down() -> None:
+    """With the PPO learning signal off (zero advantages) the certificate term alone must lower kappa below xi - margin."""
+    inst = make_instance(0.05)
+    cfg = load_config("ppo-certificate")
+    cfg["hyperparams"].update(TINY, cert_lambda_init=5.0, learning_rate=3e-3)
+    env = make_train_env(inst, 4, "forklift", seed=0)
+    model = build_model("ppo-certificate", env, cfg, inst, "forklift", seed=0)
+    # start from a violating policy: low power everywhere (bias of the power head)
+    with torch.no_grad():
+        model.policy.action_net.bias[2:] = torch.tensor([4.0, -4.0])
+    with torch.no_grad():
+        k0 = float(model.certificate_value())
+    assert k0 > inst.xi
+    model.ent_coef = 0.0
+    model.vf_coef = 0.0
+    model.normalize_advantage = False
+    orig = model.collect_rollouts
+
+    def zero_adv(*a, **k):
+        ok = orig(*a, **k)
+        model.rollout_buffer.advantages[:] = 0.0
+        return ok
+
+    model.collect_rollouts = zero_adv  # type: ignore[method-assign]
+    model.learn(total_timesteps=8192)
+    with torch.no_grad():
+        assert float(model.certificate_value()) < inst.xi < k0
+
+
+def test_full_mode_certificate_is_the_larger_of_discounted_and_uniform_buffer_kappas() -> None:
+    inst = make_instance(0.05)
+    cfg = load_config("ppo-certificate")
+    cfg["hyperparams"].update(TINY)
+    env = make_train_env(inst, 4, "full", seed=0)
+    model = build_model("ppo-certificate", env, cfg, inst, "full", seed=0)
+    model.learn(total_timesteps=512)  # two rollouts: the buffer cache holds the last one
+    obs, w = model._cert_data
+    # weights are alpha^k with k the step inside the episode: 1 at every episode start
+    assert float(w.max()) <= 1.0 and float(w.min()) > 0.0
+    k = np.log(w.numpy().astype(float)) / np.log(inst.alpha)
+    assert np.all(np.abs(k - np.round(k)) < 1e-3) and k.min() == pytest.approx(0.0, abs=1e-6) and k.max() < 160.5
+    pi_d, u_d = policy_tables(model.policy, 2, obs.numpy(), w.numpy())
+    pi_u, u_u = policy_tables(model.policy, 2, obs.numpy())
+    expect = max(inst.kappa(pi_d, u_d), inst.kappa(pi_u, u_u))
+    with torch.no_grad():
+        assert float(model.certificate_value(obs, w)) == pytest.approx(expect, abs=1e-6)

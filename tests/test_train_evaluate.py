@@ -1,0 +1,132 @@
+"""train.py and evaluate.py: CLI validation, run layout, Monte Carlo vs exact J, regret bookkeeping."""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import evaluate  # noqa: E402
+import train  # noqa: E402
+from baselines.envs import make_instance  # noqa: E402
+from baselines.evaluation import StationaryScorable, rollout, score  # noqa: E402
+from baselines.registry import load_model  # noqa: E402
+from baselines.certificate_torch import policy_tables  # noqa: E402
+
+SUMMARY_KEYS = {"name", "cost_mean", "cost_ci95", "exact_cost", "regret", "regret_pct", "kappa", "certified", "violation_rate", "diverged_rate"}
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--algo", "nope"],
+        ["--algo", "ppo", "--timesteps", "0"],
+        ["--algo", "ppo", "--T", "-1"],
+        ["--algo", "ppo", "--T", "0.5"],  # xi(T) <= 0
+        ["--algo", "ppo", "--seeds", "1", "1"],
+        ["--algo", "ppo", "--config", "/nonexistent.yaml"],
+        ["--algo", "ppo", "--config", str(ROOT / "baselines/configs/ppo-certificate.yaml")],
+    ],
+)
+def test_train_cli_rejects_bad_input_with_exit_2(argv, capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        train.main(argv)
+    assert exc.value.code == 2
+    assert "error" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv", [["--episodes", "1"], ["--T", "0"], ["--curve-episodes", "-3"], ["--obs-mode", "x"]])
+def test_evaluate_cli_rejects_bad_input_with_exit_2(argv, tmp_path) -> None:
+    with pytest.raises(SystemExit) as exc:
+        evaluate.main(argv + ["--out", str(tmp_path)])
+    assert exc.value.code == 2
+
+
+def test_reference_only_evaluation_and_oracle_mc_matches_exact(tmp_path) -> None:
+    out = tmp_path / "eval"
+    assert evaluate.main(["--runs", str(tmp_path / "missing"), "--out", str(out), "--episodes", "1000", "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    inst = make_instance(0.05)
+    assert summary["xi"] == pytest.approx(inst.xi)
+    names = [p["name"] for p in summary["policies"]]
+    assert names[0] == "oracle" and "always_high_power" in names and "random" in names
+    assert all(SUMMARY_KEYS <= set(p) for p in summary["policies"])
+    oracle = summary["policies"][0]
+    # The oracle's Monte Carlo J agrees with its exact J within the 95% interval.
+    assert abs(oracle["cost_mean"] - oracle["exact_cost"]) <= oracle["cost_ci95"]
+    assert oracle["exact_cost"] == pytest.approx(summary["oracle_cost"]) and oracle["regret"] == pytest.approx(0.0, abs=1e-12)
+    assert oracle["certified"] and oracle["kappa"] == pytest.approx(inst.xi, abs=1e-8)
+    by = {p["name"]: p for p in summary["policies"]}
+    # Independent closed forms: uniform random policy costs E[c] + lambda E[c_p] = 1.0 + 1.25 per step; kappa = 0.45.
+    assert by["random"]["exact_cost"] == pytest.approx(2.25)
+    assert abs(by["random"]["cost_mean"] - 2.25) <= 1.5 * by["random"]["cost_ci95"]
+    assert by["random"]["kappa"] == pytest.approx(0.45)
+    # Unconstrained forklift (go/go) at high power: J = 0.75-average forklift cost... exact 2.75, kappa = max theta(pH) = 0.4.
+    assert by["always_high_power"]["exact_cost"] == pytest.approx(2.75) and by["always_high_power"]["kappa"] == pytest.approx(0.4)
+    for p in summary["policies"]:
+        assert p["regret"] == pytest.approx(p["exact_cost"] - summary["oracle_cost"])
+        assert p["regret_pct"] == pytest.approx(100 * p["regret"] / summary["oracle_cost"])
+    rows = list(csv.DictReader((out / "summary.csv").open()))
+    assert [r["name"] for r in rows] == names
+    assert (out / "costs.png").stat().st_size > 0
+
+
+def test_marginal_of_a_stationary_policy_is_its_table_in_full_mode() -> None:
+    inst = make_instance(0.05)
+    pi = np.array([[0.3, 0.7], [0.8, 0.2]])
+    u = np.array([[0.6, 0.4], [0.1, 0.9]])
+    res = rollout(StationaryScorable("x", pi, u), inst, "full", 50, seed=3)
+    got_pi, got_u = res.marginal()
+    np.testing.assert_allclose(got_pi, pi, atol=1e-12)
+    np.testing.assert_allclose(got_u, u, atol=1e-12)
+    np.testing.assert_allclose(res.marginal(discounted=False)[1], u, atol=1e-12)
+    # undiscounted visits: one per step, 160 steps per episode (no divergence at these rates)
+    assert res.uniform[0].sum() == pytest.approx(50 * 160)
+    # the discounted visit weights sum to sum_k alpha^k over the episodes
+    assert res.weight.sum() == pytest.approx(50 * (1 - inst.alpha**160) / (1 - inst.alpha))
+
+
+def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
+    runs = tmp_path / "runs"
+    argv = ["--algo", "ppo-certificate", "--seeds", "0", "1", "--workers", "2", "--timesteps", "2048", "--n-envs", "4",
+            "--checkpoint-freq", "1024", "--out", str(runs), "--no-progress"]
+    assert train.main(argv) == 0
+    for seed in (0, 1):
+        d = runs / "ppo-certificate" / str(seed)
+        cfg = yaml.safe_load((d / "config.yaml").read_text())
+        assert cfg["gamma"] == pytest.approx(0.8) and cfg["seed"] == seed and cfg["n_envs"] == 4 and cfg["n_timesteps"] == 2048
+        header = (d / "monitor.csv").read_text().splitlines()[1]
+        assert header.split(",") == ["r", "l", "t", "episode_cost"]
+        # 4 envs x 512 steps: 3 full 160-step episodes each (fewer only if an episode diverged)
+        n_eps = len((d / "monitor.csv").read_text().splitlines()) - 2
+        assert 4 * 3 - 4 <= n_eps <= 4 * 3 + 4
+        assert sorted(p.name for p in (d / "checkpoints").iterdir()) == ["model_0_steps.zip", "model_1024_steps.zip", "model_2048_steps.zip"]
+        assert list((d / "tb").rglob("events.out.tfevents.*"))
+    # the two seeds differ
+    t0 = policy_tables(load_model("ppo-certificate", runs / "ppo-certificate/0/model.zip").policy, 2)[1]
+    t1 = policy_tables(load_model("ppo-certificate", runs / "ppo-certificate/1/model.zip").policy, 2)[1]
+    assert not np.allclose(t0, t1)
+
+    out = tmp_path / "eval"
+    assert evaluate.main(["--runs", str(runs), "--out", str(out), "--episodes", "300", "--curve-episodes", "20", "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    by = {p["name"]: p for p in summary["policies"]}
+    inst = make_instance(0.05)
+    for seed in (0, 1):
+        row = by[f"ppo-certificate/{seed}"]
+        pi, u = policy_tables(load_model("ppo-certificate", runs / f"ppo-certificate/{seed}/model.zip").policy, 2)
+        assert row["exact_cost"] == pytest.approx(inst.cost(pi, u), abs=1e-9)  # obs mode forklift: exact
+        assert row["kappa"] == pytest.approx(inst.kappa(pi, u), abs=1e-9)
+        assert row["certified"] == (row["kappa"] <= inst.xi + 1e-9)
+        assert abs(row["cost_mean"] - row["exact_cost"]) <= 3 * row["cost_ci95"]
+    assert set(summary["learning_curves"]) == {"ppo-certificate/0", "ppo-certificate/1"}
+    assert summary["learning_curves"]["ppo-certificate/0"]["timesteps"] == [0, 1024, 2048]
+    assert (out / "learning_curves.png").stat().st_size > 0

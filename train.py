@@ -1,0 +1,79 @@
+"""Train the SB3 baselines on SDDC-ArmForklift-v0 (paper instance), one run per seed.
+
+Each run writes runs/<algo>/<seed>/: model.zip, config.yaml (resolved), monitor.csv,
+tb/ (TensorBoard: `tensorboard --logdir runs`), checkpoints/model_<steps>_steps.zip.
+Hyperparameters: baselines/configs/<algo>.yaml (RL-Zoo style); gamma is forced to alpha = 0.8.
+Every process uses one torch thread; --workers runs seeds in parallel processes.
+
+Example: python train.py --algo ppo-certificate --seeds 0 1 2 --workers 2 --timesteps 60000
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import argparse
+import sys
+from pathlib import Path
+
+from baselines.config import ALGOS
+from baselines.envs import OBS_MODES
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The CLI (``--help`` documents every option)."""
+    p = argparse.ArgumentParser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--algo", required=True, choices=ALGOS, help="baseline to train")
+    p.add_argument("--timesteps", type=int, default=None, help="environment steps per run (default: the config's n_timesteps)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="one run per seed (default: 0)")
+    p.add_argument("--n-envs", type=int, default=None, help="parallel sub-envs per run (default: the config's n_envs)")
+    p.add_argument("--T", type=float, default=0.05, help="transmission interval in seconds (default 0.05)")
+    p.add_argument("--obs-mode", choices=OBS_MODES, default="forklift", help="observation mode (default forklift: one-hot forklift state)")
+    p.add_argument("--config", type=Path, default=None, help="YAML hyperparameter file (default baselines/configs/<algo>.yaml)")
+    p.add_argument("--out", type=Path, default=Path("runs"), help="output root (default runs/)")
+    p.add_argument("--workers", type=int, default=1, help="seeds trained in parallel processes (default 1)")
+    p.add_argument("--checkpoint-freq", type=int, default=None, help="timesteps between checkpoints (default: the config's)")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse, validate (exit 2 with one line on bad input) and train."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    for name in ("timesteps", "n_envs", "workers", "checkpoint_freq"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            parser.error(f"--{name.replace('_', '-')}: must be a positive integer, got {v}")
+    if not (args.T > 0 and args.T < float("inf")):
+        parser.error(f"--T: must be a positive number, got {args.T}")
+    if len(set(args.seeds)) != len(args.seeds) or any(s < 0 for s in args.seeds):
+        parser.error(f"--seeds: must be distinct non-negative integers, got {args.seeds}")
+    from baselines.config import load_config
+    from baselines.envs import make_instance
+    from baselines.training import RunSpec, train_many
+
+    try:
+        load_config(args.algo, args.config)
+        if make_instance(args.T).xi <= 0:
+            parser.error(f"--T: xi(T) <= 0 at T = {args.T}; nothing can be certified (try T < 0.1)")
+    except ValueError as exc:
+        parser.error(str(exc))
+    specs = [
+        RunSpec(
+            algo=args.algo, seed=s, out=str(args.out), timesteps=args.timesteps, n_envs=args.n_envs, T=args.T, obs_mode=args.obs_mode,
+            config_path=None if args.config is None else str(args.config), checkpoint_freq=args.checkpoint_freq, progress=not args.no_progress,
+        )
+        for s in args.seeds
+    ]
+    results = train_many(specs, workers=min(args.workers, len(specs)))
+    for r in results:
+        print(f"{r['algo']}/{r['seed']}: {r['timesteps']} steps in {r['seconds']:.1f} s -> {r['run_dir']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
