@@ -63,7 +63,8 @@ def xi(T: float | np.ndarray, constants: SafetyConstants = SafetyConstants()) ->
         raise ValueError(f"T: the transmission interval must be > 0, got {T!r}")
     c = constants
     a = c.L2 * c.gamma1
-    out = (np.exp(-c.L1 * T_arr) * (a + c.L1 * c.w_bar) - a) / (c.L1 * c.w_bar)
+    # 1 + (a + L1 wb) expm1(-L1 T) / (L1 wb): the same value, without cancelling two O(a) terms.
+    out = 1.0 + (a + c.L1 * c.w_bar) * np.expm1(-c.L1 * T_arr) / (c.L1 * c.w_bar)
     return float(out) if out.ndim == 0 else out
 
 
@@ -78,7 +79,8 @@ def mati(kappa: float | np.ndarray, constants: SafetyConstants = SafetyConstants
         raise ValueError(f"kappa: must be a finite number >= 0, got {kappa!r}")
     c = constants
     a = c.L2 * c.gamma1
-    out = np.maximum(np.log((a + c.L1 * c.w_bar) / (a + c.L1 * c.w_bar * k)) / c.L1, 0.0)
+    b = c.L1 * c.w_bar
+    out = np.maximum(np.log1p(b * (1.0 - k) / (a + b * k)) / c.L1, 0.0)
     return float(out) if out.ndim == 0 else out
 
 
