@@ -32,6 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=1000, help="Monte Carlo episodes per policy (default 1000, vectorised)")
     p.add_argument("--T", type=float, default=0.05, help="transmission interval in seconds (default 0.05)")
     p.add_argument("--obs-mode", choices=OBS_MODES, default="forklift", help="observation mode for the reference policies (runs use their own; default forklift)")
+    p.add_argument("--constants", choices=("default", "estimated"), default="default", help="certificate constants: MODEL.md defaults, or estimated for the arm (certifies only T < ~0.0156 s)")
     p.add_argument("--out", type=Path, default=Path("results/eval"), help="output folder (default results/eval)")
     p.add_argument("--seed", type=int, default=0, help="base seed of the episodes (default 0)")
     p.add_argument("--curve-episodes", type=int, default=200, help="episodes per checkpoint for the learning curves (default 200; 0 = none)")
@@ -63,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     from baselines.report import print_table
 
     try:
-        summary = evaluate_all(args.runs, args.out, args.T, args.obs_mode, args.episodes, args.seed, args.curve_episodes, args.batch, progress=not args.no_progress)
+        summary = evaluate_all(args.runs, args.out, args.T, args.obs_mode, args.episodes, args.seed, args.curve_episodes, args.batch, progress=not args.no_progress, constants=args.constants)
     except ValueError as exc:
         parser.error(str(exc))
     print_table(summary)

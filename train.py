@@ -32,6 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-envs", type=int, default=None, help="parallel sub-envs per run (default: the config's n_envs)")
     p.add_argument("--T", type=float, default=0.05, help="transmission interval in seconds (default 0.05)")
     p.add_argument("--obs-mode", choices=OBS_MODES, default="forklift", help="observation mode (default forklift: one-hot forklift state)")
+    p.add_argument("--constants", choices=("default", "estimated"), default="default", help="certificate constants: MODEL.md defaults, or estimated for the arm (certifies only T < ~0.0156 s)")
     p.add_argument("--config", type=Path, default=None, help="YAML hyperparameter file (default baselines/configs/<algo>.yaml)")
     p.add_argument("--out", type=Path, default=Path("runs"), help="output root (default runs/)")
     p.add_argument("--workers", type=int, default=1, help="seeds trained in parallel processes (default 1)")
@@ -58,14 +59,14 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         load_config(args.algo, args.config)
-        if make_instance(args.T).xi <= 0:
+        if make_instance(args.T, args.constants).xi <= 0:
             parser.error(f"--T: xi(T) <= 0 at T = {args.T}; nothing can be certified (try T < 0.1)")
     except ValueError as exc:
         parser.error(str(exc))
     specs = [
         RunSpec(
             algo=args.algo, seed=s, out=str(args.out), timesteps=args.timesteps, n_envs=args.n_envs, T=args.T, obs_mode=args.obs_mode,
-            config_path=None if args.config is None else str(args.config), checkpoint_freq=args.checkpoint_freq, progress=not args.no_progress,
+            config_path=None if args.config is None else str(args.config), checkpoint_freq=args.checkpoint_freq, progress=not args.no_progress, constants=args.constants,
         )
         for s in args.seeds
     ]

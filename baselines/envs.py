@@ -9,12 +9,15 @@ only, so the monitor always logs the true return. Evaluation uses the native
 
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
+from sddc_gym.certificate import SafetyConstants
 from sddc_gym.codesign.problem import CodesignInstance, paper_instance
+from sddc_gym.constants import estimate_constants
 from sddc_gym.envs.sb3 import SB3VecEnvAdapter
 from sddc_gym.envs.vector import ArmForkliftVectorEnv
 
@@ -23,12 +26,26 @@ from .wrappers import CostPenaltyWrapper, EpisodeCostWrapper
 OBS_MODES: tuple[str, ...] = ("full", "forklift")
 
 
-def make_instance(T: float = 0.05) -> CodesignInstance:
+CONSTANTS: tuple[str, ...] = ("default", "estimated")
+
+
+@lru_cache(maxsize=1)
+def _estimated_constants() -> SafetyConstants:
+    # Deterministic (seed 0) and a few seconds: cached per process.
+    return estimate_constants().constants
+
+
+def make_instance(T: float = 0.05, constants: str = "default") -> CodesignInstance:
     """The paper's co-design instance at transmission interval ``T`` (aggregated norm).
 
     :param T: transmission interval in seconds, ``> 0``.
+    :param constants: certificate constants: ``"default"`` (MODEL.md's L1 = L2 = 5,
+        gamma1 = w_bar = 1) or ``"estimated"`` (measured on the arm by
+        :func:`sddc_gym.constants.estimate_constants`; certifies only T below about 0.0156 s).
     """
-    return paper_instance(T=T)
+    if constants not in CONSTANTS:
+        raise ValueError(f"constants: must be one of {CONSTANTS}, got {constants!r}")
+    return paper_instance(T=T, safety=_estimated_constants() if constants == "estimated" else None)
 
 
 def check_obs_mode(obs_mode: str) -> str:

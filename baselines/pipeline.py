@@ -27,6 +27,7 @@ def evaluate_all(
     curve_episodes: int = 200,
     batch: int = 1000,
     progress: bool = True,
+    constants: str = "default",
 ) -> dict[str, Any]:
     """Evaluate, write ``summary.json``, ``summary.csv``, ``costs.png`` and ``learning_curves.png``.
 
@@ -39,11 +40,12 @@ def evaluate_all(
     :param curve_episodes: episodes per checkpoint for the learning curves (0: no curves).
     :param batch: episodes simulated together.
     :param progress: show progress bars.
+    :param constants: certificate constants, ``"default"`` or ``"estimated"``.
     :return: the summary object.
     """
     started = time.perf_counter()
     check_obs_mode(obs_mode)
-    instance = make_instance(T)
+    instance = make_instance(T, constants)
     refs = build_references(instance)
     oracle_cost = float(refs.oracle_result.cost)
     rows = []

@@ -54,6 +54,7 @@ class RunSpec:
     :param checkpoint_freq: timesteps between checkpoints (``None``: the config's).
     :param progress: show a progress bar.
     :param position: line of the progress bar (parallel runs).
+    :param constants: certificate constants, ``"default"`` or ``"estimated"`` (see :func:`baselines.envs.make_instance`).
     """
 
     algo: str
@@ -67,6 +68,7 @@ class RunSpec:
     checkpoint_freq: int | None = None
     progress: bool = True
     position: int = 0
+    constants: str = "default"
 
     @property
     def run_dir(self) -> Path:
@@ -113,8 +115,8 @@ def resolve_config(spec: RunSpec) -> dict[str, Any]:
         cfg["n_envs"] = int(spec.n_envs)
     if spec.checkpoint_freq is not None:
         cfg["checkpoint_freq"] = int(spec.checkpoint_freq)
-    instance = make_instance(spec.T)
-    cfg.update(seed=int(spec.seed), T=float(spec.T), obs_mode=spec.obs_mode, gamma=float(instance.alpha), xi=float(instance.xi))
+    instance = make_instance(spec.T, spec.constants)
+    cfg.update(seed=int(spec.seed), T=float(spec.T), constants=spec.constants, obs_mode=spec.obs_mode, gamma=float(instance.alpha), xi=float(instance.xi))
     cfg["config_file"] = str(spec.config_path) if spec.config_path else f"baselines/configs/{spec.algo}.yaml"
     return cfg
 
@@ -130,7 +132,7 @@ def train_run(spec: RunSpec) -> dict[str, Any]:
     check_algo(spec.algo)
     check_obs_mode(spec.obs_mode)
     cfg = resolve_config(spec)
-    instance = make_instance(spec.T)
+    instance = make_instance(spec.T, spec.constants)
     run_dir = spec.run_dir
     if (run_dir / "checkpoints").exists():
         shutil.rmtree(run_dir / "checkpoints")

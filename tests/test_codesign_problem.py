@@ -92,3 +92,21 @@ def test_random_instance_is_valid_and_feasible():
         inst = random_instance(4, 3, 2, seed)
         assert least_kappa(inst)[0] <= inst.xi
         assert CodesignInstance.from_dict(json.loads(json.dumps(inst.to_dict()))).to_dict() == inst.to_dict()
+
+
+def test_paper_instance_with_constants_estimated_for_the_arm():
+    """The estimated constants (sddc_gym.constants) shrink the certified range: T = 0.05 is no longer feasible."""
+    from sddc_gym.certificate import mati
+    from sddc_gym.codesign import solve
+    from sddc_gym.constants import estimate_constants
+
+    constants = estimate_constants(n_samples=3000, climb_rounds=1).constants
+    late = solve(paper_instance(T=0.05, safety=constants))
+    assert late.status == "infeasible"
+    # Least aggregated kappa by hand: high power, s1 stays, s2 stays w.p. p; rows are
+    # s1: 0.1 + 0.4 (1 - p) and s2: 0.4 p, equal at p = 0.625, so kappa_min = 0.25.
+    assert late.least_kappa == pytest.approx(0.25, abs=1e-9)
+    assert late.largest_feasible_T == pytest.approx(mati(late.least_kappa, constants), rel=1e-9)
+    early = solve(paper_instance(T=0.5 * late.largest_feasible_T, safety=constants))
+    assert early.status == "optimal"
+    assert early.kappa <= early.xi + 1e-9

@@ -130,3 +130,17 @@ def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
     assert set(summary["learning_curves"]) == {"ppo-certificate/0", "ppo-certificate/1"}
     assert summary["learning_curves"]["ppo-certificate/0"]["timesteps"] == [0, 1024, 2048]
     assert (out / "learning_curves.png").stat().st_size > 0
+
+
+def test_estimated_constants_option_builds_the_estimated_certificate():
+    from baselines.envs import make_instance
+    from sddc_gym.certificate import xi
+    from sddc_gym.constants import estimate_constants
+
+    with pytest.raises(ValueError, match="constants"):
+        make_instance(0.01, "bogus")
+    inst = make_instance(0.01, "estimated")
+    est = estimate_constants().constants
+    assert inst.safety == est
+    assert inst.xi == pytest.approx(xi(0.01, est), rel=1e-12)
+    assert make_instance(0.05, "estimated").xi < 0 < make_instance(0.05).xi

@@ -245,15 +245,31 @@ class CodesignInstance:
         return cls.from_dict(data)
 
 
-def paper_instance(T: float = 0.05, norm: NormMode = "aggregated", slip: float = 0.0, weight: float = 1.0) -> CodesignInstance:
+def paper_instance(
+    T: float = 0.05,
+    norm: NormMode = "aggregated",
+    slip: float = 0.0,
+    weight: float = 1.0,
+    safety: SafetyConstants | None = None,
+) -> CodesignInstance:
     """The paper's two-state forklift with the paper's channel, ``alpha = 0.8``, ``lambda = 1``.
 
     :param T: transmission interval (default 0.05, the Monte Carlo section's value).
     :param norm: certificate norm mode.
     :param slip: forklift slip probability (0 gives the paper's deterministic moves).
     :param weight: ``lambda``.
+    :param safety: certificate constants; ``None`` gives MODEL.md's defaults. For constants
+        measured on the arm pass ``sddc_gym.constants.estimate_constants().constants``.
     """
-    return CodesignInstance(mdp=paper_two_state(slip), channel=paper_channel(), weight=weight, alpha=0.8, T=T, norm=norm)
+    return CodesignInstance(
+        mdp=paper_two_state(slip),
+        channel=paper_channel(),
+        weight=weight,
+        alpha=0.8,
+        T=T,
+        norm=norm,
+        safety=SafetyConstants() if safety is None else safety,
+    )
 
 
 def random_instance(
