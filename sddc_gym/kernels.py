@@ -29,6 +29,10 @@ from .arm import ArmParameters, LoopConfig
 #: Batches at least this large use the ``parallel=True`` build of the interval kernel.
 PARALLEL_MIN_BATCH = 256
 
+#: LLVM fast-math flags without ``nnan``/``ninf``: diverging arms must still produce inf/nan,
+#: which the environments detect.
+_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
+
 #: Length of the packed parameter vector.
 N_PARAMS = 16
 
@@ -50,24 +54,28 @@ def pack_params(params: ArmParameters) -> np.ndarray:
     ).astype(np.float64)
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@nb.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
 def _accel(p: np.ndarray, q0: float, q1: float, v0: float, v1: float, tau0: float, tau1: float) -> tuple[float, float]:
     """Closed-form ``qdd = M(q)^{-1} (tau - V(q, qd) - G(q))`` for one arm."""
     m1, m2, a1, a2, g = p[0], p[1], p[2], p[3], p[4]
+    # sin/cos pairs of the same argument (LLVM fuses them) and cos(q0 + q1) by the addition
+    # formula: two sincos calls per stage instead of four transcendentals (~1.3x throughput).
     c2 = math.cos(q1)
     s2 = math.sin(q1)
+    c1 = math.cos(q0)
+    s1 = math.sin(q0)
     M00 = (m1 + m2) * a1 * a1 + m2 * a2 * (a2 + 2.0 * a1 * c2)
     M01 = m2 * a2 * (a2 + a1 * c2)
     M11 = m2 * a2 * a2
     k = m2 * a1 * a2 * s2
-    c12 = math.cos(q0 + q1)
-    r0 = tau0 - (-k * (2.0 * v0 * v1 + v1 * v1)) - ((m1 + m2) * g * a1 * math.cos(q0) + m2 * g * a2 * c12)
+    c12 = c1 * c2 - s1 * s2
+    r0 = tau0 - (-k * (2.0 * v0 * v1 + v1 * v1)) - ((m1 + m2) * g * a1 * c1 + m2 * g * a2 * c12)
     r1 = tau1 - (k * v0 * v0) - (m2 * g * a2 * c12)
     det = M00 * M11 - M01 * M01
     return (M11 * r0 - M01 * r1) / det, (M00 * r1 - M01 * r0) / det
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
 def forward_dynamics(q: np.ndarray, qd: np.ndarray, tau: np.ndarray, p: np.ndarray) -> np.ndarray:
     """Batched closed-form forward dynamics (for testing against ``pinocchio.aba``).
 
@@ -85,7 +93,7 @@ def forward_dynamics(q: np.ndarray, qd: np.ndarray, tau: np.ndarray, p: np.ndarr
     return out
 
 
-@nb.njit(cache=True, inline="always", error_model="numpy")
+@nb.njit(cache=True, inline="always", error_model="numpy", fastmath=_FASTMATH)
 def _interval_one(
     p: np.ndarray,
     t: float,
@@ -173,7 +181,7 @@ def _interval_one(
     qd[b, 1] = y1
 
 
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
 def _phase_tables(p: np.ndarray, T: float, n_sub: int) -> tuple[np.ndarray, np.ndarray]:
     """``sin(omega j h / 2)`` and ``cos(omega j h / 2)`` for ``j = 0..2 n_sub``."""
     om = 2.0 * math.pi * p[15]
@@ -188,14 +196,14 @@ def _phase_tables(p: np.ndarray, T: float, n_sub: int) -> tuple[np.ndarray, np.n
 
 # Two separately named functions: numba's on-disk cache is keyed by the Python function,
 # so one function compiled twice (serial and parallel) would share, and confuse, one cache entry.
-@nb.njit(cache=True, error_model="numpy")
+@nb.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
 def _interval_serial(p, t, q, qd, qh, vh, w, delivered, T, n_sub):  # noqa: ANN001 - compiled
     sin_tab, cos_tab = _phase_tables(p, T, n_sub)
     for b in range(q.shape[0]):
         _interval_one(p, t[b], q, qd, qh, vh, w, delivered, b, T, n_sub, sin_tab, cos_tab)
 
 
-@nb.njit(cache=True, parallel=True, error_model="numpy")
+@nb.njit(cache=True, parallel=True, error_model="numpy", fastmath=_FASTMATH)
 def _interval_parallel(p, t, q, qd, qh, vh, w, delivered, T, n_sub):  # noqa: ANN001 - compiled
     sin_tab, cos_tab = _phase_tables(p, T, n_sub)
     for b in nb.prange(q.shape[0]):
