@@ -18,6 +18,9 @@ from .channel import SDDCChannel
 from .forklift import FiniteMDP, check_policy
 
 
+BACKENDS: tuple[str, ...] = ("compiled", "numpy")
+
+
 @dataclass(frozen=True)
 class PathBundle:
     """Sampled closed-loop paths.
@@ -59,13 +62,28 @@ def simulate_paths(
     perturbation: float = 0.05,
     seed: int = 0,
     progress: bool = False,
+    backend: str = "compiled",
 ) -> PathBundle:
     """Sample ``n_paths`` closed-loop paths over ``ceil(seconds / T)`` intervals.
 
     :param perturbation: initial ``x(0)`` uniform on ``[-perturbation, perturbation]^4`` around the reference.
     :param seed: seeds the one generator used for everything.
     :param progress: show a progress bar.
+    :param backend: arm dynamics: ``"compiled"`` (the numba kernel of :mod:`sddc_gym.kernels`)
+        or ``"numpy"`` (:func:`sddc_gym.arm.batched_step`); equal to round-off.
     """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: must be one of {BACKENDS}, got {backend!r}")
+    if backend == "compiled":
+        from .kernels import arm_interval_numpy
+
+        def advance(t, q, qd, qh, vh, delivered, w):  # noqa: ANN001, ANN202 - same signature as batched_step
+            return arm_interval_numpy(params, loop, t, q, qd, qh, vh, delivered, w)
+    else:
+
+        def advance(t, q, qd, qh, vh, delivered, w):  # noqa: ANN001, ANN202
+            return batched_step(t, q, qd, qh, vh, delivered, params, loop, w)
+
     n_paths = check_positive_int(n_paths, "n_paths")
     seconds = check_positive(seconds, "seconds")
     pi = check_policy(forklift_policy, (mdp.n_states, mdp.n_actions), "forklift_policy")
@@ -89,7 +107,7 @@ def simulate_paths(
             level = sample_categorical(u[s], rng)
             delivered = channel.sample_deliveries(s, level, rng)
             w = rng.uniform(-loop.disturbance, loop.disturbance, (n_paths, 2)) if loop.disturbance > 0 else None
-            q, qd, qh, vh = batched_step(t, q, qd, qh, vh, delivered, params, loop, w)
+            q, qd, qh, vh = advance(t, q, qd, qh, vh, delivered, w)
             action = sample_categorical(pi[s], rng)
             states[:, k], levels[:, k], flags[:, k] = s, level, delivered
             s = mdp.sample_next(s, action, rng)
