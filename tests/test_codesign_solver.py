@@ -234,12 +234,33 @@ def test_ggp_closes_gap_and_agrees():
     assert f.cost == pytest.approx(J[k <= inst.xi].min(), rel=1e-3)
 
 
-@pytest.mark.parametrize("norm,T", [("aggregated", 0.05), ("paper", 0.02)])
-def test_ggp_on_paper_instance_is_valid(norm, T):
-    # the GGP relaxation is weak on the 2-action instance: within a short budget it does not close
-    # the gap, but its bound must stay below, and its incumbent match, the exact optimum
+@pytest.mark.parametrize("norm,T", [("aggregated", 0.05), ("paper", 0.03)])
+def test_ggp_closes_gap_on_paper_instance(norm, T):
+    # the paper's method (policy-space GGP, secant/tangent, best-first B&B) closes rel. gap 1e-4 on the
+    # 2-action paper instance (about 2-8 s here) and agrees with the exact McCormick method
     inst = paper_instance(T=T, norm=norm)
-    g = solve(inst, method="ggp", time_limit=4.0)
+    g = solve(inst, method="ggp", time_limit=90)
+    f = solve(inst)
+    check_result(inst, g)
+    assert g.info["certificate"] == "ggp" and g.info["formulation"] == "policy"
+    assert g.cost == pytest.approx(f.cost, rel=REL)
+    # the GGP bound is a bound on the true (un-floored) problem: below the exact method's optimum
+    assert g.lower_bound <= f.cost + 1e-9
+    assert f.lower_bound <= g.cost + 1e-12
+    assert g.lower_bound > 1.25 + 1e-3  # it moved well above the trivial bound V_mdp + min c_p
+    assert np.all(np.diff(g.history["lower_bound"]) >= -1e-12)
+    # the restricted (tangent) problem yields feasible points
+    assert g.info["restricted_feasible"] > 0
+
+
+@pytest.mark.parametrize("opts", [{"formulation": "delta"}, {"branching": "z"}, {"branching": "x"}, {"eps": 1e-3}])
+def test_ggp_options_are_valid(opts):
+    # the other variants (the paper's decision vector delta; the paper's literal Z-space bisection;
+    # X-space longest side) are slower, but within a short budget their bound stays below, and their
+    # incumbent matches, the exact optimum. A coarse floor eps = 1e-3 stresses the clamp argument
+    # (without the loosening the eps-restricted bound could exceed J*, whose policy has zeros)
+    inst = paper_instance(T=0.05)
+    g = solve(inst, method="ggp", time_limit=1.5, **opts)
     f = solve(inst)
     J, k = indep_eval(inst, g.forklift_policy, g.power_policy)
     assert k <= g.xi + 1e-9 and J == pytest.approx(g.cost, abs=1e-9)

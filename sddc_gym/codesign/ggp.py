@@ -1,40 +1,62 @@
 """The paper's method (Section V): generalized geometric programming + branch-and-bound.
 
-GGP in ``X = (delta[s][a], u[s][l], d[s]) > 0`` (``d[s] = sum_a delta[s][a]`` is an
-explicit variable so that every certificate row is a *posynomial*):
+Two GGP formulations (``formulation=``), same machinery:
 
-* objective ``G0 = sum c delta + lambda sum c_p[l] u[s][l] d[s]``  (posynomial),
-* certificate rows (aggregated) ``sum_{s,a,l} P[a][s][s'] theta[s][l] delta[s][a] u[s][l] / d[s] <= xi``,
-  (paper) ``sum_{s,a} P[a][s][s'] Theta[s] u[s'][l'] delta[s][a] / d[s] <= xi``  (posynomial <= const),
-* linear equalities split into two posynomial inequalities (MODEL.md section 5):
-  ``d = sum_a delta`` -> (D1) ``sum_a delta / d <= 1`` and (D2) ``d - sum_a delta <= 0``;
-  flow -> (F1) ``((1-alpha) D0 + alpha sum P delta) / d <= 1`` and (F2) ``d - (1-alpha) D0 - alpha sum P delta <= 0``;
-  ``sum_l u = 1`` -> (U1) ``sum_l u <= 1`` and (U2) ``1 - sum_l u <= 0``.
+``"policy"`` (default): ``X = (pi[s][a], u[s][l], d[s]) > 0``
 
-With ``X = exp(Z)`` everything is convex except the negative posynomial parts of
-(D2), (F2), (U2), whose terms are single exponentials ``exp(z_j)``. On a box
-``[zl, zh]`` they are replaced by the secant (``exp(z) <= A z + B``: the feasible
-set grows -> **relaxed** problem, a lower bound) or by the parallel tangent
-(``exp(z) >= A z + A (1 - log A)``: it shrinks -> **restricted** problem, feasible
-points). Both are the *same* cvxpy problem with different parameter values
-(DPP), solved by Clarabel; B&B nodes only update parameters.
+* objective ``G0 = sum c pi d + lambda sum c_p[l] u[s][l] d[s]``  (posynomial),
+* certificate rows (aggregated) ``sum_{s,a,l} P[a][s][s'] theta[s][l] pi[s][a] u[s][l] <= xi``,
+  (paper) ``sum_{s,a} P[a][s][s'] Theta[s] pi[s][a] u[s'][l'] <= xi``  (posynomial <= const, no ``d``),
+* equalities split into two posynomial inequalities (MODEL.md section 5): flow
+  ``d = (1-alpha) D0 + alpha P_pi^T d`` -> (F1) ``((1-alpha) D0 + alpha sum P pi d) / d <= 1`` and
+  (F2) ``d - (1-alpha) D0 - alpha sum P pi d <= 0`` (negative part: monomials ``pi[s][a] d[s]``);
+  simplices ``sum_a pi = 1``, ``sum_l u = 1`` -> (S1) ``sum <= 1`` and (S2) ``1 - sum <= 0``.
 
-Floors. ``Z`` needs a finite box, so ``delta, u >= eps``. The relaxed problem is
-then a relaxation of the *eps-restricted* problem, not of the true one. We make
-the bound valid for the true problem: for any truly feasible ``X``, the clamped
-point ``max(X, eps)`` satisfies the convex constraints loosened by explicit
-amounts ``rho`` (computed below from ``eps`` and ``d_min``), the split
-constraints (D2, F2, U2) unchanged, and costs at most ``C eps`` more. So the B&B
-runs on the loosened relaxations and reports ``LB - C eps``. This needs
-``d_min[s] >= eps`` for every state (true whenever ``D0 > 0``); otherwise the
-final bound is certified by the exact McCormick method and ``info`` says so.
-The bound is exact up to Clarabel's optimality tolerance (~1e-8); the McCormick
-method's bound is rigorous (dual-based).
+``"delta"``: the paper's decision vector ``X = (delta[s][a], u[s][l], d[s])`` (``d = sum_a delta``);
+rows ``sum P theta delta u / d``; equalities ``d = sum_a delta`` (D1/D2), flow (F1/F2), ``sum_l u = 1``
+(U1/U2). Kept for comparison: its relaxation hardly moves (see docs/oracle.md).
 
-With split equalities the restricted set is generically empty (it would need
-every tangent to touch its exponential at the same point), so feasible points
-come from projecting relaxed solutions (``pi = delta / d``, then the exact power
-best response), plus SLSQP polishing of new incumbents.
+With ``X = exp(Z)`` everything is convex except the negative parts of S2/F2 (D2, F2, U2), whose terms
+are monomials ``exp(y)``, ``y`` affine in ``Z``. On a box they are replaced by the secant over
+``[Y^L, Y^H]`` (``exp(y) <= A y + B``: the feasible set grows -> **relaxed** problem, a lower bound) or
+by the parallel tangent (``exp(y) >= A y + A (1 - log A)`` -> **restricted** problem). Both are the *same*
+cvxpy problem with different parameter values (DPP, compiled once; a node only re-applies parameter
+values and calls Clarabel on the compiled cone program).
+
+Why the policy formulation is much tighter: given ``(pi, u) = exp(Z)``, F1 alone forces
+``d >= d(pi)`` componentwise (``(I - alpha P_pi^T)^{-1} >= 0``) and the cost only rises with ``d``, so
+the cost, the rows and F1 are *exact*; the relaxation's only slack is the mass deficit that the S2
+secants allow (``sum_a pi`` may fall below 1 by at most the secants' gap). In the delta formulation
+the slack sits in D2 and F2 and lets every ``delta`` be counted orders of magnitude too large.
+
+Restricted problem (policy formulation). With both S1 and the tangent version of S2 the restricted
+set is generically empty (the tangents would all have to touch at one point). But every posynomial
+here is non-decreasing in ``pi`` and ``u``: so the restricted problem keeps S2 by its tangent
+(``sum exp >= sum tangent >= 1``), F1, the rows and the cost, and drops S1 and F2 (parameter ``off``).
+Its solution has ``sum_a pi >= 1``, ``sum_l u >= 1``; renormalising both only lowers the rows, the
+flow solution (``d`` satisfies ``(I - alpha P^T) d >= b`` for the larger ``pi``, hence for the smaller)
+and the cost, so the renormalised pair is truly feasible with cost <= the restricted value. It is then
+repaired by the exact power best response and re-certified (``candidate_from_pi``).
+
+Floors. ``Z`` needs a finite box, so ``pi`` (``delta``), ``u >= eps``. The relaxed problem is then a
+relaxation of the *eps-restricted* problem, not of the true one. We make the bound valid for the true
+problem: for any truly feasible ``X``, the clamped point ``X' = max(X, eps)`` (``d`` is not clamped)
+satisfies the convex constraints loosened by explicit amounts ``rho`` (computed from ``eps`` and the
+``d`` range), the split constraints S2/F2 unchanged (their negative parts only grow), lies in the node's
+box (boxes start at ``eps``; FBBT treats a floor as 0 and never cuts below ``eps``), and costs at most
+``eps max_s (sum_a c[s][a] + lambda sum_l c_p[l])`` (policy; ``sum_s d = 1``) more. So the B&B runs on the
+loosened relaxations and reports ``LB - that shift``. This needs ``d_min[s] >= eps`` for every state (true
+whenever ``D0 > 0``); otherwise the final bound is certified by the exact McCormick method and
+``info`` says so. The node bound is the smaller of Clarabel's primal and dual objectives (they agree to
+~1e-8 at "Solved"); inaccurate solves keep the parent's bound, and only a definite infeasibility verdict
+prunes. The McCormick method's bound is rigorous (dual-recomputed); this one is exact up to Clarabel's
+tolerances.
+
+Bound tightening (all valid for the true problem): per child box, X-space FBBT on the simplices, the flow
+fixed point over the ``pi`` box (interval iteration) and ``sum_s d = 1``, and the certificate rows (``pi``
+capped by ``xi`` minus the other terms' least values; paper mode also ``u[s'][l'] <= xi / r_lo[s']`` and
+``max_l' u >= 1/L``). Upper bounds: every relaxed (and restricted) solution is renormalised and repaired
+(exact power best response), the first improvements are polished by SLSQP.
 """
 
 from __future__ import annotations
@@ -211,6 +233,195 @@ def _propagate_box(inst: CodesignInstance, d_lo: np.ndarray, d_hi: np.ndarray, e
     return (f(lo_d), np.maximum(f(hi_d), f(lo_d)), f(lo_u), np.maximum(f(hi_u), f(lo_u)))
 
 
+class GGPPolicyModel:
+    """GGP in ``X = (pi[s][a], u[s][l], d[s])`` (default formulation, ``formulation="policy"``).
+
+    * objective ``sum_{s,a} c pi d + lambda sum_{s,l} c_p u d``  (posynomial, exact in ``Z``),
+    * certificate rows: aggregated ``sum P theta pi u <= xi``; paper ``sum P Theta pi u' <= xi``
+      (posynomials, exact in ``Z``; ``d`` does not appear),
+    * flow ``d[s'] = (1-alpha) D0 + alpha sum P pi d`` split into (F1) ``(...)/d <= 1`` (convex) and
+      (F2) ``d - (1-alpha) D0 - alpha sum P pi d <= 0`` whose negative part has the *monomial* terms
+      ``pi[s][a] d[s]`` (secant over ``[Y^L, Y^H]`` as in the paper, eq. (Y)),
+    * simplices ``sum_a pi = 1``, ``sum_l u = 1`` split into (S1) ``sum <= 1`` and (S2) ``1 - sum <= 0``.
+
+    Relaxed problem: S2/F2 negative parts by their secants (a lower bound). Restricted problem:
+    S2 by the parallel tangent, S1 and F2 dropped (parameter ``off``): its solution, with ``pi``
+    and ``u`` renormalised, is truly feasible (see the module docstring).
+    """
+
+    def __init__(self, inst: CodesignInstance, eps: float, d_lo: np.ndarray, d_hi: np.ndarray) -> None:
+        """:param inst: instance. :param eps: floor. :param d_lo: lower bounds of ``d``. :param d_hi: upper bounds of ``d``."""
+        n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
+        P, th, al, D0 = inst.P, inst.theta, inst.alpha, inst.mdp.initial
+        self.n, self.m, self.lv = n, m, lv
+        zp = cp.Variable((n, m), name="z_pi")
+        zu = cp.Variable((n, lv), name="z_u")
+        zdd = cp.Variable(n, name="z_d")
+        self.zp, self.zu, self.zdd = zp, zu, zdd
+        self.par = {k: cp.Parameter(shape) for k, shape in (
+            ("lo_p", (n, m)), ("hi_p", (n, m)), ("lo_u", (n, lv)), ("hi_u", (n, lv)), ("lo_dd", n), ("hi_dd", n),
+            ("A_p", (n, m)), ("B_p", (n, m)), ("A_u", (n, lv)), ("B_u", (n, lv)), ("A_f", (n, m)), ("B_f", (n, m)))}
+        p = self.par
+        self.rho_on = cp.Parameter(nonneg=True)  # 1: loosened (relaxed problem), 0: exact (restricted problem)
+        self.off = cp.Parameter(nonneg=True)  # 1: S1, F2 made redundant (restricted problem)
+        dl = np.maximum(d_lo, eps)
+        dh = np.maximum(d_hi, dl)
+        cons = [zp >= p["lo_p"], zp <= p["hi_p"], zu >= p["lo_u"], zu <= p["hi_u"], zdd >= p["lo_dd"], zdd <= p["hi_dd"]]
+        t2 = 2.0 * eps + eps**2  # bound on pi' u' - pi u under the clamp (pi, u <= 1)
+        if inst.norm == "aggregated":
+            for sp in range(n):
+                terms, rho = [], 0.0
+                for s in range(n):
+                    for a in range(m):
+                        for l in range(lv):
+                            k = P[a, s, sp] * th[s, l]
+                            if k > 0:
+                                terms.append(k * cp.exp(zp[s, a] + zu[s, l]))
+                                rho += k * t2
+                if terms:
+                    cons.append(cp.sum(cp.hstack(terms)) <= inst.xi + self.rho_on * rho)
+        else:
+            tot = th.sum(axis=1)
+            for sp in range(n):
+                for lp in range(lv):
+                    terms, rho = [], 0.0
+                    for s in range(n):
+                        for a in range(m):
+                            k = P[a, s, sp] * tot[s]
+                            if k > 0:
+                                terms.append(k * cp.exp(zp[s, a] + zu[sp, lp]))
+                                rho += k * t2
+                    if terms:
+                        cons.append(cp.sum(cp.hstack(terms)) <= inst.xi + self.rho_on * rho)
+        sec_p = cp.multiply(p["A_p"], zp) + p["B_p"]  # >= exp(zp) (secant) or <= (tangent)
+        sec_u = cp.multiply(p["A_u"], zu) + p["B_u"]
+        zpd = zp + cp.reshape(zdd, (n, 1), order="F") @ np.ones((1, m))  # log of the monomial pi[s][a] d[s]
+        sec_f = cp.multiply(p["A_f"], zpd) + p["B_f"]
+        for s in range(n):
+            cons.append(cp.sum(cp.exp(zp[s, :])) <= 1.0 + self.rho_on * (m * eps) + self.off * m)  # S1 (pi)
+            cons.append(1.0 <= cp.sum(sec_p[s, :]))  # S2 (pi)
+            cons.append(cp.sum(cp.exp(zu[s, :])) <= 1.0 + self.rho_on * (lv * eps) + self.off * lv)  # S1 (u)
+            cons.append(1.0 <= cp.sum(sec_u[s, :]))  # S2 (u)
+        for sp in range(n):
+            ks = [(s, a, al * P[a, s, sp]) for s in range(n) for a in range(m) if P[a, s, sp] > 0]
+            f1 = [k * cp.exp(zpd[s, a] - zdd[sp]) for s, a, k in ks]
+            if D0[sp] > 0:
+                f1.append((1 - al) * D0[sp] * cp.exp(-zdd[sp]))
+            rho_f = al * eps * sum(k / al * dh[s] for s, a, k in ks) / dl[sp]
+            if f1:
+                cons.append(cp.sum(cp.hstack(f1)) <= 1.0 + self.rho_on * rho_f)  # F1
+            rhs = (1 - al) * D0[sp] + (cp.sum(cp.hstack([k * sec_f[s, a] for s, a, k in ks])) if ks else 0.0)
+            cons.append(cp.exp(zdd[sp]) <= rhs + self.off * 1.0)  # F2 (d <= 1 anyway)
+        obj_terms = [inst.mdp.cost[s, a] * cp.exp(zpd[s, a]) for s in range(n) for a in range(m) if inst.mdp.cost[s, a] > 0]
+        obj_terms += [
+            inst.weight * inst.channel.power_cost[l] * cp.exp(zu[s, l] + zdd[s])
+            for s in range(n) for l in range(lv) if inst.weight * inst.channel.power_cost[l] > 0
+        ]
+        obj = cp.sum(cp.hstack(obj_terms)) if obj_terms else cp.Constant(0.0)
+        self.problem = cp.Problem(cp.Minimize(obj), cons)
+        assert self.problem.is_dcp(dpp=True)
+        per_state = inst.mdp.cost.sum(axis=1) + inst.weight * float(inst.channel.power_cost.sum())
+        self.rho_cost = eps * float(per_state.max())  # sum_s d[s] = 1
+
+    def solve(self, box, restricted: bool = False):
+        """Solve the relaxed (secant, loosened) or restricted (tangent) problem on a log-space box.
+
+        :param box: ``(lo_p, hi_p, lo_u, hi_u, lo_dd, hi_dd)``.
+        :return: ``(value, pi, u)``; value ``inf`` if infeasible, ``-inf`` (relaxed) if unknown.
+        """
+        lo_p, hi_p, lo_u, hi_u, lo_dd, hi_dd = box
+        A_p, B_p = _secant(lo_p, hi_p)
+        A_u, B_u = _secant(lo_u, hi_u)
+        A_f, B_f = _secant(lo_p + lo_dd[:, None], hi_p + hi_dd[:, None])
+        if restricted:  # parallel tangent: same slope, intercept A (1 - log A)
+            B_p, B_u = A_p * (1.0 - np.log(A_p)), A_u * (1.0 - np.log(A_u))
+        vals = dict(lo_p=lo_p, hi_p=hi_p, lo_u=lo_u, hi_u=hi_u, lo_dd=lo_dd, hi_dd=hi_dd, A_p=A_p, B_p=B_p, A_u=A_u, B_u=B_u, A_f=A_f, B_f=B_f)
+        for k, v in vals.items():
+            self.par[k].value = v
+        self.rho_on.value = 0.0 if restricted else 1.0
+        self.off.value = 1.0 if restricted else 0.0
+        fail = (np.inf, None, None) if restricted else (-np.inf, None, None)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                # DPP: only the parameter values are re-applied to the compiled cone program; Clarabel
+                # is then called on it directly (cvxpy's result unpacking costs more than the solve)
+                data, chain, inv = self.problem.get_problem_data(cp.CLARABEL)
+                raw = chain.solver.solve_via_data(data, False, False, {})
+        except Exception:  # pragma: no cover - solver failure: unknown outcome
+            return fail
+        st = str(raw.status)
+        if st == "PrimalInfeasible" or (st == "AlmostPrimalInfeasible" and restricted):
+            return np.inf, None, None  # an inaccurate infeasibility verdict never prunes a relaxed node
+        if st not in ("Solved", "AlmostSolved"):
+            return fail
+        off = [d for d in inv if getattr(d, "var_offsets", None) and self.zp.id in d.var_offsets][-1].var_offsets
+        x = np.asarray(raw.x)
+        get = lambda v: x[off[v.id]:off[v.id] + v.size].reshape(v.shape, order="F")
+        pi, u = np.exp(get(self.zp)), np.exp(get(self.zu))
+        if st == "AlmostSolved" and not restricted:
+            return -np.inf, pi, u  # inaccurate: the node keeps its parent's bound
+        # relaxed: the smaller of Clarabel's primal and dual objectives (they agree to ~1e-8)
+        val = float(raw.obj_val) if restricted else float(min(raw.obj_val, raw.obj_val_dual))
+        return val, pi, u
+
+
+def _propagate_policy_box(inst: CodesignInstance, eps: float, box):
+    """Valid X-space bound tightening (FBBT) of a policy-formulation box; ``None`` if empty.
+
+    Uses ``sum_a pi = 1``, ``sum_l u = 1``, the flow fixed point ``d = (1-alpha) D0 + alpha P_pi^T d``
+    over the ``pi`` box (interval iteration), ``sum_s d = 1`` and the certificate rows (an upper
+    bound on each ``pi``, ``u`` from the others' lower bounds). Lower bounds at the floor stand for 0
+    and bounds never go below ``eps``, so a feasible point's clamp ``max(X, eps)`` stays in the box.
+    """
+    lo_p, hi_p, lo_u, hi_u, lo_dd, hi_dd = box
+    fl = np.log(eps) + 1e-12
+    lp = np.where(lo_p <= fl, 0.0, np.exp(lo_p))
+    lu = np.where(lo_u <= fl, 0.0, np.exp(lo_u))
+    hp, hu, dl, dh = np.exp(hi_p), np.exp(hi_u), np.exp(lo_dd), np.exp(hi_dd)
+    P, al, D0, th, xi = inst.P, inst.alpha, inst.mdp.initial, inst.theta, inst.xi
+    b = (1 - al) * D0
+    agg = inst.norm == "aggregated"
+    tot = th.sum(axis=1)
+    for _ in range(4):
+        for lo, hi in ((lp, hp), (lu, hu)):
+            sl, sh = lo.sum(1, keepdims=True), hi.sum(1, keepdims=True)
+            hi[:] = np.minimum(hi, 1.0 - (sl - lo))
+            lo[:] = np.maximum(lo, 1.0 - (sh - hi))
+        dl = np.maximum(dl, b + al * np.einsum("ast,sa,s->t", P, lp, dl))
+        dh = np.minimum(dh, b + al * np.einsum("ast,sa,s->t", P, hp, dh))
+        sdl, sdh = dl.sum(), dh.sum()
+        dh = np.minimum(dh, 1.0 - (sdl - dl))
+        dl = np.maximum(dl, 1.0 - (sdh - dh))
+        # certificate rows: every term is <= xi minus the others' least values
+        if agg:
+            # least theta_eff[s]: the u lower bounds, the remaining mass on the least outage
+            tl = np.einsum("sl,sl->s", th, lu) + np.clip(1.0 - lu.sum(1), 0.0, None) * th.min(axis=1)
+            W = np.einsum("ast,s->tsa", P, tl)  # [s'][s][a] least coefficient of pi[s][a]
+            row_lo = np.einsum("tsa,sa->t", W, lp)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                cap = (xi - (row_lo[:, None, None] - W * lp[None])) / W
+            cap = np.where(W > 0, cap, np.inf).min(axis=0)
+            hp = np.minimum(hp, np.maximum(cap, 0.0))
+        else:
+            R = np.einsum("ast,s->tsa", P, tot)
+            r_lo = np.einsum("tsa,sa->t", R, lp)  # least r[s']
+            with np.errstate(divide="ignore"):
+                hu = np.minimum(hu, np.where(r_lo[:, None] > 0, xi / np.maximum(r_lo, 1e-300)[:, None], np.inf))
+            ul = np.maximum(lu.max(axis=1), 1.0 / lu.shape[1])  # max_l' u[s'][l'] >= 1/L on the simplex
+            with np.errstate(divide="ignore", invalid="ignore"):
+                cap = (xi / ul[:, None, None] - (r_lo[:, None, None] - R * lp[None])) / R
+            cap = np.where((R > 0) & np.isfinite(cap), cap, np.inf).min(axis=0)
+            hp = np.minimum(hp, np.maximum(cap, 0.0))
+        if np.any(lp > hp + 1e-12) or np.any(lu > hu + 1e-12) or np.any(dl > dh + 1e-12):
+            return None
+    f = lambda x: np.log(np.maximum(x, eps))
+    return (f(lp), np.maximum(f(hp), f(lp)), f(lu), np.maximum(f(hu), f(lu)), f(dl), np.maximum(f(dh), f(dl)))
+
+
+BRANCHING = ("x", "z", "violation")
+
+
 def ggp_branch_and_bound(
     inst: CodesignInstance,
     incumbent: Candidate | None,
@@ -222,11 +433,14 @@ def ggp_branch_and_bound(
     progress: bool = False,
     polish_fn=None,
     eps: float = DEFAULT_EPS,
-    restricted_every: int = 25,
+    restricted_every: int = 10,
     max_polish: int = 8,
-    branching: str = "longest",
+    branching: str = "violation",
+    formulation: str = "policy",
+    branch_d: bool = False,
+    split_margin: float = 0.1,
 ) -> GGPOutput:
-    """Best-first B&B on the GGP box (bisect the longest side, measured in ``X``).
+    """Best-first B&B on the GGP box (bisect one side, prune by bound and by infeasibility).
 
     :param inst: the instance (known feasible).
     :param incumbent: feasible starting point.
@@ -237,45 +451,81 @@ def ggp_branch_and_bound(
     :param time_limit: seconds.
     :param progress: tqdm bar.
     :param polish_fn: local improvement of new incumbents.
-    :param eps: variable floor (``delta, u >= eps``).
+    :param eps: variable floor (``pi``/``delta``, ``u >= eps``).
     :param restricted_every: solve the restricted (tangent) problem every this many nodes (0: never).
     :param max_polish: cap on polishing calls.
-    :param branching: ``"longest"`` (the paper: bisect the longest side, measured in X) or
-        ``"violation"`` (split the coordinate whose secant the relaxed point exploits most, at that point).
+    :param branching: ``"violation"`` (default: the coordinate whose secant the relaxed point exploits
+        most, i.e. the largest ``A z + B - exp(z)``, split at the relaxed value in ``X``), ``"x"`` (longest
+        side measured in ``X = exp(Z)``, split at its ``X``-midpoint), or ``"z"`` (the paper's letter:
+        longest side of the ``Z`` box, bisected in ``Z``).
+    :param formulation: ``"policy"`` (default: ``X = (pi, u, d)``) or ``"delta"`` (``X = (delta, u, d)``,
+        the paper's decision vector).
+    :param branch_d: policy formulation: also branch on ``d`` (else ``d`` is only tightened by FBBT).
+    :param split_margin: ``"violation"``: split at the relaxed value if it lies at least this fraction of
+        the side from both ends, else at the ``X``-midpoint (0.5: always the midpoint).
     """
+    if branching == "longest":  # backwards-compatible name
+        branching = "x"
+    if branching not in BRANCHING:
+        raise ValueError(f"branching: must be one of {BRANCHING}, got {branching!r}")
+    if formulation not in ("policy", "delta"):
+        raise ValueError(f"formulation: must be 'policy' or 'delta', got {formulation!r}")
     t0 = time.perf_counter()
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     d_lo, d_hi = _d_bounds(inst)
-    certifiable = bool(np.all(d_lo >= eps))
-    model = GGPModel(inst, eps, d_lo, d_hi)
+    le = np.log(eps)
+    if formulation == "policy":
+        # d is never clamped; its box must start at the true d_lo, so d_lo >= eps is needed
+        certifiable = bool(np.all(d_lo >= eps))
+        model = GGPPolicyModel(inst, eps, d_lo, d_hi)
+        solve_box = model.solve
+        propagate = lambda box: _propagate_policy_box(inst, eps, box)
+        ld = np.log(np.maximum(d_lo, eps))
+        box0 = (np.full((n, m), le), np.zeros((n, m)), np.full((n, lv), le), np.zeros((n, lv)), ld, np.maximum(np.log(np.maximum(d_hi, eps)), ld))
+        n_branch = 3 if branch_d else 2
+    else:
+        certifiable = bool(np.all(d_lo >= eps))
+        model = GGPModel(inst, eps, d_lo, d_hi)
+        solve_box = lambda box, restricted=False: model.solve(*box, restricted=restricted)
+        propagate = lambda box: _propagate_box(inst, d_lo, d_hi, eps, box)
+        box0 = (np.full((n, m), le), np.log(np.maximum(d_hi, eps))[:, None] * np.ones((1, m)), np.full((n, lv), le), np.zeros((n, lv)))
+        n_branch = 2
+    box0 = propagate(box0) or box0
     shift = model.rho_cost  # LB on the loosened eps-problem minus this is a LB on the true problem
     best = incumbent
     ub = best.cost if best is not None else np.inf
     hist_lb, hist_ub = [], []
-    info: dict[str, Any] = {"restricted_solved": 0, "restricted_feasible": 0, "eps_cost_shift": shift, "certificate": "ggp"}
+    info: dict[str, Any] = {"restricted_solved": 0, "restricted_feasible": 0, "restricted_improved": 0, "eps_cost_shift": shift,
+                            "certificate": "ggp", "formulation": formulation, "branching": branching}
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=max_nodes, desc=f"ggp {inst.norm}", unit="node", leave=False)
     n_polish = 0
+    seen: set[bytes] = set()
 
     def tol(u: float) -> float:
         return max(abs_gap, rel_gap * abs(u)) if np.isfinite(u) else 0.0
 
-    def consider(delta: np.ndarray | None) -> None:
+    def consider(x: np.ndarray | None) -> bool:
         nonlocal best, ub, n_polish
-        if delta is None:
-            return
-        cand = candidate_from_pi(inst, delta / delta.sum(axis=1, keepdims=True))
+        if x is None:
+            return False
+        pi = x / x.sum(axis=1, keepdims=True)
+        key = np.round(pi, 6).tobytes()  # neighbouring nodes often return the same policy: repair it once
+        if key in seen:
+            return False
+        seen.add(key)
+        cand = candidate_from_pi(inst, pi)
         if cand is not None and cand.cost < ub - 1e-15:
             if polish_fn is not None and n_polish < max_polish:
                 cand = polish_fn(cand)
                 n_polish += 1
             best, ub = cand, cand.cost
+            return True
+        return False
 
-    le = np.log(eps)
-    box0 = (np.full((n, m), le), np.log(np.maximum(d_hi, eps))[:, None] * np.ones((1, m)), np.full((n, lv), le), np.zeros((n, lv)))
     tie = itertools.count()
     heap: list = []
     nodes = 0
@@ -283,21 +533,21 @@ def ggp_branch_and_bound(
 
     def evaluate(box, parent_lb):
         nonlocal nodes
-        val, delta, uu = model.solve(*box)
+        val, x, uu = solve_box(box)
         nodes += 1
         if bar is not None:
             bar.update(1)
         if val == np.inf:
             return None
         lb = max(val - shift, parent_lb)
-        consider(delta)
+        consider(x)
         if restricted_every and nodes % restricted_every == 1:
             info["restricted_solved"] += 1
-            rv, rdelta, _ = model.solve(*box, restricted=True)
+            rv, rx, _ = solve_box(box, restricted=True)
             if np.isfinite(rv):
                 info["restricted_feasible"] += 1
-                consider(rdelta)
-        return lb, (delta, uu)
+                info["restricted_improved"] += int(consider(rx))
+        return lb, (x, uu)
 
     out0 = evaluate(box0, root_lb)
     if out0 is not None:
@@ -314,37 +564,45 @@ def ggp_branch_and_bound(
         if lb >= ub - tol(ub):
             fathomed = min(fathomed, lb)
             continue
-        lo_d, hi_d, lo_u, hi_u = box
-        # longest side in X = exp(Z), split at its X-midpoint
-        wd, wu = np.exp(hi_d) - np.exp(lo_d), np.exp(hi_u) - np.exp(lo_u)
-        if max(wd.max(), wu.max()) < 1e-10:
+        pairs = [(box[2 * k], box[2 * k + 1]) for k in range(n_branch)]
+        wx = [np.exp(h) - np.exp(lo) for lo, h in pairs]
+        if max(w.max() for w in wx) < 1e-10:
             fathomed = min(fathomed, lb)
             continue
-        if branching == "longest" or sol[0] is None:
-            score_d, score_u = wd, wu
-        else:
+        if branching == "z":
+            scores = [h - lo for lo, h in pairs]
+        elif branching == "violation" and sol[0] is not None:
             # secant excess at the relaxed point: how much the relaxation exploits each coordinate
-            ad, bd = _secant(lo_d, hi_d)
-            au, bu = _secant(lo_u, hi_u)
-            score_d = ad * np.log(sol[0]) + bd - sol[0]
-            score_u = au * np.log(sol[1]) + bu - sol[1]
-        pick_d = score_d.max() >= score_u.max()
-        idx = np.unravel_index(np.argmax(score_d if pick_d else score_u), (n, m) if pick_d else (n, lv))
-        lo, hi = (lo_d, hi_d) if pick_d else (lo_u, hi_u)
+            scores = []
+            for k, (lo, h) in enumerate(pairs[:2]):
+                A, B = _secant(lo, h)
+                xv = np.clip(sol[k], np.exp(lo), np.exp(h))
+                scores.append(np.where(h - lo > 1e-9, A * np.log(xv) + B - xv, 0.0))
+            if n_branch == 3:
+                scores.append(np.zeros_like(pairs[2][0]))
+        else:
+            scores = wx
+        kb = int(np.argmax([s.max() for s in scores]))
+        lo, hi = pairs[kb]
+        idx = np.unravel_index(np.argmax(scores[kb]), lo.shape)
         xl, xh = np.exp(lo[idx]), np.exp(hi[idx])
-        xm = 0.5 * (xl + xh)
-        if branching != "longest" and sol[0] is not None:
-            xv = (sol[0] if pick_d else sol[1])[idx]
-            xm = xv if xl + 0.1 * (xh - xl) <= xv <= xh - 0.1 * (xh - xl) else xm
-        zmid = np.log(xm)
+        if branching == "z":
+            zmid = 0.5 * (lo[idx] + hi[idx])
+        else:
+            xm = 0.5 * (xl + xh)
+            if branching == "violation" and sol[0] is not None and kb < 2:
+                xv = sol[kb][idx]
+                xm = xv if xl + split_margin * (xh - xl) <= xv <= xh - split_margin * (xh - xl) else xm
+            zmid = np.log(xm)
         for side in (0, 1):
             nlo, nhi = lo.copy(), hi.copy()
             if side == 0:
                 nhi[idx] = zmid
             else:
                 nlo[idx] = zmid
-            child = (nlo, nhi, lo_u, hi_u) if pick_d else (lo_d, hi_d, nlo, nhi)
-            child = _propagate_box(inst, d_lo, d_hi, eps, child)
+            child = list(box)
+            child[2 * kb], child[2 * kb + 1] = nlo, nhi
+            child = propagate(tuple(child))
             if child is None:
                 continue
             cout = evaluate(child, lb)

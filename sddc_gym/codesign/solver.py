@@ -113,7 +113,8 @@ def solve(
     :param max_nodes: node limit.
     :param time_limit: wall-clock limit in seconds.
     :param progress: show a tqdm progress bar.
-    :param method_options: passed to the method (ggp: ``eps``).
+    :param method_options: passed to the method (ggp: ``eps``, ``branching``, ``formulation``, ``restricted_every``, ...;
+        see :func:`sddc_gym.codesign.ggp.ggp_branch_and_bound`).
     :return: the :class:`CodesignResult`.
     """
     if method not in METHODS:
