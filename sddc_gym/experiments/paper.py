@@ -474,7 +474,7 @@ def item2(settings: Settings, out: Path, progress: bool, est: SafetyConstants | 
     ax.set_ylabel("MATI [s]")
     ax.set_title("Fig. 3b: sufficient vs necessary MATI (aggregated norm, high power)", fontsize=10)
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7.5)
+    ax.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 0.19))
     ax2.plot(u1s, df["ratio_settle"], "bs-", label="$T_n / T_s$ (settle, default const.)")
     ax2.plot(u1s, df["ratio_converge"], "bs--", mfc="none", label="$T_n / T_s$ (converge, default const.)")
     ax2.axhline(5.0, color="k", ls=":", lw=1, label="paper: about 5")
@@ -1127,7 +1127,7 @@ def render_report(sections: Sequence[Section], settings: Settings, figure_prefix
         f"commit `{git_commit()}`, Monte Carlo backend `{backend}`. CSV data behind every figure are written next to the "
         "figures in the `--out` folder (default `results/paper/`, not committed).",
         "",
-        "Model: `/work/shared/spec/MODEL.md` (binding). Its section 8 lists where the paper contradicts itself; in particular "
+        "Model: `MODEL.md` (the project's shared spec, `shared/spec/MODEL.md`) (binding). Its section 8 lists where the paper contradicts itself; in particular "
         "(8.6) the Monte Carlo section and the co-design figures imply different certificate constants, so trends, not "
         "numbers, are reproduced. Verdicts below are computed by the script from the numbers in this file.",
         "",
