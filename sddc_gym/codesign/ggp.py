@@ -66,7 +66,7 @@ import itertools
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import cvxpy as cp
 import numpy as np
@@ -96,6 +96,41 @@ def _secant(zl: np.ndarray, zh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return A, B
 
 
+def certificate_row_constraints(
+    inst: CodesignInstance,
+    log_pi: Callable[[int, int], cp.Expression],
+    zu: cp.Variable,
+    slack: np.ndarray,
+    rho_on: cp.Parameter,
+) -> list[cp.Constraint]:
+    """The certificate rows of either norm mode as posynomial constraints in ``Z`` (exact in log space).
+
+    aggregated, row ``s'``: ``sum_{s,a,l} P[a][s][s'] theta[s][l] pi[s][a] u[s][l] <= xi``;
+    paper, row ``(s', l')``: ``sum_{s,a} P[a][s][s'] (sum_l theta[s][l]) pi[s][a] u[s'][l'] <= xi``.
+    Each row is loosened by ``rho_on * sum_k c_k slack[s_k]`` (the eps-floor correction).
+
+    :param inst: instance.
+    :param log_pi: ``(s, a) -> log pi[s][a]`` in the formulation's variables.
+    :param zu: ``log u``, shape ``(N, L)``.
+    :param slack: loosening per unit coefficient, per source state ``s``.
+    :param rho_on: 1 for the relaxed (loosened) problem, 0 for the restricted one.
+    """
+    n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
+    P, th = inst.P, inst.theta
+    if inst.norm == "aggregated":
+        rows = [[(P[a, s, sp] * th[s, l], s, a, (s, l)) for s in range(n) for a in range(m) for l in range(lv)] for sp in range(n)]
+    else:
+        tot = th.sum(axis=1)
+        rows = [[(P[a, s, sp] * tot[s], s, a, (sp, lp)) for s in range(n) for a in range(m)] for sp in range(n) for lp in range(lv)]
+    cons = []
+    for row in rows:
+        row = [t for t in row if t[0] > 0]
+        if row:
+            lhs = cp.sum(cp.hstack([k * cp.exp(log_pi(s, a) + zu[iu]) for k, s, a, iu in row]))
+            cons.append(lhs <= inst.xi + rho_on * float(sum(k * slack[s] for k, s, _, _ in row)))
+    return cons
+
+
 class GGPModel:
     """The parametrised relaxed/restricted convex problem (built once, DPP)."""
 
@@ -123,32 +158,8 @@ class GGPModel:
         inv = 1.0 / dl
         term = eps * (inv + 1.0) + eps**2 * inv  # bound on (delta' u' - delta u) / d, per source s
         cons = [zd >= self.lo_d, zd <= self.hi_d, zu >= self.lo_u, zu <= self.hi_u, zdd >= np.log(dl), zdd <= np.log(np.maximum(d_hi, dl))]
-        # certificate rows
-        if inst.norm == "aggregated":
-            for sp in range(n):
-                terms, rho = [], 0.0
-                for s in range(n):
-                    for a in range(m):
-                        for l in range(lv):
-                            k = P[a, s, sp] * th[s, l]
-                            if k > 0:
-                                terms.append(k * cp.exp(zd[s, a] + zu[s, l] - zdd[s]))
-                                rho += k * term[s]
-                if terms:
-                    cons.append(cp.sum(cp.hstack(terms)) <= inst.xi + self.rho_on * rho)
-        else:
-            tot = th.sum(axis=1)
-            for sp in range(n):
-                for lp in range(lv):
-                    terms, rho = [], 0.0
-                    for s in range(n):
-                        for a in range(m):
-                            k = P[a, s, sp] * tot[s]
-                            if k > 0:
-                                terms.append(k * cp.exp(zu[sp, lp] + zd[s, a] - zdd[s]))
-                                rho += k * term[s]
-                    if terms:
-                        cons.append(cp.sum(cp.hstack(terms)) <= inst.xi + self.rho_on * rho)
+        # certificate rows, with pi[s][a] = delta[s][a] / d[s]
+        cons += certificate_row_constraints(inst, lambda s, a: zd[s, a] - zdd[s], zu, term, self.rho_on)
         sec_d = cp.multiply(self.A_d, zd) + self.B_d  # >= exp(zd) (secant) or <= (tangent)
         sec_u = cp.multiply(self.A_u, zu) + self.B_u
         for s in range(n):
@@ -268,31 +279,7 @@ class GGPPolicyModel:
         dh = np.maximum(d_hi, dl)
         cons = [zp >= p["lo_p"], zp <= p["hi_p"], zu >= p["lo_u"], zu <= p["hi_u"], zdd >= p["lo_dd"], zdd <= p["hi_dd"]]
         t2 = 2.0 * eps + eps**2  # bound on pi' u' - pi u under the clamp (pi, u <= 1)
-        if inst.norm == "aggregated":
-            for sp in range(n):
-                terms, rho = [], 0.0
-                for s in range(n):
-                    for a in range(m):
-                        for l in range(lv):
-                            k = P[a, s, sp] * th[s, l]
-                            if k > 0:
-                                terms.append(k * cp.exp(zp[s, a] + zu[s, l]))
-                                rho += k * t2
-                if terms:
-                    cons.append(cp.sum(cp.hstack(terms)) <= inst.xi + self.rho_on * rho)
-        else:
-            tot = th.sum(axis=1)
-            for sp in range(n):
-                for lp in range(lv):
-                    terms, rho = [], 0.0
-                    for s in range(n):
-                        for a in range(m):
-                            k = P[a, s, sp] * tot[s]
-                            if k > 0:
-                                terms.append(k * cp.exp(zp[s, a] + zu[sp, lp]))
-                                rho += k * t2
-                    if terms:
-                        cons.append(cp.sum(cp.hstack(terms)) <= inst.xi + self.rho_on * rho)
+        cons += certificate_row_constraints(inst, lambda s, a: zp[s, a], zu, np.full(n, t2), self.rho_on)
         sec_p = cp.multiply(p["A_p"], zp) + p["B_p"]  # >= exp(zp) (secant) or <= (tangent)
         sec_u = cp.multiply(p["A_u"], zu) + p["B_u"]
         zpd = zp + cp.reshape(zdd, (n, 1), order="F") @ np.ones((1, m))  # log of the monomial pi[s][a] d[s]
