@@ -51,8 +51,9 @@ def render_frame(cfg: EnvConfig, t: float, q: np.ndarray, x: np.ndarray, state: 
     err = float(np.max(np.abs(np.nan_to_num(x, nan=np.inf))))
     safe = err <= cfg.r_safe
     ax_arm.plot(ax, ay, "-o", color="tab:blue" if safe else "tab:red", lw=3, label="arm")
-    ax_arm.set_xlim(-reach, reach)
-    ax_arm.set_ylim(-reach, reach)
+    # The arm works around the horizontal (|q| ~ 0.1 rad): frame its reach, with a margin for the tip.
+    ax_arm.set_xlim(-0.1 * reach, 1.1 * reach)
+    ax_arm.set_ylim(-0.6 * reach, 0.6 * reach)
     ax_arm.set_aspect("equal")
     ax_arm.set_xticks([])
     ax_arm.set_yticks([])
