@@ -12,7 +12,8 @@ import pytest
 import sddc_gym  # noqa: F401  (registers the env)
 from sddc_gym.arm import ArmParameters, LoopConfig, NetworkedArm, reference
 from sddc_gym.channel import paper_channel
-from sddc_gym.envs import ArmForkliftEnv, ArmForkliftVectorEnv, EnvInstance
+from sddc_gym.codesign import CodesignInstance
+from sddc_gym.envs import ArmForkliftEnv, ArmForkliftVectorEnv
 from sddc_gym.forklift import paper_two_state
 from sddc_gym.policies import fixed_policy
 
@@ -168,7 +169,7 @@ def test_bad_arguments_raise_value_error_naming_the_field(kwargs: dict, field: s
 
 
 def test_custom_instance_protocol() -> None:
-    inst = EnvInstance(mdp=paper_two_state(slip=0.1), channel=paper_channel(), weight=2.0, alpha=0.9, T=0.1)
+    inst = CodesignInstance(mdp=paper_two_state(slip=0.1), channel=paper_channel(), weight=2.0, alpha=0.9, T=0.1)
     env = ArmForkliftEnv(instance=inst)
     assert env.max_episode_steps == 80
     env.reset(seed=0)

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from sddc_gym.channel import paper_channel
-from sddc_gym.envs import ArmForkliftEnv, EnvInstance
+from sddc_gym.codesign import CodesignInstance
+from sddc_gym.envs import ArmForkliftEnv
 from sddc_gym.forklift import discounted_cost, paper_two_state
 from sddc_gym.policies import (
     StationaryPolicy,
@@ -123,7 +124,7 @@ def test_optimal_forklift_policy_beats_every_deterministic_policy() -> None:
 
 
 def test_always_high_power_and_random() -> None:
-    pol = always_high_power_policy(EnvInstance(), seed=0)
+    pol = always_high_power_policy(CodesignInstance(mdp=paper_two_state(), channel=paper_channel()), seed=0)
     acts, _ = pol.predict(_obs(np.array([0, 1, 0, 1]), "full"))
     np.testing.assert_array_equal(acts, [[1, 1]] * 4)
     r = random_policy(2, 2, 2, seed=0)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from ._common import AGE_CAP, EPISODE_SECONDS, OBS_ERROR_CLIP, OBS_MODES, EnvConfig, EnvInstance, InstanceLike, paper_env_instance
+from ._common import AGE_CAP, EPISODE_SECONDS, OBS_ERROR_CLIP, OBS_MODES, EnvConfig, InstanceLike, paper_env_instance
 from .arm_forklift import ArmForkliftEnv
 from .vector import ArmForkliftVectorEnv
 
@@ -25,7 +25,6 @@ __all__ = [
     "ArmForkliftEnv",
     "ArmForkliftVectorEnv",
     "EnvConfig",
-    "EnvInstance",
     "InstanceLike",
     "SB3VecEnvAdapter",
     "make_sb3_vec_env",

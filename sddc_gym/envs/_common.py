@@ -15,8 +15,8 @@ from gymnasium import spaces
 
 from .._validation import check_nonnegative_scalar, check_open_unit, check_positive, check_positive_int
 from ..arm import ArmParameters, reference
-from ..channel import SDDCChannel, paper_channel
-from ..forklift import FiniteMDP, paper_two_state
+from ..channel import SDDCChannel
+from ..forklift import FiniteMDP
 
 #: Observation modes: ``"full"`` (one-hot, scaled error, age, last flag) and ``"forklift"`` (one-hot only).
 OBS_MODES: tuple[str, ...] = ("full", "forklift")
@@ -46,30 +46,11 @@ class InstanceLike(Protocol):
     T: float
 
 
-@dataclass(frozen=True)
-class EnvInstance:
-    """The minimal co-design instance the env accepts; :func:`paper_env_instance` builds the paper's.
+def paper_env_instance() -> InstanceLike:
+    """The env's default: the oracle's paper instance (``sddc_gym.codesign.paper_instance()``, T = 0.05)."""
+    from ..codesign.problem import paper_instance
 
-    :param mdp: forklift MDP with ``N`` states and ``M`` actions.
-    :param channel: SDDC with ``N`` states and ``L`` power levels.
-    :param weight: ``lambda >= 0``.
-    :param alpha: discount factor in (0, 1).
-    :param T: transmission interval (s), ``> 0``.
-    """
-
-    mdp: FiniteMDP = field(default_factory=paper_two_state)
-    channel: SDDCChannel = field(default_factory=paper_channel)
-    weight: float = 1.0
-    alpha: float = 0.8
-    T: float = 0.05
-
-    def __post_init__(self) -> None:
-        check_instance(self)
-
-
-def paper_env_instance() -> EnvInstance:
-    """The paper's pieces: ``paper_two_state()``, ``paper_channel()``, ``alpha = 0.8``, ``lambda = 1``, ``T = 0.05``."""
-    return EnvInstance()
+    return paper_instance()
 
 
 def check_instance(instance: Any) -> None:

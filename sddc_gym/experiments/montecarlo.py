@@ -50,17 +50,6 @@ def resolve_backend(backend: str) -> str:
     return backend
 
 
-@dataclass(frozen=True)
-class _EnvInstance:
-    """Minimal instance the vector env accepts (mdp, channel, weight, alpha, T)."""
-
-    mdp: FiniteMDP
-    channel: SDDCChannel
-    weight: float = 1.0
-    alpha: float = 0.8
-    T: float = 0.05
-
-
 def _simulate_env(
     mdp: FiniteMDP,
     channel: SDDCChannel,
@@ -74,11 +63,12 @@ def _simulate_env(
     seed: int,
 ) -> PathBundle:
     """Paths through :meth:`ArmForkliftVectorEnv.advance` (no autoreset; diverging paths keep going as inf/nan)."""
+    from ..codesign.problem import CodesignInstance
     from ..envs.vector import ArmForkliftVectorEnv
 
     venv = ArmForkliftVectorEnv(
         num_envs=n_paths,
-        instance=_EnvInstance(mdp=mdp, channel=channel, T=loop.T),
+        instance=CodesignInstance(mdp=mdp, channel=channel, T=loop.T),
         T=loop.T,
         n_sub=loop.n_sub,
         max_episode_steps=n_steps,
