@@ -17,7 +17,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from sddc_gym.certificate import SafetyConstants
 from sddc_gym.codesign.problem import CodesignInstance, paper_instance
-from sddc_gym.constants import estimate_constants
+from sddc_gym.certificate.estimate import estimate_constants
 from sddc_gym.envs.sb3 import SB3VecEnvAdapter
 from sddc_gym.envs.vector import ArmForkliftVectorEnv
 
@@ -41,7 +41,7 @@ def make_instance(T: float = 0.05, constants: str = "default") -> CodesignInstan
     :param T: transmission interval in seconds, ``> 0``.
     :param constants: certificate constants: ``"default"`` (MODEL.md's L1 = L2 = 5,
         gamma1 = w_bar = 1) or ``"estimated"`` (measured on the arm by
-        :func:`sddc_gym.constants.estimate_constants`; certifies only T below about 0.0156 s).
+        :func:`sddc_gym.certificate.estimate.estimate_constants`; certifies only T below about 0.0156 s).
     """
     if constants not in CONSTANTS:
         raise ValueError(f"constants: must be one of {CONSTANTS}, got {constants!r}")

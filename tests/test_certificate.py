@@ -74,8 +74,8 @@ def test_aggregated_mode_is_the_inf_norm_of_the_state_matrix(seed):
     P_pi = sum(pi[:, [a]] * P[a] for a in range(P.shape[0]))
     theta_eff = (u * theta).sum(axis=1)
     Mk = P_pi.T * theta_eff[None, :]  # Mk[s'][s] = P_pi[s][s'] theta_eff[s]
-    assert kappa(P, theta, pi, u) == pytest.approx(np.linalg.norm(Mk, np.inf), abs=1e-14)
-    assert certificate_rows(P, theta, pi, u).shape == (3,)
+    assert kappa(P, theta, pi, u, "aggregated") == pytest.approx(np.linalg.norm(Mk, np.inf), abs=1e-14)
+    assert certificate_rows(P, theta, pi, u, "aggregated").shape == (3,)
     assert certificate_rows(P, theta, pi, u, "paper").shape == (3, 3)
 
 

@@ -95,10 +95,10 @@ def test_random_instance_is_valid_and_feasible():
 
 
 def test_paper_instance_with_constants_estimated_for_the_arm():
-    """The estimated constants (sddc_gym.constants) shrink the certified range: T = 0.05 is no longer feasible."""
+    """The estimated constants (sddc_gym.certificate.estimate) shrink the certified range: T = 0.05 is no longer feasible."""
     from sddc_gym.certificate import mati
     from sddc_gym.codesign import solve
-    from sddc_gym.constants import estimate_constants
+    from sddc_gym.certificate.estimate import estimate_constants
 
     constants = estimate_constants(n_samples=3000, climb_rounds=1).constants
     late = solve(paper_instance(T=0.05, safety=constants))

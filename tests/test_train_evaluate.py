@@ -135,7 +135,7 @@ def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
 def test_estimated_constants_option_builds_the_estimated_certificate():
     from baselines.envs import make_instance
     from sddc_gym.certificate import xi
-    from sddc_gym.constants import estimate_constants
+    from sddc_gym.certificate.estimate import estimate_constants
 
     with pytest.raises(ValueError, match="constants"):
         make_instance(0.01, "bogus")

@@ -259,7 +259,7 @@ def paper_instance(
     :param slip: forklift slip probability (0 gives the paper's deterministic moves).
     :param weight: ``lambda``.
     :param safety: certificate constants; ``None`` gives MODEL.md's defaults. For constants
-        measured on the arm pass ``sddc_gym.constants.estimate_constants().constants``.
+        measured on the arm pass ``sddc_gym.certificate.estimate.estimate_constants().constants``.
     """
     return CodesignInstance(
         mdp=paper_two_state(slip),

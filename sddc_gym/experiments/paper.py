@@ -89,7 +89,7 @@ class Settings:
     :param rel_gap: relative B&B gap of items 3-5.
     :param time_limit: B&B time limit per solve (s).
     :param ggp_time_limit: time limit of the paper's GGP B&B in item 3 (s).
-    :param constants_samples: samples for :func:`sddc_gym.constants.estimate_constants`.
+    :param constants_samples: samples for :func:`sddc_gym.certificate.estimate.estimate_constants`.
     :param seed: seed of every Monte Carlo run.
     :param backend: Monte Carlo backend (``"auto"``, ``"env"``, ``"numpy"``).
     :param quick: whether these are the quick settings (recorded in the report).
@@ -402,14 +402,14 @@ def _kappa_args(stay: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, np.n
 
 
 def estimated_constants(settings: Settings) -> tuple[SafetyConstants | None, str]:
-    """The constants estimated for the arm (``sddc_gym.constants``), or ``None`` with the reason.
+    """The constants estimated for the arm (``sddc_gym.certificate.estimate``), or ``None`` with the reason.
 
     :param settings: ``constants_samples``.
     """
     try:
-        from ..constants import estimate_constants
+        from ..certificate.estimate import estimate_constants
     except Exception as exc:  # pragma: no cover - depends on the checkout
-        return None, f"sddc_gym.constants unavailable ({exc})"
+        return None, f"sddc_gym.certificate.estimate unavailable ({exc})"
     est = estimate_constants(n_samples=settings.constants_samples)
     return est.constants, "estimate_constants(n_samples=%d)" % settings.constants_samples
 
@@ -556,7 +556,7 @@ def item2(settings: Settings, out: Path, progress: bool, est: SafetyConstants | 
             ("Tn_converge", "T_n constant"), ("fail_converge", "first fail constant"), ("ratio_settle", "T_n/T_s sinusoid"),
             ("ratio_converge", "T_n/T_s constant")]
     est_line = (f"Estimated constants: L1 = {est.L1:.3f}, L2 = {est.L2:.3f}, gamma1 = {est.gamma1:.3f}, w_bar = {est.w_bar:.3f} "
-                f"(`sddc_gym.constants.estimate_constants(n_samples={settings.constants_samples})`)." if est is not None
+                f"(`sddc_gym.certificate.estimate.estimate_constants(n_samples={settings.constants_samples})`)." if est is not None
                 else "Estimated constants: not available.")
     sec.body = (
         f"Policies: Pr(stay|s1) in {list(settings.stay_grid)}, Pr(stay|s2) = 1 - Pr(stay|s1), high power everywhere. "

@@ -34,9 +34,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from ._validation import check_nonnegative_scalar, check_open_unit, check_positive, check_positive_int
-from .arm import ArmParameters, forward_dynamics, mass_matrix, coriolis, gravity, reference
-from .certificate import SafetyConstants, kappa as certificate_kappa, mati, xi
+from .._validation import check_nonnegative_scalar, check_open_unit, check_positive, check_positive_int
+from ..arm import ArmParameters, forward_dynamics, mass_matrix, coriolis, gravity, reference
+from .core import SafetyConstants, kappa as certificate_kappa, mati, xi
 
 NORM = "inf"
 ERROR_CONVENTION = "e = [q - qh; qd - vh] (plant state now minus held measurement; paper: e = y(t) - y_hat(t_k))"
@@ -576,8 +576,8 @@ def estimate_constants(
 
 def monte_carlo_kappa() -> float:
     """Aggregated ``kappa`` of the paper's Monte Carlo policy (stay 0.6 / 0.4, high power everywhere): 0.3."""
-    from .channel import paper_channel
-    from .forklift import paper_two_state, stay_policy
+    from ..channel import paper_channel
+    from ..forklift import paper_two_state, stay_policy
 
     mdp, ch = paper_two_state(), paper_channel()
     high = np.zeros((mdp.n_states, ch.n_levels))
@@ -639,7 +639,7 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     import sys
 
-    ap = argparse.ArgumentParser(prog="python -m sddc_gym.constants", description="Estimate the certificate constants for the arm and compare them with the defaults.")
+    ap = argparse.ArgumentParser(prog="python -m sddc_gym.certificate estimate", description="Estimate the certificate constants for the arm and compare them with the defaults.")
     ap.add_argument("--r-safe", type=float, default=0.5)
     ap.add_argument("--n-samples", type=int, default=30000)
     ap.add_argument("--seed", type=int, default=0)

@@ -1,4 +1,4 @@
-"""Estimated certificate constants (sddc_gym.constants): the bound holds, the gain is right, inputs are checked."""
+"""Estimated certificate constants (sddc_gym.certificate.estimate): the bound holds, the gain is right, inputs are checked."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import scipy.linalg
 
 from sddc_gym.arm import ArmParameters, PinocchioArm, mass_matrix, reference
 from sddc_gym.certificate import SafetyConstants, mati, xi
-from sddc_gym.constants import (
+from sddc_gym.certificate.estimate import (
     ConstantsEstimate,
     closed_loop_field,
     comparison_table,
