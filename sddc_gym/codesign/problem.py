@@ -16,13 +16,14 @@ from typing import Any, Mapping
 import numpy as np
 
 from .._validation import check_nonnegative_scalar, check_open_unit, check_positive, check_positive_int
-from ..certificate import NormMode, SafetyConstants, certificate_rows, check_norm, mati, xi
+from ..certificate import Certificate, NormMode, SafetyConstants, certificate_rows, check_norm, get_profile, mati
+from ..certificate.core import _number
 from ..channel import SDDCChannel, paper_channel
 from ..forklift import FiniteMDP, check_policy, discounted_cost, occupation_measure, paper_two_state
 
 #: Keys an instance file may carry (MODEL.md section 7); "name"/"description"/"comment" are tolerated as metadata.
 REQUIRED_KEYS = ("theta", "transitions", "cost", "power_cost", "alpha", "initial", "T")
-OPTIONAL_KEYS = ("lambda", "safety", "norm")
+OPTIONAL_KEYS = ("lambda", "safety", "norm", "profile", "bound_level", "r_safe")
 META_KEYS = ("name", "description", "comment")
 
 
@@ -35,8 +36,11 @@ class CodesignInstance:
     :param weight: ``lambda >= 0``, weight of the power cost.
     :param alpha: discount factor in (0, 1).
     :param T: transmission interval ``> 0``.
-    :param safety: constants of Theorem 3.1 (defaults L1 = L2 = 5, gamma1 = w_bar = 1).
-    :param norm: ``"aggregated"`` (default, what *certified* means) or ``"paper"``.
+    :param safety: constants of the safety theorem (defaults: the paper's L1 = L2 = 5, gamma1 = w_bar = 1).
+    :param norm: the certificate norm, one of ``sddc_gym.certificate.NORM_MODES`` (docs/certificate.md).
+    :param bound_level: ``b``: certified iff the ultimate bound ``B <= b`` (sound norms only), or ``None``.
+    :param r_safe: radius of the safe set ``|x|_inf <= r_safe``.
+    :param profile: name of the profile the instance was made from (metadata; ``None`` for none).
     """
 
     mdp: FiniteMDP
@@ -46,6 +50,9 @@ class CodesignInstance:
     T: float = 0.05
     safety: SafetyConstants = field(default_factory=SafetyConstants)
     norm: NormMode = "aggregated"
+    bound_level: float | None = None
+    r_safe: float = 0.5
+    profile: str | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.mdp, FiniteMDP):
@@ -60,8 +67,14 @@ class CodesignInstance:
             raise ValueError(f"safety: must be a SafetyConstants, got {type(self.safety).__name__}")
         object.__setattr__(self, "weight", check_nonnegative_scalar(self.weight, "lambda"))
         object.__setattr__(self, "alpha", check_open_unit(self.alpha, "alpha"))
-        object.__setattr__(self, "T", check_positive(self.T, "T"))
+        object.__setattr__(self, "T", check_positive(_number(self.T, "T"), "T"))
         object.__setattr__(self, "norm", check_norm(self.norm))
+        if self.profile is not None:
+            get_profile(self.profile)  # validates the name
+        # Builds (and so validates) the certificate: bound level, r_safe, norm.
+        cert = Certificate(self.safety, self.norm, self.bound_level, self.r_safe)
+        object.__setattr__(self, "bound_level", cert.bound_level)
+        object.__setattr__(self, "r_safe", cert.r_safe)
 
     # ---- sizes and data views -------------------------------------------------
     @property
@@ -90,9 +103,26 @@ class CodesignInstance:
         return self.channel.outage
 
     @property
+    def certificate(self) -> Certificate:
+        """The certificate this instance's constraint stands for."""
+        return Certificate(self.safety, self.norm, self.bound_level, self.r_safe)
+
+    @property
     def xi(self) -> float:
-        """Certificate threshold ``xi(T)`` (may be <= 0 for large ``T``: then nothing is feasible)."""
-        return float(xi(self.T, self.safety))
+        """The small-gain threshold ``xi_F(T)`` of the norm (may be <= 0 for large ``T``)."""
+        return self.certificate.xi(self.T, self.n_states)
+
+    @property
+    def threshold(self) -> float:
+        """The constraint's right-hand side: ``kappa(pi, u) <= threshold`` (``xi_F(T)`` tightened by the bound level)."""
+        return self.certificate.threshold(self.T, self.n_states)
+
+    def bound(self, kappa_value: float) -> float | None:
+        """Ultimate bound ``B`` on ``E|x|_inf`` at this ``T`` (``None`` for a printed norm, ``inf`` past ``xi_F``).
+
+        :param kappa_value: a certificate value.
+        """
+        return self.certificate.bound(kappa_value, self.T, self.n_states)
 
     def with_T(self, T: float) -> "CodesignInstance":
         """Copy with another transmission interval.
@@ -145,20 +175,25 @@ class CodesignInstance:
         return occupation_measure(self.mdp, pi, self.alpha)
 
     def is_certified(self, forklift_policy: Any, power_policy: Any, tol: float = 0.0) -> bool:
-        """``kappa(pi, u) <= xi(T) + tol``.
+        """``kappa(pi, u) <= threshold + tol`` (and, for a sound norm, a finite bound ``B``).
 
         :param forklift_policy: ``pi[s][a]``.
         :param power_policy: ``u[s][l]``.
         :param tol: absolute slack.
         """
-        return self.kappa(forklift_policy, power_policy) <= self.xi + tol
+        pi, u = self.check_policies(forklift_policy, power_policy)
+        return self.certificate.assess(self.P, self.theta, pi, u, self.T, tol=tol).certified
 
     def mati_of(self, kappa_value: float) -> float:
-        """MATI ``tau*(kappa)`` with this instance's constants (0 when ``kappa >= 1``).
+        """The largest ``T`` certifying ``kappa_value``: the MATI ``tau*(kappa)`` of the norm (0 when none).
+
+        With a bound level it is the largest ``T`` whose threshold admits ``kappa_value``.
 
         :param kappa_value: a certificate value ``>= 0``.
         """
-        return float(mati(kappa_value, self.safety))
+        if self.bound_level is None:
+            return float(mati(kappa_value, self.safety, self.certificate.factor(self.n_states), lower=self.certificate.sound))
+        return self.certificate.largest_T(float(kappa_value), self.n_states)
 
     # ---- file format ------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -173,8 +208,11 @@ class CodesignInstance:
             "alpha": self.alpha,
             "initial": self.mdp.initial.tolist(),
             "T": self.T,
-            "safety": {"L1": s.L1, "L2": s.L2, "gamma1": s.gamma1, "w_bar": s.w_bar},
+            "safety": s.to_dict(),
             "norm": self.norm,
+            **({"bound_level": self.bound_level} if self.bound_level is not None else {}),
+            **({"r_safe": self.r_safe} if self.r_safe != 0.5 else {}),
+            **({"profile": self.profile} if self.profile is not None else {}),
         }
 
     def to_json(self, path: str | Path) -> None:
@@ -182,19 +220,32 @@ class CodesignInstance:
 
         :param path: destination file.
         """
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        from .._io import atomic_write_text
+
+        atomic_write_text(path, json.dumps(self.to_dict(), indent=2) + "\n")
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "CodesignInstance":
-        """Build from a MODEL.md section 7 instance object.
+    def from_dict(cls, data: Mapping[str, Any], profile: str | None = None) -> "CodesignInstance":
+        """Build from an instance object (docs/model.md, section 7).
+
+        Without a profile the file keeps its meaning: ``kappa <= xi(T)`` in its ``norm`` (default
+        ``aggregated``) with its ``safety`` constants or the paper's. A ``"profile"`` key (or the
+        ``profile`` argument, used where the file names none) fills in ``safety``, ``norm``, ``T``
+        and ``bound_level`` where the file leaves them out; explicit keys win.
 
         :param data: mapping with ``theta``, ``transitions``, ``cost``, ``power_cost``,
-            ``alpha``, ``initial``, ``T`` and optional ``lambda``, ``safety``, ``norm``.
+            ``alpha``, ``initial``, ``T`` and optional ``lambda``, ``safety``, ``norm``,
+            ``profile``, ``bound_level``, ``r_safe``.
+        :param profile: a profile name to fill in what the file leaves out (the file's own
+            ``"profile"`` key wins).
         :raises ValueError: one line naming the offending field and rule.
         """
         if not isinstance(data, Mapping):
             raise ValueError(f"instance: must be a JSON object, got {type(data).__name__}")
-        missing = [k for k in REQUIRED_KEYS if k not in data]
+        prof_name = data.get("profile", profile)
+        prof = get_profile(prof_name) if prof_name is not None else None
+        required = [k for k in REQUIRED_KEYS if not (k == "T" and prof is not None)]
+        missing = [k for k in required if k not in data]
         if missing:
             raise ValueError(f"instance: missing required key(s) {', '.join(missing)}")
         unknown = sorted(set(data) - set(REQUIRED_KEYS) - set(OPTIONAL_KEYS) - set(META_KEYS))
@@ -204,33 +255,40 @@ class CodesignInstance:
         channel = SDDCChannel(outage=data["theta"], power_cost=data["power_cost"])
         safety_raw = data.get("safety", None)
         if safety_raw is None:
-            safety = SafetyConstants()
+            safety = prof.constants if prof is not None else SafetyConstants()
         else:
-            if not isinstance(safety_raw, Mapping):
-                raise ValueError("safety: must be an object with keys L1, L2, gamma1, w_bar")
-            bad = sorted(set(safety_raw) - {"L1", "L2", "gamma1", "w_bar"})
-            if bad:
-                raise ValueError(f"safety: unknown key(s) {', '.join(bad)}")
-            safety = SafetyConstants(**{k: safety_raw[k] for k in safety_raw})
+            safety = SafetyConstants.from_dict(dict(safety_raw) if isinstance(safety_raw, Mapping) else safety_raw)
+        norm = data.get("norm", prof.norm if prof is not None else "aggregated")
+        check_norm(norm)
+        if "bound_level" in data:
+            bound_level = data["bound_level"]
+        elif prof is not None and norm == prof.norm:
+            bound_level = prof.bound_level
+        else:
+            bound_level = None
         return cls(
             mdp=mdp,
             channel=channel,
             weight=data.get("lambda", 1.0),
             alpha=data["alpha"],
-            T=data["T"],
+            T=data["T"] if "T" in data else prof.T,  # type: ignore[union-attr]  # prof is set when T is missing
             safety=safety,
-            norm=data.get("norm", "aggregated"),
+            norm=norm,
+            bound_level=bound_level,
+            r_safe=data.get("r_safe", prof.r_safe if prof is not None else 0.5),
+            profile=prof_name,
         )
 
     @classmethod
-    def from_json(cls, source: str | Path | Mapping[str, Any]) -> "CodesignInstance":
+    def from_json(cls, source: str | Path | Mapping[str, Any], profile: str | None = None) -> "CodesignInstance":
         """Read an instance file (or an already parsed mapping).
 
         :param source: path to a JSON file, or a mapping.
+        :param profile: profile filling in what the file leaves out (see :meth:`from_dict`).
         :raises ValueError: missing file, bad JSON or invalid content (one line).
         """
         if isinstance(source, Mapping):
-            return cls.from_dict(source)
+            return cls.from_dict(source, profile)
         path = Path(source)
         try:
             text = path.read_text()
@@ -242,33 +300,50 @@ class CodesignInstance:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
             raise ValueError(f"instance: {path} is not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
-        return cls.from_dict(data)
+        return cls.from_dict(data, profile)
 
 
 def paper_instance(
-    T: float = 0.05,
-    norm: NormMode = "aggregated",
+    T: float | None = None,
+    norm: NormMode | None = None,
     slip: float = 0.0,
     weight: float = 1.0,
     safety: SafetyConstants | None = None,
+    profile: str = "proven",
+    bound_level: float | None | str = "profile",
 ) -> CodesignInstance:
     """The paper's two-state forklift with the paper's channel, ``alpha = 0.8``, ``lambda = 1``.
 
-    :param T: transmission interval (default 0.05, the Monte Carlo section's value).
-    :param norm: certificate norm mode.
+    The profile (docs/certificate.md, section 6) fixes the constants, the norm, the bound level and
+    the default ``T``; the explicit arguments override it.
+
+    :param T: transmission interval; ``None``: the profile's (``proven``: 0.005 s, ``paper``: 0.05 s).
+    :param norm: certificate norm; ``None``: the profile's.
     :param slip: forklift slip probability (0 gives the paper's deterministic moves).
     :param weight: ``lambda``.
-    :param safety: certificate constants; ``None`` gives MODEL.md's defaults. For constants
-        measured on the arm pass ``sddc_gym.certificate.estimate.estimate_constants().constants``.
+    :param safety: certificate constants; ``None``: the profile's.
+    :param profile: ``"proven"`` (default) or ``"paper"``.
+    :param bound_level: ``b``; ``"profile"``: the profile's where the norm is the profile's, else none.
     """
+    prof = get_profile(profile)
+    norm_used = prof.norm if norm is None else norm
+    if isinstance(bound_level, str):
+        if bound_level != "profile":
+            raise ValueError(f"bound_level: must be a number > 0, None or 'profile', got {bound_level!r}")
+        level = prof.bound_level if norm_used == prof.norm else None
+    else:
+        level = bound_level
     return CodesignInstance(
         mdp=paper_two_state(slip),
         channel=paper_channel(),
         weight=weight,
         alpha=0.8,
-        T=T,
-        norm=norm,
-        safety=SafetyConstants() if safety is None else safety,
+        T=prof.T if T is None else T,
+        norm=norm_used,
+        safety=prof.constants if safety is None else safety,
+        bound_level=level,
+        r_safe=prof.r_safe,
+        profile=profile,
     )
 
 
@@ -324,5 +399,5 @@ def random_instance(
     k_free = inst.kappa(pi_free, u_cheap)
     target = k_min + float(tightness) * max(k_free - k_min, 0.0)
     target = min(target, 0.999)
-    T = max(float(mati(target, inst.safety)), 1e-6) if target > k_min else max(float(mati(k_min, inst.safety)) * 0.999, 1e-6)
+    T = max(inst.mati_of(target), 1e-6) if target > k_min else max(inst.mati_of(k_min) * 0.999, 1e-6)
     return inst.with_T(T)
