@@ -200,3 +200,27 @@ def test_proven_default_binds_and_is_not_vacuous():
     high = np.array([[0.0, 1.0], [0.0, 1.0]])
     assert inst.is_certified(stay_good, high)
     assert prof.bound_level / prof.r_safe <= 0.25
+
+
+def test_certified_policies_stay_within_their_bound_on_the_arm():
+    """On the simulated arm (proven profile, default T): every certified policy's late mean error is <= B."""
+    from sddc_gym.arm import LoopConfig
+    from sddc_gym.simulation import simulate_statistics
+
+    inst = paper_instance()
+    rng = np.random.default_rng(5)
+    pis, us = [], []
+    while len(pis) < 6:
+        pi = rng.dirichlet(np.full(2, 0.3), size=2)
+        u = rng.dirichlet(np.full(2, 0.3), size=2)
+        if inst.is_certified(pi, u):
+            pis.append(pi)
+            us.append(u)
+    per = 40
+    stats = simulate_statistics(inst.mdp, inst.channel, np.repeat(pis, per, axis=0), np.repeat(us, per, axis=0),
+                                n_paths=per * len(pis), seconds=8.0, late_seconds=2.0, loop=LoopConfig(T=inst.T), seed=1)
+    for i, (pi, u) in enumerate(zip(pis, us)):
+        late = stats.late_mean[i * per:(i + 1) * per]
+        B = inst.bound(inst.kappa(pi, u))
+        assert B is not None and B <= inst.bound_level * (1 + 1e-9)
+        assert np.all(np.isfinite(late)) and late.mean() <= B
