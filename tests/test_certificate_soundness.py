@@ -224,3 +224,17 @@ def test_certified_policies_stay_within_their_bound_on_the_arm():
         B = inst.bound(inst.kappa(pi, u))
         assert B is not None and B <= inst.bound_level * (1 + 1e-9)
         assert np.all(np.isfinite(late)) and late.mean() <= B
+
+
+def test_printed_paper_norm_accepts_a_growing_mean():
+    """The printed joint-chain norm is false too: one power level (paper = aggregated there), growth 1.042."""
+    P_pi = np.array([[0.4498, 0.5502], [0.9804, 0.0196]])
+    theta = np.array([[0.994], [0.104]])
+    P, pi, u = P_pi[None], np.ones((2, 1)), np.ones((2, 1))
+    printed = kappa(P, theta, pi, u, "paper")
+    # the printed norm by hand: max_s' u[s'] sum_s P_pi[s][s'] theta[s]
+    assert printed == pytest.approx(max(P_pi[0, j] * 0.994 + P_pi[1, j] * 0.104 for j in range(2)), abs=1e-12)
+    assert printed <= xi(0.05, PAPER)
+    growth = float(np.max(np.abs(np.linalg.eigvals(held_plant_matrix(P_pi, theta[:, 0], PAPER, 0.05)))))
+    assert growth > 1.04
+    assert not Certificate(PAPER, "next_state").assess(P, theta, pi, u, 0.05).certified
