@@ -319,16 +319,106 @@ def jacobian_arb(box: Sequence[arb], params: ArmParameters = ArmParameters(), _c
     return [[Minv[i][0] * D[0][j] + Minv[i][1] * D[1][j] for j in range(4)] for i in range(2)]
 
 
-def jacobian_norm_upper(lo: Sequence[float], hi: Sequence[float], params: ArmParameters = ArmParameters(), _c: _ArbConstants | None = None) -> float:
+class _Dual:
+    """Forward-mode first derivatives over ``arb``: a value ball and its gradient balls (6 coordinates)."""
+
+    __slots__ = ("v", "d")
+
+    def __init__(self, v: arb, d: tuple[arb, ...]) -> None:
+        self.v, self.d = v, d
+
+    def __add__(self, o: Any) -> "_Dual":
+        if isinstance(o, _Dual):
+            return _Dual(self.v + o.v, tuple(a + b for a, b in zip(self.d, o.d)))
+        return _Dual(self.v + o, self.d)
+
+    __radd__ = __add__
+
+    def __neg__(self) -> "_Dual":
+        return _Dual(-self.v, tuple(-a for a in self.d))
+
+    def __sub__(self, o: Any) -> "_Dual":
+        return self + (-o)
+
+    def __rsub__(self, o: Any) -> "_Dual":
+        return (-self) + o
+
+    def __mul__(self, o: Any) -> "_Dual":
+        if isinstance(o, _Dual):
+            return _Dual(self.v * o.v, tuple(a * o.v + self.v * b for a, b in zip(self.d, o.d)))
+        return _Dual(self.v * o, tuple(a * o for a in self.d))
+
+    __rmul__ = __mul__
+
+    def __truediv__(self, o: Any) -> "_Dual":
+        if isinstance(o, _Dual):
+            inv = 1 / o.v
+            return _Dual(self.v * inv, tuple((a * o.v - self.v * b) * inv * inv for a, b in zip(self.d, o.d)))
+        return _Dual(self.v / o, tuple(a / o for a in self.d))
+
+    def __rtruediv__(self, o: Any) -> "_Dual":
+        inv = 1 / self.v
+        return _Dual(o * inv, tuple(-o * a * inv * inv for a in self.d))
+
+    def sin(self) -> "_Dual":
+        c = self.v.cos()
+        return _Dual(self.v.sin(), tuple(a * c for a in self.d))
+
+    def cos(self) -> "_Dual":
+        s = -self.v.sin()
+        return _Dual(self.v.cos(), tuple(a * s for a in self.d))
+
+
+_ZERO = arb(0)
+_ONE = arb(1)
+
+
+def _dual_box(balls: Sequence[arb]) -> list[_Dual]:
+    n = len(balls)
+    return [_Dual(b, tuple(_ONE if k == i else _ZERO for k in range(n))) for i, b in enumerate(balls)]
+
+
+def jacobian_norm_upper(lo: Sequence[float], hi: Sequence[float], params: ArmParameters = ArmParameters(), _c: _ArbConstants | None = None, mean_value: bool = True) -> float:
     """Rigorous upper bound of ``max_i sum_j |J_ij|`` over the box ``[lo, hi]`` (a double).
 
     :param lo: lower corner over :data:`BOX_VARIABLES`.
     :param hi: upper corner.
     :param params: arm parameters.
+    :param mean_value: use the mean-value form (first derivatives by forward-mode duals over
+        ``arb``) intersected with the natural enclosure; ``False``: natural enclosure only.
     """
-    c = _arb_constants(params) if _c is None else _c
-    J = jacobian_arb([_interval(float(a), float(b)) for a, b in zip(lo, hi)], params, c)
-    return max(_float_upper(abs(J[i][0]) + abs(J[i][1]) + abs(J[i][2]) + abs(J[i][3])) for i in range(2))
+    return _bound_and_split(lo, hi, params, _arb_constants(params) if _c is None else _c, mean_value)[0]
+
+
+def _bound_and_split(lo: Sequence[float], hi: Sequence[float], params: ArmParameters, c: _ArbConstants, mean_value: bool = True) -> tuple[float, int | None]:
+    """Upper bound of ``max_i sum_j |J_ij|`` over the box and the coordinate to bisect next.
+
+    The coordinate maximises ``sup |dJ/dx_d| * width_d`` over the entries of the row attaining the
+    bound (``None`` without the mean-value form).
+    """
+    balls = [_interval(float(a), float(b)) for a, b in zip(lo, hi)]
+    if not mean_value:
+        J = jacobian_arb(balls, params, c)
+        return max(_float_upper(abs(J[i][0]) + abs(J[i][1]) + abs(J[i][2]) + abs(J[i][3])) for i in range(2)), None
+    # Mean-value form J(box) in J(m) + sum_d dJ/dx_d(box) (box_d - m_d), intersected with the
+    # natural enclosure (the value part of the dual evaluation); m is a point (exact floats).
+    m = [0.5 * (float(a) + float(b)) for a, b in zip(lo, hi)]
+    widths = [float(b) - float(a) for a, b in zip(lo, hi)]
+    Jm = jacobian_arb([arb(v) for v in m], params, c)
+    Jd = jacobian_arb(_dual_box(balls), params, c)
+    offs = [balls[k] - m[k] for k in range(len(m))]
+    best, best_row = -math.inf, 0
+    for i in range(2):
+        row = arb(0)
+        for j in range(4):
+            mv = Jm[i][j] + sum((g * o for g, o in zip(Jd[i][j].d, offs)), _ZERO)
+            a_mv, a_nat = abs(mv), abs(Jd[i][j].v)
+            row += a_mv if a_mv.upper() < a_nat.upper() else a_nat
+        ub = _float_upper(row)
+        if ub > best:
+            best, best_row = ub, i
+    score = [sum(float(abs(Jd[best_row][j].d[k]).upper()) for j in range(4)) * widths[k] for k in range(len(m))]
+    return best, int(np.argmax(score))
 
 
 # --- witnesses (numpy) --------------------------------------------------------------------------
@@ -465,9 +555,8 @@ def _branch_and_bound(params: ArmParameters, lo: np.ndarray, hi: np.ndarray, tol
     c = _arb_constants(params)
     scale = hi - lo
     counter = 0
-    heap: list[tuple[float, int, tuple[float, ...], tuple[float, ...]]] = []
-    ub0 = jacobian_norm_upper(lo, hi, params, c)
-    heap.append((-ub0, counter, tuple(lo), tuple(hi)))
+    ub0, d0 = _bound_and_split(lo, hi, params, c)
+    heap: list[tuple[float, int, tuple[float, ...], tuple[float, ...], int]] = [(-ub0, counter, tuple(lo), tuple(hi), d0)]
     set_aside = -math.inf  # largest bound among boxes dropped as already within tolerance
     pending: list[np.ndarray] = []
     evaluated = 1
@@ -485,21 +574,23 @@ def _branch_and_bound(params: ArmParameters, lo: np.ndarray, hi: np.ndarray, tol
                 break
             if evaluated >= max_boxes:
                 break
-            _, _, blo, bhi = heapq.heappop(heap)
+            _, _, blo, bhi, d = heapq.heappop(heap)
             blo_a, bhi_a = np.array(blo), np.array(bhi)
-            d = int(np.argmax((bhi_a - blo_a) / scale))
+            rel = (bhi_a - blo_a) / scale
+            if rel[d] < 1e-3 * rel.max():  # keep boxes from becoming needles
+                d = int(np.argmax(rel))
             mid = 0.5 * (blo_a[d] + bhi_a[d])
             pending.append(0.5 * (blo_a + bhi_a))
             for a, b in ((blo_a[d], mid), (mid, bhi_a[d])):
                 clo, chi = blo_a.copy(), bhi_a.copy()
                 clo[d], chi[d] = a, b
-                ub = jacobian_norm_upper(clo, chi, params, c)
+                ub, dn = _bound_and_split(clo, chi, params, c)
                 evaluated += 1
                 counter += 1
                 if ub <= (1.0 + tolerance) * best:
                     set_aside = max(set_aside, ub)
                 else:
-                    heapq.heappush(heap, (-ub, counter, tuple(clo), tuple(chi)))
+                    heapq.heappush(heap, (-ub, counter, tuple(clo), tuple(chi), dn))
             if len(pending) >= 256 or not heap:
                 pts = np.array(pending)
                 vals = jacobian_norm_numpy(pts, params)
