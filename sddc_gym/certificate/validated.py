@@ -114,7 +114,6 @@ COMMAND = "python -m sddc_gym.certificate.validated --out sddc_gym/data/proven_c
 def _float_upper(x: arb) -> float:
     """The least double found ``>=`` every point of the ball ``x`` (certified by an ``arb`` comparison)."""
     c = float(x.mid()) + float(x.rad())
-    c = math.nextafter(c, math.inf)
     while not (x <= arb(c)):
         c = math.nextafter(c, math.inf) if abs(c) < 1e300 else math.inf
         if c == math.inf:
