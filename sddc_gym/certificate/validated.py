@@ -509,7 +509,54 @@ def ratio_witness(params: ArmParameters = ArmParameters(), r_safe: float = 0.5, 
             best_val, best_th = float(-res.fun), res.x
     t, x, e = _region_points(best_th[None], params)
     value = float(sector_ratio(t, x, e, params)[0])
-    return value, {"t": float(t[0]), "x": x[0].tolist(), "e": e[0].tolist()}
+    point = {"t": float(t[0]), "x": x[0].tolist(), "e": e[0].tolist()}
+    small_value, small_point = _small_error_witness(params, r_safe, rng, n_samples, n_starts, iters)
+    if small_value > value:
+        return small_value, small_point
+    return value, point
+
+
+def _small_error_witness(
+    params: ArmParameters, r_safe: float, rng: np.random.Generator, n_samples: int, n_starts: int, iters: int, size: float = 1e-5
+) -> tuple[float, dict[str, Any]]:
+    """The ratio where it peaks: ``e -> 0`` along the sign pattern of the worst row of ``J`` at ``e = 0``.
+
+    As ``e -> 0`` the ratio tends to ``||J||_inf`` at the plant's own state, and a held measurement
+    equal to the plant's state (``t_h = t``) is always in the region. The search maximises that
+    limit over ``(t, x)``, then evaluates the ratio at a real region point: ``x`` pulled ``2 size``
+    inside the safe set and ``e = size * sign(worst row)``, so that ``x_h = x - e`` is safe too.
+    """
+    om = 2.0 * np.pi * params.frequency
+    period = 1.0 / params.frequency
+    lo = np.concatenate([[0.0], -r_safe * np.ones(4)])
+    hi = np.concatenate([[period], r_safe * np.ones(4)])
+
+    def plant(th: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        phase = om * th[..., 0]
+        q = params.amplitude * np.sin(phase)[..., None] + th[..., 1:3]
+        qd = params.amplitude * om * np.cos(phase)[..., None] + th[..., 3:5]
+        return phase, q, qd
+
+    def limit(th: np.ndarray) -> np.ndarray:
+        phase, q, qd = plant(th)
+        return np.abs(jacobian_numpy(q[..., 1], q, qd, phase, params)).sum(axis=-1).max(axis=-1)
+
+    theta = rng.uniform(lo, hi, (n_samples, 5))
+    half = n_samples // 2
+    theta[:half, 1:] = r_safe * rng.choice([-1.0, 1.0], (half, 4))
+    vals = limit(theta)
+    top = np.argsort(vals)[-min(n_starts, n_samples):]
+    theta, vals = _local_search(limit, theta[top], lo, hi, rng, iters)
+    best = theta[int(np.argmax(vals))].copy()
+    best[1:] = np.clip(best[1:], -r_safe + 2.0 * size, r_safe - 2.0 * size)
+    phase, q, qd = plant(best[None])
+    J = jacobian_numpy(q[..., 1], q, qd, phase, params)[0]
+    row = int(np.argmax(np.abs(J).sum(axis=-1)))
+    e = size * np.where(J[row] >= 0.0, 1.0, -1.0)
+    t = np.array([best[0]])
+    x = best[None, 1:]
+    value = float(sector_ratio(t, x, e[None], params, min_e=0.1 * size)[0])
+    return value, {"t": float(t[0]), "x": x[0].tolist(), "e": e.tolist(), "kind": "e -> 0 along the worst row's sign pattern, t_h = t"}
 
 
 def jacobian_witness(params: ArmParameters = ArmParameters(), r_safe: float = 0.5, n_samples: int = 100_000, n_starts: int = 64, iters: int = 300, seed: int = 0) -> tuple[float, np.ndarray]:
