@@ -15,7 +15,6 @@ from sddc_gym.experiments.montecarlo import (
     TrialOutcome,
     WindowStats,
     converge_test,
-    env_backend_available,
     monte_carlo,
     necessary_mati,
     settle_test,
@@ -104,7 +103,6 @@ def test_necessary_mati_search_finds_the_threshold() -> None:
         necessary_mati(evaluate, 0.0, 0.01, 0.001, 1.0)
 
 
-@pytest.mark.skipif(not env_backend_available(), reason="vector env not importable")
 def test_backends_agree_in_distribution() -> None:
     mdp, ch = paper_two_state(), paper_channel()
     pi, u = stay_policy(0.6, 0.4), np.array([[0.0, 1.0], [0.0, 1.0]])

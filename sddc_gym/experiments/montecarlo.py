@@ -1,8 +1,8 @@
 """Monte Carlo building blocks of the paper reproduction (Fig. 3a, Fig. 3b, Theorems 3.3/3.4).
 
 * :func:`monte_carlo` samples closed-loop paths under stationary policies, through the native
-  vector environment (:class:`sddc_gym.envs.vector.ArmForkliftVectorEnv`, compiled numba kernel)
-  when it is importable, else through :func:`sddc_gym.simulation.simulate_paths` (numpy).
+  vector environment (:class:`sddc_gym.envs.vector.ArmForkliftVectorEnv`, compiled numba kernel,
+  ``backend="env"``, the default) or through :func:`sddc_gym.simulation.simulate_paths` (``"numpy"``).
 * :func:`settle_test` and :func:`converge_test` are the two documented "the paths still behave"
   tests used by the search for the empirical ("necessary") MATI, :func:`necessary_mati`.
 
@@ -19,6 +19,8 @@ from tqdm.auto import tqdm
 
 from ..arm import ArmParameters, LoopConfig
 from ..channel import SDDCChannel
+from ..codesign.problem import CodesignInstance
+from ..envs.vector import ArmForkliftVectorEnv
 from ..forklift import FiniteMDP, check_policy
 from ..simulation import PathBundle, sample_categorical, simulate_paths
 
@@ -26,28 +28,15 @@ Backend = Literal["auto", "env", "numpy"]
 BACKENDS: tuple[str, ...] = ("auto", "env", "numpy")
 
 
-def env_backend_available() -> bool:
-    """Whether the native vector env (and its compiled kernel) can be imported."""
-    try:
-        from ..envs.vector import ArmForkliftVectorEnv  # noqa: F401
-    except Exception:  # pragma: no cover - depends on the checkout
-        return False
-    return True
-
-
 def resolve_backend(backend: str) -> str:
-    """Map ``"auto"`` to ``"env"`` if available else ``"numpy"``; validate the name.
+    """Map ``"auto"`` to ``"env"`` (the vector env is the faster backend); validate the name.
 
     :param backend: one of :data:`BACKENDS`.
     :return: ``"env"`` or ``"numpy"``.
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend: must be one of {BACKENDS}, got {backend!r}")
-    if backend == "auto":
-        return "env" if env_backend_available() else "numpy"
-    if backend == "env" and not env_backend_available():
-        raise ValueError("backend: 'env' requested but sddc_gym.envs.vector cannot be imported")
-    return backend
+    return "env" if backend == "auto" else backend
 
 
 def _simulate_env(
@@ -63,9 +52,6 @@ def _simulate_env(
     seed: int,
 ) -> PathBundle:
     """Paths through :meth:`ArmForkliftVectorEnv.advance` (no autoreset; diverging paths keep going as inf/nan)."""
-    from ..codesign.problem import CodesignInstance
-    from ..envs.vector import ArmForkliftVectorEnv
-
     venv = ArmForkliftVectorEnv(
         num_envs=n_paths,
         instance=CodesignInstance(mdp=mdp, channel=channel, T=loop.T),
