@@ -1,20 +1,29 @@
 """sddc-gym: safe co-design of control and communication over a State-Dependent Dropout Channel.
 
-Importing the package registers the Gymnasium environment ``SDDC-ArmForklift-v0``.
+Importing the package registers the Gymnasium environments ``SDDC-ArmForklift-v0`` (certificate
+profile ``proven``, ``T = 0.005 s``) and ``SDDC-ArmForklift-Paper-v0`` (profile ``paper``,
+``T = 0.05 s``).
 """
 
 __version__ = "0.1.0"
 
-# --- Gymnasium registration (SDDC-ArmForklift-v0) -----------------------------------------------
+# --- Gymnasium registration -------------------------------------------------------------------
 # String entry points: registering imports neither the env modules nor numba/SB3.
-# max_episode_steps = ceil(8 s / T) for the default T = 0.05; the env also truncates itself at
-# its own horizon, so a custom T gets the right episode length (see ArmForkliftEnv's docstring).
+# No max_episode_steps: an episode is 8 s of simulated time, ceil(8 / T) steps, and the env
+# truncates itself at that horizon whatever T is (gym.make(id, T=0.02) gives 400 steps).
+# gym.make(id, max_episode_steps=N) sets the env's horizon to N as well as adding TimeLimit(N);
+# env.spec.max_episode_steps reports the horizon (see ArmForkliftEnv's docstring, "Episode End").
 from gymnasium.envs.registration import register as _register, registry as _registry
 
-if "SDDC-ArmForklift-v0" not in _registry:
-    _register(
-        id="SDDC-ArmForklift-v0",
-        entry_point="sddc_gym.envs.arm_forklift:ArmForkliftEnv",
-        vector_entry_point="sddc_gym.envs.vector:ArmForkliftVectorEnv",
-        max_episode_steps=160,
-    )
+_ENVS = {
+    "SDDC-ArmForklift-v0": {},
+    "SDDC-ArmForklift-Paper-v0": {"profile": "paper"},
+}
+for _id, _kwargs in _ENVS.items():
+    if _id not in _registry:
+        _register(
+            id=_id,
+            entry_point="sddc_gym.envs.arm_forklift:ArmForkliftEnv",
+            vector_entry_point="sddc_gym.envs.vector:ArmForkliftVectorEnv",
+            kwargs=dict(_kwargs),
+        )

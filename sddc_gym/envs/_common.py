@@ -7,6 +7,8 @@ Both environments build their observations with :func:`build_observation` on a b
 from __future__ import annotations
 
 import math
+import sys
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -26,6 +28,13 @@ OBS_ERROR_CLIP = 10.0
 AGE_CAP = 50
 #: Episode length in seconds; truncation after ``ceil(EPISODE_SECONDS / T)`` steps.
 EPISODE_SECONDS = 8.0
+#: Certificate profiles the env can be built from (``sddc_gym.certificate.PROFILE_NAMES``).
+PROFILES: tuple[str, ...] = ("proven", "paper")
+#: Default profile (``T = 0.005 s``, so ``ceil(8 / T) = 1600`` steps per episode).
+DEFAULT_PROFILE = "proven"
+#: Largest accepted ``n_sub`` (RK4 substeps per interval): the integrators allocate tables of
+#: ``O(n_sub)`` and every step costs ``4 n_sub`` dynamics calls.
+MAX_N_SUB = 10_000
 
 
 @runtime_checkable
@@ -46,11 +55,92 @@ class InstanceLike(Protocol):
     T: float
 
 
-def paper_env_instance() -> InstanceLike:
-    """The env's default: the oracle's paper instance (``sddc_gym.codesign.paper_instance()``, T = 0.05)."""
+def paper_env_instance(profile: str = DEFAULT_PROFILE) -> InstanceLike:
+    """The env's default: the oracle's paper instance ``sddc_gym.codesign.paper_instance(profile=profile)``.
+
+    :param profile: ``"proven"`` (default, ``T = 0.005 s``) or ``"paper"`` (``T = 0.05 s``).
+    """
     from ..codesign.problem import paper_instance
 
-    return paper_instance()
+    return paper_instance(profile=check_profile(profile))
+
+
+def check_profile(profile: Any) -> str:
+    """``profile`` if it names one of :data:`PROFILES`, else one ``ValueError``."""
+    if not isinstance(profile, str) or profile not in PROFILES:
+        raise ValueError(f"profile: must be one of {PROFILES}, got {profile!r}")
+    return profile
+
+
+def resolve_instance(instance: Any, profile: str | None) -> Any:
+    """The instance the env runs on.
+
+    :param instance: ``None`` (the paper instance of ``profile``), an :class:`InstanceLike`, or a
+        mapping in the instance-file format (``CodesignInstance.to_dict()``, docs/model.md section 7;
+        this is what a serialised ``env.spec`` holds).
+    :param profile: ``None`` (``"proven"``) or a profile name; with an explicit instance it must
+        agree with the instance's own ``profile`` attribute where that is set.
+    """
+    if profile is not None:
+        check_profile(profile)
+    if instance is None:
+        return paper_env_instance(DEFAULT_PROFILE if profile is None else profile)
+    if isinstance(instance, Mapping):
+        from ..codesign.problem import CodesignInstance
+
+        instance = CodesignInstance.from_dict(instance, profile)
+    own = getattr(instance, "profile", None)
+    if profile is not None and own is not None and own != profile:
+        raise ValueError(f"profile: {profile!r} disagrees with the instance's profile {own!r}; pass one of them")
+    return instance
+
+
+def check_real(value: Any, field: str) -> Any:
+    """Refuse booleans (``T=True`` is not a number) and non-numbers before the range checks."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{field}: must be a real number, got {value!r}")
+    return value
+
+
+def horizon_of(T: float) -> int:
+    """``ceil(EPISODE_SECONDS / T)``: the episode length in steps for an interval ``T`` (8 s simulated)."""
+    steps = EPISODE_SECONDS / T - 1e-9
+    if not math.isfinite(steps) or steps > 2**53:
+        raise ValueError(f"T: {T!r} is too small (ceil(8 / T) steps would exceed 2**53)")
+    return max(1, math.ceil(steps))
+
+
+def time_limit_of_gym_make(cls: type) -> int | None:
+    """The ``TimeLimit`` that ``gymnasium.make`` is about to wrap around an instance of ``cls``.
+
+    ``gym.make(id, max_episode_steps=N)`` consumes ``N`` (it never reaches the constructor) and adds
+    ``TimeLimit(N)``; so that the env's own horizon (truncation and the divergence penalty) agrees
+    with that wrapper, the constructor asks here. It looks a few frames up for
+    ``gymnasium.envs.registration.make`` building ``cls`` itself and returns the limit that call
+    applies (its ``max_episode_steps``, else the spec's), or ``None`` (not built by ``gym.make``,
+    no limit, or ``-1``).
+    """
+    try:
+        from gymnasium.envs import registration
+
+        make_code = registration.make.__code__
+    except (ImportError, AttributeError):  # pragma: no cover - Gymnasium without make
+        return None
+    frame = sys._getframe(1)
+    for _ in range(8):
+        if frame is None:
+            return None
+        if frame.f_code is make_code:
+            loc = frame.f_locals
+            if loc.get("env_creator") is not cls:
+                return None
+            n = loc.get("max_episode_steps")
+            if n is None:
+                n = getattr(loc.get("env_spec"), "max_episode_steps", None)
+            ok = isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n > 0
+            return int(n) if ok else None
+        frame = frame.f_back
+    return None
 
 
 def check_instance(instance: Any) -> None:
@@ -75,9 +165,10 @@ def check_instance(instance: Any) -> None:
 class EnvConfig:
     """Validated settings of :class:`~sddc_gym.envs.ArmForkliftEnv` and its vector twin.
 
-    :param instance: co-design instance (:class:`InstanceLike`); ``None`` gives the paper's.
+    :param instance: co-design instance (:class:`InstanceLike` or its ``to_dict()`` mapping);
+        ``None`` gives the paper instance of ``profile``.
     :param T: transmission interval (s) ``> 0``; ``None`` takes ``instance.T``.
-    :param n_sub: RK4 substeps per interval, positive integer.
+    :param n_sub: RK4 substeps per interval, integer in ``1..MAX_N_SUB``.
     :param r_safe: radius of the safe set ``|x|_inf <= r_safe``, ``> 0``.
     :param obs_mode: ``"full"`` or ``"forklift"``.
     :param divergence_bound: the episode terminates when ``|x|_inf`` exceeds it (or ``x`` is
@@ -90,6 +181,8 @@ class EnvConfig:
         ``None`` charges the worst per-step cost for every step left until truncation, so that
         diverging is never cheaper than surviving.
     :param arm: arm and controller parameters.
+    :param profile: ``"proven"`` (default: ``T = 0.005 s``) or ``"paper"`` (``T = 0.05 s``), the
+        certificate profile of the default instance (``sddc_gym.certificate.get_profile``).
     """
 
     instance: Any = None
@@ -104,27 +197,39 @@ class EnvConfig:
     max_episode_steps: int | None = None
     divergence_penalty: float | None = None
     arm: ArmParameters = field(default_factory=ArmParameters)
+    profile: str | None = None
 
     def __post_init__(self) -> None:
-        inst = paper_env_instance() if self.instance is None else self.instance
+        inst = resolve_instance(self.instance, self.profile)
         check_instance(inst)
         object.__setattr__(self, "instance", inst)
-        T = inst.T if self.T is None else self.T
+        own = getattr(inst, "profile", None)
+        object.__setattr__(self, "profile", self.profile if self.profile is not None else own)
+        T = inst.T if self.T is None else check_real(self.T, "T")
         object.__setattr__(self, "T", check_positive(T, "T"))
-        object.__setattr__(self, "n_sub", check_positive_int(self.n_sub, "n_sub"))
-        object.__setattr__(self, "r_safe", check_positive(self.r_safe, "r_safe"))
+        n_sub = check_positive_int(self.n_sub, "n_sub")
+        if n_sub > MAX_N_SUB:
+            raise ValueError(f"n_sub: must be at most {MAX_N_SUB} (RK4 substeps per interval), got {n_sub}")
+        object.__setattr__(self, "n_sub", n_sub)
+        object.__setattr__(self, "r_safe", check_positive(check_real(self.r_safe, "r_safe"), "r_safe"))
         if self.obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode: must be one of {OBS_MODES}, got {self.obs_mode!r}")
-        bound = check_positive(self.divergence_bound, "divergence_bound")
+        bound = check_positive(check_real(self.divergence_bound, "divergence_bound"), "divergence_bound")
         if bound <= self.r_safe:
             raise ValueError(f"divergence_bound: must exceed r_safe = {self.r_safe}, got {bound}")
         object.__setattr__(self, "divergence_bound", bound)
         for name in ("init_q_noise", "init_qd_noise", "disturbance"):
-            object.__setattr__(self, name, check_nonnegative_scalar(getattr(self, name), name))
-        steps = math.ceil(EPISODE_SECONDS / self.T - 1e-9) if self.max_episode_steps is None else self.max_episode_steps
+            object.__setattr__(self, name, check_nonnegative_scalar(check_real(getattr(self, name), name), name))
+        steps = horizon_of(self.T) if self.max_episode_steps is None else self.max_episode_steps
         object.__setattr__(self, "max_episode_steps", check_positive_int(steps, "max_episode_steps"))
         if self.divergence_penalty is not None:
-            object.__setattr__(self, "divergence_penalty", check_nonnegative_scalar(self.divergence_penalty, "divergence_penalty"))
+            penalty = check_real(self.divergence_penalty, "divergence_penalty")
+            object.__setattr__(self, "divergence_penalty", check_nonnegative_scalar(penalty, "divergence_penalty"))
+        if isinstance(self.arm, Mapping):
+            try:
+                object.__setattr__(self, "arm", ArmParameters(**self.arm))
+            except TypeError as exc:
+                raise ValueError(f"arm: not an ArmParameters dict ({exc})") from None
         if not isinstance(self.arm, ArmParameters):
             raise ValueError(f"arm: must be a sddc_gym.arm.ArmParameters, got {type(self.arm).__name__}")
 
@@ -217,3 +322,253 @@ def sample_initial_arm(cfg: EnvConfig, rng: np.random.Generator, B: int) -> tupl
     q_ref, qd_ref, _ = reference(0.0, cfg.arm)
     u = rng.uniform(-1.0, 1.0, size=(B, 4))
     return q_ref + cfg.init_q_noise * u[:, :2], qd_ref + cfg.init_qd_noise * u[:, 2:]
+
+
+# --- info dicts: one layout for the scalar env, the native vector env and Gymnasium's sync/async -------
+
+#: Every ``info`` (scalar ``step`` and ``reset``, native vector ``step`` and ``reset``) has exactly
+#: these keys, each of this dtype and per-env shape. Numbers are numpy scalars (``np.float64``,
+#: ``np.int64``); booleans are 0-d ``bool`` arrays, because ``np.bool_`` is not an ``np.number`` and
+#: Gymnasium's sync/async vector envs would batch it as an ``object`` array. A ``reset`` info
+#: carries neutral step fields (cost 0, no packet, action and power level ``-1``, age 0, time 0)
+#: and ``reset = True``, so the batched info of every vector mode has the same keys and dtypes
+#: even on a step where every sub-env autoresets.
+INFO_FIELDS: dict[str, tuple[type, tuple[int, ...]]] = {
+    "cost": (np.float64, ()),
+    "step_cost": (np.float64, ()),
+    "delivered": (np.bool_, ()),
+    "outage": (np.bool_, ()),
+    "forklift_state": (np.int64, ()),
+    "forklift_action": (np.int64, ()),
+    "power_level": (np.int64, ()),
+    "next_forklift_state": (np.int64, ()),
+    "tracking_error": (np.float64, (4,)),
+    "diverged": (np.bool_, ()),
+    "age": (np.int64, ()),
+    "time": (np.float64, ()),
+    "reset": (np.bool_, ()),
+}
+
+
+def make_info(
+    batch: int | None,
+    *,
+    cost: Any,
+    step_cost: Any,
+    delivered: Any,
+    forklift_state: Any,
+    forklift_action: Any,
+    power_level: Any,
+    next_forklift_state: Any,
+    tracking_error: Any,
+    diverged: Any,
+    age: Any,
+    time: Any,
+    reset: Any,
+) -> dict[str, Any]:
+    """The info dict of :data:`INFO_FIELDS` (the one builder of every info of both envs).
+
+    :param batch: ``None`` for the scalar env (numpy scalars, 0-d bool arrays, a ``(4,)`` error);
+        else the number of sub-envs ``B`` (fresh arrays of shape ``(B,)`` / ``(B, 4)``; scalars are
+        broadcast). ``outage`` is derived as ``not delivered``.
+    """
+    if batch is None:
+        dl = bool(delivered)
+        return {
+            "cost": np.float64(cost),
+            "step_cost": np.float64(step_cost),
+            "delivered": np.array(dl),
+            "outage": np.array(not dl),
+            "forklift_state": np.int64(forklift_state),
+            "forklift_action": np.int64(forklift_action),
+            "power_level": np.int64(power_level),
+            "next_forklift_state": np.int64(next_forklift_state),
+            "tracking_error": np.array(tracking_error, dtype=np.float64),
+            "diverged": np.array(bool(diverged)),
+            "age": np.int64(age),
+            "time": np.float64(time),
+            "reset": np.array(bool(reset)),
+        }
+
+    def arr(value: Any, dtype: type, shape: tuple[int, ...] = ()) -> np.ndarray:
+        return np.array(np.broadcast_to(np.asarray(value, dtype=dtype), (batch, *shape)))
+
+    dl_b = arr(delivered, np.bool_)
+    return {
+        "cost": arr(cost, np.float64),
+        "step_cost": arr(step_cost, np.float64),
+        "delivered": dl_b,
+        "outage": ~dl_b,
+        "forklift_state": arr(forklift_state, np.int64),
+        "forklift_action": arr(forklift_action, np.int64),
+        "power_level": arr(power_level, np.int64),
+        "next_forklift_state": arr(next_forklift_state, np.int64),
+        "tracking_error": arr(tracking_error, np.float64, (4,)),
+        "diverged": arr(diverged, np.bool_),
+        "age": arr(age, np.int64),
+        "time": arr(time, np.float64),
+        "reset": arr(reset, np.bool_),
+    }
+
+
+def reset_info(batch: int | None, state: Any, x: Any) -> dict[str, Any]:
+    """The info of a reset (or of an autoreset step): no step taken, the new episode's start.
+
+    :param batch: see :func:`make_info`.
+    :param state: the new forklift state(s) ``s_0``.
+    :param x: the new tracking error(s) ``x(0)``.
+    """
+    return make_info(
+        batch, cost=0.0, step_cost=0.0, delivered=False, forklift_state=state, forklift_action=-1, power_level=-1,
+        next_forklift_state=state, tracking_error=x, diverged=False, age=0, time=0.0, reset=True,
+    )
+
+
+def add_info_masks(info: dict[str, Any], batch: int) -> dict[str, Any]:
+    """Add Gymnasium's ``"_key"`` masks (all ``True``: every sub-env reports every key), as ``SyncVectorEnv`` does."""
+    for key in list(INFO_FIELDS):
+        info["_" + key] = np.ones(batch, dtype=np.bool_)
+    return info
+
+
+# --- input validation of step and reset (fast path in the envs; these are the slow, careful paths) -----
+
+_ACTION_RULE = "an array-like of 2 integers (forklift action, power level)"
+
+
+def _int_array(value: Any, field: str, what: str) -> np.ndarray:
+    """``value`` as an int64 array: refuses None/str/bytes/mappings/sets, booleans, NaN/inf and non-integers."""
+    if value is None or isinstance(value, (str, bytes, Mapping, set, frozenset)):
+        raise ValueError(f"{field}: must be {what}, got {type(value).__name__} {value!r}")
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{field}: must be {what} ({exc})") from None
+    kind = arr.dtype.kind
+    if kind == "b":
+        raise ValueError(f"{field}: must be integers, not booleans, got {value!r}")
+    if kind not in "iuf":
+        raise ValueError(f"{field}: must be {what}, got {type(value).__name__} {value!r}")
+    if kind == "f":
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{field}: must be finite, got {value!r}")
+        if not np.all(arr == np.round(arr)):
+            raise ValueError(f"{field}: must be integers, got {value!r}")
+    if kind == "u" and arr.size and arr.max() > np.iinfo(np.int64).max:
+        raise ValueError(f"{field}: out of range, got {value!r}")
+    if kind == "f" and arr.size and np.abs(arr).max() >= 2.0**62:
+        raise ValueError(f"{field}: out of range, got {value!r}")
+    return arr.astype(np.int64)
+
+
+def coerce_actions(action: Any, shape: tuple[int, ...], n_actions: int, n_levels: int, field: str = "action") -> np.ndarray:
+    """Validate an action (``shape == (2,)``) or a batch of them (``(B, 2)``) and return it as int64.
+
+    Rules, each a ``ValueError`` naming ``field``: an array-like of integers (integral floats are
+    accepted; booleans, NaN/inf, strings, ``None``, mappings are not), the given shape, and
+    ``0 <= a < M``, ``0 <= l < L`` (``MultiDiscrete([M, L])``).
+    """
+    arr = _int_array(action, field, _ACTION_RULE if len(shape) == 1 else f"an array of shape {shape} of integers")
+    if arr.shape != shape:
+        raise ValueError(f"{field}: must have shape {shape} ({_ACTION_RULE}{' per sub-env' if len(shape) > 1 else ''}), got shape {arr.shape}")
+    check_action_range(arr[..., 0], arr[..., 1], n_actions, n_levels, field, action)
+    return arr
+
+
+def check_action_range(a: Any, lvl: Any, n_actions: int, n_levels: int, field: str, action: Any) -> None:
+    """``0 <= a < M`` and ``0 <= l < L`` (elementwise), else one ``ValueError``."""
+    a, lvl = np.asarray(a), np.asarray(lvl)
+    if np.any(a < 0) or np.any(a >= n_actions) or np.any(lvl < 0) or np.any(lvl >= n_levels):
+        raise ValueError(
+            f"{field}: forklift action must lie in 0..{n_actions - 1} and power level in 0..{n_levels - 1} "
+            f"(MultiDiscrete([{n_actions}, {n_levels}])), got {np.asarray(action).tolist()!r}"
+        )
+
+
+RESET_OPTION_KEYS: tuple[str, ...] = ("forklift_state", "q", "qd")
+
+
+def check_reset_options(options: Any, n_states: int, n: int | None) -> dict[str, np.ndarray] | None:
+    """Validate ``reset(options=...)`` before anything changes; return the normalised options.
+
+    :param options: ``None``, or a mapping with optional ``forklift_state`` (integer in
+        ``0..N-1``), ``q`` and ``qd`` (finite joint angles / velocities).
+    :param n_states: ``N``.
+    :param n: ``None`` for the scalar env (``forklift_state`` a scalar, ``q``/``qd`` shape ``(2,)``);
+        else the number of sub-envs being reset (also accepts ``(n,)`` states, ``(n, 2)`` arrays),
+        and the result is broadcast to ``(n,)`` / ``(n, 2)``.
+    :return: ``None`` (no options) or a dict with the given keys.
+    :raises ValueError: one line naming ``options`` or ``options.<key>`` and the rule.
+    """
+    if options is None:
+        return None
+    if not isinstance(options, Mapping):
+        raise ValueError(f"options: must be a dict with keys among {RESET_OPTION_KEYS} or None, got {type(options).__name__} {options!r}")
+    unknown = set(options) - set(RESET_OPTION_KEYS)
+    if unknown:
+        raise ValueError(f"options: unknown keys {sorted(map(str, unknown))} (allowed: forklift_state, q, qd)")
+    out: dict[str, np.ndarray] = {}
+    if "forklift_state" in options:
+        s0 = _int_array(options["forklift_state"], "options.forklift_state", f"an integer in 0..{n_states - 1}")
+        shapes = [()] if n is None else [(), (n,)]
+        if s0.shape not in shapes:
+            raise ValueError(f"options.forklift_state: must have shape {' or '.join(map(str, shapes))}, got {s0.shape}")
+        if np.any(s0 < 0) or np.any(s0 >= n_states):
+            raise ValueError(f"options.forklift_state: must lie in 0..{n_states - 1}, got {s0.tolist()!r}")
+        out["forklift_state"] = s0 if n is None else np.broadcast_to(s0, (n,)).copy()
+    for key in ("q", "qd"):
+        if key not in options:
+            continue
+        value = options[key]
+        field_ = f"options.{key}"
+        if value is None or isinstance(value, (str, bytes, Mapping)):
+            raise ValueError(f"{field_}: must be 2 finite numbers (one per joint), got {type(value).__name__} {value!r}")
+        try:
+            arr = np.asarray(value)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{field_}: must be 2 finite numbers (one per joint) ({exc})") from None
+        if arr.dtype.kind not in "iuf":
+            raise ValueError(f"{field_}: must be 2 finite numbers (one per joint), got {value!r}")
+        shapes = [(2,)] if n is None else [(2,), (n, 2)]
+        if arr.shape not in shapes:
+            raise ValueError(f"{field_}: must have shape {' or '.join(map(str, shapes))}, got {arr.shape}")
+        arr = arr.astype(np.float64)
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{field_}: must be finite, got {arr.tolist()!r}")
+        out[key] = arr if n is None else np.broadcast_to(arr, (n, 2)).copy()
+    return out
+
+
+# --- env.spec: a horizon and JSON-able kwargs --------------------------------------------------------
+
+
+def normalise_spec(spec: Any, max_episode_steps: int) -> Any:
+    """The ``EnvSpec`` the envs store when ``gym.make`` / ``gym.make_vec`` hands them one.
+
+    * ``max_episode_steps`` is the env's own horizon where the spec has none (``gym.make`` always
+      hands the env a spec without one; the ``TimeLimit`` it may add agrees with the env's horizon,
+      see :func:`time_limit_of_gym_make`);
+    * an ``instance`` object with ``to_dict()`` (``CodesignInstance``) and an ``ArmParameters``
+      ``arm`` are replaced by their JSON-able dicts, which the envs accept back, so
+      ``env.spec.to_json()`` works and ``gym.make(env.spec)`` rebuilds the same env.
+    """
+    if spec is None:
+        return None
+    import dataclasses
+
+    kwargs = dict(spec.kwargs)
+    inst = kwargs.get("instance")
+    if inst is not None and not isinstance(inst, Mapping) and callable(getattr(inst, "to_dict", None)):
+        kwargs["instance"] = inst.to_dict()
+    arm = kwargs.get("arm")
+    if isinstance(arm, ArmParameters):
+        kwargs["arm"] = arm_to_dict(arm)
+    steps = spec.max_episode_steps if spec.max_episode_steps is not None else max_episode_steps
+    return dataclasses.replace(spec, kwargs=kwargs, max_episode_steps=steps)
+
+
+def arm_to_dict(arm: ArmParameters) -> dict[str, Any]:
+    """``ArmParameters`` as a JSON-able dict (``ArmParameters(**d)`` rebuilds it)."""
+    import dataclasses
+
+    return {f.name: (v.tolist() if isinstance(v, np.ndarray) else v) for f in dataclasses.fields(arm) for v in [getattr(arm, f.name)]}

@@ -8,7 +8,21 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ._common import EnvConfig, build_observation, make_spaces, sample_initial_arm
+from gymnasium.envs.registration import EnvSpec
+
+from ._common import (
+    EnvConfig,
+    build_observation,
+    check_action_range,
+    check_reset_options,
+    coerce_actions,
+    make_info,
+    make_spaces,
+    normalise_spec,
+    reset_info,
+    sample_initial_arm,
+    time_limit_of_gym_make,
+)
 from ._compiled import CompiledIntegrator
 from ._pinocchio import PinocchioIntegrator
 
@@ -133,7 +147,8 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     * v0: Initial version (MODEL.md sections 1-4; Pinocchio plant; SDDC from the env's RNG).
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
+    _spec: EnvSpec | None = None
 
     def __init__(
         self,
@@ -145,17 +160,42 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
         dynamics: str = "pinocchio",
+        profile: str | None = None,
         **config_kwargs: Any,
     ) -> None:
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode: must be None or 'rgb_array', got {render_mode!r}")
+        """Build the env (arguments: see the class docstring's table).
+
+        :param instance: co-design instance, its ``to_dict()`` mapping, or ``None`` (the paper
+            instance of ``profile``).
+        :param T: transmission interval (s); ``None`` takes ``instance.T``.
+        :param n_sub: RK4 substeps per interval (``1..MAX_N_SUB``).
+        :param r_safe: safe-set radius of ``info["cost"]``.
+        :param obs_mode: ``"full"`` or ``"forklift"``.
+        :param max_episode_steps: truncation horizon; ``None``: the ``TimeLimit`` of the
+            ``gym.make`` call building the env if any, else ``ceil(8 s / T)``.
+        :param render_mode: ``None``, ``"rgb_array"`` or ``"human"`` (needs the ``human`` extra).
+        :param dynamics: ``"pinocchio"`` or ``"compiled"``.
+        :param profile: ``"proven"`` (default) or ``"paper"``: the default instance and so ``T``.
+        :param config_kwargs: further :class:`~sddc_gym.envs._common.EnvConfig` fields.
+        """
+        if render_mode not in (None, "rgb_array", "human"):
+            raise ValueError(f"render_mode: must be None, 'rgb_array' or 'human', got {render_mode!r}")
         if dynamics not in DYNAMICS:
             raise ValueError(f"dynamics: must be one of {DYNAMICS}, got {dynamics!r}")
+        if max_episode_steps is None:
+            max_episode_steps = time_limit_of_gym_make(type(self))
         self.cfg = EnvConfig(
-            instance=instance, T=T, n_sub=n_sub, r_safe=r_safe, obs_mode=obs_mode, max_episode_steps=max_episode_steps, **config_kwargs
+            instance=instance, T=T, n_sub=n_sub, r_safe=r_safe, obs_mode=obs_mode, max_episode_steps=max_episode_steps,
+            profile=profile, **config_kwargs,
         )
         cfg = self.cfg
+        self._window: Any = None
+        if render_mode == "human":
+            from .render import HumanWindow  # matplotlib and pygame only when rendering
+
+            self._window = HumanWindow(self.metadata["render_fps"])
         self.render_mode = render_mode
+        self.profile = cfg.profile
         self.max_episode_steps = cfg.max_episode_steps
         self.observation_space, self.action_space = make_spaces(cfg)
         inst = cfg.instance
@@ -177,7 +217,15 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         self._last_level = -1
         self._x = np.zeros(4)
         self._needs_reset = True
-        self._warned_horizon = False
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The ``EnvSpec`` given by ``gym.make``, with ``max_episode_steps`` = the env's horizon and JSON-able kwargs."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        self._spec = normalise_spec(value, self.max_episode_steps)
 
     # --- helpers -------------------------------------------------------------------------------
 
@@ -205,24 +253,25 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     # --- Gymnasium API -------------------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start an episode (``options``: ``forklift_state``, ``q``, ``qd`` to fix the start)."""
+        """Start an episode.
+
+        :param seed: seed of ``np_random`` (``None``: keep the stream).
+        :param options: ``forklift_state`` (integer in ``0..N-1``), ``q`` and ``qd`` (2 finite
+            numbers each) to fix the start. Validated before anything changes: a refused reset
+            (``ValueError`` naming the option) leaves the current episode and the RNG untouched.
+        :return: ``(obs, info)``; ``info`` has the keys of every step (:data:`INFO_FIELDS`) with
+            neutral step values and ``reset = True``.
+        """
+        opts = check_reset_options(options, self._n_states, None)
         super().reset(seed=seed)
         rng = self.np_random
         s0 = int(min(np.searchsorted(self._d0_cdf, rng.random(), side="right"), self._n_states - 1))
         q0, qd0 = sample_initial_arm(self.cfg, rng, 1)
         q0, qd0 = q0[0], qd0[0]
-        if options:
-            unknown = set(options) - {"forklift_state", "q", "qd"}
-            if unknown:
-                raise ValueError(f"options: unknown keys {sorted(unknown)} (allowed: forklift_state, q, qd)")
-            if "forklift_state" in options:
-                s0 = int(options["forklift_state"])
-                if not 0 <= s0 < self._n_states:
-                    raise ValueError(f"options.forklift_state: must lie in 0..{self._n_states - 1}, got {s0}")
-            if "q" in options:
-                q0 = np.asarray(options["q"], dtype=float).reshape(2)
-            if "qd" in options:
-                qd0 = np.asarray(options["qd"], dtype=float).reshape(2)
+        if opts:
+            s0 = int(opts.get("forklift_state", s0))
+            q0 = opts.get("q", q0)
+            qd0 = opts.get("qd", qd0)
         self._state = s0
         self._arm.set_state(q0, qd0)
         self._k = 0
@@ -231,25 +280,25 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         self._last_level = -1
         self._x = np.array(self._error(0.0))
         self._needs_reset = False
-        if not self._warned_horizon and self.spec is not None and self.spec.max_episode_steps not in (None, self.max_episode_steps):
-            gym.logger.warn(
-                f"SDDC-ArmForklift: the TimeLimit ({self.spec.max_episode_steps} steps) differs from the env's horizon "
-                f"ceil(8 s / T) = {self.max_episode_steps}; pass max_episode_steps={self.max_episode_steps} to gym.make."
-            )
-            self._warned_horizon = True
-        return self._obs(), {"forklift_state": s0, "tracking_error": self._x.copy()}
+        if self._window is not None:
+            self._show()
+        return self._obs(), reset_info(None, s0, self._x)
 
     def step(self, action: np.ndarray, delivered: bool | None = None) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Advance one transmission interval (see the class docstring).
 
-        :param action: ``(a_k, l_k)``.
+        :param action: ``(a_k, l_k)``: 2 integers in ``MultiDiscrete([M, L])`` (an int array, or
+            any array-like of integers; anything else raises one ``ValueError`` naming ``action``).
         :param delivered: testing hook: force the packet's fate (the uniform is drawn anyway).
         """
         if self._needs_reset:
             raise RuntimeError("Call reset before step (and after an episode ends).")
-        a, lvl = int(action[0]), int(action[1])
-        if not (0 <= a < self._n_actions and 0 <= lvl < self._n_levels):
-            raise ValueError(f"action: {action!r} is outside MultiDiscrete([{self._n_actions}, {self._n_levels}])")
+        if type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind in "iu":
+            a, lvl = action.tolist()  # fast path: a well-formed int array
+            if not (0 <= a < self._n_actions and 0 <= lvl < self._n_levels):
+                check_action_range(a, lvl, self._n_actions, self._n_levels, "action", action)
+        else:
+            a, lvl = coerce_actions(action, (2,), self._n_actions, self._n_levels).tolist()
         cfg = self.cfg
         rng = self.np_random
         u_d, u_s = rng.random(2).tolist()
@@ -278,27 +327,38 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         terminated = diverged
         truncated = (not terminated) and self._k >= cfg.max_episode_steps
         self._needs_reset = terminated or truncated
-        info = {
-            "cost": cost,
-            "step_cost": step_cost,
-            "delivered": dl,
-            "outage": not dl,
-            "forklift_state": s,
-            "forklift_action": a,
-            "power_level": lvl,
-            "next_forklift_state": s_next,
-            "tracking_error": self._x.copy(),
-            "diverged": diverged,
-            "age": self._age,
-            "time": self._k * cfg.T,
-        }
+        info = make_info(
+            None, cost=cost, step_cost=step_cost, delivered=dl, forklift_state=s, forklift_action=a, power_level=lvl,
+            next_forklift_state=s_next, tracking_error=self._x, diverged=diverged, age=self._age, time=self._k * cfg.T, reset=False,
+        )
+        if self._window is not None:
+            self._show()
         return self._obs(), float(reward), terminated, truncated, info
 
-    def render(self) -> np.ndarray | None:
-        """An RGB frame (``render_mode="rgb_array"``): arm and reference, forklift region, power, packet fate."""
-        if self.render_mode is None:
-            gym.logger.warn('render() called without render_mode; use gym.make(..., render_mode="rgb_array")')
-            return None
+    def _frame(self) -> np.ndarray:
         from .render import render_frame
 
         return render_frame(self.cfg, self._k * self.cfg.T, np.array(self._arm.q), self._x, self._state, self._last_level, self._last_delivered, self._age)
+
+    def _show(self) -> None:
+        assert self._window is not None
+        self._window.show(self._frame())
+
+    def render(self) -> np.ndarray | None:
+        """``"rgb_array"``: an RGB frame (arm and reference, forklift region, power, packet fate).
+
+        ``"human"``: the same frame in a pygame window (also drawn by every ``reset`` and ``step``); returns ``None``.
+        """
+        if self.render_mode is None:
+            gym.logger.warn('render() called without render_mode; use gym.make(..., render_mode="rgb_array")')
+            return None
+        if self.render_mode == "human":
+            self._show()
+            return None
+        return self._frame()
+
+    def close(self) -> None:
+        """Close the pygame window of ``render_mode="human"`` (if any)."""
+        if self._window is not None:
+            self._window.close()
+        super().close()

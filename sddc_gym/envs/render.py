@@ -1,8 +1,12 @@
-"""``rgb_array`` frames of the arm-forklift env with matplotlib's Agg canvas (no display needed)."""
+"""``rgb_array`` frames of the arm-forklift env with matplotlib's Agg canvas (no display needed), and the
+pygame window of ``render_mode="human"`` (optional extra ``human``)."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+from gymnasium.error import DependencyNotInstalled
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
@@ -80,3 +84,51 @@ def render_frame(cfg: EnvConfig, t: float, q: np.ndarray, x: np.ndarray, state: 
     canvas.draw()
     frame = np.asarray(canvas.buffer_rgba())[:, :, :3].copy()
     return frame
+
+
+#: The optional extra that brings pygame (``render_mode="human"``).
+HUMAN_EXTRA_HINT = 'render_mode="human" needs pygame: pip install "sddc-gym[human]" (or pip install "pygame>=2.5")'
+
+
+def require_pygame() -> Any:
+    """Import pygame for ``render_mode="human"``, or raise one ``DependencyNotInstalled`` naming the extra."""
+    try:
+        import pygame
+    except ImportError as exc:
+        raise DependencyNotInstalled(f"{HUMAN_EXTRA_HINT} ({exc})") from None
+    return pygame
+
+
+class HumanWindow:
+    """A pygame window showing the ``rgb_array`` frames (``render_mode="human"``), opened on first use.
+
+    :param fps: frames per second the window is paced at (``metadata["render_fps"]``).
+    """
+
+    def __init__(self, fps: float) -> None:
+        self.pygame = require_pygame()
+        self.fps = fps
+        self.window: Any = None
+        self.clock: Any = None
+
+    def show(self, frame: np.ndarray) -> None:
+        """Blit one ``(H, W, 3)`` frame, pump the event queue and keep the pace."""
+        pg = self.pygame
+        if self.window is None:
+            pg.init()
+            pg.display.init()
+            pg.display.set_caption("SDDC-ArmForklift")
+            self.window = pg.display.set_mode((frame.shape[1], frame.shape[0]))
+            self.clock = pg.time.Clock()
+        surface = pg.surfarray.make_surface(np.transpose(frame, (1, 0, 2)))
+        self.window.blit(surface, (0, 0))
+        pg.event.pump()
+        pg.display.flip()
+        self.clock.tick(self.fps)
+
+    def close(self) -> None:
+        """Close the window (if it was opened)."""
+        if self.window is not None:
+            self.pygame.display.quit()
+            self.pygame.quit()
+            self.window = None

@@ -6,7 +6,13 @@ Pinocchio (``tests/test_env_vector.py`` holds the two to 1e-9 given the same del
 
 Autoreset follows Gymnasium's ``AutoresetMode.NEXT_STEP`` (as ``CartPoleVectorEnv``): the step
 after a sub-env reports ``terminated or truncated`` resets it, ignores its action and returns its
-first observation with reward 0 and both flags ``False`` (``info["autoreset"]`` marks it).
+first observation with reward 0 and both flags ``False``; its info entries are those of a reset
+(``info["reset"]`` marks it; cost 0, no packet, action and power level ``-1``, age 0, time 0), so
+nothing of the discarded step leaks into them.
+
+``info`` has the keys and dtypes of :data:`~sddc_gym.envs._common.INFO_FIELDS` plus Gymnasium's
+``"_key"`` masks, on every ``step`` and ``reset``: the same dict Gymnasium's ``SyncVectorEnv`` /
+``AsyncVectorEnv`` assemble from the scalar env (``vectorization_mode="sync"/"async"``).
 
 For Stable-Baselines3 use :class:`~sddc_gym.envs.sb3.SB3VecEnvAdapter`, which builds on the
 lower-level :meth:`ArmForkliftVectorEnv.advance` / :meth:`ArmForkliftVectorEnv.reset_envs`.
@@ -17,24 +23,40 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from gymnasium.envs.registration import EnvSpec
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .. import kernels
 from ..arm import reference
-from ._common import EnvConfig, build_observation, make_spaces, sample_initial_arm
+from ._common import (
+    INFO_FIELDS,
+    EnvConfig,
+    add_info_masks,
+    build_observation,
+    check_action_range,
+    check_reset_options,
+    coerce_actions,
+    make_info,
+    make_spaces,
+    normalise_spec,
+    reset_info,
+    sample_initial_arm,
+)
 
 
 class ArmForkliftVectorEnv(VectorEnv):
     """``num_envs`` copies of the arm-forklift env stepped as one batch.
 
     :param num_envs: number of sub-environments, positive integer.
-    :param instance: co-design instance (mdp, channel, weight, alpha, T); ``None``: the paper's.
+    :param instance: co-design instance (mdp, channel, weight, alpha, T) or its ``to_dict()``
+        mapping; ``None``: the paper instance of ``profile``.
     :param T: transmission interval (s); ``None`` takes ``instance.T``.
     :param n_sub: RK4 substeps per interval.
     :param r_safe: safe-set radius for ``info["cost"]``.
     :param obs_mode: ``"full"`` or ``"forklift"``.
-    :param max_episode_steps: truncation horizon; ``None`` gives ``ceil(8 s / T)``.
+    :param max_episode_steps: truncation horizon; ``None`` gives ``ceil(8 s / T)`` (8 s of
+        simulated time, the scalar env's rule; ``gym.make_vec(id, max_episode_steps=N)`` passes ``N``).
     :param render_mode: ``None`` or ``"rgb_array"`` (renders every sub-env).
     :param parallel: use the multi-threaded (``prange``) kernel; default ``False`` (on a shared,
         loaded machine the threaded build was slower than the serial one); ``None`` decides by
@@ -42,9 +64,11 @@ class ArmForkliftVectorEnv(VectorEnv):
     :param config_kwargs: further :class:`~sddc_gym.envs._common.EnvConfig` fields
         (``divergence_bound``, ``init_q_noise``, ``init_qd_noise``, ``disturbance``,
         ``divergence_penalty``, ``arm``).
+    :param profile: ``"proven"`` (default, ``T = 0.005 s``) or ``"paper"`` (``T = 0.05 s``).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20, "autoreset_mode": AutoresetMode.NEXT_STEP}
+    _spec: EnvSpec | None = None
 
     def __init__(
         self,
@@ -57,6 +81,7 @@ class ArmForkliftVectorEnv(VectorEnv):
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
         parallel: bool | None = False,
+        profile: str | None = None,
         **config_kwargs: Any,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs <= 0:
@@ -64,9 +89,11 @@ class ArmForkliftVectorEnv(VectorEnv):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: must be None or 'rgb_array', got {render_mode!r}")
         self.cfg = EnvConfig(
-            instance=instance, T=T, n_sub=n_sub, r_safe=r_safe, obs_mode=obs_mode, max_episode_steps=max_episode_steps, **config_kwargs
+            instance=instance, T=T, n_sub=n_sub, r_safe=r_safe, obs_mode=obs_mode, max_episode_steps=max_episode_steps,
+            profile=profile, **config_kwargs,
         )
         cfg = self.cfg
+        self.profile = cfg.profile
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.parallel = parallel
@@ -97,6 +124,15 @@ class ArmForkliftVectorEnv(VectorEnv):
         self._obs = np.zeros((B, cfg.obs_dim), dtype=np.float32)
         self._has_reset = False
 
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The ``EnvSpec`` given by ``gym.make_vec``, with ``max_episode_steps`` = the horizon and JSON-able kwargs."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        self._spec = normalise_spec(value, self.max_episode_steps)
+
     # --- low-level API (also used by the SB3 adapter) ---------------------------------------
 
     def reset_envs(self, mask: np.ndarray | None = None, options: dict[str, Any] | None = None) -> None:
@@ -106,27 +142,21 @@ class ArmForkliftVectorEnv(VectorEnv):
         the held measurement starts at the true initial state (age 0, last flag 1).
 
         :param options: optional overrides, each broadcast to the selected envs:
-            ``"forklift_state"`` (int or ``(k,)``), ``"q"`` and ``"qd"`` (``(2,)`` or ``(k, 2)``).
+            ``"forklift_state"`` (int or ``(k,)``), ``"q"`` and ``"qd"`` (``(2,)`` or ``(k, 2)``),
+            validated before anything changes (one ``ValueError`` naming the option).
         """
         idx = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
         n = idx.size
+        opts = check_reset_options(options, self.cfg.n_states, n)
         if n == 0:
             return
         rng = self.np_random
         s0 = np.minimum(np.searchsorted(self._d0_cdf, rng.random(n), side="right"), self.cfg.n_states - 1)
         q0, qd0 = sample_initial_arm(self.cfg, rng, n)
-        if options:
-            unknown = set(options) - {"forklift_state", "q", "qd"}
-            if unknown:
-                raise ValueError(f"options: unknown keys {sorted(unknown)} (allowed: forklift_state, q, qd)")
-            if "forklift_state" in options:
-                s0 = np.broadcast_to(np.asarray(options["forklift_state"], dtype=np.int64), (n,)).copy()
-                if np.any(s0 < 0) or np.any(s0 >= self.cfg.n_states):
-                    raise ValueError(f"options.forklift_state: must lie in 0..{self.cfg.n_states - 1}")
-            if "q" in options:
-                q0 = np.broadcast_to(np.asarray(options["q"], dtype=float), (n, 2)).copy()
-            if "qd" in options:
-                qd0 = np.broadcast_to(np.asarray(options["qd"], dtype=float), (n, 2)).copy()
+        if opts:
+            s0 = opts.get("forklift_state", s0)
+            q0 = opts.get("q", q0)
+            qd0 = opts.get("qd", qd0)
         self.state[idx] = s0
         self.q[idx] = q0
         self.qd[idx] = qd0
@@ -148,20 +178,22 @@ class ArmForkliftVectorEnv(VectorEnv):
     def advance(self, actions: np.ndarray, delivered: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         """One transmission interval for every sub-env, **without** any autoreset.
 
-        :param actions: int array ``(num_envs, 2)``: forklift action ``a_k``, power level ``l_k``.
+        :param actions: int array ``(num_envs, 2)``: forklift action ``a_k``, power level ``l_k``
+            (any array-like of integers; anything else raises one ``ValueError`` naming ``actions``).
         :param delivered: testing hook: bool ``(num_envs,)`` packet fates to use instead of the
             sampled ones (the uniforms are drawn anyway, so the random stream is unchanged).
         :return: ``(reward, terminated, truncated, info)``; ``info`` holds one array per key.
         """
         cfg = self.cfg
         B = self.num_envs
-        actions = np.asarray(actions)
-        if actions.shape != (B, 2):
-            raise ValueError(f"actions: must have shape ({B}, 2), got {actions.shape}")
-        a = actions[:, 0].astype(np.int64)
-        lvl = actions[:, 1].astype(np.int64)
-        if np.any(a < 0) or np.any(a >= cfg.n_actions) or np.any(lvl < 0) or np.any(lvl >= cfg.n_levels):
-            raise ValueError(f"actions: forklift action must lie in 0..{cfg.n_actions - 1}, power level in 0..{cfg.n_levels - 1}")
+        if type(actions) is np.ndarray and actions.shape == (B, 2) and actions.dtype.kind in "iu":
+            a = actions[:, 0].astype(np.int64)  # fast path: a well-formed int array
+            lvl = actions[:, 1].astype(np.int64)
+            if a.min() < 0 or a.max() >= cfg.n_actions or lvl.min() < 0 or lvl.max() >= cfg.n_levels:
+                check_action_range(a, lvl, cfg.n_actions, cfg.n_levels, "actions", actions)
+        else:
+            arr = coerce_actions(actions, (B, 2), cfg.n_actions, cfg.n_levels, "actions")
+            a, lvl = arr[:, 0].copy(), arr[:, 1].copy()
         rng = self.np_random
         u = rng.random((2, B))
         s = self.state
@@ -192,30 +224,25 @@ class ArmForkliftVectorEnv(VectorEnv):
             reward = reward - np.where(diverged, cfg.penalty(self.steps), 0.0)
         terminated = diverged
         truncated = (self.steps >= cfg.max_episode_steps) & ~terminated
-        info = {
-            "cost": cost,
-            "step_cost": step_cost,
-            "delivered": dl,
-            "outage": ~dl,
-            "forklift_state": s,
-            "forklift_action": a,
-            "power_level": lvl,
-            "next_forklift_state": s_next,
-            "tracking_error": x.copy(),
-            "diverged": diverged.copy(),
-            "age": self.age.copy(),
-        }
+        info = make_info(
+            B, cost=cost, step_cost=step_cost, delivered=dl, forklift_state=s, forklift_action=a, power_level=lvl,
+            next_forklift_state=s_next, tracking_error=x, diverged=diverged, age=self.age, time=self.steps * cfg.T, reset=False,
+        )
         self.state = s_next
         return reward, terminated, truncated, info
 
     # --- Gymnasium VectorEnv API --------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        """Reset every sub-env (``options``: see :meth:`reset_envs`)."""
+        """Reset every sub-env (``options``: see :meth:`reset_envs`; validated before the seed is applied).
+
+        :return: ``(obs, info)``; ``info`` is the batched reset info (every key of a step, ``reset`` all ``True``).
+        """
+        check_reset_options(options, self.cfg.n_states, self.num_envs)
         super().reset(seed=seed)
         self.reset_envs(None, options)
         self._has_reset = True
-        return self.observations(), {}
+        return self.observations(), add_info_masks(reset_info(self.num_envs, self.state, self.x), self.num_envs)
 
     def step(self, actions: np.ndarray, delivered: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step all sub-envs with next-step autoreset.
@@ -233,15 +260,11 @@ class ArmForkliftVectorEnv(VectorEnv):
             reward[reset_mask] = 0.0
             terminated[reset_mask] = False
             truncated[reset_mask] = False
-            for key in ("cost", "step_cost"):
-                info[key][reset_mask] = 0.0
-            for key in ("delivered", "outage", "diverged"):
-                info[key][reset_mask] = False
-            info["tracking_error"][reset_mask] = self.x[reset_mask]
-            info["next_forklift_state"][reset_mask] = self.state[reset_mask]
-        info["autoreset"] = reset_mask
+            fresh = reset_info(self.num_envs, self.state, self.x)
+            for key in INFO_FIELDS:
+                info[key][reset_mask] = fresh[key][reset_mask]
         self.prev_done = terminated | truncated
-        return self.observations(), reward, terminated, truncated, info
+        return self.observations(), reward, terminated, truncated, add_info_masks(info, self.num_envs)
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One RGB frame per sub-env (``render_mode="rgb_array"``)."""
