@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import warnings
 
 import gymnasium as gym
@@ -17,11 +18,23 @@ from sddc_gym.envs import ArmForkliftEnv, ArmForkliftVectorEnv
 from sddc_gym.forklift import paper_two_state
 from sddc_gym.policies import fixed_policy
 
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # render_mode="human" without a display
+
+
+def _has_pygame() -> bool:
+    try:
+        import pygame  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
 
 @pytest.mark.parametrize("obs_mode", ["full", "forklift"])
-def test_gymnasium_check_env(obs_mode: str) -> None:
+def test_gymnasium_check_env(obs_mode: str, monkeypatch: pytest.MonkeyPatch) -> None:
     from gymnasium.utils.env_checker import check_env
 
+    if not _has_pygame():  # the checker renders every mode; "human" needs the optional extra
+        monkeypatch.setattr(ArmForkliftEnv, "metadata", {**ArmForkliftEnv.metadata, "render_modes": ["rgb_array"]})
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         env = gym.make("SDDC-ArmForklift-v0", obs_mode=obs_mode, render_mode="rgb_array").unwrapped
@@ -38,11 +51,14 @@ def test_sb3_check_env(obs_mode: str) -> None:
 def test_registration_and_make() -> None:
     env = gym.make("SDDC-ArmForklift-v0")
     assert isinstance(env.unwrapped, ArmForkliftEnv)
-    assert env.spec.max_episode_steps == math.ceil(8 / 0.05)
+    assert env.unwrapped.cfg.T == 0.005 and env.unwrapped.profile == "proven"
+    assert env.spec.max_episode_steps == math.ceil(8 / 0.005)
     venv = gym.make_vec("SDDC-ArmForklift-v0", num_envs=3)
     assert isinstance(venv, ArmForkliftVectorEnv)
     assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
-    assert venv.max_episode_steps == 160
+    assert venv.max_episode_steps == 1600
+    paper = gym.make("SDDC-ArmForklift-Paper-v0")
+    assert paper.unwrapped.cfg.T == 0.05 and paper.spec.max_episode_steps == 160
 
 
 def _rollout(env: ArmForkliftEnv, seed: int, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, list]:
@@ -128,7 +144,7 @@ def test_low_power_shadow_parking_diverges_cleanly() -> None:
                 break
         if te:
             found = True
-            assert info["diverged"] is True and info["cost"] == 1.0
+            assert bool(info["diverged"]) is True and info["cost"] == 1.0
             x = info["tracking_error"]
             assert not (np.max(np.abs(x)) <= 1e3)
             assert np.isfinite(r) and r < -info["step_cost"]  # the divergence penalty is charged
@@ -156,7 +172,7 @@ def test_render_rgb_array() -> None:
         ({"r_safe": 0.0}, "r_safe"),
         ({"divergence_bound": 0.1}, "divergence_bound"),
         ({"init_q_noise": -1.0}, "init_q_noise"),
-        ({"render_mode": "human"}, "render_mode"),
+        ({"render_mode": "pixels"}, "render_mode"),
         ({"max_episode_steps": 0}, "max_episode_steps"),
         ({"instance": object()}, "instance"),
     ],

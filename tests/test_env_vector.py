@@ -60,12 +60,12 @@ def test_next_step_autoreset() -> None:
     a = np.ones((3, 2), dtype=int)
     for k in range(16):
         _, r, te, tr, info = venv.step(a)
-    assert tr.all() and not te.any() and not info["autoreset"].any()
+    assert tr.all() and not te.any() and not info["reset"].any()
     obs, r, te, tr, info = venv.step(a)
-    assert info["autoreset"].all() and np.all(r == 0.0) and not (te | tr).any()
+    assert info["reset"].all() and np.all(r == 0.0) and not (te | tr).any()
     assert np.all(venv.steps == 0)
     _, r, _, _, info = venv.step(a)
-    assert not info["autoreset"].any() and np.all(r < 0)
+    assert not info["reset"].any() and np.all(r < 0)
 
 
 def test_monte_carlo_matches_exact_discounted_cost() -> None:
@@ -75,7 +75,7 @@ def test_monte_carlo_matches_exact_discounted_cost() -> None:
     u = np.array([[0.5, 0.5], [0.2, 0.8]])
     J = discounted_cost(paper_two_state(), paper_channel(), pi, u, alpha, weight=1.0)
     B = 4000
-    venv = ArmForkliftVectorEnv(B, obs_mode="forklift")
+    venv = ArmForkliftVectorEnv(B, obs_mode="forklift", profile="paper")  # T = 0.05: 160 steps
     pol = fixed_policy(pi, u, seed=1)
     obs, _ = venv.reset(seed=2)
     ret = np.zeros(B)

@@ -1,0 +1,153 @@
+"""Wrappers for the safety cost ``info["cost"]`` of ``SDDC-ArmForklift-v0`` (per-step violation, 0/1).
+
+* :class:`EpisodeCostWrapper` (scalar env) and :class:`VectorEpisodeCostWrapper` (Gymnasium
+  vector envs: the native one and ``vectorization_mode="sync"/"async"``) sum the cost over the
+  episode: ``info["episode_cost"]`` is the running sum at every step, and at the episode's last
+  step ``info["episode"]["c"]`` holds the total (merged into the ``"episode"`` dict of an inner
+  ``RecordEpisodeStatistics``; apply these wrappers *outside* it, which overwrites ``"episode"``).
+* :class:`SafetyGymnasiumAdapter`: Safety-Gymnasium's step API, ``step`` returns
+  ``(obs, reward, cost, terminated, truncated, info)``.
+
+Logging the episode's summed cost with Stable-Baselines3's ``Monitor`` (``Monitor(env,
+info_keywords=("cost",))`` records only the last step's 0/1, because ``Monitor`` copies the
+keyword's value at the step the episode ends)::
+
+    from stable_baselines3.common.monitor import Monitor
+    env = Monitor(EpisodeCostWrapper(gym.make("SDDC-ArmForklift-v0")), filename, info_keywords=("episode_cost",))
+
+``monitor.csv`` then has an ``episode_cost`` column and ``info["episode"]["episode_cost"]`` is the
+summed cost of the episode (``Monitor`` writes its own ``info["episode"]``, replacing ``"c"``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
+
+__all__ = ["EpisodeCostWrapper", "SafetyGymnasiumAdapter", "VectorEpisodeCostWrapper"]
+
+
+def _check_key(value: Any, field: str) -> str:
+    if not isinstance(value, str) or not value:
+        raise ValueError(f"{field}: must be a non-empty string, got {value!r}")
+    return value
+
+
+class EpisodeCostWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Sum ``info[cost_key]`` over each episode of a scalar env.
+
+    Every ``step`` sets ``info[key]`` to the cost summed since the last ``reset`` (``np.float64``,
+    including this step); ``reset`` sets it to 0. On the step that ends the episode
+    (``terminated or truncated``) ``info["episode"]["c"]`` is the episode's total.
+
+    :param env: the env (its step info must hold ``cost_key``).
+    :param cost_key: the per-step cost key, default ``"cost"``.
+    :param key: the running-sum key, default ``"episode_cost"``.
+    """
+
+    def __init__(self, env: gym.Env, cost_key: str = "cost", key: str = "episode_cost") -> None:
+        gym.utils.RecordConstructorArgs.__init__(self, cost_key=cost_key, key=key)
+        gym.Wrapper.__init__(self, env)
+        self.cost_key = _check_key(cost_key, "cost_key")
+        self.key = _check_key(key, "key")
+        self.episode_cost = 0.0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        """Reset the env and the running sum."""
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.episode_cost = 0.0
+        info[self.key] = np.float64(0.0)
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
+        """Step the env and add ``info[cost_key]`` to the running sum."""
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if self.cost_key not in info:
+            raise KeyError(f"EpisodeCostWrapper: the step info has no {self.cost_key!r} key (keys: {sorted(info)})")
+        self.episode_cost += float(info[self.cost_key])
+        info[self.key] = np.float64(self.episode_cost)
+        if terminated or truncated:
+            episode = dict(info.get("episode", {}))
+            episode["c"] = np.float64(self.episode_cost)
+            info["episode"] = episode
+        return obs, reward, terminated, truncated, info
+
+
+class VectorEpisodeCostWrapper(VectorWrapper):
+    """Sum ``info[cost_key]`` over each sub-env's episode of a Gymnasium vector env.
+
+    ``info[key]`` is the per-sub-env running sum (float64 ``(num_envs,)``) at every step; where a
+    sub-env ends (``terminated | truncated``) ``info["episode"]["c"]`` holds its total (0 elsewhere),
+    with the mask ``info["episode"]["_c"]`` and ``info["_episode"]``, as Gymnasium's
+    ``RecordEpisodeStatistics`` lays out ``"r"`` and ``"l"``. Supports the ``NEXT_STEP`` autoreset
+    of the native vector env and of ``SyncVectorEnv`` / ``AsyncVectorEnv`` (the autoreset step
+    starts a new sum), and ``DISABLED``.
+
+    :param env: the vector env.
+    :param cost_key: the per-step cost key, default ``"cost"``.
+    :param key: the running-sum key, default ``"episode_cost"``.
+    """
+
+    def __init__(self, env: VectorEnv, cost_key: str = "cost", key: str = "episode_cost") -> None:
+        super().__init__(env)
+        mode = env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
+        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.DISABLED):
+            raise ValueError(f"env: autoreset mode {mode} is not supported (NEXT_STEP or DISABLED)")
+        self.cost_key = _check_key(cost_key, "cost_key")
+        self.key = _check_key(key, "key")
+        self.episode_cost = np.zeros(self.num_envs)
+        self._prev_done = np.zeros(self.num_envs, dtype=bool)
+
+    def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
+        """Reset the env (all sub-envs, or those in ``options["reset_mask"]``) and their running sums."""
+        obs, info = self.env.reset(seed=seed, options=options)
+        mask = None if options is None else options.get("reset_mask")
+        mask = np.ones(self.num_envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        self.episode_cost[mask] = 0.0
+        self._prev_done[mask] = False
+        info[self.key] = self.episode_cost.copy()
+        return obs, info
+
+    def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        """Step the env; the sums of sub-envs that autoreset on this step restart at 0."""
+        obs, reward, terminated, truncated, info = self.env.step(actions)
+        if self.cost_key not in info:
+            raise KeyError(f"VectorEpisodeCostWrapper: the step info has no {self.cost_key!r} key (keys: {sorted(info)})")
+        cost = np.asarray(info[self.cost_key], dtype=np.float64)
+        self.episode_cost = np.where(self._prev_done, 0.0, self.episode_cost + cost)
+        done = np.asarray(terminated) | np.asarray(truncated)
+        info[self.key] = self.episode_cost.copy()
+        if done.any():
+            episode = dict(info.get("episode", {}))
+            episode["c"] = np.where(done, self.episode_cost, 0.0)
+            episode["_c"] = done.copy()
+            info["episode"] = episode
+            info["_episode"] = np.asarray(info.get("_episode", np.zeros(self.num_envs, dtype=bool))) | done
+        self._prev_done = done
+        return obs, reward, terminated, truncated, info
+
+
+class SafetyGymnasiumAdapter(gym.Wrapper):
+    """Safety-Gymnasium's API on a Gymnasium env with a cost in its info.
+
+    ``step`` returns ``(obs, reward, cost, terminated, truncated, info)`` with
+    ``cost = info[cost_key]`` (``np.float64``; the info keeps the key); ``reset`` is unchanged.
+    Not a Gymnasium env any more (six-tuple), so it goes outermost.
+
+    :param env: the env.
+    :param cost_key: the per-step cost key, default ``"cost"``.
+    """
+
+    def __init__(self, env: gym.Env, cost_key: str = "cost") -> None:
+        super().__init__(env)
+        self.cost_key = _check_key(cost_key, "cost_key")
+
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, np.float64, bool, bool, dict[str, Any]]:  # type: ignore[override]
+        """Step the env and split the cost out of the info."""
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if self.cost_key not in info:
+            raise KeyError(f"SafetyGymnasiumAdapter: the step info has no {self.cost_key!r} key (keys: {sorted(info)})")
+        return obs, reward, np.float64(info[self.cost_key]), terminated, truncated, info
