@@ -1,0 +1,176 @@
+"""Profiles, the 8 s horizon (one rule for every way of making the env) and a serialisable spec."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import sddc_gym  # noqa: F401  (registers the envs)
+from sddc_gym.codesign import paper_instance
+from sddc_gym.envs import ArmForkliftEnv, ArmForkliftVectorEnv
+
+ID, PAPER_ID = "SDDC-ArmForklift-v0", "SDDC-ArmForklift-Paper-v0"
+
+
+def _episode_length(env: gym.Env, limit: int = 5000) -> int:
+    env.reset(seed=0)
+    for n in range(1, limit + 1):
+        _, _, te, tr, _ = env.step(np.array([0, 1]))  # stay, high power: no divergence
+        if te or tr:
+            assert tr and not te
+            return n
+    raise AssertionError("episode did not end")
+
+
+def _vector_episode_length(venv: gym.vector.VectorEnv, limit: int = 5000) -> int:
+    venv.reset(seed=0)
+    a = np.tile([0, 1], (venv.num_envs, 1))
+    for n in range(1, limit + 1):
+        _, _, te, tr, _ = venv.step(a)
+        if np.any(te | tr):
+            assert np.all(tr) and not np.any(te)
+            return n
+    raise AssertionError("episode did not end")
+
+
+# --- profiles ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("env_id", "profile", "T"), [(ID, "proven", 0.005), (PAPER_ID, "paper", 0.05)])
+def test_registered_ids_carry_their_profile(env_id: str, profile: str, T: float) -> None:
+    env = gym.make(env_id)
+    assert env.unwrapped.profile == profile and env.unwrapped.cfg.T == T
+    assert env.unwrapped.cfg.instance.profile == profile
+    venv = gym.make_vec(env_id, num_envs=2)
+    assert venv.profile == profile and venv.cfg.T == T
+
+
+def test_profile_argument() -> None:
+    assert ArmForkliftEnv().cfg.T == 0.005
+    assert ArmForkliftEnv(profile="paper").cfg.T == 0.05
+    assert ArmForkliftVectorEnv(2, profile="paper").cfg.T == 0.05
+    assert ArmForkliftEnv(profile="paper", T=0.01).max_episode_steps == 800
+    with pytest.raises(ValueError, match="profile"):
+        ArmForkliftEnv(profile="bogus")
+    with pytest.raises(ValueError, match="profile"):
+        ArmForkliftEnv(profile="paper", instance=paper_instance(profile="proven"))
+    # an explicit instance of the same profile is fine
+    assert ArmForkliftEnv(profile="paper", instance=paper_instance(profile="paper")).cfg.T == 0.05
+
+
+def test_registration_is_lazy() -> None:
+    spec = gym.spec(ID)
+    assert isinstance(spec.entry_point, str) and isinstance(spec.vector_entry_point, str)
+    assert spec.max_episode_steps is None  # the env truncates itself at ceil(8 / T)
+
+
+# --- horizon -----------------------------------------------------------------------------------
+
+
+def test_make_with_T_runs_8_seconds() -> None:
+    """Old registration: TimeLimit(160) cut ``gym.make(id, T=0.02)`` at 160 instead of 400 steps."""
+    env = gym.make(ID, T=0.02)
+    assert env.spec.max_episode_steps == 400
+    assert _episode_length(env) == 400
+    assert _episode_length(gym.make(PAPER_ID)) == 160
+
+
+@pytest.mark.parametrize("n", [300, 2000])
+def test_make_max_episode_steps_reaches_the_env(n: int) -> None:
+    """``gym.make(id, max_episode_steps=N)``: N steps (also beyond ceil(8/T)), env horizon and spec agree."""
+    env = gym.make(ID, max_episode_steps=n)
+    assert env.unwrapped.max_episode_steps == n and env.spec.max_episode_steps == n
+    assert env.unwrapped.spec.max_episode_steps == n
+    assert _episode_length(env) == n
+
+
+def test_make_max_episode_steps_beyond_the_paper_horizon() -> None:
+    env = gym.make(PAPER_ID, max_episode_steps=300)  # ceil(8 / 0.05) = 160 < 300
+    assert _episode_length(env) == 300
+    # the divergence penalty counts the steps left to that horizon
+    assert env.unwrapped.cfg.penalty(np.array(100)) == pytest.approx(env.unwrapped.cfg.max_step_cost * 200)
+
+
+def test_make_without_time_limit() -> None:
+    env = gym.make(ID, T=0.05, max_episode_steps=-1)  # -1: no TimeLimit; the env's own horizon remains
+    assert _episode_length(env) == 160
+
+
+def test_direct_construction_is_not_affected_by_an_outer_make() -> None:
+    assert ArmForkliftEnv(T=0.05).max_episode_steps == 160
+
+
+@pytest.mark.parametrize("mode", [None, "sync", "async"])
+def test_make_vec_horizon_follows_T(mode: str | None) -> None:
+    kw = {} if mode is None else {"vectorization_mode": mode}
+    venv = gym.make_vec(ID, num_envs=2, T=0.02, **kw)
+    try:
+        assert _vector_episode_length(venv) == 400
+    finally:
+        venv.close()
+
+
+@pytest.mark.parametrize("mode", [None, "sync", "async"])
+def test_make_vec_max_episode_steps(mode: str | None) -> None:
+    kw = {} if mode is None else {"vectorization_mode": mode}
+    venv = gym.make_vec(PAPER_ID, num_envs=2, max_episode_steps=200, **kw)
+    try:
+        assert _vector_episode_length(venv) == 200
+        if mode == "sync":
+            assert all(e.unwrapped.max_episode_steps == 200 for e in venv.envs)
+    finally:
+        venv.close()
+
+
+def test_vector_spec_has_the_horizon() -> None:
+    venv = gym.make_vec(ID, num_envs=2, T=0.02)
+    assert venv.spec.max_episode_steps == 400
+
+
+# --- serialisable spec -------------------------------------------------------------------------
+
+
+def test_spec_to_json_with_an_instance_object() -> None:
+    """Old code: ``env.spec.to_json()`` raised (a CodesignInstance is not JSON-able)."""
+    inst = paper_instance(profile="paper", slip=0.1, weight=2.0)
+    env = gym.make(ID, instance=inst)
+    text = env.spec.to_json()
+    data = json.loads(text)
+    assert data["kwargs"]["instance"]["lambda"] == 2.0
+    spec = gym.envs.registration.EnvSpec.from_json(text)
+    again = gym.make(spec)
+    cfg, cfg2 = env.unwrapped.cfg, again.unwrapped.cfg
+    assert cfg2.T == cfg.T == 0.05 and cfg2.instance.weight == 2.0
+    np.testing.assert_array_equal(cfg2.instance.mdp.transitions, cfg.instance.mdp.transitions)
+    np.testing.assert_array_equal(cfg2.instance.channel.outage, cfg.instance.channel.outage)
+    # same seed, same trajectory
+    for e in (env, again):
+        e.reset(seed=4)
+    for _ in range(20):
+        o1, r1, *_ = env.step(np.array([1, 0]))
+        o2, r2, *_ = again.step(np.array([1, 0]))
+        np.testing.assert_array_equal(o1, o2)
+        assert r1 == r2
+
+
+def test_spec_to_json_with_arm_parameters_and_vector() -> None:
+    from sddc_gym.arm import ArmParameters
+
+    env = gym.make(ID, arm=ArmParameters(m2=0.2))
+    data = json.loads(env.spec.to_json())
+    assert data["kwargs"]["arm"]["m2"] == 0.2
+    assert gym.make(gym.envs.registration.EnvSpec.from_json(env.spec.to_json())).unwrapped.cfg.arm.m2 == 0.2
+    venv = gym.make_vec(ID, num_envs=2, instance=paper_instance())
+    assert json.loads(venv.spec.to_json())["kwargs"]["instance"]["T"] == 0.005
+
+
+def test_instance_as_dict() -> None:
+    d = paper_instance(profile="paper").to_dict()
+    env = ArmForkliftEnv(instance=d)
+    assert env.cfg.T == 0.05 and math.isclose(env.cfg.instance.alpha, 0.8)
+    with pytest.raises(ValueError, match="instance"):
+        ArmForkliftEnv(instance={"theta": [[0.1]]})
