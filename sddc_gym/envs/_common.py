@@ -328,8 +328,8 @@ def sample_initial_arm(cfg: EnvConfig, rng: np.random.Generator, B: int) -> tupl
 
 #: Every ``info`` (scalar ``step`` and ``reset``, native vector ``step`` and ``reset``) has exactly
 #: these keys, each of this dtype and per-env shape. Numbers are numpy scalars (``np.float64``,
-#: ``np.int64``); booleans are 0-d ``bool`` arrays, because ``np.bool_`` is not an ``np.number`` and
-#: Gymnasium's sync/async vector envs would batch it as an ``object`` array. A ``reset`` info
+#: ``np.int64``); booleans are 0-d ``bool`` arrays, because ``np.bool_`` is not an ``np.number`` and Gymnasium's sync/async vector envs would batch it
+#: as an ``object`` array. A ``reset`` info
 #: carries neutral step fields (cost 0, no packet, action and power level ``-1``, age 0, time 0)
 #: and ``reset = True``, so the batched info of every vector mode has the same keys and dtypes
 #: even on a step where every sub-env autoresets.
@@ -348,6 +348,15 @@ INFO_FIELDS: dict[str, tuple[type, tuple[int, ...]]] = {
     "time": (np.float64, ()),
     "reset": (np.bool_, ()),
 }
+
+
+def _batch_array(value: Any, dtype: type, shape: tuple[int, ...]) -> np.ndarray:
+    """A fresh array of ``dtype`` and ``shape`` (a copy of a matching array, else a broadcast)."""
+    if type(value) is np.ndarray and value.dtype == dtype and value.shape == shape:
+        return value.copy()
+    if np.ndim(value) == 0:
+        return np.full(shape, value, dtype=dtype)
+    return np.array(np.broadcast_to(np.asarray(value, dtype=dtype), shape))
 
 
 def make_info(
@@ -369,8 +378,8 @@ def make_info(
     """The info dict of :data:`INFO_FIELDS` (the one builder of every info of both envs).
 
     :param batch: ``None`` for the scalar env (numpy scalars, 0-d bool arrays, a ``(4,)`` error);
-        else the number of sub-envs ``B`` (fresh arrays of shape ``(B,)`` / ``(B, 4)``; scalars are
-        broadcast). ``outage`` is derived as ``not delivered``.
+        else the number of sub-envs ``B`` (fresh arrays of shape ``(B,)`` /
+        ``(B, 4)``; scalars are broadcast). ``outage`` is derived as ``not delivered``.
     """
     if batch is None:
         dl = bool(delivered)
@@ -389,25 +398,22 @@ def make_info(
             "time": np.float64(time),
             "reset": np.array(bool(reset)),
         }
-
-    def arr(value: Any, dtype: type, shape: tuple[int, ...] = ()) -> np.ndarray:
-        return np.array(np.broadcast_to(np.asarray(value, dtype=dtype), (batch, *shape)))
-
-    dl_b = arr(delivered, np.bool_)
+    one, four = (batch,), (batch, 4)
+    dl_b = _batch_array(delivered, np.bool_, one)
     return {
-        "cost": arr(cost, np.float64),
-        "step_cost": arr(step_cost, np.float64),
+        "cost": _batch_array(cost, np.float64, one),
+        "step_cost": _batch_array(step_cost, np.float64, one),
         "delivered": dl_b,
         "outage": ~dl_b,
-        "forklift_state": arr(forklift_state, np.int64),
-        "forklift_action": arr(forklift_action, np.int64),
-        "power_level": arr(power_level, np.int64),
-        "next_forklift_state": arr(next_forklift_state, np.int64),
-        "tracking_error": arr(tracking_error, np.float64, (4,)),
-        "diverged": arr(diverged, np.bool_),
-        "age": arr(age, np.int64),
-        "time": arr(time, np.float64),
-        "reset": arr(reset, np.bool_),
+        "forklift_state": _batch_array(forklift_state, np.int64, one),
+        "forklift_action": _batch_array(forklift_action, np.int64, one),
+        "power_level": _batch_array(power_level, np.int64, one),
+        "next_forklift_state": _batch_array(next_forklift_state, np.int64, one),
+        "tracking_error": _batch_array(tracking_error, np.float64, four),
+        "diverged": _batch_array(diverged, np.bool_, one),
+        "age": _batch_array(age, np.int64, one),
+        "time": _batch_array(time, np.float64, one),
+        "reset": _batch_array(reset, np.bool_, one),
     }
 
 
@@ -425,9 +431,13 @@ def reset_info(batch: int | None, state: Any, x: Any) -> dict[str, Any]:
 
 
 def add_info_masks(info: dict[str, Any], batch: int) -> dict[str, Any]:
-    """Add Gymnasium's ``"_key"`` masks (all ``True``: every sub-env reports every key), as ``SyncVectorEnv`` does."""
-    for key in list(INFO_FIELDS):
-        info["_" + key] = np.ones(batch, dtype=np.bool_)
+    """Add Gymnasium's ``"_key"`` masks (all ``True``: every sub-env reports every key), as ``SyncVectorEnv`` does.
+
+    The masks are rows of one fresh ``(K, B)`` array: separate objects, one allocation.
+    """
+    masks = np.ones((len(INFO_FIELDS), batch), dtype=np.bool_)
+    for row, key in enumerate(INFO_FIELDS):
+        info["_" + key] = masks[row]
     return info
 
 
