@@ -1,6 +1,7 @@
 """Gymnasium environments of sddc-gym.
 
-* :class:`ArmForkliftEnv` - the scalar env (Pinocchio plant), id ``SDDC-ArmForklift-v0``;
+* :class:`ArmForkliftEnv` - the scalar env (Pinocchio plant), ids ``SDDC-ArmForklift-v0``
+  (profile ``proven``, ``T = 0.005 s``) and ``SDDC-ArmForklift-Paper-v0`` (profile ``paper``, ``T = 0.05 s``);
 * :class:`ArmForkliftVectorEnv` - its native vector env (next-step autoreset, numba kernel);
 * :class:`SB3VecEnvAdapter` / :func:`make_sb3_vec_env` - the vector env as a Stable-Baselines3
   ``VecEnv`` (imported lazily: importing this package does not import SB3 or torch).
@@ -10,18 +11,34 @@ from __future__ import annotations
 
 from typing import Any
 
-from ._common import AGE_CAP, EPISODE_SECONDS, OBS_ERROR_CLIP, OBS_MODES, EnvConfig, InstanceLike, paper_env_instance
+from ._common import (
+    AGE_CAP,
+    EPISODE_SECONDS,
+    INFO_FIELDS,
+    MAX_N_SUB,
+    OBS_ERROR_CLIP,
+    OBS_MODES,
+    PROFILES,
+    EnvConfig,
+    InstanceLike,
+    paper_env_instance,
+)
 from .arm_forklift import ArmForkliftEnv
 from .vector import ArmForkliftVectorEnv
 
 ENV_ID = "SDDC-ArmForklift-v0"
+PAPER_ENV_ID = "SDDC-ArmForklift-Paper-v0"
 
 __all__ = [
     "AGE_CAP",
     "ENV_ID",
     "EPISODE_SECONDS",
+    "INFO_FIELDS",
+    "MAX_N_SUB",
     "OBS_ERROR_CLIP",
     "OBS_MODES",
+    "PAPER_ENV_ID",
+    "PROFILES",
     "ArmForkliftEnv",
     "ArmForkliftVectorEnv",
     "EnvConfig",

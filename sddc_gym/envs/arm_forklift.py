@@ -1,4 +1,4 @@
-"""``SDDC-ArmForklift-v0``: schedule a forklift and a radio so that a networked arm stays safe."""
+"""``SDDC-ArmForklift-v0`` / ``SDDC-ArmForklift-Paper-v0``: schedule a forklift and a radio so that a networked arm stays safe."""
 
 from __future__ import annotations
 
@@ -44,6 +44,11 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     ``MODEL.md`` (sections 1-4); the oracle of ``sddc_gym.codesign`` solves the stationary
     co-design problem exactly.
 
+    Two certificate profiles (``sddc_gym.certificate.get_profile``) fix the default instance and
+    so the interval ``T``: ``SDDC-ArmForklift-v0`` is ``profile="proven"`` (proven constants,
+    ``T = 0.005 s``, 1600 steps per 8 s episode) and ``SDDC-ArmForklift-Paper-v0`` is
+    ``profile="paper"`` (the paper's constants, ``T = 0.05 s``, 160 steps).
+
     One step is one transmission interval ``T``. At step ``k`` (time ``t_k = k T``), with the
     forklift in state ``s_k`` and the action ``(a_k, l_k)``:
 
@@ -58,6 +63,9 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ``MultiDiscrete([M, L])``: ``action[0]`` is the forklift action ``a`` (paper: 0 stay,
     1 go), ``action[1]`` the power level ``l`` (paper: 0 low ``pL``, 1 high ``pH``).
+    ``step`` takes an int array (fast path) or any array-like of 2 integers (integral floats
+    too); anything else (wrong shape, out of range, non-integer, NaN, booleans, strings, ``None``)
+    raises one ``ValueError`` starting ``"action: "`` and naming the rule, before anything changes.
 
     ## Observation Space
 
@@ -89,7 +97,14 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     ``info`` (per step): ``cost``, ``step_cost`` (``c + lambda c_p``, no penalty), ``delivered``,
     ``outage`` (= not delivered), ``forklift_state`` (``s_k``), ``forklift_action``,
     ``power_level``, ``next_forklift_state`` (``s_{k+1}``), ``tracking_error`` (``x(t_{k+1})``,
-    shape ``(4,)``, unscaled), ``diverged``, ``age``, ``time`` (``t_{k+1}``).
+    shape ``(4,)``, unscaled), ``diverged``, ``age``, ``time`` (``t_{k+1}``), ``reset`` (False).
+    Values are numpy: ``np.float64`` / ``np.int64`` scalars, 0-d ``bool`` arrays, a float64
+    ``(4,)`` array (``sddc_gym.envs._common.INFO_FIELDS``). ``reset`` returns the same keys with
+    neutral values (cost 0, no packet, ``forklift_action = power_level = -1``, age 0, time 0,
+    ``reset = True``), so every vector mode (native, ``"sync"``, ``"async"``) batches the same
+    keys and dtypes, autoreset steps included. ``sddc_gym.wrappers`` sums the cost per episode
+    (``EpisodeCostWrapper``, also for SB3's ``Monitor``) and offers Safety-Gymnasium's six-tuple
+    step (``SafetyGymnasiumAdapter``).
 
     ## Starting State
 
@@ -97,16 +112,24 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     ``q(0) = q_d(0) + U(-0.05, 0.05)`` rad and ``qd(0) = qd_d(0) + U(-0.05, 0.05)`` rad/s per
     joint (``init_q_noise``, ``init_qd_noise``). The controller's held measurement starts at the
     true initial state (age 0, last-delivery flag 1). ``reset(options=...)`` accepts
-    ``forklift_state``, ``q`` and ``qd`` to fix the start.
+    ``forklift_state`` (integer in ``0..N-1``), ``q`` and ``qd`` (2 finite numbers each) to fix
+    the start; they are validated before anything changes, so a refused reset (one
+    ``ValueError`` naming ``options.<key>``) leaves the current episode and the RNG intact.
 
     ## Episode End
 
     1. Termination (divergence): ``|x(t_{k+1})|_inf > divergence_bound`` (default ``1e3``) or
        ``x`` non-finite. ``info["diverged"]`` is ``True`` and the observation is finite.
-    2. Truncation: after ``max_episode_steps = ceil(8 s / T)`` steps (160 at ``T = 0.05``). The
-       env truncates itself at its own horizon (so a custom ``T`` gets the right one); the
-       registration also sets ``max_episode_steps=160`` for the default ``T`` (a warning is
-       issued at reset if a ``TimeLimit`` disagrees with the env's horizon).
+    2. Truncation: an episode is 8 s of simulated time, ``max_episode_steps = ceil(8 s / T)``
+       steps (1600 at the default ``T = 0.005``, 160 at ``T = 0.05``, 400 for
+       ``gym.make(id, T=0.02)``). The env truncates itself at this horizon; the ids are
+       registered without a ``TimeLimit``, so the rule holds however the env is made (scalar,
+       ``gym.make_vec`` native, ``"sync"`` or ``"async"``). ``max_episode_steps=N`` overrides
+       it: as a constructor argument, through ``gym.make_vec(id, max_episode_steps=N)``, and
+       through ``gym.make(id, max_episode_steps=N)`` (Gymnasium consumes that argument and adds
+       ``TimeLimit(N)``; the env reads the limit of the ``gym.make`` call that builds it, so
+       its horizon and divergence penalty agree with the wrapper). ``env.spec.max_episode_steps``
+       is the horizon.
 
     ## Arguments
 
@@ -118,9 +141,9 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
 
     | Parameter            | Type            | Default       | Description                                              |
     |----------------------|-----------------|---------------|----------------------------------------------------------|
-    | `instance`           | co-design inst. | paper's       | anything with `mdp, channel, weight, alpha, T`           |
+    | `instance`           | co-design inst. | profile's     | anything with `mdp, channel, weight, alpha, T`, or its `to_dict()` |
     | `T`                  | float           | `instance.T`  | transmission interval (s), > 0                           |
-    | `n_sub`              | int             | 10            | RK4 substeps per interval                                |
+    | `n_sub`              | int             | 10            | RK4 substeps per interval (at most 10 000)               |
     | `r_safe`             | float           | 0.5           | safe-set radius for `info["cost"]`                       |
     | `obs_mode`           | str             | `"full"`      | `"full"` or `"forklift"`                                 |
     | `max_episode_steps`  | int or None     | `ceil(8/T)`   | truncation horizon                                       |
@@ -130,8 +153,17 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     | `init_qd_noise`      | float           | 0.05          | half-width of the initial velocity perturbation (rad/s)  |
     | `disturbance`        | float           | 0.0           | `M_w`: torque `U[-M_w, M_w]^2` per interval (E2/P2)      |
     | `arm`                | ArmParameters   | paper's       | arm and controller parameters                            |
-    | `render_mode`        | str or None     | None          | `"rgb_array"` (matplotlib Agg)                           |
+    | `render_mode`        | str or None     | None          | `"rgb_array"` (matplotlib Agg) or `"human"` (pygame)     |
+    | `profile`            | str             | `"proven"`    | default instance: `"proven"` (T=0.005) or `"paper"` (T=0.05) |
     | `dynamics`           | str             | `"pinocchio"` | `"pinocchio"` (RK4 on `pinocchio.aba`) or `"compiled"` (the vector env's kernel, batch of one) |
+
+    Numbers must be real numbers (``T=True`` is refused). ``env.spec`` (from ``gym.make``)
+    stores an ``instance`` object as its ``to_dict()`` and ``arm`` as a dict, so
+    ``env.spec.to_json()`` works and ``gym.make(env.spec)`` rebuilds the env.
+
+    ``render_mode="human"`` shows the ``rgb_array`` frames in a pygame window (drawn on every
+    ``reset`` and ``step``); it needs the optional extra ``pip install "sddc-gym[human]"``, and
+    without pygame the constructor raises one ``DependencyNotInstalled`` naming it.
 
     Testing hook: ``env.unwrapped.step(action, delivered=True/False)`` forces the fate of the
     packet (the uniform is still drawn, so the random stream does not shift).
@@ -145,6 +177,8 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Version History
 
     * v0: Initial version (MODEL.md sections 1-4; Pinocchio plant; SDDC from the env's RNG).
+      Default profile ``proven`` (``T = 0.005 s``); ``SDDC-ArmForklift-Paper-v0`` for the paper's
+      ``T = 0.05 s``; registered without ``max_episode_steps`` (the env's own 8 s horizon).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
