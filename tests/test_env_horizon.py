@@ -174,3 +174,13 @@ def test_instance_as_dict() -> None:
     assert env.cfg.T == 0.05 and math.isclose(env.cfg.instance.alpha, 0.8)
     with pytest.raises(ValueError, match="instance"):
         ArmForkliftEnv(instance={"theta": [[0.1]]})
+
+
+def test_env_profiles_are_the_certificate_profiles() -> None:
+    from sddc_gym.certificate.profiles import DEFAULT_PROFILE, PROFILE_NAMES, get_profile
+    from sddc_gym.envs._common import DEFAULT_PROFILE as ENV_DEFAULT
+    from sddc_gym.envs._common import PROFILES
+
+    assert PROFILES == PROFILE_NAMES and ENV_DEFAULT == DEFAULT_PROFILE
+    for name in PROFILES:
+        assert ArmForkliftEnv(profile=name).max_episode_steps == math.ceil(8 / get_profile(name).T - 1e-9)
