@@ -350,6 +350,15 @@ INFO_FIELDS: dict[str, tuple[type, tuple[int, ...]]] = {
 }
 
 
+#: ``np.int64`` scalars of small ints (states, actions, levels, ages), built once: numpy scalars are
+#: immutable, and ``np.int64(v)`` per key and step was a third of the scalar info's cost.
+_I64 = tuple(np.int64(i) for i in range(-1, 257))
+
+
+def _i64(value: int) -> np.int64:
+    return _I64[value + 1] if -1 <= value < 256 else np.int64(value)
+
+
 def _batch_array(value: Any, dtype: type, shape: tuple[int, ...]) -> np.ndarray:
     """A fresh array of ``dtype`` and ``shape`` (a copy of a matching array, else a broadcast)."""
     if type(value) is np.ndarray and value.dtype == dtype and value.shape == shape:
@@ -388,13 +397,13 @@ def make_info(
             "step_cost": np.float64(step_cost),
             "delivered": np.array(dl),
             "outage": np.array(not dl),
-            "forklift_state": np.int64(forklift_state),
-            "forklift_action": np.int64(forklift_action),
-            "power_level": np.int64(power_level),
-            "next_forklift_state": np.int64(next_forklift_state),
+            "forklift_state": _i64(int(forklift_state)),
+            "forklift_action": _i64(int(forklift_action)),
+            "power_level": _i64(int(power_level)),
+            "next_forklift_state": _i64(int(next_forklift_state)),
             "tracking_error": np.array(tracking_error, dtype=np.float64),
             "diverged": np.array(bool(diverged)),
-            "age": np.int64(age),
+            "age": _i64(int(age)),
             "time": np.float64(time),
             "reset": np.array(bool(reset)),
         }
