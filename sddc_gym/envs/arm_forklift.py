@@ -1,4 +1,4 @@
-"""``SDDC-ArmForklift-v0``: schedule a forklift and a radio so that a networked arm stays safe."""
+"""``SDDC-ArmForklift-v0`` / ``SDDC-ArmForklift-Paper-v0``: schedule a forklift and a radio so that a networked arm stays safe."""
 
 from __future__ import annotations
 
@@ -8,7 +8,21 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ._common import EnvConfig, build_observation, make_spaces, sample_initial_arm
+from gymnasium.envs.registration import EnvSpec
+
+from ._common import (
+    EnvConfig,
+    build_observation,
+    check_action_range,
+    check_reset_options,
+    coerce_actions,
+    make_info,
+    make_spaces,
+    normalise_spec,
+    reset_info,
+    sample_initial_arm,
+    time_limit_of_gym_make,
+)
 from ._compiled import CompiledIntegrator
 from ._pinocchio import PinocchioIntegrator
 
@@ -30,6 +44,11 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     ``MODEL.md`` (sections 1-4); the oracle of ``sddc_gym.codesign`` solves the stationary
     co-design problem exactly.
 
+    Two certificate profiles (``sddc_gym.certificate.get_profile``) fix the default instance and
+    so the interval ``T``: ``SDDC-ArmForklift-v0`` is ``profile="proven"`` (proven constants,
+    ``T = 0.005 s``, 1600 steps per 8 s episode) and ``SDDC-ArmForklift-Paper-v0`` is
+    ``profile="paper"`` (the paper's constants, ``T = 0.05 s``, 160 steps).
+
     One step is one transmission interval ``T``. At step ``k`` (time ``t_k = k T``), with the
     forklift in state ``s_k`` and the action ``(a_k, l_k)``:
 
@@ -44,6 +63,9 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ``MultiDiscrete([M, L])``: ``action[0]`` is the forklift action ``a`` (paper: 0 stay,
     1 go), ``action[1]`` the power level ``l`` (paper: 0 low ``pL``, 1 high ``pH``).
+    ``step`` takes an int array (fast path) or any array-like of 2 integers (integral floats
+    too); anything else (wrong shape, out of range, non-integer, NaN, booleans, strings, ``None``)
+    raises one ``ValueError`` starting ``"action: "`` and naming the rule, before anything changes.
 
     ## Observation Space
 
@@ -75,7 +97,14 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     ``info`` (per step): ``cost``, ``step_cost`` (``c + lambda c_p``, no penalty), ``delivered``,
     ``outage`` (= not delivered), ``forklift_state`` (``s_k``), ``forklift_action``,
     ``power_level``, ``next_forklift_state`` (``s_{k+1}``), ``tracking_error`` (``x(t_{k+1})``,
-    shape ``(4,)``, unscaled), ``diverged``, ``age``, ``time`` (``t_{k+1}``).
+    shape ``(4,)``, unscaled), ``diverged``, ``age``, ``time`` (``t_{k+1}``), ``reset`` (False).
+    Values are numpy: ``np.float64`` / ``np.int64`` scalars, 0-d ``bool`` arrays, a float64
+    ``(4,)`` array (``sddc_gym.envs._common.INFO_FIELDS``). ``reset`` returns the same keys with
+    neutral values (cost 0, no packet, ``forklift_action = power_level = -1``, age 0, time 0,
+    ``reset = True``), so every vector mode (native, ``"sync"``, ``"async"``) batches the same
+    keys and dtypes, autoreset steps included. ``sddc_gym.wrappers`` sums the cost per episode
+    (``EpisodeCostWrapper``, also for SB3's ``Monitor``) and offers Safety-Gymnasium's six-tuple
+    step (``SafetyGymnasiumAdapter``).
 
     ## Starting State
 
@@ -83,16 +112,24 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     ``q(0) = q_d(0) + U(-0.05, 0.05)`` rad and ``qd(0) = qd_d(0) + U(-0.05, 0.05)`` rad/s per
     joint (``init_q_noise``, ``init_qd_noise``). The controller's held measurement starts at the
     true initial state (age 0, last-delivery flag 1). ``reset(options=...)`` accepts
-    ``forklift_state``, ``q`` and ``qd`` to fix the start.
+    ``forklift_state`` (integer in ``0..N-1``), ``q`` and ``qd`` (2 finite numbers each) to fix
+    the start; they are validated before anything changes, so a refused reset (one
+    ``ValueError`` naming ``options.<key>``) leaves the current episode and the RNG intact.
 
     ## Episode End
 
     1. Termination (divergence): ``|x(t_{k+1})|_inf > divergence_bound`` (default ``1e3``) or
        ``x`` non-finite. ``info["diverged"]`` is ``True`` and the observation is finite.
-    2. Truncation: after ``max_episode_steps = ceil(8 s / T)`` steps (160 at ``T = 0.05``). The
-       env truncates itself at its own horizon (so a custom ``T`` gets the right one); the
-       registration also sets ``max_episode_steps=160`` for the default ``T`` (a warning is
-       issued at reset if a ``TimeLimit`` disagrees with the env's horizon).
+    2. Truncation: an episode is 8 s of simulated time, ``max_episode_steps = ceil(8 s / T)``
+       steps (1600 at the default ``T = 0.005``, 160 at ``T = 0.05``, 400 for
+       ``gym.make(id, T=0.02)``). The env truncates itself at this horizon; the ids are
+       registered without a ``TimeLimit``, so the rule holds however the env is made (scalar,
+       ``gym.make_vec`` native, ``"sync"`` or ``"async"``). ``max_episode_steps=N`` overrides
+       it: as a constructor argument, through ``gym.make_vec(id, max_episode_steps=N)``, and
+       through ``gym.make(id, max_episode_steps=N)`` (Gymnasium consumes that argument and adds
+       ``TimeLimit(N)``; the env reads the limit of the ``gym.make`` call that builds it, so
+       its horizon and divergence penalty agree with the wrapper). ``env.spec.max_episode_steps``
+       is the horizon.
 
     ## Arguments
 
@@ -104,9 +141,9 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
 
     | Parameter            | Type            | Default       | Description                                              |
     |----------------------|-----------------|---------------|----------------------------------------------------------|
-    | `instance`           | co-design inst. | paper's       | anything with `mdp, channel, weight, alpha, T`           |
+    | `instance`           | co-design inst. | profile's     | anything with `mdp, channel, weight, alpha, T`, or its `to_dict()` |
     | `T`                  | float           | `instance.T`  | transmission interval (s), > 0                           |
-    | `n_sub`              | int             | 10            | RK4 substeps per interval                                |
+    | `n_sub`              | int             | 10            | RK4 substeps per interval (at most 10 000)               |
     | `r_safe`             | float           | 0.5           | safe-set radius for `info["cost"]`                       |
     | `obs_mode`           | str             | `"full"`      | `"full"` or `"forklift"`                                 |
     | `max_episode_steps`  | int or None     | `ceil(8/T)`   | truncation horizon                                       |
@@ -116,8 +153,17 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     | `init_qd_noise`      | float           | 0.05          | half-width of the initial velocity perturbation (rad/s)  |
     | `disturbance`        | float           | 0.0           | `M_w`: torque `U[-M_w, M_w]^2` per interval (E2/P2)      |
     | `arm`                | ArmParameters   | paper's       | arm and controller parameters                            |
-    | `render_mode`        | str or None     | None          | `"rgb_array"` (matplotlib Agg)                           |
+    | `render_mode`        | str or None     | None          | `"rgb_array"` (matplotlib Agg) or `"human"` (pygame)     |
+    | `profile`            | str             | `"proven"`    | default instance: `"proven"` (T=0.005) or `"paper"` (T=0.05) |
     | `dynamics`           | str             | `"pinocchio"` | `"pinocchio"` (RK4 on `pinocchio.aba`) or `"compiled"` (the vector env's kernel, batch of one) |
+
+    Numbers must be real numbers (``T=True`` is refused). ``env.spec`` (from ``gym.make``)
+    stores an ``instance`` object as its ``to_dict()`` and ``arm`` as a dict, so
+    ``env.spec.to_json()`` works and ``gym.make(env.spec)`` rebuilds the env.
+
+    ``render_mode="human"`` shows the ``rgb_array`` frames in a pygame window (drawn on every
+    ``reset`` and ``step``); it needs the optional extra ``pip install "sddc-gym[human]"``, and
+    without pygame the constructor raises one ``DependencyNotInstalled`` naming it.
 
     Testing hook: ``env.unwrapped.step(action, delivered=True/False)`` forces the fate of the
     packet (the uniform is still drawn, so the random stream does not shift).
@@ -131,9 +177,12 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Version History
 
     * v0: Initial version (MODEL.md sections 1-4; Pinocchio plant; SDDC from the env's RNG).
+      Default profile ``proven`` (``T = 0.005 s``); ``SDDC-ArmForklift-Paper-v0`` for the paper's
+      ``T = 0.05 s``; registered without ``max_episode_steps`` (the env's own 8 s horizon).
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
+    _spec: EnvSpec | None = None
 
     def __init__(
         self,
@@ -145,17 +194,42 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
         dynamics: str = "pinocchio",
+        profile: str | None = None,
         **config_kwargs: Any,
     ) -> None:
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode: must be None or 'rgb_array', got {render_mode!r}")
+        """Build the env (arguments: see the class docstring's table).
+
+        :param instance: co-design instance, its ``to_dict()`` mapping, or ``None`` (the paper
+            instance of ``profile``).
+        :param T: transmission interval (s); ``None`` takes ``instance.T``.
+        :param n_sub: RK4 substeps per interval (``1..MAX_N_SUB``).
+        :param r_safe: safe-set radius of ``info["cost"]``.
+        :param obs_mode: ``"full"`` or ``"forklift"``.
+        :param max_episode_steps: truncation horizon; ``None``: the ``TimeLimit`` of the
+            ``gym.make`` call building the env if any, else ``ceil(8 s / T)``.
+        :param render_mode: ``None``, ``"rgb_array"`` or ``"human"`` (needs the ``human`` extra).
+        :param dynamics: ``"pinocchio"`` or ``"compiled"``.
+        :param profile: ``"proven"`` (default) or ``"paper"``: the default instance and so ``T``.
+        :param config_kwargs: further :class:`~sddc_gym.envs._common.EnvConfig` fields.
+        """
+        if render_mode not in (None, "rgb_array", "human"):
+            raise ValueError(f"render_mode: must be None, 'rgb_array' or 'human', got {render_mode!r}")
         if dynamics not in DYNAMICS:
             raise ValueError(f"dynamics: must be one of {DYNAMICS}, got {dynamics!r}")
+        if max_episode_steps is None:
+            max_episode_steps = time_limit_of_gym_make(type(self))
         self.cfg = EnvConfig(
-            instance=instance, T=T, n_sub=n_sub, r_safe=r_safe, obs_mode=obs_mode, max_episode_steps=max_episode_steps, **config_kwargs
+            instance=instance, T=T, n_sub=n_sub, r_safe=r_safe, obs_mode=obs_mode, max_episode_steps=max_episode_steps,
+            profile=profile, **config_kwargs,
         )
         cfg = self.cfg
+        self._window: Any = None
+        if render_mode == "human":
+            from .render import HumanWindow  # matplotlib and pygame only when rendering
+
+            self._window = HumanWindow(self.metadata["render_fps"])
         self.render_mode = render_mode
+        self.profile = cfg.profile
         self.max_episode_steps = cfg.max_episode_steps
         self.observation_space, self.action_space = make_spaces(cfg)
         inst = cfg.instance
@@ -177,7 +251,15 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         self._last_level = -1
         self._x = np.zeros(4)
         self._needs_reset = True
-        self._warned_horizon = False
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The ``EnvSpec`` given by ``gym.make``, with ``max_episode_steps`` = the env's horizon and JSON-able kwargs."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        self._spec = normalise_spec(value, self.max_episode_steps)
 
     # --- helpers -------------------------------------------------------------------------------
 
@@ -205,24 +287,25 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     # --- Gymnasium API -------------------------------------------------------------------------
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start an episode (``options``: ``forklift_state``, ``q``, ``qd`` to fix the start)."""
+        """Start an episode.
+
+        :param seed: seed of ``np_random`` (``None``: keep the stream).
+        :param options: ``forklift_state`` (integer in ``0..N-1``), ``q`` and ``qd`` (2 finite
+            numbers each) to fix the start. Validated before anything changes: a refused reset
+            (``ValueError`` naming the option) leaves the current episode and the RNG untouched.
+        :return: ``(obs, info)``; ``info`` has the keys of every step (:data:`INFO_FIELDS`) with
+            neutral step values and ``reset = True``.
+        """
+        opts = check_reset_options(options, self._n_states, None)
         super().reset(seed=seed)
         rng = self.np_random
         s0 = int(min(np.searchsorted(self._d0_cdf, rng.random(), side="right"), self._n_states - 1))
         q0, qd0 = sample_initial_arm(self.cfg, rng, 1)
         q0, qd0 = q0[0], qd0[0]
-        if options:
-            unknown = set(options) - {"forklift_state", "q", "qd"}
-            if unknown:
-                raise ValueError(f"options: unknown keys {sorted(unknown)} (allowed: forklift_state, q, qd)")
-            if "forklift_state" in options:
-                s0 = int(options["forklift_state"])
-                if not 0 <= s0 < self._n_states:
-                    raise ValueError(f"options.forklift_state: must lie in 0..{self._n_states - 1}, got {s0}")
-            if "q" in options:
-                q0 = np.asarray(options["q"], dtype=float).reshape(2)
-            if "qd" in options:
-                qd0 = np.asarray(options["qd"], dtype=float).reshape(2)
+        if opts:
+            s0 = int(opts.get("forklift_state", s0))
+            q0 = opts.get("q", q0)
+            qd0 = opts.get("qd", qd0)
         self._state = s0
         self._arm.set_state(q0, qd0)
         self._k = 0
@@ -231,25 +314,25 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         self._last_level = -1
         self._x = np.array(self._error(0.0))
         self._needs_reset = False
-        if not self._warned_horizon and self.spec is not None and self.spec.max_episode_steps not in (None, self.max_episode_steps):
-            gym.logger.warn(
-                f"SDDC-ArmForklift: the TimeLimit ({self.spec.max_episode_steps} steps) differs from the env's horizon "
-                f"ceil(8 s / T) = {self.max_episode_steps}; pass max_episode_steps={self.max_episode_steps} to gym.make."
-            )
-            self._warned_horizon = True
-        return self._obs(), {"forklift_state": s0, "tracking_error": self._x.copy()}
+        if self._window is not None:
+            self._show()
+        return self._obs(), reset_info(None, s0, self._x)
 
     def step(self, action: np.ndarray, delivered: bool | None = None) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Advance one transmission interval (see the class docstring).
 
-        :param action: ``(a_k, l_k)``.
+        :param action: ``(a_k, l_k)``: 2 integers in ``MultiDiscrete([M, L])`` (an int array, or
+            any array-like of integers; anything else raises one ``ValueError`` naming ``action``).
         :param delivered: testing hook: force the packet's fate (the uniform is drawn anyway).
         """
         if self._needs_reset:
             raise RuntimeError("Call reset before step (and after an episode ends).")
-        a, lvl = int(action[0]), int(action[1])
-        if not (0 <= a < self._n_actions and 0 <= lvl < self._n_levels):
-            raise ValueError(f"action: {action!r} is outside MultiDiscrete([{self._n_actions}, {self._n_levels}])")
+        if type(action) is np.ndarray and action.shape == (2,) and action.dtype.kind in "iu":
+            a, lvl = action.tolist()  # fast path: a well-formed int array
+            if not (0 <= a < self._n_actions and 0 <= lvl < self._n_levels):
+                check_action_range(a, lvl, self._n_actions, self._n_levels, "action", action)
+        else:
+            a, lvl = coerce_actions(action, (2,), self._n_actions, self._n_levels).tolist()
         cfg = self.cfg
         rng = self.np_random
         u_d, u_s = rng.random(2).tolist()
@@ -278,27 +361,38 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         terminated = diverged
         truncated = (not terminated) and self._k >= cfg.max_episode_steps
         self._needs_reset = terminated or truncated
-        info = {
-            "cost": cost,
-            "step_cost": step_cost,
-            "delivered": dl,
-            "outage": not dl,
-            "forklift_state": s,
-            "forklift_action": a,
-            "power_level": lvl,
-            "next_forklift_state": s_next,
-            "tracking_error": self._x.copy(),
-            "diverged": diverged,
-            "age": self._age,
-            "time": self._k * cfg.T,
-        }
+        info = make_info(
+            None, cost=cost, step_cost=step_cost, delivered=dl, forklift_state=s, forklift_action=a, power_level=lvl,
+            next_forklift_state=s_next, tracking_error=self._x, diverged=diverged, age=self._age, time=self._k * cfg.T, reset=False,
+        )
+        if self._window is not None:
+            self._show()
         return self._obs(), float(reward), terminated, truncated, info
 
-    def render(self) -> np.ndarray | None:
-        """An RGB frame (``render_mode="rgb_array"``): arm and reference, forklift region, power, packet fate."""
-        if self.render_mode is None:
-            gym.logger.warn('render() called without render_mode; use gym.make(..., render_mode="rgb_array")')
-            return None
+    def _frame(self) -> np.ndarray:
         from .render import render_frame
 
         return render_frame(self.cfg, self._k * self.cfg.T, np.array(self._arm.q), self._x, self._state, self._last_level, self._last_delivered, self._age)
+
+    def _show(self) -> None:
+        assert self._window is not None
+        self._window.show(self._frame())
+
+    def render(self) -> np.ndarray | None:
+        """``"rgb_array"``: an RGB frame (arm and reference, forklift region, power, packet fate).
+
+        ``"human"``: the same frame in a pygame window (also drawn by every ``reset`` and ``step``); returns ``None``.
+        """
+        if self.render_mode is None:
+            gym.logger.warn('render() called without render_mode; use gym.make(..., render_mode="rgb_array")')
+            return None
+        if self.render_mode == "human":
+            self._show()
+            return None
+        return self._frame()
+
+    def close(self) -> None:
+        """Close the pygame window of ``render_mode="human"`` (if any)."""
+        if self._window is not None:
+            self._window.close()
+        super().close()
