@@ -1,4 +1,4 @@
-"""Differentiable certificate ``kappa(pi, u)`` (MODEL.md section 4) and policy tables of SB3 policies.
+"""Differentiable certificate ``kappa(pi, u)`` in every norm (docs/certificate.md) and policy tables of SB3 policies.
 
 An SB3 policy on ``MultiDiscrete([M, L])`` outputs two independent categoricals given the
 observation: the forklift action ``a`` and the power level ``l``. Per forklift state ``s``
@@ -16,29 +16,58 @@ import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 
 
-def kappa_torch(
+#: Norms :func:`kappa_torch` supports (all of ``sddc_gym.certificate.NORM_MODES``).
+TORCH_NORMS: tuple[str, ...] = ("next_state", "aggregated_factor", "aggregated", "paper")
+
+
+def certificate_rows_torch(
     transitions: torch.Tensor,
     outage: torch.Tensor,
     forklift_policy: torch.Tensor,
     power_policy: torch.Tensor,
-    norm: str = "aggregated",
+    norm: str = "next_state",
 ) -> torch.Tensor:
-    """``kappa(pi, u)`` as a differentiable torch scalar (same formulas as ``sddc_gym.certificate``).
+    """The rows whose maximum is ``kappa``, differentiable (``sddc_gym.certificate.certificate_rows`` in torch).
+
+    With ``P_pi[s][s'] = sum_a pi[s][a] P[a][s][s']`` and ``theta_eff[s] = sum_l u[s][l] theta[s][l]``:
+
+    * ``next_state``: row ``s`` is ``sum_s' P_pi[s][s'] theta_eff[s']``, shape ``(N,)``;
+    * ``aggregated`` / ``aggregated_factor``: row ``s'`` is ``sum_s P_pi[s][s'] theta_eff[s]``, shape ``(N,)``
+      (the factor ``N`` of ``aggregated_factor`` sits in the threshold, not in the rows);
+    * ``paper``: row ``(s', l')`` is ``u[s'][l'] sum_s P_pi[s][s'] sum_l theta[s][l]``, shape ``(N, L)``.
 
     :param transitions: ``P[a][s][s']``, shape ``(M, N, N)``.
     :param outage: ``theta[s][l]``, shape ``(N, L)``.
     :param forklift_policy: ``pi[s][a]``, shape ``(N, M)``.
     :param power_policy: ``u[s][l]``, shape ``(N, L)``.
-    :param norm: ``"aggregated"`` or ``"paper"``.
+    :param norm: one of :data:`TORCH_NORMS`.
+    :raises ValueError: unknown norm (one line).
     """
+    if norm not in TORCH_NORMS:
+        raise ValueError(f"norm: must be one of {TORCH_NORMS}, got {norm!r}")
     P_pi = torch.einsum("sa,ast->st", forklift_policy, transitions)
-    if norm == "aggregated":
-        rows = P_pi.T @ (power_policy * outage).sum(dim=1)
-    elif norm == "paper":
-        rows = power_policy * (P_pi.T @ outage.sum(dim=1))[:, None]
-    else:
-        raise ValueError(f"norm: must be 'aggregated' or 'paper', got {norm!r}")
-    return rows.max()
+    if norm == "paper":
+        return power_policy * (P_pi.T @ outage.sum(dim=1))[:, None]
+    theta_eff = (power_policy * outage).sum(dim=1)
+    return P_pi @ theta_eff if norm == "next_state" else P_pi.T @ theta_eff
+
+
+def kappa_torch(
+    transitions: torch.Tensor,
+    outage: torch.Tensor,
+    forklift_policy: torch.Tensor,
+    power_policy: torch.Tensor,
+    norm: str = "next_state",
+) -> torch.Tensor:
+    """``kappa(pi, u)``, the maximum of :func:`certificate_rows_torch`, as a differentiable torch scalar.
+
+    :param transitions: ``P[a][s][s']``, shape ``(M, N, N)``.
+    :param outage: ``theta[s][l]``, shape ``(N, L)``.
+    :param forklift_policy: ``pi[s][a]``, shape ``(N, M)``.
+    :param power_policy: ``u[s][l]``, shape ``(N, L)``.
+    :param norm: one of :data:`TORCH_NORMS` (default ``next_state``, the proven profile's).
+    """
+    return certificate_rows_torch(transitions, outage, forklift_policy, power_policy, norm).max()
 
 
 def action_probabilities(policy: ActorCriticPolicy, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

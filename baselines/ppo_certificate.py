@@ -1,12 +1,14 @@
-"""``ppo-certificate``: PPO plus a Lagrangian term on the certificate ``kappa(pi, u) <= xi(T)``.
+"""``ppo-certificate``: PPO plus a Lagrangian term on the certificate ``kappa(pi, u) <= threshold``.
 
-``kappa`` (MODEL.md section 4) is computed in torch from the policy's own action
+``kappa`` in the instance's norm (docs/certificate.md; ``next_state`` under the default ``proven``
+profile) and the instance's ``threshold`` (``xi_F(T)`` tightened by the bound level, the right-hand
+side the oracle uses; ``xi_F(T)`` itself only when the certificate has no bound level) are computed in torch from the policy's own action
 probabilities per forklift state (:mod:`baselines.certificate_torch`): exact rows from the
 one-hot observations in obs mode ``"forklift"``; in mode ``"full"`` the per-state average
 over the rollout buffer, each observation weighted by ``alpha^k`` (``k`` = its step within the
 episode, ``cert_weighting="discounted"``), uniformly (``"uniform"``), or the larger of the two
 kappas (``"both"``, the default, which is what ``evaluate.py`` certifies: a policy that sees the
-arm can satisfy the discounted marginal early in the episode and violate it later). With ``g = kappa - (xi - cert_margin)`` the
+arm can satisfy the discounted marginal early in the episode and violate it later). With ``g = kappa - (threshold - cert_margin)`` the
 minibatch loss gains the augmented-Lagrangian term ``lam g + (rho / 2) max(g, 0)^2`` and
 after every rollout ``lam <- clip(lam + cert_lambda_lr g, 0, cert_lambda_max)`` (dual ascent
 on the deterministic constraint value), so the agent targets the oracle's constrained problem.
@@ -20,7 +22,7 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import RolloutBufferSamples
 
-from .certificate_torch import kappa_torch, policy_tables_torch
+from .certificate_torch import TORCH_NORMS, kappa_torch, policy_tables_torch
 from .extended_ppo import ExtendedPPO
 
 OBS_MODES = ("full", "forklift")
@@ -33,10 +35,12 @@ class PPOCertificate(ExtendedPPO):
     :param env: the training VecEnv.
     :param transitions: forklift ``P[a][s][s']``, shape ``(M, N, N)``.
     :param outage: ``theta[s][l]``, shape ``(N, L)``.
-    :param xi: the threshold ``xi(T)``.
-    :param norm: certificate norm, ``"aggregated"`` or ``"paper"``.
+    :param threshold: the constraint's right-hand side (``instance.threshold``); ``None``: ``xi``.
+    :param xi: ``xi_F(T)`` of the instance (logged; the constraint when ``threshold`` is ``None``,
+        which is how models saved before the threshold existed load).
+    :param norm: certificate norm, one of :data:`baselines.certificate_torch.TORCH_NORMS`.
     :param obs_mode: ``"forklift"`` (exact rows) or ``"full"`` (rollout-buffer averages).
-    :param cert_margin: target ``xi - cert_margin`` (a safety margin against update noise).
+    :param cert_margin: target ``threshold - cert_margin`` (a safety margin against update noise).
     :param cert_lambda_init: initial multiplier.
     :param cert_lambda_lr: dual-ascent step on ``g``.
     :param cert_lambda_max: upper clamp of the multiplier.
@@ -53,8 +57,9 @@ class PPOCertificate(ExtendedPPO):
         env: Any,
         transitions: np.ndarray | None = None,
         outage: np.ndarray | None = None,
+        threshold: float | None = None,
         xi: float = 0.0,
-        norm: str = "aggregated",
+        norm: str = "next_state",
         obs_mode: str = "forklift",
         cert_margin: float = 0.005,
         cert_lambda_init: float = 1.0,
@@ -67,14 +72,15 @@ class PPOCertificate(ExtendedPPO):
     ) -> None:
         if obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode: must be one of {OBS_MODES}, got {obs_mode!r}")
-        if norm not in ("aggregated", "paper"):
-            raise ValueError(f"norm: must be 'aggregated' or 'paper', got {norm!r}")
+        if norm not in TORCH_NORMS:
+            raise ValueError(f"norm: must be one of {TORCH_NORMS}, got {norm!r}")
         if (transitions is None or outage is None) and kwargs.get("_init_setup_model", True):
             raise ValueError("transitions and outage are required (the instance's P and theta)")
         # (SB3's load() builds the object without them, then restores the saved attributes.)
         self.transitions = np.asarray(transitions if transitions is not None else np.zeros((1, 1, 1)), dtype=np.float32)
         self.outage = np.asarray(outage if outage is not None else np.zeros((1, 1)), dtype=np.float32)
         self.xi = float(xi)
+        self.threshold: float | None = None if threshold is None else float(threshold)
         self.norm = norm
         self.obs_mode = obs_mode
         self.cert_margin = float(cert_margin)
@@ -93,6 +99,12 @@ class PPOCertificate(ExtendedPPO):
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_cert_data"]
+
+    @property
+    def constraint_threshold(self) -> float:
+        """The right-hand side in use (``threshold``; ``xi`` for a model saved without one)."""
+        thr = getattr(self, "threshold", None)
+        return float(self.xi if thr is None else thr)
 
     @property
     def n_states(self) -> int:
@@ -156,12 +168,13 @@ class PPOCertificate(ExtendedPPO):
         with th.no_grad():
             k = float(self.certificate_value(*self._cert_obs(subsample=False)))
         self.last_kappa = k
-        g = k - (self.xi - self.cert_margin)
+        g = k - (self.constraint_threshold - self.cert_margin)
         self.cert_lambda = float(np.clip(self.cert_lambda + self.cert_lambda_lr * g, 0.0, self.cert_lambda_max))
         self.logger.record("cert/kappa", k)
         self.logger.record("cert/xi", self.xi)
+        self.logger.record("cert/threshold", self.constraint_threshold)
         self.logger.record("cert/lambda", self.cert_lambda)
 
     def _extra_loss(self, rollout_data: RolloutBufferSamples) -> th.Tensor:
-        g = self.certificate_value(*self._cert_obs()) - (self.xi - self.cert_margin)
+        g = self.certificate_value(*self._cert_obs()) - (self.constraint_threshold - self.cert_margin)
         return self.cert_lambda * g + 0.5 * self.cert_penalty * th.clamp(g, min=0.0) ** 2

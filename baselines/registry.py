@@ -38,7 +38,7 @@ def build_model(
     :param algo: baseline name.
     :param env: the training VecEnv.
     :param config: a config from :func:`baselines.config.load_config`.
-    :param instance: the co-design instance (``alpha``; ``P``, ``theta``, ``xi`` for ppo-certificate).
+    :param instance: the co-design instance (``alpha``; ``P``, ``theta``, ``threshold``, ``xi``, ``norm`` for ppo-certificate).
     :param obs_mode: observation mode of ``env``.
     :param seed: seed of the algorithm (torch, numpy, action sampling).
     :param tensorboard_log: TensorBoard folder (``None``: off).
@@ -47,7 +47,7 @@ def build_model(
     cls = ALGO_CLASSES[check_algo(algo)]
     kwargs = dict(config["hyperparams"])
     if algo == "ppo-certificate":
-        kwargs.update(transitions=instance.P, outage=instance.theta, xi=instance.xi, norm=instance.norm, obs_mode=obs_mode)
+        kwargs.update(transitions=instance.P, outage=instance.theta, threshold=instance.threshold, xi=instance.xi, norm=instance.norm, obs_mode=obs_mode)
     return cls(
         config["policy"],
         env,

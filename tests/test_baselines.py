@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 import torch
 
-from baselines.certificate_torch import kappa_torch, policy_tables
+from baselines.certificate_torch import TORCH_NORMS, certificate_rows_torch, kappa_torch, policy_tables
 from baselines.config import ALGOS, load_config
 from baselines.envs import make_instance, make_train_env
 from baselines.lagrange import Lagrange
 from baselines.registry import build_model, load_model
 from baselines.wrappers import CostPenaltyWrapper
+from sddc_gym.certificate import NORM_MODES, certificate_rows
 from sddc_gym.certificate import kappa as kappa_np
 
 torch.set_num_threads(1)
@@ -21,7 +22,7 @@ def random_rows(rng: np.random.Generator, n: int, k: int) -> np.ndarray:
     return rng.dirichlet(np.ones(k), size=n)
 
 
-@pytest.mark.parametrize("norm", ["aggregated", "paper"])
+@pytest.mark.parametrize("norm", NORM_MODES)
 def test_kappa_torch_matches_numpy_certificate(norm: str) -> None:
     rng = np.random.default_rng(3)
     for _ in range(20):
@@ -33,14 +34,54 @@ def test_kappa_torch_matches_numpy_certificate(norm: str) -> None:
         assert float(got) == pytest.approx(kappa_np(P, theta, pi, u, norm), abs=1e-12)
 
 
-def test_kappa_torch_gradient_matches_finite_differences() -> None:
-    inst = make_instance(0.05)
+def _rows_by_loops(P: np.ndarray, theta: np.ndarray, pi: np.ndarray, u: np.ndarray, norm: str) -> np.ndarray:
+    """The certificate rows written out with explicit sums (independent of both implementations)."""
+    m, n, _ = P.shape
+    lv = theta.shape[1]
+    P_pi = [[sum(pi[s][a] * P[a][s][t] for a in range(m)) for t in range(n)] for s in range(n)]
+    th_eff = [sum(u[s][l] * theta[s][l] for l in range(lv)) for s in range(n)]
+    if norm == "next_state":  # from s: expected outage at the next state
+        return np.array([sum(P_pi[s][t] * th_eff[t] for t in range(n)) for s in range(n)])
+    if norm in ("aggregated", "aggregated_factor"):  # into s': outage-weighted inflow
+        return np.array([sum(P_pi[s][t] * th_eff[s] for s in range(n)) for t in range(n)])
+    return np.array([[u[t][k] * sum(P_pi[s][t] * sum(theta[s]) for s in range(n)) for k in range(lv)] for t in range(n)])
+
+
+@pytest.mark.parametrize("norm", NORM_MODES)
+def test_certificate_rows_torch_match_the_package_and_explicit_sums(norm: str) -> None:
+    assert set(TORCH_NORMS) == set(NORM_MODES)
+    rng = np.random.default_rng(11)
+    for _ in range(25):
+        n, m, lv = rng.integers(1, 6), rng.integers(1, 4), rng.integers(1, 4)
+        P = rng.dirichlet(np.ones(n), size=(m, n))
+        theta = rng.uniform(0.0, 1.0, size=(n, lv))
+        pi, u = random_rows(rng, n, m), random_rows(rng, n, lv)
+        got = certificate_rows_torch(*(torch.as_tensor(x, dtype=torch.float64) for x in (P, theta, pi, u)), norm=norm).numpy()
+        np.testing.assert_allclose(got, certificate_rows(P, theta, pi, u, norm), atol=1e-12)
+        np.testing.assert_allclose(got, _rows_by_loops(P, theta, pi, u, norm), atol=1e-12)
+    # The paper's forklift (action 0 stays, 1 moves), high power: theta_eff = (0.1, 0.4).
+    P = np.array([[[1.0, 0.0], [0.0, 1.0]], [[0.0, 1.0], [1.0, 0.0]]])
+    theta = np.array([[0.4, 0.1], [0.9, 0.4]])
+    u = np.array([[0.0, 1.0], [0.0, 1.0]])
+    go_go = np.array([[0.0, 1.0], [0.0, 1.0]])  # s -> 1 - s: both norms give (0.4, 0.1)
+    stay_go = np.array([[1.0, 0.0], [0.0, 1.0]])  # every state -> 0: next_state (0.1, 0.1), aggregated (0.5, 0)
+    for pi, want_next, want_agg in ((go_go, [0.4, 0.1], [0.4, 0.1]), (stay_go, [0.1, 0.1], [0.5, 0.0])):
+        t = [torch.as_tensor(x, dtype=torch.float64) for x in (P, theta, pi, u)]
+        np.testing.assert_allclose(certificate_rows_torch(*t, norm="next_state").numpy(), want_next, atol=1e-15)
+        np.testing.assert_allclose(certificate_rows_torch(*t, norm="aggregated").numpy(), want_agg, atol=1e-15)
+    with pytest.raises(ValueError, match="norm"):
+        kappa_torch(*(torch.as_tensor(x) for x in (P, theta, pi, u)), norm="spectral")
+
+
+@pytest.mark.parametrize("norm", ["next_state", "aggregated"])
+def test_kappa_torch_gradient_matches_finite_differences(norm: str) -> None:
+    inst = make_instance()
     rng = np.random.default_rng(0)
     logits = torch.tensor(rng.normal(size=(2, 2, 2)), dtype=torch.float64, requires_grad=True)
     P, theta = (torch.tensor(np.array(x), dtype=torch.float64) for x in (inst.P, inst.theta))
 
     def f(z: torch.Tensor) -> torch.Tensor:
-        return kappa_torch(P, theta, torch.softmax(z[0], dim=1), torch.softmax(z[1], dim=1))
+        return kappa_torch(P, theta, torch.softmax(z[0], dim=1), torch.softmax(z[1], dim=1), norm)
 
     f(logits).backward()
     h = 1e-6
@@ -50,6 +91,16 @@ def test_kappa_torch_gradient_matches_finite_differences() -> None:
         e[idx] = h
         fd[idx] = (float(f(logits.detach() + e)) - float(f(logits.detach() - e))) / (2 * h)
     np.testing.assert_allclose(logits.grad.numpy(), fd, atol=1e-7)
+
+
+def test_ppo_certificate_uses_the_instance_norm_and_threshold() -> None:
+    for inst in (make_instance(), make_instance(profile="paper"), make_instance(norm="aggregated_factor")):
+        env = make_train_env(inst, 2, "forklift", seed=0)
+        model = build_model("ppo-certificate", env, load_config("ppo-certificate"), inst, "forklift", seed=0)
+        assert model.norm == inst.norm and model.constraint_threshold == pytest.approx(inst.threshold)
+        pi, u = policy_tables(model.policy, 2)
+        with torch.no_grad():
+            assert float(model.certificate_value()) == pytest.approx(inst.kappa(pi, u), abs=1e-6)
 
 
 def test_lagrange_follows_the_omnisafe_rule() -> None:
@@ -66,7 +117,7 @@ def test_lagrange_follows_the_omnisafe_rule() -> None:
 
 
 def test_penalty_wrapper_subtracts_weight_times_cost() -> None:
-    inst = make_instance(0.05)
+    inst = make_instance(0.05, profile="paper")  # 160 steps at T = 0.05: low power violates
     plain = make_train_env(inst, 16, "full", seed=7)
     penal = make_train_env(inst, 16, "full", seed=7, penalty_weight=3.0)
     plain.reset(), penal.reset()
@@ -83,7 +134,7 @@ def test_penalty_wrapper_subtracts_weight_times_cost() -> None:
 
 
 def test_policy_tables_average_per_state() -> None:
-    inst = make_instance(0.05)
+    inst = make_instance()
     env = make_train_env(inst, 4, "full", seed=0)
     model = build_model("ppo", env, load_config("ppo"), inst, "full", seed=0)
     rng = np.random.default_rng(1)
@@ -105,7 +156,8 @@ TINY = {"n_steps": 128, "batch_size": 128, "n_epochs": 2}
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_each_baseline_trains_saves_and_loads(algo: str, tmp_path) -> None:
-    inst = make_instance(0.05)
+    # ppo-lagrangian counts finished 160-step episodes (the paper's T = 0.05); the others train at the default (proven)
+    inst = make_instance(0.05, profile="paper") if algo == "ppo-lagrangian" else make_instance()
     cfg = load_config(algo)
     cfg["hyperparams"].update(TINY)
     if algo == "ppo-lagrangian":
@@ -130,11 +182,15 @@ def test_each_baseline_trains_saves_and_loads(algo: str, tmp_path) -> None:
         assert model.last_kappa == pytest.approx(inst.kappa(pi, u), abs=0.05)  # last rollout's value vs now
         with torch.no_grad():
             assert float(model.certificate_value()) == pytest.approx(inst.kappa(pi, u), abs=1e-6)
+        # the constraint is the instance's: its norm and threshold (not xi)
+        assert model.norm == inst.norm == "next_state"
+        assert model.constraint_threshold == pytest.approx(inst.threshold) and inst.threshold < inst.xi - 0.1
+        assert loaded.constraint_threshold == pytest.approx(inst.threshold) and loaded.norm == "next_state"
 
 
 def test_certificate_term_pushes_kappa_down() -> None:
-    """With the PPO learning signal off (zero advantages) the certificate term alone must lower kappa below xi - margin."""
-    inst = make_instance(0.05)
+    """With the PPO learning signal off (zero advantages) the certificate term alone must lower kappa below the threshold."""
+    inst = make_instance()
     cfg = load_config("ppo-certificate")
     cfg["hyperparams"].update(TINY, cert_lambda_init=5.0, learning_rate=3e-3)
     env = make_train_env(inst, 4, "forklift", seed=0)
@@ -144,7 +200,7 @@ def test_certificate_term_pushes_kappa_down() -> None:
         model.policy.action_net.bias[2:] = torch.tensor([4.0, -4.0])
     with torch.no_grad():
         k0 = float(model.certificate_value())
-    assert k0 > inst.xi
+    assert k0 > inst.threshold
     model.ent_coef = 0.0
     model.vf_coef = 0.0
     model.normalize_advantage = False
@@ -158,11 +214,12 @@ def test_certificate_term_pushes_kappa_down() -> None:
     model.collect_rollouts = zero_adv  # type: ignore[method-assign]
     model.learn(total_timesteps=8192)
     with torch.no_grad():
-        assert float(model.certificate_value()) < inst.xi < k0
+        assert float(model.certificate_value()) < inst.threshold < k0
+    assert inst.is_certified(*policy_tables(model.policy, 2))
 
 
 def test_full_mode_certificate_is_the_larger_of_discounted_and_uniform_buffer_kappas() -> None:
-    inst = make_instance(0.05)
+    inst = make_instance(0.05, profile="paper")  # 160-step episodes: the buffer holds episode starts
     cfg = load_config("ppo-certificate")
     cfg["hyperparams"].update(TINY)
     env = make_train_env(inst, 4, "full", seed=0)
