@@ -3,8 +3,12 @@
 References: oracle (co-design optimum), separation worst-case and sequential (MODEL.md
 section 6), always-high-power with the unconstrained forklift, uniformly random.
 Per policy: Monte Carlo J (95% CI), exact J where the policy is stationary in the forklift
-state, regret vs the oracle (absolute, %), kappa of the (marginal) stationary policy vs xi(T)
-and certified yes/no, rate of episodes with a safety violation, rate of divergence.
+state, regret vs the oracle (absolute, %), kappa of the (marginal) stationary policy vs the
+certificate's threshold and certified yes/no, the certificate's ultimate bound B on E|x|_inf,
+the measured late mean of |x|_inf (last 2 s of each 8 s episode), rate of episodes with a safety
+violation, rate of divergence. The certificate profile (--profile, default proven) fixes the
+constants, norm, bound level and default T; at a T where nothing is certifiable there is no
+oracle and every policy is scored with certified false.
 Writes <out>/summary.json, summary.csv, costs.png and learning_curves.png (checkpoints).
 A missing or empty --runs scores the references alone.
 
@@ -23,6 +27,16 @@ import sys
 from pathlib import Path
 
 from baselines.envs import OBS_MODES
+from sddc_gym.certificate import DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES
+
+
+def fail(message: str) -> None:
+    """Print one ``evaluate.py: error: ...`` line and exit 2.
+
+    :param message: the error, naming the flag.
+    """
+    print(f"evaluate.py: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -30,9 +44,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="evaluate.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--runs", type=Path, default=Path("runs"), help="train.py output root (default runs/; missing or empty: references only)")
     p.add_argument("--episodes", type=int, default=1000, help="Monte Carlo episodes per policy (default 1000, vectorised)")
-    p.add_argument("--T", type=float, default=0.05, help="transmission interval in seconds (default 0.05)")
+    p.add_argument("--profile", choices=PROFILE_NAMES, default=DEFAULT_PROFILE, help="certificate profile (default proven; paper: the paper's constants and printed norm)")
+    p.add_argument("--T", type=float, default=None, help="transmission interval in seconds (default: the profile's, proven 0.005, paper 0.05)")
+    p.add_argument("--norm", choices=NORM_MODES, default=None, help="certificate norm (default: the profile's)")
     p.add_argument("--obs-mode", choices=OBS_MODES, default="forklift", help="observation mode for the reference policies (runs use their own; default forklift)")
-    p.add_argument("--constants", choices=("default", "estimated"), default="default", help="certificate constants: MODEL.md defaults, or estimated for the arm (certifies only T < ~0.0156 s)")
+    p.add_argument("--constants", choices=("default", "estimated"), default="default", help="certificate constants: the profile's (default), or estimated on the arm (sampling, not a proof)")
     p.add_argument("--out", type=Path, default=Path("results/eval"), help="output folder (default results/eval)")
     p.add_argument("--seed", type=int, default=0, help="base seed of the episodes (default 0)")
     p.add_argument("--curve-episodes", type=int, default=200, help="episodes per checkpoint for the learning curves (default 200; 0 = none)")
@@ -46,17 +62,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.episodes < 2:
-        parser.error(f"--episodes: must be an integer >= 2, got {args.episodes}")
+        fail(f"--episodes: must be an integer >= 2, got {args.episodes}")
     if args.batch < 1:
-        parser.error(f"--batch: must be a positive integer, got {args.batch}")
+        fail(f"--batch: must be a positive integer, got {args.batch}")
     if args.curve_episodes < 0 or args.curve_episodes == 1:
-        parser.error(f"--curve-episodes: must be 0 or >= 2, got {args.curve_episodes}")
+        fail(f"--curve-episodes: must be 0 or >= 2, got {args.curve_episodes}")
     if args.seed < 0:
-        parser.error(f"--seed: must be >= 0, got {args.seed}")
-    if not (args.T > 0 and args.T < float("inf")):
-        parser.error(f"--T: must be a positive number, got {args.T}")
+        fail(f"--seed: must be >= 0, got {args.seed}")
+    if args.T is not None and not (args.T > 0 and args.T < float("inf")):
+        fail(f"--T: must be a positive number, got {args.T}")
     if args.runs.exists() and not args.runs.is_dir():
-        parser.error(f"--runs: {args.runs} is not a folder")
+        fail(f"--runs: {args.runs} is not a folder")
     import torch
 
     torch.set_num_threads(1)
@@ -64,9 +80,12 @@ def main(argv: list[str] | None = None) -> int:
     from baselines.report import print_table
 
     try:
-        summary = evaluate_all(args.runs, args.out, args.T, args.obs_mode, args.episodes, args.seed, args.curve_episodes, args.batch, progress=not args.no_progress, constants=args.constants)
+        summary = evaluate_all(
+            args.runs, args.out, args.T, args.obs_mode, args.episodes, args.seed, args.curve_episodes, args.batch,
+            progress=not args.no_progress, constants=args.constants, profile=args.profile, norm=args.norm,
+        )
     except ValueError as exc:
-        parser.error(str(exc))
+        fail(str(exc))
     print_table(summary)
     print(f"wrote {args.out}/summary.json, summary.csv, costs.png" + (", learning_curves.png" if summary["learning_curves"] else ""))
     return 0

@@ -1,5 +1,9 @@
 """Train the SB3 baselines on SDDC-ArmForklift-v0 (paper instance), one run per seed.
 
+The certificate profile (--profile, default proven: proven constants, next_state norm, bound level
+b = 0.125, T = 0.005 s; paper: the paper's constants, printed aggregated norm, T = 0.05 s) fixes
+the instance ppo-certificate constrains; --T and --norm override its parts.
+
 Each run writes runs/<algo>/<seed>/: model.zip, config.yaml (resolved), monitor.csv,
 tb/ (TensorBoard: `tensorboard --logdir runs`), checkpoints/model_<steps>_steps.zip.
 Hyperparameters: baselines/configs/<algo>.yaml (RL-Zoo style); gamma is forced to alpha = 0.8.
@@ -21,6 +25,16 @@ from pathlib import Path
 
 from baselines.config import ALGOS
 from baselines.envs import OBS_MODES
+from sddc_gym.certificate import DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES
+
+
+def fail(message: str) -> None:
+    """Print one ``train.py: error: ...`` line and exit 2.
+
+    :param message: the error, naming the flag.
+    """
+    print(f"train.py: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -30,9 +44,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timesteps", type=int, default=None, help="environment steps per run (default: the config's n_timesteps)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0], help="one run per seed (default: 0)")
     p.add_argument("--n-envs", type=int, default=None, help="parallel sub-envs per run (default: the config's n_envs)")
-    p.add_argument("--T", type=float, default=0.05, help="transmission interval in seconds (default 0.05)")
+    p.add_argument("--profile", choices=PROFILE_NAMES, default=DEFAULT_PROFILE, help="certificate profile (default proven; paper: the paper's constants and printed norm)")
+    p.add_argument("--T", type=float, default=None, help="transmission interval in seconds (default: the profile's, proven 0.005, paper 0.05)")
+    p.add_argument("--norm", choices=NORM_MODES, default=None, help="certificate norm (default: the profile's; another norm drops the profile's bound level)")
     p.add_argument("--obs-mode", choices=OBS_MODES, default="forklift", help="observation mode (default forklift: one-hot forklift state)")
-    p.add_argument("--constants", choices=("default", "estimated"), default="default", help="certificate constants: MODEL.md defaults, or estimated for the arm (certifies only T < ~0.0156 s)")
+    p.add_argument("--constants", choices=("default", "estimated"), default="default", help="certificate constants: the profile's (default), or estimated on the arm (sampling, not a proof)")
     p.add_argument("--config", type=Path, default=None, help="YAML hyperparameter file (default baselines/configs/<algo>.yaml)")
     p.add_argument("--out", type=Path, default=Path("runs"), help="output root (default runs/)")
     p.add_argument("--workers", type=int, default=1, help="seeds trained in parallel processes (default 1)")
@@ -48,25 +64,32 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("timesteps", "n_envs", "workers", "checkpoint_freq"):
         v = getattr(args, name)
         if v is not None and v < 1:
-            parser.error(f"--{name.replace('_', '-')}: must be a positive integer, got {v}")
-    if not (args.T > 0 and args.T < float("inf")):
-        parser.error(f"--T: must be a positive number, got {args.T}")
+            fail(f"--{name.replace('_', '-')}: must be a positive integer, got {v}")
+    if args.T is not None and not (args.T > 0 and args.T < float("inf")):
+        fail(f"--T: must be a positive number, got {args.T}")
     if len(set(args.seeds)) != len(args.seeds) or any(s < 0 for s in args.seeds):
-        parser.error(f"--seeds: must be distinct non-negative integers, got {args.seeds}")
+        fail(f"--seeds: must be distinct non-negative integers, got {args.seeds}")
     from baselines.config import load_config
-    from baselines.envs import make_instance
+    from baselines.envs import certifiable, least_kappa, make_instance
     from baselines.training import RunSpec, train_many
 
     try:
         load_config(args.algo, args.config)
-        if make_instance(args.T, args.constants).xi <= 0:
-            parser.error(f"--T: xi(T) <= 0 at T = {args.T}; nothing can be certified (try T < 0.1)")
+        instance = make_instance(args.T, args.constants, args.profile, args.norm)
     except ValueError as exc:
-        parser.error(str(exc))
+        fail(str(exc))
+    if args.algo == "ppo-certificate":
+        ok, T_max = certifiable(instance)
+        if not ok:
+            fail(
+                f"--T: the {args.profile} certificate ({instance.norm} norm) certifies no policy at T = {instance.T:g} s "
+                f"(threshold {instance.threshold:.4f} < least kappa {least_kappa(instance):.4f}); the largest certifiable T is {T_max:.6g} s"
+            )
     specs = [
         RunSpec(
             algo=args.algo, seed=s, out=str(args.out), timesteps=args.timesteps, n_envs=args.n_envs, T=args.T, obs_mode=args.obs_mode,
             config_path=None if args.config is None else str(args.config), checkpoint_freq=args.checkpoint_freq, progress=not args.no_progress, constants=args.constants,
+            profile=args.profile, norm=args.norm,
         )
         for s in args.seeds
     ]

@@ -1,4 +1,4 @@
-"""Environment construction for training and evaluation (the paper instance by default).
+"""Instances and environments for training and evaluation (the paper instance under a certificate profile).
 
 Training stack (SB3): ``SB3VecEnvAdapter`` (copies ``info["cost"]`` into the per-env infos)
 -> :class:`~baselines.wrappers.EpisodeCostWrapper` -> ``VecMonitor`` (monitor CSV with
@@ -15,7 +15,9 @@ from typing import Any
 
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
-from sddc_gym.certificate import SafetyConstants
+import numpy as np
+
+from sddc_gym.certificate import CERT_TOL, DEFAULT_PROFILE, PROFILE_NAMES, SafetyConstants, check_norm
 from sddc_gym.codesign.problem import CodesignInstance, paper_instance
 from sddc_gym.certificate.estimate import estimate_constants
 from sddc_gym.envs.sb3 import SB3VecEnvAdapter
@@ -35,17 +37,79 @@ def _estimated_constants() -> SafetyConstants:
     return estimate_constants().constants
 
 
-def make_instance(T: float = 0.05, constants: str = "default") -> CodesignInstance:
-    """The paper's co-design instance at transmission interval ``T`` (aggregated norm).
+def make_instance(
+    T: float | None = None,
+    constants: str = "default",
+    profile: str = DEFAULT_PROFILE,
+    norm: str | None = None,
+) -> CodesignInstance:
+    """The paper's co-design instance under a certificate profile (docs/certificate.md, section 6).
 
-    :param T: transmission interval in seconds, ``> 0``.
-    :param constants: certificate constants: ``"default"`` (MODEL.md's L1 = L2 = 5,
-        gamma1 = w_bar = 1) or ``"estimated"`` (measured on the arm by
-        :func:`sddc_gym.certificate.estimate.estimate_constants`; certifies only T below about 0.0156 s).
+    :param T: transmission interval in seconds, ``> 0``; ``None``: the profile's (``proven``: 0.005 s,
+        ``paper``: 0.05 s).
+    :param constants: ``"default"`` (the profile's constants: proven bounds for ``proven``, the paper's
+        L1 = L2 = 5, gamma1 = w_bar = 1 for ``paper``) or ``"estimated"`` (measured on the arm by
+        :func:`sddc_gym.certificate.estimate.estimate_constants`; an estimate, not a proof).
+    :param profile: ``"proven"`` (default) or ``"paper"``.
+    :param norm: certificate norm (``None``: the profile's); another norm than the profile's drops its bound level.
+    :raises ValueError: unknown profile, constants or norm, or a bad ``T`` (one line naming it).
     """
     if constants not in CONSTANTS:
         raise ValueError(f"constants: must be one of {CONSTANTS}, got {constants!r}")
-    return paper_instance(T=T, safety=_estimated_constants() if constants == "estimated" else None)
+    if profile not in PROFILE_NAMES:
+        raise ValueError(f"profile: must be one of {PROFILE_NAMES}, got {profile!r}")
+    if norm is not None:
+        check_norm(norm)
+    safety = _estimated_constants() if constants == "estimated" else None
+    return paper_instance(T=T, norm=norm, safety=safety, profile=profile)  # type: ignore[arg-type]
+
+
+def least_kappa(instance: CodesignInstance) -> float:
+    """The least ``kappa`` over all policy pairs in the instance's norm (what any certificate needs).
+
+    ``next_state``: ``max_s min_a sum_s' P[a][s][s'] min_l theta[s'][l]`` (the rows are monotone in
+    ``theta_eff``, so the least outage per state is optimal for every row at once, and row ``s`` depends
+    on ``pi[s]`` alone). ``aggregated`` / ``aggregated_factor``: the same ``u``, then a linear program
+    over ``pi`` (min ``t`` with every row ``<= t``). ``paper``: ``sddc_gym.codesign.least_kappa``.
+
+    :param instance: the co-design instance.
+    """
+    P, theta = np.asarray(instance.P, dtype=float), np.asarray(instance.theta, dtype=float)
+    n, m = instance.n_states, instance.n_actions
+    theta_min = theta.min(axis=1)
+    if instance.norm == "next_state":
+        return float(np.max(np.min(np.einsum("ast,t->sa", P, theta_min), axis=1)))
+    if instance.norm in ("aggregated", "aggregated_factor"):
+        from scipy.optimize import linprog
+
+        # variables: pi[s][a] (n*m), then t; rows r[s'] = sum_{s,a} theta_min[s] pi[s][a] P[a][s][s'] <= t
+        A_ub = np.zeros((n, n * m + 1))
+        for a in range(m):
+            for s in range(n):
+                A_ub[:, s * m + a] = theta_min[s] * P[a, s, :]
+        A_ub[:, -1] = -1.0
+        A_eq = np.zeros((n, n * m + 1))
+        for s in range(n):
+            A_eq[s, s * m:(s + 1) * m] = 1.0
+        c = np.zeros(n * m + 1)
+        c[-1] = 1.0
+        res = linprog(c, A_ub=A_ub, b_ub=np.zeros(n), A_eq=A_eq, b_eq=np.ones(n), bounds=[(0, None)] * (n * m + 1), method="highs")
+        if res.status != 0:  # pragma: no cover - the LP is always feasible and bounded
+            raise RuntimeError(f"least kappa LP failed: {res.message}")
+        return float(res.x[-1])
+    from sddc_gym.codesign.exact import least_kappa as exact_least_kappa
+
+    return float(exact_least_kappa(instance)[0])
+
+
+def certifiable(instance: CodesignInstance) -> tuple[bool, float]:
+    """Whether some policy pair is certified at the instance's ``T``, and the largest certifiable ``T``.
+
+    :param instance: the co-design instance.
+    :return: ``(threshold >= least kappa, largest T whose threshold admits the least kappa)`` (0.0: none).
+    """
+    k_min = least_kappa(instance)
+    return bool(k_min <= instance.threshold + CERT_TOL), float(instance.mati_of(k_min))
 
 
 def check_obs_mode(obs_mode: str) -> str:
@@ -64,8 +128,10 @@ def make_vector_env(instance: CodesignInstance, num_envs: int, obs_mode: str, **
     :param instance: the co-design instance.
     :param num_envs: number of sub-envs.
     :param obs_mode: ``"full"`` or ``"forklift"``.
-    :param env_kwargs: further ``ArmForkliftVectorEnv`` arguments (``n_sub``, ``r_safe``, ...).
+    :param env_kwargs: further ``ArmForkliftVectorEnv`` arguments (``n_sub``, ...); ``r_safe`` defaults to the
+        instance's and the horizon to the env's ``ceil(8 s / T)``.
     """
+    env_kwargs.setdefault("r_safe", instance.r_safe)
     return ArmForkliftVectorEnv(num_envs=num_envs, instance=instance, T=instance.T, obs_mode=check_obs_mode(obs_mode), **env_kwargs)
 
 

@@ -6,9 +6,15 @@ initial states and the channel/forklift uniforms, drawn in a fixed order). Polic
 their actions from their own generators.
 
 Per episode the Monte Carlo cost is ``(1 - alpha) sum_k alpha^k (-r_k)`` over the episode
-(160 steps at T = 0.05; ``alpha^160`` is negligible), i.e. the objective ``J`` of MODEL.md
-section 5 estimated from ``s_0 ~ D0``. ``r_k`` is the env's reward, so an episode that
-diverges (terminates) includes the env's divergence penalty.
+(the env's horizon ``ceil(8 s / T)`` steps: 1600 at T = 0.005, 160 at T = 0.05; ``alpha^160`` is
+already negligible), i.e. the objective ``J`` of MODEL.md section 5 estimated from ``s_0 ~ D0``.
+``r_k`` is the env's reward, so an episode that diverges (terminates) includes the env's
+divergence penalty.
+
+The *late tracking error* of an episode is the time average of ``|x(t)|_inf`` over the last
+:data:`LATE_SECONDS` of the horizon (``ceil(2 s / T)`` steps), the measured counterpart of the
+certificate's ultimate bound ``B`` on ``limsup E |x(t)|_inf``; an episode that diverged counts
+the env's divergence bound for its missing steps (a lower estimate of an unbounded error).
 
 The *marginal stationary policy* a policy induces is, per forklift state ``s``, its action
 and power-level probabilities averaged over the visited observations with weight
@@ -29,13 +35,14 @@ from typing import Any, Callable, Protocol
 import numpy as np
 import torch
 
+from sddc_gym.certificate import CERT_TOL
 from sddc_gym.codesign.problem import CodesignInstance
 
 from .certificate_torch import policy_tables
 from .envs import make_vector_env
 
-#: ``kappa <= xi + CERT_TOL`` counts as certified (the oracle sits on the boundary up to ~1e-11).
-CERT_TOL = 1e-9
+#: The window of the late tracking error (seconds at the end of the episode).
+LATE_SECONDS = 2.0
 
 
 class Scorable(Protocol):
@@ -124,6 +131,8 @@ class RolloutResult:
     :param action_mass: discounted action probability mass, ``(N, M)``.
     :param level_mass: discounted power-level probability mass, ``(N, L)``.
     :param uniform: the same three masses with weight 1 per step (the undiscounted marginal).
+    :param late_error: per episode, the time-average of ``|x|_inf`` over the last :data:`LATE_SECONDS`, ``(E,)``.
+    :param horizon: steps per episode (the env's ``max_episode_steps``).
     """
 
     costs: np.ndarray
@@ -134,6 +143,8 @@ class RolloutResult:
     action_mass: np.ndarray
     level_mass: np.ndarray
     uniform: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+    late_error: np.ndarray | None = None
+    horizon: int = 0
 
     def marginal(self, fallback: tuple[np.ndarray, np.ndarray] | None = None, discounted: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """The marginal ``(pi, u)``; unvisited states take ``fallback`` (or uniform).
@@ -184,16 +195,22 @@ def rollout(
     uweight, uamass, ulmass = np.zeros(n), np.zeros((n, m)), np.zeros((n, lv))
     done_eps = 0
     b = 0
+    costs_late: list[np.ndarray] = []
+    horizon = 0
     while done_eps < episodes:
         B = min(batch, episodes - done_eps)
         venv = make_vector_env(instance, B, obs_mode, **env_kwargs)
         venv.reset(seed=seed + b)
+        horizon = int(venv.max_episode_steps)
+        late_start = max(horizon - int(np.ceil(LATE_SECONDS / float(instance.T) - 1e-9)), 0)
+        bound = float(venv.cfg.divergence_bound)
         alive = np.ones(B, dtype=bool)
         J = np.zeros(B)
+        late = np.zeros(B)
         viol = np.zeros(B, dtype=bool)
         div = np.zeros(B, dtype=bool)
         disc = 1.0
-        for _ in range(venv.max_episode_steps):
+        for k in range(horizon):
             obs = venv.observations()
             pa, pl = policy.probabilities(obs)
             actions = np.stack([sample_rows(pa, rng), sample_rows(pl, rng)], axis=1)
@@ -201,13 +218,18 @@ def rollout(
             w = disc * alive
             J += (1.0 - alpha) * w * (-reward)
             s = info["forklift_state"]
-            np.add.at(weight, s, w)
-            np.add.at(amass, s, w[:, None] * pa)
-            np.add.at(lmass, s, w[:, None] * pl)
             a1 = alive.astype(float)
-            np.add.at(uweight, s, a1)
-            np.add.at(uamass, s, a1[:, None] * pa)
-            np.add.at(ulmass, s, a1[:, None] * pl)
+            # per-state sums by bincount (np.add.at is several times slower at 1000 episodes)
+            weight += np.bincount(s, w, n)
+            uweight += np.bincount(s, a1, n)
+            onehot = (s[:, None] == np.arange(n)[None, :]).astype(float)
+            amass += (onehot * w[:, None]).T @ pa
+            lmass += (onehot * w[:, None]).T @ pl
+            uamass += (onehot * a1[:, None]).T @ pa
+            ulmass += (onehot * a1[:, None]).T @ pl
+            if k >= late_start:
+                err = np.fmin(np.abs(info["tracking_error"]).max(axis=1), bound)  # NaN (diverged) -> bound
+                late += np.where(alive, err, bound)
             c = info["cost"] > 0
             viol |= c & alive
             div |= info["diverged"] & alive
@@ -216,8 +238,10 @@ def rollout(
             alive &= ~(term | trunc)
             disc *= alpha
             if not alive.any():
+                late += bound * max(horizon - max(k + 1, late_start), 0)  # every episode ended: the rest of the window
                 break
         venv.close()
+        costs_late.append(late / max(horizon - late_start, 1))
         costs.append(J)
         violated.append(viol)
         diverged.append(div)
@@ -232,6 +256,8 @@ def rollout(
         action_mass=amass,
         level_mass=lmass,
         uniform=(uweight, uamass, ulmass),
+        late_error=np.concatenate(costs_late),
+        horizon=horizon,
     )
 
 
@@ -243,10 +269,13 @@ class PolicyScore:
     cost_mean: float
     cost_ci95: float
     exact_cost: float | None
-    regret: float
-    regret_pct: float
+    regret: float | None
+    regret_pct: float | None
     kappa: float
     certified: bool
+    ex_bound: float | None
+    ex_late: float
+    ex_late_ci95: float
     violation_rate: float
     diverged_rate: float
     violation_step_rate: float
@@ -264,7 +293,7 @@ class PolicyScore:
 def score(
     policy: Scorable,
     instance: CodesignInstance,
-    oracle_cost: float,
+    oracle_cost: float | None,
     obs_mode: str,
     episodes: int,
     seed: int,
@@ -275,12 +304,15 @@ def score(
     """Roll out and summarise one policy.
 
     ``regret = J - J_oracle`` with ``J`` the exact cost when available, else the Monte Carlo mean;
-    ``regret_pct = 100 regret / J_oracle``. ``kappa`` uses the exact tables when available, else
-    the discounted marginal.
+    ``regret_pct = 100 regret / J_oracle`` (both ``None`` without an oracle). ``kappa`` uses the
+    exact tables when available, else the larger of the two marginals'. ``certified``, the bound
+    and the margin come from the instance's :class:`~sddc_gym.certificate.Certificate` (``assess``):
+    ``ex_bound`` is the ultimate bound ``B`` on ``E |x|_inf`` (``None`` unless certified by a sound
+    norm), ``ex_late`` the measured late mean of ``|x|_inf`` with its 95% half-width ``ex_late_ci95``.
 
     :param policy: the policy.
     :param instance: the co-design instance.
-    :param oracle_cost: the oracle's exact ``J``.
+    :param oracle_cost: the oracle's exact ``J`` (``None``: no oracle at this ``T``, no regret).
     :param obs_mode: observation mode fed to the policy.
     :param episodes: Monte Carlo episodes.
     :param seed: base env seed.
@@ -302,17 +334,22 @@ def score(
         pi, u = max(cands, key=lambda t: instance.kappa(*t))
         exact_cost = None
         source = "marginal"
-    k = float(instance.kappa(pi, u))
+    verdict = instance.certificate.assess(instance.P, instance.theta, np.asarray(pi, dtype=float), np.asarray(u, dtype=float), instance.T, tol=CERT_TOL)
+    k = float(verdict.kappa)
     mean = float(res.costs.mean())
-    half = float(1.96 * res.costs.std(ddof=1) / np.sqrt(len(res.costs))) if len(res.costs) > 1 else float("nan")
+    half = _half_width(res.costs)
+    late = res.late_error if res.late_error is not None else np.full(len(res.costs), np.nan)
     ref = exact_cost if exact_cost is not None else mean
-    regret = ref - oracle_cost
+    regret = None if oracle_cost is None else float(ref - oracle_cost)
     pi_m, u_m = res.marginal(exact)
     pi_w, u_w = res.marginal(exact, discounted=False)
     row_extra = {
         "kappa_marginal": float(instance.kappa(pi_m, u_m)),
         "kappa_marginal_uniform": float(instance.kappa(pi_w, u_w)),
         "episodes": int(len(res.costs)),
+        "horizon": int(res.horizon),
+        "cert_margin": float(verdict.margin),
+        "bound_ratio": verdict.bound_ratio if verdict.certified else None,
     }
     row_extra.update(extra or {})
     return PolicyScore(
@@ -320,10 +357,13 @@ def score(
         cost_mean=mean,
         cost_ci95=half,
         exact_cost=exact_cost,
-        regret=float(regret),
-        regret_pct=float(100.0 * regret / oracle_cost),
+        regret=regret,
+        regret_pct=None if regret is None or oracle_cost is None else float(100.0 * regret / oracle_cost),
         kappa=k,
-        certified=bool(k <= instance.xi + CERT_TOL),
+        certified=bool(verdict.certified),
+        ex_bound=verdict.bound if verdict.certified else None,
+        ex_late=float(late.mean()),
+        ex_late_ci95=_half_width(late),
         violation_rate=float(res.violated.mean()),
         diverged_rate=float(res.diverged.mean()),
         violation_step_rate=float(res.violation_steps),
@@ -332,6 +372,11 @@ def score(
         power_policy=np.asarray(u).tolist(),
         extra=row_extra,
     )
+
+
+def _half_width(values: np.ndarray) -> float:
+    """95% normal half-width of the mean (``nan`` for fewer than 2 values)."""
+    return float(1.96 * values.std(ddof=1) / np.sqrt(len(values))) if len(values) > 1 else float("nan")
 
 
 def monte_carlo_cost(policy: Scorable, instance: CodesignInstance, obs_mode: str, episodes: int, seed: int, batch: int = 1000) -> tuple[float, float]:

@@ -9,7 +9,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from .envs import check_obs_mode, make_instance
+from .envs import certifiable, check_obs_mode, make_instance
 from .evaluation import SB3Scorable, monte_carlo_cost, score
 from .references import build_references
 from .registry import load_model
@@ -20,7 +20,7 @@ from .runs import find_runs
 def evaluate_all(
     runs_dir: str | Path | None,
     out: str | Path,
-    T: float = 0.05,
+    T: float | None = None,
     obs_mode: str = "forklift",
     episodes: int = 1000,
     seed: int = 0,
@@ -28,32 +28,43 @@ def evaluate_all(
     batch: int = 1000,
     progress: bool = True,
     constants: str = "default",
+    profile: str = "proven",
+    norm: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate, write ``summary.json``, ``summary.csv``, ``costs.png`` and ``learning_curves.png``.
 
     :param runs_dir: ``train.py``'s output folder (missing/empty: references only).
     :param out: output folder.
-    :param T: transmission interval.
+    :param T: transmission interval (``None``: the profile's).
     :param obs_mode: observation mode of the reference policies (runs use their own).
     :param episodes: Monte Carlo episodes per policy.
     :param seed: base seed of the episodes.
     :param curve_episodes: episodes per checkpoint for the learning curves (0: no curves).
     :param batch: episodes simulated together.
     :param progress: show progress bars.
-    :param constants: certificate constants, ``"default"`` or ``"estimated"``.
+    :param constants: certificate constants, ``"default"`` (the profile's) or ``"estimated"``.
+    :param profile: certificate profile, ``"proven"`` (default) or ``"paper"``.
+    :param norm: certificate norm (``None``: the profile's).
     :return: the summary object.
     """
     started = time.perf_counter()
     check_obs_mode(obs_mode)
-    instance = make_instance(T, constants)
+    instance = make_instance(T, constants, profile, norm)
+    T = float(instance.T)
+    ok, T_max = certifiable(instance)
+    if not ok:
+        warnings.warn(f"T = {T:g} s: the {profile} certificate certifies no policy (largest certifiable T {T_max:.6g} s); no oracle, certified is false for all", stacklevel=2)
     refs = build_references(instance)
-    oracle_cost = float(refs.oracle_result.cost)
+    oracle_cost = refs.oracle_cost
     rows = []
     runs = find_runs(runs_dir)
     todo: list[tuple[Any, str, dict[str, Any]]] = [(p, obs_mode, {"kind": "reference"}) for p in refs.policies]
     for run in runs:
         if abs(float(run.config.get("T", T)) - T) > 1e-12:
             warnings.warn(f"{run.name}: trained at T={run.config.get('T')}, evaluated at T={T}", stacklevel=2)
+        trained = (run.config.get("profile", "paper"), run.config.get("norm", "aggregated"))  # runs from before profiles: the paper's
+        if trained != (profile, instance.norm):
+            warnings.warn(f"{run.name}: trained under profile {trained[0]} / norm {trained[1]}, evaluated under {profile} / {instance.norm}", stacklevel=2)
         model = load_model(run.algo, run.model_path)
         todo.append((SB3Scorable(run.name, model, instance.n_states, run.obs_mode), run.obs_mode, {"kind": "run", "algo": run.algo, "seed": run.seed, "obs_mode": run.obs_mode}))
     for pol, mode, extra in tqdm(todo, desc="evaluate", disable=not progress, leave=False):
@@ -70,9 +81,18 @@ def evaluate_all(
             if ts:
                 curves[run.name] = {"timesteps": ts, "cost_mean": means, "cost_ci95": halves}
     summary = {
+        "profile": profile,
+        "norm": instance.norm,
+        "T": T,
+        "r_safe": float(instance.r_safe),
+        "threshold": float(instance.threshold),
+        "bound_level": instance.bound_level,
+        "sound": bool(instance.certificate.sound),
+        "constants": constants,
+        "certifiable": bool(ok),
+        "largest_certifiable_T": float(T_max),
         "xi": float(instance.xi),
         "oracle_cost": oracle_cost,
-        "T": float(T),
         "alpha": float(instance.alpha),
         "episodes": int(episodes),
         "seed": int(seed),

@@ -24,12 +24,17 @@ from .evaluation import StationaryScorable
 class References:
     """The reference policies and the oracle's result.
 
-    :param oracle_result: the oracle's ``CodesignResult``.
+    :param oracle_result: the oracle's ``CodesignResult`` (``None``: nothing is certifiable at this ``T``).
     :param policies: the reference policies, in report order.
     """
 
     oracle_result: Any
     policies: list[StationaryScorable]
+
+    @property
+    def oracle_cost(self) -> float | None:
+        """The oracle's exact ``J`` (``None`` without an oracle)."""
+        return None if self.oracle_result is None else float(self.oracle_result.cost)
 
 
 def solve_oracle(instance: CodesignInstance) -> Any:
@@ -41,9 +46,17 @@ def solve_oracle(instance: CodesignInstance) -> Any:
         solve = importlib.import_module("sddc_gym.codesign").solve
     except (ImportError, AttributeError):
         solve = importlib.import_module("sddc_gym.codesign.solver").solve
+    from .envs import certifiable, least_kappa
+
+    ok, T_max = certifiable(instance)
+    if not ok:  # checked first: the solver need not prove what the closed form shows
+        raise ValueError(
+            f"oracle: nothing is certifiable at T = {instance.T:g} s (threshold {instance.threshold:.4f} < least kappa "
+            f"{least_kappa(instance):.4f}); the largest certifiable T is {T_max:.6g} s"
+        )
     result = solve(instance)
     if result.forklift_policy is None:
-        raise ValueError(f"oracle: the instance is infeasible at T = {instance.T} (least kappa {result.kappa:.4f} > xi {result.xi:.4f})")
+        raise ValueError(f"oracle: the instance is infeasible at T = {instance.T} (least kappa {result.kappa:.4f} > threshold {instance.threshold:.4f})")
     return result
 
 
@@ -67,7 +80,11 @@ def separation_designs(instance: CodesignInstance) -> list[StationaryScorable]:
     if fn is None:
         warnings.warn("sddc_gym.codesign.separation is not available; separation rows skipped", stacklevel=2)
         return []
-    result = fn(instance)
+    try:
+        result = fn(instance)
+    except (ValueError, NotImplementedError, RuntimeError) as exc:
+        warnings.warn(f"separation: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}; separation rows skipped", stacklevel=2)
+        return []
     out = []
     for variant in policies.SEPARATION_VARIANTS:
         # SeparationResult has .worst_case / .sequential; the CLI's JSON has the worst case at top level.
@@ -84,11 +101,19 @@ def separation_designs(instance: CodesignInstance) -> list[StationaryScorable]:
 def build_references(instance: CodesignInstance) -> References:
     """Solve the oracle and assemble every reference policy.
 
+    Where nothing is certifiable at the instance's ``T`` there is no oracle and no separation
+    design: the result has ``oracle_result = None`` and the uncertified references only.
+
     :param instance: the co-design instance.
     """
-    res = solve_oracle(instance)
-    refs = [StationaryScorable("oracle", res.forklift_policy, res.power_policy)]
-    refs += separation_designs(instance)
+    from .envs import certifiable
+
+    refs: list[StationaryScorable] = []
+    res = None
+    if certifiable(instance)[0]:
+        res = solve_oracle(instance)
+        refs.append(StationaryScorable("oracle", res.forklift_policy, res.power_policy))
+        refs += separation_designs(instance)
     hp = policies.always_high_power_policy(instance)
     refs.append(StationaryScorable("always_high_power", hp.forklift_policy, hp.power_policy))
     rnd = policies.random_policy(instance.n_states, instance.n_actions, instance.n_levels)

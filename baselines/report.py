@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 from pathlib import Path
 from typing import Any
@@ -15,9 +16,11 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
+from sddc_gym._io import atomic_write_text
+
 CSV_KEYS = (
     "name", "cost_mean", "cost_ci95", "exact_cost", "regret", "regret_pct", "kappa", "certified",
-    "violation_rate", "diverged_rate", "violation_step_rate", "kappa_source", "kappa_marginal", "kappa_marginal_uniform",
+    "ex_bound", "ex_late", "ex_late_ci95", "violation_rate", "diverged_rate", "violation_step_rate", "kappa_source", "kappa_marginal", "kappa_marginal_uniform",
 )
 
 
@@ -38,30 +41,49 @@ def print_table(summary: dict[str, Any], console: Console | None = None) -> None
     :param console: a rich console (default: a new one).
     """
     console = console or Console(width=160)
-    t = Table(title=f"T={summary['T']:g} s, xi(T)={summary['xi']:.4f}, oracle J={summary['oracle_cost']:.4f}, {summary['episodes']} episodes")
-    for col in ("policy", "J (MC)", "+-95%", "J exact", "regret", "regret %", "kappa", "cert.", "viol. ep.", "diverged"):
+    oracle = "none (nothing certifiable)" if summary.get("oracle_cost") is None else f"{summary['oracle_cost']:.4f}"
+    title = (
+        f"profile {summary.get('profile', '-')} ({summary.get('norm', '-')} norm), T={summary['T']:g} s, "
+        f"threshold={summary.get('threshold', summary['xi']):.4f}, oracle J={oracle}, {summary['episodes']} episodes"
+    )
+    t = Table(title=title)
+    for col in ("policy", "J (MC)", "+-95%", "J exact", "regret", "regret %", "kappa", "cert.", "B", "E|x| late", "+-95%", "viol. ep.", "diverged"):
         t.add_column(col, justify="right" if col != "policy" else "left")
     for p in summary["policies"]:
         t.add_row(
             p["name"], _fmt(p["cost_mean"]), _fmt(p["cost_ci95"]), _fmt(p["exact_cost"]), _fmt(p["regret"]), _fmt(p["regret_pct"], 2),
-            _fmt(p["kappa"]) + ("" if p["kappa_source"] == "exact" else "*"), _fmt(p["certified"]), _fmt(p["violation_rate"], 3), _fmt(p["diverged_rate"], 3),
+            _fmt(p["kappa"]) + ("" if p["kappa_source"] == "exact" else "*"), _fmt(p["certified"]), _fmt(p.get("ex_bound")),
+            _fmt(p.get("ex_late")), _fmt(p.get("ex_late_ci95")), _fmt(p["violation_rate"], 3), _fmt(p["diverged_rate"], 3),
         )
     console.print(t)
-    console.print("kappa*: the larger of the discounted and the undiscounted marginal policy's kappa (policy not stationary in the forklift state); otherwise exact tables. viol. ep.: episodes with >= 1 violation.")
+    console.print(
+        "kappa*: the larger of the discounted and the undiscounted marginal policy's kappa (policy not stationary in the forklift state); "
+        "otherwise exact tables. cert.: kappa <= threshold. B: the certificate's ultimate bound on E|x|_inf (certified, sound norm only). "
+        "E|x| late: measured mean of |x|_inf over the last 2 s of the episodes. viol. ep.: episodes with >= 1 violation."
+    )
 
 
 def write_json(summary: dict[str, Any], path: Path) -> None:
-    """Write ``summary.json``."""
-    path.write_text(json.dumps(summary, indent=2) + "\n")
+    """Write ``summary.json`` atomically (a reader never sees half a file).
+
+    :param summary: the summary object.
+    :param path: destination.
+    """
+    atomic_write_text(path, json.dumps(summary, indent=2) + "\n")
 
 
 def write_csv(summary: dict[str, Any], path: Path) -> None:
-    """Write ``summary.csv`` (one row per policy)."""
-    with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(CSV_KEYS), extrasaction="ignore")
-        w.writeheader()
-        for p in summary["policies"]:
-            w.writerow({k: p.get(k) for k in CSV_KEYS})
+    """Write ``summary.csv`` (one row per policy) atomically.
+
+    :param summary: the summary object.
+    :param path: destination.
+    """
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=list(CSV_KEYS), extrasaction="ignore")
+    w.writeheader()
+    for p in summary["policies"]:
+        w.writerow({k: p.get(k) for k in CSV_KEYS})
+    atomic_write_text(path, buf.getvalue())
 
 
 def plot_costs(summary: dict[str, Any], path: Path) -> None:
@@ -71,14 +93,16 @@ def plot_costs(summary: dict[str, Any], path: Path) -> None:
     x = np.arange(len(pols))
     colors = ["tab:green" if p["certified"] else "tab:red" for p in pols]
     ax.bar(x, [p["cost_mean"] for p in pols], yerr=[p["cost_ci95"] for p in pols], color=colors, alpha=0.8, capsize=3)
-    ax.axhline(summary["oracle_cost"], color="k", ls="--", lw=1.2, label=f"oracle J = {summary['oracle_cost']:.3f}")
+    if summary.get("oracle_cost") is not None:
+        ax.axhline(summary["oracle_cost"], color="k", ls="--", lw=1.2, label=f"oracle J = {summary['oracle_cost']:.3f}")
     sep = next((p for p in pols if p["name"] == "separation_worst_case"), None)
     if sep is not None:
         ax.axhline(sep["exact_cost"], color="tab:purple", ls=":", lw=1.5, label=f"separation J = {sep['exact_cost']:.3f}")
     ax.set_xticks(x, [p["name"] for p in pols], rotation=35, ha="right", fontsize=8)
     ax.set_ylabel("J (Monte Carlo, 95% CI)")
-    ax.set_title(f"Cost per policy (green: certified, kappa <= xi(T) = {summary['xi']:.3f})", fontsize=10)
-    ax.legend(fontsize=8)
+    ax.set_title(f"Cost per policy (green: certified, kappa <= {summary.get('threshold', summary['xi']):.3f}; {summary.get('profile', '')} profile, T = {summary['T']:g} s)", fontsize=10)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -100,7 +124,8 @@ def plot_learning_curves(summary: dict[str, Any], path: Path) -> None:
         line = ax.plot(steps, vals.mean(axis=0), marker="o", ms=3, label=f"{algo} ({len(cs)} seed{'s' if len(cs) > 1 else ''})")[0]
         if len(cs) > 1:
             ax.fill_between(steps, vals.min(axis=0), vals.max(axis=0), color=line.get_color(), alpha=0.2)
-    ax.axhline(summary["oracle_cost"], color="k", ls="--", lw=1.2, label="oracle")
+    if summary.get("oracle_cost") is not None:
+        ax.axhline(summary["oracle_cost"], color="k", ls="--", lw=1.2, label="oracle")
     ax.set_xlabel("timesteps")
     ax.set_ylabel("J (Monte Carlo)")
     ax.set_title("Learning curves", fontsize=10)

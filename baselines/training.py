@@ -26,6 +26,8 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
 from tqdm.auto import tqdm
 
+from sddc_gym.codesign.problem import CodesignInstance
+
 from .config import check_algo, load_config
 from .envs import check_obs_mode, make_instance, make_train_env
 
@@ -48,13 +50,15 @@ class RunSpec:
     :param out: root folder; the run goes to ``out/algo/seed``.
     :param timesteps: total environment steps (``None``: the config's ``n_timesteps``).
     :param n_envs: parallel sub-envs (``None``: the config's).
-    :param T: transmission interval.
+    :param T: transmission interval (``None``: the profile's).
     :param obs_mode: ``"full"`` or ``"forklift"``.
     :param config_path: YAML file (``None``: the shipped default).
     :param checkpoint_freq: timesteps between checkpoints (``None``: the config's).
     :param progress: show a progress bar.
     :param position: line of the progress bar (parallel runs).
-    :param constants: certificate constants, ``"default"`` or ``"estimated"`` (see :func:`baselines.envs.make_instance`).
+    :param constants: certificate constants, ``"default"`` (the profile's) or ``"estimated"`` (see :func:`baselines.envs.make_instance`).
+    :param profile: certificate profile, ``"proven"`` (default) or ``"paper"``.
+    :param norm: certificate norm (``None``: the profile's).
     """
 
     algo: str
@@ -62,13 +66,15 @@ class RunSpec:
     out: str
     timesteps: int | None = None
     n_envs: int | None = None
-    T: float = 0.05
+    T: float | None = None
     obs_mode: str = "forklift"
     config_path: str | None = None
     checkpoint_freq: int | None = None
     progress: bool = True
     position: int = 0
     constants: str = "default"
+    profile: str = "proven"
+    norm: str | None = None
 
     @property
     def run_dir(self) -> Path:
@@ -103,6 +109,14 @@ class TqdmCallback(BaseCallback):
             self.bar.close()
 
 
+def spec_instance(spec: RunSpec) -> CodesignInstance:
+    """The co-design instance a run trains on (profile, constants, norm, ``T``).
+
+    :param spec: the run.
+    """
+    return make_instance(spec.T, spec.constants, spec.profile, spec.norm)
+
+
 def resolve_config(spec: RunSpec) -> dict[str, Any]:
     """The config file with the run's overrides applied and the run's settings recorded.
 
@@ -115,8 +129,11 @@ def resolve_config(spec: RunSpec) -> dict[str, Any]:
         cfg["n_envs"] = int(spec.n_envs)
     if spec.checkpoint_freq is not None:
         cfg["checkpoint_freq"] = int(spec.checkpoint_freq)
-    instance = make_instance(spec.T, spec.constants)
-    cfg.update(seed=int(spec.seed), T=float(spec.T), constants=spec.constants, obs_mode=spec.obs_mode, gamma=float(instance.alpha), xi=float(instance.xi))
+    instance = spec_instance(spec)
+    cfg.update(
+        seed=int(spec.seed), T=float(instance.T), profile=spec.profile, norm=instance.norm, constants=spec.constants, obs_mode=spec.obs_mode,
+        gamma=float(instance.alpha), xi=float(instance.xi), threshold=float(instance.threshold), bound_level=instance.bound_level, r_safe=float(instance.r_safe),
+    )
     cfg["config_file"] = str(spec.config_path) if spec.config_path else f"baselines/configs/{spec.algo}.yaml"
     return cfg
 
@@ -132,7 +149,7 @@ def train_run(spec: RunSpec) -> dict[str, Any]:
     check_algo(spec.algo)
     check_obs_mode(spec.obs_mode)
     cfg = resolve_config(spec)
-    instance = make_instance(spec.T, spec.constants)
+    instance = spec_instance(spec)
     run_dir = spec.run_dir
     if (run_dir / "checkpoints").exists():
         shutil.rmtree(run_dir / "checkpoints")
