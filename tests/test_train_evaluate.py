@@ -21,7 +21,11 @@ from baselines.evaluation import StationaryScorable, rollout, score  # noqa: E40
 from baselines.registry import load_model  # noqa: E402
 from baselines.certificate_torch import policy_tables  # noqa: E402
 
-SUMMARY_KEYS = {"name", "cost_mean", "cost_ci95", "exact_cost", "regret", "regret_pct", "kappa", "certified", "violation_rate", "diverged_rate"}
+SUMMARY_KEYS = {
+    "name", "cost_mean", "cost_ci95", "exact_cost", "regret", "regret_pct", "kappa", "certified", "ex_bound", "ex_late", "ex_late_ci95",
+    "violation_rate", "diverged_rate",
+}
+TOP_KEYS = {"profile", "norm", "T", "r_safe", "threshold", "xi", "oracle_cost", "policies"}
 
 
 @pytest.mark.parametrize(
@@ -30,7 +34,10 @@ SUMMARY_KEYS = {"name", "cost_mean", "cost_ci95", "exact_cost", "regret", "regre
         ["--algo", "nope"],
         ["--algo", "ppo", "--timesteps", "0"],
         ["--algo", "ppo", "--T", "-1"],
-        ["--algo", "ppo", "--T", "0.5"],  # xi(T) <= 0
+        ["--algo", "ppo-certificate", "--T", "0.5"],  # xi(T) <= 0: nothing can be certified
+        ["--algo", "ppo-certificate", "--T", "0.05", "--profile", "paper", "--constants", "estimated"],  # threshold < least kappa
+        ["--algo", "ppo", "--profile", "bogus"],
+        ["--algo", "ppo", "--norm", "spectral"],
         ["--algo", "ppo", "--seeds", "1", "1"],
         ["--algo", "ppo", "--config", "/nonexistent.yaml"],
         ["--algo", "ppo", "--config", str(ROOT / "baselines/configs/ppo-certificate.yaml")],
@@ -43,7 +50,19 @@ def test_train_cli_rejects_bad_input_with_exit_2(argv, capsys) -> None:
     assert "error" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("argv", [["--episodes", "1"], ["--T", "0"], ["--curve-episodes", "-3"], ["--obs-mode", "x"]])
+def test_train_refuses_ppo_certificate_where_nothing_is_certifiable_in_one_line(capsys) -> None:
+    from baselines.envs import certifiable
+
+    with pytest.raises(SystemExit) as exc:
+        train.main(["--algo", "ppo-certificate", "--T", "0.05"])  # proven profile: threshold < least kappa
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    T_max = certifiable(make_instance())[1]
+    assert len(err.splitlines()) == 1 and "T = 0.05" in err and f"{T_max:.6g}" in err and "--T" in err
+    assert 0.005 < T_max < 0.05 and not certifiable(make_instance(T_max * 1.01))[0] and certifiable(make_instance(T_max * 0.99))[0]
+
+
+@pytest.mark.parametrize("argv", [["--episodes", "1"], ["--T", "0"], ["--curve-episodes", "-3"], ["--obs-mode", "x"], ["--profile", "x"]])
 def test_evaluate_cli_rejects_bad_input_with_exit_2(argv, tmp_path) -> None:
     with pytest.raises(SystemExit) as exc:
         evaluate.main(argv + ["--out", str(tmp_path)])
@@ -52,10 +71,12 @@ def test_evaluate_cli_rejects_bad_input_with_exit_2(argv, tmp_path) -> None:
 
 def test_reference_only_evaluation_and_oracle_mc_matches_exact(tmp_path) -> None:
     out = tmp_path / "eval"
-    assert evaluate.main(["--runs", str(tmp_path / "missing"), "--out", str(out), "--episodes", "1000", "--no-progress"]) == 0
+    # the paper's numbers: paper profile (its constants, aggregated norm, T = 0.05)
+    assert evaluate.main(["--runs", str(tmp_path / "missing"), "--out", str(out), "--episodes", "1000", "--no-progress", "--profile", "paper"]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    inst = make_instance(0.05)
-    assert summary["xi"] == pytest.approx(inst.xi)
+    inst = make_instance(0.05, profile="paper")
+    assert summary["xi"] == pytest.approx(inst.xi) and summary["threshold"] == pytest.approx(inst.threshold)
+    assert TOP_KEYS <= set(summary) and (summary["profile"], summary["norm"], summary["T"], summary["r_safe"]) == ("paper", "aggregated", 0.05, 0.5)
     names = [p["name"] for p in summary["policies"]]
     assert names[0] == "oracle" and "always_high_power" in names and "random" in names
     assert all(SUMMARY_KEYS <= set(p) for p in summary["policies"])
@@ -63,7 +84,8 @@ def test_reference_only_evaluation_and_oracle_mc_matches_exact(tmp_path) -> None
     # The oracle's Monte Carlo J agrees with its exact J within the 95% interval.
     assert abs(oracle["cost_mean"] - oracle["exact_cost"]) <= oracle["cost_ci95"]
     assert oracle["exact_cost"] == pytest.approx(summary["oracle_cost"]) and oracle["regret"] == pytest.approx(0.0, abs=1e-12)
-    assert oracle["certified"] and oracle["kappa"] == pytest.approx(inst.xi, abs=1e-8)
+    assert oracle["certified"] and oracle["kappa"] == pytest.approx(inst.threshold, abs=1e-8)
+    assert all(p["ex_bound"] is None for p in summary["policies"])  # the printed norm gives no bound
     by = {p["name"]: p for p in summary["policies"]}
     # Independent closed forms: uniform random policy costs E[c] + lambda E[c_p] = 1.0 + 1.25 per step; kappa = 0.45.
     assert by["random"]["exact_cost"] == pytest.approx(2.25)
@@ -80,7 +102,7 @@ def test_reference_only_evaluation_and_oracle_mc_matches_exact(tmp_path) -> None
 
 
 def test_marginal_of_a_stationary_policy_is_its_table_in_full_mode() -> None:
-    inst = make_instance(0.05)
+    inst = make_instance(0.05, profile="paper")
     pi = np.array([[0.3, 0.7], [0.8, 0.2]])
     u = np.array([[0.6, 0.4], [0.1, 0.9]])
     res = rollout(StationaryScorable("x", pi, u), inst, "full", 50, seed=3)
@@ -97,12 +119,13 @@ def test_marginal_of_a_stationary_policy_is_its_table_in_full_mode() -> None:
 def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
     runs = tmp_path / "runs"
     argv = ["--algo", "ppo-certificate", "--seeds", "0", "1", "--workers", "2", "--timesteps", "2048", "--n-envs", "4",
-            "--checkpoint-freq", "1024", "--out", str(runs), "--no-progress"]
+            "--checkpoint-freq", "1024", "--out", str(runs), "--no-progress", "--profile", "paper"]
     assert train.main(argv) == 0
     for seed in (0, 1):
         d = runs / "ppo-certificate" / str(seed)
         cfg = yaml.safe_load((d / "config.yaml").read_text())
         assert cfg["gamma"] == pytest.approx(0.8) and cfg["seed"] == seed and cfg["n_envs"] == 4 and cfg["n_timesteps"] == 2048
+        assert (cfg["profile"], cfg["norm"], cfg["T"]) == ("paper", "aggregated", 0.05)
         header = (d / "monitor.csv").read_text().splitlines()[1]
         assert header.split(",") == ["r", "l", "t", "episode_cost"]
         # 4 envs x 512 steps: 3 full 160-step episodes each (fewer only if an episode diverged)
@@ -116,16 +139,16 @@ def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
     assert not np.allclose(t0, t1)
 
     out = tmp_path / "eval"
-    assert evaluate.main(["--runs", str(runs), "--out", str(out), "--episodes", "300", "--curve-episodes", "20", "--no-progress"]) == 0
+    assert evaluate.main(["--runs", str(runs), "--out", str(out), "--episodes", "300", "--curve-episodes", "20", "--no-progress", "--profile", "paper"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     by = {p["name"]: p for p in summary["policies"]}
-    inst = make_instance(0.05)
+    inst = make_instance(0.05, profile="paper")
     for seed in (0, 1):
         row = by[f"ppo-certificate/{seed}"]
         pi, u = policy_tables(load_model("ppo-certificate", runs / f"ppo-certificate/{seed}/model.zip").policy, 2)
         assert row["exact_cost"] == pytest.approx(inst.cost(pi, u), abs=1e-9)  # obs mode forklift: exact
         assert row["kappa"] == pytest.approx(inst.kappa(pi, u), abs=1e-9)
-        assert row["certified"] == (row["kappa"] <= inst.xi + 1e-9)
+        assert row["certified"] == (row["kappa"] <= inst.threshold + 1e-9)
         assert abs(row["cost_mean"] - row["exact_cost"]) <= 3 * row["cost_ci95"]
     assert set(summary["learning_curves"]) == {"ppo-certificate/0", "ppo-certificate/1"}
     assert summary["learning_curves"]["ppo-certificate/0"]["timesteps"] == [0, 1024, 2048]
@@ -143,4 +166,56 @@ def test_estimated_constants_option_builds_the_estimated_certificate():
     est = estimate_constants().constants
     assert inst.safety == est
     assert inst.xi == pytest.approx(xi(0.01, est), rel=1e-12)
-    assert make_instance(0.05, "estimated").xi < 0 < make_instance(0.05).xi
+    assert make_instance(0.05, "estimated", profile="paper").xi < 0 < make_instance(0.05, profile="paper").xi
+
+
+def test_evaluate_where_nothing_is_certifiable_scores_the_rest_uncertified(tmp_path) -> None:
+    out = tmp_path / "eval"
+    with pytest.warns(UserWarning, match="certifies no policy"):
+        assert evaluate.main(["--runs", str(tmp_path / "none"), "--out", str(out), "--episodes", "20", "--T", "0.05", "--no-progress"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert TOP_KEYS <= set(summary) and summary["profile"] == "proven" and summary["norm"] == "next_state" and summary["T"] == 0.05
+    assert summary["oracle_cost"] is None and summary["threshold"] == pytest.approx(make_instance(0.05).threshold) and not summary["certifiable"]
+    names = [p["name"] for p in summary["policies"]]
+    assert names == ["always_high_power", "random"]
+    for p in summary["policies"]:
+        assert SUMMARY_KEYS <= set(p) and p["certified"] is False and p["ex_bound"] is None and p["regret"] is None
+        assert p["horizon"] == 160 and np.isfinite(p["ex_late"])
+
+
+def test_score_under_the_proven_profile_gives_bound_and_late_error_over_the_last_2_s() -> None:
+    """Certified pair at T = 0.005: B from the certificate, E|x| late from the env stepped by hand."""
+    inst = make_instance()
+    assert inst.T == 0.005 and inst.norm == "next_state"
+    pi = np.array([[1.0, 0.0], [0.0, 1.0]])  # stay in 0, go from 1: next-state outage 0.1 everywhere
+    u = np.array([[0.0, 1.0], [0.0, 1.0]])
+    n_eps = 6
+    row = score(StationaryScorable("x", pi, u), inst, oracle_cost=1.0, obs_mode="forklift", episodes=n_eps, seed=4)
+    a = inst.certificate.assess(inst.P, inst.theta, pi, u, inst.T)
+    assert row.certified and a.certified and row.kappa == pytest.approx(0.1)
+    assert row.ex_bound == pytest.approx(inst.bound(0.1)) and 0 < row.ex_bound <= inst.bound_level
+    assert row.extra["horizon"] == 1600
+    # independent: the same seeded episodes (deterministic actions), mean |x|_inf over the last 400 steps
+    from baselines.envs import make_vector_env
+
+    venv = make_vector_env(inst, n_eps, "forklift")
+    venv.reset(seed=4)
+    late = np.zeros(n_eps)
+    for k in range(1600):
+        s = np.argmax(venv.observations()[:, :2], axis=1)
+        _, _, _, info = venv.advance(np.stack([np.argmax(pi[s], axis=1), np.argmax(u[s], axis=1)], axis=1))
+        if k >= 1200:
+            late += np.abs(info["tracking_error"]).max(axis=1) / 400
+    assert row.ex_late == pytest.approx(late.mean(), rel=1e-12)
+    assert row.ex_late_ci95 == pytest.approx(1.96 * late.std(ddof=1) / np.sqrt(n_eps), rel=1e-9)
+
+
+def test_train_under_the_default_proven_profile_records_the_certificate(tmp_path) -> None:
+    runs = tmp_path / "runs"
+    assert train.main(["--algo", "ppo-certificate", "--timesteps", "512", "--n-envs", "2", "--out", str(runs), "--no-progress"]) == 0
+    cfg = yaml.safe_load((runs / "ppo-certificate/0/config.yaml").read_text())
+    inst = make_instance()
+    assert (cfg["profile"], cfg["norm"], cfg["T"], cfg["bound_level"]) == ("proven", "next_state", 0.005, 0.125)
+    assert cfg["threshold"] == pytest.approx(inst.threshold) and cfg["xi"] == pytest.approx(inst.xi)
+    model = load_model("ppo-certificate", runs / "ppo-certificate/0/model.zip")
+    assert model.constraint_threshold == pytest.approx(inst.threshold) and model.norm == "next_state"
