@@ -23,7 +23,7 @@ hyperparams:
   cert_lambda_init: 1.0
   cert_lambda_lr: 20.0
   cert_lambda_max: 100.0
-  cert_penalty: 100.0
+  cert_penalty: 2000.0           # rho: proven profile, 60k steps, seeds 0-2 certified, regret 4-6 %; 100 ended uncertified (saturated low-power head), a faster dual (cert_lambda_lr 200) oscillated
   cert_batch: 512              # obs mode full: buffer observations per minibatch term (the multiplier update uses all)
   cert_weighting: both         # obs mode full: max(kappa of the alpha^k-weighted, kappa of the uniform buffer average), as evaluate.py certifies
   policy_kwargs:
