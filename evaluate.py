@@ -86,6 +86,8 @@ def main(argv: list[str] | None = None) -> int:
         )
     except ValueError as exc:
         fail(str(exc))
+    for line in summary.get("problems", []):
+        print(f"evaluate.py: {line}", file=sys.stderr)
     print_table(summary)
     print(f"wrote {args.out}/summary.json, summary.csv, costs.png" + (", learning_curves.png" if summary["learning_curves"] else ""))
     return 0

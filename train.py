@@ -53,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("runs"), help="output root (default runs/)")
     p.add_argument("--workers", type=int, default=1, help="seeds trained in parallel processes (default 1)")
     p.add_argument("--checkpoint-freq", type=int, default=None, help="timesteps between checkpoints (default: the config's)")
+    p.add_argument("--resume", action="store_true", help="continue unfinished runs from their newest checkpoint (monitor and TensorBoard appended)")
+    p.add_argument("--overwrite", action="store_true", help="replace existing runs (finished, interrupted or stale)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     return p
 
@@ -71,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
         fail(f"--seeds: must be distinct non-negative integers, got {args.seeds}")
     from baselines.config import load_config
     from baselines.envs import certifiable, least_kappa, make_instance
-    from baselines.training import RunSpec, train_many
+    from baselines.training import RunSpec, check_run_dir, train_many
 
     try:
         load_config(args.algo, args.config)
@@ -89,14 +91,24 @@ def main(argv: list[str] | None = None) -> int:
         RunSpec(
             algo=args.algo, seed=s, out=str(args.out), timesteps=args.timesteps, n_envs=args.n_envs, T=args.T, obs_mode=args.obs_mode,
             config_path=None if args.config is None else str(args.config), checkpoint_freq=args.checkpoint_freq, progress=not args.no_progress, constants=args.constants,
-            profile=args.profile, norm=args.norm,
+            profile=args.profile, norm=args.norm, resume=args.resume, overwrite=args.overwrite,
         )
         for s in args.seeds
     ]
-    results = train_many(specs, workers=min(args.workers, len(specs)))
+    if args.resume and args.overwrite:
+        fail("--resume and --overwrite: choose one")
+    try:
+        for spec in specs:
+            check_run_dir(spec)
+        results = train_many(specs, workers=min(args.workers, len(specs)))
+    except ValueError as exc:
+        fail(str(exc).splitlines()[0])
+    except KeyboardInterrupt:
+        print(f"train.py: interrupted; the runs under {args.out} keep their last checkpoint (train.py ... --resume continues)", file=sys.stderr)
+        return 130
     for r in results:
-        print(f"{r['algo']}/{r['seed']}: {r['timesteps']} steps in {r['seconds']:.1f} s -> {r['run_dir']}")
-    return 0
+        print(f"{r['algo']}/{r['seed']}: {r['status']} after {r['timesteps']} steps in {r['seconds']:.1f} s -> {r['run_dir']}")
+    return 130 if any(r["status"] == "interrupted" for r in results) else 0
 
 
 if __name__ == "__main__":

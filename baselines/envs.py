@@ -142,6 +142,7 @@ def make_train_env(
     seed: int,
     monitor_path: str | Path | None = None,
     penalty_weight: float | None = None,
+    append_monitor: bool = False,
     **env_kwargs: Any,
 ) -> VecEnv:
     """The SB3 training env (see module docstring).
@@ -152,11 +153,19 @@ def make_train_env(
     :param seed: seed of the env's generator (applied at the first reset).
     :param monitor_path: monitor CSV file (``None``: no file).
     :param penalty_weight: if set, train on ``r - penalty_weight * cost``.
+    :param append_monitor: append to an existing monitor CSV (a resumed run) instead of starting it afresh.
     :param env_kwargs: further ``ArmForkliftVectorEnv`` arguments.
     """
     adapter = SB3VecEnvAdapter(make_vector_env(instance, n_envs, obs_mode, **env_kwargs), info_keys=("cost",))
     adapter.seed(int(seed))
-    env: VecEnv = VecMonitor(EpisodeCostWrapper(adapter), filename=None if monitor_path is None else str(monitor_path), info_keywords=("episode_cost",))
+    monitor = VecMonitor(EpisodeCostWrapper(adapter), filename=None, info_keywords=("episode_cost",))
+    if monitor_path is not None:
+        from stable_baselines3.common.monitor import ResultsWriter
+
+        # VecMonitor always truncates its file; a resumed run appends to its history instead.
+        append = append_monitor and Path(monitor_path).is_file()
+        monitor.results_writer = ResultsWriter(str(monitor_path), header={"t_start": monitor.t_start, "env_id": "None"}, extra_keys=("episode_cost",), override_existing=not append)
+    env: VecEnv = monitor
     if penalty_weight is not None:
         env = CostPenaltyWrapper(env, penalty_weight)
     return env

@@ -1,9 +1,11 @@
-"""Discover trained runs (``<runs>/<algo>/<seed>/model.zip`` + ``config.yaml``) and their checkpoints."""
+"""Discover trained runs (``<runs>/<algo>/<seed>/``: ``config.yaml`` and ``model.zip`` or, for an
+interrupted run, its newest checkpoint) and their checkpoints; report the folders that are not runs."""
 
 from __future__ import annotations
 
+import json
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +30,7 @@ class Run:
     seed: int
     path: Path
     config: dict[str, Any]
+    manifest: dict[str, Any] = field(default_factory=dict)
 
     @property
     def name(self) -> str:
@@ -35,8 +38,18 @@ class Run:
         return f"{self.algo}/{self.seed}"
 
     @property
+    def status(self) -> str:
+        """``done``, ``interrupted`` or ``running`` (the manifest's; ``done`` for runs from before manifests)."""
+        return str(self.manifest.get("status", "done"))
+
+    @property
     def model_path(self) -> Path:
-        return self.path / "model.zip"
+        """``model.zip``, or the newest checkpoint of a run without one (interrupted)."""
+        final = self.path / "model.zip"
+        if final.is_file():
+            return final
+        ckpts = self.checkpoints()
+        return ckpts[-1][1] if ckpts else final
 
     @property
     def obs_mode(self) -> str:
@@ -52,10 +65,15 @@ class Run:
         return sorted(out)
 
 
-def find_runs(root: str | Path | None) -> list[Run]:
-    """All complete runs under ``root`` (missing or empty folder: none), ordered by algo then seed.
+def find_runs(root: str | Path | None, problems: list[str] | None = None) -> list[Run]:
+    """All scorable runs under ``root`` (missing or empty folder: none), ordered by algo then seed.
+
+    A run is scorable with a readable ``config.yaml`` and ``model.zip`` or at least one checkpoint
+    (an interrupted run is scored from its newest). Seed folders that are not (temporary folders of
+    a run being created are skipped silently) are reported in ``problems``, one line each.
 
     :param root: the ``--out`` folder of ``train.py``.
+    :param problems: a list that receives one line per folder that cannot be scored.
     """
     if root is None:
         return []
@@ -67,7 +85,24 @@ def find_runs(root: str | Path | None) -> list[Run]:
         d = root / algo
         if not d.is_dir():
             continue
-        for sd in d.iterdir():
-            if (sd / "model.zip").is_file() and (sd / "config.yaml").is_file() and sd.name.lstrip("-").isdigit():
-                runs.append(Run(algo=algo, seed=int(sd.name), path=sd, config=yaml.safe_load((sd / "config.yaml").read_text()) or {}))
+        for sd in sorted(d.iterdir()):
+            if not sd.is_dir() or sd.name.startswith(".") or not sd.name.lstrip("-").isdigit():
+                continue
+            name = f"{algo}/{sd.name}"
+            try:
+                config = yaml.safe_load((sd / "config.yaml").read_text()) or {}
+            except (OSError, yaml.YAMLError) as exc:
+                if problems is not None:
+                    problems.append(f"{name}: skipped, config.yaml unreadable ({type(exc).__name__})")
+                continue
+            try:
+                manifest = json.loads((sd / "manifest.json").read_text()) if (sd / "manifest.json").is_file() else {}
+            except (OSError, ValueError):
+                manifest = {}
+            run = Run(algo=algo, seed=int(sd.name), path=sd, config=config, manifest=manifest)
+            if not run.model_path.is_file():
+                if problems is not None:
+                    problems.append(f"{name}: skipped, no model.zip and no checkpoint (status {run.status})")
+                continue
+            runs.append(run)
     return sorted(runs, key=lambda r: (ALGOS.index(r.algo), r.seed))

@@ -1,5 +1,12 @@
 """Train one baseline run, or several seeds in parallel processes (what ``train.py`` calls).
 
+Nothing lost: a run folder appears atomically (built under a temporary name, then renamed) with
+``manifest.json`` (config, seed, steps done, package version, status ``running | done |
+interrupted``) and a ``.lock`` holding the writer's pid (a second writer is refused; a lock of a
+dead process is stale and taken over). Checkpoints and the final model are written atomically;
+SIGINT saves a last checkpoint and marks the run ``interrupted``; ``resume`` continues from the
+newest checkpoint, appending to the monitor CSV and the TensorBoard run.
+
 Every run writes ``<out>/<algo>/<seed>/``: ``model.zip`` (the SB3 model), ``config.yaml`` (the
 resolved config: file contents plus CLI overrides, ``gamma``, ``T``, ``obs_mode``),
 ``monitor.csv`` (SB3 monitor: return ``r``, length ``l``, time ``t``, ``episode_cost``),
@@ -13,9 +20,13 @@ With torch's default two threads SB3 PPO ran 25-50x slower whenever the other co
 
 from __future__ import annotations
 
+import io
+import json
 import multiprocessing as mp
 import os
+import re
 import shutil
+import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
@@ -23,9 +34,10 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from tqdm.auto import tqdm
 
+from sddc_gym._io import atomic_write_bytes, atomic_write_text
 from sddc_gym.codesign.problem import CodesignInstance
 
 from .config import check_algo, load_config
@@ -59,6 +71,8 @@ class RunSpec:
     :param constants: certificate constants, ``"default"`` (the profile's) or ``"estimated"`` (see :func:`baselines.envs.make_instance`).
     :param profile: certificate profile, ``"proven"`` (default) or ``"paper"``.
     :param norm: certificate norm (``None``: the profile's).
+    :param resume: continue an unfinished run from its newest checkpoint.
+    :param overwrite: replace an existing run.
     """
 
     algo: str
@@ -75,6 +89,8 @@ class RunSpec:
     constants: str = "default"
     profile: str = "proven"
     norm: str | None = None
+    resume: bool = False
+    overwrite: bool = False
 
     @property
     def run_dir(self) -> Path:
@@ -138,49 +154,276 @@ def resolve_config(spec: RunSpec) -> dict[str, Any]:
     return cfg
 
 
-def train_run(spec: RunSpec) -> dict[str, Any]:
-    """Train one run and save everything under ``spec.run_dir``; returns a small summary.
+MANIFEST = "manifest.json"
+LOCK = ".lock"
+STATUSES: tuple[str, ...] = ("running", "done", "interrupted")
+
+
+def read_manifest(run_dir: str | Path) -> dict[str, Any] | None:
+    """The run's ``manifest.json`` (``None``: missing or unreadable).
+
+    :param run_dir: the run folder.
+    """
+    try:
+        return json.loads((Path(run_dir) / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def write_manifest(run_dir: Path, manifest: dict[str, Any]) -> None:
+    """Write ``manifest.json`` atomically.
+
+    :param run_dir: the run folder.
+    :param manifest: config, seed, steps done, package version, status.
+    """
+    atomic_write_text(run_dir / MANIFEST, json.dumps(manifest, indent=2) + "\n")
+
+
+def _package_version() -> str:
+    try:
+        from importlib.metadata import version
+
+        return version("sddc-gym")
+    except Exception:  # noqa: BLE001 - metadata missing in a source checkout
+        return "unknown"
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def acquire_lock(run_dir: Path) -> None:
+    """Create ``run_dir/.lock`` holding this pid; a stale lock (dead pid) is taken over.
+
+    :param run_dir: the run folder.
+    :raises ValueError: another live process holds the lock (one line).
+    """
+    path = run_dir / LOCK
+    for _ in range(2):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            try:
+                pid = int(path.read_text().strip() or "0")
+            except (OSError, ValueError):
+                pid = 0
+            if pid and pid != os.getpid() and _pid_alive(pid):
+                raise ValueError(f"{run_dir}: locked by running process {pid} (another train.py writes this run)") from None
+            path.unlink(missing_ok=True)  # stale
+            continue
+        with os.fdopen(fd, "w") as fh:
+            fh.write(str(os.getpid()))
+        return
+    raise ValueError(f"{run_dir}: cannot take the lock {path}")
+
+
+def release_lock(run_dir: Path) -> None:
+    """Remove the lock if this process holds it.
+
+    :param run_dir: the run folder.
+    """
+    path = run_dir / LOCK
+    try:
+        if int(path.read_text().strip() or "0") == os.getpid():
+            path.unlink()
+    except (OSError, ValueError):
+        pass
+
+
+def last_checkpoint(run_dir: Path) -> tuple[int, Path] | None:
+    """``(timesteps, path)`` of the newest checkpoint, or ``None``.
+
+    :param run_dir: the run folder.
+    """
+    out = []
+    for p in (run_dir / "checkpoints").glob("model_*_steps.zip"):
+        m = re.search(r"model_(\d+)_steps\.zip$", p.name)
+        if m:
+            out.append((int(m.group(1)), p))
+    return max(out) if out else None
+
+
+def save_model_atomic(model: Any, path: Path) -> None:
+    """``model.save`` through a temporary file and a rename (a reader never sees half a zip).
+
+    :param model: an SB3 algorithm.
+    :param path: destination ``.zip``.
+    """
+    buf = io.BytesIO()
+    model.save(buf)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+class AtomicCheckpointCallback(BaseCallback):
+    """Save ``checkpoints/model_<steps>_steps.zip`` atomically every ``save_freq`` calls and record the steps in the manifest.
+
+    :param save_freq: calls (vector steps) between checkpoints.
+    :param run_dir: the run folder.
+    :param manifest: the manifest to update.
+    """
+
+    def __init__(self, save_freq: int, run_dir: Path, manifest: dict[str, Any]) -> None:
+        super().__init__()
+        self.save_freq, self.run_dir, self.manifest = int(save_freq), run_dir, manifest
+
+    def save(self) -> None:
+        """Checkpoint now (at ``num_timesteps``)."""
+        save_model_atomic(self.model, self.run_dir / "checkpoints" / f"model_{self.model.num_timesteps}_steps.zip")
+        self.manifest["steps_done"] = int(self.model.num_timesteps)
+        write_manifest(self.run_dir, self.manifest)
+
+    def _on_step(self) -> bool:
+        if self.n_calls % self.save_freq == 0:
+            self.save()
+        return True
+
+
+def check_run_dir(spec: RunSpec) -> None:
+    """Refuse (one-line ``ValueError``) before any work what :func:`train_run` would refuse.
 
     :param spec: the run.
     """
+    run_dir = spec.run_dir
+    if not run_dir.exists() or spec.overwrite and not _locked(run_dir):
+        return
+    if _locked(run_dir):
+        raise ValueError(f"{run_dir}: locked by running process {(run_dir / LOCK).read_text().strip()} (another train.py writes this run)")
+    old = read_manifest(run_dir)
+    status = old.get("status", "unknown") if old else ("done" if (run_dir / "model.zip").is_file() else "unknown")
+    if spec.resume and status == "done":
+        raise ValueError(f"--resume: {run_dir} is a finished run; pass --overwrite to train it again")
+    if not spec.resume:
+        raise ValueError(f"{run_dir}: a {status} run exists; pass --resume to continue it or --overwrite to replace it")
+
+
+def _locked(run_dir: Path) -> bool:
+    try:
+        pid = int((run_dir / LOCK).read_text().strip() or "0")
+    except (OSError, ValueError):
+        return False
+    return bool(pid) and pid != os.getpid() and _pid_alive(pid)
+
+
+def _prepare_run_dir(spec: RunSpec, cfg: dict[str, Any]) -> tuple[Path, tuple[int, Path] | None, dict[str, Any]]:
+    """Create (atomically) or reopen the run folder and take its lock.
+
+    :param spec: the run.
+    :param cfg: the resolved config.
+    :return: ``(run_dir, checkpoint to resume from or None, manifest)``.
+    :raises ValueError: the run exists and neither ``resume`` nor ``overwrite`` allows touching it, or it is locked.
+    """
+    run_dir = spec.run_dir
+    manifest = {
+        "algo": spec.algo, "seed": int(spec.seed), "status": "running", "steps_done": 0, "n_timesteps": int(cfg["n_timesteps"]),
+        "package_version": _package_version(), "config": cfg,
+    }
+    if run_dir.exists():
+        old = read_manifest(run_dir)
+        status = old.get("status", "unknown") if old else ("done" if (run_dir / "model.zip").is_file() else "unknown")
+        if spec.overwrite:
+            acquire_lock(run_dir)  # refuses while another process writes it
+            shutil.rmtree(run_dir)
+        elif spec.resume:
+            if status == "done":
+                raise ValueError(f"--resume: {run_dir} is a finished run; pass --overwrite to train it again")
+            acquire_lock(run_dir)
+            ckpt = last_checkpoint(run_dir)
+            if old:
+                manifest.update(steps_done=int(ckpt[0]) if ckpt else 0, resumed=int(old.get("resumed", 0)) + 1)
+            manifest["status"] = "running"
+            atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
+            write_manifest(run_dir, manifest)
+            return run_dir, ckpt, manifest
+        else:
+            raise ValueError(f"{run_dir}: a {status} run exists; pass --resume to continue it or --overwrite to replace it")
+    # A new run folder appears complete (manifest, config, lock) or not at all: build it under a temporary name.
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{run_dir.name}.", suffix=".tmp", dir=run_dir.parent))
+    try:
+        (tmp / LOCK).write_text(str(os.getpid()))
+        (tmp / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+        (tmp / "checkpoints").mkdir()
+        write_manifest(tmp, manifest)
+        os.rename(tmp, run_dir)
+    except OSError:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise ValueError(f"{run_dir}: created by another process meanwhile; pass --resume or --overwrite") from None
+    return run_dir, None, manifest
+
+
+def train_run(spec: RunSpec) -> dict[str, Any]:
+    """Train one run and save everything under ``spec.run_dir``; returns a small summary.
+
+    The folder is created atomically with ``manifest.json`` (config, seed, steps done, package
+    version, status ``running | done | interrupted``) and a lock; checkpoints and the final model
+    are written atomically. ``spec.resume`` continues from the newest checkpoint (monitor CSV and
+    TensorBoard appended); SIGINT (``KeyboardInterrupt``) saves a last checkpoint and marks the run
+    ``interrupted``.
+
+    :param spec: the run.
+    :raises ValueError: the run exists (without ``resume``/``overwrite``), is finished (``resume``), or is locked.
+    """
     limit_threads()
-    from .registry import build_model
+    from .registry import ALGO_CLASSES, build_model
 
     check_algo(spec.algo)
     check_obs_mode(spec.obs_mode)
     cfg = resolve_config(spec)
     instance = spec_instance(spec)
-    run_dir = spec.run_dir
-    if (run_dir / "checkpoints").exists():
-        shutil.rmtree(run_dir / "checkpoints")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
-    env = make_train_env(
-        instance,
-        cfg["n_envs"],
-        spec.obs_mode,
-        seed=spec.seed,
-        monitor_path=run_dir / "monitor.csv",
-        penalty_weight=cfg.get("penalty_weight") if spec.algo == "ppo-penalty" else None,
-    )
-    model = build_model(spec.algo, env, cfg, instance, spec.obs_mode, spec.seed, tensorboard_log=run_dir / "tb")
-    ckpt_dir = run_dir / "checkpoints"
-    ckpt_dir.mkdir(parents=True, exist_ok=True)
-    model.save(ckpt_dir / "model_0_steps.zip")
-    callbacks = CallbackList(
-        [
-            CheckpointCallback(save_freq=max(cfg["checkpoint_freq"] // cfg["n_envs"], 1), save_path=str(ckpt_dir), name_prefix="model"),
-            TqdmCallback(cfg["n_timesteps"], f"{spec.algo}/{spec.seed}", spec.position, disable=not spec.progress),
-        ]
-    )
-    started = time.perf_counter()
-    model.learn(total_timesteps=cfg["n_timesteps"], callback=callbacks, tb_log_name="run", progress_bar=False)
-    seconds = time.perf_counter() - started
-    model.save(run_dir / "model.zip")
-    env.close()
-    summary = {"algo": spec.algo, "seed": spec.seed, "run_dir": str(run_dir), "timesteps": int(model.num_timesteps), "seconds": seconds}
-    (run_dir / "train_summary.yaml").write_text(yaml.safe_dump(summary, sort_keys=False))
-    return summary
+    run_dir, ckpt, manifest = _prepare_run_dir(spec, cfg)
+    try:
+        steps_done = ckpt[0] if ckpt else 0
+        env = make_train_env(
+            instance,
+            cfg["n_envs"],
+            spec.obs_mode,
+            seed=spec.seed + steps_done,  # a resumed run continues on a fresh, deterministic env stream
+            monitor_path=run_dir / "monitor.csv",
+            penalty_weight=cfg.get("penalty_weight") if spec.algo == "ppo-penalty" else None,
+            append_monitor=ckpt is not None,
+        )
+        if ckpt is not None:
+            model = ALGO_CLASSES[spec.algo].load(str(ckpt[1]), env=env, device="cpu", tensorboard_log=str(run_dir / "tb"))
+        else:
+            model = build_model(spec.algo, env, cfg, instance, spec.obs_mode, spec.seed, tensorboard_log=run_dir / "tb")
+            save_model_atomic(model, run_dir / "checkpoints" / "model_0_steps.zip")
+        saver = AtomicCheckpointCallback(max(cfg["checkpoint_freq"] // cfg["n_envs"], 1), run_dir, manifest)
+        callbacks = CallbackList([saver, TqdmCallback(cfg["n_timesteps"] - steps_done, f"{spec.algo}/{spec.seed}", spec.position, disable=not spec.progress)])
+        started = time.perf_counter()
+        remaining = max(cfg["n_timesteps"] - steps_done, 0)
+        status = "done"
+        try:
+            if remaining > 0:
+                model.learn(total_timesteps=remaining, callback=callbacks, tb_log_name="run", progress_bar=False, reset_num_timesteps=ckpt is None)
+        except KeyboardInterrupt:
+            status = "interrupted"
+            if saver.model is None:  # interrupted before learn() set the callbacks up
+                saver.init_callback(model)
+            saver.save()
+        seconds = time.perf_counter() - started
+        if status == "done":
+            save_model_atomic(model, run_dir / "model.zip")
+        env.close()
+        manifest.update(status=status, steps_done=int(model.num_timesteps))
+        write_manifest(run_dir, manifest)
+        summary = {"algo": spec.algo, "seed": spec.seed, "run_dir": str(run_dir), "timesteps": int(model.num_timesteps), "seconds": seconds, "status": status}
+        if status == "done":
+            atomic_write_text(run_dir / "train_summary.yaml", yaml.safe_dump(summary, sort_keys=False))
+        return summary
+    except BaseException:
+        m = read_manifest(run_dir) or manifest
+        if m.get("status") == "running":
+            m["status"] = "interrupted"
+            write_manifest(run_dir, m)
+        raise
+    finally:
+        release_lock(run_dir)
 
 
 def train_many(specs: list[RunSpec], workers: int = 1) -> list[dict[str, Any]]:

@@ -1,0 +1,133 @@
+"""Nothing lost (train.py / evaluate.py): atomic run folders with a manifest, locks, resume, SIGINT, robust scoring."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import evaluate  # noqa: E402
+import train  # noqa: E402
+from baselines.runs import find_runs  # noqa: E402
+
+SMALL = ["--algo", "ppo", "--timesteps", "512", "--n-envs", "2", "--checkpoint-freq", "256", "--no-progress", "--profile", "paper"]
+
+
+def _train(out: Path, *extra: str) -> int:
+    return train.main([*SMALL, "--out", str(out), *extra])
+
+
+def _manifest(out: Path, algo: str = "ppo", seed: int = 0) -> dict:
+    return json.loads((out / algo / str(seed) / "manifest.json").read_text())
+
+
+def test_run_folder_has_a_manifest_and_refuses_to_be_overwritten(tmp_path, capsys) -> None:
+    out = tmp_path / "runs"
+    assert _train(out) == 0
+    m = _manifest(out)
+    assert m["status"] == "done" and m["steps_done"] == 512 and m["seed"] == 0 and m["package_version"]
+    assert m["config"]["n_timesteps"] == 512 and m["config"]["profile"] == "paper"
+    d = out / "ppo" / "0"
+    assert not (d / ".lock").exists() and [p.name for p in (out / "ppo").iterdir()] == ["0"]  # no lock, no temporary folder left
+    assert sorted(p.name for p in (d / "checkpoints").iterdir()) == ["model_0_steps.zip", "model_256_steps.zip", "model_512_steps.zip"]
+    capsys.readouterr()
+    for extra in ((), ("--resume",)):
+        with pytest.raises(SystemExit) as exc:
+            _train(out, *extra)
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "--overwrite" in err
+    before = (d / "model.zip").stat().st_mtime_ns
+    assert _train(out, "--overwrite") == 0
+    assert (d / "model.zip").stat().st_mtime_ns != before and _manifest(out)["status"] == "done"
+
+
+def test_a_live_lock_refuses_a_second_writer_and_a_stale_one_is_taken_over(tmp_path, capsys) -> None:
+    out = tmp_path / "runs"
+    assert _train(out) == 0
+    d = out / "ppo" / "0"
+    m = _manifest(out)
+    m["status"] = "interrupted"
+    (d / "manifest.json").write_text(json.dumps(m))
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (d / ".lock").write_text(str(sleeper.pid))
+        capsys.readouterr()
+        with pytest.raises(SystemExit) as exc:
+            _train(out, "--resume")
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "locked" in err and str(sleeper.pid) in err
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+    # the holder is gone: its lock is stale; resuming an interrupted run at its target finishes it
+    assert _train(out, "--resume") == 0
+    assert _manifest(out)["status"] == "done" and not (d / ".lock").exists()
+
+
+def test_sigint_saves_a_checkpoint_then_resume_appends_history_and_evaluate_scores_both(tmp_path) -> None:
+    out = tmp_path / "runs"
+    argv = [sys.executable, str(ROOT / "train.py"), "--algo", "ppo", "--timesteps", "200000", "--n-envs", "2", "--checkpoint-freq", "512",
+            "--no-progress", "--profile", "paper", "--out", str(out)]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    ckpt = out / "ppo" / "0" / "checkpoints" / "model_512_steps.zip"
+    deadline = time.time() + 120
+    while not ckpt.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    assert ckpt.exists()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "Traceback" not in err
+    m = _manifest(out)
+    d = out / "ppo" / "0"
+    assert m["status"] == "interrupted" and not (d / "model.zip").exists() and not (d / ".lock").exists()
+    steps = m["steps_done"]
+    assert steps >= 512 and (d / "checkpoints" / f"model_{steps}_steps.zip").is_file()
+    rows_before = len((d / "monitor.csv").read_text().splitlines())
+
+    # evaluate scores the interrupted run from its newest checkpoint; a broken folder is reported in one line
+    (out / "ppo" / "7").mkdir()
+    (out / "ppo" / "7" / "config.yaml").write_text("algo: ppo\n")
+    problems: list[str] = []
+    runs = find_runs(out, problems)
+    assert [r.name for r in runs] == ["ppo/0"] and runs[0].status == "interrupted" and runs[0].model_path.name == f"model_{steps}_steps.zip"
+    assert len(problems) == 1 and problems[0].startswith("ppo/7: skipped")
+    ev = tmp_path / "eval"
+    assert evaluate.main(["--runs", str(out), "--out", str(ev), "--episodes", "20", "--curve-episodes", "0", "--no-progress", "--profile", "paper"]) == 0
+    summary = json.loads((ev / "summary.json").read_text())
+    row = {p["name"]: p for p in summary["policies"]}["ppo/0"]
+    assert row["status"] == "interrupted" and row["model"] == f"model_{steps}_steps.zip"
+    assert summary["complete"] and summary["problems"] == problems
+
+    # resume to a target just past the checkpoint: monitor rows appended under one header, one TensorBoard run
+    target = steps + 1024
+    assert train.main(["--algo", "ppo", "--timesteps", str(target), "--n-envs", "2", "--checkpoint-freq", "512", "--no-progress",
+                       "--profile", "paper", "--out", str(out), "--resume"]) == 0
+    m = _manifest(out)
+    assert m["status"] == "done" and m["steps_done"] >= target and m["resumed"] == 1 and (d / "model.zip").is_file()
+    lines = (d / "monitor.csv").read_text().splitlines()
+    assert len(lines) >= rows_before and sum(1 for line in lines if line.startswith("r,l,t")) == 1
+    assert [p.name for p in (d / "tb").iterdir()] == ["run_1"]
+    assert yaml.safe_load((d / "config.yaml").read_text())["n_timesteps"] == target
+
+
+def test_evaluate_checks_out_is_writable_before_any_work(tmp_path, capsys) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(SystemExit) as exc:
+        evaluate.main(["--runs", str(tmp_path / "none"), "--out", str(blocker / "eval"), "--episodes", "2", "--no-progress", "--profile", "paper"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--out" in err
