@@ -5,7 +5,11 @@ b = 0.125, T = 0.005 s; paper: the paper's constants, printed aggregated norm, T
 the instance ppo-certificate constrains; --T and --norm override its parts.
 
 Each run writes runs/<algo>/<seed>/: model.zip, config.yaml (resolved), monitor.csv,
-tb/ (TensorBoard: `tensorboard --logdir runs`), checkpoints/model_<steps>_steps.zip.
+tb/ (TensorBoard: `tensorboard --logdir runs`), checkpoints/model_<steps>_steps.zip and
+manifest.json (config, seed, steps done, package version, status running|done|interrupted).
+Run folders appear atomically and are locked while written; an existing run is never replaced
+without --overwrite; --resume continues an interrupted run from its newest checkpoint; Ctrl-C
+saves a last checkpoint, marks the run interrupted and exits 130.
 Hyperparameters: baselines/configs/<algo>.yaml (RL-Zoo style); gamma is forced to alpha = 0.8.
 Every process uses one torch thread; --workers runs seeds in parallel processes.
 

@@ -123,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
 
     runs = args.out / "runs"
     specs = [
-        RunSpec(algo=a, seed=args.seed, out=str(runs), timesteps=args.timesteps, obs_mode="forklift", position=i, profile=args.profile)
+        RunSpec(algo=a, seed=args.seed, out=str(runs), timesteps=args.timesteps, obs_mode="forklift", position=i, profile=args.profile, overwrite=True)
         for i, a in enumerate(("ppo", "ppo-certificate"))
     ]
     t1 = time.perf_counter()
