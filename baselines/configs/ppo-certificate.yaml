@@ -1,6 +1,8 @@
-# PPO + Lagrangian on the certificate kappa(pi, u) <= xi(T) (MODEL.md section 4),
-# kappa computed in torch from the policy's own action probabilities per forklift state.
-# Loss term: lam * g + (rho / 2) * max(g, 0)^2 with g = kappa - (xi - cert_margin);
+# PPO + Lagrangian on the certificate kappa(pi, u) <= threshold (docs/certificate.md): kappa in the
+# instance's norm (next_state under the proven profile), threshold = the instance's right-hand side
+# (xi_F(T) tightened by the bound level), kappa computed in torch from the policy's own action
+# probabilities per forklift state.
+# Loss term: lam * g + (rho / 2) * max(g, 0)^2 with g = kappa - (threshold - cert_margin);
 # lam <- clip(lam + cert_lambda_lr * g, 0, cert_lambda_max) after every rollout.
 algo: ppo-certificate
 policy: MlpPolicy
@@ -21,7 +23,7 @@ hyperparams:
   cert_lambda_init: 1.0
   cert_lambda_lr: 20.0
   cert_lambda_max: 100.0
-  cert_penalty: 100.0
+  cert_penalty: 2000.0           # rho: proven profile, 60k steps, seeds 0-2 certified, regret 4-6 %; 100 ended uncertified (saturated low-power head), a faster dual (cert_lambda_lr 200) oscillated
   cert_batch: 512              # obs mode full: buffer observations per minibatch term (the multiplier update uses all)
   cert_weighting: both         # obs mode full: max(kappa of the alpha^k-weighted, kappa of the uniform buffer average), as evaluate.py certifies
   policy_kwargs:
