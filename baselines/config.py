@@ -3,7 +3,7 @@
 A config is a mapping with ``algo``, ``policy``, ``n_envs``, ``n_timesteps``,
 ``checkpoint_freq``, optional algorithm-level keys (``penalty_weight``) and
 ``hyperparams`` (keyword arguments of the SB3 algorithm class). ``gamma`` is never
-taken from a file: it is forced to the instance's ``alpha`` (MODEL.md section 5).
+taken from a file: it is forced to the instance's ``alpha`` (docs/model.md, section 5).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Two-link planar elbow arm controlled over the SDDC (system G, MODEL.md section 3).
+"""Two-link planar elbow arm controlled over the SDDC (system G, docs/model.md, section 3).
 
 Point masses ``m1, m2`` at the link tips, link lengths ``a1, a2``, angles from the
 horizontal (``q2`` relative to link 1), gravity along ``-y``. The plant is a

@@ -1,4 +1,4 @@
-"""State-Dependent Dropout Channel (SDDC), MODEL.md section 2.
+"""State-Dependent Dropout Channel (SDDC), docs/model.md, section 2.
 
 Packet ``k`` is delivered with probability ``1 - theta[s_k][l_k]``, independently
 given the forklift state ``s_k`` and the power level ``l_k``: a Markov-modulated
@@ -101,7 +101,7 @@ def rayleigh_outage(
     ``theta(s, p) = Pr{SNR < gamma0} = 1 - exp(-gamma0 N0 / (2 sigma^2 p psi(s)^2))``.
 
     The paper's printed form puts ``psi`` in the numerator, which would make deeper
-    shadow *reduce* outage; MODEL.md section 2 corrects it.
+    shadow *reduce* outage; docs/model.md, section 2 corrects it.
 
     :param shadow: ``psi(s)`` in (0, 1], shape ``(N,)``.
     :param power_levels: ``p_l > 0``, strictly increasing, shape ``(L,)``.

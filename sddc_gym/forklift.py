@@ -1,4 +1,4 @@
-"""Forklift MDP ``M = {S, s0, A, P, c}`` and exact stationary-policy quantities (MODEL.md sections 1 and 5).
+"""Forklift MDP ``M = {S, s0, A, P, c}`` and exact stationary-policy quantities (docs/model.md, sections 1 and 5).
 
 Conventions: ``transitions[a][s][s'] = Pr{s' | s, a}``, ``cost[s][a]``,
 ``initial[s] = D0(s)``. A stationary forklift policy is ``pi[s][a]``, a power
@@ -116,7 +116,7 @@ def discounted_cost(
     alpha: float,
     weight: float = 1.0,
 ) -> float:
-    """Normalised discounted cost ``J(pi, u)`` of MODEL.md section 5.
+    """Normalised discounted cost ``J(pi, u)`` of docs/model.md, section 5.
 
     ``J = sum_{s,a} delta[s][a] (c[s][a] + lambda sum_l u[s][l] c_p[l])`` with
     ``delta[s][a] = d[s] pi[s][a]``; equals ``(1 - alpha) sum_k alpha^k E[c(s_k, a_k) + lambda c_p(l_k)]``.

@@ -1,6 +1,6 @@
 """Compiled (numba) closed-form kernels for batched simulation of the networked arm.
 
-The plant is the paper's two-link arm (MODEL.md section 3) with the closed forms of
+The plant is the paper's two-link arm (docs/model.md, section 3) with the closed forms of
 :mod:`sddc_gym.arm` (``M(q)``, ``V(q, qd)``, ``G(q)``, the explicit 2x2 inverse). The
 kernels reproduce :meth:`sddc_gym.arm.NetworkedArm.step` exactly in structure (same
 RK4 stages, same stage times ``t_k + i h``, ``+ h/2``, ``+ h``), so they differ from the

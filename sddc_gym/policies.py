@@ -138,7 +138,7 @@ SEPARATION_VARIANTS: tuple[str, ...] = ("worst_case", "sequential")
 
 
 def separation_policy(result: Any, variant: str = "worst_case", seed: int | None = None) -> StationaryPolicy:
-    """The separation baseline (MODEL.md section 6).
+    """The separation baseline (docs/model.md, section 6).
 
     :param result: the separation design: the worst-case pair at top level (``forklift_policy``,
         ``power_policy``) and the sequential one under ``sequential`` (attribute or key), as printed

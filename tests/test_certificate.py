@@ -22,7 +22,7 @@ HIGH = np.array([[0.0, 1.0], [0.0, 1.0]])
 
 
 def test_paper_monte_carlo_policy_kappa_both_modes():
-    """MODEL.md: Pr(stay|s1)=0.6, Pr(stay|s2)=0.4, pH everywhere -> 0.3 aggregated, 1.08 paper."""
+    """docs/model.md: Pr(stay|s1)=0.6, Pr(stay|s2)=0.4, pH everywhere -> 0.3 aggregated, 1.08 paper."""
     mdp, ch = paper_two_state(), paper_channel()
     pi = stay_policy(0.6, 0.4)
     assert kappa(mdp.transitions, ch.outage, pi, HIGH, "aggregated") == pytest.approx(0.3, abs=1e-12)
@@ -30,7 +30,7 @@ def test_paper_monte_carlo_policy_kappa_both_modes():
 
 
 def test_defaults_certify_the_paper_monte_carlo_interval():
-    """MODEL.md section 4: the defaults are chosen so that T = 0.05 lies below that policy's MATI."""
+    """docs/model.md, section 4: the defaults are chosen so that T = 0.05 lies below that policy's MATI."""
     mdp, ch = paper_two_state(), paper_channel()
     T_max = largest_certified_interval(mdp.transitions, ch.outage, stay_policy(0.6, 0.4), HIGH)
     # By hand: (1/5) ln(10 / (5 + 5 * 0.3)).

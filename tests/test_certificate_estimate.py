@@ -32,7 +32,7 @@ def est() -> ConstantsEstimate:
 
 
 def test_field_matches_pinocchio_controller_and_plant():
-    """qdd of the (t, x, e) field equals Pinocchio's ABA under the MODEL.md controller on the held state."""
+    """qdd of the (t, x, e) field equals Pinocchio's ABA under the docs/model.md controller on the held state."""
     rng = np.random.default_rng(3)
     arm = PinocchioArm(P)
     for _ in range(5):

@@ -71,7 +71,7 @@ def test_least_kappa_against_grid():
 def test_separation_paper_instance():
     inst = paper_instance(T=0.01)
     sep = separation(inst)
-    # MDP optimum of the table (MODEL.md 8.5): go/go costs 0.75
+    # MDP optimum of the table (docs/model.md, section 8.5): go/go costs 0.75
     assert sep.mdp_cost == pytest.approx(0.75, abs=1e-12)
     np.testing.assert_allclose(sep.worst_case.forklift_policy, [[0, 1], [0, 1]], atol=1e-12)
     # worst case rows: max_a P = 1 everywhere -> sum_s theta_eff[s] <= xi; d_sep = (0.5, 0.5)

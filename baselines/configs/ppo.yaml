@@ -1,6 +1,6 @@
 # PPO on the reward only (RL-Zoo style: one file per baseline).
 # gamma is not set here: it is forced to the instance's alpha (0.8) so that the
-# return is -J / (1 - alpha) (MODEL.md section 5).
+# return is -J / (1 - alpha) (docs/model.md, section 5).
 algo: ppo
 policy: MlpPolicy
 n_envs: 8

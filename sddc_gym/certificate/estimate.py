@@ -8,7 +8,7 @@ defaults (never as a silent replacement). Method and caveats: ``docs/safety-cons
 
 Conventions (all norms are the infinity norm ``|.|_inf``, the norm of the safe set):
 
-* tracking state ``x = [q - q_d; qd - qd_d]`` (MODEL.md section 3);
+* tracking state ``x = [q - q_d; qd - qd_d]`` (docs/model.md, section 3);
 * network-induced error, the paper's convention ``e = y(t) - y_hat(t_k)``:
   ``e = [q - qh; qd - vh]`` (plant now minus held measurement), so ``qh = q - e_q``, ``vh = qd - e_v``;
 * ``W(e) = |e|_inf``, hence ``w_lower = w_bar = 1``; along ``e_dot = g`` the upper Dini derivative
@@ -57,7 +57,7 @@ def closed_loop_field(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Vector fields ``x_dot = f(t, x, e, w)`` and ``e_dot = g(t, x, e, w)`` between transmissions.
 
-    Built from the closed forms of :mod:`sddc_gym.arm` with the controller of MODEL.md section 3
+    Built from the closed forms of :mod:`sddc_gym.arm` with the controller of docs/model.md, section 3
     acting on the held measurement ``(qh, vh) = (q - e_q, qd - e_v)``.
 
     :param t: time(s), scalar or shape ``(B,)``.

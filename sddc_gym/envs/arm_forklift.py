@@ -41,7 +41,7 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     transmit power chosen, set the probability that a packet is lost (``theta[s][l]``). The
     agent schedules the forklift (which has its own task cost) and the radio power (which costs
     energy) and must keep the arm's tracking error inside the safe set. The model is fixed by
-    ``MODEL.md`` (sections 1-4); the oracle of ``sddc_gym.codesign`` solves the stationary
+    ``docs/model.md`` (sections 1-4); the oracle of ``sddc_gym.codesign`` solves the stationary
     co-design problem exactly.
 
     Two certificate profiles (``sddc_gym.certificate.get_profile``) fix the default instance and
@@ -176,7 +176,7 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Version History
 
-    * v0: Initial version (MODEL.md sections 1-4; Pinocchio plant; SDDC from the env's RNG).
+    * v0: Initial version (docs/model.md, sections 1-4; Pinocchio plant; SDDC from the env's RNG).
       Default profile ``proven`` (``T = 0.005 s``); ``SDDC-ArmForklift-Paper-v0`` for the paper's
       ``T = 0.05 s``; registered without ``max_episode_steps`` (the env's own 8 s horizon).
     """

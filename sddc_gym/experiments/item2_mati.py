@@ -198,7 +198,7 @@ def claims(tables: Tables, settings: Settings) -> list[Claim]:
             f"{fmt(r_con.min(), 3)}-{fmt(r_con.max(), 3)}); 'about 5' read as 2.5-10. With the estimated constants the "
             f"sufficient MATI is {fmt(te.min(), 3)}-{fmt(te.max(), 3)} s, i.e. {fmt(medians['estimated constants, constant ref.'], 3)}x "
             f"(constant ref.) / {fmt(medians['estimated constants, sinusoid'], 3)}x (sinusoid) conservative. The factor "
-            "depends on the constants, which MODEL.md 8.6 says differ from the paper's.",
+            "depends on the constants, which docs/model.md, section 8.6 says differ from the paper's.",
         ),
         (
             "2-ii. The MATI grows with Pr(stay | s1)",

@@ -162,7 +162,7 @@ def body(tables: Tables, settings: Settings) -> str:
     ta, tp = settings.T_sweep["aggregated"], settings.T_sweep["paper"]
     return (
         f"Co-design optimum over a T sweep in both norm modes (`solve`, default method, rel_gap = {settings.rel_gap:g}, "
-        f"profile `{PROFILE}`). **T range**: the paper's 0.01-0.03 s comes from different constants (MODEL.md 8.6); "
+        f"profile `{PROFILE}`). **T range**: the paper's 0.01-0.03 s comes from different constants (docs/model.md, section 8.6); "
         "with the paper profile's constants the interesting range is where the constraint is active, up to where co-design "
         f"turns infeasible, so the sweep is T in {{{', '.join(fmt(t, 3) for t in ta[:2])}, ..., {fmt(ta[-1], 3)}}} (aggregated) "
         f"and {{{', '.join(fmt(t, 3) for t in tp[:2])}, ..., {fmt(tp[-1], 3)}}} (paper). Circles mark T where the constraint "

@@ -154,7 +154,7 @@ def body(tables: Tables, settings: Settings) -> str:
     th_cols = [("norm", "norm"), ("theta_s2_pH", "theta(s2,pH)"), ("T", "T"), ("status", "co-design"), ("cost", "J co-design"),
                ("sep_status", "separation"), ("sep_cost", "J separation"), ("seq_status", "sequential"), ("seq_cost", "J sequential")]
     return (
-        "Optimal cost of co-design, separation (forklift alone, then the worst-case radio LP, MODEL.md 6) and sequential "
+        "Optimal cost of co-design, separation (forklift alone, then the worst-case radio LP, docs/model.md 6) and sequential "
         "(radio best response to the separated forklift) over the T sweep of item 4 and over theta(s2, pH) in "
         f"{list(settings.theta_grid)} at T = {settings.theta_T['aggregated']:g} (aggregated) / {settings.theta_T['paper']:g} "
         "(paper); these T are chosen so that separation is still feasible for theta(s2, pH) up to 0.5. Missing markers are "
