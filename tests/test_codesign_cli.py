@@ -20,7 +20,7 @@ def run(*args):
 @pytest.fixture
 def inst_file(tmp_path):
     p = tmp_path / "inst.json"
-    paper_instance(T=0.05).to_json(p)
+    paper_instance(T=0.05, profile="paper").to_json(p)
     return p
 
 
@@ -36,7 +36,7 @@ def test_solve_json(inst_file):
 
 def test_solve_infeasible_json(tmp_path):
     p = tmp_path / "i.json"
-    paper_instance(T=0.2).to_json(p)
+    paper_instance(T=0.2, profile="paper").to_json(p)
     out = json.loads(run("solve", p, "--json").stdout)
     assert out["status"] == "infeasible" and out["cost"] is None and out["forklift_policy"] is None
     assert out["kappa"] > out["xi"]

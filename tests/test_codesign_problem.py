@@ -1,6 +1,7 @@
 """Instances, exact sub-problems and separation design, against hand computations."""
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ from sddc_gym.forklift import stay_policy
 
 
 def test_known_numbers():
-    inst = paper_instance()
+    inst = paper_instance(profile="paper")
     pi = stay_policy(0.6, 0.4)
     u_high = np.array([[0.0, 1.0], [0.0, 1.0]])
     assert inst.kappa(pi, u_high) == pytest.approx(0.3, abs=1e-12)
@@ -43,13 +44,13 @@ def test_validation_messages():
 
 
 def test_json_roundtrip(tmp_path):
-    inst = paper_instance(T=0.03, norm="paper")
+    inst = paper_instance(T=0.03, norm="paper", profile="paper")
     p = tmp_path / "i.json"
     inst.to_json(p)
     back = CodesignInstance.from_json(p)
     assert back.to_dict() == inst.to_dict()
     shipped = CodesignInstance.from_json(__import__("importlib.resources").resources.files("sddc_gym") / "data" / "paper_instance.json")
-    assert shipped.to_dict() == paper_instance().to_dict()
+    assert shipped.to_dict() == replace(paper_instance(profile="paper"), profile=None).to_dict()
     minimal = {k: v for k, v in inst.to_dict().items() if k not in ("lambda", "safety", "norm")}
     m = CodesignInstance.from_dict(minimal)
     assert m.weight == 1.0 and m.norm == "aggregated" and m.safety == SafetyConstants()
@@ -60,7 +61,7 @@ def test_least_kappa_against_grid():
     g = np.linspace(0, 1, 201)
     a, b = np.meshgrid(g, g, indexing="ij")
     for norm, w, div in (("aggregated", np.array([0.1, 0.4]), 1.0), ("paper", np.array([0.5, 1.3]), 2.0)):
-        inst = paper_instance(norm=norm)
+        inst = paper_instance(norm=norm, profile="paper")
         k, pi, u = least_kappa(inst)
         row1 = a * w[0] + (1 - b) * w[1]  # into s1: stay from s1, go from s2
         row2 = (1 - a) * w[0] + b * w[1]
@@ -69,7 +70,7 @@ def test_least_kappa_against_grid():
 
 
 def test_separation_paper_instance():
-    inst = paper_instance(T=0.01)
+    inst = paper_instance(T=0.01, profile="paper")
     sep = separation(inst)
     # MDP optimum of the table (MODEL.md 8.5): go/go costs 0.75
     assert sep.mdp_cost == pytest.approx(0.75, abs=1e-12)
@@ -82,7 +83,7 @@ def test_separation_paper_instance():
     assert sep.worst_case.cost == pytest.approx(want, abs=1e-9)
     # sequential: go/go alternates; the constraint is slack with low power at T=0.01 (rows 0.4, 0.9 <= 0.902)
     assert sep.sequential.cost == pytest.approx(0.75 + 0.5, abs=1e-12)
-    inf = separation(paper_instance(T=0.05, norm="paper"))
+    inf = separation(paper_instance(T=0.05, norm="paper", profile="paper"))
     assert inf.worst_case.status == "infeasible" and inf.worst_case.cost is None and inf.worst_case.power_policy is None
     assert inf.sequential.status == "infeasible"
 
@@ -101,12 +102,12 @@ def test_paper_instance_with_constants_estimated_for_the_arm():
     from sddc_gym.certificate.estimate import estimate_constants
 
     constants = estimate_constants(n_samples=3000, climb_rounds=1).constants
-    late = solve(paper_instance(T=0.05, safety=constants))
+    late = solve(paper_instance(T=0.05, safety=constants, profile="paper"))
     assert late.status == "infeasible"
     # Least aggregated kappa by hand: high power, s1 stays, s2 stays w.p. p; rows are
     # s1: 0.1 + 0.4 (1 - p) and s2: 0.4 p, equal at p = 0.625, so kappa_min = 0.25.
     assert late.least_kappa == pytest.approx(0.25, abs=1e-9)
     assert late.largest_feasible_T == pytest.approx(mati(late.least_kappa, constants), rel=1e-9)
-    early = solve(paper_instance(T=0.5 * late.largest_feasible_T, safety=constants))
+    early = solve(paper_instance(T=0.5 * late.largest_feasible_T, safety=constants, profile="paper"))
     assert early.status == "optimal"
     assert early.kappa <= early.xi + 1e-9

@@ -91,7 +91,7 @@ def enumerate_paper(inst, n_grid=31):
     ("aggregated", 0.08, "binding"), ("paper", 0.005, "binding"), ("paper", 0.02, "binding"), ("paper", 0.05, "binding"),
 ])
 def test_paper_instance_against_enumeration(norm, T, kind):
-    inst = paper_instance(T=T, norm=norm)
+    inst = paper_instance(T=T, norm=norm, profile="paper")
     res = solve(inst)
     check_result(inst, res)
     ref = enumerate_paper(inst)
@@ -108,7 +108,7 @@ def test_paper_instance_against_enumeration(norm, T, kind):
 
 @pytest.mark.parametrize("norm,T", [("aggregated", 0.1), ("aggregated", 0.2), ("paper", 0.08)])
 def test_infeasible(norm, T):
-    inst = paper_instance(T=T, norm=norm)
+    inst = paper_instance(T=T, norm=norm, profile="paper")
     res = solve(inst)
     assert res.status == "infeasible" and res.forklift_policy is None and res.cost is None
     # independent: least kappa by grid over the forklift (max power / uniform power), see test_codesign_problem
@@ -238,7 +238,7 @@ def test_ggp_closes_gap_and_agrees():
 def test_ggp_closes_gap_on_paper_instance(norm, T):
     # the paper's method (policy-space GGP, secant/tangent, best-first B&B) closes rel. gap 1e-4 on the
     # 2-action paper instance (about 2-8 s here) and agrees with the exact McCormick method
-    inst = paper_instance(T=T, norm=norm)
+    inst = paper_instance(T=T, norm=norm, profile="paper")
     g = solve(inst, method="ggp", time_limit=90)
     f = solve(inst)
     check_result(inst, g)
@@ -259,7 +259,7 @@ def test_ggp_options_are_valid(opts):
     # X-space longest side) are slower, but within a short budget their bound stays below, and their
     # incumbent matches, the exact optimum. A coarse floor eps = 1e-3 stresses the clamp argument
     # (without the loosening the eps-restricted bound could exceed J*, whose policy has zeros)
-    inst = paper_instance(T=0.05)
+    inst = paper_instance(T=0.05, profile="paper")
     g = solve(inst, method="ggp", time_limit=1.5, **opts)
     f = solve(inst)
     J, k = indep_eval(inst, g.forklift_policy, g.power_policy)
