@@ -21,9 +21,9 @@ from .problem import CodesignInstance
 
 _BR_HIGHS = None  # reused HiGHS object for the power best-response LP
 
-#: HiGHS options for the exact LPs: tight feasibility so that returned policies satisfy kappa <= xi to ~1e-12.
+#: HiGHS options for the exact LPs: tight feasibility so that returned policies satisfy kappa <= threshold to ~1e-12.
 LP_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10}
-#: The best-response LP targets ``xi - FEAS_MARGIN`` so that rounding never pushes kappa above xi.
+#: The best-response LP targets ``threshold - FEAS_MARGIN`` so that rounding never pushes kappa above it.
 FEAS_MARGIN = 1e-11
 
 
@@ -94,29 +94,63 @@ def mdp_optimum(inst: CodesignInstance) -> tuple[np.ndarray, float]:
     return pi, float(res.fun)
 
 
-def certificate_weights(inst: CodesignInstance) -> np.ndarray:
-    """Per-source outage weight that multiplies ``P_pi`` in the least-kappa LP.
+def row_kind(inst: CodesignInstance) -> str:
+    """How the instance's certificate rows couple ``pi`` and ``u``.
 
-    ``aggregated``: ``theta[s][L-1]`` (maximum power gives the least outage; rows are
+    ``"source"`` (``aggregated``, ``aggregated_factor``): row ``s'`` is ``sum_s P_pi[s][s'] theta_eff[s]``
+    (``pi[s]`` meets ``u[s]``, the same state); ``"next"`` (``next_state``): row ``s`` is
+    ``sum_s' P_pi[s][s'] theta_eff[s']`` (``pi[s]`` meets ``u[s']``, the successor); ``"paper"``.
+
+    :param inst: the instance.
+    """
+    if inst.norm == "paper":
+        return "paper"
+    return "next" if inst.norm == "next_state" else "source"
+
+
+def state_row_matrix(inst: CodesignInstance, P_pi: np.ndarray) -> np.ndarray:
+    """``R`` with ``rows = R @ theta_eff`` for the state-row norms: ``P_pi`` (next_state) or ``P_pi^T``.
+
+    :param inst: the instance (norm not ``paper``).
+    :param P_pi: forklift chain ``P_pi[s][s']``.
+    """
+    return P_pi if row_kind(inst) == "next" else P_pi.T
+
+
+def certificate_weights(inst: CodesignInstance) -> np.ndarray:
+    """Per-state outage weight that multiplies ``P_pi`` in the least-kappa LP.
+
+    State-row norms: ``min_l theta[s][l]`` (maximum power gives the least outage; rows are
     monotone in ``theta_eff``); ``paper``: ``sum_l theta[s][l]``.
 
     :param inst: the instance.
     """
-    return inst.theta.min(axis=1) if inst.norm == "aggregated" else inst.theta.sum(axis=1)
+    return inst.theta.sum(axis=1) if inst.norm == "paper" else inst.theta.min(axis=1)
 
 
 def least_kappa(inst: CodesignInstance) -> tuple[float, np.ndarray, np.ndarray]:
-    """The least achievable ``kappa`` over all stationary policy pairs (exact LP).
+    """The least achievable ``kappa`` over all stationary policy pairs (exact).
 
-    ``aggregated``: maximum power everywhere, then ``min_pi max_s' sum_s P_pi[s][s'] theta[s][L-1]``.
-    ``paper``: uniform ``u`` (``max_l' u[s'][l'] >= 1/L``), then the same LP with
-    ``sum_l theta[s][l]``, divided by ``L``.
+    ``aggregated`` / ``aggregated_factor``: the least outage ``theta_min[s] = min_l theta[s][l]``
+    everywhere, then the LP ``min_pi max_s' sum_s P_pi[s][s'] theta_min[s]``.
+    ``next_state``: the least outage everywhere is optimal too (rows are non-decreasing in
+    ``theta_eff >= theta_min``); row ``s`` then depends on ``pi[s]`` only, so each state picks
+    ``argmin_a (P[a] theta_min)[s]`` (closed form, deterministic ``pi``).
+    ``paper``: uniform ``u`` (``max_l' u[s'][l'] >= 1/L``), then the LP with ``sum_l theta[s][l]``, divided by ``L``.
 
     :param inst: the instance.
     :return: ``(kappa_min, pi, u)`` attaining it.
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     w = certificate_weights(inst)
+    u = np.zeros((n, lv))
+    u[np.arange(n), np.argmin(inst.theta, axis=1)] = 1.0
+    if inst.norm == "paper":
+        u = np.full((n, lv), 1.0 / lv)
+    if row_kind(inst) == "next":
+        q = inst.P @ w  # q[a][s] = sum_s' P[a][s][s'] theta_min[s']
+        pi = np.eye(m)[np.argmin(q, axis=0)]
+        return inst.kappa(pi, u), pi, u
     # variables: pi (N*M), k ; rows s': sum_{s,a} P[a][s][s'] w[s] pi[s][a] - k <= 0
     coef = np.transpose(inst.P, (2, 1, 0)) * w[None, :, None]  # [s'][s][a]
     A_ub = np.hstack([coef.reshape(n, n * m), -np.ones((n, 1))])
@@ -127,36 +161,42 @@ def least_kappa(inst: CodesignInstance) -> tuple[float, np.ndarray, np.ndarray]:
     if res.status != 0:  # pragma: no cover
         raise RuntimeError(f"least-kappa LP failed: {res.message}")
     pi = normalise_rows(res.x[:-1].reshape(n, m))
-    if inst.norm == "aggregated":
-        u = np.zeros((n, lv))
-        u[:, lv - 1] = 1.0
-    else:
-        u = np.full((n, lv), 1.0 / lv)
     # report the exact kappa of the returned pair (equals the LP value up to rounding)
     return inst.kappa(pi, u), pi, u
 
 
+def power_rows(inst: CodesignInstance, P_pi: np.ndarray) -> tuple[np.ndarray, int]:
+    """Certificate rows as a linear map of ``u`` (flattened ``s * L + l``) for a fixed forklift chain.
+
+    :param inst: the instance.
+    :param P_pi: forklift chain ``P_pi[s][s']``.
+    :return: ``(A, rows)``: ``rows(u) = A @ u.ravel()``.
+    """
+    n, lv = inst.n_states, inst.n_levels
+    if inst.norm == "paper":
+        r = P_pi.T @ inst.theta.sum(axis=1)  # row (s', l'): u[s'][l'] r[s']
+        return np.diag(np.repeat(r, lv)), n * lv
+    R = state_row_matrix(inst, P_pi)
+    return (R[:, :, None] * inst.theta[None, :, :]).reshape(n, n * lv), n
+
+
 def best_response_power(inst: CodesignInstance, pi: np.ndarray, margin: float = FEAS_MARGIN) -> np.ndarray | None:
-    """Cheapest power policy for a fixed forklift policy subject to ``kappa(pi, u) <= xi - margin`` (exact LP).
+    """Cheapest power policy for a fixed forklift policy subject to ``kappa(pi, u) <= threshold - margin`` (exact LP).
 
     :param inst: the instance.
     :param pi: forklift policy ``(N, M)``.
-    :param margin: safety margin subtracted from ``xi``.
+    :param margin: safety margin subtracted from the threshold.
     :return: ``u`` of shape ``(N, L)``, or ``None`` if no power policy certifies ``pi``.
     """
     n, lv = inst.n_states, inst.n_levels
     P_pi = policy_transition_matrix(inst.P, pi)
     d = inst.occupation(pi)
     c = inst.weight * (np.clip(d, 0.0, None)[:, None] * inst.channel.power_cost[None, :]).reshape(-1)
-    rhs = inst.xi - margin
-    if inst.norm == "aggregated":
-        # row s': sum_{s,l} P_pi[s][s'] theta[s][l] u[s][l]
-        A_ub = (P_pi.T[:, :, None] * inst.theta[None, :, :]).reshape(n, n * lv)
-        b_ub = np.full(n, rhs)
-    else:
-        r = P_pi.T @ inst.theta.sum(axis=1)  # row (s', l'): u[s'][l'] r[s']
-        A_ub = np.diag(np.repeat(r, lv))
-        b_ub = np.full(n * lv, rhs)
+    top = float(np.max(np.abs(c)))
+    c = c / top if top > 0 else c  # same minimisers; HiGHS reads costs >= 1e20 as infinite
+    rhs = inst.threshold - margin
+    A_ub, n_rows = power_rows(inst, P_pi)
+    b_ub = np.full(n_rows, rhs)
     A_eq = np.kron(np.eye(n), np.ones((1, lv)))
     global _BR_HIGHS
     if _BR_HIGHS is None:
@@ -170,7 +210,7 @@ def best_response_power(inst: CodesignInstance, pi: np.ndarray, margin: float = 
     if res.status != "optimal":
         return None
     u = normalise_rows(res.x.reshape(n, lv))
-    return u if inst.kappa(pi, u) <= inst.xi else None
+    return u if inst.kappa(pi, u) <= inst.threshold else None
 
 
 @dataclass(frozen=True)
@@ -180,7 +220,7 @@ class Candidate:
     :param cost: exact ``J(pi, u)``.
     :param pi: forklift policy.
     :param u: power policy.
-    :param kappa: exact ``kappa(pi, u)`` (``<= xi``).
+    :param kappa: exact ``kappa(pi, u)`` (``<= threshold``).
     """
 
     cost: float
@@ -229,8 +269,8 @@ def polish(inst: CodesignInstance, cand: Candidate, maxiter: int = 200) -> Candi
     def rows(x):
         pi, u = split(x)
         P_pi = np.einsum("sa,ast->st", pi, P)
-        if inst.norm == "aggregated":
-            return P_pi.T @ (u * theta).sum(1)
+        if inst.norm != "paper":
+            return state_row_matrix(inst, P_pi) @ (u * theta).sum(1)
         return (u * (P_pi.T @ theta.sum(1))[:, None]).reshape(-1)
 
     A_eq = np.zeros((2 * n, k + n * lv))
@@ -239,7 +279,7 @@ def polish(inst: CodesignInstance, cand: Candidate, maxiter: int = 200) -> Candi
         A_eq[n + s, k + s * lv:k + (s + 1) * lv] = 1.0
     cons = [
         {"type": "eq", "fun": lambda x: A_eq @ x - 1.0, "jac": lambda x: A_eq},
-        {"type": "ineq", "fun": lambda x: inst.xi - rows(x)},
+        {"type": "ineq", "fun": lambda x: inst.threshold - rows(x)},
     ]
     x0 = np.concatenate([cand.pi.reshape(-1), cand.u.reshape(-1)])
     try:

@@ -6,7 +6,9 @@ Two GGP formulations (``formulation=``), same machinery:
 
 * objective ``G0 = sum c pi d + lambda sum c_p[l] u[s][l] d[s]``  (posynomial),
 * certificate rows (aggregated) ``sum_{s,a,l} P[a][s][s'] theta[s][l] pi[s][a] u[s][l] <= xi``,
-  (paper) ``sum_{s,a} P[a][s][s'] Theta[s] pi[s][a] u[s'][l'] <= xi``  (posynomial <= const, no ``d``),
+  (next_state, row ``s``) ``sum_{a,s',l} P[a][s][s'] theta[s'][l] pi[s][a] u[s'][l] <= xi``,
+  (paper) ``sum_{s,a} P[a][s][s'] Theta[s] pi[s][a] u[s'][l'] <= xi``  (posynomial <= const, no ``d``;
+  ``xi`` here is the instance's ``threshold``),
 * equalities split into two posynomial inequalities (MODEL.md section 5): flow
   ``d = (1-alpha) D0 + alpha P_pi^T d`` -> (F1) ``((1-alpha) D0 + alpha sum P pi d) / d <= 1`` and
   (F2) ``d - (1-alpha) D0 - alpha sum P pi d <= 0`` (negative part: monomials ``pi[s][a] d[s]``);
@@ -71,7 +73,7 @@ from typing import Any, Callable
 import cvxpy as cp
 import numpy as np
 
-from .exact import Candidate, candidate_from_pi
+from .exact import Candidate, candidate_from_pi, row_kind
 from .mccormick import BnBOutput, _d_bounds
 from .problem import CodesignInstance
 
@@ -105,8 +107,9 @@ def certificate_row_constraints(
 ) -> list[cp.Constraint]:
     """The certificate rows of either norm mode as posynomial constraints in ``Z`` (exact in log space).
 
-    aggregated, row ``s'``: ``sum_{s,a,l} P[a][s][s'] theta[s][l] pi[s][a] u[s][l] <= xi``;
-    paper, row ``(s', l')``: ``sum_{s,a} P[a][s][s'] (sum_l theta[s][l]) pi[s][a] u[s'][l'] <= xi``.
+    aggregated / aggregated_factor, row ``s'``: ``sum_{s,a,l} P[a][s][s'] theta[s][l] pi[s][a] u[s][l] <= threshold``;
+    next_state, row ``s``: ``sum_{a,s',l} P[a][s][s'] theta[s'][l] pi[s][a] u[s'][l] <= threshold``;
+    paper, row ``(s', l')``: ``sum_{s,a} P[a][s][s'] (sum_l theta[s][l]) pi[s][a] u[s'][l'] <= threshold``.
     Each row is loosened by ``rho_on * sum_k c_k slack[s_k]`` (the eps-floor correction).
 
     :param inst: instance.
@@ -117,8 +120,11 @@ def certificate_row_constraints(
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     P, th = inst.P, inst.theta
-    if inst.norm == "aggregated":
+    kind = row_kind(inst)
+    if kind == "source":
         rows = [[(P[a, s, sp] * th[s, l], s, a, (s, l)) for s in range(n) for a in range(m) for l in range(lv)] for sp in range(n)]
+    elif kind == "next":
+        rows = [[(P[a, s, sp] * th[sp, l], s, a, (sp, l)) for a in range(m) for sp in range(n) for l in range(lv)] for s in range(n)]
     else:
         tot = th.sum(axis=1)
         rows = [[(P[a, s, sp] * tot[s], s, a, (sp, lp)) for s in range(n) for a in range(m)] for sp in range(n) for lp in range(lv)]
@@ -127,7 +133,7 @@ def certificate_row_constraints(
         row = [t for t in row if t[0] > 0]
         if row:
             lhs = cp.sum(cp.hstack([k * cp.exp(log_pi(s, a) + zu[iu]) for k, s, a, iu in row]))
-            cons.append(lhs <= inst.xi + rho_on * float(sum(k * slack[s] for k, s, _, _ in row)))
+            cons.append(lhs <= inst.threshold + rho_on * float(sum(k * slack[s] for k, s, _, _ in row)))
     return cons
 
 
@@ -366,9 +372,10 @@ def _propagate_policy_box(inst: CodesignInstance, eps: float, box):
     lp = np.where(lo_p <= fl, 0.0, np.exp(lo_p))
     lu = np.where(lo_u <= fl, 0.0, np.exp(lo_u))
     hp, hu, dl, dh = np.exp(hi_p), np.exp(hi_u), np.exp(lo_dd), np.exp(hi_dd)
-    P, al, D0, th, xi = inst.P, inst.alpha, inst.mdp.initial, inst.theta, inst.xi
+    P, al, D0, th, xi = inst.P, inst.alpha, inst.mdp.initial, inst.theta, inst.threshold
     b = (1 - al) * D0
-    agg = inst.norm == "aggregated"
+    kind = row_kind(inst)
+    agg = kind != "paper"
     tot = th.sum(axis=1)
     for _ in range(4):
         for lo, hi in ((lp, hp), (lu, hu)):
@@ -384,7 +391,11 @@ def _propagate_policy_box(inst: CodesignInstance, eps: float, box):
         if agg:
             # least theta_eff[s]: the u lower bounds, the remaining mass on the least outage
             tl = np.einsum("sl,sl->s", th, lu) + np.clip(1.0 - lu.sum(1), 0.0, None) * th.min(axis=1)
-            W = np.einsum("ast,s->tsa", P, tl)  # [s'][s][a] least coefficient of pi[s][a]
+            if kind == "source":
+                W = np.einsum("ast,s->tsa", P, tl)  # [row s'][s][a] least coefficient of pi[s][a]
+            else:  # next_state: row s holds pi[s][a] with coefficient (P[a] theta_eff)[s]
+                W = np.zeros((P.shape[1], P.shape[1], P.shape[0]))
+                W[np.arange(P.shape[1]), np.arange(P.shape[1]), :] = (P @ tl).T
             row_lo = np.einsum("tsa,sa->t", W, lp)
             with np.errstate(divide="ignore", invalid="ignore"):
                 cap = (xi - (row_lo[:, None, None] - W * lp[None])) / W
@@ -459,7 +470,7 @@ def ggp_branch_and_bound(
         raise ValueError(f"formulation: must be 'policy' or 'delta', got {formulation!r}")
     t0 = time.perf_counter()
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
-    d_lo, d_hi = _d_bounds(inst)
+    d_lo, d_hi = _d_bounds(inst, deadline=t0 + time_limit)
     le = np.log(eps)
     if formulation == "policy":
         # d is never clamped; its box must start at the true d_lo, so d_lo >= eps is needed

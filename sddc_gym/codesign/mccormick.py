@@ -11,6 +11,15 @@ All flow and cost terms are linear in ``delta[s][a] = d[s] pi[s][a]`` and
     z[s]        = d[s] t[s]           (z[s] = sum_l theta[s][l] y[s][l]: the power mix that realises t)
     w[s][a]     = pi[s][a] t[s]       (certificate row s': sum_{s,a} P[a][s][s'] w[s][a] <= xi, linear in w)
 
+``next_state`` (branch on ``pi`` and ``t``; row ``s`` couples ``pi[s]`` with the successors' ``t[s']``)::
+
+    delta[s][a] = d[s] pi[s][a],   z[s] = d[s] t[s]     (as above)
+    q[s][a]     = sum_s' P[a][s][s'] t[s']              (linear in t; its box follows the t box)
+    w[s][a]     = pi[s][a] q[s][a]  (certificate row s: sum_a w[s][a] <= threshold)
+
+``aggregated_factor`` is ``aggregated`` with another right-hand side. Every row uses the
+instance's ``threshold`` (``xi_F(T)`` tightened by the bound level) as its right-hand side.
+
 ``paper`` (branch on ``pi`` and ``u``; ``r[s'] = sum_{s,a} P[a][s][s'] pi[s][a] sum_l theta[s][l]`` is linear in ``pi``)::
 
     delta[s][a] = d[s] pi[s][a],   y[s][l] = d[s] u[s][l],   m[s'][l'] = u[s'][l'] r[s'] <= xi
@@ -34,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._highs import new_highs, solve_dense
-from .exact import Candidate, candidate_from_pi, flow_matrix, solve_lp
+from .exact import Candidate, candidate_from_pi, flow_matrix, row_kind
 from .problem import CodesignInstance
 
 
@@ -57,48 +66,77 @@ class _Relaxation:
     simplex_groups: list[np.ndarray]  # index groups that sum to 1 (bound propagation)
     r_index: np.ndarray | None  # paper mode: r variables and their linear map from pi
     r_coef: np.ndarray | None  # [s'][s][a]
+    q_index: np.ndarray | None  # next_state: q[s][a] = sum_s' P[a][s][s'] t[s'] (flattened s * M + a)
+    q_map: np.ndarray | None  # (N*M, N): q = q_map @ t
     pi_index: np.ndarray
     d_index: np.ndarray
     P: np.ndarray
     base_flow: np.ndarray
     alpha: float
-    xi: float
+    xi: float  # the constraint's right-hand side (the instance's threshold)
+    t_index: np.ndarray
     u_index: np.ndarray
     n_levels: int
     n_states: int
     n_actions: int
+    c_scale: float = 1.0  # the LP minimises c / c_scale; node bounds are scaled back
 
 
-def _d_bounds(inst: CodesignInstance) -> tuple[np.ndarray, np.ndarray]:
-    """Exact range of each ``d[s]`` over the flow polytope (2N small LPs)."""
+def _d_bounds(inst: CodesignInstance, deadline: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Range of each ``d[s]`` over the flow polytope (2N small LPs), valid even when cut short.
+
+    Every ``d[s]`` lies in ``[(1-alpha) D0[s], 1]`` (the flow equation with ``P >= 0``, and ``sum d = 1``);
+    the LPs only tighten that box, so when ``deadline`` (a ``time.perf_counter()`` value) passes, the
+    remaining states keep the trivial bounds.
+
+    :param inst: the instance.
+    :param deadline: stop tightening at this time (``None``: never).
+    """
     n, m = inst.n_states, inst.n_actions
     A, b = flow_matrix(inst)
-    S = np.kron(np.eye(n), np.ones((1, m)))
-    lo, hi = np.zeros(n), np.ones(n)
+    lo, hi = b.copy(), np.ones(n)
+    h = new_highs()
+    h.setOptionValue("primal_feasibility_tolerance", 1e-10)
+    h.setOptionValue("dual_feasibility_tolerance", 1e-10)
+    col_lo, col_hi = np.zeros(n * m), np.ones(n * m)
     for s in range(n):
-        for sign, out in ((1.0, lo), (-1.0, hi)):
-            res = solve_lp(sign * S[s], A_eq=A, b_eq=b, bounds=[(0.0, None)] * (n * m))
-            out[s] = sign * res.fun
+        for sign in (1.0, -1.0):
+            if deadline is not None and time.perf_counter() > deadline:
+                return np.clip(lo - 1e-9, 0.0, 1.0), np.clip(hi + 1e-9, 0.0, 1.0)
+            c = np.zeros(n * m)
+            c[s * m:(s + 1) * m] = sign
+            res = solve_dense(h, c, A, b, b, col_lo, col_hi)
+            if res.status != "optimal":  # pragma: no cover - keep the trivial bound
+                continue
+            # the safe (dual-recomputed) bound never cuts off a feasible point
+            if sign > 0:
+                lo[s] = max(lo[s], res.safe_bound)
+            else:
+                hi[s] = min(hi[s], -res.safe_bound)
     # widen by a hair so rounding in the LP never cuts off a feasible point
     return np.clip(lo - 1e-9, 0.0, 1.0), np.clip(hi + 1e-9, 0.0, 1.0)
 
 
-def build_relaxation(inst: CodesignInstance) -> _Relaxation:
+def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> _Relaxation:
     """Assemble the static part of the McCormick LP for ``inst``.
 
     :param inst: the instance.
+    :param d_bounds: valid bounds on ``d`` (default: :func:`_d_bounds`).
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     P, theta = inst.P, inst.theta
-    agg = inst.norm == "aggregated"
-    sizes = {"pi": n * m, "t": n if agg else n * lv, "d": n, "delta": n * m, "y": n * lv, "aux": n, "prod": n * m if agg else n * lv}
-    # aggregated: t=t, aux=z, prod=w ; paper: t=u, aux=r, prod=m
+    kind = row_kind(inst)
+    agg = kind != "paper"
+    thr = inst.threshold
+    sizes = {"pi": n * m, "t": n if agg else n * lv, "d": n, "delta": n * m, "y": n * lv, "aux": n, "prod": n * m if agg else n * lv,
+             "q": n * m if kind == "next" else 0}
+    # aggregated/next_state: t=t, aux=z, prod=w ; paper: t=u, aux=r, prod=m ; next_state only: q
     offs, pos = {}, 0
-    for key in ("pi", "t", "d", "delta", "y", "aux", "prod"):
+    for key in ("pi", "t", "d", "delta", "y", "aux", "prod", "q"):
         offs[key] = np.arange(pos, pos + sizes[key])
         pos += sizes[key]
     nv = pos
-    I_pi, I_t, I_d, I_del, I_y, I_aux, I_prod = (offs[k] for k in ("pi", "t", "d", "delta", "y", "aux", "prod"))
+    I_pi, I_t, I_d, I_del, I_y, I_aux, I_prod, I_q = (offs[k] for k in ("pi", "t", "d", "delta", "y", "aux", "prod", "q"))
 
     c = np.zeros(nv)
     c[I_del] = inst.mdp.cost.reshape(-1)
@@ -129,28 +167,41 @@ def build_relaxation(inst: CodesignInstance) -> _Relaxation:
         eq_rhs.append(b_flow[sp])
     ub_rows, ub_rhs = [], []
     lo, hi = np.zeros(nv), np.ones(nv)
-    d_lo, d_hi = _d_bounds(inst)
+    d_lo, d_hi = _d_bounds(inst) if d_bounds is None else d_bounds
     lo[I_d], hi[I_d] = d_lo, d_hi
     groups = [I_pi[s * m:(s + 1) * m] for s in range(n)]
     r_coef = None
+    q_map = None
     if agg:
         lo[I_t], hi[I_t] = theta.min(axis=1), theta.max(axis=1)
         for s in range(n):
             row = {I_y[s * lv + l]: theta[s, l] for l in range(lv)}
             row[I_aux[s]] = -1.0
             add_eq(row, 0.0)  # z = sum_l theta y
-            row = {I_prod[s * m + a]: 1.0 for a in range(m)}
-            row[I_t[s]] = -1.0
-            add_eq(row, 0.0)  # RLT: sum_a w = t
-        coef = np.transpose(P, (2, 1, 0))  # [s'][s][a]
-        for sp in range(n):
-            row = np.zeros(nv)
-            row[I_prod] = coef[sp].reshape(-1)
-            ub_rows.append(row)
-            ub_rhs.append(inst.xi)
+        if kind == "source":
+            for s in range(n):
+                row = {I_prod[s * m + a]: 1.0 for a in range(m)}
+                row[I_t[s]] = -1.0
+                add_eq(row, 0.0)  # RLT: sum_a w = t
+            coef = np.transpose(P, (2, 1, 0)).reshape(n, n * m)  # [s'][(s, a)]
+            ky_prod = np.repeat(I_t, m)
+        else:
+            q_map = np.transpose(P, (1, 0, 2)).reshape(n * m, n)  # q[(s, a)] = sum_s' P[a][s][s'] t[s']
+            blk = np.zeros((n * m, nv))
+            blk[:, I_q] = np.eye(n * m)
+            blk[:, I_t] = -q_map
+            eq_rows.extend(blk)
+            eq_rhs.extend(np.zeros(n * m))
+            lo[I_q], hi[I_q] = q_map @ lo[I_t], q_map @ hi[I_t]
+            coef = np.kron(np.eye(n), np.ones((1, m)))  # row s: sum_a w[s][a]
+            ky_prod = I_q
+        blk = np.zeros((n, nv))
+        blk[:, I_prod] = coef
+        ub_rows.extend(blk)
+        ub_rhs.extend(np.full(n, thr))
         kp = np.concatenate([I_del, I_aux, I_prod])
         kx = np.concatenate([np.repeat(I_d, m), I_d, I_pi])
-        ky = np.concatenate([I_pi, I_t, np.repeat(I_t, m)])
+        ky = np.concatenate([I_pi, I_t, ky_prod])
         branch = np.concatenate([I_pi, I_t, I_d])
     else:
         groups += [I_t[s * lv:(s + 1) * lv] for s in range(n)]
@@ -172,12 +223,49 @@ def build_relaxation(inst: CodesignInstance) -> _Relaxation:
         kx = np.concatenate([np.repeat(I_d, m), np.repeat(I_d, lv), I_t])
         ky = np.concatenate([I_pi, I_t, np.repeat(I_aux, lv)])
         branch = np.concatenate([I_pi, I_t, I_d, I_aux])
-        hi[I_prod] = max(inst.xi, 0.0)
+        hi[I_prod] = max(thr, 0.0)
+    top = float(np.max(np.abs(c))) if c.size else 0.0
+    c_scale = top if top > 0 else 1.0  # a huge lambda would otherwise read as an infinite cost in HiGHS
     return _Relaxation(
-        c=c, A_eq=np.array(eq_rows), b_eq=np.array(eq_rhs), A_ub=np.array(ub_rows), b_ub=np.array(ub_rhs),
+        c_scale=c_scale,
+        c=c / c_scale, A_eq=np.array(eq_rows), b_eq=np.array(eq_rhs), A_ub=np.array(ub_rows), b_ub=np.array(ub_rhs),
         lo=lo, hi=hi, kp=kp, kx=kx, ky=ky, branch=branch, simplex_groups=groups,
-        r_index=None if agg else I_aux, r_coef=r_coef, pi_index=I_pi, d_index=I_d, P=P, base_flow=(1 - inst.alpha) * inst.mdp.initial, alpha=inst.alpha, xi=inst.xi, u_index=I_t, n_levels=lv, n_states=n, n_actions=m,
+        r_index=None if agg else I_aux, r_coef=r_coef, q_index=I_q if kind == "next" else None, q_map=q_map,
+        pi_index=I_pi, d_index=I_d, P=P, base_flow=(1 - inst.alpha) * inst.mdp.initial, alpha=inst.alpha, xi=thr,
+        t_index=I_t, u_index=I_t, n_levels=lv, n_states=n, n_actions=m,
     )
+
+
+#: Above this many dense entries (variables x rows) the McCormick LP is not built (memory).
+MAX_DENSE_ENTRIES = 30_000_000
+
+
+def relaxation_size(inst: CodesignInstance) -> tuple[int, int]:
+    """``(variables, rows)`` of the dense McCormick LP of ``inst`` (without building it).
+
+    :param inst: the instance.
+    """
+    n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
+    kind = row_kind(inst)
+    if kind == "paper":
+        nv = 2 * n * m + 3 * n * lv + 2 * n
+        k = n * m + 2 * n * lv
+        neq = 6 * n
+    else:
+        nq = n * m if kind == "next" else 0
+        nv = 3 * n * m + n * lv + 3 * n + nq
+        k = 2 * n * m + n
+        neq = 6 * n + nq
+    return nv, neq + n + 4 * k
+
+
+def relaxation_too_large(inst: CodesignInstance) -> bool:
+    """Whether the dense McCormick LP would exceed :data:`MAX_DENSE_ENTRIES`.
+
+    :param inst: the instance.
+    """
+    nv, rows = relaxation_size(inst)
+    return nv * rows > MAX_DENSE_ENTRIES
 
 
 def _simplex_range(coef: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -244,6 +332,12 @@ def _propagate(rel: _Relaxation, lo: np.ndarray, hi: np.ndarray) -> bool:
             sl, sh = lo[g].sum(), hi[g].sum()
             if sl > 1.0 + 1e-12 or sh < 1.0 - 1e-12:
                 return False
+    if rel.q_index is not None:
+        qi, ti = rel.q_index, rel.t_index
+        lo[qi] = np.maximum(lo[qi], rel.q_map @ lo[ti] - 1e-12)
+        hi[qi] = np.minimum(hi[qi], rel.q_map @ hi[ti] + 1e-12)
+        if np.any(lo[qi] > hi[qi] + 1e-12):
+            return False
     # product bounds from the factor bounds (interval arithmetic)
     xl, xh, yl, yh = lo[rel.kx], hi[rel.kx], lo[rel.ky], hi[rel.ky]
     corners = np.stack([xl * yl, xl * yh, xh * yl, xh * yh])
@@ -276,7 +370,7 @@ def _solve_node(rel: _Relaxation, lo: np.ndarray, hi: np.ndarray, h=None):
     res = solve_dense(h if h is not None else new_highs(), rel.c, full, row_lo, row_hi, lo_c, hi_c)
     if res.status == "infeasible":
         return None
-    return res.safe_bound, res.x
+    return res.safe_bound * rel.c_scale, res.x
 
 
 def _choose_branch(rel: _Relaxation, x: np.ndarray | None, lo: np.ndarray, hi: np.ndarray) -> tuple[int, float] | None:
@@ -292,6 +386,8 @@ def _choose_branch(rel: _Relaxation, x: np.ndarray | None, lo: np.ndarray, hi: n
     score = np.zeros(rel.c.size)
     np.add.at(score, rel.kx, viol)
     np.add.at(score, rel.ky, viol)
+    if rel.q_index is not None:  # q is a linear image of t: hand its violation to the t it is made of
+        score[rel.t_index] += rel.q_map.T @ score[rel.q_index]
     s = score[cand]
     if s.max() <= 1e-12:
         v = int(cand[np.argmax(width[cand])])
@@ -341,7 +437,7 @@ def branch_and_bound(
     :param max_polish: at most this many polishing calls.
     """
     t0 = time.perf_counter()
-    rel = build_relaxation(inst)
+    rel = build_relaxation(inst, _d_bounds(inst, deadline=t0 + time_limit))
     h = new_highs()
     n, m = inst.n_states, inst.n_actions
     best = incumbent
@@ -375,6 +471,9 @@ def branch_and_bound(
             best, ub = cand, cand.cost
 
     lo, hi = rel.lo.copy(), rel.hi.copy()
+    if time.perf_counter() - t0 > time_limit:
+        lb0 = min(root_lb, ub)
+        return BnBOutput(best=best, lower_bound=float(lb0), nodes=0, history_lb=[float(lb0)], history_ub=[float(ub)], closed=ub - lb0 <= tol(ub))
     if _propagate(rel, lo, hi):
         out = _solve_node(rel, lo, hi, h)
         nodes += 1

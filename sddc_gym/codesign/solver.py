@@ -8,10 +8,13 @@ from typing import Any
 
 import numpy as np
 
-from .exact import Candidate, least_kappa, mdp_optimum, polish
+from ..certificate.core import CERT_TOL
+from .exact import Candidate, candidate_from_pi, least_kappa, mdp_optimum, polish
 from .problem import CodesignInstance
 
 METHODS = ("mccormick", "ggp")
+#: SLSQP polishing (dense, cubic in the variables) only below this many policy entries ``N (M + L)``.
+POLISH_MAX_VARS = 400
 
 
 @dataclass(frozen=True)
@@ -26,7 +29,7 @@ class CodesignResult:
     :param lower_bound: certified lower bound on the optimum (``None`` when infeasible).
     :param gap: ``cost - lower_bound`` (``None`` when infeasible).
     :param kappa: ``kappa`` of the returned pair; when infeasible, the least achievable kappa.
-    :param xi: ``xi(T)``.
+    :param xi: ``xi_F(T)``, the small-gain threshold of the norm.
     :param nodes: B&B nodes solved (relaxations solved).
     :param seconds: wall-clock time.
     :param eps: variable floor used by the method (0 for mccormick).
@@ -35,6 +38,8 @@ class CodesignResult:
     :param least_kappa: the least achievable kappa over all policy pairs.
     :param largest_feasible_T: the MATI of ``least_kappa`` (largest T for which the problem is feasible).
     :param info: method-specific diagnostics.
+    :param threshold: the constraint's right-hand side ``kappa <= threshold`` (``xi_F(T)`` tightened by the bound level).
+    :param bound: the ultimate bound ``B`` of the returned ``kappa`` (``None`` for a printed norm or when infeasible).
     """
 
     status: str
@@ -53,6 +58,8 @@ class CodesignResult:
     least_kappa: float = float("nan")
     largest_feasible_T: float = float("nan")
     info: dict[str, Any] = field(default_factory=dict)
+    threshold: float = float("nan")
+    bound: float | None = None
 
     def to_json_dict(self) -> dict[str, Any]:
         """The MODEL.md section 7 ``solve`` object (plus a few extra keys)."""
@@ -69,6 +76,8 @@ class CodesignResult:
             "power_policy": arr(self.power_policy),
             "kappa": self.kappa,
             "xi": self.xi,
+            "threshold": self.threshold,
+            "bound": self.bound,
             "nodes": self.nodes,
             "seconds": self.seconds,
             "method": self.method,
@@ -102,9 +111,12 @@ def solve(
     progress: bool = False,
     **method_options: Any,
 ) -> CodesignResult:
-    """Globally solve Problem 2: minimise ``J(pi, u)`` s.t. ``kappa(pi, u) <= xi(T)``.
+    """Globally solve Problem 2: minimise ``J(pi, u)`` s.t. ``kappa(pi, u) <= threshold`` (``inst.threshold``).
 
-    Stops when ``UB - LB <= max(abs_gap, rel_gap * |UB|)``.
+    Stops when ``UB - LB <= max(abs_gap, rel_gap * |UB|)``. Never raises on a feasible instance
+    (least kappa ``<= threshold``): the least-kappa pair is always a feasible fallback, and the time
+    limit covers every stage (preprocessing, polishing, branching); a run cut short returns the
+    best pair found, a certified lower bound and the gap (status ``"limit"``).
 
     :param instance: the co-design instance.
     :param method: ``"mccormick"`` (default, McCormick-LP spatial B&B) or ``"ggp"`` (the paper's GGP B&B).
@@ -124,53 +136,76 @@ def solve(
             raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
     if abs_gap == 0 and rel_gap == 0:
         raise ValueError("abs_gap, rel_gap: at least one must be > 0")
+    for name, v in (("time_limit", time_limit),):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
+            raise ValueError(f"{name}: must be a finite number >= 0 (seconds), got {v!r}")
+    if isinstance(max_nodes, bool) or not isinstance(max_nodes, (int, np.integer)) or max_nodes < 0:
+        raise ValueError(f"max_nodes: must be an integer >= 0, got {max_nodes!r}")
     t0 = time.perf_counter()
+    deadline = t0 + float(time_limit)
     inst = instance
-    xi_T = inst.xi
+    thr = inst.threshold
     k_min, pi_k, u_k = least_kappa(inst)
     T_max = inst.mati_of(k_min)
     eps = float(method_options.get("eps", 0.0)) if method == "ggp" else 0.0
-    if k_min > xi_T:
+    if k_min > thr + CERT_TOL:
         return CodesignResult(
             status="infeasible", forklift_policy=None, power_policy=None, cost=None, lower_bound=None, gap=None,
-            kappa=k_min, xi=xi_T, nodes=0, seconds=time.perf_counter() - t0, eps=eps, method=method,
+            kappa=k_min, xi=inst.xi, nodes=0, seconds=time.perf_counter() - t0, eps=eps, method=method,
             history={"lower_bound": [], "upper_bound": []}, least_kappa=k_min, largest_feasible_T=T_max,
+            threshold=thr, bound=None,
         )
     root_lb, pi0, u0 = unconstrained_bound(inst)
-    if inst.kappa(pi0, u0) <= xi_T:  # constraint slack: the unconstrained optimum is certified
+    if inst.kappa(pi0, u0) <= thr:  # constraint slack: the unconstrained optimum is certified
         cost = inst.cost(pi0, u0)
         return _finish(inst, Candidate(cost, pi0, u0, inst.kappa(pi0, u0)), min(root_lb, cost), 0, t0, eps, method,
                        [root_lb], [cost], k_min, T_max, True, {"slack": True})
-    # any pair certified at least-kappa is feasible: start from it (best response of its pi), then polish
-    from .exact import candidate_from_pi
-
+    # any pair certified at least-kappa is feasible: start from the best response of its pi (cheaper
+    # power where the constraint allows), else from the least-kappa pair itself (tolerance-aware)
     start = candidate_from_pi(inst, pi_k)
-    pol = (lambda c: polish(inst, c))
-    if start is not None:
-        start = pol(start)
-    if method == "mccormick":
-        from .mccormick import branch_and_bound
+    if start is None:
+        start = Candidate(inst.cost(pi_k, u_k), pi_k, u_k, k_min)
+    small = inst.n_states * (inst.n_actions + inst.n_levels) <= POLISH_MAX_VARS
 
-        out = branch_and_bound(inst, start, root_lb, abs_gap, rel_gap, max_nodes, time_limit, progress, pol)
-        info: dict[str, Any] = {"slack": False}
+    def pol(c: Candidate) -> Candidate:
+        # SLSQP is dense (cubic in the variables): only for small instances and while time is left
+        return polish(inst, c) if small and time.perf_counter() < deadline else c
+
+    start = pol(start)
+    info: dict[str, Any] = {"slack": False}
+    remaining = deadline - time.perf_counter()
+    if remaining <= 0 or max_nodes == 0:
+        info["stopped"] = "time limit reached before branching" if remaining <= 0 else "max_nodes = 0"
+        return _finish(inst, start, root_lb, 0, t0, eps, method, [root_lb], [start.cost], k_min, T_max, False, info)
+    if method == "mccormick":
+        from .mccormick import branch_and_bound, relaxation_too_large
+
+        if relaxation_too_large(inst):
+            info["stopped"] = "McCormick relaxation too large for the dense LP path; bound is V_mdp + lambda min c_p"
+            return _finish(inst, start, root_lb, 0, t0, eps, method, [root_lb], [start.cost], k_min, T_max, False, info)
+        out = branch_and_bound(inst, start, root_lb, abs_gap, rel_gap, max_nodes, remaining, progress, pol)
     else:
         from .ggp import ggp_branch_and_bound
 
-        out = ggp_branch_and_bound(inst, start, root_lb, abs_gap, rel_gap, max_nodes, time_limit, progress, pol, **method_options)
+        out = ggp_branch_and_bound(inst, start, root_lb, abs_gap, rel_gap, max_nodes, remaining, progress, pol, **method_options)
         info = dict(out.info)
         eps = out.eps
-    if out.best is None:  # pragma: no cover - least-kappa pair is always a fallback
-        raise RuntimeError("no feasible point found although least kappa <= xi")
-    return _finish(inst, out.best, out.lower_bound, out.nodes, t0, eps, method, out.history_lb, out.history_ub, k_min, T_max, out.closed, info)
+    best = out.best if out.best is not None and out.best.cost <= start.cost else start
+    return _finish(inst, best, out.lower_bound, out.nodes, t0, eps, method, out.history_lb, out.history_ub, k_min, T_max, out.closed, info)
 
 
 def _finish(inst, cand: Candidate, lb: float, nodes: int, t0: float, eps: float, method: str, hl, hu, k_min, T_max, closed, info) -> CodesignResult:
     cost = inst.cost(cand.pi, cand.u)  # re-evaluate exactly
     lb = float(min(lb, cost))
+    k = inst.kappa(cand.pi, cand.u)
     return CodesignResult(
         status="optimal" if closed else "limit",
         forklift_policy=np.array(cand.pi), power_policy=np.array(cand.u), cost=cost, lower_bound=lb, gap=cost - lb,
-        kappa=inst.kappa(cand.pi, cand.u), xi=inst.xi, nodes=nodes, seconds=time.perf_counter() - t0, eps=eps,
+        kappa=k, xi=inst.xi, nodes=nodes, seconds=time.perf_counter() - t0, eps=eps,
         method=method, history={"lower_bound": list(map(float, hl)), "upper_bound": list(map(float, hu))},
-        least_kappa=k_min, largest_feasible_T=T_max, info=info,
+        least_kappa=k_min, largest_feasible_T=T_max, info=info, threshold=inst.threshold, bound=_finite_or_none(inst.bound(k)),
     )
+
+
+def _finite_or_none(x: float | None) -> float | None:
+    return None if x is None or not np.isfinite(x) else float(x)
