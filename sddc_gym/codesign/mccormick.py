@@ -128,8 +128,10 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
     kind = row_kind(inst)
     agg = kind != "paper"
     thr = inst.threshold
-    sizes = {"pi": n * m, "t": n if agg else n * lv, "d": n, "delta": n * m, "y": n * lv, "aux": n, "prod": n * m if agg else n * lv,
-             "q": n * m if kind == "next" else 0}
+    full = kind == "next" and n * m * n <= FULL_PRODUCTS_MAX
+    n_prod = n * m * n if full else (n * m if agg else n * lv)
+    sizes = {"pi": n * m, "t": n if agg else n * lv, "d": n, "delta": n * m, "y": n * lv, "aux": n, "prod": n_prod,
+             "q": n * m if kind == "next" and not full else 0}
     # aggregated/next_state: t=t, aux=z, prod=w ; paper: t=u, aux=r, prod=m ; next_state only: q
     offs, pos = {}, 0
     for key in ("pi", "t", "d", "delta", "y", "aux", "prod", "q"):
@@ -185,6 +187,20 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
                 add_eq(row, 0.0)  # RLT: sum_a w = t
             coef = np.transpose(P, (2, 1, 0)).reshape(n, n * m)  # [s'][(s, a)]
             ky_prod = np.repeat(I_t, m)
+        elif full:
+            # w[s][a][s'] = pi[s][a] t[s'] with the RLT equalities sum_a w[s][a][s'] = t[s'] (sum_a pi[s] = 1)
+            blk = np.zeros((n * n, nv))
+            wi = I_prod.reshape(n, m, n)
+            for s in range(n):
+                for sp in range(n):
+                    blk[s * n + sp, wi[s, :, sp]] = 1.0
+                    blk[s * n + sp, I_t[sp]] = -1.0
+            eq_rows.extend(blk)
+            eq_rhs.extend(np.zeros(n * n))
+            coef = np.zeros((n, n * m * n))  # row s: sum_{a,s'} P[a][s][s'] w[s][a][s']
+            for s in range(n):
+                coef[s, wi[s].reshape(-1) - I_prod[0]] = np.transpose(P[:, s, :], (0, 1)).reshape(-1)
+            ky_prod = np.tile(I_t, n * m)
         else:
             q_map = np.transpose(P, (1, 0, 2)).reshape(n * m, n)  # q[(s, a)] = sum_s' P[a][s][s'] t[s']
             blk = np.zeros((n * m, nv))
@@ -200,7 +216,7 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
         ub_rows.extend(blk)
         ub_rhs.extend(np.full(n, thr))
         kp = np.concatenate([I_del, I_aux, I_prod])
-        kx = np.concatenate([np.repeat(I_d, m), I_d, I_pi])
+        kx = np.concatenate([np.repeat(I_d, m), I_d, np.repeat(I_pi, n) if full else I_pi])
         ky = np.concatenate([I_pi, I_t, ky_prod])
         branch = np.concatenate([I_pi, I_t, I_d])
     else:
@@ -230,12 +246,14 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
         c_scale=c_scale,
         c=c / c_scale, A_eq=np.array(eq_rows), b_eq=np.array(eq_rhs), A_ub=np.array(ub_rows), b_ub=np.array(ub_rhs),
         lo=lo, hi=hi, kp=kp, kx=kx, ky=ky, branch=branch, simplex_groups=groups,
-        r_index=None if agg else I_aux, r_coef=r_coef, q_index=I_q if kind == "next" else None, q_map=q_map,
+        r_index=None if agg else I_aux, r_coef=r_coef, q_index=I_q if q_map is not None else None, q_map=q_map,
         pi_index=I_pi, d_index=I_d, P=P, base_flow=(1 - inst.alpha) * inst.mdp.initial, alpha=inst.alpha, xi=thr,
         t_index=I_t, u_index=I_t, n_levels=lv, n_states=n, n_actions=m,
     )
 
 
+#: next_state: the full products ``pi[s][a] t[s']`` (tighter, with RLT) up to this many, else the aggregated ``q``.
+FULL_PRODUCTS_MAX = 600
 #: Above this many dense entries (variables x rows) the McCormick LP is not built (memory).
 MAX_DENSE_ENTRIES = 30_000_000
 
@@ -252,10 +270,12 @@ def relaxation_size(inst: CodesignInstance) -> tuple[int, int]:
         k = n * m + 2 * n * lv
         neq = 6 * n
     else:
-        nq = n * m if kind == "next" else 0
-        nv = 3 * n * m + n * lv + 3 * n + nq
-        k = 2 * n * m + n
-        neq = 6 * n + nq
+        full = kind == "next" and n * m * n <= FULL_PRODUCTS_MAX
+        nq = n * m if kind == "next" and not full else 0
+        n_prod = n * m * n if full else n * m
+        nv = 2 * n * m + n_prod + n * lv + 3 * n + nq
+        k = n * m + n_prod + n
+        neq = 6 * n + nq + (n * n if full else 0)
     return nv, neq + n + 4 * k
 
 
