@@ -1,10 +1,12 @@
 """Command line of the oracle (MODEL.md section 7).
 
-``python -m sddc_gym.codesign solve INSTANCE.json [--gap G] [--method M] [--json]``
-``python -m sddc_gym.codesign separation INSTANCE.json [--json]``
-``python -m sddc_gym.codesign evaluate INSTANCE.json POLICY.json [--json]``
+``python -m sddc_gym.codesign solve INSTANCE.json [--gap G] [--method M] [--profile P] [--json]``
+``python -m sddc_gym.codesign separation INSTANCE.json [--profile P] [--json]``
+``python -m sddc_gym.codesign evaluate INSTANCE.json POLICY.json [--profile P] [--json]``
 
-Bad input exits with code 2 and one line on stderr.
+``--profile proven|paper`` fills in what the instance file leaves out (safety constants, norm, ``T``,
+bound level); a file's own ``"profile"`` key wins; without either the file keeps its old meaning.
+Bad input (and an unwritable stdout) exits with code 2 and one line on stderr.
 """
 
 from __future__ import annotations
@@ -12,12 +14,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
+from ..certificate import PROFILE_NAMES
+from ..certificate.core import CERT_TOL
 from .problem import CodesignInstance
 from .separation import separation
 from .solver import METHODS, solve
@@ -29,16 +34,38 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
+def _finite_nonneg(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
+    return v
+
+
+def _nonneg_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return v
+
+
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(prog="python -m sddc_gym.codesign", description="Co-design oracle for the SDDC forklift/arm problem.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     s = sub.add_parser("solve", help="globally optimal forklift and power policies")
     s.add_argument("instance", type=Path)
-    s.add_argument("--gap", type=float, default=1e-4, help="relative optimality gap (default 1e-4)")
-    s.add_argument("--abs-gap", type=float, default=1e-6, help="absolute optimality gap (default 1e-6)")
+    s.add_argument("--gap", type=_finite_nonneg, default=1e-4, help="relative optimality gap (default 1e-4)")
+    s.add_argument("--abs-gap", type=_finite_nonneg, default=1e-6, help="absolute optimality gap (default 1e-6)")
     s.add_argument("--method", choices=METHODS, default="mccormick")
-    s.add_argument("--time-limit", type=float, default=600.0)
-    s.add_argument("--max-nodes", type=int, default=200_000)
+    s.add_argument("--time-limit", type=_finite_nonneg, default=600.0, help="seconds (covers every stage)")
+    s.add_argument("--max-nodes", type=_nonneg_int, default=200_000)
     s.add_argument("--progress", action="store_true", help="tqdm progress bar on stderr")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     e = sub.add_parser("separation", help="separation designs (worst case and sequential)")
@@ -48,6 +75,9 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("instance", type=Path)
     v.add_argument("policy", type=Path)
     v.add_argument("--json", action="store_true")
+    for sp in (s, e, v):
+        sp.add_argument("--profile", choices=PROFILE_NAMES, default=None,
+                        help="fill in what the instance file leaves out (its own 'profile' key wins)")
     return p
 
 
@@ -67,8 +97,16 @@ def _load_policy(path: Path) -> tuple[Any, Any]:
         data = json.loads(path.read_text())
     except FileNotFoundError:
         raise ValueError(f"policy: file not found: {path}") from None
+    except IsADirectoryError:
+        raise ValueError(f"policy: {path} is a directory, not a policy file") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"policy: {path} is not a UTF-8 text file") from None
+    except OSError as exc:
+        raise ValueError(f"policy: cannot read {path}: {exc.strerror}") from None
     except json.JSONDecodeError as exc:
         raise ValueError(f"policy: {path} is not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
+    except RecursionError:
+        raise ValueError(f"policy: {path} is nested too deeply to be a policy file") from None
     if not isinstance(data, dict) or "forklift_policy" not in data or "power_policy" not in data:
         raise ValueError("policy: must be a JSON object with keys forklift_policy and power_policy")
     return data["forklift_policy"], data["power_policy"]
@@ -98,7 +136,24 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     args = _parser().parse_args(argv)
     try:
-        inst = CodesignInstance.from_json(args.instance)
+        code = _run(args)
+        sys.stdout.flush()
+    except OSError as exc:  # stdout unwritable (e.g. /dev/full, closed pipe)
+        try:  # later flushes (at exit) must not print a traceback either
+            fd = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(fd, sys.stdout.fileno())
+            os.close(fd)
+        except (OSError, ValueError):  # pragma: no cover
+            pass
+        sys.stderr.write(f"error: cannot write the output: {exc.strerror or exc}\n")
+        return 2
+    return code
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The command's work; returns the exit code (ValueError -> 2 with one line)."""
+    try:
+        inst = CodesignInstance.from_json(args.instance, profile=args.profile)
         if args.command == "solve":
             if not (math.isfinite(args.gap) and args.gap >= 0):
                 raise ValueError(f"--gap: must be a finite number >= 0, got {args.gap}")
@@ -107,10 +162,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             out = res.to_json_dict()
             if args.json:
                 print(json.dumps(_clean(out)))
+            elif res.status == "infeasible":
+                print(f"infeasible: no policy pair is certified at T = {inst.T:g} (least kappa {res.least_kappa:.6g} > threshold "
+                      f"{res.threshold:.6g}); the largest certifiable T is {res.largest_feasible_T:.6g}")
             else:
                 _table(f"co-design ({res.method}, norm {inst.norm}, T = {inst.T:g})", [
                     ("status", res.status), ("cost J", res.cost), ("lower bound", res.lower_bound), ("gap", res.gap),
-                    ("kappa", res.kappa), ("xi(T)", res.xi), ("least kappa", res.least_kappa),
+                    ("kappa", res.kappa), ("xi(T)", res.xi), ("threshold", res.threshold), ("bound B", res.bound),
+                    ("least kappa", res.least_kappa),
                     ("largest feasible T", res.largest_feasible_T), ("forklift policy pi[s][a]", res.forklift_policy),
                     ("power policy u[s][l]", res.power_policy), ("nodes", res.nodes), ("seconds", res.seconds), ("eps", res.eps),
                 ])
@@ -122,14 +181,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             else:
                 for name, d in (("worst case", sep.worst_case), ("sequential", sep.sequential)):
                     _table(f"separation design: {name} (norm {inst.norm}, T = {inst.T:g})", [
-                        ("status", d.status), ("cost J", d.cost), ("kappa", d.kappa), ("xi(T)", d.xi),
+                        ("status", d.status), ("cost J", d.cost), ("kappa", d.kappa), ("xi(T)", d.xi), ("threshold", d.threshold),
                         ("forklift policy", d.forklift_policy), ("power policy", d.power_policy),
                     ])
         else:
             pi_raw, u_raw = _load_policy(args.policy)
             pi, u = inst.check_policies(pi_raw, u_raw)
             k = inst.kappa(pi, u)
-            out = {"cost": inst.cost(pi, u), "kappa": k, "xi": inst.xi, "certified": bool(k <= inst.xi), "mati": inst.mati_of(k)}
+            bound = inst.bound(k)
+            out = {"cost": inst.cost(pi, u), "kappa": k, "xi": inst.xi, "threshold": inst.threshold,
+                   "certified": inst.is_certified(pi, u, tol=CERT_TOL),
+                   "bound": bound if bound is not None and math.isfinite(bound) else None, "mati": inst.mati_of(k)}
             if args.json:
                 print(json.dumps(_clean(out)))
             else:

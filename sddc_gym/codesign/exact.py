@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,20 +79,40 @@ def normalise_rows(x: np.ndarray) -> np.ndarray:
     return np.where(s > 0, x / np.where(s > 0, s, 1.0), 1.0 / x.shape[1])
 
 
-def mdp_optimum(inst: CodesignInstance) -> tuple[np.ndarray, float]:
-    """Forklift alone: ``pi`` minimising ``sum delta c`` (no power, no safety), by the occupation LP.
+def mdp_optimum(inst: CodesignInstance, max_iter: int = 1000) -> tuple[np.ndarray, float]:
+    """Forklift alone: the deterministic ``pi`` minimising ``sum delta c`` (no power, no safety), by policy iteration.
+
+    Policy iteration is exact for a finite discounted MDP (it stops at a policy that is greedy for its own
+    value, which is optimal) and, with dense transitions, much faster than the occupation LP
+    (``O(N^3)`` per step, a handful of steps). Ties go to the lowest action index; states with zero
+    occupation also take the greedy action.
 
     :param inst: the instance.
-    :return: ``(pi, value)``; rows of states with zero occupation pick the cheapest action.
+    :param max_iter: cap on improvement steps (never reached in practice; the LP is the fallback).
+    :return: ``(pi, value)`` with ``value = (1 - alpha) D0 . V`` the normalised optimal cost.
     """
     n, m = inst.n_states, inst.n_actions
-    A, b = flow_matrix(inst)
-    res = solve_lp(inst.mdp.cost.reshape(-1), A_eq=A, b_eq=b, bounds=[(0.0, None)] * (n * m))
-    if res.status != 0:  # pragma: no cover - the flow polytope is never empty
+    P, c, al = inst.P, inst.mdp.cost, inst.alpha
+    act = np.argmin(c, axis=1)
+    eye = np.eye(n)
+    for _ in range(max_iter):
+        P_pi = P[act, np.arange(n), :]
+        V = np.linalg.solve(eye - al * P_pi, c[np.arange(n), act])
+        Q = c + al * np.einsum("ast,t->sa", P, V)
+        q_cur = Q[np.arange(n), act]
+        best = np.argmin(Q, axis=1)
+        # switch only on a strict improvement (beyond rounding): guarantees termination
+        better = Q[np.arange(n), best] < q_cur - 1e-12 * np.maximum(1.0, np.abs(q_cur))
+        if not better.any():
+            pi = np.eye(m)[act]
+            return pi, float((1.0 - al) * inst.mdp.initial @ V)
+        act = np.where(better, best, act)
+    A, b = flow_matrix(inst)  # pragma: no cover - fallback
+    res = solve_lp(c.reshape(-1), A_eq=A, b_eq=b, bounds=[(0.0, None)] * (n * m))
+    if res.status != 0:
         raise RuntimeError(f"MDP LP failed: {res.message}")
-    greedy = np.eye(m)[np.argmin(inst.mdp.cost, axis=1)]
-    pi = policy_from_occupation(res.x.reshape(n, m), fallback=greedy)
-    return pi, float(res.fun)
+    greedy = np.eye(m)[np.argmin(c, axis=1)]
+    return policy_from_occupation(res.x.reshape(n, m), fallback=greedy), float(res.fun)
 
 
 def row_kind(inst: CodesignInstance) -> str:
@@ -243,7 +264,11 @@ def candidate_from_pi(inst: CodesignInstance, pi: np.ndarray) -> Candidate | Non
     return Candidate(cost=inst.cost(pi, u), pi=pi, u=u, kappa=inst.kappa(pi, u))
 
 
-def polish(inst: CodesignInstance, cand: Candidate, maxiter: int = 200) -> Candidate:
+class _Deadline(Exception):
+    """Raised from the SLSQP callback when the time is up."""
+
+
+def polish(inst: CodesignInstance, cand: Candidate, maxiter: int = 200, deadline: float | None = None) -> Candidate:
     """Local improvement of a feasible pair: SLSQP on ``(pi, u)`` followed by the exact power best response.
 
     The SLSQP point is only a starting guess; the returned pair is re-certified exactly, and
@@ -252,6 +277,7 @@ def polish(inst: CodesignInstance, cand: Candidate, maxiter: int = 200) -> Candi
     :param inst: the instance.
     :param cand: a feasible candidate.
     :param maxiter: SLSQP iteration cap.
+    :param deadline: a ``time.perf_counter()`` value; SLSQP is stopped there (the input is returned).
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     P, theta, c, cp, D0, al, lam = inst.P, inst.theta, inst.mdp.cost, inst.channel.power_cost, inst.mdp.initial, inst.alpha, inst.weight
@@ -282,10 +308,15 @@ def polish(inst: CodesignInstance, cand: Candidate, maxiter: int = 200) -> Candi
         {"type": "ineq", "fun": lambda x: inst.threshold - rows(x)},
     ]
     x0 = np.concatenate([cand.pi.reshape(-1), cand.u.reshape(-1)])
+    def stop(_x: np.ndarray) -> None:
+        if deadline is not None and time.perf_counter() > deadline:
+            raise _Deadline
+
     try:
-        res = minimize(J, x0, method="SLSQP", bounds=[(0.0, 1.0)] * x0.size, constraints=cons, options={"maxiter": maxiter, "ftol": 1e-12})
+        res = minimize(J, x0, method="SLSQP", bounds=[(0.0, 1.0)] * x0.size, constraints=cons, callback=stop,
+                       options={"maxiter": maxiter, "ftol": 1e-12})
         x = res.x
-    except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - defensive
+    except (ValueError, np.linalg.LinAlgError, _Deadline):  # time up, or defensive
         return cand
     new = candidate_from_pi(inst, split(x)[0])
     return new if new is not None and new.cost < cand.cost else cand

@@ -25,6 +25,10 @@ from ..forklift import FiniteMDP, check_policy, discounted_cost, occupation_meas
 REQUIRED_KEYS = ("theta", "transitions", "cost", "power_cost", "alpha", "initial", "T")
 OPTIONAL_KEYS = ("lambda", "safety", "norm", "profile", "bound_level", "r_safe")
 META_KEYS = ("name", "description", "comment")
+#: Largest discount factor the oracle accepts: the flow equations carry ``(1 - alpha) D0`` and the
+#: occupation ``d = (1-alpha)(I - alpha P^T)^{-1} D0`` has condition number ~ ``1/(1-alpha)``; beyond
+#: ``1 - 1e-6`` the LPs' 1e-10 tolerances swallow ``(1-alpha) D0`` and the answers are meaningless.
+ALPHA_MAX = 1.0 - 1e-6
 
 
 @dataclass(frozen=True)
@@ -65,8 +69,13 @@ class CodesignInstance:
             )
         if not isinstance(self.safety, SafetyConstants):
             raise ValueError(f"safety: must be a SafetyConstants, got {type(self.safety).__name__}")
-        object.__setattr__(self, "weight", check_nonnegative_scalar(self.weight, "lambda"))
-        object.__setattr__(self, "alpha", check_open_unit(self.alpha, "alpha"))
+        object.__setattr__(self, "weight", check_nonnegative_scalar(_number(self.weight, "lambda"), "lambda"))
+        object.__setattr__(self, "alpha", check_open_unit(_number(self.alpha, "alpha"), "alpha"))
+        if self.alpha > ALPHA_MAX:
+            raise ValueError(f"alpha: must be <= {ALPHA_MAX!r} (1 - 1e-6) for the oracle's LPs to be meaningful, got {self.alpha!r}")
+        top = self.weight * float(np.max(self.channel.power_cost)) + float(np.max(self.mdp.cost))
+        if not np.isfinite(top):
+            raise ValueError(f"lambda: lambda * max(power_cost) + max(cost) overflows a float (lambda = {self.weight!r})")
         object.__setattr__(self, "T", check_positive(_number(self.T, "T"), "T"))
         object.__setattr__(self, "norm", check_norm(self.norm))
         if self.profile is not None:
@@ -251,6 +260,9 @@ class CodesignInstance:
         unknown = sorted(set(data) - set(REQUIRED_KEYS) - set(OPTIONAL_KEYS) - set(META_KEYS))
         if unknown:
             raise ValueError(f"instance: unknown key(s) {', '.join(unknown)}")
+        for key in ("theta", "transitions", "cost", "power_cost", "initial", "alpha", "T", "lambda", "bound_level", "r_safe"):
+            if key in data:
+                _reject_booleans(data[key], key)
         mdp = FiniteMDP(transitions=data["transitions"], cost=data["cost"], initial=data["initial"])
         channel = SDDCChannel(outage=data["theta"], power_cost=data["power_cost"])
         safety_raw = data.get("safety", None)
@@ -294,13 +306,37 @@ class CodesignInstance:
             text = path.read_text()
         except FileNotFoundError:
             raise ValueError(f"instance: file not found: {path}") from None
+        except IsADirectoryError:
+            raise ValueError(f"instance: {path} is a directory, not an instance file") from None
+        except UnicodeDecodeError:
+            raise ValueError(f"instance: {path} is not a UTF-8 text file") from None
         except OSError as exc:
             raise ValueError(f"instance: cannot read {path}: {exc.strerror}") from None
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
             raise ValueError(f"instance: {path} is not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
+        except RecursionError:
+            raise ValueError(f"instance: {path} is nested too deeply to be an instance file") from None
         return cls.from_dict(data, profile)
+
+
+def _reject_booleans(value: Any, field: str) -> None:
+    """Booleans are not numbers (JSON ``true`` would read as 1): refuse them anywhere inside ``value``.
+
+    Iterative, so a deeply nested value cannot overflow the stack.
+
+    :param value: a parsed JSON value.
+    :param field: the key, for the message.
+    :raises ValueError: one line naming the field.
+    """
+    stack = [value]
+    while stack:
+        v = stack.pop()
+        if isinstance(v, (bool, np.bool_)):
+            raise ValueError(f"{field}: must hold numbers, got the boolean {v!r}")
+        if isinstance(v, (list, tuple)):
+            stack.extend(v)
 
 
 def paper_instance(

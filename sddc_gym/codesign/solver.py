@@ -14,7 +14,7 @@ from .problem import CodesignInstance
 
 METHODS = ("mccormick", "ggp")
 #: SLSQP polishing (dense, cubic in the variables) only below this many policy entries ``N (M + L)``.
-POLISH_MAX_VARS = 400
+POLISH_MAX_VARS = 200
 
 
 @dataclass(frozen=True)
@@ -169,7 +169,7 @@ def solve(
 
     def pol(c: Candidate) -> Candidate:
         # SLSQP is dense (cubic in the variables): only for small instances and while time is left
-        return polish(inst, c) if small and time.perf_counter() < deadline else c
+        return polish(inst, c, deadline=deadline) if small and time.perf_counter() < deadline else c
 
     start = pol(start)
     info: dict[str, Any] = {"slack": False}
