@@ -4,7 +4,12 @@ Methods, in the same run: our fast McCormick-LP B&B (``mccormick``), our GGP B&B
 (the paper's method, ``ggp``, capped by ``--ggp-time``) and SCIP (pyscipopt, the
 nonconvex QCQP of ``benchmarks/scip_reference.py``).
 
-Usage: ``python benchmarks/oracle.py [--ggp-time 30] [--paper-mode] [--markdown]``
+Cases: the paper instance in the paper profile (printed ``aggregated`` norm, T = 0.02 ... 0.09),
+the paper instance in the proven profile (``next_state``, T = 0.005, bound level), and random
+instances with N = 3, 4, 5 in the ``aggregated`` and ``next_state`` norms (``--paper-mode`` adds the
+printed ``paper`` norm).
+
+Usage: ``python benchmarks/oracle.py [--ggp-time 30] [--paper-mode] [--quick] [--markdown]``
 """
 
 from __future__ import annotations
@@ -46,14 +51,16 @@ def main() -> None:
     ap.add_argument("--ggp-time", type=float, default=30.0, help="time cap of the GGP runs (s)")
     ap.add_argument("--paper-mode", action="store_true", help="also run the paper instance in norm mode 'paper'")
     ap.add_argument("--markdown", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="a few cases only (smoke test)")
     args = ap.parse_args()
     cases = []
     for norm in ("aggregated",) + (("paper",) if args.paper_mode else ()):
-        for k in range(2, 10):
+        for k in ((5,) if args.quick else range(2, 10)):
             T = k / 100
-            cases.append((f"paper T={T:.2f}", paper_instance(T=T, norm=norm)))
-    for n in (3, 4, 5):
-        for norm in ("aggregated", "paper"):
+            cases.append((f"paper T={T:.2f}", paper_instance(T=T, norm=norm, profile="paper")))
+    cases.append(("paper (proven profile)", paper_instance()))
+    for n in ((3,) if args.quick else (3, 4, 5)):
+        for norm in ("aggregated", "next_state") + (("paper",) if args.paper_mode else ()):
             cases.append((f"random N={n} M=3 L=3", random_instance(n, 3, 3, seed=n, norm=norm)))
     rows = [run_case(name, inst, args.ggp_time) for name, inst in cases]
     head = "| case | norm | status | J* | mccormick s | nodes | GGP s | nodes | GGP rel. gap | SCIP s | nodes | SCIP obj |"

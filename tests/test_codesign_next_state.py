@@ -208,7 +208,7 @@ def test_separation_next_state_by_grid():
     assert sep.worst_case.threshold == pytest.approx(thr, abs=0)
 
 
-@pytest.mark.parametrize("lam", [1e20, 1e100, 1e308])
+@pytest.mark.parametrize("lam", [1e20, 1e100])  # 1e308 overflows J: refused (test_codesign_robust)
 def test_separation_huge_lambda_keeps_feasibility(lam):
     from dataclasses import replace
 
