@@ -65,38 +65,10 @@ def make_instance(
 
 
 def least_kappa(instance: CodesignInstance) -> float:
-    """The least ``kappa`` over all policy pairs in the instance's norm (what any certificate needs).
-
-    ``next_state``: ``max_s min_a sum_s' P[a][s][s'] min_l theta[s'][l]`` (the rows are monotone in
-    ``theta_eff``, so the least outage per state is optimal for every row at once, and row ``s`` depends
-    on ``pi[s]`` alone). ``aggregated`` / ``aggregated_factor``: the same ``u``, then a linear program
-    over ``pi`` (min ``t`` with every row ``<= t``). ``paper``: ``sddc_gym.codesign.least_kappa``.
+    """The least ``kappa`` over all policy pairs in the instance's norm (``sddc_gym.codesign.least_kappa``).
 
     :param instance: the co-design instance.
     """
-    P, theta = np.asarray(instance.P, dtype=float), np.asarray(instance.theta, dtype=float)
-    n, m = instance.n_states, instance.n_actions
-    theta_min = theta.min(axis=1)
-    if instance.norm == "next_state":
-        return float(np.max(np.min(np.einsum("ast,t->sa", P, theta_min), axis=1)))
-    if instance.norm in ("aggregated", "aggregated_factor"):
-        from scipy.optimize import linprog
-
-        # variables: pi[s][a] (n*m), then t; rows r[s'] = sum_{s,a} theta_min[s] pi[s][a] P[a][s][s'] <= t
-        A_ub = np.zeros((n, n * m + 1))
-        for a in range(m):
-            for s in range(n):
-                A_ub[:, s * m + a] = theta_min[s] * P[a, s, :]
-        A_ub[:, -1] = -1.0
-        A_eq = np.zeros((n, n * m + 1))
-        for s in range(n):
-            A_eq[s, s * m:(s + 1) * m] = 1.0
-        c = np.zeros(n * m + 1)
-        c[-1] = 1.0
-        res = linprog(c, A_ub=A_ub, b_ub=np.zeros(n), A_eq=A_eq, b_eq=np.ones(n), bounds=[(0, None)] * (n * m + 1), method="highs")
-        if res.status != 0:  # pragma: no cover - the LP is always feasible and bounded
-            raise RuntimeError(f"least kappa LP failed: {res.message}")
-        return float(res.x[-1])
     from sddc_gym.codesign.exact import least_kappa as exact_least_kappa
 
     return float(exact_least_kappa(instance)[0])
