@@ -9,7 +9,6 @@
 
 from __future__ import annotations
 
-import importlib
 import warnings
 from dataclasses import dataclass
 from typing import Any
@@ -42,10 +41,8 @@ def solve_oracle(instance: CodesignInstance) -> Any:
 
     :param instance: the co-design instance.
     """
-    try:
-        solve = importlib.import_module("sddc_gym.codesign").solve
-    except (ImportError, AttributeError):
-        solve = importlib.import_module("sddc_gym.codesign.solver").solve
+    from sddc_gym.codesign import solve
+
     from .envs import certifiable, least_kappa
 
     ok, T_max = certifiable(instance)
@@ -60,41 +57,20 @@ def solve_oracle(instance: CodesignInstance) -> Any:
     return result
 
 
-def _separation_function() -> Any | None:
-    for mod, attr in (("sddc_gym.codesign", "separation"), ("sddc_gym.codesign.separation", "separation")):
-        try:
-            fn = getattr(importlib.import_module(mod), attr)
-        except (ImportError, AttributeError):
-            continue
-        if callable(fn):
-            return fn
-    return None
-
-
 def separation_designs(instance: CodesignInstance) -> list[StationaryScorable]:
-    """The worst-case and sequential separation designs that exist at this ``T``.
+    """The worst-case and sequential separation designs that exist at this ``T`` (infeasible ones are left out).
 
     :param instance: the co-design instance.
     """
-    fn = _separation_function()
-    if fn is None:
-        warnings.warn("sddc_gym.codesign.separation is not available; separation rows skipped", stacklevel=2)
-        return []
-    try:
-        result = fn(instance)
-    except (ValueError, NotImplementedError, RuntimeError) as exc:
-        warnings.warn(f"separation: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}; separation rows skipped", stacklevel=2)
-        return []
+    from sddc_gym.codesign import separation
+
+    result = separation(instance)
     out = []
     for variant in policies.SEPARATION_VARIANTS:
-        # SeparationResult has .worst_case / .sequential; the CLI's JSON has the worst case at top level.
-        design = getattr(result, variant, None)
-        try:
-            p = policies.separation_policy(design, "worst_case") if design is not None else policies.separation_policy(result, variant)
-        except ValueError as exc:
-            warnings.warn(f"separation {variant}: {exc}", stacklevel=2)
-            continue
-        out.append(StationaryScorable(f"separation_{variant}", p.forklift_policy, p.power_policy))
+        design = getattr(result, variant)
+        if design.forklift_policy is None or design.power_policy is None:
+            continue  # infeasible at this T: there is no design to score
+        out.append(StationaryScorable(f"separation_{variant}", design.forklift_policy, design.power_policy))
     return out
 
 

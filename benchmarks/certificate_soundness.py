@@ -35,7 +35,7 @@ from sddc_gym.codesign.exact import least_kappa
 from sddc_gym.policies import optimal_forklift_policy
 from sddc_gym.simulation import simulate_statistics
 
-T_GRID = {"proven": (0.002, 0.003, 0.005, 0.0075, 0.01, 0.015), "paper": (0.01, 0.02, 0.03, 0.05, 0.07, 0.09)}
+T_GRID = {"proven": (0.003, 0.005, 0.0075, 0.01, 0.015), "paper": (0.01, 0.02, 0.03, 0.05, 0.07, 0.09)}
 FIELDS = (
     "profile", "T", "policy", "kappa", "threshold", "certified", "bound", "ex_late", "ex_late_ci", "violation_rate",
     "violation_ci", "episodes",
