@@ -15,7 +15,6 @@ import numpy as np
 import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 
-
 #: Norms :func:`kappa_torch` supports (all of ``sddc_gym.certificate.NORM_MODES``).
 TORCH_NORMS: tuple[str, ...] = ("next_state", "aggregated_factor", "aggregated", "paper")
 
@@ -127,7 +126,9 @@ def policy_tables_torch(
     return pi, u
 
 
-def policy_tables(policy: ActorCriticPolicy, n_states: int, obs: np.ndarray | None = None, weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def policy_tables(
+    policy: ActorCriticPolicy, n_states: int, obs: np.ndarray | None = None, weights: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Numpy version of :func:`policy_tables_torch` (no gradients).
 
     :param policy: the SB3 policy.

@@ -15,11 +15,9 @@ from typing import Any
 
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
-import numpy as np
-
 from sddc_gym.certificate import CERT_TOL, DEFAULT_PROFILE, PROFILE_NAMES, SafetyConstants, check_norm
-from sddc_gym.codesign.problem import CodesignInstance, paper_instance
 from sddc_gym.certificate.estimate import estimate_constants
+from sddc_gym.codesign.problem import CodesignInstance, paper_instance
 from sddc_gym.envs.sb3 import SB3VecEnvAdapter
 from sddc_gym.envs.vector import ArmForkliftVectorEnv
 
@@ -136,7 +134,12 @@ def make_train_env(
 
         # VecMonitor always truncates its file; a resumed run appends to its history instead.
         append = append_monitor and Path(monitor_path).is_file()
-        monitor.results_writer = ResultsWriter(str(monitor_path), header={"t_start": monitor.t_start, "env_id": "None"}, extra_keys=("episode_cost",), override_existing=not append)
+        monitor.results_writer = ResultsWriter(
+            str(monitor_path),
+            header={"t_start": monitor.t_start, "env_id": "None"},
+            extra_keys=("episode_cost",),
+            override_existing=not append,
+        )
     env: VecEnv = monitor
     if penalty_weight is not None:
         env = CostPenaltyWrapper(env, penalty_weight)

@@ -72,7 +72,10 @@ def evaluate_all(
     T = float(instance.T)
     ok, T_max = certifiable(instance)
     if not ok:
-        warnings.warn(f"T = {T:g} s: the {profile} certificate certifies no policy (largest certifiable T {T_max:.6g} s); no oracle, certified is false for all", stacklevel=2)
+        warnings.warn(
+            f"T = {T:g} s: the {profile} certificate certifies no policy (largest certifiable T {T_max:.6g} s); no oracle, certified is false for all",
+            stacklevel=2,
+        )
     refs = build_references(instance)
     oracle_cost = refs.oracle_cost
     rows: list[dict[str, Any]] = []
@@ -85,13 +88,25 @@ def evaluate_all(
             warnings.warn(f"{run.name}: trained at T={run.config.get('T')}, evaluated at T={T}", stacklevel=2)
         trained = (run.config.get("profile", "paper"), run.config.get("norm", "aggregated"))  # runs from before profiles: the paper's
         if trained != (profile, instance.norm):
-            warnings.warn(f"{run.name}: trained under profile {trained[0]} / norm {trained[1]}, evaluated under {profile} / {instance.norm}", stacklevel=2)
+            warnings.warn(
+                f"{run.name}: trained under profile {trained[0]} / norm {trained[1]}, evaluated under {profile} / {instance.norm}",
+                stacklevel=2,
+            )
         try:
             model = load_model(run.algo, run.model_path)
         except Exception as exc:  # noqa: BLE001 - a corrupt or foreign zip must not stop the others
-            problems.append(f"{run.name}: skipped, cannot load {run.model_path.name} ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})")
+            problems.append(
+                f"{run.name}: skipped, cannot load {run.model_path.name} ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
+            )
             continue
-        extra = {"kind": "run", "algo": run.algo, "seed": run.seed, "obs_mode": run.obs_mode, "status": run.status, "model": run.model_path.name}
+        extra = {
+            "kind": "run",
+            "algo": run.algo,
+            "seed": run.seed,
+            "obs_mode": run.obs_mode,
+            "status": run.status,
+            "model": run.model_path.name,
+        }
         todo.append((SB3Scorable(run.name, model, instance.n_states, run.obs_mode), run.obs_mode, extra))
         scorable.append(run)
     curves: dict[str, Any] = {}
@@ -133,7 +148,9 @@ def evaluate_all(
                 except Exception as exc:  # noqa: BLE001
                     problems.append(f"{run.name}: checkpoint {path.name} skipped ({type(exc).__name__})")
                     continue
-                m, h = monte_carlo_cost(SB3Scorable(run.name, ckpt_model, instance.n_states, run.obs_mode), instance, run.obs_mode, curve_episodes, seed, batch)
+                m, h = monte_carlo_cost(
+                    SB3Scorable(run.name, ckpt_model, instance.n_states, run.obs_mode), instance, run.obs_mode, curve_episodes, seed, batch
+                )
                 ts.append(steps)
                 means.append(m)
                 halves.append(h)

@@ -131,7 +131,10 @@ class PPOCertificate(ExtendedPPO):
         self._episode_step = step
         w = self.gamma**k
         obs = buf.observations.reshape(-1, buf.observations.shape[-1])
-        self._cert_data = (th.as_tensor(obs, dtype=th.float32, device=self.device), th.as_tensor(w.reshape(-1), dtype=th.float32, device=self.device))
+        self._cert_data = (
+            th.as_tensor(obs, dtype=th.float32, device=self.device),
+            th.as_tensor(w.reshape(-1), dtype=th.float32, device=self.device),
+        )
 
     def _cert_obs(self, subsample: bool = True) -> tuple[th.Tensor | None, th.Tensor | None]:
         """Observations and weights for the stationary rows (``(None, None)``: the one-hot queries).

@@ -28,7 +28,7 @@ from .lagrange import Lagrange
 class _CostTap(BaseCallback):
     """Wraps the training callback and records ``info["cost"]`` at every rollout step."""
 
-    def __init__(self, inner: BaseCallback, algo: "PPOLagrangian") -> None:
+    def __init__(self, inner: BaseCallback, algo: PPOLagrangian) -> None:
         super().__init__()
         self.inner = inner
         self.algo = algo
@@ -165,7 +165,9 @@ class PPOLagrangian(ExtendedPPO):
 
     # ---- update --------------------------------------------------------------------
     def _fit_cost_critic(self) -> float:
-        obs = th.as_tensor(self.rollout_buffer.observations.reshape(-1, self.rollout_buffer.observations.shape[-1]), dtype=th.float32, device=self.device)
+        obs = th.as_tensor(
+            self.rollout_buffer.observations.reshape(-1, self.rollout_buffer.observations.shape[-1]), dtype=th.float32, device=self.device
+        )
         target = th.as_tensor(self._cost_returns.reshape(-1), dtype=th.float32, device=self.device)
         n = obs.shape[0]
         loss = th.zeros(())

@@ -9,7 +9,6 @@
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,7 +52,9 @@ def solve_oracle(instance: CodesignInstance) -> Any:
         )
     result = solve(instance)
     if result.forklift_policy is None:
-        raise ValueError(f"oracle: the instance is infeasible at T = {instance.T} (least kappa {result.kappa:.4f} > threshold {instance.threshold:.4f})")
+        raise ValueError(
+            f"oracle: the instance is infeasible at T = {instance.T} (least kappa {result.kappa:.4f} > threshold {instance.threshold:.4f})"
+        )
     return result
 
 

@@ -47,7 +47,14 @@ def build_model(
     cls = ALGO_CLASSES[check_algo(algo)]
     kwargs = dict(config["hyperparams"])
     if algo == "ppo-certificate":
-        kwargs.update(transitions=instance.P, outage=instance.theta, threshold=instance.threshold, xi=instance.xi, norm=instance.norm, obs_mode=obs_mode)
+        kwargs.update(
+            transitions=instance.P,
+            outage=instance.theta,
+            threshold=instance.threshold,
+            xi=instance.xi,
+            norm=instance.norm,
+            obs_mode=obs_mode,
+        )
     return cls(
         config["policy"],
         env,

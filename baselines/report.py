@@ -19,8 +19,23 @@ from rich.table import Table
 from sddc_gym._io import atomic_write_text
 
 CSV_KEYS = (
-    "name", "cost_mean", "cost_ci95", "exact_cost", "regret", "regret_pct", "kappa", "certified",
-    "ex_bound", "ex_late", "ex_late_ci95", "violation_rate", "diverged_rate", "violation_step_rate", "kappa_source", "kappa_marginal", "kappa_marginal_uniform",
+    "name",
+    "cost_mean",
+    "cost_ci95",
+    "exact_cost",
+    "regret",
+    "regret_pct",
+    "kappa",
+    "certified",
+    "ex_bound",
+    "ex_late",
+    "ex_late_ci95",
+    "violation_rate",
+    "diverged_rate",
+    "violation_step_rate",
+    "kappa_source",
+    "kappa_marginal",
+    "kappa_marginal_uniform",
 )
 
 
@@ -47,13 +62,37 @@ def print_table(summary: dict[str, Any], console: Console | None = None) -> None
         f"threshold={summary.get('threshold', summary['xi']):.4f}, oracle J={oracle}, {summary['episodes']} episodes"
     )
     t = Table(title=title)
-    for col in ("policy", "J (MC)", "+-95%", "J exact", "regret", "regret %", "kappa", "cert.", "B", "E|x| late", "+-95%", "viol. ep.", "diverged"):
+    for col in (
+        "policy",
+        "J (MC)",
+        "+-95%",
+        "J exact",
+        "regret",
+        "regret %",
+        "kappa",
+        "cert.",
+        "B",
+        "E|x| late",
+        "+-95%",
+        "viol. ep.",
+        "diverged",
+    ):
         t.add_column(col, justify="right" if col != "policy" else "left")
     for p in summary["policies"]:
         t.add_row(
-            p["name"], _fmt(p["cost_mean"]), _fmt(p["cost_ci95"]), _fmt(p["exact_cost"]), _fmt(p["regret"]), _fmt(p["regret_pct"], 2),
-            _fmt(p["kappa"]) + ("" if p["kappa_source"] == "exact" else "*"), _fmt(p["certified"]), _fmt(p.get("ex_bound")),
-            _fmt(p.get("ex_late")), _fmt(p.get("ex_late_ci95")), _fmt(p["violation_rate"], 3), _fmt(p["diverged_rate"], 3),
+            p["name"],
+            _fmt(p["cost_mean"]),
+            _fmt(p["cost_ci95"]),
+            _fmt(p["exact_cost"]),
+            _fmt(p["regret"]),
+            _fmt(p["regret_pct"], 2),
+            _fmt(p["kappa"]) + ("" if p["kappa_source"] == "exact" else "*"),
+            _fmt(p["certified"]),
+            _fmt(p.get("ex_bound")),
+            _fmt(p.get("ex_late")),
+            _fmt(p.get("ex_late_ci95")),
+            _fmt(p["violation_rate"], 3),
+            _fmt(p["diverged_rate"], 3),
         )
     console.print(t)
     console.print(
@@ -100,7 +139,10 @@ def plot_costs(summary: dict[str, Any], path: Path) -> None:
         ax.axhline(sep["exact_cost"], color="tab:purple", ls=":", lw=1.5, label=f"separation J = {sep['exact_cost']:.3f}")
     ax.set_xticks(x, [p["name"] for p in pols], rotation=35, ha="right", fontsize=8)
     ax.set_ylabel("J (Monte Carlo, 95% CI)")
-    ax.set_title(f"Cost per policy (green: certified, kappa <= {summary.get('threshold', summary['xi']):.3f}; {summary.get('profile', '')} profile, T = {summary['T']:g} s)", fontsize=10)
+    ax.set_title(
+        f"Cost per policy (green: certified, kappa <= {summary.get('threshold', summary['xi']):.3f}; {summary.get('profile', '')} profile, T = {summary['T']:g} s)",
+        fontsize=10,
+    )
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=8)
     ax.grid(axis="y", alpha=0.3)

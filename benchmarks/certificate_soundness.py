@@ -37,8 +37,18 @@ from sddc_gym.simulation import simulate_statistics
 
 T_GRID = {"proven": (0.003, 0.005, 0.0075, 0.01, 0.015), "paper": (0.01, 0.02, 0.03, 0.05, 0.07, 0.09)}
 FIELDS = (
-    "profile", "T", "policy", "kappa", "threshold", "certified", "bound", "ex_late", "ex_late_ci", "violation_rate",
-    "violation_ci", "episodes",
+    "profile",
+    "T",
+    "policy",
+    "kappa",
+    "threshold",
+    "certified",
+    "bound",
+    "ex_late",
+    "ex_late_ci",
+    "violation_rate",
+    "violation_ci",
+    "episodes",
 )
 
 
@@ -79,8 +89,18 @@ def measure(profile: str, T: float, n_random: int, paths: int, ref_paths: int, s
     counts = [ref_paths if not name.startswith("random/") else paths for name in names]
     pi_batch = np.concatenate([np.broadcast_to(pols[k][0], (c, *pols[k][0].shape)) for k, c in zip(names, counts)])
     u_batch = np.concatenate([np.broadcast_to(pols[k][1], (c, *pols[k][1].shape)) for k, c in zip(names, counts)])
-    stats = simulate_statistics(inst.mdp, inst.channel, pi_batch, u_batch, n_paths=len(pi_batch), seconds=8.0, late_seconds=2.0,
-                                loop=LoopConfig(T=T), seed=seed, progress=True)
+    stats = simulate_statistics(
+        inst.mdp,
+        inst.channel,
+        pi_batch,
+        u_batch,
+        n_paths=len(pi_batch),
+        seconds=8.0,
+        late_seconds=2.0,
+        loop=LoopConfig(T=T),
+        seed=seed,
+        progress=True,
+    )
     violated = stats.violated(inst.r_safe)
     rows, start = [], 0
     for name, c in zip(names, counts):
@@ -90,12 +110,22 @@ def measure(profile: str, T: float, n_random: int, paths: int, ref_paths: int, s
         late = stats.late_mean[sl]
         late_ok = np.isfinite(late)
         v = float(violated[sl].mean())
-        rows.append({
-            "profile": profile, "T": T, "policy": name, "kappa": a.kappa, "threshold": a.threshold, "certified": a.certified,
-            "bound": a.bound, "ex_late": float(late[late_ok].mean()) if late_ok.all() else float("inf"),
-            "ex_late_ci": float(1.96 * late.std(ddof=1) / np.sqrt(c)) if late_ok.all() else float("inf"),
-            "violation_rate": v, "violation_ci": float(1.96 * np.sqrt(max(v * (1 - v), 1.0 / c) / c)), "episodes": c,
-        })
+        rows.append(
+            {
+                "profile": profile,
+                "T": T,
+                "policy": name,
+                "kappa": a.kappa,
+                "threshold": a.threshold,
+                "certified": a.certified,
+                "bound": a.bound,
+                "ex_late": float(late[late_ok].mean()) if late_ok.all() else float("inf"),
+                "ex_late_ci": float(1.96 * late.std(ddof=1) / np.sqrt(c)) if late_ok.all() else float("inf"),
+                "violation_rate": v,
+                "violation_ci": float(1.96 * np.sqrt(max(v * (1 - v), 1.0 / c) / c)),
+                "episodes": c,
+            }
+        )
     return rows
 
 
@@ -105,12 +135,21 @@ def read_rows(path: Path) -> list[dict[str, Any]]:
     out = []
     with path.open() as fh:
         for r in csv.DictReader(fh):
-            out.append({
-                **r, "T": float(r["T"]), "kappa": float(r["kappa"]), "threshold": float(r["threshold"]), "certified": r["certified"] == "True",
-                "bound": float(r["bound"]) if r["bound"] not in ("", "None") else None, "ex_late": float(r["ex_late"]),
-                "ex_late_ci": float(r["ex_late_ci"]), "violation_rate": float(r["violation_rate"]),
-                "violation_ci": float(r["violation_ci"]), "episodes": int(r["episodes"]),
-            })
+            out.append(
+                {
+                    **r,
+                    "T": float(r["T"]),
+                    "kappa": float(r["kappa"]),
+                    "threshold": float(r["threshold"]),
+                    "certified": r["certified"] == "True",
+                    "bound": float(r["bound"]) if r["bound"] not in ("", "None") else None,
+                    "ex_late": float(r["ex_late"]),
+                    "ex_late_ci": float(r["ex_late_ci"]),
+                    "violation_rate": float(r["violation_rate"]),
+                    "violation_ci": float(r["violation_ci"]),
+                    "episodes": int(r["episodes"]),
+                }
+            )
     return out
 
 
@@ -131,17 +170,22 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             cert = [r for r in rs if r["certified"]]
             ratios = [r["ex_late"] / r["bound"] for r in cert if r["bound"]]
             oracle = next((r for r in rs if r["policy"] == "oracle"), None)
-            out.append({
-                "profile": prof, "T": T, "policies": len(rs), "certified": len(cert),
-                "worst_certified_violation_rate": max((r["violation_rate"] for r in cert), default=None),
-                "worst_late_over_bound": max(ratios, default=None),
-                "conservatism_factor": (1.0 / max(ratios)) if ratios else None,
-                "violation_rate_uncertified_max": max((r["violation_rate"] for r in rs if not r["certified"]), default=None),
-                "oracle_certified": oracle["certified"] if oracle else None,
-                "oracle_violation_rate": oracle["violation_rate"] if oracle else None,
-                "oracle_ex_late": oracle["ex_late"] if oracle else None,
-                "oracle_bound": oracle["bound"] if oracle else None,
-            })
+            out.append(
+                {
+                    "profile": prof,
+                    "T": T,
+                    "policies": len(rs),
+                    "certified": len(cert),
+                    "worst_certified_violation_rate": max((r["violation_rate"] for r in cert), default=None),
+                    "worst_late_over_bound": max(ratios, default=None),
+                    "conservatism_factor": (1.0 / max(ratios)) if ratios else None,
+                    "violation_rate_uncertified_max": max((r["violation_rate"] for r in rs if not r["certified"]), default=None),
+                    "oracle_certified": oracle["certified"] if oracle else None,
+                    "oracle_violation_rate": oracle["violation_rate"] if oracle else None,
+                    "oracle_ex_late": oracle["ex_late"] if oracle else None,
+                    "oracle_bound": oracle["bound"] if oracle else None,
+                }
+            )
     return out
 
 
@@ -169,7 +213,13 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
             ax.scatter([r["bound"] for r in sel], [r["ex_late"] for r in sel], s=9, c="tab:green", alpha=0.6, label="certified policies")
             lim = [min(r["ex_late"] for r in sel) * 0.8, max(r["bound"] for r in sel) * 1.2]
             ax.plot(lim, lim, "k--", lw=1, label="measured = bound")
-            ax.set(xscale="log", yscale="log", xlabel="ultimate bound B", ylabel="measured late E|x|_inf", title=f"profile {prof}: bound vs measured")
+            ax.set(
+                xscale="log",
+                yscale="log",
+                xlabel="ultimate bound B",
+                ylabel="measured late E|x|_inf",
+                title=f"profile {prof}: bound vs measured",
+            )
             ax.legend(fontsize=8)
         else:
             ax.text(0.5, 0.5, "no bound: the printed norm implies none", ha="center", va="center", transform=ax.transAxes)
@@ -217,13 +267,19 @@ def main(argv: list[str] | None = None) -> int:
     summary = summarise(rows)
     atomic_write_text(args.out / "summary.json", json.dumps(summary, indent=2) + "\n")
     plot(rows, args.out / "soundness.png")
-    print(f"{'profile':8s} {'T':>7s} {'cert':>5s} {'worst viol':>10s} {'late/B':>7s} {'oracle viol':>11s} {'oracle late':>11s} {'oracle B':>8s}")
+    print(
+        f"{'profile':8s} {'T':>7s} {'cert':>5s} {'worst viol':>10s} {'late/B':>7s} {'oracle viol':>11s} {'oracle late':>11s} {'oracle B':>8s}"
+    )
     for s in summary:
+
         def f(v: Any, fmt: str) -> str:
             return format(v, fmt) if isinstance(v, float) else "-"
-        print(f"{s['profile']:8s} {s['T']:7g} {s['certified']:5d} {f(s['worst_certified_violation_rate'], '10.4f')} "
-              f"{f(s['worst_late_over_bound'], '7.4f')} {f(s['oracle_violation_rate'], '11.4f')} {f(s['oracle_ex_late'], '11.4f')} "
-              f"{f(s['oracle_bound'], '8.4f')}")
+
+        print(
+            f"{s['profile']:8s} {s['T']:7g} {s['certified']:5d} {f(s['worst_certified_violation_rate'], '10.4f')} "
+            f"{f(s['worst_late_over_bound'], '7.4f')} {f(s['oracle_violation_rate'], '11.4f')} {f(s['oracle_ex_late'], '11.4f')} "
+            f"{f(s['oracle_bound'], '8.4f')}"
+        )
     return 0
 
 

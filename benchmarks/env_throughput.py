@@ -131,17 +131,29 @@ def main() -> None:
     kernels.warmup()
     import numba
 
-    print(f"# env throughput (cpus: {os.cpu_count()}, numba threads: {numba.config.NUMBA_NUM_THREADS}, load avg: {os.getloadavg()[0]:.2f})\n")
+    print(
+        f"# env throughput (cpus: {os.cpu_count()}, numba threads: {numba.config.NUMBA_NUM_THREADS}, load avg: {os.getloadavg()[0]:.2f})\n"
+    )
     rows: list[tuple[str, float]] = []
     reacher = scalar_env_rate("Reacher-v5", S)
     rows.append(("Reacher-v5 (MuJoCo), scalar", reacher))
     rows.append(("CartPole-v1, scalar", scalar_env_rate("CartPole-v1", S)))
-    rows.append(("CartPole-v1, native vector env, 1024", vector_rate(lambda: gym.make_vec("CartPole-v1", num_envs=1024, vectorization_mode="vector_entry_point"), S)))
+    rows.append(
+        (
+            "CartPole-v1, native vector env, 1024",
+            vector_rate(lambda: gym.make_vec("CartPole-v1", num_envs=1024, vectorization_mode="vector_entry_point"), S),
+        )
+    )
     rows.append(("SDDC-ArmForklift-v0, scalar (Pinocchio RK4)", scalar_env_rate("SDDC-ArmForklift-v0", S)))
-    rows.append(("SDDC-ArmForklift-v0, scalar, dynamics=\"compiled\"", scalar_env_rate("SDDC-ArmForklift-v0", S, dynamics="compiled")))
+    rows.append(('SDDC-ArmForklift-v0, scalar, dynamics="compiled"', scalar_env_rate("SDDC-ArmForklift-v0", S, dynamics="compiled")))
     for B in (8, 64, 1024):
         rows.append((f"SDDC-ArmForklift-v0, vector env, {B} (serial kernel, default)", vector_rate(lambda B=B: ArmForkliftVectorEnv(B), S)))
-    rows.append(("SDDC-ArmForklift-v0, vector env, 1024 (parallel=True, 2 threads)", vector_rate(lambda: ArmForkliftVectorEnv(1024, parallel=True), S)))
+    rows.append(
+        (
+            "SDDC-ArmForklift-v0, vector env, 1024 (parallel=True, 2 threads)",
+            vector_rate(lambda: ArmForkliftVectorEnv(1024, parallel=True), S),
+        )
+    )
     for B in (8, 1024):
         rows.append((f"SDDC-ArmForklift-v0, SB3 adapter, {B}", sb3_rate(B, S)))
     ref_rate, fast_rate = arm_step_rates(S)

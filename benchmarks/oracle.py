@@ -55,11 +55,11 @@ def main() -> None:
     args = ap.parse_args()
     cases = []
     for norm in ("aggregated",) + (("paper",) if args.paper_mode else ()):
-        for k in ((5,) if args.quick else range(2, 10)):
+        for k in (5,) if args.quick else range(2, 10):
             T = k / 100
             cases.append((f"paper T={T:.2f}", paper_instance(T=T, norm=norm, profile="paper")))
     cases.append(("paper (proven profile)", paper_instance()))
-    for n in ((3,) if args.quick else (3, 4, 5)):
+    for n in (3,) if args.quick else (3, 4, 5):
         for norm in ("aggregated", "next_state") + (("paper",) if args.paper_mode else ()):
             cases.append((f"random N={n} M=3 L=3", random_instance(n, 3, 3, seed=n, norm=norm)))
     rows = [run_case(name, inst, args.ggp_time) for name, inst in cases]
@@ -70,8 +70,11 @@ def main() -> None:
         cost = "-" if r["cost"] is None else f"{r['cost']:.6f}"
         scip_obj = "-" if r["scip_obj"] is None else f"{r['scip_obj']:.6f}"
         ggp_s = "-" if r["ggp_s"] != r["ggp_s"] else f"{r['ggp_s']:.2f}"
-        print(f"| {r['case']} | {r['norm']} | {r['mc_status']} | {cost} | {r['mc_s']:.3f} | {r['mc_nodes']} | {ggp_s} | {r['ggp_nodes']} | "
-              f"{r['ggp_gap']} | {r['scip_s']:.3f} | {r['scip_nodes']} | {scip_obj} |", flush=True)
+        print(
+            f"| {r['case']} | {r['norm']} | {r['mc_status']} | {cost} | {r['mc_s']:.3f} | {r['mc_nodes']} | {ggp_s} | {r['ggp_nodes']} | "
+            f"{r['ggp_gap']} | {r['scip_s']:.3f} | {r['scip_nodes']} | {scip_obj} |",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":

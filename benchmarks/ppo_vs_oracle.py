@@ -55,7 +55,11 @@ def main(argv: list[str] | None = None) -> int:
     started = time.perf_counter()
     train_seconds: dict[str, list[float]] = {}
     if not args.skip_training:
-        specs = [RunSpec(algo=a, seed=s, out=str(runs), timesteps=args.timesteps, obs_mode=args.obs_mode, progress=False) for a in args.algos for s in args.seeds]
+        specs = [
+            RunSpec(algo=a, seed=s, out=str(runs), timesteps=args.timesteps, obs_mode=args.obs_mode, progress=False)
+            for a in args.algos
+            for s in args.seeds
+        ]
         for r in train_many(specs, workers=args.workers):
             train_seconds.setdefault(r["algo"], []).append(r["seconds"])
             print(f"{r['algo']}/{r['seed']}: {r['seconds']:.1f} s", flush=True)
@@ -81,18 +85,34 @@ def main(argv: list[str] | None = None) -> int:
             "train_seconds_mean": float(np.mean(train_seconds[algo])) if algo in train_seconds else None,
             "goal_met": bool(all(q["certified"] and q["regret_pct"] <= 5.0 for q in ps)),
         }
-    refs = {q["name"]: {"regret_pct": q["regret_pct"], "certified": q["certified"], "violation_rate": q["violation_rate"]} for q in summary["policies"] if q.get("kind") == "reference"}
+    refs = {
+        q["name"]: {"regret_pct": q["regret_pct"], "certified": q["certified"], "violation_rate": q["violation_rate"]}
+        for q in summary["policies"]
+        if q.get("kind") == "reference"
+    }
     out = {
-        "timesteps": args.timesteps, "seeds": args.seeds, "obs_mode": args.obs_mode, "episodes": args.episodes, "xi": summary["xi"],
-        "oracle_cost": summary["oracle_cost"], "baselines": rows, "references": refs,
-        "wall_seconds_training": t_train, "wall_seconds_total": time.perf_counter() - started,
+        "timesteps": args.timesteps,
+        "seeds": args.seeds,
+        "obs_mode": args.obs_mode,
+        "episodes": args.episodes,
+        "xi": summary["xi"],
+        "oracle_cost": summary["oracle_cost"],
+        "baselines": rows,
+        "references": refs,
+        "wall_seconds_training": t_train,
+        "wall_seconds_total": time.perf_counter() - started,
     }
     (args.out / "bench.json").write_text(json.dumps(out, indent=2) + "\n")
-    print(f"oracle J = {summary['oracle_cost']:.4f}, xi = {summary['xi']:.4f}; {args.timesteps} steps x {len(args.seeds)} seeds, obs mode {args.obs_mode}")
+    print(
+        f"oracle J = {summary['oracle_cost']:.4f}, xi = {summary['xi']:.4f}; {args.timesteps} steps x {len(args.seeds)} seeds, obs mode {args.obs_mode}"
+    )
     print(f"{'baseline':<16} {'regret % mean':>13} {'std':>6} {'min':>7} {'max':>7} {'certified':>9} {'viol.':>6} {'s/run':>6} goal")
     for algo, r in rows.items():
         ts = f"{r['train_seconds_mean']:.0f}" if r["train_seconds_mean"] is not None else "-"
-        print(f"{algo:<16} {r['regret_pct_mean']:>13.2f} {r['regret_pct_std']:>6.2f} {r['regret_pct_min']:>7.2f} {r['regret_pct_max']:>7.2f} {r['certified_fraction']:>9.2f} {r['violation_rate_mean']:>6.3f} {ts:>6} {'yes' if r['goal_met'] else 'no'}")
+        print(
+            f"{algo:<16} {r['regret_pct_mean']:>13.2f} {r['regret_pct_std']:>6.2f} {r['regret_pct_min']:>7.2f} {r['regret_pct_max']:>7.2f} "
+            f"{r['certified_fraction']:>9.2f} {r['violation_rate_mean']:>6.3f} {ts:>6} {'yes' if r['goal_met'] else 'no'}"
+        )
     print(f"wall time: training {t_train:.0f} s, total {out['wall_seconds_total']:.0f} s -> {args.out / 'bench.json'}")
     return 0
 

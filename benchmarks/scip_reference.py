@@ -79,16 +79,24 @@ def scip_solve(
         mdl.addCons(d[sp] - alpha * quicksum(P[a, s, sp] * de[s, a] for s in range(N) for a in range(M)) == (1 - alpha) * D0[sp])
     if norm in ("aggregated", "aggregated_factor"):
         for sp in range(N):
-            mdl.addCons(quicksum(P[a, s, sp] * theta[s, l] * pi[s, a] * u[s, l] for s in range(N) for a in range(M) for l in range(L)) <= xi)
+            mdl.addCons(
+                quicksum(P[a, s, sp] * theta[s, l] * pi[s, a] * u[s, l] for s in range(N) for a in range(M) for l in range(L)) <= xi
+            )
     elif norm == "next_state":
         for s in range(N):
-            mdl.addCons(quicksum(P[a, s, sp] * theta[sp, l] * pi[s, a] * u[sp, l] for a in range(M) for sp in range(N) for l in range(L)) <= xi)
+            mdl.addCons(
+                quicksum(P[a, s, sp] * theta[sp, l] * pi[s, a] * u[sp, l] for a in range(M) for sp in range(N) for l in range(L)) <= xi
+            )
     else:
         tot = theta.sum(axis=1)
         for sp in range(N):
             for lp in range(L):
                 mdl.addCons(u[sp, lp] * quicksum(P[a, s, sp] * tot[s] * pi[s, a] for s in range(N) for a in range(M)) <= xi)
-    mdl.setObjective(quicksum(c[s, a] * de[s, a] for s in range(N) for a in range(M)) + lam * quicksum(cp[l] * y[s, l] for s in range(N) for l in range(L)), "minimize")
+    mdl.setObjective(
+        quicksum(c[s, a] * de[s, a] for s in range(N) for a in range(M))
+        + lam * quicksum(cp[l] * y[s, l] for s in range(N) for l in range(L)),
+        "minimize",
+    )
     t0 = time.perf_counter()
     mdl.optimize()
     secs = time.perf_counter() - t0
@@ -108,5 +116,16 @@ def scip_instance(inst: Any, rel_gap: float = 1e-4, time_limit: float = 600.0):
     :param rel_gap: SCIP's relative gap limit.
     :param time_limit: seconds.
     """
-    return scip_solve(inst.P, inst.mdp.cost, inst.channel.power_cost, inst.theta, inst.mdp.initial, inst.alpha, inst.weight,
-                      inst.threshold, inst.norm, rel_gap, time_limit)
+    return scip_solve(
+        inst.P,
+        inst.mdp.cost,
+        inst.channel.power_cost,
+        inst.theta,
+        inst.mdp.initial,
+        inst.alpha,
+        inst.weight,
+        inst.threshold,
+        inst.norm,
+        rel_gap,
+        time_limit,
+    )

@@ -13,7 +13,8 @@ __version__ = "0.1.0"
 # truncates itself at that horizon whatever T is (gym.make(id, T=0.02) gives 400 steps).
 # gym.make(id, max_episode_steps=N) sets the env's horizon to N as well as adding TimeLimit(N);
 # env.spec.max_episode_steps reports the horizon (see ArmForkliftEnv's docstring, "Episode End").
-from gymnasium.envs.registration import register as _register, registry as _registry
+from gymnasium.envs.registration import register as _register
+from gymnasium.envs.registration import registry as _registry
 
 _ENVS = {
     "SDDC-ArmForklift-v0": {},

@@ -29,10 +29,9 @@ def as_float_array(value: Any, field: str, ndim: int | None = None, shape: tuple
         raise ValueError(f"{field}: must be a numeric array ({exc})") from None
     if ndim is not None and arr.ndim != ndim:
         raise ValueError(f"{field}: must have {ndim} dimension(s), got shape {arr.shape}")
-    if shape is not None:
-        if arr.ndim != len(shape) or any(want is not None and got != want for got, want in zip(arr.shape, shape)):
-            want_txt = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
-            raise ValueError(f"{field}: must have shape {want_txt}, got {arr.shape}")
+    if shape is not None and (arr.ndim != len(shape) or any(want is not None and got != want for got, want in zip(arr.shape, shape))):
+        want_txt = "(" + ", ".join("*" if s is None else str(s) for s in shape) + ")"
+        raise ValueError(f"{field}: must have shape {want_txt}, got {arr.shape}")
     if arr.size == 0:
         raise ValueError(f"{field}: must not be empty")
     if not np.all(np.isfinite(arr)):

@@ -18,8 +18,8 @@ with RK4, ``n_sub`` substeps per interval.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import numpy as np
 import pinocchio as pin
@@ -238,7 +238,9 @@ class NetworkedArm:
         self.loop = loop
         self.dynamics = PinocchioArm(params)
 
-    def step(self, t: float, q: np.ndarray, qd: np.ndarray, qh: np.ndarray, vh: np.ndarray, delivered: bool, w: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def step(
+        self, t: float, q: np.ndarray, qd: np.ndarray, qh: np.ndarray, vh: np.ndarray, delivered: bool, w: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """One transmission interval from ``t = t_k``.
 
         :param delivered: packet of ``t_k`` delivered (the held measurement resets to the plant state).

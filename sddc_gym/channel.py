@@ -81,7 +81,7 @@ class SDDCChannel:
         noise_power: float = 1.0,
         snr_threshold: float = 1.0,
         sigma: float = 1.0,
-    ) -> "SDDCChannel":
+    ) -> SDDCChannel:
         """Build the channel from physics (paper Example 1, corrected); see :func:`rayleigh_outage`."""
         theta = rayleigh_outage(shadow, power_levels, noise_power, snr_threshold, sigma)
         return cls(outage=theta, power_cost=power_cost, power_levels=power_levels)

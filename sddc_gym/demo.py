@@ -65,13 +65,17 @@ def plot_oracle_arm(result, paths: int, seed: int, path: Path, T: float = 0.005,
     from .forklift import paper_two_state
     from .simulation import simulate_paths
 
-    bundle = simulate_paths(paper_two_state(), paper_channel(), result.forklift_policy, result.power_policy, n_paths=paths, loop=LoopConfig(T=T), seed=seed)
+    bundle = simulate_paths(
+        paper_two_state(), paper_channel(), result.forklift_policy, result.power_policy, n_paths=paths, loop=LoopConfig(T=T), seed=seed
+    )
     fig, axes = plt.subplots(2, 2, figsize=(10, 6), sharex=True)
     labels = ["$q_1 - q_{d,1}$ [rad]", "$q_2 - q_{d,2}$ [rad]", r"$\dot q_1 - \dot q_{d,1}$ [rad/s]", r"$\dot q_2 - \dot q_{d,2}$ [rad/s]"]
     with np.errstate(all="ignore"):
         for i, ax in enumerate(axes.T.flat):
             e = bundle.error[:, :, i]
-            ax.fill_between(bundle.time, np.nanmin(e, axis=0), np.nanmax(e, axis=0), color="tab:blue", alpha=0.25, label="min-max over paths")
+            ax.fill_between(
+                bundle.time, np.nanmin(e, axis=0), np.nanmax(e, axis=0), color="tab:blue", alpha=0.25, label="min-max over paths"
+            )
             ax.plot(bundle.time, np.nanmedian(e, axis=0), color="tab:blue", lw=1, label="median")
             ax.axhline(r_safe, color="tab:red", lw=0.8, ls=":")
             ax.axhline(-r_safe, color="tab:red", lw=0.8, ls=":")
@@ -113,7 +117,8 @@ def main(argv: list[str] | None = None) -> int:
     B = inst.bound(float(res.kappa))
     console.print(
         f"[bold]profile {args.profile}[/bold]: {inst.norm} norm, T = {inst.T:g} s, threshold {inst.threshold:.4f} (xi_F(T) = {inst.xi:.4f}"
-        + (f", bound level b = {inst.bound_level:g}" if inst.bound_level is not None else "") + ")"
+        + (f", bound level b = {inst.bound_level:g}" if inst.bound_level is not None else "")
+        + ")"
     )
     console.print(
         f"[bold]oracle[/bold] ({res.status}, {res.seconds:.2f} s): J = {res.cost:.4f} (lower bound {res.lower_bound:.4f}), "
@@ -123,7 +128,16 @@ def main(argv: list[str] | None = None) -> int:
 
     runs = args.out / "runs"
     specs = [
-        RunSpec(algo=a, seed=args.seed, out=str(runs), timesteps=args.timesteps, obs_mode="forklift", position=i, profile=args.profile, overwrite=True)
+        RunSpec(
+            algo=a,
+            seed=args.seed,
+            out=str(runs),
+            timesteps=args.timesteps,
+            obs_mode="forklift",
+            position=i,
+            profile=args.profile,
+            overwrite=True,
+        )
         for i, a in enumerate(("ppo", "ppo-certificate"))
     ]
     t1 = time.perf_counter()
@@ -134,7 +148,15 @@ def main(argv: list[str] | None = None) -> int:
 
     t2 = time.perf_counter()
     summary = evaluate_all(
-        runs, args.out / "eval", T=inst.T, obs_mode="forklift", episodes=args.episodes, seed=args.seed, curve_episodes=200, progress=True, profile=args.profile
+        runs,
+        args.out / "eval",
+        T=inst.T,
+        obs_mode="forklift",
+        episodes=args.episodes,
+        seed=args.seed,
+        curve_episodes=200,
+        progress=True,
+        profile=args.profile,
     )
     t_eval = time.perf_counter() - t2
     print_table(summary, console)
@@ -144,8 +166,13 @@ def main(argv: list[str] | None = None) -> int:
         plot_oracle_arm(res, args.paths, args.seed, args.out / "oracle_tracking_error.png", T=inst.T, r_safe=inst.r_safe)
     t_arm = time.perf_counter() - t3
     total = time.perf_counter() - t0
-    console.print(f"plots: {args.out / 'eval' / 'costs.png'}, {args.out / 'eval' / 'learning_curves.png'}" + (f", {args.out / 'oracle_tracking_error.png'}" if args.paths else ""))
-    console.print(f"tables: {args.out / 'eval' / 'summary.json'}, {args.out / 'eval' / 'summary.csv'}; TensorBoard: tensorboard --logdir {runs}")
+    console.print(
+        f"plots: {args.out / 'eval' / 'costs.png'}, {args.out / 'eval' / 'learning_curves.png'}"
+        + (f", {args.out / 'oracle_tracking_error.png'}" if args.paths else "")
+    )
+    console.print(
+        f"tables: {args.out / 'eval' / 'summary.json'}, {args.out / 'eval' / 'summary.csv'}; TensorBoard: tensorboard --logdir {runs}"
+    )
     console.print(f"wall time {total:.1f} s (oracle {t_oracle:.1f}, training {t_train:.1f}, evaluation {t_eval:.1f}, arm plot {t_arm:.1f})")
     return 0
 

@@ -180,7 +180,7 @@ def optimal_forklift_policy(mdp: FiniteMDP, alpha: float) -> np.ndarray:
         improve = Q[np.arange(n), act] > best[:, 0] + 1e-12 * (1.0 + np.abs(best[:, 0]))
         if not improve.any():
             return np.eye(m)[act]
-        act = np.where(improve, np.argmax(Q <= best + 1e-12 * (1.0 + np.abs(best)), axis=1), act)
+        act = np.where(improve, np.argmax(best + 1e-12 * (1.0 + np.abs(best)) >= Q, axis=1), act)
     raise RuntimeError("policy iteration did not converge")  # pragma: no cover
 
 
@@ -200,4 +200,6 @@ def random_policy(n_states: int, n_actions: int, n_levels: int, seed: int | None
     for name, v in (("n_states", n_states), ("n_actions", n_actions), ("n_levels", n_levels)):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v <= 0:
             raise ValueError(f"{name}: must be a positive integer, got {v!r}")
-    return StationaryPolicy(np.full((n_states, n_actions), 1.0 / n_actions), np.full((n_states, n_levels), 1.0 / n_levels), seed, name="random")
+    return StationaryPolicy(
+        np.full((n_states, n_actions), 1.0 / n_actions), np.full((n_states, n_levels), 1.0 / n_levels), seed, name="random"
+    )

@@ -17,7 +17,6 @@ from .arm import ArmParameters, LoopConfig, batched_step, reference, tracking_er
 from .channel import SDDCChannel
 from .forklift import FiniteMDP, check_policy
 
-
 BACKENDS: tuple[str, ...] = ("compiled", "numpy")
 
 

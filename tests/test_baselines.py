@@ -11,7 +11,6 @@ from baselines.config import ALGOS, load_config
 from baselines.envs import make_instance, make_train_env
 from baselines.lagrange import Lagrange
 from baselines.registry import build_model, load_model
-from baselines.wrappers import CostPenaltyWrapper
 from sddc_gym.certificate import NORM_MODES, certificate_rows
 from sddc_gym.certificate import kappa as kappa_np
 

@@ -36,7 +36,7 @@ def test_defaults_certify_the_paper_monte_carlo_interval():
     # By hand: (1/5) ln(10 / (5 + 5 * 0.3)).
     assert T_max == pytest.approx(np.log(10 / 6.5) / 5, rel=1e-12)
     assert T_max > 0.05
-    assert 0.3 <= xi(0.05)
+    assert xi(0.05) >= 0.3
 
 
 def joint_chain_by_loops(P, pi, u):

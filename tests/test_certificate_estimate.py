@@ -88,7 +88,7 @@ def test_estimate_structure_and_margin(est):
     assert c.w_bar == 1.0 and est.norm == "inf"
     for name in ("L1", "L2", "gamma1"):
         assert getattr(c, name) == pytest.approx(1.1 * est.raw[name], rel=1e-12)
-    assert est.L3 == pytest.approx(1.1 * est.raw["L3"], rel=1e-12)
+    assert pytest.approx(1.1 * est.raw["L3"], rel=1e-12) == est.L3
     assert est.sup_ratio["raw"] == pytest.approx(1.0, abs=1e-9)
     assert est.sup_ratio["margined"] <= 1.0 / 1.1 + 1e-12
     assert est.sup_ratio_total <= 1.0
@@ -165,7 +165,7 @@ def test_comparison_table_uses_certificate_formulas(est):
         r = rows[f"xi(T={T:g})"]
         assert r["default"] == pytest.approx(xi(T, d)) and r["estimated"] == pytest.approx(xi(T, c))
         # certified at T iff T <= MATI(kappa)
-        assert (0.3 <= r["estimated"]) == (T <= mati(0.3, c))
+        assert (r["estimated"] >= 0.3) == (mati(0.3, c) >= T)
     r = rows["MATI(kappa=0.3)"]
     assert r["default"] == pytest.approx(np.log(10 / 6.5) / 5, rel=1e-12)
     assert r["estimated"] == pytest.approx(mati(0.3, c))

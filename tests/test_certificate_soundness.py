@@ -217,12 +217,21 @@ def test_certified_policies_stay_within_their_bound_on_the_arm():
             pis.append(pi)
             us.append(u)
     per = 40
-    stats = simulate_statistics(inst.mdp, inst.channel, np.repeat(pis, per, axis=0), np.repeat(us, per, axis=0),
-                                n_paths=per * len(pis), seconds=8.0, late_seconds=2.0, loop=LoopConfig(T=inst.T), seed=1)
+    stats = simulate_statistics(
+        inst.mdp,
+        inst.channel,
+        np.repeat(pis, per, axis=0),
+        np.repeat(us, per, axis=0),
+        n_paths=per * len(pis),
+        seconds=8.0,
+        late_seconds=2.0,
+        loop=LoopConfig(T=inst.T),
+        seed=1,
+    )
     for i, (pi, u) in enumerate(zip(pis, us)):
-        late = stats.late_mean[i * per:(i + 1) * per]
+        late = stats.late_mean[i * per : (i + 1) * per]
         B = inst.bound(inst.kappa(pi, u))
-        assert B is not None and B <= inst.bound_level * (1 + 1e-9)
+        assert B is not None and inst.bound_level * (1 + 1e-9) >= B
         assert np.all(np.isfinite(late)) and late.mean() <= B
 
 

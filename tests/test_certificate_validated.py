@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from flint import arb
 
-from sddc_gym.arm import ArmParameters, forward_dynamics, mass_matrix, coriolis, gravity
+from sddc_gym.arm import ArmParameters, coriolis, forward_dynamics, gravity, mass_matrix
 from sddc_gym.certificate import validated as V
 from sddc_gym.certificate.estimate import closed_loop_field
 from sddc_gym.certificate.profiles import proven_record
@@ -158,8 +158,16 @@ def test_c0_is_the_reference_sup() -> None:
 
 @pytest.mark.parametrize(
     ("kwargs", "field"),
-    [({"tolerance": 0.0}, "tolerance"), ({"tolerance": -1}, "tolerance"), ({"max_boxes": 0}, "max_boxes"), ({"r_safe": -0.5}, "r_safe"),
-     ({"params": "arm"}, "params"), ({"seed": -1}, "seed"), ({"progress": "yes"}, "progress"), ({"witness_samples": 10}, "witness_samples")],
+    [
+        ({"tolerance": 0.0}, "tolerance"),
+        ({"tolerance": -1}, "tolerance"),
+        ({"max_boxes": 0}, "max_boxes"),
+        ({"r_safe": -0.5}, "r_safe"),
+        ({"params": "arm"}, "params"),
+        ({"seed": -1}, "seed"),
+        ({"progress": "yes"}, "progress"),
+        ({"witness_samples": 10}, "witness_samples"),
+    ],
 )
 def test_bad_arguments(kwargs: dict, field: str) -> None:
     with pytest.raises(ValueError, match=f"^{field}:"):

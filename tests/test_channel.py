@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
+from conftest import binomial_halfwidth
 
 from sddc_gym.channel import SDDCChannel, paper_channel, rayleigh_outage
-from conftest import binomial_halfwidth
 
 
 def test_paper_table():

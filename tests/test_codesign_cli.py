@@ -28,7 +28,7 @@ def test_solve_json(inst_file):
     r = run("solve", inst_file, "--gap", "1e-4", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert SOLVE_KEYS <= set(out)
+    assert set(out) >= SOLVE_KEYS
     assert out["status"] == "optimal"
     assert np.array(out["forklift_policy"]).shape == (2, 2) and np.array(out["power_policy"]).shape == (2, 2)
     assert out["kappa"] <= out["xi"] + 1e-9 and out["lower_bound"] <= out["cost"]
@@ -46,7 +46,7 @@ def test_separation_and_evaluate(inst_file, tmp_path):
     r = run("separation", inst_file, "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert DESIGN_KEYS <= set(out) and DESIGN_KEYS <= set(out["sequential"])
+    assert set(out) >= DESIGN_KEYS and set(out["sequential"]) >= DESIGN_KEYS
     pol = tmp_path / "pol.json"
     pol.write_text(json.dumps({"forklift_policy": [[0.6, 0.4], [0.4, 0.6]], "power_policy": [[0, 1], [0, 1]]}))
     ev = json.loads(run("evaluate", inst_file, pol, "--json").stdout)
@@ -95,9 +95,14 @@ def test_missing_file_bad_json_bad_policy(tmp_path, inst_file):
     broken.write_text("{not json")
     bad_pol = tmp_path / "pol.json"
     bad_pol.write_text(json.dumps({"forklift_policy": [[0.5, 0.6], [1, 0]], "power_policy": [[0, 1], [0, 1]]}))
-    for args in (("solve", tmp_path / "nope.json", "--json"), ("solve", broken, "--json"),
-                 ("evaluate", inst_file, bad_pol, "--json"), ("evaluate", inst_file, tmp_path / "nope.json"),
-                 ("solve",), ("solve", inst_file, "--gap", "abc")):
+    for args in (
+        ("solve", tmp_path / "nope.json", "--json"),
+        ("solve", broken, "--json"),
+        ("evaluate", inst_file, bad_pol, "--json"),
+        ("evaluate", inst_file, tmp_path / "nope.json"),
+        ("solve",),
+        ("solve", inst_file, "--gap", "abc"),
+    ):
         r = run(*args)
         assert r.returncode == 2, args
         lines = r.stderr.strip().splitlines()

@@ -17,7 +17,7 @@ def next_state_kappa(inst, pi, u):
     """max_s sum_s' P_pi[s][s'] theta_eff[s'], from scratch."""
     P, th = np.asarray(inst.P), np.asarray(inst.theta)
     n = th.shape[0]
-    P_pi = sum(pi[:, a:a + 1] * P[a] for a in range(P.shape[0]))
+    P_pi = sum(pi[:, a : a + 1] * P[a] for a in range(P.shape[0]))
     teff = np.array([u[s] @ th[s] for s in range(n)])
     return max(sum(P_pi[s, sp] * teff[sp] for sp in range(n)) for s in range(n))
 
@@ -25,7 +25,7 @@ def next_state_kappa(inst, pi, u):
 def indep_cost(inst, pi, u):
     P = np.asarray(inst.P)
     n = P.shape[1]
-    P_pi = sum(pi[:, a:a + 1] * P[a] for a in range(P.shape[0]))
+    P_pi = sum(pi[:, a : a + 1] * P[a] for a in range(P.shape[0]))
     d = (1 - inst.alpha) * np.linalg.inv(np.eye(n) - inst.alpha * P_pi.T) @ inst.mdp.initial
     return float(d @ ((pi * inst.mdp.cost).sum(1) + inst.weight * u @ inst.channel.power_cost))
 
@@ -56,10 +56,14 @@ def scip_next_state(inst, rel_gap=1e-6):
         for l in range(L):
             m.addCons(y[s, l] == d[s] * u[s, l])
         m.addCons(d[s] == (1 - inst.alpha) * D0[s] + inst.alpha * quicksum(P[a, r, s] * de[r, a] for r in range(N) for a in range(M)))
-        m.addCons(quicksum(P[a, s, sp] * th[sp, l] * pi[s, a] * u[sp, l] for a in range(M) for sp in range(N) for l in range(L))
-                  <= inst.threshold)
-    m.setObjective(quicksum(c[s, a] * de[s, a] for s in range(N) for a in range(M))
-                   + inst.weight * quicksum(cp[l] * y[s, l] for s in range(N) for l in range(L)), "minimize")
+        m.addCons(
+            quicksum(P[a, s, sp] * th[sp, l] * pi[s, a] * u[sp, l] for a in range(M) for sp in range(N) for l in range(L)) <= inst.threshold
+        )
+    m.setObjective(
+        quicksum(c[s, a] * de[s, a] for s in range(N) for a in range(M))
+        + inst.weight * quicksum(cp[l] * y[s, l] for s in range(N) for l in range(L)),
+        "minimize",
+    )
     m.optimize()
     assert m.getStatus() in ("optimal", "gaplimit"), m.getStatus()
     return m.getObjVal(), m.getDualbound()
@@ -88,9 +92,14 @@ def _grid_min(inst, p1, p2):
     b1, b2 = (1 - al) * D0[0], (1 - al) * D0[1]
     d1, d2 = (b1 * a22 - a12 * b2) / det, (a11 * b2 - a21 * b1) / det
     one, zero = np.ones_like(p1), np.zeros_like(p1)
-    lines = [(-one, zero, zero), (one, zero, one), (zero, -one, zero), (zero, one, one),
-             (-p1 * D1, -(1 - p1) * D2, thr - p1 * th[0, 0] - (1 - p1) * th[1, 0]),
-             (-(1 - p2) * D1, -p2 * D2, thr - (1 - p2) * th[0, 0] - p2 * th[1, 0])]
+    lines = [
+        (-one, zero, zero),
+        (one, zero, one),
+        (zero, -one, zero),
+        (zero, one, one),
+        (-p1 * D1, -(1 - p1) * D2, thr - p1 * th[0, 0] - (1 - p1) * th[1, 0]),
+        (-(1 - p2) * D1, -p2 * D2, thr - (1 - p2) * th[0, 0] - p2 * th[1, 0]),
+    ]
     best = np.full(p1.shape, np.inf)
     for i in range(len(lines)):
         for j in range(i + 1, len(lines)):
@@ -101,7 +110,7 @@ def _grid_min(inst, p1, p2):
                 h2 = (a * k - e * f) / den
             ok = np.abs(den) > 1e-14
             h1, h2 = np.where(ok, h1, 0.0), np.where(ok, h2, 0.0)
-            for (x, y, r) in lines:
+            for x, y, r in lines:
                 ok &= x * h1 + y * h2 <= r + 1e-12
             r1 = p1 * c[0, 0] + (1 - p1) * c[0, 1] + inst.weight * ((1 - h1) * cp[0] + h1 * cp[1])
             r2 = p2 * c[1, 0] + (1 - p2) * c[1, 1] + inst.weight * ((1 - h2) * cp[0] + h2 * cp[1])

@@ -6,8 +6,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from sddc_gym.codesign import CodesignInstance, least_kappa, paper_instance, random_instance, separation
 from sddc_gym.certificate import SafetyConstants
+from sddc_gym.codesign import CodesignInstance, least_kappa, paper_instance, random_instance, separation
 from sddc_gym.forklift import stay_policy
 
 
@@ -98,8 +98,8 @@ def test_random_instance_is_valid_and_feasible():
 def test_paper_instance_with_constants_estimated_for_the_arm():
     """The estimated constants (sddc_gym.certificate.estimate) shrink the certified range: T = 0.05 is no longer feasible."""
     from sddc_gym.certificate import mati
-    from sddc_gym.codesign import solve
     from sddc_gym.certificate.estimate import estimate_constants
+    from sddc_gym.codesign import solve
 
     constants = estimate_constants(n_samples=3000, climb_rounds=1).constants
     late = solve(paper_instance(T=0.05, safety=constants, profile="paper"))

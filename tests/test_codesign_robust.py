@@ -86,9 +86,15 @@ def test_time_limit_covers_preprocessing():
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(n=st.integers(2, 4), m=st.integers(1, 3), lv=st.integers(1, 3), seed=st.integers(0, 10_000),
-       lam=st.sampled_from([0.0, 1e-8, 1.0, 1e6, 1e15]), cscale=st.sampled_from([0.0, 1e-6, 1.0, 1e6]),
-       norm=st.sampled_from(["next_state", "aggregated", "aggregated_factor", "paper"]))
+@given(
+    n=st.integers(2, 4),
+    m=st.integers(1, 3),
+    lv=st.integers(1, 3),
+    seed=st.integers(0, 10_000),
+    lam=st.sampled_from([0.0, 1e-8, 1.0, 1e6, 1e15]),
+    cscale=st.sampled_from([0.0, 1e-6, 1.0, 1e6]),
+    norm=st.sampled_from(["next_state", "aggregated", "aggregated_factor", "paper"]),
+)
 def test_solve_never_raises_when_feasible(n, m, lv, seed, lam, cscale, norm):
     inst = random_instance(n, m, lv, seed, norm=norm)
     mdp = FiniteMDP(transitions=inst.P, cost=inst.mdp.cost * cscale, initial=inst.mdp.initial)
@@ -127,7 +133,9 @@ def test_cli_directory_arguments(tmp_path, inst_file):
     one_line_exit_2(run("solve", d))
 
 
-@pytest.mark.parametrize("flag,value", [("--time-limit", "-5"), ("--time-limit", "nan"), ("--time-limit", "inf"), ("--max-nodes", "-3"), ("--gap", "-1")])
+@pytest.mark.parametrize(
+    "flag,value", [("--time-limit", "-5"), ("--time-limit", "nan"), ("--time-limit", "inf"), ("--max-nodes", "-3"), ("--gap", "-1")]
+)
 def test_cli_bad_limits(inst_file, flag, value):
     one_line_exit_2(run("solve", inst_file, flag, value))
 
@@ -139,12 +147,15 @@ def test_solve_api_bad_limits():
             solve(inst, **kw)
 
 
-@pytest.mark.parametrize("mutate", [
-    lambda d: d.__setitem__("T", True),
-    lambda d: d["transitions"][0].__setitem__(0, [True, False]),
-    lambda d: d.__setitem__("alpha", True),
-    lambda d: d["cost"][0].__setitem__(0, False),
-])
+@pytest.mark.parametrize(
+    "mutate",
+    [
+        lambda d: d.__setitem__("T", True),
+        lambda d: d["transitions"][0].__setitem__(0, [True, False]),
+        lambda d: d.__setitem__("alpha", True),
+        lambda d: d["cost"][0].__setitem__(0, False),
+    ],
+)
 def test_cli_booleans_are_not_numbers(tmp_path, mutate):
     d = paper_instance(profile="paper").to_dict()
     mutate(d)
@@ -162,7 +173,9 @@ def test_cli_dev_full(inst_file):
         pytest.skip("no /dev/full")
     for args in (("solve", inst_file, "--json"), ("solve", inst_file), ("separation", inst_file, "--json")):
         with open("/dev/full", "w") as full:
-            r = subprocess.run([sys.executable, "-m", "sddc_gym.codesign", *map(str, args)], stdout=full, stderr=subprocess.PIPE, text=True, timeout=120)
+            r = subprocess.run(
+                [sys.executable, "-m", "sddc_gym.codesign", *map(str, args)], stdout=full, stderr=subprocess.PIPE, text=True, timeout=120
+            )
         one_line_exit_2(r)
 
 

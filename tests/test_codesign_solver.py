@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
+from sddc_gym.channel import paper_channel
 from sddc_gym.codesign import CodesignInstance, paper_instance, random_instance, solve
 from sddc_gym.forklift import FiniteMDP
-from sddc_gym.channel import paper_channel
 
 REL = 1e-4
 
@@ -23,7 +23,7 @@ def indep_eval(inst, pi, u):
     """J and kappa from scratch (no package helpers)."""
     P, th = np.asarray(inst.P), np.asarray(inst.theta)
     n = th.shape[0]
-    P_pi = sum(pi[:, a:a + 1] * P[a] for a in range(P.shape[0]))
+    P_pi = sum(pi[:, a : a + 1] * P[a] for a in range(P.shape[0]))
     d = (1 - inst.alpha) * np.linalg.inv(np.eye(n) - inst.alpha * P_pi.T) @ inst.mdp.initial
     J = float(d @ ((pi * inst.mdp.cost).sum(1) + inst.weight * u @ inst.channel.power_cost))
     if inst.norm == "aggregated":
@@ -37,7 +37,7 @@ def check_result(inst, res):
     assert res.status == "optimal"
     J, k = indep_eval(inst, res.forklift_policy, res.power_policy)
     assert k <= res.xi + 1e-9
-    assert J == pytest.approx(res.cost, abs=1e-9)
+    assert pytest.approx(res.cost, abs=1e-9) == J
     assert res.kappa == pytest.approx(k, abs=1e-12)
     assert res.lower_bound <= res.cost + 1e-12
     assert res.cost - res.lower_bound <= max(1e-6, REL * abs(res.cost)) + 1e-12
@@ -78,7 +78,9 @@ def enumerate_paper(inst, n_grid=31):
     cons = [{"type": "ineq", "fun": lambda x: xi - fk(*x)[1]}]
     for i in idx:
         x0 = np.array([p1[i], p2[i], h1[i], h2[i]])
-        r = minimize(lambda x: fk(*x)[0], x0, method="SLSQP", bounds=[(0, 1)] * 4, constraints=cons, options={"ftol": 1e-13, "maxiter": 300})
+        r = minimize(
+            lambda x: fk(*x)[0], x0, method="SLSQP", bounds=[(0, 1)] * 4, constraints=cons, options={"ftol": 1e-13, "maxiter": 300}
+        )
         x = np.clip(r.x, 0, 1)
         Jx, kx = fk(*x)
         if kx <= xi + 1e-10:
@@ -86,10 +88,18 @@ def enumerate_paper(inst, n_grid=31):
     return best
 
 
-@pytest.mark.parametrize("norm,T,kind", [
-    ("aggregated", 0.01, "slack"), ("aggregated", 0.03, "binding"), ("aggregated", 0.05, "binding"),
-    ("aggregated", 0.08, "binding"), ("paper", 0.005, "binding"), ("paper", 0.02, "binding"), ("paper", 0.05, "binding"),
-])
+@pytest.mark.parametrize(
+    "norm,T,kind",
+    [
+        ("aggregated", 0.01, "slack"),
+        ("aggregated", 0.03, "binding"),
+        ("aggregated", 0.05, "binding"),
+        ("aggregated", 0.08, "binding"),
+        ("paper", 0.005, "binding"),
+        ("paper", 0.02, "binding"),
+        ("paper", 0.05, "binding"),
+    ],
+)
 def test_paper_instance_against_enumeration(norm, T, kind):
     inst = paper_instance(T=T, norm=norm, profile="paper")
     res = solve(inst)
@@ -157,21 +167,34 @@ def scip_reference(inst):
     for sp in range(N):
         m.addCons(d[sp] == (1 - inst.alpha) * D0[sp] + inst.alpha * quicksum(P[a, s, sp] * de[s, a] for s in range(N) for a in range(M)))
         if inst.norm == "aggregated":
-            m.addCons(quicksum(P[a, s, sp] * th[s, l] * pi[s, a] * u[s, l] for s in range(N) for a in range(M) for l in range(L)) <= inst.xi)
+            m.addCons(
+                quicksum(P[a, s, sp] * th[s, l] * pi[s, a] * u[s, l] for s in range(N) for a in range(M) for l in range(L)) <= inst.xi
+            )
         else:
             for lp in range(L):
                 m.addCons(u[sp, lp] * quicksum(P[a, s, sp] * th[s].sum() * pi[s, a] for s in range(N) for a in range(M)) <= inst.xi)
-    m.setObjective(quicksum(c[s, a] * de[s, a] for s in range(N) for a in range(M))
-                   + inst.weight * quicksum(cp[l] * y[s, l] for s in range(N) for l in range(L)), "minimize")
+    m.setObjective(
+        quicksum(c[s, a] * de[s, a] for s in range(N) for a in range(M))
+        + inst.weight * quicksum(cp[l] * y[s, l] for s in range(N) for l in range(L)),
+        "minimize",
+    )
     m.optimize()
     assert m.getStatus() in ("optimal", "gaplimit"), m.getStatus()
     return m.getObjVal(), m.getDualbound()
 
 
-@pytest.mark.parametrize("n,m,L,seed,norm", [
-    (3, 2, 2, 1, "aggregated"), (3, 3, 3, 3, "aggregated"), (4, 2, 3, 4, "aggregated"), (5, 3, 2, 5, "aggregated"),
-    (3, 2, 3, 7, "paper"), (4, 3, 2, 8, "paper"), (5, 2, 2, 9, "paper"),
-])
+@pytest.mark.parametrize(
+    "n,m,L,seed,norm",
+    [
+        (3, 2, 2, 1, "aggregated"),
+        (3, 3, 3, 3, "aggregated"),
+        (4, 2, 3, 4, "aggregated"),
+        (5, 3, 2, 5, "aggregated"),
+        (3, 2, 3, 7, "paper"),
+        (4, 3, 2, 8, "paper"),
+        (5, 2, 2, 9, "paper"),
+    ],
+)
 def test_random_against_scip(n, m, L, seed, norm):
     inst = random_instance(n, m, L, seed, norm=norm)
     res = solve(inst)
@@ -184,6 +207,7 @@ def test_random_against_scip(n, m, L, seed, norm):
 
 def test_slack_random_instance():
     from dataclasses import replace
+
     from sddc_gym.channel import SDDCChannel
 
     inst = random_instance(4, 3, 3, 11)
@@ -263,7 +287,7 @@ def test_ggp_options_are_valid(opts):
     g = solve(inst, method="ggp", time_limit=1.5, **opts)
     f = solve(inst)
     J, k = indep_eval(inst, g.forklift_policy, g.power_policy)
-    assert k <= g.xi + 1e-9 and J == pytest.approx(g.cost, abs=1e-9)
+    assert k <= g.xi + 1e-9 and pytest.approx(g.cost, abs=1e-9) == J
     assert g.lower_bound <= f.cost + 1e-12
     assert g.cost == pytest.approx(f.cost, rel=REL)
     assert g.status in ("optimal", "limit")

@@ -218,7 +218,9 @@ _FUZZ_VENV = ArmForkliftVectorEnv(2, profile="paper", n_sub=1)
 
 
 @settings(max_examples=150, deadline=None)
-@given(actions=st.one_of(_actions, st.lists(st.lists(st.integers(-1, 2), min_size=2, max_size=2), min_size=2, max_size=2)), options=_options)
+@given(
+    actions=st.one_of(_actions, st.lists(st.lists(st.integers(-1, 2), min_size=2, max_size=2), min_size=2, max_size=2)), options=_options
+)
 def test_fuzz_vector_step_and_reset(actions: object, options: object) -> None:
     venv = _FUZZ_VENV
     try:

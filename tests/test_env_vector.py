@@ -58,7 +58,7 @@ def test_next_step_autoreset() -> None:
     venv = ArmForkliftVectorEnv(3, obs_mode="forklift", max_episode_steps=16)
     venv.reset(seed=0)
     a = np.ones((3, 2), dtype=int)
-    for k in range(16):
+    for _k in range(16):
         _, r, te, tr, info = venv.step(a)
     assert tr.all() and not te.any() and not info["reset"].any()
     obs, r, te, tr, info = venv.step(a)
@@ -134,7 +134,7 @@ def test_sb3_adapter_semantics() -> None:
     obs = ad.reset()
     assert obs.shape == (4, 8) and obs.dtype == np.float32
     a = np.ones((4, 2), dtype=np.int64)
-    for k in range(16):
+    for _k in range(16):
         obs, r, done, infos = ad.step(a)
         assert all("cost" in i for i in infos)
     assert done.all()

@@ -140,28 +140,63 @@ EXPERIMENTS_DIR = Path(paper.__file__).resolve().parent
 
 #: Per item: ``{table: columns it must have}`` (the CSVs and the report are built from these).
 EXPECTED_COLUMNS: dict[str, dict[str, set[str]]] = {
-    "1": {"series": {"t", "sinusoid_max_x1", "constant_min_x4", "sinusoid_mean_norm", "constant_max_norm"},
-          "summary": {"reference", "env0", "env_last", "ratio", "mean_last", "ever_unsafe", "delivery", "converged"}},
-    "2": {"mati": {"stay_s1", "stay_s2", "kappa_aggregated", "kappa_paper", "Ts_aggregated", "Ts_est_aggregated", "Tn_settle",
-                   "Tn_converge", "fail_settle", "fail_converge", "ratio_settle", "ratio_converge", "ratio_est_settle"},
-          "search": {"stay_s1", "test", "T", "passed", "reason", "max_last", "mean_last"},
-          "constants": {"L1", "L2", "gamma1", "w_bar", "n_samples"}},
-    "2b": {"series": {"reference", "M_w", "t", "mean_norm", "frac_outside", "markov_bound"},
-           "summary": {"reference", "M_w", "mean_last", "mean_prev", "settled", "frac_last", "markov_last", "below_markov"}},
-    "3": {"bounds": {"norm", "method", "iteration", "lower_bound", "upper_bound"},
-          "summary": {"norm", "method", "status", "cost", "lower_bound", "gap", "iterations", "lb_monotone", "ub_monotone"}},
-    "4": {"T_sweep": {"T", "norm", "xi", "status", "cost", "stay_s2", "pH_s2", "active", "largest_feasible_T", "sep_cost"},
-          "violation": {"norm", "T", "status", "kappa", "violation_rate", "late_mean"}},
-    "5": {"fading": {"norm", "theta_s2_pH", "T", "status", "cost", "sep_status", "sep_cost", "seq_cost"},
-          "T_sweep": {"T", "norm", "cost", "sep_cost", "seq_cost", "sep_largest_feasible_T"}},
+    "1": {
+        "series": {"t", "sinusoid_max_x1", "constant_min_x4", "sinusoid_mean_norm", "constant_max_norm"},
+        "summary": {"reference", "env0", "env_last", "ratio", "mean_last", "ever_unsafe", "delivery", "converged"},
+    },
+    "2": {
+        "mati": {
+            "stay_s1",
+            "stay_s2",
+            "kappa_aggregated",
+            "kappa_paper",
+            "Ts_aggregated",
+            "Ts_est_aggregated",
+            "Tn_settle",
+            "Tn_converge",
+            "fail_settle",
+            "fail_converge",
+            "ratio_settle",
+            "ratio_converge",
+            "ratio_est_settle",
+        },
+        "search": {"stay_s1", "test", "T", "passed", "reason", "max_last", "mean_last"},
+        "constants": {"L1", "L2", "gamma1", "w_bar", "n_samples"},
+    },
+    "2b": {
+        "series": {"reference", "M_w", "t", "mean_norm", "frac_outside", "markov_bound"},
+        "summary": {"reference", "M_w", "mean_last", "mean_prev", "settled", "frac_last", "markov_last", "below_markov"},
+    },
+    "3": {
+        "bounds": {"norm", "method", "iteration", "lower_bound", "upper_bound"},
+        "summary": {"norm", "method", "status", "cost", "lower_bound", "gap", "iterations", "lb_monotone", "ub_monotone"},
+    },
+    "4": {
+        "T_sweep": {"T", "norm", "xi", "status", "cost", "stay_s2", "pH_s2", "active", "largest_feasible_T", "sep_cost"},
+        "violation": {"norm", "T", "status", "kappa", "violation_rate", "late_mean"},
+    },
+    "5": {
+        "fading": {"norm", "theta_s2_pH", "T", "status", "cost", "sep_status", "sep_cost", "seq_cost"},
+        "T_sweep": {"T", "norm", "cost", "sep_cost", "seq_cost", "sep_largest_feasible_T"},
+    },
 }
 
 
 def tiny_settings() -> paper.Settings:
     """Smaller than ``--quick``: enough for every item to produce every table."""
-    return replace(paper.quick_settings(), n_paths=20, seconds=2.0, window=1.0, stay_grid=(0.6,), disturbances=(5.0,),
-                   theta_grid=(0.3,), T_sweep={"aggregated": (0.05, 0.1), "paper": (0.01, 0.07)}, ggp_time_limit=0.5,
-                   constants_samples=500, backend="env")
+    return replace(
+        paper.quick_settings(),
+        n_paths=20,
+        seconds=2.0,
+        window=1.0,
+        stay_grid=(0.6,),
+        disturbances=(5.0,),
+        theta_grid=(0.3,),
+        T_sweep={"aggregated": (0.05, 0.1), "paper": (0.01, 0.07)},
+        ggp_time_limit=0.5,
+        constants_samples=500,
+        backend="env",
+    )
 
 
 @pytest.mark.parametrize("item", paper.ITEMS, ids=lambda it: it.key)
@@ -186,8 +221,12 @@ def test_every_oracle_instance_uses_the_paper_profile() -> None:
         inst = oracle_instance(0.05, norm)
         assert inst.profile == "paper" and inst.norm == norm and inst.safety == SafetyConstants()
     # and no other call site builds one without it (the project default is the proven profile)
-    calls = [node for path in EXPERIMENTS_DIR.glob("*.py") for node in ast.walk(ast.parse(path.read_text()))
-             if isinstance(node, ast.Call) and getattr(node.func, "id", getattr(node.func, "attr", None)) == "paper_instance"]
+    calls = [
+        node
+        for path in EXPERIMENTS_DIR.glob("*.py")
+        for node in ast.walk(ast.parse(path.read_text()))
+        if isinstance(node, ast.Call) and getattr(node.func, "id", getattr(node.func, "attr", None)) == "paper_instance"
+    ]
     assert calls and all(any(k.arg == "profile" for k in c.keywords) for c in calls)
 
 

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+from conftest import binomial_halfwidth
 
 from sddc_gym.channel import paper_channel
 from sddc_gym.forklift import (
@@ -11,7 +12,6 @@ from sddc_gym.forklift import (
     stationary_distribution,
     stay_policy,
 )
-from conftest import binomial_halfwidth
 
 
 def test_paper_instance_moves():

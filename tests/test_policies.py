@@ -106,7 +106,9 @@ def test_oracle_and_separation_factories() -> None:
     with pytest.raises(ValueError, match="variant"):
         separation_policy(sep, "joint")
     with pytest.raises(ValueError, match="sequential"):
-        separation_policy({"forklift_policy": PI, "power_policy": U, "sequential": {"status": "infeasible", "forklift_policy": None}}, "sequential")
+        separation_policy(
+            {"forklift_policy": PI, "power_policy": U, "sequential": {"status": "infeasible", "forklift_policy": None}}, "sequential"
+        )
 
 
 def test_optimal_forklift_policy_beats_every_deterministic_policy() -> None:
@@ -114,9 +116,7 @@ def test_optimal_forklift_policy_beats_every_deterministic_policy() -> None:
     for slip in (0.0, 0.2):
         mdp, ch = paper_two_state(slip), paper_channel()
         u = np.array([[1.0, 0.0], [1.0, 0.0]])
-        best = min(
-            discounted_cost(mdp, ch, np.eye(2)[list(acts)], u, 0.8, weight=0.0) for acts in itertools.product(range(2), repeat=2)
-        )
+        best = min(discounted_cost(mdp, ch, np.eye(2)[list(acts)], u, 0.8, weight=0.0) for acts in itertools.product(range(2), repeat=2))
         pi = optimal_forklift_policy(mdp, 0.8)
         assert discounted_cost(mdp, ch, pi, u, 0.8, weight=0.0) == pytest.approx(best, abs=1e-12)
     # paper instance: go in both states (cost 0.5, 1.0 alternating)

@@ -78,8 +78,23 @@ def test_a_live_lock_refuses_a_second_writer_and_a_stale_one_is_taken_over(tmp_p
 
 def test_sigint_saves_a_checkpoint_then_resume_appends_history_and_evaluate_scores_both(tmp_path) -> None:
     out = tmp_path / "runs"
-    argv = [sys.executable, str(ROOT / "train.py"), "--algo", "ppo", "--timesteps", "200000", "--n-envs", "2", "--checkpoint-freq", "512",
-            "--no-progress", "--profile", "paper", "--out", str(out)]
+    argv = [
+        sys.executable,
+        str(ROOT / "train.py"),
+        "--algo",
+        "ppo",
+        "--timesteps",
+        "200000",
+        "--n-envs",
+        "2",
+        "--checkpoint-freq",
+        "512",
+        "--no-progress",
+        "--profile",
+        "paper",
+        "--out",
+        str(out),
+    ]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     ckpt = out / "ppo" / "0" / "checkpoints" / "model_512_steps.zip"
@@ -105,7 +120,12 @@ def test_sigint_saves_a_checkpoint_then_resume_appends_history_and_evaluate_scor
     assert [r.name for r in runs] == ["ppo/0"] and runs[0].status == "interrupted" and runs[0].model_path.name == f"model_{steps}_steps.zip"
     assert len(problems) == 1 and problems[0].startswith("ppo/7: skipped")
     ev = tmp_path / "eval"
-    assert evaluate.main(["--runs", str(out), "--out", str(ev), "--episodes", "20", "--curve-episodes", "0", "--no-progress", "--profile", "paper"]) == 0
+    assert (
+        evaluate.main(
+            ["--runs", str(out), "--out", str(ev), "--episodes", "20", "--curve-episodes", "0", "--no-progress", "--profile", "paper"]
+        )
+        == 0
+    )
     summary = json.loads((ev / "summary.json").read_text())
     row = {p["name"]: p for p in summary["policies"]}["ppo/0"]
     assert row["status"] == "interrupted" and row["model"] == f"model_{steps}_steps.zip"
@@ -113,8 +133,27 @@ def test_sigint_saves_a_checkpoint_then_resume_appends_history_and_evaluate_scor
 
     # resume to a target just past the checkpoint: monitor rows appended under one header, one TensorBoard run
     target = steps + 1024
-    assert train.main(["--algo", "ppo", "--timesteps", str(target), "--n-envs", "2", "--checkpoint-freq", "512", "--no-progress",
-                       "--profile", "paper", "--out", str(out), "--resume"]) == 0
+    assert (
+        train.main(
+            [
+                "--algo",
+                "ppo",
+                "--timesteps",
+                str(target),
+                "--n-envs",
+                "2",
+                "--checkpoint-freq",
+                "512",
+                "--no-progress",
+                "--profile",
+                "paper",
+                "--out",
+                str(out),
+                "--resume",
+            ]
+        )
+        == 0
+    )
     m = _manifest(out)
     assert m["status"] == "done" and m["steps_done"] >= target and m["resumed"] == 1 and (d / "model.zip").is_file()
     lines = (d / "monitor.csv").read_text().splitlines()
@@ -127,7 +166,9 @@ def test_evaluate_checks_out_is_writable_before_any_work(tmp_path, capsys) -> No
     blocker = tmp_path / "file"
     blocker.write_text("")
     with pytest.raises(SystemExit) as exc:
-        evaluate.main(["--runs", str(tmp_path / "none"), "--out", str(blocker / "eval"), "--episodes", "2", "--no-progress", "--profile", "paper"])
+        evaluate.main(
+            ["--runs", str(tmp_path / "none"), "--out", str(blocker / "eval"), "--episodes", "2", "--no-progress", "--profile", "paper"]
+        )
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--out" in err

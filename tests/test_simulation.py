@@ -1,11 +1,11 @@
 import numpy as np
 import pytest
+from conftest import binomial_halfwidth
 
 from sddc_gym.arm import LoopConfig
 from sddc_gym.channel import paper_channel
 from sddc_gym.forklift import paper_two_state, stay_policy
 from sddc_gym.simulation import simulate_paths
-from conftest import binomial_halfwidth
 
 HIGH = np.array([[0.0, 1.0], [0.0, 1.0]])
 
@@ -53,7 +53,9 @@ def test_simulation_rejects_bad_input(kwargs, field):
 
 def test_diverging_paths_are_reported_as_infinite_norm():
     low = np.array([[1.0, 0.0], [1.0, 0.0]])
-    paths = simulate_paths(paper_two_state(), paper_channel(), stay_policy(0.0, 1.0), low, n_paths=100, seconds=8.0, loop=LoopConfig(T=0.1), seed=0)
+    paths = simulate_paths(
+        paper_two_state(), paper_channel(), stay_policy(0.0, 1.0), low, n_paths=100, seconds=8.0, loop=LoopConfig(T=0.1), seed=0
+    )
     final = paths.error_norm[:, -1]
     assert np.all((final > 0) | np.isinf(final))
     assert np.mean(final > 0.5) > 0.5  # parked in the shadow on low power at T = 0.1: most paths leave the safe set

@@ -16,14 +16,25 @@ sys.path.insert(0, str(ROOT))
 
 import evaluate  # noqa: E402
 import train  # noqa: E402
+from baselines.certificate_torch import policy_tables  # noqa: E402
 from baselines.envs import make_instance  # noqa: E402
 from baselines.evaluation import StationaryScorable, rollout, score  # noqa: E402
 from baselines.registry import load_model  # noqa: E402
-from baselines.certificate_torch import policy_tables  # noqa: E402
 
 SUMMARY_KEYS = {
-    "name", "cost_mean", "cost_ci95", "exact_cost", "regret", "regret_pct", "kappa", "certified", "ex_bound", "ex_late", "ex_late_ci95",
-    "violation_rate", "diverged_rate",
+    "name",
+    "cost_mean",
+    "cost_ci95",
+    "exact_cost",
+    "regret",
+    "regret_pct",
+    "kappa",
+    "certified",
+    "ex_bound",
+    "ex_late",
+    "ex_late_ci95",
+    "violation_rate",
+    "diverged_rate",
 }
 TOP_KEYS = {"profile", "norm", "T", "r_safe", "threshold", "xi", "oracle_cost", "policies"}
 
@@ -72,14 +83,22 @@ def test_evaluate_cli_rejects_bad_input_with_exit_2(argv, tmp_path) -> None:
 def test_reference_only_evaluation_and_oracle_mc_matches_exact(tmp_path) -> None:
     out = tmp_path / "eval"
     # the paper's numbers: paper profile (its constants, aggregated norm, T = 0.05)
-    assert evaluate.main(["--runs", str(tmp_path / "missing"), "--out", str(out), "--episodes", "1000", "--no-progress", "--profile", "paper"]) == 0
+    assert (
+        evaluate.main(["--runs", str(tmp_path / "missing"), "--out", str(out), "--episodes", "1000", "--no-progress", "--profile", "paper"])
+        == 0
+    )
     summary = json.loads((out / "summary.json").read_text())
     inst = make_instance(0.05, profile="paper")
     assert summary["xi"] == pytest.approx(inst.xi) and summary["threshold"] == pytest.approx(inst.threshold)
-    assert TOP_KEYS <= set(summary) and (summary["profile"], summary["norm"], summary["T"], summary["r_safe"]) == ("paper", "aggregated", 0.05, 0.5)
+    assert set(summary) >= TOP_KEYS and (summary["profile"], summary["norm"], summary["T"], summary["r_safe"]) == (
+        "paper",
+        "aggregated",
+        0.05,
+        0.5,
+    )
     names = [p["name"] for p in summary["policies"]]
     assert names[0] == "oracle" and "always_high_power" in names and "random" in names
-    assert all(SUMMARY_KEYS <= set(p) for p in summary["policies"])
+    assert all(set(p) >= SUMMARY_KEYS for p in summary["policies"])
     oracle = summary["policies"][0]
     # The oracle's Monte Carlo J agrees with its exact J within the 95% interval.
     assert abs(oracle["cost_mean"] - oracle["exact_cost"]) <= oracle["cost_ci95"]
@@ -118,8 +137,26 @@ def test_marginal_of_a_stationary_policy_is_its_table_in_full_mode() -> None:
 
 def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
     runs = tmp_path / "runs"
-    argv = ["--algo", "ppo-certificate", "--seeds", "0", "1", "--workers", "2", "--timesteps", "2048", "--n-envs", "4",
-            "--checkpoint-freq", "1024", "--out", str(runs), "--no-progress", "--profile", "paper"]
+    argv = [
+        "--algo",
+        "ppo-certificate",
+        "--seeds",
+        "0",
+        "1",
+        "--workers",
+        "2",
+        "--timesteps",
+        "2048",
+        "--n-envs",
+        "4",
+        "--checkpoint-freq",
+        "1024",
+        "--out",
+        str(runs),
+        "--no-progress",
+        "--profile",
+        "paper",
+    ]
     assert train.main(argv) == 0
     for seed in (0, 1):
         d = runs / "ppo-certificate" / str(seed)
@@ -131,7 +168,11 @@ def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
         # 4 envs x 512 steps: 3 full 160-step episodes each (fewer only if an episode diverged)
         n_eps = len((d / "monitor.csv").read_text().splitlines()) - 2
         assert 4 * 3 - 4 <= n_eps <= 4 * 3 + 4
-        assert sorted(p.name for p in (d / "checkpoints").iterdir()) == ["model_0_steps.zip", "model_1024_steps.zip", "model_2048_steps.zip"]
+        assert sorted(p.name for p in (d / "checkpoints").iterdir()) == [
+            "model_0_steps.zip",
+            "model_1024_steps.zip",
+            "model_2048_steps.zip",
+        ]
         assert list((d / "tb").rglob("events.out.tfevents.*"))
     # the two seeds differ
     t0 = policy_tables(load_model("ppo-certificate", runs / "ppo-certificate/0/model.zip").policy, 2)[1]
@@ -139,7 +180,12 @@ def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
     assert not np.allclose(t0, t1)
 
     out = tmp_path / "eval"
-    assert evaluate.main(["--runs", str(runs), "--out", str(out), "--episodes", "300", "--curve-episodes", "20", "--no-progress", "--profile", "paper"]) == 0
+    assert (
+        evaluate.main(
+            ["--runs", str(runs), "--out", str(out), "--episodes", "300", "--curve-episodes", "20", "--no-progress", "--profile", "paper"]
+        )
+        == 0
+    )
     summary = json.loads((out / "summary.json").read_text())
     by = {p["name"]: p for p in summary["policies"]}
     inst = make_instance(0.05, profile="paper")
@@ -174,12 +220,16 @@ def test_evaluate_where_nothing_is_certifiable_scores_the_rest_uncertified(tmp_p
     with pytest.warns(UserWarning, match="certifies no policy"):
         assert evaluate.main(["--runs", str(tmp_path / "none"), "--out", str(out), "--episodes", "20", "--T", "0.05", "--no-progress"]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert TOP_KEYS <= set(summary) and summary["profile"] == "proven" and summary["norm"] == "next_state" and summary["T"] == 0.05
-    assert summary["oracle_cost"] is None and summary["threshold"] == pytest.approx(make_instance(0.05).threshold) and not summary["certifiable"]
+    assert set(summary) >= TOP_KEYS and summary["profile"] == "proven" and summary["norm"] == "next_state" and summary["T"] == 0.05
+    assert (
+        summary["oracle_cost"] is None
+        and summary["threshold"] == pytest.approx(make_instance(0.05).threshold)
+        and not summary["certifiable"]
+    )
     names = [p["name"] for p in summary["policies"]]
     assert names == ["always_high_power", "random"]
     for p in summary["policies"]:
-        assert SUMMARY_KEYS <= set(p) and p["certified"] is False and p["ex_bound"] is None and p["regret"] is None
+        assert set(p) >= SUMMARY_KEYS and p["certified"] is False and p["ex_bound"] is None and p["regret"] is None
         assert p["horizon"] == 160 and np.isfinite(p["ex_late"])
 
 

@@ -88,7 +88,9 @@ def test_episode_cost_wrapper_merges_into_record_episode_statistics() -> None:
 @pytest.mark.parametrize("mode", ["vector_entry_point", "sync", "async"])
 def test_vector_episode_cost_wrapper_matches_a_hand_rolled_sum(mode: str) -> None:
     n = 3
-    venv = VectorEpisodeCostWrapper(gym.make_vec("SDDC-ArmForklift-Paper-v0", num_envs=n, vectorization_mode=mode, T=0.1, max_episode_steps=30))
+    venv = VectorEpisodeCostWrapper(
+        gym.make_vec("SDDC-ArmForklift-Paper-v0", num_envs=n, vectorization_mode=mode, T=0.1, max_episode_steps=30)
+    )
     try:
         obs, info = venv.reset(seed=11)
         np.testing.assert_array_equal(info["episode_cost"], 0.0)
@@ -113,7 +115,10 @@ def test_vector_episode_cost_wrapper_matches_a_hand_rolled_sum(mode: str) -> Non
 
 def test_vector_episode_cost_wrapper_refuses_same_step_autoreset() -> None:
     venv = gym.make_vec(
-        "SDDC-ArmForklift-Paper-v0", num_envs=2, vectorization_mode="sync", vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
+        "SDDC-ArmForklift-Paper-v0",
+        num_envs=2,
+        vectorization_mode="sync",
+        vector_kwargs={"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP},
     )
     with pytest.raises(ValueError, match="autoreset"):
         VectorEpisodeCostWrapper(venv)

@@ -106,7 +106,7 @@ class SafetyConstants:
         return out
 
     @classmethod
-    def from_dict(cls, data: Any) -> "SafetyConstants":
+    def from_dict(cls, data: Any) -> SafetyConstants:
         """Read the instance file's ``"safety"`` object.
 
         :param data: a mapping with ``L1``, ``L2``, ``gamma1``, ``w_bar`` and optional ``w_lower``, ``c0``, ``L3``.
@@ -300,7 +300,9 @@ def joint_chain_matrix(transitions: np.ndarray, forklift_policy: np.ndarray, pow
     return block.reshape(n * n_levels, n * n_levels)
 
 
-def paper_certificate_matrix(transitions: np.ndarray, outage: np.ndarray, forklift_policy: np.ndarray, power_policy: np.ndarray) -> np.ndarray:
+def paper_certificate_matrix(
+    transitions: np.ndarray, outage: np.ndarray, forklift_policy: np.ndarray, power_policy: np.ndarray
+) -> np.ndarray:
     """``Pm diag(theta)`` of the paper's theorem as printed; its induced inf-norm is ``kappa`` in mode ``paper``."""
     return joint_chain_matrix(transitions, forklift_policy, power_policy) * outage.reshape(-1)[None, :]
 

@@ -35,8 +35,9 @@ import numpy as np
 import scipy.linalg
 
 from .._validation import check_nonnegative_scalar, check_open_unit, check_positive, check_positive_int
-from ..arm import ArmParameters, forward_dynamics, mass_matrix, coriolis, gravity, reference
-from .core import SafetyConstants, kappa as certificate_kappa, mati, xi
+from ..arm import ArmParameters, coriolis, forward_dynamics, gravity, mass_matrix, reference
+from .core import SafetyConstants, mati, xi
+from .core import kappa as certificate_kappa
 
 NORM = "inf"
 ERROR_CONVENTION = "e = [q - qh; qd - vh] (plant state now minus held measurement; paper: e = y(t) - y_hat(t_k))"
@@ -173,7 +174,9 @@ def sample_region(params: ArmParameters, r_safe: float, n: int, rng: np.random.G
     return _theta_to_points(_sample_theta(params, r_safe, n, rng), params)
 
 
-def _climb(theta: np.ndarray, objective, params: ArmParameters, r_safe: float, rng: np.random.Generator, iters: int = 120, n_cand: int = 8) -> tuple[np.ndarray, np.ndarray]:
+def _climb(
+    theta: np.ndarray, objective, params: ArmParameters, r_safe: float, rng: np.random.Generator, iters: int = 120, n_cand: int = 8
+) -> tuple[np.ndarray, np.ndarray]:
     """Batched (1+lambda) random local search maximising ``objective(t, x, e)`` within the region.
 
     One start per row of ``theta``; the per-start step grows by 1.3 on success and shrinks by 0.7
@@ -304,7 +307,9 @@ def iss_gain(params: ArmParameters = ArmParameters(), n_time: int = 100, per_per
     A_all, B_all = linearisation(times, params)
     A = A_all.mean(axis=0)
     if np.max(np.abs(A_all - A)) > 1e-5:
-        raise ValueError("params: the linearised state matrix is not constant over the reference; the feedback-linearising controller is assumed")
+        raise ValueError(
+            "params: the linearised state matrix is not constant over the reference; the feedback-linearising controller is assumed"
+        )
     eig = np.linalg.eigvals(A)
     if np.max(eig.real) >= 0.0:
         raise ValueError(f"gain: the closed loop A = [[0, I], [-Kp, -Kd]] must be Hurwitz, eigenvalues {eig}")
@@ -493,7 +498,9 @@ def estimate_constants(
     gamma1_raw = gains[gamma1_method]
 
     def best(front: np.ndarray) -> tuple[float, float]:
-        taus = np.array([mati(kappa_ref, SafetyConstants(max(l1, 1e-12), l2, gamma1_raw, 1.0)) if np.isfinite(l1) else -1.0 for l2, l1 in front])
+        taus = np.array(
+            [mati(kappa_ref, SafetyConstants(max(l1, 1e-12), l2, gamma1_raw, 1.0)) if np.isfinite(l1) else -1.0 for l2, l1 in front]
+        )
         l2, l1 = (float(v) for v in front[int(np.argmax(taus))])
         return l2, max(l1, 1e-12)
 
@@ -600,7 +607,9 @@ def comparison_table(
     if not isinstance(est, SafetyConstants):
         raise ValueError(f"estimated: must be a ConstantsEstimate or SafetyConstants, got {type(estimated).__name__}")
     k = monte_carlo_kappa() if kappa_value is None else float(kappa_value)
-    rows = [{"quantity": name, "default": getattr(default, name), "estimated": getattr(est, name)} for name in ("L1", "L2", "gamma1", "w_bar")]
+    rows = [
+        {"quantity": name, "default": getattr(default, name), "estimated": getattr(est, name)} for name in ("L1", "L2", "gamma1", "w_bar")
+    ]
     for T in intervals:
         rows.append({"quantity": f"xi(T={T:g})", "default": xi(T, default), "estimated": xi(T, est)})
     rows.append({"quantity": f"MATI(kappa={k:g})", "default": mati(k, default), "estimated": mati(k, est)})
@@ -620,7 +629,7 @@ def report(est: ConstantsEstimate) -> str:
     lines = [
         f"safe set |x|_inf <= {est.r_safe:g}; norm {est.norm}; {est.error_convention}",
         f"error box |e_i| <= {np.array2string(est.error_box, precision=4)}; n_samples {est.n_samples}, seed {est.seed}, margin {est.margin:g}",
-        f"Assumption 2 (W = |e|_inf, w_lower = w_bar = 1): |g| <= L1|e| + L2|x| + L3|w| + offset",
+        "Assumption 2 (W = |e|_inf, w_lower = w_bar = 1): |g| <= L1|e| + L2|x| + L3|w| + offset",
         f"  raw L1 {est.raw['L1']:.4f}  L2 {est.raw['L2']:.4f}  L3 {est.raw['L3']:.4f};  offset {est.offset:.4f}",
         f"  margined L1 {c.L1:.4f}  L2 {c.L2:.4f}  L3 {est.L3:.4f}",
         f"  random samples only (before the local search): L1 {est.random_only['L1']:.4f}  L2 {est.random_only['L2']:.4f}",
@@ -639,7 +648,10 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
     import sys
 
-    ap = argparse.ArgumentParser(prog="python -m sddc_gym.certificate estimate", description="Estimate the certificate constants for the arm and compare them with the defaults.")
+    ap = argparse.ArgumentParser(
+        prog="python -m sddc_gym.certificate estimate",
+        description="Estimate the certificate constants for the arm and compare them with the defaults.",
+    )
     ap.add_argument("--r-safe", type=float, default=0.5)
     ap.add_argument("--n-samples", type=int, default=30000)
     ap.add_argument("--seed", type=int, default=0)
@@ -647,7 +659,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gamma1-method", default="ltv", choices=GAMMA1_METHODS)
     args = ap.parse_args(argv)
     try:
-        est = estimate_constants(r_safe=args.r_safe, n_samples=args.n_samples, seed=args.seed, margin=args.margin, gamma1_method=args.gamma1_method)
+        est = estimate_constants(
+            r_safe=args.r_safe, n_samples=args.n_samples, seed=args.seed, margin=args.margin, gamma1_method=args.gamma1_method
+        )
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -68,8 +68,13 @@ def proven_constants() -> SafetyConstants:
     rec = proven_record()
     c = rec["constants"]
     return SafetyConstants(
-        L1=c["L1"]["proven"], L2=c["L2"]["proven"], gamma1=c["gamma1"]["proven"], w_bar=c["w_bar"], w_lower=c["w_lower"],
-        offset=c["c0"]["proven"], L3=c["L3"]["proven"],
+        L1=c["L1"]["proven"],
+        L2=c["L2"]["proven"],
+        gamma1=c["gamma1"]["proven"],
+        w_bar=c["w_bar"],
+        w_lower=c["w_lower"],
+        offset=c["c0"]["proven"],
+        L3=c["L3"]["proven"],
     )
 
 
@@ -83,10 +88,22 @@ def get_profile(name: str = DEFAULT_PROFILE) -> Profile:
         raise ValueError(f"profile: must be one of {PROFILE_NAMES}, got {name!r}")
     if name == "paper":
         return Profile(
-            name="paper", constants=SafetyConstants(), norm="aggregated", T=0.05, bound_level=None, r_safe=0.5, proven=False,
+            name="paper",
+            constants=SafetyConstants(),
+            norm="aggregated",
+            T=0.05,
+            bound_level=None,
+            r_safe=0.5,
+            proven=False,
             description="the paper's constants and printed norm at T = 0.05 s: for reproduction, not a guarantee for this arm",
         )
     return Profile(
-        name="proven", constants=proven_constants(), norm="next_state", T=0.005, bound_level=0.125, r_safe=0.5, proven=True,
+        name="proven",
+        constants=proven_constants(),
+        norm="next_state",
+        T=0.005,
+        bound_level=0.125,
+        r_safe=0.5,
+        proven=True,
         description="proven constants, next_state norm, ultimate bound E|x|_inf <= 0.125 = r_safe/4, T = 0.005 s",
     )

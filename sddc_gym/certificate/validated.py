@@ -82,8 +82,9 @@ import os
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any
 
 import flint
 import numpy as np
@@ -94,9 +95,23 @@ from ..arm import ArmParameters, mass_matrix
 from .estimate import _theta_to_points, closed_loop_field, reference_offset
 
 __all__ = [
-    "BOX_VARIABLES", "COARSE_TOLERANCE", "DEFAULT_TOLERANCE", "ConstantProof", "ProofRecord",
-    "gamma_integral", "jacobian_arb", "jacobian_norm_upper", "jacobian_numpy", "main", "prove_constants",
-    "prove_gamma", "prove_L3", "proof_box", "ratio_witness", "sector_ratio", "write_record",
+    "BOX_VARIABLES",
+    "COARSE_TOLERANCE",
+    "DEFAULT_TOLERANCE",
+    "ConstantProof",
+    "ProofRecord",
+    "gamma_integral",
+    "jacobian_arb",
+    "jacobian_norm_upper",
+    "jacobian_numpy",
+    "main",
+    "prove_constants",
+    "prove_gamma",
+    "prove_L3",
+    "proof_box",
+    "ratio_witness",
+    "sector_ratio",
+    "write_record",
 ]
 
 #: Coordinates of the L1 proof box, in order.
@@ -223,7 +238,9 @@ def region_description(params: ArmParameters = ArmParameters(), r_safe: float = 
 # --- the Jacobian dqdd/d(qh, vh) ----------------------------------------------------------------
 
 
-def jacobian_numpy(q2: np.ndarray, qh: np.ndarray, vh: np.ndarray, phase: np.ndarray, params: ArmParameters = ArmParameters()) -> np.ndarray:
+def jacobian_numpy(
+    q2: np.ndarray, qh: np.ndarray, vh: np.ndarray, phase: np.ndarray, params: ArmParameters = ArmParameters()
+) -> np.ndarray:
     """``J = d qdd / d(qh1, qh2, vh1, vh2)`` (module docstring), vectorised, shape ``q2.shape + (2, 4)``.
 
     :param q2: plant elbow angle, shape ``(...)``.
@@ -326,44 +343,44 @@ class _Dual:
     def __init__(self, v: arb, d: tuple[arb, ...]) -> None:
         self.v, self.d = v, d
 
-    def __add__(self, o: Any) -> "_Dual":
+    def __add__(self, o: Any) -> _Dual:
         if isinstance(o, _Dual):
             return _Dual(self.v + o.v, tuple(a + b for a, b in zip(self.d, o.d)))
         return _Dual(self.v + o, self.d)
 
     __radd__ = __add__
 
-    def __neg__(self) -> "_Dual":
+    def __neg__(self) -> _Dual:
         return _Dual(-self.v, tuple(-a for a in self.d))
 
-    def __sub__(self, o: Any) -> "_Dual":
+    def __sub__(self, o: Any) -> _Dual:
         return self + (-o)
 
-    def __rsub__(self, o: Any) -> "_Dual":
+    def __rsub__(self, o: Any) -> _Dual:
         return (-self) + o
 
-    def __mul__(self, o: Any) -> "_Dual":
+    def __mul__(self, o: Any) -> _Dual:
         if isinstance(o, _Dual):
             return _Dual(self.v * o.v, tuple(a * o.v + self.v * b for a, b in zip(self.d, o.d)))
         return _Dual(self.v * o, tuple(a * o for a in self.d))
 
     __rmul__ = __mul__
 
-    def __truediv__(self, o: Any) -> "_Dual":
+    def __truediv__(self, o: Any) -> _Dual:
         if isinstance(o, _Dual):
             inv = 1 / o.v
             return _Dual(self.v * inv, tuple((a * o.v - self.v * b) * inv * inv for a, b in zip(self.d, o.d)))
         return _Dual(self.v / o, tuple(a / o for a in self.d))
 
-    def __rtruediv__(self, o: Any) -> "_Dual":
+    def __rtruediv__(self, o: Any) -> _Dual:
         inv = 1 / self.v
         return _Dual(o * inv, tuple(-o * a * inv * inv for a in self.d))
 
-    def sin(self) -> "_Dual":
+    def sin(self) -> _Dual:
         c = self.v.cos()
         return _Dual(self.v.sin(), tuple(a * c for a in self.d))
 
-    def cos(self) -> "_Dual":
+    def cos(self) -> _Dual:
         s = -self.v.sin()
         return _Dual(self.v.cos(), tuple(a * s for a in self.d))
 
@@ -377,7 +394,13 @@ def _dual_box(balls: Sequence[arb]) -> list[_Dual]:
     return [_Dual(b, tuple(_ONE if k == i else _ZERO for k in range(n))) for i, b in enumerate(balls)]
 
 
-def jacobian_norm_upper(lo: Sequence[float], hi: Sequence[float], params: ArmParameters = ArmParameters(), _c: _ArbConstants | None = None, mean_value: bool = True) -> float:
+def jacobian_norm_upper(
+    lo: Sequence[float],
+    hi: Sequence[float],
+    params: ArmParameters = ArmParameters(),
+    _c: _ArbConstants | None = None,
+    mean_value: bool = True,
+) -> float:
     """Rigorous upper bound of ``max_i sum_j |J_ij|`` over the box ``[lo, hi]`` (a double).
 
     :param lo: lower corner over :data:`BOX_VARIABLES`.
@@ -389,7 +412,9 @@ def jacobian_norm_upper(lo: Sequence[float], hi: Sequence[float], params: ArmPar
     return _bound_and_split(lo, hi, params, _arb_constants(params) if _c is None else _c, mean_value)[0]
 
 
-def _bound_and_split(lo: Sequence[float], hi: Sequence[float], params: ArmParameters, c: _ArbConstants, mean_value: bool = True) -> tuple[float, int | None]:
+def _bound_and_split(
+    lo: Sequence[float], hi: Sequence[float], params: ArmParameters, c: _ArbConstants, mean_value: bool = True
+) -> tuple[float, int | None]:
     """Upper bound of ``max_i sum_j |J_ij|`` over the box and the coordinate to bisect next.
 
     The coordinate maximises ``sup |dJ/dx_d| * width_d`` over the entries of the row attaining the
@@ -445,7 +470,9 @@ def _region_points(theta: np.ndarray, params: ArmParameters) -> tuple[np.ndarray
     return _theta_to_points(full, params)
 
 
-def _local_search(f, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray, rng: np.random.Generator, iters: int, n_cand: int = 8) -> tuple[np.ndarray, np.ndarray]:
+def _local_search(
+    f, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray, rng: np.random.Generator, iters: int, n_cand: int = 8
+) -> tuple[np.ndarray, np.ndarray]:
     """Batched (1+lambda) random search maximising ``f`` in the box ``[lo, hi]``, one start per row."""
     width = hi - lo
     theta = theta.copy()
@@ -464,7 +491,14 @@ def _local_search(f, theta: np.ndarray, lo: np.ndarray, hi: np.ndarray, rng: np.
     return theta, val
 
 
-def ratio_witness(params: ArmParameters = ArmParameters(), r_safe: float = 0.5, n_samples: int = 100_000, n_starts: int = 128, iters: int = 300, seed: int = 0) -> tuple[float, dict[str, Any]]:
+def ratio_witness(
+    params: ArmParameters = ArmParameters(),
+    r_safe: float = 0.5,
+    n_samples: int = 100_000,
+    n_starts: int = 128,
+    iters: int = 300,
+    seed: int = 0,
+) -> tuple[float, dict[str, Any]]:
     """The largest sector ratio ``|Delta|/|e|`` found at a point of the region.
 
     Random points ``(t, t_h, x, x_h)`` (half at vertices of the safe set), a batched local search
@@ -545,7 +579,7 @@ def _small_error_witness(
     half = n_samples // 2
     theta[:half, 1:] = r_safe * rng.choice([-1.0, 1.0], (half, 4))
     vals = limit(theta)
-    top = np.argsort(vals)[-min(n_starts, n_samples):]
+    top = np.argsort(vals)[-min(n_starts, n_samples) :]
     theta, vals = _local_search(limit, theta[top], lo, hi, rng, iters)
     best = theta[int(np.argmax(vals))].copy()
     best[1:] = np.clip(best[1:], -r_safe + 2.0 * size, r_safe - 2.0 * size)
@@ -559,7 +593,14 @@ def _small_error_witness(
     return value, {"t": float(t[0]), "x": x[0].tolist(), "e": e.tolist(), "kind": "e -> 0 along the worst row's sign pattern, t_h = t"}
 
 
-def jacobian_witness(params: ArmParameters = ArmParameters(), r_safe: float = 0.5, n_samples: int = 100_000, n_starts: int = 64, iters: int = 300, seed: int = 0) -> tuple[float, np.ndarray]:
+def jacobian_witness(
+    params: ArmParameters = ArmParameters(),
+    r_safe: float = 0.5,
+    n_samples: int = 100_000,
+    n_starts: int = 64,
+    iters: int = 300,
+    seed: int = 0,
+) -> tuple[float, np.ndarray]:
     """The largest ``||J||_inf`` found at a point of the proof box (random, vertex-heavy, local search).
 
     :param params: arm parameters.
@@ -596,7 +637,16 @@ class _BnBResult:
     converged: bool
 
 
-def _branch_and_bound(params: ArmParameters, lo: np.ndarray, hi: np.ndarray, tolerance: float, max_boxes: int, best: float, best_point: np.ndarray, progress: bool) -> _BnBResult:
+def _branch_and_bound(
+    params: ArmParameters,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    tolerance: float,
+    max_boxes: int,
+    best: float,
+    best_point: np.ndarray,
+    progress: bool,
+) -> _BnBResult:
     """Best-first bisection of ``[lo, hi]`` until ``max upper <= (1 + tolerance) best`` (module docstring)."""
     c = _arb_constants(params)
     scale = hi - lo
@@ -752,7 +802,9 @@ def _minv_rownorm_arb(q2: arb, c: _ArbConstants) -> arb:
     return (abs(P22) + abs(P12)) / det, (abs(P12) + abs(P11)) / det
 
 
-def prove_L3(params: ArmParameters = ArmParameters(), r_safe: float = 0.5, tolerance: float = 1e-6, max_boxes: int = 100_000) -> tuple[float, float, int]:
+def prove_L3(
+    params: ArmParameters = ArmParameters(), r_safe: float = 0.5, tolerance: float = 1e-6, max_boxes: int = 100_000
+) -> tuple[float, float, int]:
     """``L3 = sup ||M(q)^{-1}||_inf`` over ``|q2| <= A_2 + r`` by 1-D best-first bisection in ``arb``.
 
     :param params: arm parameters.
@@ -836,7 +888,14 @@ class ConstantProof:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: ``witness, proven, ratio, boxes, seconds, method`` and the extras."""
-        out = {"witness": self.witness, "proven": self.proven, "ratio": self.ratio, "boxes": self.boxes, "seconds": round(self.seconds, 3), "method": self.method}
+        out = {
+            "witness": self.witness,
+            "proven": self.proven,
+            "ratio": self.ratio,
+            "boxes": self.boxes,
+            "seconds": round(self.seconds, 3),
+            "method": self.method,
+        }
         out.update(self.extra)
         return out
 
@@ -956,7 +1015,11 @@ def prove_constants(
     gamma_ball, pts = prove_gamma(params)
     gamma_num = _gamma_quad(params)
     Gamma = ConstantProof(
-        "Gamma", gamma_num, _float_upper(gamma_ball), 0, time.perf_counter() - t0,
+        "Gamma",
+        gamma_num,
+        _float_upper(gamma_ball),
+        0,
+        time.perf_counter() - t0,
         "closed form int_0^inf max(|y|,|y'|) dt, piecewise at the crossings t_a, t_b (arb); witness: numpy trapezoid",
         {"ball": str(gamma_ball), **{k: float(v.mid()) for k, v in pts.items()}},
     )
@@ -968,7 +1031,11 @@ def prove_constants(
     lo, hi = proof_box(params, r_safe)
     bnb = _branch_and_bound(params, lo, hi, tolerance, max_boxes, jw, jpoint, progress)
     L1 = ConstantProof(
-        "L1", rw, bnb.proven, bnb.boxes, time.perf_counter() - t0,
+        "L1",
+        rw,
+        bnb.proven,
+        bnb.boxes,
+        time.perf_counter() - t0,
         "mean-value bound: sup over the 6-D proof box of ||d qdd/d(qh, vh)||_inf, best-first branch and bound in arb",
         {
             "jacobian_witness": bnb.best,
@@ -982,7 +1049,9 @@ def prove_constants(
 
     t0 = time.perf_counter()
     l3w, l3p, l3b = prove_L3(params, r_safe)
-    L3 = ConstantProof("L3", l3w, l3p, l3b, time.perf_counter() - t0, "sup over |q2| <= A_2 + r of ||M(q)^{-1}||_inf, 1-D bisection in arb; witness: grid")
+    L3 = ConstantProof(
+        "L3", l3w, l3p, l3b, time.perf_counter() - t0, "sup over |q2| <= A_2 + r of ||M(q)^{-1}||_inf, 1-D bisection in arb; witness: grid"
+    )
 
     l2w, l2p = _L2(params, r_safe)
     L2 = ConstantProof("L2", l2w, l2p, 0, 0.0, "||A||_inf exactly (g(t,x,0) - g(t,0,0) = A x); witness |A x|/|x| at x = (r, r, r, r)")
@@ -991,13 +1060,26 @@ def prove_constants(
 
     g1p = _float_upper(arb(L1.proven) * arb(Gamma.proven))
     gamma1 = ConstantProof(
-        "gamma1", L1.witness * Gamma.witness, g1p, 0, 0.0,
+        "gamma1",
+        L1.witness * Gamma.witness,
+        g1p,
+        0,
+        0.0,
         "L1 * Gamma: proven = L1.proven * Gamma.proven (rounded up); witness = L1.witness * Gamma (numerical)",
         {"jacobian_witness": bnb.best * Gamma.witness},
     )
     return ProofRecord(
-        L1=L1, L2=L2, L3=L3, gamma1=gamma1, c0=c0, Gamma=Gamma, region=region_description(params, r_safe),
-        tolerance=tolerance, max_boxes=max_boxes, converged=bnb.converged, seconds=time.perf_counter() - t_start,
+        L1=L1,
+        L2=L2,
+        L3=L3,
+        gamma1=gamma1,
+        c0=c0,
+        Gamma=Gamma,
+        region=region_description(params, r_safe),
+        tolerance=tolerance,
+        max_boxes=max_boxes,
+        converged=bnb.converged,
+        seconds=time.perf_counter() - t_start,
     )
 
 

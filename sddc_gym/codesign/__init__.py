@@ -14,6 +14,15 @@ from .separation import DesignResult, SeparationResult, separation
 from .solver import METHODS, CodesignResult, solve
 
 __all__ = [
-    "CodesignInstance", "CodesignResult", "DesignResult", "SeparationResult", "METHODS",
-    "least_kappa", "mdp_optimum", "paper_instance", "random_instance", "separation", "solve",
+    "CodesignInstance",
+    "CodesignResult",
+    "DesignResult",
+    "SeparationResult",
+    "METHODS",
+    "least_kappa",
+    "mdp_optimum",
+    "paper_instance",
+    "random_instance",
+    "separation",
+    "solve",
 ]

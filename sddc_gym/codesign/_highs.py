@@ -57,7 +57,9 @@ class LPResult:
     safe_bound: float
 
 
-def solve_dense(h: highspy.Highs, c: np.ndarray, A: np.ndarray, row_lo: np.ndarray, row_hi: np.ndarray, col_lo: np.ndarray, col_hi: np.ndarray) -> LPResult:
+def solve_dense(
+    h: highspy.Highs, c: np.ndarray, A: np.ndarray, row_lo: np.ndarray, row_hi: np.ndarray, col_lo: np.ndarray, col_hi: np.ndarray
+) -> LPResult:
     """Solve ``min c.x  s.t.  row_lo <= A x <= row_hi,  col_lo <= x <= col_hi`` (finite column bounds).
 
     :param h: a Highs object from :func:`new_highs` (reused across calls).

@@ -16,8 +16,9 @@ import json
 import math
 import os
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -76,8 +77,9 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("policy", type=Path)
     v.add_argument("--json", action="store_true")
     for sp in (s, e, v):
-        sp.add_argument("--profile", choices=PROFILE_NAMES, default=None,
-                        help="fill in what the instance file leaves out (its own 'profile' key wins)")
+        sp.add_argument(
+            "--profile", choices=PROFILE_NAMES, default=None, help="fill in what the instance file leaves out (its own 'profile' key wins)"
+        )
     return p
 
 
@@ -121,7 +123,7 @@ def _table(title: str, rows: list[tuple[str, Any]]) -> None:
     t.add_column("field", style="bold")
     t.add_column("value")
     for k, v in rows:
-        if isinstance(v, np.ndarray) or isinstance(v, list):
+        if isinstance(v, (np.ndarray, list)):
             v = np.array2string(np.asarray(v, dtype=float), precision=6, suppress_small=True)
         elif isinstance(v, float):
             v = f"{v:.10g}"
@@ -157,22 +159,44 @@ def _run(args: argparse.Namespace) -> int:
         if args.command == "solve":
             if not (math.isfinite(args.gap) and args.gap >= 0):
                 raise ValueError(f"--gap: must be a finite number >= 0, got {args.gap}")
-            res = solve(inst, method=args.method, abs_gap=args.abs_gap, rel_gap=args.gap, max_nodes=args.max_nodes,
-                        time_limit=args.time_limit, progress=args.progress)
+            res = solve(
+                inst,
+                method=args.method,
+                abs_gap=args.abs_gap,
+                rel_gap=args.gap,
+                max_nodes=args.max_nodes,
+                time_limit=args.time_limit,
+                progress=args.progress,
+            )
             out = res.to_json_dict()
             if args.json:
                 print(json.dumps(_clean(out)))
             elif res.status == "infeasible":
-                print(f"infeasible: no policy pair is certified at T = {inst.T:g} (least kappa {res.least_kappa:.6g} > threshold "
-                      f"{res.threshold:.6g}); the largest certifiable T is {res.largest_feasible_T:.6g}")
+                print(
+                    f"infeasible: no policy pair is certified at T = {inst.T:g} (least kappa {res.least_kappa:.6g} > threshold "
+                    f"{res.threshold:.6g}); the largest certifiable T is {res.largest_feasible_T:.6g}"
+                )
             else:
-                _table(f"co-design ({res.method}, norm {inst.norm}, T = {inst.T:g})", [
-                    ("status", res.status), ("cost J", res.cost), ("lower bound", res.lower_bound), ("gap", res.gap),
-                    ("kappa", res.kappa), ("xi(T)", res.xi), ("threshold", res.threshold), ("bound B", res.bound),
-                    ("least kappa", res.least_kappa),
-                    ("largest feasible T", res.largest_feasible_T), ("forklift policy pi[s][a]", res.forklift_policy),
-                    ("power policy u[s][l]", res.power_policy), ("nodes", res.nodes), ("seconds", res.seconds), ("eps", res.eps),
-                ])
+                _table(
+                    f"co-design ({res.method}, norm {inst.norm}, T = {inst.T:g})",
+                    [
+                        ("status", res.status),
+                        ("cost J", res.cost),
+                        ("lower bound", res.lower_bound),
+                        ("gap", res.gap),
+                        ("kappa", res.kappa),
+                        ("xi(T)", res.xi),
+                        ("threshold", res.threshold),
+                        ("bound B", res.bound),
+                        ("least kappa", res.least_kappa),
+                        ("largest feasible T", res.largest_feasible_T),
+                        ("forklift policy pi[s][a]", res.forklift_policy),
+                        ("power policy u[s][l]", res.power_policy),
+                        ("nodes", res.nodes),
+                        ("seconds", res.seconds),
+                        ("eps", res.eps),
+                    ],
+                )
         elif args.command == "separation":
             sep = separation(inst)
             out = sep.to_json_dict()
@@ -180,18 +204,32 @@ def _run(args: argparse.Namespace) -> int:
                 print(json.dumps(_clean(out)))
             else:
                 for name, d in (("worst case", sep.worst_case), ("sequential", sep.sequential)):
-                    _table(f"separation design: {name} (norm {inst.norm}, T = {inst.T:g})", [
-                        ("status", d.status), ("cost J", d.cost), ("kappa", d.kappa), ("xi(T)", d.xi), ("threshold", d.threshold),
-                        ("forklift policy", d.forklift_policy), ("power policy", d.power_policy),
-                    ])
+                    _table(
+                        f"separation design: {name} (norm {inst.norm}, T = {inst.T:g})",
+                        [
+                            ("status", d.status),
+                            ("cost J", d.cost),
+                            ("kappa", d.kappa),
+                            ("xi(T)", d.xi),
+                            ("threshold", d.threshold),
+                            ("forklift policy", d.forklift_policy),
+                            ("power policy", d.power_policy),
+                        ],
+                    )
         else:
             pi_raw, u_raw = _load_policy(args.policy)
             pi, u = inst.check_policies(pi_raw, u_raw)
             k = inst.kappa(pi, u)
             bound = inst.bound(k)
-            out = {"cost": inst.cost(pi, u), "kappa": k, "xi": inst.xi, "threshold": inst.threshold,
-                   "certified": inst.is_certified(pi, u, tol=CERT_TOL),
-                   "bound": bound if bound is not None and math.isfinite(bound) else None, "mati": inst.mati_of(k)}
+            out = {
+                "cost": inst.cost(pi, u),
+                "kappa": k,
+                "xi": inst.xi,
+                "threshold": inst.threshold,
+                "certified": inst.is_certified(pi, u, tol=CERT_TOL),
+                "bound": bound if bound is not None and math.isfinite(bound) else None,
+                "mati": inst.mati_of(k),
+            }
             if args.json:
                 print(json.dumps(_clean(out)))
             else:

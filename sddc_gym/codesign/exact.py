@@ -225,8 +225,13 @@ def best_response_power(inst: CodesignInstance, pi: np.ndarray, margin: float = 
         _BR_HIGHS.setOptionValue("primal_feasibility_tolerance", 1e-10)
         _BR_HIGHS.setOptionValue("dual_feasibility_tolerance", 1e-10)
     res = solve_dense(
-        _BR_HIGHS, c, np.vstack([A_ub, A_eq]), np.concatenate([np.full(b_ub.size, -np.inf), np.ones(n)]),
-        np.concatenate([b_ub, np.ones(n)]), np.zeros(n * lv), np.ones(n * lv),
+        _BR_HIGHS,
+        c,
+        np.vstack([A_ub, A_eq]),
+        np.concatenate([np.full(b_ub.size, -np.inf), np.ones(n)]),
+        np.concatenate([b_ub, np.ones(n)]),
+        np.zeros(n * lv),
+        np.ones(n * lv),
     )
     if res.status != "optimal":
         return None
@@ -301,20 +306,28 @@ def polish(inst: CodesignInstance, cand: Candidate, maxiter: int = 200, deadline
 
     A_eq = np.zeros((2 * n, k + n * lv))
     for s in range(n):
-        A_eq[s, s * m:(s + 1) * m] = 1.0
-        A_eq[n + s, k + s * lv:k + (s + 1) * lv] = 1.0
+        A_eq[s, s * m : (s + 1) * m] = 1.0
+        A_eq[n + s, k + s * lv : k + (s + 1) * lv] = 1.0
     cons = [
         {"type": "eq", "fun": lambda x: A_eq @ x - 1.0, "jac": lambda x: A_eq},
         {"type": "ineq", "fun": lambda x: inst.threshold - rows(x)},
     ]
     x0 = np.concatenate([cand.pi.reshape(-1), cand.u.reshape(-1)])
+
     def stop(_x: np.ndarray) -> None:
         if deadline is not None and time.perf_counter() > deadline:
             raise _Deadline
 
     try:
-        res = minimize(J, x0, method="SLSQP", bounds=[(0.0, 1.0)] * x0.size, constraints=cons, callback=stop,
-                       options={"maxiter": maxiter, "ftol": 1e-12})
+        res = minimize(
+            J,
+            x0,
+            method="SLSQP",
+            bounds=[(0.0, 1.0)] * x0.size,
+            constraints=cons,
+            callback=stop,
+            options={"maxiter": maxiter, "ftol": 1e-12},
+        )
         x = res.x
     except (ValueError, np.linalg.LinAlgError, _Deadline):  # time up, or defensive
         return cand

@@ -67,8 +67,9 @@ import heapq
 import itertools
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import cvxpy as cp
 import numpy as np
@@ -143,7 +144,7 @@ class GGPModel:
     def __init__(self, inst: CodesignInstance, eps: float, d_lo: np.ndarray, d_hi: np.ndarray) -> None:
         """:param inst: instance. :param eps: floor. :param d_lo: lower bounds of ``d``. :param d_hi: upper bounds of ``d``."""
         n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
-        P, th, al, D0 = inst.P, inst.theta, inst.alpha, inst.mdp.initial
+        P, _th, al, D0 = inst.P, inst.theta, inst.alpha, inst.mdp.initial
         self.n, self.m, self.lv = n, m, lv
         zd = cp.Variable((n, m), name="z_delta")
         zu = cp.Variable((n, lv), name="z_u")
@@ -172,7 +173,7 @@ class GGPModel:
             cons.append(cp.sum(cp.exp(zd[s, :] - zdd[s])) <= 1.0 + self.rho_on * (m * eps * inv[s]))  # D1
             cons.append(cp.exp(zdd[s]) <= cp.sum(sec_d[s, :]))  # D2 (negative part linearised)
             cons.append(cp.sum(cp.exp(zu[s, :])) <= 1.0 + self.rho_on * (lv * eps))  # U1
-            cons.append(1.0 <= cp.sum(sec_u[s, :]))  # U2
+            cons.append(cp.sum(sec_u[s, :]) >= 1.0)  # U2
         for sp in range(n):
             ks = [(s, a, al * P[a, s, sp]) for s in range(n) for a in range(m) if P[a, s, sp] > 0]
             f1 = [k * cp.exp(zd[s, a] - zdd[sp]) for s, a, k in ks]
@@ -186,7 +187,9 @@ class GGPModel:
         obj_terms = [inst.mdp.cost[s, a] * cp.exp(zd[s, a]) for s in range(n) for a in range(m) if inst.mdp.cost[s, a] > 0]
         obj_terms += [
             inst.weight * inst.channel.power_cost[l] * cp.exp(zu[s, l] + zdd[s])
-            for s in range(n) for l in range(lv) if inst.weight * inst.channel.power_cost[l] > 0
+            for s in range(n)
+            for l in range(lv)
+            if inst.weight * inst.channel.power_cost[l] > 0
         ]
         obj = cp.sum(cp.hstack(obj_terms)) if obj_terms else cp.Constant(0.0)
         self.problem = cp.Problem(cp.Minimize(obj), cons)
@@ -202,7 +205,16 @@ class GGPModel:
         A_u, B_u = _secant(lo_u, hi_u)
         if restricted:  # parallel tangent: same slope, intercept A (1 - log A)
             B_d, B_u = A_d * (1.0 - np.log(A_d)), A_u * (1.0 - np.log(A_u))
-        for p, v in ((self.lo_d, lo_d), (self.hi_d, hi_d), (self.lo_u, lo_u), (self.hi_u, hi_u), (self.A_d, A_d), (self.B_d, B_d), (self.A_u, A_u), (self.B_u, B_u)):
+        for p, v in (
+            (self.lo_d, lo_d),
+            (self.hi_d, hi_d),
+            (self.lo_u, lo_u),
+            (self.hi_u, hi_u),
+            (self.A_d, A_d),
+            (self.B_d, B_d),
+            (self.A_u, A_u),
+            (self.B_u, B_u),
+        ):
             p.value = v
         self.rho_on.value = 0.0 if restricted else 1.0
         try:
@@ -246,7 +258,8 @@ def _propagate_box(inst: CodesignInstance, d_lo: np.ndarray, d_hi: np.ndarray, e
         lo_d = np.maximum(lo_d, dl[:, None] - (sd_h - hi_d))
         if np.any(lo_u > hi_u + 1e-12) or np.any(lo_d > hi_d + 1e-12) or np.any(dl > dh + 1e-12):
             return None
-    f = lambda x: np.log(np.maximum(x, eps))
+    def f(x):
+        return np.log(np.maximum(x, eps))
     return (f(lo_d), np.maximum(f(hi_d), f(lo_d)), f(lo_u), np.maximum(f(hi_u), f(lo_u)))
 
 
@@ -269,15 +282,29 @@ class GGPPolicyModel:
     def __init__(self, inst: CodesignInstance, eps: float, d_lo: np.ndarray, d_hi: np.ndarray) -> None:
         """:param inst: instance. :param eps: floor. :param d_lo: lower bounds of ``d``. :param d_hi: upper bounds of ``d``."""
         n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
-        P, th, al, D0 = inst.P, inst.theta, inst.alpha, inst.mdp.initial
+        P, _th, al, D0 = inst.P, inst.theta, inst.alpha, inst.mdp.initial
         self.n, self.m, self.lv = n, m, lv
         zp = cp.Variable((n, m), name="z_pi")
         zu = cp.Variable((n, lv), name="z_u")
         zdd = cp.Variable(n, name="z_d")
         self.zp, self.zu, self.zdd = zp, zu, zdd
-        self.par = {k: cp.Parameter(shape) for k, shape in (
-            ("lo_p", (n, m)), ("hi_p", (n, m)), ("lo_u", (n, lv)), ("hi_u", (n, lv)), ("lo_dd", n), ("hi_dd", n),
-            ("A_p", (n, m)), ("B_p", (n, m)), ("A_u", (n, lv)), ("B_u", (n, lv)), ("A_f", (n, m)), ("B_f", (n, m)))}
+        self.par = {
+            k: cp.Parameter(shape)
+            for k, shape in (
+                ("lo_p", (n, m)),
+                ("hi_p", (n, m)),
+                ("lo_u", (n, lv)),
+                ("hi_u", (n, lv)),
+                ("lo_dd", n),
+                ("hi_dd", n),
+                ("A_p", (n, m)),
+                ("B_p", (n, m)),
+                ("A_u", (n, lv)),
+                ("B_u", (n, lv)),
+                ("A_f", (n, m)),
+                ("B_f", (n, m)),
+            )
+        }
         p = self.par
         self.rho_on = cp.Parameter(nonneg=True)  # 1: loosened (relaxed problem), 0: exact (restricted problem)
         self.off = cp.Parameter(nonneg=True)  # 1: S1, F2 made redundant (restricted problem)
@@ -292,9 +319,9 @@ class GGPPolicyModel:
         sec_f = cp.multiply(p["A_f"], zpd) + p["B_f"]
         for s in range(n):
             cons.append(cp.sum(cp.exp(zp[s, :])) <= 1.0 + self.rho_on * (m * eps) + self.off * m)  # S1 (pi)
-            cons.append(1.0 <= cp.sum(sec_p[s, :]))  # S2 (pi)
+            cons.append(cp.sum(sec_p[s, :]) >= 1.0)  # S2 (pi)
             cons.append(cp.sum(cp.exp(zu[s, :])) <= 1.0 + self.rho_on * (lv * eps) + self.off * lv)  # S1 (u)
-            cons.append(1.0 <= cp.sum(sec_u[s, :]))  # S2 (u)
+            cons.append(cp.sum(sec_u[s, :]) >= 1.0)  # S2 (u)
         for sp in range(n):
             ks = [(s, a, al * P[a, s, sp]) for s in range(n) for a in range(m) if P[a, s, sp] > 0]
             f1 = [k * cp.exp(zpd[s, a] - zdd[sp]) for s, a, k in ks]
@@ -308,7 +335,9 @@ class GGPPolicyModel:
         obj_terms = [inst.mdp.cost[s, a] * cp.exp(zpd[s, a]) for s in range(n) for a in range(m) if inst.mdp.cost[s, a] > 0]
         obj_terms += [
             inst.weight * inst.channel.power_cost[l] * cp.exp(zu[s, l] + zdd[s])
-            for s in range(n) for l in range(lv) if inst.weight * inst.channel.power_cost[l] > 0
+            for s in range(n)
+            for l in range(lv)
+            if inst.weight * inst.channel.power_cost[l] > 0
         ]
         obj = cp.sum(cp.hstack(obj_terms)) if obj_terms else cp.Constant(0.0)
         self.problem = cp.Problem(cp.Minimize(obj), cons)
@@ -328,7 +357,9 @@ class GGPPolicyModel:
         A_f, B_f = _secant(lo_p + lo_dd[:, None], hi_p + hi_dd[:, None])
         if restricted:  # parallel tangent: same slope, intercept A (1 - log A)
             B_p, B_u = A_p * (1.0 - np.log(A_p)), A_u * (1.0 - np.log(A_u))
-        vals = dict(lo_p=lo_p, hi_p=hi_p, lo_u=lo_u, hi_u=hi_u, lo_dd=lo_dd, hi_dd=hi_dd, A_p=A_p, B_p=B_p, A_u=A_u, B_u=B_u, A_f=A_f, B_f=B_f)
+        vals = dict(
+            lo_p=lo_p, hi_p=hi_p, lo_u=lo_u, hi_u=hi_u, lo_dd=lo_dd, hi_dd=hi_dd, A_p=A_p, B_p=B_p, A_u=A_u, B_u=B_u, A_f=A_f, B_f=B_f
+        )
         for k, v in vals.items():
             self.par[k].value = v
         self.rho_on.value = 0.0 if restricted else 1.0
@@ -350,7 +381,8 @@ class GGPPolicyModel:
             return fail
         off = [d for d in inv if getattr(d, "var_offsets", None) and self.zp.id in d.var_offsets][-1].var_offsets
         x = np.asarray(raw.x)
-        get = lambda v: x[off[v.id]:off[v.id] + v.size].reshape(v.shape, order="F")
+        def get(v):
+            return x[off[v.id] : off[v.id] + v.size].reshape(v.shape, order="F")
         pi, u = np.exp(get(self.zp)), np.exp(get(self.zu))
         if st == "AlmostSolved" and not restricted:
             return -np.inf, pi, u  # inaccurate: the node keeps its parent's bound
@@ -413,7 +445,8 @@ def _propagate_policy_box(inst: CodesignInstance, eps: float, box):
             hp = np.minimum(hp, np.maximum(cap, 0.0))
         if np.any(lp > hp + 1e-12) or np.any(lu > hu + 1e-12) or np.any(dl > dh + 1e-12):
             return None
-    f = lambda x: np.log(np.maximum(x, eps))
+    def f(x):
+        return np.log(np.maximum(x, eps))
     return (f(lp), np.maximum(f(hp), f(lp)), f(lu), np.maximum(f(hu), f(lu)), f(dl), np.maximum(f(dh), f(dl)))
 
 
@@ -477,15 +510,25 @@ def ggp_branch_and_bound(
         certifiable = bool(np.all(d_lo >= eps))
         model = GGPPolicyModel(inst, eps, d_lo, d_hi)
         solve_box = model.solve
-        propagate = lambda box: _propagate_policy_box(inst, eps, box)
+        def propagate(box):
+            return _propagate_policy_box(inst, eps, box)
         ld = np.log(np.maximum(d_lo, eps))
-        box0 = (np.full((n, m), le), np.zeros((n, m)), np.full((n, lv), le), np.zeros((n, lv)), ld, np.maximum(np.log(np.maximum(d_hi, eps)), ld))
+        box0 = (
+            np.full((n, m), le),
+            np.zeros((n, m)),
+            np.full((n, lv), le),
+            np.zeros((n, lv)),
+            ld,
+            np.maximum(np.log(np.maximum(d_hi, eps)), ld),
+        )
         n_branch = 3 if branch_d else 2
     else:
         certifiable = bool(np.all(d_lo >= eps))
         model = GGPModel(inst, eps, d_lo, d_hi)
-        solve_box = lambda box, restricted=False: model.solve(*box, restricted=restricted)
-        propagate = lambda box: _propagate_box(inst, d_lo, d_hi, eps, box)
+        def solve_box(box, restricted=False):
+            return model.solve(*box, restricted=restricted)
+        def propagate(box):
+            return _propagate_box(inst, d_lo, d_hi, eps, box)
         box0 = (np.full((n, m), le), np.log(np.maximum(d_hi, eps))[:, None] * np.ones((1, m)), np.full((n, lv), le), np.zeros((n, lv)))
         n_branch = 2
     box0 = propagate(box0) or box0
@@ -493,8 +536,15 @@ def ggp_branch_and_bound(
     best = incumbent
     ub = best.cost if best is not None else np.inf
     hist_lb, hist_ub = [], []
-    info: dict[str, Any] = {"restricted_solved": 0, "restricted_feasible": 0, "restricted_improved": 0, "eps_cost_shift": shift,
-                            "certificate": "ggp", "formulation": formulation, "branching": branching}
+    info: dict[str, Any] = {
+        "restricted_solved": 0,
+        "restricted_feasible": 0,
+        "restricted_improved": 0,
+        "eps_cost_shift": shift,
+        "certificate": "ggp",
+        "formulation": formulation,
+        "branching": branching,
+    }
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -628,6 +678,12 @@ def ggp_branch_and_bound(
     hist_lb.append(float(glb))
     hist_ub.append(float(ub))
     return GGPOutput(
-        best=best, lower_bound=float(glb), nodes=nodes, history_lb=hist_lb, history_ub=hist_ub,
-        closed=ub - glb <= tol(ub), eps=eps, info=info,
+        best=best,
+        lower_bound=float(glb),
+        nodes=nodes,
+        history_lb=hist_lb,
+        history_ub=hist_ub,
+        closed=ub - glb <= tol(ub),
+        eps=eps,
+        info=info,
     )

@@ -47,7 +47,6 @@ from .exact import Candidate, candidate_from_pi, flow_matrix, row_kind
 from .problem import CodesignInstance
 
 
-
 @dataclass
 class _Relaxation:
     """Static LP data plus the bilinear triples ``x[kp] = x[kx] * x[ky]``."""
@@ -104,7 +103,7 @@ def _d_bounds(inst: CodesignInstance, deadline: float | None = None) -> tuple[np
             if deadline is not None and time.perf_counter() > deadline:
                 return np.clip(lo - 1e-9, 0.0, 1.0), np.clip(hi + 1e-9, 0.0, 1.0)
             c = np.zeros(n * m)
-            c[s * m:(s + 1) * m] = sign
+            c[s * m : (s + 1) * m] = sign
             res = solve_dense(h, c, A, b, b, col_lo, col_hi)
             if res.status != "optimal":  # pragma: no cover - keep the trivial bound
                 continue
@@ -130,8 +129,16 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
     thr = inst.threshold
     full = kind == "next" and n * m * n <= FULL_PRODUCTS_MAX
     n_prod = n * m * n if full else (n * m if agg else n * lv)
-    sizes = {"pi": n * m, "t": n if agg else n * lv, "d": n, "delta": n * m, "y": n * lv, "aux": n, "prod": n_prod,
-             "q": n * m if kind == "next" and not full else 0}
+    sizes = {
+        "pi": n * m,
+        "t": n if agg else n * lv,
+        "d": n,
+        "delta": n * m,
+        "y": n * lv,
+        "aux": n,
+        "prod": n_prod,
+        "q": n * m if kind == "next" and not full else 0,
+    }
     # aggregated/next_state: t=t, aux=z, prod=w ; paper: t=u, aux=r, prod=m ; next_state only: q
     offs, pos = {}, 0
     for key in ("pi", "t", "d", "delta", "y", "aux", "prod", "q"):
@@ -171,7 +178,7 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
     lo, hi = np.zeros(nv), np.ones(nv)
     d_lo, d_hi = _d_bounds(inst) if d_bounds is None else d_bounds
     lo[I_d], hi[I_d] = d_lo, d_hi
-    groups = [I_pi[s * m:(s + 1) * m] for s in range(n)]
+    groups = [I_pi[s * m : (s + 1) * m] for s in range(n)]
     r_coef = None
     q_map = None
     if agg:
@@ -220,7 +227,7 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
         ky = np.concatenate([I_pi, I_t, ky_prod])
         branch = np.concatenate([I_pi, I_t, I_d])
     else:
-        groups += [I_t[s * lv:(s + 1) * lv] for s in range(n)]
+        groups += [I_t[s * lv : (s + 1) * lv] for s in range(n)]
         r_coef = np.transpose(P, (2, 1, 0)) * theta.sum(axis=1)[None, :, None]  # [s'][s][a]
         for sp in range(n):
             row = np.zeros(nv)
@@ -244,11 +251,33 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
     c_scale = top if top > 0 else 1.0  # a huge lambda would otherwise read as an infinite cost in HiGHS
     return _Relaxation(
         c_scale=c_scale,
-        c=c / c_scale, A_eq=np.array(eq_rows), b_eq=np.array(eq_rhs), A_ub=np.array(ub_rows), b_ub=np.array(ub_rhs),
-        lo=lo, hi=hi, kp=kp, kx=kx, ky=ky, branch=branch, simplex_groups=groups,
-        r_index=None if agg else I_aux, r_coef=r_coef, q_index=I_q if q_map is not None else None, q_map=q_map,
-        pi_index=I_pi, d_index=I_d, P=P, base_flow=(1 - inst.alpha) * inst.mdp.initial, alpha=inst.alpha, xi=thr,
-        t_index=I_t, u_index=I_t, n_levels=lv, n_states=n, n_actions=m,
+        c=c / c_scale,
+        A_eq=np.array(eq_rows),
+        b_eq=np.array(eq_rhs),
+        A_ub=np.array(ub_rows),
+        b_ub=np.array(ub_rhs),
+        lo=lo,
+        hi=hi,
+        kp=kp,
+        kx=kx,
+        ky=ky,
+        branch=branch,
+        simplex_groups=groups,
+        r_index=None if agg else I_aux,
+        r_coef=r_coef,
+        q_index=I_q if q_map is not None else None,
+        q_map=q_map,
+        pi_index=I_pi,
+        d_index=I_d,
+        P=P,
+        base_flow=(1 - inst.alpha) * inst.mdp.initial,
+        alpha=inst.alpha,
+        xi=thr,
+        t_index=I_t,
+        u_index=I_t,
+        n_levels=lv,
+        n_states=n,
+        n_actions=m,
     )
 
 
@@ -493,7 +522,9 @@ def branch_and_bound(
     lo, hi = rel.lo.copy(), rel.hi.copy()
     if time.perf_counter() - t0 > time_limit:
         lb0 = min(root_lb, ub)
-        return BnBOutput(best=best, lower_bound=float(lb0), nodes=0, history_lb=[float(lb0)], history_ub=[float(ub)], closed=ub - lb0 <= tol(ub))
+        return BnBOutput(
+            best=best, lower_bound=float(lb0), nodes=0, history_lb=[float(lb0)], history_ub=[float(ub)], closed=ub - lb0 <= tol(ub)
+        )
     if _propagate(rel, lo, hi):
         out = _solve_node(rel, lo, hi, h)
         nodes += 1

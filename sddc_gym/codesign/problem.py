@@ -9,9 +9,10 @@ instance file of MODEL.md section 7.
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -133,14 +134,14 @@ class CodesignInstance:
         """
         return self.certificate.bound(kappa_value, self.T, self.n_states)
 
-    def with_T(self, T: float) -> "CodesignInstance":
+    def with_T(self, T: float) -> CodesignInstance:
         """Copy with another transmission interval.
 
         :param T: new ``T > 0``.
         """
         return replace(self, T=T)
 
-    def with_norm(self, norm: NormMode) -> "CodesignInstance":
+    def with_norm(self, norm: NormMode) -> CodesignInstance:
         """Copy with another certificate norm.
 
         :param norm: ``"aggregated"`` or ``"paper"``.
@@ -234,7 +235,7 @@ class CodesignInstance:
         atomic_write_text(path, json.dumps(self.to_dict(), indent=2) + "\n")
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], profile: str | None = None) -> "CodesignInstance":
+    def from_dict(cls, data: Mapping[str, Any], profile: str | None = None) -> CodesignInstance:
         """Build from an instance object (docs/model.md, section 7).
 
         Without a profile the file keeps its meaning: ``kappa <= xi(T)`` in its ``norm`` (default
@@ -283,7 +284,7 @@ class CodesignInstance:
             channel=channel,
             weight=data.get("lambda", 1.0),
             alpha=data["alpha"],
-            T=data["T"] if "T" in data else prof.T,  # type: ignore[union-attr]  # prof is set when T is missing
+            T=data["T"] if prof is None else data.get("T", prof.T),  # without a profile, T is a required key
             safety=safety,
             norm=norm,
             bound_level=bound_level,
@@ -292,7 +293,7 @@ class CodesignInstance:
         )
 
     @classmethod
-    def from_json(cls, source: str | Path | Mapping[str, Any], profile: str | None = None) -> "CodesignInstance":
+    def from_json(cls, source: str | Path | Mapping[str, Any], profile: str | None = None) -> CodesignInstance:
         """Read an instance file (or an already parsed mapping).
 
         :param source: path to a JSON file, or a mapping.

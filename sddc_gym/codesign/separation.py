@@ -17,8 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from .exact import best_response_power, mdp_optimum, normalise_rows, row_kind, solve_lp
 from ..certificate.core import CERT_TOL
+from .exact import best_response_power, mdp_optimum, normalise_rows, row_kind, solve_lp
 from .problem import CodesignInstance
 
 
@@ -49,9 +49,16 @@ class DesignResult:
     def to_json_dict(self) -> dict[str, Any]:
         """JSON object with the MODEL.md section 7 keys."""
         arr = lambda a: None if a is None else np.asarray(a).tolist()  # noqa: E731
-        return {"status": self.status, "cost": self.cost, "forklift_policy": arr(self.forklift_policy),
-                "power_policy": arr(self.power_policy), "kappa": self.kappa, "xi": self.xi,
-                "threshold": self.threshold, "bound": self.bound}
+        return {
+            "status": self.status,
+            "cost": self.cost,
+            "forklift_policy": arr(self.forklift_policy),
+            "power_policy": arr(self.power_policy),
+            "kappa": self.kappa,
+            "xi": self.xi,
+            "threshold": self.threshold,
+            "bound": self.bound,
+        }
 
 
 @dataclass(frozen=True)

@@ -150,16 +150,42 @@ def solve(
     eps = float(method_options.get("eps", 0.0)) if method == "ggp" else 0.0
     if k_min > thr + CERT_TOL:
         return CodesignResult(
-            status="infeasible", forklift_policy=None, power_policy=None, cost=None, lower_bound=None, gap=None,
-            kappa=k_min, xi=inst.xi, nodes=0, seconds=time.perf_counter() - t0, eps=eps, method=method,
-            history={"lower_bound": [], "upper_bound": []}, least_kappa=k_min, largest_feasible_T=T_max,
-            threshold=thr, bound=None,
+            status="infeasible",
+            forklift_policy=None,
+            power_policy=None,
+            cost=None,
+            lower_bound=None,
+            gap=None,
+            kappa=k_min,
+            xi=inst.xi,
+            nodes=0,
+            seconds=time.perf_counter() - t0,
+            eps=eps,
+            method=method,
+            history={"lower_bound": [], "upper_bound": []},
+            least_kappa=k_min,
+            largest_feasible_T=T_max,
+            threshold=thr,
+            bound=None,
         )
     root_lb, pi0, u0 = unconstrained_bound(inst)
     if inst.kappa(pi0, u0) <= thr:  # constraint slack: the unconstrained optimum is certified
         cost = inst.cost(pi0, u0)
-        return _finish(inst, Candidate(cost, pi0, u0, inst.kappa(pi0, u0)), min(root_lb, cost), 0, t0, eps, method,
-                       [root_lb], [cost], k_min, T_max, True, {"slack": True})
+        return _finish(
+            inst,
+            Candidate(cost, pi0, u0, inst.kappa(pi0, u0)),
+            min(root_lb, cost),
+            0,
+            t0,
+            eps,
+            method,
+            [root_lb],
+            [cost],
+            k_min,
+            T_max,
+            True,
+            {"slack": True},
+        )
     # any pair certified at least-kappa is feasible: start from the best response of its pi (cheaper
     # power where the constraint allows), else from the least-kappa pair itself (tolerance-aware)
     start = candidate_from_pi(inst, pi_k)
@@ -194,16 +220,31 @@ def solve(
     return _finish(inst, best, out.lower_bound, out.nodes, t0, eps, method, out.history_lb, out.history_ub, k_min, T_max, out.closed, info)
 
 
-def _finish(inst, cand: Candidate, lb: float, nodes: int, t0: float, eps: float, method: str, hl, hu, k_min, T_max, closed, info) -> CodesignResult:
+def _finish(
+    inst, cand: Candidate, lb: float, nodes: int, t0: float, eps: float, method: str, hl, hu, k_min, T_max, closed, info
+) -> CodesignResult:
     cost = inst.cost(cand.pi, cand.u)  # re-evaluate exactly
     lb = float(min(lb, cost))
     k = inst.kappa(cand.pi, cand.u)
     return CodesignResult(
         status="optimal" if closed else "limit",
-        forklift_policy=np.array(cand.pi), power_policy=np.array(cand.u), cost=cost, lower_bound=lb, gap=cost - lb,
-        kappa=k, xi=inst.xi, nodes=nodes, seconds=time.perf_counter() - t0, eps=eps,
-        method=method, history={"lower_bound": list(map(float, hl)), "upper_bound": list(map(float, hu))},
-        least_kappa=k_min, largest_feasible_T=T_max, info=info, threshold=inst.threshold, bound=_finite_or_none(inst.bound(k)),
+        forklift_policy=np.array(cand.pi),
+        power_policy=np.array(cand.u),
+        cost=cost,
+        lower_bound=lb,
+        gap=cost - lb,
+        kappa=k,
+        xi=inst.xi,
+        nodes=nodes,
+        seconds=time.perf_counter() - t0,
+        eps=eps,
+        method=method,
+        history={"lower_bound": list(map(float, hl)), "upper_bound": list(map(float, hu))},
+        least_kappa=k_min,
+        largest_feasible_T=T_max,
+        info=info,
+        threshold=inst.threshold,
+        bound=_finite_or_none(inst.bound(k)),
     )
 
 

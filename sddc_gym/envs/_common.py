@@ -153,9 +153,7 @@ def check_instance(instance: Any) -> None:
     if not isinstance(instance.channel, SDDCChannel):
         raise ValueError(f"instance.channel: must be a sddc_gym.channel.SDDCChannel, got {type(instance.channel).__name__}")
     if instance.channel.n_states != instance.mdp.n_states:
-        raise ValueError(
-            f"instance.channel: outage table has {instance.channel.n_states} states, the MDP has {instance.mdp.n_states}"
-        )
+        raise ValueError(f"instance.channel: outage table has {instance.channel.n_states} states, the MDP has {instance.mdp.n_states}")
     check_nonnegative_scalar(instance.weight, "instance.weight")
     check_open_unit(instance.alpha, "instance.alpha")
     check_positive(instance.T, "instance.T")
@@ -434,8 +432,19 @@ def reset_info(batch: int | None, state: Any, x: Any) -> dict[str, Any]:
     :param x: the new tracking error(s) ``x(0)``.
     """
     return make_info(
-        batch, cost=0.0, step_cost=0.0, delivered=False, forklift_state=state, forklift_action=-1, power_level=-1,
-        next_forklift_state=state, tracking_error=x, diverged=False, age=0, time=0.0, reset=True,
+        batch,
+        cost=0.0,
+        step_cost=0.0,
+        delivered=False,
+        forklift_state=state,
+        forklift_action=-1,
+        power_level=-1,
+        next_forklift_state=state,
+        tracking_error=x,
+        diverged=False,
+        age=0,
+        time=0.0,
+        reset=True,
     )
 
 
@@ -489,7 +498,9 @@ def coerce_actions(action: Any, shape: tuple[int, ...], n_actions: int, n_levels
     """
     arr = _int_array(action, field, _ACTION_RULE if len(shape) == 1 else f"an array of shape {shape} of integers")
     if arr.shape != shape:
-        raise ValueError(f"{field}: must have shape {shape} ({_ACTION_RULE}{' per sub-env' if len(shape) > 1 else ''}), got shape {arr.shape}")
+        raise ValueError(
+            f"{field}: must have shape {shape} ({_ACTION_RULE}{' per sub-env' if len(shape) > 1 else ''}), got shape {arr.shape}"
+        )
     check_action_range(arr[..., 0], arr[..., 1], n_actions, n_levels, field, action)
     return arr
 

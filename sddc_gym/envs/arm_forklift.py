@@ -7,7 +7,6 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-
 from gymnasium.envs.registration import EnvSpec
 
 from ._common import (
@@ -219,8 +218,14 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         if max_episode_steps is None:
             max_episode_steps = time_limit_of_gym_make(type(self))
         self.cfg = EnvConfig(
-            instance=instance, T=T, n_sub=n_sub, r_safe=r_safe, obs_mode=obs_mode, max_episode_steps=max_episode_steps,
-            profile=profile, **config_kwargs,
+            instance=instance,
+            T=T,
+            n_sub=n_sub,
+            r_safe=r_safe,
+            obs_mode=obs_mode,
+            max_episode_steps=max_episode_steps,
+            profile=profile,
+            **config_kwargs,
         )
         cfg = self.cfg
         self._window: Any = None
@@ -362,8 +367,19 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         truncated = (not terminated) and self._k >= cfg.max_episode_steps
         self._needs_reset = terminated or truncated
         info = make_info(
-            None, cost=cost, step_cost=step_cost, delivered=dl, forklift_state=s, forklift_action=a, power_level=lvl,
-            next_forklift_state=s_next, tracking_error=self._x, diverged=diverged, age=self._age, time=self._k * cfg.T, reset=False,
+            None,
+            cost=cost,
+            step_cost=step_cost,
+            delivered=dl,
+            forklift_state=s,
+            forklift_action=a,
+            power_level=lvl,
+            next_forklift_state=s_next,
+            tracking_error=self._x,
+            diverged=diverged,
+            age=self._age,
+            time=self._k * cfg.T,
+            reset=False,
         )
         if self._window is not None:
             self._show()
@@ -372,7 +388,9 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     def _frame(self) -> np.ndarray:
         from .render import render_frame
 
-        return render_frame(self.cfg, self._k * self.cfg.T, np.array(self._arm.q), self._x, self._state, self._last_level, self._last_delivered, self._age)
+        return render_frame(
+            self.cfg, self._k * self.cfg.T, np.array(self._arm.q), self._x, self._state, self._last_level, self._last_delivered, self._age
+        )
 
     def _show(self) -> None:
         assert self._window is not None

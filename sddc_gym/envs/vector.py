@@ -89,8 +89,14 @@ class ArmForkliftVectorEnv(VectorEnv):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: must be None or 'rgb_array', got {render_mode!r}")
         self.cfg = EnvConfig(
-            instance=instance, T=T, n_sub=n_sub, r_safe=r_safe, obs_mode=obs_mode, max_episode_steps=max_episode_steps,
-            profile=profile, **config_kwargs,
+            instance=instance,
+            T=T,
+            n_sub=n_sub,
+            r_safe=r_safe,
+            obs_mode=obs_mode,
+            max_episode_steps=max_episode_steps,
+            profile=profile,
+            **config_kwargs,
         )
         cfg = self.cfg
         self.profile = cfg.profile
@@ -175,7 +181,9 @@ class ArmForkliftVectorEnv(VectorEnv):
         """Current observations of all sub-envs (a new float32 array)."""
         return build_observation(self.cfg, self.state, self.x, self.age, self.last_delivered)
 
-    def advance(self, actions: np.ndarray, delivered: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    def advance(
+        self, actions: np.ndarray, delivered: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         """One transmission interval for every sub-env, **without** any autoreset.
 
         :param actions: int array ``(num_envs, 2)``: forklift action ``a_k``, power level ``l_k``
@@ -225,8 +233,19 @@ class ArmForkliftVectorEnv(VectorEnv):
         terminated = diverged
         truncated = (self.steps >= cfg.max_episode_steps) & ~terminated
         info = make_info(
-            B, cost=cost, step_cost=step_cost, delivered=dl, forklift_state=s, forklift_action=a, power_level=lvl,
-            next_forklift_state=s_next, tracking_error=x, diverged=diverged, age=self.age, time=self.steps * cfg.T, reset=False,
+            B,
+            cost=cost,
+            step_cost=step_cost,
+            delivered=dl,
+            forklift_state=s,
+            forklift_action=a,
+            power_level=lvl,
+            next_forklift_state=s_next,
+            tracking_error=x,
+            diverged=diverged,
+            age=self.age,
+            time=self.steps * cfg.T,
+            reset=False,
         )
         self.state = s_next
         return reward, terminated, truncated, info
@@ -244,7 +263,9 @@ class ArmForkliftVectorEnv(VectorEnv):
         self._has_reset = True
         return self.observations(), add_info_masks(reset_info(self.num_envs, self.state, self.x), self.num_envs)
 
-    def step(self, actions: np.ndarray, delivered: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+    def step(
+        self, actions: np.ndarray, delivered: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step all sub-envs with next-step autoreset.
 
         :param actions: ``(num_envs, 2)`` ints in the action space.
@@ -273,6 +294,15 @@ class ArmForkliftVectorEnv(VectorEnv):
         from .render import render_frame
 
         return tuple(
-            render_frame(self.cfg, float(self.steps[i] * self.cfg.T), self.q[i], self.x[i], int(self.state[i]), int(self.last_level[i]), bool(self.last_delivered[i]), int(self.age[i]))
+            render_frame(
+                self.cfg,
+                float(self.steps[i] * self.cfg.T),
+                self.q[i],
+                self.x[i],
+                int(self.state[i]),
+                int(self.last_level[i]),
+                bool(self.last_delivered[i]),
+                int(self.age[i]),
+            )
             for i in range(self.num_envs)
         )

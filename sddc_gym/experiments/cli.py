@@ -6,9 +6,9 @@ import argparse
 import shutil
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Sequence
 
 from . import item1_tracking, item2_mati, item2b_disturbance, item3_bounds, item4_codesign, item5_fading
 from .common import Item, Section, Tables
@@ -17,8 +17,9 @@ from .report import render_report
 from .settings import Settings, full_settings, quick_settings
 
 #: The items in report order (item 5 reuses item 4's T sweep when both run).
-ITEMS: tuple[Item, ...] = tuple(m.ITEM for m in (item1_tracking, item2_mati, item2b_disturbance, item3_bounds, item4_codesign,
-                                                 item5_fading))
+ITEMS: tuple[Item, ...] = tuple(
+    m.ITEM for m in (item1_tracking, item2_mati, item2b_disturbance, item3_bounds, item4_codesign, item5_fading)
+)
 ITEM_KEYS: tuple[str, ...] = tuple(item.key for item in ITEMS)
 
 DESCRIPTION = """Reproduce the paper's Section VI ("Simulation Results") and write a report.
@@ -54,8 +55,13 @@ def run_item(item: Item, settings: Settings, out: Path, progress: bool, shared: 
     tables = item.data(settings, progress, shared)
     for name, csv in item.csvs.items():
         tables[name].to_csv(out / csv, index=False, float_format="%.10g")
-    sec = Section(item.title, body=item.body(tables, settings), claims=item.claims(tables, settings),
-                  figures=item.plot(tables, settings, out), csvs=list(item.csvs.values()))
+    sec = Section(
+        item.title,
+        body=item.body(tables, settings),
+        claims=item.claims(tables, settings),
+        figures=item.plot(tables, settings, out),
+        csvs=list(item.csvs.values()),
+    )
     sec.seconds = time.perf_counter() - t0
     return sec
 
@@ -92,18 +98,31 @@ def run(settings: Settings, out: Path, docs: Path | None, progress: bool, items:
 
 def parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m sddc_gym.experiments.paper``."""
-    p = argparse.ArgumentParser(prog="python -m sddc_gym.experiments.paper", description=DESCRIPTION,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="python -m sddc_gym.experiments.paper", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     p.add_argument("--quick", action="store_true", help="reduced sizes (the test suite's run; not the documented one)")
-    p.add_argument("--out", type=Path, default=Path("results/paper"), help="output folder for PNG, CSV and the report (default results/paper/)")
-    p.add_argument("--docs", type=Path, nargs="?", const=Path("docs/paper-reproduction.md"), default=None,
-                   help="also write the report to this markdown file (default docs/paper-reproduction.md) and copy the "
-                        "figures to figures/paper/ next to it")
+    p.add_argument(
+        "--out", type=Path, default=Path("results/paper"), help="output folder for PNG, CSV and the report (default results/paper/)"
+    )
+    p.add_argument(
+        "--docs",
+        type=Path,
+        nargs="?",
+        const=Path("docs/paper-reproduction.md"),
+        default=None,
+        help="also write the report to this markdown file (default docs/paper-reproduction.md) and copy the "
+        "figures to figures/paper/ next to it",
+    )
     p.add_argument("--items", default=",".join(ITEM_KEYS), help=f"comma-separated subset of {','.join(ITEM_KEYS)} (default all)")
     p.add_argument("--seed", type=int, default=0, help="seed of every Monte Carlo run (default 0)")
     p.add_argument("--paths", type=int, default=None, help="override the number of Monte Carlo paths")
-    p.add_argument("--backend", choices=("auto", "env", "numpy"), default="auto",
-                   help="Monte Carlo backend: the native vector env (numba kernel), simulate_paths (numpy), or auto")
+    p.add_argument(
+        "--backend",
+        choices=("auto", "env", "numpy"),
+        default="auto",
+        help="Monte Carlo backend: the native vector env (numba kernel), simulate_paths (numpy), or auto",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     return p
 

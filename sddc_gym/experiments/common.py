@@ -10,9 +10,10 @@ saved CSVs.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import matplotlib
 
@@ -188,8 +189,9 @@ def kappa_args(stay: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, np.nd
     return mdp.transitions, channel.outage, stay_policy(*stay), HIGH_POWER
 
 
-def run_paths(settings: Settings, stay: tuple[float, float], T: float, params: ArmParameters = ArmParameters(),
-              disturbance: float = 0.0) -> PathBundle:
+def run_paths(
+    settings: Settings, stay: tuple[float, float], T: float, params: ArmParameters = ArmParameters(), disturbance: float = 0.0
+) -> PathBundle:
     """One Monte Carlo run of the paper's loop under ``stay`` and high power everywhere.
 
     :param settings: sizes, seed, backend.
@@ -200,5 +202,15 @@ def run_paths(settings: Settings, stay: tuple[float, float], T: float, params: A
     """
     mdp, channel = paper_problem()
     loop = LoopConfig(T=T, disturbance=disturbance)
-    return monte_carlo(mdp, channel, stay_policy(*stay), HIGH_POWER, settings.n_paths, settings.seconds, loop, params,
-                       seed=settings.seed, backend=settings.backend)
+    return monte_carlo(
+        mdp,
+        channel,
+        stay_policy(*stay),
+        HIGH_POWER,
+        settings.n_paths,
+        settings.seconds,
+        loop,
+        params,
+        seed=settings.seed,
+        backend=settings.backend,
+    )

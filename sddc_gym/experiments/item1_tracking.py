@@ -39,10 +39,17 @@ def summarize(name: str, b: PathBundle, settings: Settings) -> dict[str, object]
     last = b.time >= b.time[-1] - settings.window - 1e-12
     ratio = float(np.max(env[last]) / np.max(env[0]))
     return {
-        "reference": name, "env0": float(np.max(env[0])), "env_last": float(np.max(env[last])), "ratio": ratio,
-        "mean_last": st.mean_last, "max_end": float(norm[:, -1].max()), "mean_end": float(norm[:, -1].mean()),
-        "ever_unsafe": float(np.mean(norm.max(axis=1) > settings.r_safe)), "delivery": float(b.delivered.mean()),
-        "shadow": float(np.mean(b.forklift_state == 1)), "converged": bool(ratio <= 0.1 and st.max_last < st.max_prev),
+        "reference": name,
+        "env0": float(np.max(env[0])),
+        "env_last": float(np.max(env[last])),
+        "ratio": ratio,
+        "mean_last": st.mean_last,
+        "max_end": float(norm[:, -1].max()),
+        "mean_end": float(norm[:, -1].mean()),
+        "ever_unsafe": float(np.mean(norm.max(axis=1) > settings.r_safe)),
+        "delivery": float(b.delivered.mean()),
+        "shadow": float(np.mean(b.forklift_state == 1)),
+        "converged": bool(ratio <= 0.1 and st.max_last < st.max_prev),
     }
 
 
@@ -93,8 +100,11 @@ def plot(tables: Tables, settings: Settings, out: Path) -> list[str]:
             ax.set_xlabel("t [s]")
         axes[0, 0].legend(fontsize=8, loc="upper right")
         ref = "sinusoidal reference (paper)" if name == "sinusoid" else "constant reference (frequency 0)"
-        fig.suptitle(f"Fig. 3a: tracking error, {settings.n_paths} paths, T = {settings.T_mc:g} s, "
-                     f"Pr(stay|s1) = {settings.mc_stay[0]:g}, Pr(stay|s2) = {settings.mc_stay[1]:g}, high power\n{ref}", fontsize=10)
+        fig.suptitle(
+            f"Fig. 3a: tracking error, {settings.n_paths} paths, T = {settings.T_mc:g} s, "
+            f"Pr(stay|s1) = {settings.mc_stay[0]:g}, Pr(stay|s2) = {settings.mc_stay[1]:g}, high power\n{ref}",
+            fontsize=10,
+        )
         fig.tight_layout()
         names.append(save_figure(fig, out, f"fig3a_{name}.png"))
 
@@ -146,10 +156,18 @@ def body(tables: Tables, settings: Settings) -> str:
     :param tables: from :func:`data`.
     :param settings: sizes.
     """
-    cols = [("reference", "reference"), ("env0", "envelope at t=0"), ("env_last", f"envelope, last {settings.window:g} s"),
-            ("mean_last", f"mean abs(x)_inf, last {settings.window:g} s"), ("max_end", "max abs(x)_inf at t_end"),
-            ("mean_end", "mean abs(x)_inf at t_end"), ("ever_unsafe", "fraction ever outside safe set"),
-            ("delivery", "delivery rate"), ("shadow", "time in s2"), ("converged", "converged")]
+    cols = [
+        ("reference", "reference"),
+        ("env0", "envelope at t=0"),
+        ("env_last", f"envelope, last {settings.window:g} s"),
+        ("mean_last", f"mean abs(x)_inf, last {settings.window:g} s"),
+        ("max_end", "max abs(x)_inf at t_end"),
+        ("mean_end", "mean abs(x)_inf at t_end"),
+        ("ever_unsafe", "fraction ever outside safe set"),
+        ("delivery", "delivery rate"),
+        ("shadow", "time in s2"),
+        ("converged", "converged"),
+    ]
     k_agg = kappa(*kappa_args(settings.mc_stay), "aggregated")
     constants = get_profile(PROFILE).constants
     return (
@@ -158,8 +176,7 @@ def body(tables: Tables, settings: Settings) -> str:
         f"held measurement correct at t = 0. Certificate (profile `{PROFILE}`: paper constants, aggregated norm): "
         f"kappa = {k_agg:.3f}, MATI = {mati(k_agg, constants):.4f} s >= T, so T = {settings.T_mc:g} is certified as the paper states.\n\n"
         "{fig:fig3a_sinusoid.png}\n\n{fig:fig3a_constant.png}\n\n{fig:fig3a_envelope.png}\n\n"
-        "The *envelope* of a component is max(abs(max over paths), abs(min over paths)).\n\n"
-        + md_table(tables["summary"], cols, 3)
+        "The *envelope* of a component is max(abs(max over paths), abs(min over paths)).\n\n" + md_table(tables["summary"], cols, 3)
     )
 
 

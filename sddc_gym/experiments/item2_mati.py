@@ -72,15 +72,32 @@ def data(settings: Settings, progress: bool, shared: Tables) -> Tables:
             row = sufficient_row(u1, constants, est)
             for test_name in TESTS:
                 pb.set_postfix_str(f"u1={u1:g} {test_name}")
-                res = necessary_mati(_Evaluator(settings, (u1, row["stay_s2"]), test_name), settings.T_start, settings.T_step,
-                                     settings.T_refine, settings.T_max, pb.update)
+                res = necessary_mati(
+                    _Evaluator(settings, (u1, row["stay_s2"]), test_name),
+                    settings.T_start,
+                    settings.T_step,
+                    settings.T_refine,
+                    settings.T_max,
+                    pb.update,
+                )
                 row[f"Tn_{test_name}"] = res.T_necessary
                 row[f"fail_{test_name}"] = res.first_failure
                 for o in res.outcomes:
-                    search_rows.append({"stay_s1": u1, "test": test_name, "T": o.T, "passed": o.passed, "reason": o.reason,
-                                        "finite": o.stats.finite, "max_last": o.stats.max_last, "max_prev": o.stats.max_prev,
-                                        "mean_last": o.stats.mean_last, "mean_prev": o.stats.mean_prev,
-                                        "frac_unsafe_last": o.stats.frac_unsafe_last})
+                    search_rows.append(
+                        {
+                            "stay_s1": u1,
+                            "test": test_name,
+                            "T": o.T,
+                            "passed": o.passed,
+                            "reason": o.reason,
+                            "finite": o.stats.finite,
+                            "max_last": o.stats.max_last,
+                            "max_prev": o.stats.max_prev,
+                            "mean_last": o.stats.mean_last,
+                            "mean_prev": o.stats.mean_prev,
+                            "frac_unsafe_last": o.stats.frac_unsafe_last,
+                        }
+                    )
                 ts, te = row["Ts_aggregated"], row["Ts_est_aggregated"]
                 row[f"ratio_{test_name}"] = row[f"Tn_{test_name}"] / ts if ts > 0 else float("inf")
                 row[f"ratio_est_{test_name}"] = row[f"Tn_{test_name}"] / te if te > 0 else float("nan")
@@ -120,8 +137,13 @@ def plot(tables: Tables, settings: Settings, out: Path) -> list[str]:
     names = [save_figure(fig, out, "fig3b_mati.png")]
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    for ax, (test_name, thr, title) in zip(axes, (("settle", settings.r_safe, "sinusoid: max over paths, last window"),
-                                                 ("converge", settings.converge_tol, "constant reference: max over paths, last window"))):
+    for ax, (test_name, thr, title) in zip(
+        axes,
+        (
+            ("settle", settings.r_safe, "sinusoid: max over paths, last window"),
+            ("converge", settings.converge_tol, "constant reference: max over paths, last window"),
+        ),
+    ):
         for u1 in settings.stay_grid:
             d = sdf[(sdf["stay_s1"] == u1) & (sdf["test"] == test_name)].sort_values("T")
             y = np.where(np.isfinite(d["max_last"]), d["max_last"], 1e6)
@@ -183,9 +205,12 @@ def claims(tables: Tables, settings: Settings) -> list[Claim]:
     df = tables["mati"]
     r_set, r_con = df["ratio_settle"].to_numpy(), df["ratio_converge"].to_numpy()
     med_set, med_con = float(np.median(r_set)), float(np.median(r_con))
-    medians = {"paper constants, sinusoid": med_set, "paper constants, constant ref.": med_con,
-               "estimated constants, sinusoid": float(np.median(df["ratio_est_settle"])),
-               "estimated constants, constant ref.": float(np.median(df["ratio_est_converge"]))}
+    medians = {
+        "paper constants, sinusoid": med_set,
+        "paper constants, constant ref.": med_con,
+        "estimated constants, sinusoid": float(np.median(df["ratio_est_settle"])),
+        "estimated constants, constant ref.": float(np.median(df["ratio_est_converge"])),
+    }
     te = df["Ts_est_aggregated"]
     ts_inc, tn_inc, tsin_inc = monotone(df["Ts_aggregated"]), monotone(df["Tn_converge"]), monotone(df["Tn_settle"])
     u1s = df["stay_s1"].to_numpy()
@@ -226,11 +251,21 @@ def body(tables: Tables, settings: Settings) -> str:
     :param settings: grids.
     """
     est = tables["constants"].iloc[0]
-    cols = [("stay_s1", "Pr(stay|s1)"), ("stay_s2", "Pr(stay|s2)"), ("kappa_aggregated", "kappa (aggr.)"),
-            ("kappa_paper", "kappa (paper)"), ("Ts_aggregated", "T_s paper const."), ("Ts_est_aggregated", "T_s estimated"),
-            ("Ts_paper", "T_s paper mode"), ("Tn_settle", "T_n sinusoid"), ("fail_settle", "first fail sinusoid"),
-            ("Tn_converge", "T_n constant"), ("fail_converge", "first fail constant"), ("ratio_settle", "T_n/T_s sinusoid"),
-            ("ratio_converge", "T_n/T_s constant")]
+    cols = [
+        ("stay_s1", "Pr(stay|s1)"),
+        ("stay_s2", "Pr(stay|s2)"),
+        ("kappa_aggregated", "kappa (aggr.)"),
+        ("kappa_paper", "kappa (paper)"),
+        ("Ts_aggregated", "T_s paper const."),
+        ("Ts_est_aggregated", "T_s estimated"),
+        ("Ts_paper", "T_s paper mode"),
+        ("Tn_settle", "T_n sinusoid"),
+        ("fail_settle", "first fail sinusoid"),
+        ("Tn_converge", "T_n constant"),
+        ("fail_converge", "first fail constant"),
+        ("ratio_settle", "T_n/T_s sinusoid"),
+        ("ratio_converge", "T_n/T_s constant"),
+    ]
     w = f"{settings.window:g}"
     return (
         f"Policies: Pr(stay|s1) in {list(settings.stay_grid)}, Pr(stay|s2) = 1 - Pr(stay|s1), high power everywhere. "

@@ -42,17 +42,34 @@ def data(settings: Settings, progress: bool, shared: Tables) -> Tables:
                 mean_t = norm.mean(axis=0)
                 frac_t = (norm > r).mean(axis=0)
                 markov_t = mean_t / r
-                series.append(pd.DataFrame({"reference": ref_name, "M_w": Mw, "t": b.time, "mean_norm": mean_t,
-                                            "frac_outside": frac_t, "markov_bound": markov_t}))
+                series.append(
+                    pd.DataFrame(
+                        {
+                            "reference": ref_name,
+                            "M_w": Mw,
+                            "t": b.time,
+                            "mean_norm": mean_t,
+                            "frac_outside": frac_t,
+                            "markov_bound": markov_t,
+                        }
+                    )
+                )
                 st = window_stats(b.time, norm, settings.window, r)
                 last = b.time >= b.time[-1] - settings.window - 1e-12
-                rows.append({
-                    "reference": ref_name, "M_w": Mw, "mean_last": st.mean_last, "mean_prev": st.mean_prev,
-                    "settled": bool(st.finite and abs(st.mean_last - st.mean_prev) <= 0.1 * max(st.mean_prev, 1e-12)),
-                    "frac_last": float(frac_t[last].mean()), "markov_last": float(markov_t[last].mean()),
-                    "below_markov": bool(np.all(frac_t <= markov_t + 1e-12)), "max_last": st.max_last,
-                    "theorem_bound": THEOREM_FACTOR * float(markov_t[last].mean()),
-                })
+                rows.append(
+                    {
+                        "reference": ref_name,
+                        "M_w": Mw,
+                        "mean_last": st.mean_last,
+                        "mean_prev": st.mean_prev,
+                        "settled": bool(st.finite and abs(st.mean_last - st.mean_prev) <= 0.1 * max(st.mean_prev, 1e-12)),
+                        "frac_last": float(frac_t[last].mean()),
+                        "markov_last": float(markov_t[last].mean()),
+                        "below_markov": bool(np.all(frac_t <= markov_t + 1e-12)),
+                        "max_last": st.max_last,
+                        "theorem_bound": THEOREM_FACTOR * float(markov_t[last].mean()),
+                    }
+                )
                 pb.update()
     return {"series": pd.concat(series, ignore_index=True), "summary": pd.DataFrame(rows)}
 
@@ -109,9 +126,14 @@ def claims(tables: Tables, settings: Settings) -> list[Claim]:
         (
             "2b-i. With M_w > 0, E|x(t)| settles to a level that grows with M_w (asymptotically bounded in expectation)",
             "holds" if all(ok for _, ok, _, _ in per_ref) else "does not hold",
-            "; ".join(f"{n}: late mean abs(x)_inf = " + ", ".join(f"{fmt(v, 3)}" for v in d["mean_last"]) + " for M_w = "
-                      + ", ".join(fmt(v, 3) for v in d["M_w"]) + (" (settled, increasing)" if ok else " (NOT settled/increasing)")
-                      for n, ok, _, d in per_ref)
+            "; ".join(
+                f"{n}: late mean abs(x)_inf = "
+                + ", ".join(f"{fmt(v, 3)}" for v in d["mean_last"])
+                + " for M_w = "
+                + ", ".join(fmt(v, 3) for v in d["M_w"])
+                + (" (settled, increasing)" if ok else " (NOT settled/increasing)")
+                for n, ok, _, d in per_ref
+            )
             + ". With the sinusoid the M_w = 0 level is the O(T) residual, not 0.",
         ),
         (
@@ -132,11 +154,18 @@ def body(tables: Tables, settings: Settings) -> str:
     :param tables: from :func:`data`.
     :param settings: sizes.
     """
-    cols = [("reference", "reference"), ("M_w", "M_w"), ("mean_prev", "E abs(x)_inf, window before"),
-            ("mean_last", f"E abs(x)_inf, last {settings.window:g} s"), ("settled", "settled (10 %)"),
-            ("frac_last", "Pr(abs(x)_inf > r), last window"), ("markov_last", "Markov bound E abs(x)/r"),
-            ("theorem_bound", "x abs(S) abs(Omega_p)"), ("below_markov", "fraction <= bound at every t"),
-            ("max_last", "max abs(x)_inf, last window")]
+    cols = [
+        ("reference", "reference"),
+        ("M_w", "M_w"),
+        ("mean_prev", "E abs(x)_inf, window before"),
+        ("mean_last", f"E abs(x)_inf, last {settings.window:g} s"),
+        ("settled", "settled (10 %)"),
+        ("frac_last", "Pr(abs(x)_inf > r), last window"),
+        ("markov_last", "Markov bound E abs(x)/r"),
+        ("theorem_bound", "x abs(S) abs(Omega_p)"),
+        ("below_markov", "fraction <= bound at every t"),
+        ("max_last", "max abs(x)_inf, last window"),
+    ]
     return (
         f"Policy of item 1 (Pr(stay|s1) = {settings.mc_stay[0]:g}, Pr(stay|s2) = {settings.mc_stay[1]:g}, high power), "
         f"T = {settings.T_mc:g} s (below the paper-constant MATI, the hypothesis of Theorems 3.3/3.4), torque disturbance "

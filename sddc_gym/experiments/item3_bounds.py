@@ -32,20 +32,32 @@ def data(settings: Settings, progress: bool, shared: Tables) -> Tables:
                     warnings.simplefilter("ignore", UserWarning)  # cvxpy "solution may be inaccurate" inside the GGP nodes
                     res = solve(oracle_instance(settings.bnb_T, norm), method=m, rel_gap=settings.rel_gap, time_limit=limit)
                 lb, ub = res.history.get("lower_bound", []), res.history.get("upper_bound", [])
-                hist += [{"norm": norm, "method": m, "iteration": i, "lower_bound": a, "upper_bound": b}
-                         for i, (a, b) in enumerate(zip(lb, ub))]
+                hist += [
+                    {"norm": norm, "method": m, "iteration": i, "lower_bound": a, "upper_bound": b} for i, (a, b) in enumerate(zip(lb, ub))
+                ]
                 lb_arr, ub_arr = np.asarray(lb, dtype=float), np.asarray(ub, dtype=float)
                 fin = np.isfinite(ub_arr)
-                rows.append({
-                    "norm": norm, "method": m, "status": res.status, "cost": res.cost, "lower_bound": res.lower_bound,
-                    "gap": res.gap, "iterations": len(lb), "nodes": res.nodes, "seconds": res.seconds, "eps": res.eps,
-                    "lb_monotone": monotone(lb_arr.tolist()) if lb_arr.size > 1 else True,
-                    "ub_monotone": monotone(ub_arr[fin].tolist(), increasing=False) if fin.sum() > 1 else True,
-                    "first_gap": float(ub_arr[0] - lb_arr[0]) if lb_arr.size and np.isfinite(ub_arr[0]) else float("nan"),
-                    "pi_stay_s2": None if res.forklift_policy is None else float(np.asarray(res.forklift_policy)[1, 0]),
-                    "pH_s2": None if res.power_policy is None else float(np.asarray(res.power_policy)[1, -1]),
-                    "kappa": res.kappa, "xi": res.xi,
-                })
+                rows.append(
+                    {
+                        "norm": norm,
+                        "method": m,
+                        "status": res.status,
+                        "cost": res.cost,
+                        "lower_bound": res.lower_bound,
+                        "gap": res.gap,
+                        "iterations": len(lb),
+                        "nodes": res.nodes,
+                        "seconds": res.seconds,
+                        "eps": res.eps,
+                        "lb_monotone": monotone(lb_arr.tolist()) if lb_arr.size > 1 else True,
+                        "ub_monotone": monotone(ub_arr[fin].tolist(), increasing=False) if fin.sum() > 1 else True,
+                        "first_gap": float(ub_arr[0] - lb_arr[0]) if lb_arr.size and np.isfinite(ub_arr[0]) else float("nan"),
+                        "pi_stay_s2": None if res.forklift_policy is None else float(np.asarray(res.forklift_policy)[1, 0]),
+                        "pH_s2": None if res.power_policy is None else float(np.asarray(res.power_policy)[1, -1]),
+                        "kappa": res.kappa,
+                        "xi": res.xi,
+                    }
+                )
                 pb.update()
     bounds = pd.DataFrame(hist, columns=["norm", "method", "iteration", "lower_bound", "upper_bound"])
     return {"bounds": bounds, "summary": pd.DataFrame(rows)}
@@ -92,15 +104,19 @@ def claims(tables: Tables, settings: Settings) -> list[Claim]:
         mr = df[df["method"] == m].to_dict("records")
         ok = all(r["status"] == "optimal" and r["lb_monotone"] and r["ub_monotone"] for r in mr)
         label = "the paper's GGP B&B" if m == "ggp" else "McCormick-LP B&B"
-        out.append((
-            f"3 ({m}). Lower and upper bounds converge to the optimum (Fig. 4), {label}",
-            "holds" if ok else "does not hold",
-            "; ".join(f"{r['norm']}: {r['status']} after {r['iterations']} iterations ({r['nodes']} nodes, "
-                      f"{fmt(r['seconds'], 2)} s), J = {fmt(r['cost'], 6)}, LB = {fmt(r['lower_bound'], 6)}, gap {fmt(r['gap'], 2)}, "
-                      f"LB {'non-decreasing' if r['lb_monotone'] else 'NOT monotone'}, UB {'non-increasing' if r['ub_monotone'] else 'NOT monotone'}"
-                      for r in mr)
-            + (f" (time limit {settings.ggp_time_limit:g} s per solve)" if m == "ggp" else ""),
-        ))
+        out.append(
+            (
+                f"3 ({m}). Lower and upper bounds converge to the optimum (Fig. 4), {label}",
+                "holds" if ok else "does not hold",
+                "; ".join(
+                    f"{r['norm']}: {r['status']} after {r['iterations']} iterations ({r['nodes']} nodes, "
+                    f"{fmt(r['seconds'], 2)} s), J = {fmt(r['cost'], 6)}, LB = {fmt(r['lower_bound'], 6)}, gap {fmt(r['gap'], 2)}, "
+                    f"LB {'non-decreasing' if r['lb_monotone'] else 'NOT monotone'}, UB {'non-increasing' if r['ub_monotone'] else 'NOT monotone'}"
+                    for r in mr
+                )
+                + (f" (time limit {settings.ggp_time_limit:g} s per solve)" if m == "ggp" else ""),
+            )
+        )
     return out
 
 
@@ -110,11 +126,24 @@ def body(tables: Tables, settings: Settings) -> str:
     :param tables: from :func:`data`.
     :param settings: ``bnb_T``, gap.
     """
-    cols = [("norm", "norm"), ("method", "method"), ("status", "status"), ("cost", "J*"), ("lower_bound", "LB"), ("gap", "gap"),
-            ("iterations", "iterations"), ("nodes", "nodes"), ("seconds", "seconds"), ("eps", "eps floor"),
-            ("pi_stay_s2", "Pr(stay|s2)"), ("pH_s2", "Pr(pH|s2)"), ("kappa", "kappa"), ("xi", "xi(T)")]
+    cols = [
+        ("norm", "norm"),
+        ("method", "method"),
+        ("status", "status"),
+        ("cost", "J*"),
+        ("lower_bound", "LB"),
+        ("gap", "gap"),
+        ("iterations", "iterations"),
+        ("nodes", "nodes"),
+        ("seconds", "seconds"),
+        ("eps", "eps floor"),
+        ("pi_stay_s2", "Pr(stay|s2)"),
+        ("pH_s2", "Pr(pH|s2)"),
+        ("kappa", "kappa"),
+        ("xi", "xi(T)"),
+    ]
     return (
-        f"`solve(paper_instance(T={settings.bnb_T:g}, norm, profile=\"{PROFILE}\"), method=m, rel_gap={settings.rel_gap:g})` "
+        f'`solve(paper_instance(T={settings.bnb_T:g}, norm, profile="{PROFILE}"), method=m, rel_gap={settings.rel_gap:g})` '
         f"for every method ({', '.join(METHODS)}) in both norm modes; the bounds are the solver's per-iteration history "
         "(global lower bound of the open nodes, incumbent upper bound). The paper's caption says T = 0.01; with the paper "
         "profile's constants the constraint is slack at T = 0.01 in mode aggregated (the unconstrained optimum is certified), "

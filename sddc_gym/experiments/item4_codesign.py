@@ -28,14 +28,36 @@ def violation_rates(settings: Settings) -> pd.DataFrame:
     rows = []
     for norm in NORMS:
         res = solve(oracle_instance(VIOLATION_T, norm), rel_gap=settings.rel_gap, time_limit=settings.time_limit)
-        row = {"norm": norm, "T": VIOLATION_T, "status": res.status, "kappa": res.kappa, "xi": res.xi,
-               "n_paths": settings.n_paths, "seconds": settings.seconds}
+        row = {
+            "norm": norm,
+            "T": VIOLATION_T,
+            "status": res.status,
+            "kappa": res.kappa,
+            "xi": res.xi,
+            "n_paths": settings.n_paths,
+            "seconds": settings.seconds,
+        }
         if res.forklift_policy is not None:
             pi, u = np.asarray(res.forklift_policy), np.asarray(res.power_policy)
-            stats = simulate_statistics(mdp, channel, pi, u, n_paths=settings.n_paths, seconds=settings.seconds,
-                                        late_seconds=settings.window, loop=LoopConfig(T=VIOLATION_T), seed=settings.seed)
-            row.update({"stay_s2": pi[1, 0], "pH_s2": u[1, -1], "violation_rate": float(stats.violated(settings.r_safe).mean()),
-                        "late_mean": float(np.mean(stats.late_mean))})
+            stats = simulate_statistics(
+                mdp,
+                channel,
+                pi,
+                u,
+                n_paths=settings.n_paths,
+                seconds=settings.seconds,
+                late_seconds=settings.window,
+                loop=LoopConfig(T=VIOLATION_T),
+                seed=settings.seed,
+            )
+            row.update(
+                {
+                    "stay_s2": pi[1, 0],
+                    "pH_s2": u[1, -1],
+                    "violation_rate": float(stats.violated(settings.r_safe).mean()),
+                    "late_mean": float(np.mean(stats.late_mean)),
+                }
+            )
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -48,8 +70,7 @@ def data(settings: Settings, progress: bool, shared: Tables) -> Tables:
     :param shared: receives ``T_sweep`` for item 5.
     :return: ``T_sweep`` (per norm and T) and ``violation`` (per norm).
     """
-    return {"T_sweep": shared_T_sweep(settings, progress, shared, "item 4: T sweep (Fig. 5)"),
-            "violation": violation_rates(settings)}
+    return {"T_sweep": shared_T_sweep(settings, progress, shared, "item 4: T sweep (Fig. 5)"), "violation": violation_rates(settings)}
 
 
 def plot(tables: Tables, settings: Settings, out: Path) -> list[str]:
@@ -74,8 +95,13 @@ def plot(tables: Tables, settings: Settings, out: Path) -> list[str]:
                 ax.plot(d["T"], d["pH_s1"], color="gray", ls=":", marker=".", lw=0.8, label="Pr(pH | s1) (for reference)")
             if len(inf_T):
                 t_feas = float(numeric(df[df["norm"] == norm], "largest_feasible_T")[0])
-                ax.axvspan(t_feas, float(df[df["norm"] == norm]["T"].max()) * 1.02, color="gray", alpha=0.15,
-                           label=f"infeasible (T > {t_feas:.4f})")
+                ax.axvspan(
+                    t_feas,
+                    float(df[df["norm"] == norm]["T"].max()) * 1.02,
+                    color="gray",
+                    alpha=0.15,
+                    label=f"infeasible (T > {t_feas:.4f})",
+                )
             ax.set_ylabel(label)
             ax.set_ylim(-0.05, 1.05)
             ax.grid(alpha=0.3)
@@ -95,8 +121,13 @@ def monotone_pieces(act: pd.DataFrame) -> str:
     for name, d in (("while Pr(pH|s2) < 1", act[act["pH_s2"] < 1 - 1e-6]), ("once Pr(pH|s2) = 1", act[act["pH_s2"] >= 1 - 1e-6])):
         if len(d) >= 2:
             v = d["stay_s2"].tolist()
-            trend = ("non-increasing" if monotone(v, increasing=False, tol=1e-3) else
-                     "non-decreasing" if monotone(v, increasing=True, tol=1e-3) else "not monotone")
+            trend = (
+                "non-increasing"
+                if monotone(v, increasing=False, tol=1e-3)
+                else "non-decreasing"
+                if monotone(v, increasing=True, tol=1e-3)
+                else "not monotone"
+            )
             parts.append(f"{name} (T = {fmt(d['T'].min(), 3)}-{fmt(d['T'].max(), 3)}) it is {trend}")
     return ("Not monotone over the whole range: " + "; ".join(parts) + ". ") if parts else "Not monotone. "
 
@@ -115,20 +146,24 @@ def claims(tables: Tables, settings: Settings) -> list[Claim]:
         dec = monotone(act["stay_s2"].tolist(), increasing=False, tol=1e-3)
         inc = monotone(act["pH_s2"].tolist(), increasing=True, tol=1e-3)
         first_inf = df[(df["norm"] == norm) & (df["status"] == "infeasible")]["T"]
-        out.append((
-            f"4 ({norm}). Optimal Pr(stay | s2) decreases with T",
-            "holds" if dec else "does not hold",
-            f"over the {len(act)} T values where the constraint is active ({fmt(act['T'].min(), 3)}-{fmt(act['T'].max(), 3)} s): "
-            f"Pr(stay|s2) = {', '.join(fmt(v, 2) for v in act['stay_s2'])}. "
-            + ("" if dec else monotone_pieces(act))
-            + f"Infeasible from T = {fmt(first_inf.min() if len(first_inf) else float('nan'), 3)} s (largest feasible T = "
-            f"{fmt(d['largest_feasible_T'].iloc[0] if len(d) else float('nan'), 4)}).",
-        ))
-        out.append((
-            f"4 ({norm}). Optimal Pr(pH | s2) increases with T",
-            "holds" if inc else "does not hold",
-            f"Pr(pH|s2) = {', '.join(fmt(v, 2) for v in act['pH_s2'])} over the same T values.",
-        ))
+        out.append(
+            (
+                f"4 ({norm}). Optimal Pr(stay | s2) decreases with T",
+                "holds" if dec else "does not hold",
+                f"over the {len(act)} T values where the constraint is active ({fmt(act['T'].min(), 3)}-{fmt(act['T'].max(), 3)} s): "
+                f"Pr(stay|s2) = {', '.join(fmt(v, 2) for v in act['stay_s2'])}. "
+                + ("" if dec else monotone_pieces(act))
+                + f"Infeasible from T = {fmt(first_inf.min() if len(first_inf) else float('nan'), 3)} s (largest feasible T = "
+                f"{fmt(d['largest_feasible_T'].iloc[0] if len(d) else float('nan'), 4)}).",
+            )
+        )
+        out.append(
+            (
+                f"4 ({norm}). Optimal Pr(pH | s2) increases with T",
+                "holds" if inc else "does not hold",
+                f"Pr(pH|s2) = {', '.join(fmt(v, 2) for v in act['pH_s2'])} over the same T values.",
+            )
+        )
     return out
 
 
@@ -138,8 +173,11 @@ def violation_sentence(v: pd.DataFrame, settings: Settings) -> str:
     :param v: the ``violation`` table.
     :param settings: ``r_safe`` and sizes.
     """
-    rates = "; ".join(f"{r['norm']}: {fmt(100 * r['violation_rate'], 3)} %" for r in v.to_dict("records") if "violation_rate" in r
-                      and np.isfinite(r["violation_rate"]))
+    rates = "; ".join(
+        f"{r['norm']}: {fmt(100 * r['violation_rate'], 3)} %"
+        for r in v.to_dict("records")
+        if "violation_rate" in r and np.isfinite(r["violation_rate"])
+    )
     return (
         f"**The `{PROFILE}` profile is not a guarantee for this arm**: the design the oracle certifies at T = {VIOLATION_T:g} s "
         f"leaves the safe set abs(x)_inf <= {settings.r_safe:g} in {rates} of {settings.n_paths} episodes of {settings.seconds:g} s "
@@ -154,11 +192,31 @@ def body(tables: Tables, settings: Settings) -> str:
     :param tables: from :func:`data`.
     :param settings: ``T_sweep``, gap.
     """
-    cols = [("norm", "norm"), ("T", "T"), ("xi", "xi(T)"), ("status", "status"), ("cost", "J*"), ("stay_s1", "Pr(stay|s1)"),
-            ("stay_s2", "Pr(stay|s2)"), ("pH_s1", "Pr(pH|s1)"), ("pH_s2", "Pr(pH|s2)"), ("kappa", "kappa"), ("active", "active"),
-            ("d_s2", "d(s2)")]
-    v_cols = [("norm", "norm"), ("T", "T"), ("status", "status"), ("kappa", "kappa"), ("xi", "xi(T)"), ("stay_s2", "Pr(stay|s2)"),
-              ("pH_s2", "Pr(pH|s2)"), ("violation_rate", "episodes leaving the safe set"), ("late_mean", "E abs(x)_inf, late")]
+    cols = [
+        ("norm", "norm"),
+        ("T", "T"),
+        ("xi", "xi(T)"),
+        ("status", "status"),
+        ("cost", "J*"),
+        ("stay_s1", "Pr(stay|s1)"),
+        ("stay_s2", "Pr(stay|s2)"),
+        ("pH_s1", "Pr(pH|s1)"),
+        ("pH_s2", "Pr(pH|s2)"),
+        ("kappa", "kappa"),
+        ("active", "active"),
+        ("d_s2", "d(s2)"),
+    ]
+    v_cols = [
+        ("norm", "norm"),
+        ("T", "T"),
+        ("status", "status"),
+        ("kappa", "kappa"),
+        ("xi", "xi(T)"),
+        ("stay_s2", "Pr(stay|s2)"),
+        ("pH_s2", "Pr(pH|s2)"),
+        ("violation_rate", "episodes leaving the safe set"),
+        ("late_mean", "E abs(x)_inf, late"),
+    ]
     ta, tp = settings.T_sweep["aggregated"], settings.T_sweep["paper"]
     return (
         f"Co-design optimum over a T sweep in both norm modes (`solve`, default method, rel_gap = {settings.rel_gap:g}, "
@@ -168,9 +226,13 @@ def body(tables: Tables, settings: Settings) -> str:
         f"and {{{', '.join(fmt(t, 3) for t in tp[:2])}, ..., {fmt(tp[-1], 3)}}} (paper). Circles mark T where the constraint "
         "is slack (the unconstrained optimum is certified); shading marks infeasible T. Pr(stay|s1) is the policy at s1 "
         "(where d(s1) > 0).\n\n"
-        + violation_sentence(tables["violation"], settings) + "\n\n" + md_table(tables["violation"], v_cols, 4) + "\n\n"
+        + violation_sentence(tables["violation"], settings)
+        + "\n\n"
+        + md_table(tables["violation"], v_cols, 4)
+        + "\n\n"
         "{fig:fig5_policies.png}\n\n<details><summary>all sweep points</summary>\n\n"
-        + md_table(tables["T_sweep"], cols, 4) + "\n\n</details>"
+        + md_table(tables["T_sweep"], cols, 4)
+        + "\n\n</details>"
     )
 
 

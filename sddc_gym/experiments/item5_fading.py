@@ -51,8 +51,11 @@ def plot(tables: Tables, settings: Settings, out: Path) -> list[str]:
         for i, (table, xkey, _) in enumerate(SWEEPS):
             ax = axes[i, j]
             d = tables[table][tables[table]["norm"] == norm].sort_values(xkey)
-            for key, label, style in (("cost", "co-design", "r*--"), ("sep_cost", "separation (worst case)", "bs--"),
-                                      ("seq_cost", "sequential", "g^:")):
+            for key, label, style in (
+                ("cost", "co-design", "r*--"),
+                ("sep_cost", "separation (worst case)", "bs--"),
+                ("seq_cost", "sequential", "g^:"),
+            ):
                 ax.plot(d[xkey], numeric(d, key), style, ms=5, label=label)
             ax.set_xlabel("T [s]" if i == 0 else "theta(s2, pH)")
             ax.set_ylabel("optimal cost J")
@@ -87,11 +90,16 @@ def compare(d: pd.DataFrame, xkey: str) -> dict[str, Any]:
     gap = sp[both] - co[both]
     sep_inf, co_inf = x[~np.isfinite(sp)], x[~np.isfinite(co)]
     return {
-        "points": len(x), "both_feasible": int(both.sum()),
+        "points": len(x),
+        "both_feasible": int(both.sum()),
         "cheaper": bool(np.all(co[both] <= sp[both] + 1e-7)) and bool(np.all(co[both_seq] <= sq[both_seq] + 1e-7)),
-        "gap": gap, "x_both": x[both], "gap_min": gap.min() if gap.size else None, "gap_max": gap.max() if gap.size else None,
+        "gap": gap,
+        "x_both": x[both],
+        "gap_min": gap.min() if gap.size else None,
+        "gap_max": gap.max() if gap.size else None,
         "grows": monotone(gap.tolist(), increasing=True, tol=1e-6),
-        "sep_infeasible_from": sep_inf.min() if sep_inf.size else None, "co_infeasible_from": co_inf.min() if co_inf.size else None,
+        "sep_infeasible_from": sep_inf.min() if sep_inf.size else None,
+        "co_infeasible_from": co_inf.min() if co_inf.size else None,
     }
 
 
@@ -117,28 +125,34 @@ def claims(tables: Tables, settings: Settings) -> list[Claim]:
     out = []
     for c in comparisons(tables):
         norm, what, gap = c["norm"], c["sweep"], c["gap"]
-        out.append((
-            f"5 ({norm}, {what}). Co-design is always cheaper than separation (and sequential)",
-            "holds" if c["cheaper"] else "does not hold",
-            f"{c['both_feasible']} of {c['points']} points with both feasible; gap J_sep - J_co from {fmt(c['gap_min'], 3)} "
-            f"to {fmt(c['gap_max'], 3)}.",
-        ))
-        out.append((
-            f"5 ({norm}, {what}). The gap grows with {'T' if what == 'T' else 'fading theta(s2, pH)'}",
-            "holds" if c["grows"] else "does not hold",
-            "gap = " + ", ".join(f"{fmt(g, 3)}" for g in gap) + f" at {c['xkey']} = " + ", ".join(fmt(v, 3) for v in c["x_both"]) + ".",
-        ))
+        out.append(
+            (
+                f"5 ({norm}, {what}). Co-design is always cheaper than separation (and sequential)",
+                "holds" if c["cheaper"] else "does not hold",
+                f"{c['both_feasible']} of {c['points']} points with both feasible; gap J_sep - J_co from {fmt(c['gap_min'], 3)} "
+                f"to {fmt(c['gap_max'], 3)}.",
+            )
+        )
+        out.append(
+            (
+                f"5 ({norm}, {what}). The gap grows with {'T' if what == 'T' else 'fading theta(s2, pH)'}",
+                "holds" if c["grows"] else "does not hold",
+                "gap = " + ", ".join(f"{fmt(g, 3)}" for g in gap) + f" at {c['xkey']} = " + ", ".join(fmt(v, 3) for v in c["x_both"]) + ".",
+            )
+        )
         if what == "T":
             s_from = np.inf if c["sep_infeasible_from"] is None else c["sep_infeasible_from"]
             c_from = np.inf if c["co_infeasible_from"] is None else c["co_infeasible_from"]
             d = c["rows"]
-            out.append((
-                f"5 ({norm}). Separation becomes infeasible at a smaller T than co-design",
-                "holds" if s_from < c_from else "does not hold",
-                f"separation infeasible from T = {fmt(s_from, 3)}, co-design from T = {fmt(c_from, 3)} on the grid; exact "
-                f"largest feasible T: separation {fmt(_first(d, 'sep_largest_feasible_T'), 4)}, sequential "
-                f"{fmt(_first(d, 'seq_largest_feasible_T'), 4)}, co-design {fmt(_first(d, 'largest_feasible_T'), 4)}.",
-            ))
+            out.append(
+                (
+                    f"5 ({norm}). Separation becomes infeasible at a smaller T than co-design",
+                    "holds" if s_from < c_from else "does not hold",
+                    f"separation infeasible from T = {fmt(s_from, 3)}, co-design from T = {fmt(c_from, 3)} on the grid; exact "
+                    f"largest feasible T: separation {fmt(_first(d, 'sep_largest_feasible_T'), 4)}, sequential "
+                    f"{fmt(_first(d, 'seq_largest_feasible_T'), 4)}, co-design {fmt(_first(d, 'largest_feasible_T'), 4)}.",
+                )
+            )
     return out
 
 
@@ -148,18 +162,38 @@ def body(tables: Tables, settings: Settings) -> str:
     :param tables: from :func:`data`.
     :param settings: grids.
     """
-    cols = [("norm", "norm"), ("sweep", "sweep"), ("points", "points"), ("both_feasible", "both feasible"), ("cheaper", "co-design cheaper"),
-            ("gap_min", "min gap"), ("gap_max", "max gap"), ("grows", "gap non-decreasing"),
-            ("sep_infeasible_from", "separation infeasible from"), ("co_infeasible_from", "co-design infeasible from")]
-    th_cols = [("norm", "norm"), ("theta_s2_pH", "theta(s2,pH)"), ("T", "T"), ("status", "co-design"), ("cost", "J co-design"),
-               ("sep_status", "separation"), ("sep_cost", "J separation"), ("seq_status", "sequential"), ("seq_cost", "J sequential")]
+    cols = [
+        ("norm", "norm"),
+        ("sweep", "sweep"),
+        ("points", "points"),
+        ("both_feasible", "both feasible"),
+        ("cheaper", "co-design cheaper"),
+        ("gap_min", "min gap"),
+        ("gap_max", "max gap"),
+        ("grows", "gap non-decreasing"),
+        ("sep_infeasible_from", "separation infeasible from"),
+        ("co_infeasible_from", "co-design infeasible from"),
+    ]
+    th_cols = [
+        ("norm", "norm"),
+        ("theta_s2_pH", "theta(s2,pH)"),
+        ("T", "T"),
+        ("status", "co-design"),
+        ("cost", "J co-design"),
+        ("sep_status", "separation"),
+        ("sep_cost", "J separation"),
+        ("seq_status", "sequential"),
+        ("seq_cost", "J sequential"),
+    ]
     return (
         "Optimal cost of co-design, separation (forklift alone, then the worst-case radio LP, docs/model.md 6) and sequential "
         "(radio best response to the separated forklift) over the T sweep of item 4 and over theta(s2, pH) in "
         f"{list(settings.theta_grid)} at T = {settings.theta_T['aggregated']:g} (aggregated) / {settings.theta_T['paper']:g} "
         "(paper); these T are chosen so that separation is still feasible for theta(s2, pH) up to 0.5. Missing markers are "
-        "infeasible designs.\n\n{fig:fig6_codesign_vs_separation.png}\n\n" + md_table(comparisons(tables), cols, 4)
-        + "\n\nFading sweep:\n\n" + md_table(tables["fading"], th_cols, 5)
+        "infeasible designs.\n\n{fig:fig6_codesign_vs_separation.png}\n\n"
+        + md_table(comparisons(tables), cols, 4)
+        + "\n\nFading sweep:\n\n"
+        + md_table(tables["fading"], th_cols, 5)
     )
 
 

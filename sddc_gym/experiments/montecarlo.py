@@ -11,8 +11,9 @@ Everything here is a pure function of its arguments (randomness only through ``s
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Literal
+from typing import Literal
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -125,8 +126,18 @@ def monte_carlo(
     if not (np.isfinite(seconds) and seconds > 0):
         raise ValueError(f"seconds: must be > 0, got {seconds!r}")
     if backend == "numpy":
-        return simulate_paths(mdp, channel, forklift_policy, power_policy, n_paths=int(n_paths), seconds=seconds, loop=loop,
-                              params=params, perturbation=perturbation, seed=seed)
+        return simulate_paths(
+            mdp,
+            channel,
+            forklift_policy,
+            power_policy,
+            n_paths=int(n_paths),
+            seconds=seconds,
+            loop=loop,
+            params=params,
+            perturbation=perturbation,
+            seed=seed,
+        )
     pi = check_policy(forklift_policy, (mdp.n_states, mdp.n_actions), "forklift_policy")
     u = check_policy(power_policy, (mdp.n_states, channel.n_levels), "power_policy")
     n_steps = int(np.ceil(seconds / loop.T - 1e-9))
@@ -197,7 +208,9 @@ class TrialOutcome:
     reason: str = ""
 
 
-def settle_test(time: np.ndarray, norm: np.ndarray, T: float, window: float = 2.0, r_safe: float = 0.5, growth: float = 1.1) -> TrialOutcome:
+def settle_test(
+    time: np.ndarray, norm: np.ndarray, T: float, window: float = 2.0, r_safe: float = 0.5, growth: float = 1.1
+) -> TrialOutcome:
     """Boundedness test for the moving (sinusoidal) reference, where ``x`` cannot converge to 0.
 
     Passes iff (1) every path stays finite, (2) the maximum over all paths of ``|x|_inf`` over the
@@ -306,7 +319,7 @@ def necessary_mati(
         n_fine = int(np.floor((first_fail - lo) / T_refine - 1e-9))
         for j in range(1, n_fine + 1):
             T = lo + j * T_refine
-            if T >= first_fail - 1e-12:
+            if first_fail - 1e-12 <= T:
                 break
             if run(T):
                 last_pass = T
@@ -314,7 +327,9 @@ def necessary_mati(
                 first_fail = T
                 break
     outcomes.sort(key=lambda o: o.T)
-    return SearchResult(T_necessary=round(last_pass, 10), first_failure=round(first_fail, 10) if np.isfinite(first_fail) else first_fail, outcomes=outcomes)
+    return SearchResult(
+        T_necessary=round(last_pass, 10), first_failure=round(first_fail, 10) if np.isfinite(first_fail) else first_fail, outcomes=outcomes
+    )
 
 
 def bar(total: int | None, desc: str, enabled: bool) -> tqdm:

@@ -34,13 +34,24 @@ def solve_point(inst: CodesignInstance, settings: Settings) -> dict[str, Any]:
     :param settings: gap and time limit.
     """
     res = solve(inst, rel_gap=settings.rel_gap, time_limit=settings.time_limit)
-    row: dict[str, Any] = {"T": inst.T, "norm": inst.norm, "xi": res.xi, "status": res.status, "cost": res.cost,
-                           "lower_bound": res.lower_bound, "kappa": res.kappa, "least_kappa": res.least_kappa,
-                           "largest_feasible_T": res.largest_feasible_T, "nodes": res.nodes, "seconds": res.seconds}
+    row: dict[str, Any] = {
+        "T": inst.T,
+        "norm": inst.norm,
+        "xi": res.xi,
+        "status": res.status,
+        "cost": res.cost,
+        "lower_bound": res.lower_bound,
+        "kappa": res.kappa,
+        "least_kappa": res.least_kappa,
+        "largest_feasible_T": res.largest_feasible_T,
+        "nodes": res.nodes,
+        "seconds": res.seconds,
+    }
     if res.forklift_policy is not None:
         pi, u = np.asarray(res.forklift_policy), np.asarray(res.power_policy)
-        row.update({"stay_s1": pi[0, 0], "stay_s2": pi[1, 0], "pH_s1": u[0, -1], "pH_s2": u[1, -1],
-                    "active": bool(res.kappa >= res.xi - 1e-6)})
+        row.update(
+            {"stay_s1": pi[0, 0], "stay_s2": pi[1, 0], "pH_s1": u[0, -1], "pH_s2": u[1, -1], "active": bool(res.kappa >= res.xi - 1e-6)}
+        )
         d = inst.occupation(pi)
         row.update({"d_s1": d[0], "d_s2": d[1]})
     sep = separation(inst)
