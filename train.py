@@ -11,9 +11,13 @@ Run folders appear atomically and are locked while written; an existing run is n
 without --overwrite; --resume continues an interrupted run from its newest checkpoint; Ctrl-C
 saves a last checkpoint, marks the run interrupted and exits 130.
 Hyperparameters: baselines/configs/<algo>.yaml (RL-Zoo style); gamma is forced to alpha = 0.8.
-Every process uses one torch thread; --workers runs seeds in parallel processes.
+Every process uses one torch thread; --workers runs seeds in parallel: spawned processes
+(--backend process, default) or Ray tasks (--backend ray: a local Ray with --workers CPUs, or the
+cluster at --address; needs the ray extra). Both backends give the same weights for the same
+seeds and write the same runs/ layout; a run that fails is reported (exit 1) and the others kept.
 
 Example: python train.py --algo ppo-certificate --seeds 0 1 2 --workers 2 --timesteps 60000
+         python train.py --algo ppo --seeds 0 1 --workers 2 --backend ray
 """
 
 from __future__ import annotations
@@ -55,7 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--constants", choices=("default", "estimated"), default="default", help="certificate constants: the profile's (default), or estimated on the arm (sampling, not a proof)")
     p.add_argument("--config", type=Path, default=None, help="YAML hyperparameter file (default baselines/configs/<algo>.yaml)")
     p.add_argument("--out", type=Path, default=Path("runs"), help="output root (default runs/)")
-    p.add_argument("--workers", type=int, default=1, help="seeds trained in parallel processes (default 1)")
+    p.add_argument("--workers", type=int, default=1, help="seeds trained in parallel (processes, or CPUs of the local Ray; default 1)")
+    p.add_argument("--backend", choices=("process", "ray"), default="process", help="where runs execute: local processes (default) or Ray (the ray extra)")
+    p.add_argument("--address", default=None, help="Ray cluster address (host:port, ray://host:port or auto; default: start a local Ray); only with --backend ray")
     p.add_argument("--checkpoint-freq", type=int, default=None, help="timesteps between checkpoints (default: the config's)")
     p.add_argument("--resume", action="store_true", help="continue unfinished runs from their newest checkpoint (monitor and TensorBoard appended)")
     p.add_argument("--overwrite", action="store_true", help="replace existing runs (finished, interrupted or stale)")
@@ -77,7 +83,13 @@ def main(argv: list[str] | None = None) -> int:
         fail(f"--seeds: must be distinct non-negative integers, got {args.seeds}")
     from baselines.config import load_config
     from baselines.envs import certifiable, least_kappa, make_instance
+    from baselines.ray_backend import check_backend
     from baselines.training import RunSpec, check_run_dir, train_many
+
+    try:
+        check_backend(args.backend, args.address)
+    except ValueError as exc:
+        fail(str(exc))
 
     try:
         load_config(args.algo, args.config)
@@ -104,14 +116,19 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for spec in specs:
             check_run_dir(spec)
-        results = train_many(specs, workers=min(args.workers, len(specs)))
+        results = train_many(specs, workers=min(args.workers, len(specs)), backend=args.backend, address=args.address, raise_on_error=False)
     except ValueError as exc:
         fail(str(exc).splitlines()[0])
     except KeyboardInterrupt:
         print(f"train.py: interrupted; the runs under {args.out} keep their last checkpoint (train.py ... --resume continues)", file=sys.stderr)
         return 130
     for r in results:
-        print(f"{r['algo']}/{r['seed']}: {r['status']} after {r['timesteps']} steps in {r['seconds']:.1f} s -> {r['run_dir']}")
+        if r["status"] == "failed":
+            print(f"train.py: {r['algo']}/{r['seed']}: failed after {r['timesteps']} steps: {r['error']} ({r['run_dir']})", file=sys.stderr)
+        else:
+            print(f"{r['algo']}/{r['seed']}: {r['status']} after {r['timesteps']} steps in {r['seconds']:.1f} s -> {r['run_dir']}")
+    if any(r["status"] == "failed" for r in results):
+        return 1
     return 130 if any(r["status"] == "interrupted" for r in results) else 0
 
 

@@ -13,7 +13,9 @@ resolved config: file contents plus CLI overrides, ``gamma``, ``T``, ``obs_mode`
 ``tb/`` (TensorBoard) and ``checkpoints/model_<timesteps>_steps.zip`` (including step 0), which
 ``evaluate.py`` turns into learning curves.
 
-Threads: each run calls ``torch.set_num_threads(1)``; parallelism is across seeds (processes).
+Threads: each run calls ``torch.set_num_threads(1)``; parallelism is across seeds: spawned
+processes (``backend="process"``) or Ray tasks (``backend="ray"``, :mod:`baselines.ray_backend`),
+which give the same weights for the same seeds.
 With torch's default two threads SB3 PPO ran 25-50x slower whenever the other core was busy
 (OpenMP busy-waiting), so never leave it at the default on a shared machine.
 """
@@ -22,13 +24,11 @@ from __future__ import annotations
 
 import io
 import json
-import multiprocessing as mp
 import os
 import re
 import shutil
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -42,15 +42,7 @@ from sddc_gym.codesign.problem import CodesignInstance
 
 from .config import check_algo, load_config
 from .envs import check_obs_mode, make_instance, make_train_env
-
-
-def limit_threads() -> None:
-    """One torch/OpenMP thread in this process (see module docstring)."""
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-    import torch
-
-    torch.set_num_threads(1)
+from .ray_backend import limit_threads
 
 
 @dataclass(frozen=True)
@@ -426,14 +418,65 @@ def train_run(spec: RunSpec) -> dict[str, Any]:
         release_lock(run_dir)
 
 
-def train_many(specs: list[RunSpec], workers: int = 1) -> list[dict[str, Any]]:
-    """Train several runs, ``workers`` processes at a time (spawned; each uses one torch thread).
+class RunsFailed(RuntimeError):
+    """Some runs of :func:`train_many` failed; the others finished (their results are in ``results``).
+
+    :param results: one summary per run; a failed one has ``status == "failed"`` and ``error``.
+    """
+
+    def __init__(self, results: list[dict[str, Any]]) -> None:
+        self.results = results
+        failed = [f"{r['algo']}/{r['seed']}: {r['error']}" for r in results if r["status"] == "failed"]
+        super().__init__(f"{len(failed)} of {len(results)} runs failed: " + "; ".join(failed))
+
+
+def train_many(
+    specs: list[RunSpec],
+    workers: int = 1,
+    backend: str = "process",
+    address: str | None = None,
+    raise_on_error: bool = True,
+) -> list[dict[str, Any]]:
+    """Train several runs, ``workers`` at a time, on local processes or on Ray (each task uses one torch thread).
+
+    Both backends call :func:`train_run` on the same specs, so the same seeds give the same
+    weights and the same ``runs/<algo>/<seed>`` folders. A run that fails does not stop the
+    others (see :func:`baselines.ray_backend.run_tasks`); a tqdm bar counts finished runs.
 
     :param specs: the runs.
-    :param workers: processes in parallel (1: in this process, sequentially).
+    :param workers: runs in parallel: spawned processes (``"process"``; 1: in this process,
+        sequentially) or CPUs of the local Ray (``"ray"``).
+    :param backend: ``"process"`` (default) or ``"ray"``.
+    :param address: Ray cluster address (``None``: start a local Ray; only with ``"ray"``).
+    :param raise_on_error: raise :class:`RunsFailed` after all runs ended if any failed; else
+        return the failed runs' summaries (``status "failed"``, ``error``) among the others.
     """
-    if workers <= 1 or len(specs) == 1:
-        return [train_run(s) for s in specs]
-    specs = [RunSpec(**{**asdict(s), "position": i % workers}) for i, s in enumerate(specs)]
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=limit_threads) as pool:
-        return list(pool.map(train_run, specs))
+    from .ray_backend import check_backend, run_tasks
+
+    check_backend(backend, address)
+    progress = any(s.progress for s in specs)
+    many = len(specs) > 1
+    if backend == "ray":
+        # Ray workers need absolute paths (their cwd is not the driver's); their stderr is not shown.
+        tasks = [RunSpec(**{**asdict(s), "out": os.path.abspath(s.out), "progress": False}) for s in specs]
+    elif workers <= 1 or not many:
+        tasks = [RunSpec(**{**asdict(s), "position": s.position + int(many and progress)}) for s in specs]
+    else:
+        tasks = [RunSpec(**{**asdict(s), "position": 1 + i % workers}) for i, s in enumerate(specs)]
+    outcomes = run_tasks(
+        train_run, tasks, [f"{s.algo}/{s.seed}" for s in specs], backend=backend, workers=workers, address=address,
+        desc="runs", progress=progress and many,
+    )
+    results: list[dict[str, Any]] = []
+    for spec, out in zip(specs, outcomes, strict=True):
+        if out.ok:
+            results.append({**out.result, "run_dir": str(spec.run_dir)})
+        else:
+            m = read_manifest(spec.run_dir) or {}
+            results.append({
+                "algo": spec.algo, "seed": spec.seed, "run_dir": str(spec.run_dir), "timesteps": int(m.get("steps_done", 0)), "seconds": float("nan"),
+                "status": "failed", "error": out.error,
+            })
+    if raise_on_error and any(r["status"] == "failed" for r in results):
+        raise RunsFailed(results)
+    return results
