@@ -391,3 +391,82 @@ def monte_carlo_cost(policy: Scorable, instance: CodesignInstance, obs_mode: str
     """
     c = rollout(policy, instance, obs_mode, episodes, seed, batch).costs
     return float(c.mean()), float(1.96 * c.std(ddof=1) / np.sqrt(len(c))) if len(c) > 1 else float("nan")
+
+
+@dataclass(frozen=True)
+class RunJob:
+    """One trained run to score as an independent task (``evaluate.py --backend ray`` / ``--workers``).
+
+    Everything is a path or a plain value, so a job pickles to any process or Ray worker; the task
+    rebuilds the instance and loads the model itself, and scores exactly as the sequential
+    pipeline does (same seeds, one torch thread), so the row and curve are the same numbers.
+
+    :param name: report label (``algo/seed``).
+    :param algo: baseline name (model class).
+    :param model_path: ``model.zip`` (or the newest checkpoint of an unfinished run).
+    :param obs_mode: the run's observation mode.
+    :param extra: further keys of the report row.
+    :param checkpoints: ``(timesteps, path)`` for the learning curve.
+    :param T: transmission interval (``None``: the profile's).
+    :param constants: certificate constants.
+    :param profile: certificate profile.
+    :param norm: certificate norm (``None``: the profile's).
+    :param oracle_cost: the oracle's exact ``J`` (``None``: no oracle).
+    :param episodes: Monte Carlo episodes.
+    :param seed: base env seed.
+    :param batch: episodes per vector env.
+    :param curve_episodes: episodes per checkpoint (0: no curve).
+    """
+
+    name: str
+    algo: str
+    model_path: str
+    obs_mode: str
+    extra: dict[str, Any]
+    checkpoints: tuple[tuple[int, str], ...]
+    T: float | None
+    constants: str
+    profile: str
+    norm: str | None
+    oracle_cost: float | None
+    episodes: int
+    seed: int
+    batch: int
+    curve_episodes: int
+
+
+def score_run_job(job: RunJob) -> dict[str, Any]:
+    """Score one run and its learning curve (the per-run work of :func:`baselines.pipeline.evaluate_all`).
+
+    :param job: the run.
+    :return: ``{"row": dict | None, "curve": dict | None, "problems": [lines]}`` (``row`` is ``None`` if the model cannot be loaded).
+    """
+    from pathlib import Path
+
+    from .envs import make_instance
+    from .registry import load_model
+
+    instance = make_instance(job.T, job.constants, job.profile, job.norm)
+    problems: list[str] = []
+    try:
+        model = load_model(job.algo, job.model_path)
+    except Exception as exc:  # noqa: BLE001 - a corrupt or foreign zip must not stop the others
+        problems.append(f"{job.name}: skipped, cannot load {Path(job.model_path).name} ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})")
+        return {"row": None, "curve": None, "problems": problems}
+    row = score(SB3Scorable(job.name, model, instance.n_states, job.obs_mode), instance, job.oracle_cost, job.obs_mode, job.episodes, job.seed, job.batch, extra=dict(job.extra)).to_dict()
+    curve = None
+    if job.curve_episodes > 0:
+        ts, means, halves = [], [], []
+        for steps, path in job.checkpoints:
+            try:
+                ckpt_model = load_model(job.algo, path)
+            except Exception as exc:  # noqa: BLE001
+                problems.append(f"{job.name}: checkpoint {Path(path).name} skipped ({type(exc).__name__})")
+                continue
+            m, h = monte_carlo_cost(SB3Scorable(job.name, ckpt_model, instance.n_states, job.obs_mode), instance, job.obs_mode, job.curve_episodes, job.seed, job.batch)
+            ts.append(steps)
+            means.append(m)
+            halves.append(h)
+        if ts:
+            curve = {"timesteps": ts, "cost_mean": means, "cost_ci95": halves}
+    return {"row": row, "curve": curve, "problems": problems}
