@@ -1,0 +1,73 @@
+"""RL Baselines3 Zoo path: baselines/configs/zoo/ppo.yml trains through rl_zoo3.train and logs the summed episode cost."""
+
+from __future__ import annotations
+
+import csv
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "baselines/configs/zoo/ppo.yml"
+
+pytest.importorskip("rl_zoo3", reason="rl_zoo3 is in the dev extra")
+
+
+def _rows(folder: Path) -> list[dict[str, str]]:
+    rows = []
+    for f in sorted(folder.rglob("*.monitor.csv")):
+        lines = f.read_text().splitlines()
+        assert lines[0].startswith("#{") and lines[1].split(",") == ["r", "l", "t", "episode_cost"], f"{f}: {lines[:2]}"
+        rows += list(csv.DictReader(lines[1:]))
+    return rows
+
+
+def test_zoo_config_has_both_observation_modes() -> None:
+    conf = yaml.safe_load(CONF.read_text())
+    full, paper = conf["SDDC-ArmForklift-v0"], conf["SDDC-ArmForklift-Paper-v0"]
+    assert "env_kwargs" not in full  # the env's default obs_mode: full
+    assert paper["env_kwargs"] == {"obs_mode": "forklift"} and paper["gamma"] == full["gamma"] == 0.8
+    for entry in (full, paper):
+        assert entry["env_wrapper"] == "baselines.zoo.episode_cost_monitor" and "episode_cost" in entry["monitor_kwargs"]
+
+
+def test_episode_cost_monitor_puts_the_monitor_outside_the_cost_wrapper(tmp_path) -> None:
+    import gymnasium as gym
+    from stable_baselines3.common.monitor import Monitor
+
+    import sddc_gym  # noqa: F401 - registers the ids
+    from baselines.zoo import episode_cost_monitor
+    from sddc_gym.wrappers import EpisodeCostWrapper
+
+    env = episode_cost_monitor(Monitor(gym.make("SDDC-ArmForklift-Paper-v0", r_safe=1e-3), filename=str(tmp_path / "0"), info_keywords=("episode_cost",)))
+    assert isinstance(env, Monitor) and isinstance(env.env, EpisodeCostWrapper) and env.info_keywords == ("episode_cost",)
+    env.reset(seed=0)
+    total, done = 0.0, False
+    while not done:
+        _, _, term, trunc, info = env.step(env.action_space.sample())
+        total += float(info["cost"])
+        done = term or trunc
+    env.close()
+    (row,) = _rows(tmp_path)
+    assert float(row["episode_cost"]) == pytest.approx(total) and total > 1  # the sum over the episode, not the last step
+
+
+def test_rl_zoo_train_smoke_logs_the_summed_episode_cost(tmp_path) -> None:
+    # r_safe = 0.001: nearly every step violates, so an episode's summed cost is well above 1.
+    cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "SDDC-ArmForklift-v0", "--gym-packages", "sddc_gym",
+           "-conf", str(CONF), "-n", "4096", "-f", str(tmp_path), "--eval-freq", "-1", "--seed", "0", "--device", "cpu",
+           "--env-kwargs", "r_safe:0.001"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    run = tmp_path / "ppo" / "SDDC-ArmForklift-v0_1"
+    assert (run / "SDDC-ArmForklift-v0.zip").is_file()
+    rows = _rows(run)
+    assert len(rows) == 2  # 2 envs x 2048 steps: one 1600-step episode each
+    for row in rows:
+        cost, length = float(row["episode_cost"]), int(row["l"])
+        assert length == 1600 and 1 < cost <= length and cost == int(cost)
