@@ -52,18 +52,46 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timesteps", type=int, default=None, help="environment steps per run (default: the config's n_timesteps)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0], help="one run per seed (default: 0)")
     p.add_argument("--n-envs", type=int, default=None, help="parallel sub-envs per run (default: the config's n_envs)")
-    p.add_argument("--profile", choices=PROFILE_NAMES, default=DEFAULT_PROFILE, help="certificate profile (default proven; paper: the paper's constants and printed norm)")
-    p.add_argument("--T", type=float, default=None, help="transmission interval in seconds (default: the profile's, proven 0.005, paper 0.05)")
-    p.add_argument("--norm", choices=NORM_MODES, default=None, help="certificate norm (default: the profile's; another norm drops the profile's bound level)")
+    p.add_argument(
+        "--profile",
+        choices=PROFILE_NAMES,
+        default=DEFAULT_PROFILE,
+        help="certificate profile (default proven; paper: the paper's constants and printed norm)",
+    )
+    p.add_argument(
+        "--T", type=float, default=None, help="transmission interval in seconds (default: the profile's, proven 0.005, paper 0.05)"
+    )
+    p.add_argument(
+        "--norm",
+        choices=NORM_MODES,
+        default=None,
+        help="certificate norm (default: the profile's; another norm drops the profile's bound level)",
+    )
     p.add_argument("--obs-mode", choices=OBS_MODES, default="forklift", help="observation mode (default forklift: one-hot forklift state)")
-    p.add_argument("--constants", choices=("default", "estimated"), default="default", help="certificate constants: the profile's (default), or estimated on the arm (sampling, not a proof)")
+    p.add_argument(
+        "--constants",
+        choices=("default", "estimated"),
+        default="default",
+        help="certificate constants: the profile's (default), or estimated on the arm (sampling, not a proof)",
+    )
     p.add_argument("--config", type=Path, default=None, help="YAML hyperparameter file (default baselines/configs/<algo>.yaml)")
     p.add_argument("--out", type=Path, default=Path("runs"), help="output root (default runs/)")
     p.add_argument("--workers", type=int, default=1, help="seeds trained in parallel (processes, or CPUs of the local Ray; default 1)")
-    p.add_argument("--backend", choices=("process", "ray"), default="process", help="where runs execute: local processes (default) or Ray (the ray extra)")
-    p.add_argument("--address", default=None, help="Ray cluster address (host:port, ray://host:port or auto; default: start a local Ray); only with --backend ray")
+    p.add_argument(
+        "--backend",
+        choices=("process", "ray"),
+        default="process",
+        help="where runs execute: local processes (default) or Ray (the ray extra)",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster address (host:port, ray://host:port or auto; default: start a local Ray); only with --backend ray",
+    )
     p.add_argument("--checkpoint-freq", type=int, default=None, help="timesteps between checkpoints (default: the config's)")
-    p.add_argument("--resume", action="store_true", help="continue unfinished runs from their newest checkpoint (monitor and TensorBoard appended)")
+    p.add_argument(
+        "--resume", action="store_true", help="continue unfinished runs from their newest checkpoint (monitor and TensorBoard appended)"
+    )
     p.add_argument("--overwrite", action="store_true", help="replace existing runs (finished, interrupted or stale)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     return p
@@ -77,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         v = getattr(args, name)
         if v is not None and v < 1:
             fail(f"--{name.replace('_', '-')}: must be a positive integer, got {v}")
-    if args.T is not None and not (args.T > 0 and args.T < float("inf")):
+    if args.T is not None and not (args.T > 0 and float("inf") > args.T):
         fail(f"--T: must be a positive number, got {args.T}")
     if len(set(args.seeds)) != len(args.seeds) or any(s < 0 for s in args.seeds):
         fail(f"--seeds: must be distinct non-negative integers, got {args.seeds}")
@@ -105,9 +133,21 @@ def main(argv: list[str] | None = None) -> int:
             )
     specs = [
         RunSpec(
-            algo=args.algo, seed=s, out=str(args.out), timesteps=args.timesteps, n_envs=args.n_envs, T=args.T, obs_mode=args.obs_mode,
-            config_path=None if args.config is None else str(args.config), checkpoint_freq=args.checkpoint_freq, progress=not args.no_progress, constants=args.constants,
-            profile=args.profile, norm=args.norm, resume=args.resume, overwrite=args.overwrite,
+            algo=args.algo,
+            seed=s,
+            out=str(args.out),
+            timesteps=args.timesteps,
+            n_envs=args.n_envs,
+            T=args.T,
+            obs_mode=args.obs_mode,
+            config_path=None if args.config is None else str(args.config),
+            checkpoint_freq=args.checkpoint_freq,
+            progress=not args.no_progress,
+            constants=args.constants,
+            profile=args.profile,
+            norm=args.norm,
+            resume=args.resume,
+            overwrite=args.overwrite,
         )
         for s in args.seeds
     ]
@@ -120,7 +160,10 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         fail(str(exc).splitlines()[0])
     except KeyboardInterrupt:
-        print(f"train.py: interrupted; the runs under {args.out} keep their last checkpoint (train.py ... --resume continues)", file=sys.stderr)
+        print(
+            f"train.py: interrupted; the runs under {args.out} keep their last checkpoint (train.py ... --resume continues)",
+            file=sys.stderr,
+        )
         return 130
     for r in results:
         if r["status"] == "failed":

@@ -206,7 +206,9 @@ def start_ray(workers: int, address: str | None) -> bool:
     return True
 
 
-def _run_ray(fn: Callable[[Any], Any], items: Sequence[Any], outcomes: list[TaskOutcome], workers: int, address: str | None, bar: tqdm) -> None:
+def _run_ray(
+    fn: Callable[[Any], Any], items: Sequence[Any], outcomes: list[TaskOutcome], workers: int, address: str | None, bar: tqdm
+) -> None:
     import ray
     from ray.exceptions import RayTaskError
 

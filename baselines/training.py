@@ -105,7 +105,16 @@ class TqdmCallback(BaseCallback):
         self.bar: tqdm | None = None
 
     def _on_training_start(self) -> None:
-        self.bar = tqdm(total=self.total, desc=self.desc, position=self.position, leave=True, disable=self.disable, unit="step", dynamic_ncols=True, mininterval=2.0)
+        self.bar = tqdm(
+            total=self.total,
+            desc=self.desc,
+            position=self.position,
+            leave=True,
+            disable=self.disable,
+            unit="step",
+            dynamic_ncols=True,
+            mininterval=2.0,
+        )
 
     def _on_step(self) -> bool:
         if self.bar is not None:
@@ -139,8 +148,17 @@ def resolve_config(spec: RunSpec) -> dict[str, Any]:
         cfg["checkpoint_freq"] = int(spec.checkpoint_freq)
     instance = spec_instance(spec)
     cfg.update(
-        seed=int(spec.seed), T=float(instance.T), profile=spec.profile, norm=instance.norm, constants=spec.constants, obs_mode=spec.obs_mode,
-        gamma=float(instance.alpha), xi=float(instance.xi), threshold=float(instance.threshold), bound_level=instance.bound_level, r_safe=float(instance.r_safe),
+        seed=int(spec.seed),
+        T=float(instance.T),
+        profile=spec.profile,
+        norm=instance.norm,
+        constants=spec.constants,
+        obs_mode=spec.obs_mode,
+        gamma=float(instance.alpha),
+        xi=float(instance.xi),
+        threshold=float(instance.threshold),
+        bound_level=instance.bound_level,
+        r_safe=float(instance.r_safe),
     )
     cfg["config_file"] = str(spec.config_path) if spec.config_path else f"baselines/configs/{spec.algo}.yaml"
     return cfg
@@ -312,8 +330,13 @@ def _prepare_run_dir(spec: RunSpec, cfg: dict[str, Any]) -> tuple[Path, tuple[in
     """
     run_dir = spec.run_dir
     manifest = {
-        "algo": spec.algo, "seed": int(spec.seed), "status": "running", "steps_done": 0, "n_timesteps": int(cfg["n_timesteps"]),
-        "package_version": _package_version(), "config": cfg,
+        "algo": spec.algo,
+        "seed": int(spec.seed),
+        "status": "running",
+        "steps_done": 0,
+        "n_timesteps": int(cfg["n_timesteps"]),
+        "package_version": _package_version(),
+        "config": cfg,
     }
     if run_dir.exists():
         old = read_manifest(run_dir)
@@ -386,13 +409,17 @@ def train_run(spec: RunSpec) -> dict[str, Any]:
             model = build_model(spec.algo, env, cfg, instance, spec.obs_mode, spec.seed, tensorboard_log=run_dir / "tb")
             save_model_atomic(model, run_dir / "checkpoints" / "model_0_steps.zip")
         saver = AtomicCheckpointCallback(max(cfg["checkpoint_freq"] // cfg["n_envs"], 1), run_dir, manifest)
-        callbacks = CallbackList([saver, TqdmCallback(cfg["n_timesteps"] - steps_done, f"{spec.algo}/{spec.seed}", spec.position, disable=not spec.progress)])
+        callbacks = CallbackList(
+            [saver, TqdmCallback(cfg["n_timesteps"] - steps_done, f"{spec.algo}/{spec.seed}", spec.position, disable=not spec.progress)]
+        )
         started = time.perf_counter()
         remaining = max(cfg["n_timesteps"] - steps_done, 0)
         status = "done"
         try:
             if remaining > 0:
-                model.learn(total_timesteps=remaining, callback=callbacks, tb_log_name="run", progress_bar=False, reset_num_timesteps=ckpt is None)
+                model.learn(
+                    total_timesteps=remaining, callback=callbacks, tb_log_name="run", progress_bar=False, reset_num_timesteps=ckpt is None
+                )
         except KeyboardInterrupt:
             status = "interrupted"
             if saver.model is None:  # interrupted before learn() set the callbacks up
@@ -404,7 +431,14 @@ def train_run(spec: RunSpec) -> dict[str, Any]:
         env.close()
         manifest.update(status=status, steps_done=int(model.num_timesteps))
         write_manifest(run_dir, manifest)
-        summary = {"algo": spec.algo, "seed": spec.seed, "run_dir": str(run_dir), "timesteps": int(model.num_timesteps), "seconds": seconds, "status": status}
+        summary = {
+            "algo": spec.algo,
+            "seed": spec.seed,
+            "run_dir": str(run_dir),
+            "timesteps": int(model.num_timesteps),
+            "seconds": seconds,
+            "status": status,
+        }
         if status == "done":
             atomic_write_text(run_dir / "train_summary.yaml", yaml.safe_dump(summary, sort_keys=False))
         return summary
@@ -464,8 +498,14 @@ def train_many(
     else:
         tasks = [RunSpec(**{**asdict(s), "position": 1 + i % workers}) for i, s in enumerate(specs)]
     outcomes = run_tasks(
-        train_run, tasks, [f"{s.algo}/{s.seed}" for s in specs], backend=backend, workers=workers, address=address,
-        desc="runs", progress=progress and many,
+        train_run,
+        tasks,
+        [f"{s.algo}/{s.seed}" for s in specs],
+        backend=backend,
+        workers=workers,
+        address=address,
+        desc="runs",
+        progress=progress and many,
     )
     results: list[dict[str, Any]] = []
     for spec, out in zip(specs, outcomes, strict=True):
@@ -473,10 +513,17 @@ def train_many(
             results.append({**out.result, "run_dir": str(spec.run_dir)})
         else:
             m = read_manifest(spec.run_dir) or {}
-            results.append({
-                "algo": spec.algo, "seed": spec.seed, "run_dir": str(spec.run_dir), "timesteps": int(m.get("steps_done", 0)), "seconds": float("nan"),
-                "status": "failed", "error": out.error,
-            })
+            results.append(
+                {
+                    "algo": spec.algo,
+                    "seed": spec.seed,
+                    "run_dir": str(spec.run_dir),
+                    "timesteps": int(m.get("steps_done", 0)),
+                    "seconds": float("nan"),
+                    "status": "failed",
+                    "error": out.error,
+                }
+            )
     if raise_on_error and any(r["status"] == "failed" for r in results):
         raise RunsFailed(results)
     return results

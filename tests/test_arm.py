@@ -69,8 +69,10 @@ def test_rk4_is_fourth_order():
     """Halving the step divides the error by ~16 on the undamped pendulum-like arm."""
     p = ArmParameters(g=0.0)
     arm = PinocchioArm(p)
+
     def f(t, qq, vv):
         return arm.forward_dynamics(qq, vv, np.zeros(2))
+
     q0, v0 = np.array([0.3, -0.8]), np.array([0.5, -0.2])
     ref_q, _ = rk4(f, 0.0, q0, v0, 1e-3, 1000)
     errs = [np.abs(rk4(f, 0.0, q0, v0, h, int(round(1.0 / h)))[0] - ref_q).max() for h in (0.04, 0.02)]

@@ -19,8 +19,24 @@ from baselines import ray_backend  # noqa: E402
 from baselines.registry import load_model  # noqa: E402
 from baselines.training import RunSpec, train_many  # noqa: E402
 
-TINY = ["--algo", "ppo", "--seeds", "0", "1", "--workers", "2", "--timesteps", "2048", "--n-envs", "4", "--checkpoint-freq", "1024",
-        "--no-progress", "--profile", "paper"]
+TINY = [
+    "--algo",
+    "ppo",
+    "--seeds",
+    "0",
+    "1",
+    "--workers",
+    "2",
+    "--timesteps",
+    "2048",
+    "--n-envs",
+    "4",
+    "--checkpoint-freq",
+    "1024",
+    "--no-progress",
+    "--profile",
+    "paper",
+]
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +65,9 @@ def test_ray_sweep_gives_the_same_runs_weights_and_summary_as_processes(tmp_path
         b = load_model("ppo", ray_out / f"ppo/{seed}/model.zip").policy.state_dict()
         assert all(torch.equal(a[k], b[k]) for k in a), f"seed {seed}: weights differ between backends"
         rows = [(proc if i == 0 else ray_out) / f"ppo/{seed}/monitor.csv" for i in (0, 1)]
-        strip = [[",".join(c for j, c in enumerate(line.split(",")) if j != 2) for line in r.read_text().splitlines()[1:]] for r in rows]  # drop wall time t
+        strip = [
+            [",".join(c for j, c in enumerate(line.split(",")) if j != 2) for line in r.read_text().splitlines()[1:]] for r in rows
+        ]  # drop wall time t
         assert strip[0] == strip[1]
         assert json.loads((ray_out / f"ppo/{seed}/manifest.json").read_text())["status"] == "done"
     # evaluate: each run as one Ray task gives the sequential summary exactly
@@ -66,8 +84,17 @@ def test_a_failing_task_reports_its_error_and_keeps_the_others(tmp_path, local_r
     assert [o.result for o in out] == [2.0, None, 3.0]
     assert out[1].error == "ValueError: math domain error" and out[0].ok and out[2].ok
     good = RunSpec(algo="ppo", seed=0, out=str(tmp_path), timesteps=512, n_envs=2, checkpoint_freq=256, progress=False, profile="paper")
-    bad = RunSpec(algo="ppo", seed=1, out=str(tmp_path), timesteps=512, n_envs=2, checkpoint_freq=256, progress=False, profile="paper",
-                  config_path=str(tmp_path / "missing.yaml"))
+    bad = RunSpec(
+        algo="ppo",
+        seed=1,
+        out=str(tmp_path),
+        timesteps=512,
+        n_envs=2,
+        checkpoint_freq=256,
+        progress=False,
+        profile="paper",
+        config_path=str(tmp_path / "missing.yaml"),
+    )
     res = train_many([good, bad], workers=2, backend="ray", raise_on_error=False)
     assert res[0]["status"] == "done" and (tmp_path / "ppo/0/model.zip").is_file()
     assert res[1]["status"] == "failed" and "missing.yaml" in res[1]["error"]

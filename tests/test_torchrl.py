@@ -7,11 +7,12 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("torchrl", reason="torchrl is in the dev extra")
 
-import sddc_gym  # noqa: E402,F401 - registers the env ids
 from torchrl.data import Unbounded  # noqa: E402
 from torchrl.envs import GymEnv  # noqa: E402
 from torchrl.envs.libs.gym import default_info_dict_reader  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
+
+import sddc_gym  # noqa: E402,F401 - registers the env ids
 
 
 def test_gymenv_check_env_specs_with_the_cost_info_key() -> None:

@@ -43,7 +43,9 @@ def test_episode_cost_monitor_puts_the_monitor_outside_the_cost_wrapper(tmp_path
     from baselines.zoo import episode_cost_monitor
     from sddc_gym.wrappers import EpisodeCostWrapper
 
-    env = episode_cost_monitor(Monitor(gym.make("SDDC-ArmForklift-Paper-v0", r_safe=1e-3), filename=str(tmp_path / "0"), info_keywords=("episode_cost",)))
+    env = episode_cost_monitor(
+        Monitor(gym.make("SDDC-ArmForklift-Paper-v0", r_safe=1e-3), filename=str(tmp_path / "0"), info_keywords=("episode_cost",))
+    )
     assert isinstance(env, Monitor) and isinstance(env.env, EpisodeCostWrapper) and env.info_keywords == ("episode_cost",)
     env.reset(seed=0)
     total, done = 0.0, False
@@ -58,9 +60,31 @@ def test_episode_cost_monitor_puts_the_monitor_outside_the_cost_wrapper(tmp_path
 
 def test_rl_zoo_train_smoke_logs_the_summed_episode_cost(tmp_path) -> None:
     # r_safe = 0.001: nearly every step violates, so an episode's summed cost is well above 1.
-    cmd = [sys.executable, "-m", "rl_zoo3.train", "--algo", "ppo", "--env", "SDDC-ArmForklift-v0", "--gym-packages", "sddc_gym",
-           "-conf", str(CONF), "-n", "4096", "-f", str(tmp_path), "--eval-freq", "-1", "--seed", "0", "--device", "cpu",
-           "--env-kwargs", "r_safe:0.001"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "rl_zoo3.train",
+        "--algo",
+        "ppo",
+        "--env",
+        "SDDC-ArmForklift-v0",
+        "--gym-packages",
+        "sddc_gym",
+        "-conf",
+        str(CONF),
+        "-n",
+        "4096",
+        "-f",
+        str(tmp_path),
+        "--eval-freq",
+        "-1",
+        "--seed",
+        "0",
+        "--device",
+        "cpu",
+        "--env-kwargs",
+        "r_safe:0.001",
+    ]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stderr[-2000:]
