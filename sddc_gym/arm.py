@@ -195,7 +195,7 @@ class LoopConfig:
 
 
 def rk4(
-    accel: Callable[[float | np.ndarray, np.ndarray, np.ndarray], np.ndarray],
+    accel: Callable[..., np.ndarray],
     t: float | np.ndarray,
     q: np.ndarray,
     qd: np.ndarray,

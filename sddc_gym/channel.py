@@ -28,7 +28,7 @@ class SDDCChannel:
 
     outage: np.ndarray
     power_cost: np.ndarray
-    power_levels: np.ndarray = field(default=None)  # type: ignore[assignment]
+    power_levels: np.ndarray = field(default=None)  # type: ignore[arg-type]  # None until __post_init__ fills in 0..L-1
 
     def __post_init__(self) -> None:
         outage = as_float_array(self.outage, "outage", ndim=2)
@@ -126,4 +126,4 @@ def rayleigh_outage(
 
 def paper_channel() -> SDDCChannel:
     """The paper's table: ``theta[s1] = (0.4, 0.1)``, ``theta[s2] = (0.9, 0.4)``, ``c_p = (0.5, 2.0)`` for (pL, pH)."""
-    return SDDCChannel(outage=[[0.4, 0.1], [0.9, 0.4]], power_cost=[0.5, 2.0], power_levels=[0.0, 1.0])
+    return SDDCChannel(outage=np.array([[0.4, 0.1], [0.9, 0.4]]), power_cost=np.array([0.5, 2.0]), power_levels=np.array([0.0, 1.0]))

@@ -79,7 +79,7 @@ def paper_two_state(slip: float = 0.0) -> FiniteMDP:
     keep = np.eye(2)
     switch = keep[::-1]
     P = np.stack([(1 - slip) * keep + slip * switch, (1 - slip) * switch + slip * keep])
-    return FiniteMDP(transitions=P, cost=[[1.5, 0.5], [1.0, 1.0]], initial=[0.5, 0.5])
+    return FiniteMDP(transitions=P, cost=np.array([[1.5, 0.5], [1.0, 1.0]]), initial=np.array([0.5, 0.5]))
 
 
 def stay_policy(stay_s1: float, stay_s2: float) -> np.ndarray:

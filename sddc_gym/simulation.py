@@ -46,7 +46,7 @@ class PathBundle:
 
 def sample_categorical(probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """One draw per row of ``probs`` (shape ``(B, K)``) by inverse CDF."""
-    return np.minimum((rng.random(probs.shape[0])[:, None] >= np.cumsum(probs, axis=1)).sum(axis=1), probs.shape[1] - 1)
+    return np.minimum((rng.random((probs.shape[0], 1)) >= np.cumsum(probs, axis=1)).sum(axis=1), probs.shape[1] - 1)
 
 
 def _check_policy_batch(policy: np.ndarray, shape: tuple[int, int], n_paths: int, field: str) -> np.ndarray:
@@ -106,7 +106,7 @@ def _run(
     qd = v_ref + rng.uniform(-perturbation, perturbation, (n_paths, 2))
     # The controller starts with a correct measurement of x(0).
     qh, vh = q.copy(), qd.copy()
-    s = mdp.sample_initial(rng, size=n_paths)
+    s = np.asarray(mdp.sample_initial(rng, size=n_paths))
     yield -1, None, None, None, tracking_error(0.0, q, qd, params)
     with np.errstate(all="ignore"):  # diverging paths overflow to inf/nan; reported via error norms
         for k in tqdm(range(n_steps), desc="simulate", disable=not progress, leave=False):

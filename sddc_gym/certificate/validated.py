@@ -84,7 +84,7 @@ import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NoReturn
 
 import flint
 import numpy as np
@@ -176,18 +176,19 @@ class _ArbConstants:
 
 def _arb_constants(params: ArmParameters) -> _ArbConstants:
     m1, m2, a1, a2, g = (arb(float(v)) for v in (params.m1, params.m2, params.a1, params.a2, params.g))
-    kp = tuple(tuple(arb(float(params.kp[i, j])) for j in range(2)) for i in range(2))
-    kd = tuple(tuple(arb(float(params.kd[i, j])) for j in range(2)) for i in range(2))
+    kp = ((arb(float(params.kp[0, 0])), arb(float(params.kp[0, 1]))), (arb(float(params.kp[1, 0])), arb(float(params.kp[1, 1]))))
+    kd = ((arb(float(params.kd[0, 0])), arb(float(params.kd[0, 1]))), (arb(float(params.kd[1, 0])), arb(float(params.kd[1, 1]))))
     omega = 2 * arb.pi() * arb(float(params.frequency))
-    amp = tuple(arb(float(a)) for a in params.amplitude)
-    R, delta = [], []
+    amp = (arb(float(params.amplitude[0])), arb(float(params.amplitude[1])))
+    R: list[arb] = []
+    delta: list[arb] = []
     for i in range(2):
         # (qdd_d + Kp q_d + Kd qd_d)_i = alpha_i sin(phi) + beta_i cos(phi) = R_i sin(phi + delta_i)
         alpha = -amp[i] * omega * omega + kp[i][0] * amp[0] + kp[i][1] * amp[1]
         beta = (kd[i][0] * amp[0] + kd[i][1] * amp[1]) * omega
         R.append((alpha * alpha + beta * beta).sqrt())
         delta.append(arb.atan2(beta, alpha))
-    return _ArbConstants(m1, m2, a1, a2, g, kp, kd, omega, amp, m2 * a1 * a2, tuple(R), tuple(delta))
+    return _ArbConstants(m1, m2, a1, a2, g, kp, kd, omega, amp, m2 * a1 * a2, (R[0], R[1]), (delta[0], delta[1]))
 
 
 # --- region -------------------------------------------------------------------------------------
@@ -429,7 +430,8 @@ def _bound_and_split(
     m = [0.5 * (float(a) + float(b)) for a, b in zip(lo, hi)]
     widths = [float(b) - float(a) for a, b in zip(lo, hi)]
     Jm = jacobian_arb([arb(v) for v in m], params, c)
-    Jd = jacobian_arb(_dual_box(balls), params, c)
+    # Duck typing: jacobian_arb's arithmetic runs unchanged on dual numbers.
+    Jd: Any = jacobian_arb(_dual_box(balls), params, c)  # type: ignore[arg-type]  # _Dual quacks like arb
     offs = [balls[k] - m[k] for k in range(len(m))]
     best, best_row = -math.inf, 0
     for i in range(2):
@@ -441,7 +443,7 @@ def _bound_and_split(
         ub = _float_upper(row)
         if ub > best:
             best, best_row = ub, i
-    score = [sum(float(abs(Jd[best_row][j].d[k]).upper()) for j in range(4)) * widths[k] for k in range(len(m))]
+    score = [sum((float(abs(Jd[best_row][j].d[k]).upper()) for j in range(4)), 0.0) * widths[k] for k in range(len(m))]
     return best, int(np.argmax(score))
 
 
@@ -651,8 +653,8 @@ def _branch_and_bound(
     c = _arb_constants(params)
     scale = hi - lo
     counter = 0
-    ub0, d0 = _bound_and_split(lo, hi, params, c)
-    heap: list[tuple[float, int, tuple[float, ...], tuple[float, ...], int]] = [(-ub0, counter, tuple(lo), tuple(hi), d0)]
+    ub0, d0 = _bound_and_split(lo.tolist(), hi.tolist(), params, c)
+    heap: list[tuple[float, int, tuple[float, ...], tuple[float, ...], int | None]] = [(-ub0, counter, tuple(lo), tuple(hi), d0)]
     set_aside = -math.inf  # largest bound among boxes dropped as already within tolerance
     pending: list[np.ndarray] = []
     evaluated = 1
@@ -673,14 +675,14 @@ def _branch_and_bound(
             _, _, blo, bhi, d = heapq.heappop(heap)
             blo_a, bhi_a = np.array(blo), np.array(bhi)
             rel = (bhi_a - blo_a) / scale
-            if rel[d] < 1e-3 * rel.max():  # keep boxes from becoming needles
+            if d is None or rel[d] < 1e-3 * rel.max():  # no split hint, or keep boxes from becoming needles
                 d = int(np.argmax(rel))
             mid = 0.5 * (blo_a[d] + bhi_a[d])
             pending.append(0.5 * (blo_a + bhi_a))
             for a, b in ((blo_a[d], mid), (mid, bhi_a[d])):
                 clo, chi = blo_a.copy(), bhi_a.copy()
                 clo[d], chi[d] = a, b
-                ub, dn = _bound_and_split(clo, chi, params, c)
+                ub, dn = _bound_and_split(clo.tolist(), chi.tolist(), params, c)
                 evaluated += 1
                 counter += 1
                 if ub <= (1.0 + tolerance) * best:
@@ -792,7 +794,7 @@ def _gamma_quad(params: ArmParameters) -> float:
     return total + abs(y(60.0))  # tail: int_60^inf |y'| = y(60)
 
 
-def _minv_rownorm_arb(q2: arb, c: _ArbConstants) -> arb:
+def _minv_rownorm_arb(q2: arb, c: _ArbConstants) -> tuple[arb, arb]:
     m1, m2, a1, a2 = c.m1, c.m2, c.a1, c.a2
     C, S = q2.cos(), q2.sin()
     det = m2 * a1 * a1 * a2 * a2 * (m1 + m2 * (S * S))
@@ -1099,7 +1101,7 @@ def summary(record: ProofRecord) -> str:
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2
+    def error(self, message: str) -> NoReturn:  # one line, exit 2
         sys.stderr.write(f"{self.prog}: error: {message}\n")
         raise SystemExit(2)
 

@@ -18,7 +18,7 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -30,7 +30,7 @@ from .solver import METHODS, solve
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage + message otherwise)
+    def error(self, message: str) -> NoReturn:  # one line, exit 2 (argparse prints usage + message otherwise)
         sys.stderr.write(f"error: {message}\n")
         raise SystemExit(2)
 

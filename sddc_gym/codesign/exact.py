@@ -233,7 +233,7 @@ def best_response_power(inst: CodesignInstance, pi: np.ndarray, margin: float = 
         np.zeros(n * lv),
         np.ones(n * lv),
     )
-    if res.status != "optimal":
+    if res.status != "optimal" or res.x is None:
         return None
     u = normalise_rows(res.x.reshape(n, lv))
     return u if inst.kappa(pi, u) <= inst.threshold else None

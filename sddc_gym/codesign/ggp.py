@@ -193,7 +193,7 @@ class GGPModel:
         ]
         obj = cp.sum(cp.hstack(obj_terms)) if obj_terms else cp.Constant(0.0)
         self.problem = cp.Problem(cp.Minimize(obj), cons)
-        assert self.problem.is_dcp(dpp=True)
+        assert self.problem.is_dcp(dpp=True)  # type: ignore[call-arg]  # documented keyword; cvxpy's annotation omits it
         self.rho_cost = eps * (float(inst.mdp.cost.sum()) + inst.weight * float(inst.channel.power_cost.sum()))
 
     def solve(self, lo_d, hi_d, lo_u, hi_u, restricted: bool = False) -> tuple[float, np.ndarray | None, np.ndarray | None]:
@@ -226,7 +226,7 @@ class GGPModel:
         st = self.problem.status
         if st in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
             return np.inf, None, None
-        if st not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.zd.value is None:
+        if st not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.zd.value is None or self.zu.value is None:
             # unknown outcome: a relaxed node keeps its parent's bound (valid), a restricted one is ignored
             return (np.inf, None, None) if restricted else (-np.inf, None, None)
         return float(self.problem.value), np.exp(self.zd.value), np.exp(self.zu.value)
@@ -258,8 +258,10 @@ def _propagate_box(inst: CodesignInstance, d_lo: np.ndarray, d_hi: np.ndarray, e
         lo_d = np.maximum(lo_d, dl[:, None] - (sd_h - hi_d))
         if np.any(lo_u > hi_u + 1e-12) or np.any(lo_d > hi_d + 1e-12) or np.any(dl > dh + 1e-12):
             return None
+
     def f(x):
         return np.log(np.maximum(x, eps))
+
     return (f(lo_d), np.maximum(f(hi_d), f(lo_d)), f(lo_u), np.maximum(f(hi_u), f(lo_u)))
 
 
@@ -341,7 +343,7 @@ class GGPPolicyModel:
         ]
         obj = cp.sum(cp.hstack(obj_terms)) if obj_terms else cp.Constant(0.0)
         self.problem = cp.Problem(cp.Minimize(obj), cons)
-        assert self.problem.is_dcp(dpp=True)
+        assert self.problem.is_dcp(dpp=True)  # type: ignore[call-arg]  # documented keyword; cvxpy's annotation omits it
         per_state = inst.mdp.cost.sum(axis=1) + inst.weight * float(inst.channel.power_cost.sum())
         self.rho_cost = eps * float(per_state.max())  # sum_s d[s] = 1
 
@@ -381,8 +383,10 @@ class GGPPolicyModel:
             return fail
         off = [d for d in inv if getattr(d, "var_offsets", None) and self.zp.id in d.var_offsets][-1].var_offsets
         x = np.asarray(raw.x)
+
         def get(v):
             return x[off[v.id] : off[v.id] + v.size].reshape(v.shape, order="F")
+
         pi, u = np.exp(get(self.zp)), np.exp(get(self.zu))
         if st == "AlmostSolved" and not restricted:
             return -np.inf, pi, u  # inaccurate: the node keeps its parent's bound
@@ -445,8 +449,10 @@ def _propagate_policy_box(inst: CodesignInstance, eps: float, box):
             hp = np.minimum(hp, np.maximum(cap, 0.0))
         if np.any(lp > hp + 1e-12) or np.any(lu > hu + 1e-12) or np.any(dl > dh + 1e-12):
             return None
+
     def f(x):
         return np.log(np.maximum(x, eps))
+
     return (f(lp), np.maximum(f(hp), f(lp)), f(lu), np.maximum(f(hu), f(lu)), f(dl), np.maximum(f(dh), f(dl)))
 
 
@@ -505,13 +511,17 @@ def ggp_branch_and_bound(
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     d_lo, d_hi = _d_bounds(inst, deadline=t0 + time_limit)
     le = np.log(eps)
+    model: GGPModel | GGPPolicyModel
+    box0: tuple[np.ndarray, ...]
     if formulation == "policy":
         # d is never clamped; its box must start at the true d_lo, so d_lo >= eps is needed
         certifiable = bool(np.all(d_lo >= eps))
         model = GGPPolicyModel(inst, eps, d_lo, d_hi)
         solve_box = model.solve
+
         def propagate(box):
             return _propagate_policy_box(inst, eps, box)
+
         ld = np.log(np.maximum(d_lo, eps))
         box0 = (
             np.full((n, m), le),
@@ -525,10 +535,13 @@ def ggp_branch_and_bound(
     else:
         certifiable = bool(np.all(d_lo >= eps))
         model = GGPModel(inst, eps, d_lo, d_hi)
+
         def solve_box(box, restricted=False):
             return model.solve(*box, restricted=restricted)
+
         def propagate(box):
             return _propagate_box(inst, d_lo, d_hi, eps, box)
+
         box0 = (np.full((n, m), le), np.log(np.maximum(d_hi, eps))[:, None] * np.ones((1, m)), np.full((n, lv), le), np.zeros((n, lv)))
         n_branch = 2
     box0 = propagate(box0) or box0

@@ -170,11 +170,12 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
         row[I_d[s]] = -1.0
         add_eq(row, 0.0)  # sum_l y = d
     for sp in range(n):
-        row = np.zeros(nv)
-        row[I_del] = A_flow[sp]
-        eq_rows.append(row)
+        dense = np.zeros(nv)
+        dense[I_del] = A_flow[sp]
+        eq_rows.append(dense)
         eq_rhs.append(b_flow[sp])
-    ub_rows, ub_rhs = [], []
+    ub_rows: list[np.ndarray] = []
+    ub_rhs: list[float] = []
     lo, hi = np.zeros(nv), np.ones(nv)
     d_lo, d_hi = _d_bounds(inst) if d_bounds is None else d_bounds
     lo[I_d], hi[I_d] = d_lo, d_hi
@@ -230,10 +231,10 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
         groups += [I_t[s * lv : (s + 1) * lv] for s in range(n)]
         r_coef = np.transpose(P, (2, 1, 0)) * theta.sum(axis=1)[None, :, None]  # [s'][s][a]
         for sp in range(n):
-            row = np.zeros(nv)
-            row[I_pi] = -r_coef[sp].reshape(-1)
-            row[I_aux[sp]] = 1.0
-            eq_rows.append(row)  # r = sum coef pi
+            dense = np.zeros(nv)
+            dense[I_pi] = -r_coef[sp].reshape(-1)
+            dense[I_aux[sp]] = 1.0
+            eq_rows.append(dense)  # r = sum coef pi
             eq_rhs.append(0.0)
             row = {I_prod[sp * lv + l]: 1.0 for l in range(lv)}
             row[I_aux[sp]] = -1.0
@@ -365,6 +366,7 @@ def _propagate(rel: _Relaxation, lo: np.ndarray, hi: np.ndarray) -> bool:
     # keep a hair of slack so rounding never cuts off a feasible point
     lo[rel.d_index], hi[rel.d_index] = np.maximum(dl - 1e-10, 0.0), np.minimum(dh + 1e-10, 1.0)
     if rel.r_index is not None:
+        assert rel.r_coef is not None  # built together with r_index (mode paper)
         plo, phi = lo[rel.pi_index].reshape(n, m), hi[rel.pi_index].reshape(n, m)
         rmin, rmax = _simplex_range(rel.r_coef, plo[None, :, :], phi[None, :, :])  # [s'][s]
         ri = rel.r_index
@@ -435,7 +437,7 @@ def _choose_branch(rel: _Relaxation, x: np.ndarray | None, lo: np.ndarray, hi: n
     score = np.zeros(rel.c.size)
     np.add.at(score, rel.kx, viol)
     np.add.at(score, rel.ky, viol)
-    if rel.q_index is not None:  # q is a linear image of t: hand its violation to the t it is made of
+    if rel.q_index is not None and rel.q_map is not None:  # q is a linear image of t: hand its violation to the t it is made of
         score[rel.t_index] += rel.q_map.T @ score[rel.q_index]
     s = score[cand]
     if s.max() <= 1e-12:

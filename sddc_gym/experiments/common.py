@@ -23,6 +23,7 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from ..arm import ArmParameters, LoopConfig  # noqa: E402
+from ..certificate import NormMode  # noqa: E402
 from ..channel import SDDCChannel, paper_channel  # noqa: E402
 from ..codesign import CodesignInstance, paper_instance  # noqa: E402
 from ..forklift import FiniteMDP, paper_two_state, stay_policy  # noqa: E402
@@ -171,7 +172,7 @@ def paper_problem() -> tuple[FiniteMDP, SDDCChannel]:
     return paper_two_state(), paper_channel()
 
 
-def oracle_instance(T: float, norm: str) -> CodesignInstance:
+def oracle_instance(T: float, norm: NormMode) -> CodesignInstance:
     """The paper's co-design instance under the ``paper`` profile (the reproduction never uses the project default).
 
     :param T: transmission interval.

@@ -98,7 +98,7 @@ def monte_carlo(
     params: ArmParameters = ArmParameters(),
     perturbation: float = 0.05,
     seed: int = 0,
-    backend: Backend = "auto",
+    backend: str = "auto",
 ) -> PathBundle:
     """Sample ``n_paths`` closed-loop paths over ``ceil(seconds / T)`` transmission intervals.
 

@@ -7,12 +7,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..arm import ArmParameters
+from ..certificate import NormMode
 
 #: Every oracle instance of the reproduction is built from this certificate profile: the paper's
 #: constants (L1 = L2 = 5, gamma1 = w_bar = 1), not the project's default ``proven`` profile.
 PROFILE = "paper"
 #: The two norm modes of the paper profile compared throughout (``aggregated`` is printed, ``paper`` is the rows of Eq. 12).
-NORMS: tuple[str, ...] = ("aggregated", "paper")
+NORMS: tuple[NormMode, ...] = ("aggregated", "paper")
 #: High power in every forklift state (items 1, 2, 2b).
 HIGH_POWER = np.array([[0.0, 1.0], [0.0, 1.0]])
 SINUSOID = ArmParameters()
