@@ -103,7 +103,8 @@ class VectorEpisodeCostWrapper(VectorWrapper):
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         """Reset the env (all sub-envs, or those in ``options["reset_mask"]``) and their running sums."""
-        obs, info = self.env.reset(seed=seed, options=options)
+        # VectorEnv.reset is annotated ``seed: int | None``, but Sync/AsyncVectorEnv also take a list of seeds.
+        obs, info = self.env.reset(seed=seed, options=options)  # type: ignore[arg-type]  # list seeds: see above
         mask = None if options is None else options.get("reset_mask")
         mask = np.ones(self.num_envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         self.episode_cost[mask] = 0.0
@@ -145,7 +146,9 @@ class SafetyGymnasiumAdapter(gym.Wrapper):
         super().__init__(env)
         self.cost_key = _check_key(cost_key, "cost_key")
 
-    def step(self, action: Any) -> tuple[Any, SupportsFloat, np.float64, bool, bool, dict[str, Any]]:  # type: ignore[override]
+    def step(  # type: ignore[override]  # Safety-Gymnasium's six-tuple step, not Gymnasium's five-tuple
+        self, action: Any
+    ) -> tuple[Any, SupportsFloat, np.float64, bool, bool, dict[str, Any]]:
         """Step the env and split the cost out of the info."""
         obs, reward, terminated, truncated, info = self.env.step(action)
         if self.cost_key not in info:

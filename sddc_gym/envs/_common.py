@@ -10,6 +10,7 @@ import math
 import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from types import FrameType
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -48,11 +49,17 @@ class InstanceLike(Protocol):
     :ivar T: transmission interval of the instance (s).
     """
 
-    mdp: FiniteMDP
-    channel: SDDCChannel
-    weight: float
-    alpha: float
-    T: float
+    # Read-only properties, so that frozen dataclasses (``CodesignInstance``) satisfy the protocol.
+    @property
+    def mdp(self) -> FiniteMDP: ...
+    @property
+    def channel(self) -> SDDCChannel: ...
+    @property
+    def weight(self) -> float: ...
+    @property
+    def alpha(self) -> float: ...
+    @property
+    def T(self) -> float: ...
 
 
 def paper_env_instance(profile: str = DEFAULT_PROFILE) -> InstanceLike:
@@ -126,7 +133,7 @@ def time_limit_of_gym_make(cls: type) -> int | None:
         make_code = registration.make.__code__
     except (ImportError, AttributeError):  # pragma: no cover - Gymnasium without make
         return None
-    frame = sys._getframe(1)
+    frame: FrameType | None = sys._getframe(1)
     for _ in range(8):
         if frame is None:
             return None
@@ -137,8 +144,9 @@ def time_limit_of_gym_make(cls: type) -> int | None:
             n = loc.get("max_episode_steps")
             if n is None:
                 n = getattr(loc.get("env_spec"), "max_episode_steps", None)
-            ok = isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n > 0
-            return int(n) if ok else None
+            if isinstance(n, (int, np.integer)) and not isinstance(n, bool) and n > 0:
+                return int(n)
+            return None
         frame = frame.f_back
     return None
 
@@ -203,8 +211,8 @@ class EnvConfig:
         object.__setattr__(self, "instance", inst)
         own = getattr(inst, "profile", None)
         object.__setattr__(self, "profile", self.profile if self.profile is not None else own)
-        T = inst.T if self.T is None else check_real(self.T, "T")
-        object.__setattr__(self, "T", check_positive(T, "T"))
+        T = check_positive(inst.T if self.T is None else check_real(self.T, "T"), "T")
+        object.__setattr__(self, "T", T)
         n_sub = check_positive_int(self.n_sub, "n_sub")
         if n_sub > MAX_N_SUB:
             raise ValueError(f"n_sub: must be at most {MAX_N_SUB} (RK4 substeps per interval), got {n_sub}")
@@ -218,7 +226,7 @@ class EnvConfig:
         object.__setattr__(self, "divergence_bound", bound)
         for name in ("init_q_noise", "init_qd_noise", "disturbance"):
             object.__setattr__(self, name, check_nonnegative_scalar(check_real(getattr(self, name), name), name))
-        steps = horizon_of(self.T) if self.max_episode_steps is None else self.max_episode_steps
+        steps = horizon_of(T) if self.max_episode_steps is None else self.max_episode_steps
         object.__setattr__(self, "max_episode_steps", check_positive_int(steps, "max_episode_steps"))
         if self.divergence_penalty is not None:
             penalty = check_real(self.divergence_penalty, "divergence_penalty")
@@ -540,7 +548,7 @@ def check_reset_options(options: Any, n_states: int, n: int | None) -> dict[str,
     out: dict[str, np.ndarray] = {}
     if "forklift_state" in options:
         s0 = _int_array(options["forklift_state"], "options.forklift_state", f"an integer in 0..{n_states - 1}")
-        shapes = [()] if n is None else [(), (n,)]
+        shapes: list[tuple[int, ...]] = [()] if n is None else [(), (n,)]
         if s0.shape not in shapes:
             raise ValueError(f"options.forklift_state: must have shape {' or '.join(map(str, shapes))}, got {s0.shape}")
         if np.any(s0 < 0) or np.any(s0 >= n_states):

@@ -228,6 +228,11 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
             **config_kwargs,
         )
         cfg = self.cfg
+        # EnvConfig.__post_init__ resolves T (None: instance.T) and the horizon (None: ceil(8 s / T)).
+        T, horizon = cfg.T, cfg.max_episode_steps
+        assert T is not None and horizon is not None
+        self._T: float = T
+        self._horizon: int = horizon
         self._window: Any = None
         if render_mode == "human":
             from .render import HumanWindow  # matplotlib and pygame only when rendering
@@ -235,7 +240,7 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
             self._window = HumanWindow(self.metadata["render_fps"])
         self.render_mode = render_mode
         self.profile = cfg.profile
-        self.max_episode_steps = cfg.max_episode_steps
+        self.max_episode_steps = horizon
         self.observation_space, self.action_space = make_spaces(cfg)
         inst = cfg.instance
         self._outage = inst.channel.outage.tolist()
@@ -244,7 +249,7 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         self._cost = cfg.step_cost_table.tolist()
         self._n_actions, self._n_levels, self._n_states = cfg.n_actions, cfg.n_levels, cfg.n_states
         integrator = PinocchioIntegrator if dynamics == "pinocchio" else CompiledIntegrator
-        self._arm = integrator(cfg.arm, cfg.T, cfg.n_sub)
+        self._arm = integrator(cfg.arm, T, cfg.n_sub)
         self.dynamics = dynamics
         p = cfg.arm
         self._om = 2.0 * math.pi * p.frequency
@@ -304,7 +309,7 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         opts = check_reset_options(options, self._n_states, None)
         super().reset(seed=seed)
         rng = self.np_random
-        s0 = int(min(np.searchsorted(self._d0_cdf, rng.random(), side="right"), self._n_states - 1))
+        s0 = min(int(np.searchsorted(self._d0_cdf, rng.random(), side="right")), self._n_states - 1)
         q0, qd0 = sample_initial_arm(self.cfg, rng, 1)
         q0, qd0 = q0[0], qd0[0]
         if opts:
@@ -344,14 +349,14 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         s = self._state
         dl = u_d >= self._outage[s][lvl] if delivered is None else bool(delivered)
         w = rng.uniform(-cfg.disturbance, cfg.disturbance, size=2) if cfg.disturbance > 0.0 else None
-        self._arm.step(self._k * cfg.T, dl, w)
+        self._arm.step(self._k * self._T, dl, w)
         cdf = self._cdf[a][s]
         s_next = 0
         while s_next < self._n_states - 1 and u_s >= cdf[s_next]:
             s_next += 1
         step_cost = self._cost[s][a][lvl]
         self._k += 1
-        x = self._error(self._k * cfg.T)
+        x = self._error(self._k * self._T)
         err = max(abs(x[0]), abs(x[1]), abs(x[2]), abs(x[3]))
         diverged = not (err <= cfg.divergence_bound) or not all(map(math.isfinite, x))
         cost = 1.0 if (diverged or err > cfg.r_safe) else 0.0
@@ -364,7 +369,7 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         if diverged:
             reward -= float(cfg.penalty(np.array(self._k)))
         terminated = diverged
-        truncated = (not terminated) and self._k >= cfg.max_episode_steps
+        truncated = (not terminated) and self._k >= self._horizon
         self._needs_reset = terminated or truncated
         info = make_info(
             None,
@@ -378,7 +383,7 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
             tracking_error=self._x,
             diverged=diverged,
             age=self._age,
-            time=self._k * cfg.T,
+            time=self._k * self._T,
             reset=False,
         )
         if self._window is not None:
@@ -389,7 +394,7 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         from .render import render_frame
 
         return render_frame(
-            self.cfg, self._k * self.cfg.T, np.array(self._arm.q), self._x, self._state, self._last_level, self._last_delivered, self._age
+            self.cfg, self._k * self._T, np.array(self._arm.q), self._x, self._state, self._last_level, self._last_delivered, self._age
         )
 
     def _show(self) -> None:

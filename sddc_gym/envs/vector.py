@@ -99,11 +99,16 @@ class ArmForkliftVectorEnv(VectorEnv):
             **config_kwargs,
         )
         cfg = self.cfg
+        # EnvConfig.__post_init__ resolves T (None: instance.T) and the horizon (None: ceil(8 s / T)).
+        T, horizon = cfg.T, cfg.max_episode_steps
+        assert T is not None and horizon is not None
+        self._T: float = T
+        self._horizon: int = horizon
         self.profile = cfg.profile
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.parallel = parallel
-        self.max_episode_steps = cfg.max_episode_steps
+        self.max_episode_steps = horizon
         self.single_observation_space, self.single_action_space = make_spaces(cfg)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -211,13 +216,14 @@ class ArmForkliftVectorEnv(VectorEnv):
             dl = np.array(np.broadcast_to(np.asarray(delivered, dtype=bool), (B,)))
         if cfg.disturbance > 0.0:
             self._w = rng.uniform(-cfg.disturbance, cfg.disturbance, size=(B, 2))
-        t = self.steps * cfg.T
-        kernels.arm_interval(self._params, t, self.q, self.qd, self.qh, self.vh, self._w, dl, cfg.T, cfg.n_sub, self.parallel)
+        T = self._T
+        t = self.steps * T
+        kernels.arm_interval(self._params, t, self.q, self.qd, self.qh, self.vh, self._w, dl, T, cfg.n_sub, self.parallel)
         cdf = self._cdf[a, s]
         s_next = np.minimum((u[1][:, None] >= cdf).sum(axis=1), cfg.n_states - 1)
         step_cost = self._cost[s, a, lvl]
         self.steps += 1
-        q_ref, qd_ref, _ = reference(self.steps * cfg.T, cfg.arm)
+        q_ref, qd_ref, _ = reference(self.steps * T, cfg.arm)
         x = self.x
         np.subtract(self.q, q_ref, out=x[:, :2])
         np.subtract(self.qd, qd_ref, out=x[:, 2:])
@@ -231,7 +237,7 @@ class ArmForkliftVectorEnv(VectorEnv):
         if diverged.any():
             reward = reward - np.where(diverged, cfg.penalty(self.steps), 0.0)
         terminated = diverged
-        truncated = (self.steps >= cfg.max_episode_steps) & ~terminated
+        truncated = (self.steps >= self._horizon) & ~terminated
         info = make_info(
             B,
             cost=cost,
@@ -244,7 +250,7 @@ class ArmForkliftVectorEnv(VectorEnv):
             tracking_error=x,
             diverged=diverged,
             age=self.age,
-            time=self.steps * cfg.T,
+            time=self.steps * T,
             reset=False,
         )
         self.state = s_next
@@ -296,7 +302,7 @@ class ArmForkliftVectorEnv(VectorEnv):
         return tuple(
             render_frame(
                 self.cfg,
-                float(self.steps[i] * self.cfg.T),
+                float(self.steps[i] * self._T),
                 self.q[i],
                 self.x[i],
                 int(self.state[i]),
