@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import importlib.util
 import os
 import subprocess
 import sys
@@ -14,7 +15,10 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "baselines/configs/zoo/ppo.yml"
 
-pytest.importorskip("rl_zoo3", reason="rl_zoo3 is in the dev extra")
+# Not imported here: importing rl_zoo3 patches gymnasium.wrappers.TimeLimit for the whole process
+# (rl_zoo3.gym_patches), which would leak "TimeLimit.truncated" into other tests' infos.
+if importlib.util.find_spec("rl_zoo3") is None:
+    pytest.skip("rl_zoo3 is in the dev extra", allow_module_level=True)
 
 
 def _rows(folder: Path) -> list[dict[str, str]]:
