@@ -28,12 +28,13 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import argparse
 import sys
 from pathlib import Path
+from typing import NoReturn
 
 from baselines.envs import OBS_MODES
 from sddc_gym.certificate import DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES
 
 
-def fail(message: str) -> None:
+def fail(message: str) -> NoReturn:
     """Print one ``evaluate.py: error: ...`` line and exit 2.
 
     :param message: the error, naming the flag.
@@ -45,83 +46,50 @@ def fail(message: str) -> None:
 def build_parser() -> argparse.ArgumentParser:
     """The CLI (``--help`` documents every option)."""
     p = argparse.ArgumentParser(prog="evaluate.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--runs", type=Path, default=Path("runs"), help="train.py output root (default runs/; missing or empty: references only)")
+    p.add_argument(
+        "--runs", type=Path, default=Path("runs"), help="train.py output root (default runs/; missing or empty: references only)"
+    )
     p.add_argument("--episodes", type=int, default=1000, help="Monte Carlo episodes per policy (default 1000, vectorised)")
-    p.add_argument("--profile", choices=PROFILE_NAMES, default=DEFAULT_PROFILE, help="certificate profile (default proven; paper: the paper's constants and printed norm)")
-    p.add_argument("--T", type=float, default=None, help="transmission interval in seconds (default: the profile's, proven 0.005, paper 0.05)")
+    p.add_argument(
+        "--profile",
+        choices=PROFILE_NAMES,
+        default=DEFAULT_PROFILE,
+        help="certificate profile (default proven; paper: the paper's constants and printed norm)",
+    )
+    p.add_argument(
+        "--T", type=float, default=None, help="transmission interval in seconds (default: the profile's, proven 0.005, paper 0.05)"
+    )
     p.add_argument("--norm", choices=NORM_MODES, default=None, help="certificate norm (default: the profile's)")
-    p.add_argument("--obs-mode", choices=OBS_MODES, default="forklift", help="observation mode for the reference policies (runs use their own; default forklift)")
-    p.add_argument("--constants", choices=("default", "estimated"), default="default", help="certificate constants: the profile's (default), or estimated on the arm (sampling, not a proof)")
+    p.add_argument(
+        "--obs-mode",
+        choices=OBS_MODES,
+        default="forklift",
+        help="observation mode for the reference policies (runs use their own; default forklift)",
+    )
+    p.add_argument(
+        "--constants",
+        choices=("default", "estimated"),
+        default="default",
+        help="certificate constants: the profile's (default), or estimated on the arm (sampling, not a proof)",
+    )
     p.add_argument("--out", type=Path, default=Path("results/eval"), help="output folder (default results/eval)")
     p.add_argument("--seed", type=int, default=0, help="base seed of the episodes (default 0)")
-    p.add_argument("--curve-episodes", type=int, default=200, help="episodes per checkpoint for the learning curves (default 200; 0 = none)")
+    p.add_argument(
+        "--curve-episodes", type=int, default=200, help="episodes per checkpoint for the learning curves (default 200; 0 = none)"
+    )
     p.add_argument("--batch", type=int, default=1000, help="episodes simulated together (default 1000)")
-    p.add_argument("--backend", choices=("process", "ray"), default="process", help="where per-run scoring executes: local processes (default) or Ray (the ray extra)")
+    p.add_argument(
+        "--backend",
+        choices=("process", "ray"),
+        default="process",
+        help="where per-run scoring executes: local processes (default) or Ray (the ray extra)",
+    )
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray); only with --backend ray")
-    p.add_argument("--workers", type=int, default=1, help="runs scored in parallel (processes, or CPUs of the local Ray; default 1: in this process)")
+    p.add_argument(
+        "--workers", type=int, default=1, help="runs scored in parallel (processes, or CPUs of the local Ray; default 1: in this process)"
+    )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     return p
-
-
-def evaluate_dispatched(args: argparse.Namespace) -> dict:
-    """The references here, then every run as one task on ``args.backend`` (same rows and curves as :func:`baselines.pipeline.evaluate_all`).
-
-    :param args: the parsed CLI.
-    """
-    import time
-    import warnings
-
-    from baselines.envs import make_instance
-    from baselines.evaluation import RunJob, score_run_job
-    from baselines.pipeline import evaluate_all
-    from baselines.ray_backend import run_tasks
-    from baselines.report import plot_costs, plot_learning_curves, write_csv, write_json
-    from baselines.runs import find_runs
-
-    started = time.perf_counter()
-    summary = evaluate_all(
-        None, args.out, args.T, args.obs_mode, args.episodes, args.seed, 0, args.batch,
-        progress=not args.no_progress, constants=args.constants, profile=args.profile, norm=args.norm,
-    )
-    instance = make_instance(args.T, args.constants, args.profile, args.norm)
-    T = float(instance.T)
-    problems: list[str] = list(summary["problems"])
-    runs = find_runs(args.runs, problems)
-    jobs = []
-    for run in runs:
-        if abs(float(run.config.get("T", T)) - T) > 1e-12:
-            warnings.warn(f"{run.name}: trained at T={run.config.get('T')}, evaluated at T={T}", stacklevel=2)
-        trained = (run.config.get("profile", "paper"), run.config.get("norm", "aggregated"))
-        if trained != (args.profile, instance.norm):
-            warnings.warn(f"{run.name}: trained under profile {trained[0]} / norm {trained[1]}, evaluated under {args.profile} / {instance.norm}", stacklevel=2)
-        extra = {"kind": "run", "algo": run.algo, "seed": run.seed, "obs_mode": run.obs_mode, "status": run.status, "model": run.model_path.name}
-        jobs.append(RunJob(
-            name=run.name, algo=run.algo, model_path=str(run.model_path.resolve()), obs_mode=run.obs_mode, extra=extra,
-            checkpoints=tuple((int(n), str(p.resolve())) for n, p in run.checkpoints()), T=args.T, constants=args.constants, profile=args.profile,
-            norm=args.norm, oracle_cost=summary["oracle_cost"], episodes=args.episodes, seed=args.seed, batch=args.batch, curve_episodes=args.curve_episodes,
-        ))
-    outcomes = run_tasks(score_run_job, jobs, [j.name for j in jobs], backend=args.backend, workers=args.workers, address=args.address,
-                         desc="evaluate runs", progress=not args.no_progress)
-    curves: dict = {}
-    later: list[str] = []
-    for job, o in zip(jobs, outcomes, strict=True):
-        if not o.ok:
-            problems.append(f"{job.name}: skipped, scoring failed ({o.error})")
-            continue
-        if o.result["row"] is None:
-            problems.extend(o.result["problems"])
-            continue
-        summary["policies"].append(o.result["row"])
-        later.extend(o.result["problems"])
-        if o.result["curve"] is not None:
-            curves[job.name] = o.result["curve"]
-    summary.update(learning_curves=curves, problems=problems + later, complete=True, seconds=time.perf_counter() - started)
-    write_json(summary, args.out / "summary.json")
-    write_csv(summary, args.out / "summary.csv")
-    plot_costs(summary, args.out / "costs.png")
-    if curves:
-        plot_learning_curves(summary, args.out / "learning_curves.png")
-    return summary
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -136,18 +104,12 @@ def main(argv: list[str] | None = None) -> int:
         fail(f"--curve-episodes: must be 0 or >= 2, got {args.curve_episodes}")
     if args.seed < 0:
         fail(f"--seed: must be >= 0, got {args.seed}")
-    if args.T is not None and not (args.T > 0 and args.T < float("inf")):
+    if args.T is not None and not (args.T > 0 and float("inf") > args.T):
         fail(f"--T: must be a positive number, got {args.T}")
     if args.runs.exists() and not args.runs.is_dir():
         fail(f"--runs: {args.runs} is not a folder")
     if args.workers < 1:
         fail(f"--workers: must be a positive integer, got {args.workers}")
-    from baselines.ray_backend import check_backend
-
-    try:
-        check_backend(args.backend, args.address)
-    except ValueError as exc:
-        fail(str(exc))
     import torch
 
     torch.set_num_threads(1)
@@ -155,13 +117,23 @@ def main(argv: list[str] | None = None) -> int:
     from baselines.report import print_table
 
     try:
-        if args.backend == "ray" or args.workers > 1:
-            summary = evaluate_dispatched(args)
-        else:
-            summary = evaluate_all(
-                args.runs, args.out, args.T, args.obs_mode, args.episodes, args.seed, args.curve_episodes, args.batch,
-                progress=not args.no_progress, constants=args.constants, profile=args.profile, norm=args.norm,
-            )
+        summary = evaluate_all(
+            args.runs,
+            args.out,
+            args.T,
+            args.obs_mode,
+            args.episodes,
+            args.seed,
+            args.curve_episodes,
+            args.batch,
+            progress=not args.no_progress,
+            constants=args.constants,
+            profile=args.profile,
+            norm=args.norm,
+            backend=args.backend,
+            address=args.address,
+            workers=args.workers,
+        )
     except ValueError as exc:
         fail(str(exc))
     for line in summary.get("problems", []):

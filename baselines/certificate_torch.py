@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
+from torch.distributions import Categorical
 
 #: Norms :func:`kappa_torch` supports (all of ``sddc_gym.certificate.NORM_MODES``).
 TORCH_NORMS: tuple[str, ...] = ("next_state", "aggregated_factor", "aggregated", "paper")
@@ -80,7 +81,10 @@ def action_probabilities(policy: ActorCriticPolicy, obs: torch.Tensor) -> tuple[
     cats = dist.distribution
     if not isinstance(cats, list) or len(cats) != 2:
         raise ValueError("policy: expected a MultiDiscrete([M, L]) action distribution")
-    return cats[0].probs, cats[1].probs
+    action, level = cats
+    if not isinstance(action, Categorical) or not isinstance(level, Categorical):
+        raise ValueError("policy: expected a MultiDiscrete([M, L]) action distribution")
+    return action.probs, level.probs
 
 
 def one_hot_observations(n_states: int, obs_dim: int) -> torch.Tensor:
@@ -109,7 +113,10 @@ def policy_tables_torch(
         the batch fall back to the one-hot query.
     :param weights: optional non-negative weight per observation (e.g. discount ``alpha^k``).
     """
-    obs_dim = int(np.prod(policy.observation_space.shape))
+    obs_shape = policy.observation_space.shape
+    if obs_shape is None:
+        raise ValueError("policy: observation space without a shape")
+    obs_dim = int(np.prod(obs_shape))
     base = one_hot_observations(n_states, obs_dim).to(policy.device)
     pa0, pl0 = action_probabilities(policy, base)
     if obs is None:
@@ -140,5 +147,5 @@ def policy_tables(
         o = None if obs is None else torch.as_tensor(np.asarray(obs), dtype=torch.float32, device=policy.device)
         w = None if weights is None else torch.as_tensor(np.asarray(weights), dtype=torch.float32)
         pi, u = policy_tables_torch(policy, n_states, o, w)
-    pi, u = pi.cpu().double().numpy(), u.cpu().double().numpy()
-    return pi / pi.sum(axis=1, keepdims=True), u / u.sum(axis=1, keepdims=True)
+    pi_np, u_np = pi.cpu().double().numpy(), u.cpu().double().numpy()
+    return pi_np / pi_np.sum(axis=1, keepdims=True), u_np / u_np.sum(axis=1, keepdims=True)

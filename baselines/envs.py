@@ -11,11 +11,12 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
-from sddc_gym.certificate import CERT_TOL, DEFAULT_PROFILE, PROFILE_NAMES, SafetyConstants, check_norm
+from sddc_gym.certificate import CERT_TOL, DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES, SafetyConstants
+from sddc_gym.certificate.core import NormMode
 from sddc_gym.certificate.estimate import estimate_constants
 from sddc_gym.codesign.problem import CodesignInstance, paper_instance
 from sddc_gym.envs.sb3 import SB3VecEnvAdapter
@@ -33,6 +34,11 @@ CONSTANTS: tuple[str, ...] = ("default", "estimated")
 def _estimated_constants() -> SafetyConstants:
     # Deterministic (seed 0) and a few seconds: cached per process.
     return estimate_constants().constants
+
+
+def _is_norm_mode(norm: str) -> TypeGuard[NormMode]:
+    """Whether ``norm`` is a certificate norm (what :func:`sddc_gym.certificate.check_norm` accepts)."""
+    return norm in NORM_MODES
 
 
 def make_instance(
@@ -56,10 +62,10 @@ def make_instance(
         raise ValueError(f"constants: must be one of {CONSTANTS}, got {constants!r}")
     if profile not in PROFILE_NAMES:
         raise ValueError(f"profile: must be one of {PROFILE_NAMES}, got {profile!r}")
-    if norm is not None:
-        check_norm(norm)
+    if norm is not None and not _is_norm_mode(norm):
+        raise ValueError(f"norm: must be one of {NORM_MODES}, got {norm!r}")
     safety = _estimated_constants() if constants == "estimated" else None
-    return paper_instance(T=T, norm=norm, safety=safety, profile=profile)  # type: ignore[arg-type]
+    return paper_instance(T=T, norm=norm, safety=safety, profile=profile)
 
 
 def least_kappa(instance: CodesignInstance) -> float:

@@ -30,7 +30,7 @@ Policies that are stationary in the forklift state (the references; SB3 models i
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -116,7 +116,7 @@ def sample_rows(probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     :param rng: generator.
     """
     cdf = np.cumsum(probs, axis=1)
-    return np.minimum((rng.random(probs.shape[0])[:, None] >= cdf).sum(axis=1), probs.shape[1] - 1)
+    return np.minimum((rng.random(int(probs.shape[0]))[:, None] >= cdf).sum(axis=1), probs.shape[1] - 1)
 
 
 @dataclass
@@ -201,6 +201,8 @@ def rollout(
         B = min(batch, episodes - done_eps)
         venv = make_vector_env(instance, B, obs_mode, **env_kwargs)
         venv.reset(seed=seed + b)
+        if venv.max_episode_steps is None:
+            raise ValueError("the vector env has no horizon (max_episode_steps)")
         horizon = int(venv.max_episode_steps)
         late_start = max(horizon - int(np.ceil(LATE_SECONDS / float(instance.T) - 1e-9)), 0)
         bound = float(venv.cfg.divergence_bound)
@@ -334,7 +336,9 @@ def score(
         pi, u = max(cands, key=lambda t: instance.kappa(*t))
         exact_cost = None
         source = "marginal"
-    verdict = instance.certificate.assess(instance.P, instance.theta, np.asarray(pi, dtype=float), np.asarray(u, dtype=float), instance.T, tol=CERT_TOL)
+    verdict = instance.certificate.assess(
+        instance.P, instance.theta, np.asarray(pi, dtype=float), np.asarray(u, dtype=float), instance.T, tol=CERT_TOL
+    )
     k = float(verdict.kappa)
     mean = float(res.costs.mean())
     half = _half_width(res.costs)
@@ -379,7 +383,9 @@ def _half_width(values: np.ndarray) -> float:
     return float(1.96 * values.std(ddof=1) / np.sqrt(len(values))) if len(values) > 1 else float("nan")
 
 
-def monte_carlo_cost(policy: Scorable, instance: CodesignInstance, obs_mode: str, episodes: int, seed: int, batch: int = 1000) -> tuple[float, float]:
+def monte_carlo_cost(
+    policy: Scorable, instance: CodesignInstance, obs_mode: str, episodes: int, seed: int, batch: int = 1000
+) -> tuple[float, float]:
     """``(mean, 95% half-width)`` of the Monte Carlo ``J`` (learning curves).
 
     :param policy: the policy.
@@ -451,9 +457,20 @@ def score_run_job(job: RunJob) -> dict[str, Any]:
     try:
         model = load_model(job.algo, job.model_path)
     except Exception as exc:  # noqa: BLE001 - a corrupt or foreign zip must not stop the others
-        problems.append(f"{job.name}: skipped, cannot load {Path(job.model_path).name} ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})")
+        problems.append(
+            f"{job.name}: skipped, cannot load {Path(job.model_path).name} ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
+        )
         return {"row": None, "curve": None, "problems": problems}
-    row = score(SB3Scorable(job.name, model, instance.n_states, job.obs_mode), instance, job.oracle_cost, job.obs_mode, job.episodes, job.seed, job.batch, extra=dict(job.extra)).to_dict()
+    row = score(
+        SB3Scorable(job.name, model, instance.n_states, job.obs_mode),
+        instance,
+        job.oracle_cost,
+        job.obs_mode,
+        job.episodes,
+        job.seed,
+        job.batch,
+        extra=dict(job.extra),
+    ).to_dict()
     curve = None
     if job.curve_episodes > 0:
         ts, means, halves = [], [], []
@@ -463,7 +480,14 @@ def score_run_job(job: RunJob) -> dict[str, Any]:
             except Exception as exc:  # noqa: BLE001
                 problems.append(f"{job.name}: checkpoint {Path(path).name} skipped ({type(exc).__name__})")
                 continue
-            m, h = monte_carlo_cost(SB3Scorable(job.name, ckpt_model, instance.n_states, job.obs_mode), instance, job.obs_mode, job.curve_episodes, job.seed, job.batch)
+            m, h = monte_carlo_cost(
+                SB3Scorable(job.name, ckpt_model, instance.n_states, job.obs_mode),
+                instance,
+                job.obs_mode,
+                job.curve_episodes,
+                job.seed,
+                job.batch,
+            )
             ts.append(steps)
             means.append(m)
             halves.append(h)

@@ -34,10 +34,10 @@ class ExtendedPPO(PPO):
         """One PPO update on the rollout buffer, with the hooks."""
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
-        clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]
+        clip_range = self.clip_range(self._current_progress_remaining)  # type: ignore[operator]  # SB3 types it float | Schedule; _setup_model made it a Schedule
         clip_range_vf = None
         if self.clip_range_vf is not None:
-            clip_range_vf = self.clip_range_vf(self._current_progress_remaining)  # type: ignore[operator]
+            clip_range_vf = self.clip_range_vf(self._current_progress_remaining)  # type: ignore[operator]  # as clip_range: a Schedule after _setup_model
         self._before_update()
 
         entropy_losses, pg_losses, value_losses, clip_fractions, extra_losses = [], [], [], [], []

@@ -11,9 +11,9 @@ from typing import Any
 from tqdm.auto import tqdm
 
 from .envs import certifiable, check_obs_mode, make_instance
-from .evaluation import SB3Scorable, monte_carlo_cost, score
+from .evaluation import RunJob, score, score_run_job
+from .ray_backend import TaskOutcome, check_backend, run_tasks
 from .references import build_references
-from .registry import load_model
 from .report import plot_costs, plot_learning_curves, write_csv, write_json
 from .runs import find_runs
 
@@ -46,8 +46,16 @@ def evaluate_all(
     constants: str = "default",
     profile: str = "proven",
     norm: str | None = None,
+    backend: str = "process",
+    address: str | None = None,
+    workers: int = 1,
 ) -> dict[str, Any]:
     """Evaluate, write ``summary.json``, ``summary.csv``, ``costs.png`` and ``learning_curves.png``.
+
+    The references are scored here; every run (its row and learning curve) is one
+    :func:`~baselines.evaluation.score_run_job` task on ``backend`` (in this process, one after the
+    other, when ``backend == "process"`` and ``workers == 1``). Same seeds on every backend, so the
+    same numbers; rows and curves keep the runs' order.
 
     :param runs_dir: ``train.py``'s output folder (missing/empty: references only).
     :param out: output folder.
@@ -61,44 +69,40 @@ def evaluate_all(
     :param constants: certificate constants, ``"default"`` (the profile's) or ``"estimated"``.
     :param profile: certificate profile, ``"proven"`` (default) or ``"paper"``.
     :param norm: certificate norm (``None``: the profile's).
+    :param backend: where the runs are scored, ``"process"`` or ``"ray"`` (see :func:`~baselines.ray_backend.run_tasks`).
+    :param address: Ray cluster address (``None``: a local Ray); only with ``"ray"``.
+    :param workers: runs scored at a time (processes, or CPUs of the local Ray).
     :return: the summary object (``problems``: one line per run that could not be scored; ``complete``:
         false in the incremental ``summary.json`` written after every policy).
     """
     started = time.perf_counter()
     check_obs_mode(obs_mode)
+    check_backend(backend, address)
     out = Path(out)
     check_writable(out)
     instance = make_instance(T, constants, profile, norm)
-    T = float(instance.T)
+    T_eval = float(instance.T)
     ok, T_max = certifiable(instance)
     if not ok:
         warnings.warn(
-            f"T = {T:g} s: the {profile} certificate certifies no policy (largest certifiable T {T_max:.6g} s); no oracle, certified is false for all",
+            f"T = {T_eval:g} s: the {profile} certificate certifies no policy (largest certifiable T {T_max:.6g} s); no oracle, certified is false for all",
             stacklevel=2,
         )
     refs = build_references(instance)
     oracle_cost = refs.oracle_cost
-    rows: list[dict[str, Any]] = []
+    ref_rows: list[dict[str, Any]] = []
     problems: list[str] = []
     runs = find_runs(runs_dir, problems)
-    todo: list[tuple[Any, str, dict[str, Any]]] = [(p, obs_mode, {"kind": "reference"}) for p in refs.policies]
-    scorable = []
+    jobs: list[RunJob] = []
     for run in runs:
-        if abs(float(run.config.get("T", T)) - T) > 1e-12:
-            warnings.warn(f"{run.name}: trained at T={run.config.get('T')}, evaluated at T={T}", stacklevel=2)
+        if abs(float(run.config.get("T", T_eval)) - T_eval) > 1e-12:
+            warnings.warn(f"{run.name}: trained at T={run.config.get('T')}, evaluated at T={T_eval}", stacklevel=2)
         trained = (run.config.get("profile", "paper"), run.config.get("norm", "aggregated"))  # runs from before profiles: the paper's
         if trained != (profile, instance.norm):
             warnings.warn(
                 f"{run.name}: trained under profile {trained[0]} / norm {trained[1]}, evaluated under {profile} / {instance.norm}",
                 stacklevel=2,
             )
-        try:
-            model = load_model(run.algo, run.model_path)
-        except Exception as exc:  # noqa: BLE001 - a corrupt or foreign zip must not stop the others
-            problems.append(
-                f"{run.name}: skipped, cannot load {run.model_path.name} ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
-            )
-            continue
         extra = {
             "kind": "run",
             "algo": run.algo,
@@ -107,15 +111,47 @@ def evaluate_all(
             "status": run.status,
             "model": run.model_path.name,
         }
-        todo.append((SB3Scorable(run.name, model, instance.n_states, run.obs_mode), run.obs_mode, extra))
-        scorable.append(run)
-    curves: dict[str, Any] = {}
+        jobs.append(
+            RunJob(
+                name=run.name,
+                algo=run.algo,
+                model_path=str(run.model_path.resolve()),
+                obs_mode=run.obs_mode,
+                extra=extra,
+                checkpoints=tuple((int(n), str(p.resolve())) for n, p in run.checkpoints()),
+                T=T,
+                constants=constants,
+                profile=profile,
+                norm=norm,
+                oracle_cost=oracle_cost,
+                episodes=episodes,
+                seed=seed,
+                batch=batch,
+                curve_episodes=curve_episodes,
+            )
+        )
+    outcomes: dict[int, TaskOutcome] = {}
 
     def summary_now(done: bool) -> dict[str, Any]:
+        # the runs in their own order, whatever order the tasks finished in; checkpoint problems last
+        rows, curves, run_problems, later = list(ref_rows), {}, [], []
+        for i, job in enumerate(jobs):
+            o = outcomes.get(i)
+            if o is None:
+                continue
+            if not o.ok:
+                run_problems.append(f"{job.name}: skipped, scoring failed ({o.error})")
+            elif o.result["row"] is None:
+                run_problems.extend(o.result["problems"])
+            else:
+                rows.append(o.result["row"])
+                later.extend(o.result["problems"])
+                if o.result["curve"] is not None:
+                    curves[job.name] = o.result["curve"]
         return {
             "profile": profile,
             "norm": instance.norm,
-            "T": T,
+            "T": T_eval,
             "r_safe": float(instance.r_safe),
             "threshold": float(instance.threshold),
             "bound_level": instance.bound_level,
@@ -131,35 +167,34 @@ def evaluate_all(
             "obs_mode": obs_mode,
             "policies": rows,
             "learning_curves": curves,
-            "problems": problems,
+            "problems": problems + run_problems + later,
             "complete": done,
             "seconds": time.perf_counter() - started,
         }
 
-    for pol, mode, extra in tqdm(todo, desc="evaluate", disable=not progress, leave=False):
-        rows.append(score(pol, instance, oracle_cost, mode, episodes, seed, batch, extra=extra).to_dict())
+    for pol in tqdm(refs.policies, desc="evaluate", disable=not progress, leave=False):
+        ref_rows.append(score(pol, instance, oracle_cost, obs_mode, episodes, seed, batch, extra={"kind": "reference"}).to_dict())
         write_json(summary_now(False), out / "summary.json")  # incremental: a crash keeps the rows so far
-    if curve_episodes > 0:
-        for run in tqdm(scorable, desc="learning curves", disable=not progress, leave=False):
-            ts, means, halves = [], [], []
-            for steps, path in run.checkpoints():
-                try:
-                    ckpt_model = load_model(run.algo, path)
-                except Exception as exc:  # noqa: BLE001
-                    problems.append(f"{run.name}: checkpoint {path.name} skipped ({type(exc).__name__})")
-                    continue
-                m, h = monte_carlo_cost(
-                    SB3Scorable(run.name, ckpt_model, instance.n_states, run.obs_mode), instance, run.obs_mode, curve_episodes, seed, batch
-                )
-                ts.append(steps)
-                means.append(m)
-                halves.append(h)
-            if ts:
-                curves[run.name] = {"timesteps": ts, "cost_mean": means, "cost_ci95": halves}
+
+    def run_done(i: int, outcome: TaskOutcome) -> None:
+        outcomes[i] = outcome
+        write_json(summary_now(False), out / "summary.json")
+
+    run_tasks(
+        score_run_job,
+        jobs,
+        [j.name for j in jobs],
+        backend=backend,
+        workers=workers,
+        address=address,
+        desc="evaluate runs",
+        progress=progress,
+        on_done=run_done,
+    )
     summary = summary_now(True)
     write_json(summary, out / "summary.json")
     write_csv(summary, out / "summary.csv")
     plot_costs(summary, out / "costs.png")
-    if curves:
+    if summary["learning_curves"]:
         plot_learning_curves(summary, out / "learning_curves.png")
     return summary

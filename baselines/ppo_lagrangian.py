@@ -86,7 +86,7 @@ class PPOLagrangian(ExtendedPPO):
         cost_vf_net_arch: tuple[int, ...] = (64, 64),
         **kwargs: Any,
     ) -> None:
-        self.lagrange_kwargs = dict(
+        self.lagrange_kwargs: dict[str, Any] = dict(
             cost_limit=cost_limit,
             lagrangian_multiplier_init=lagrangian_multiplier_init,
             lambda_lr=lambda_lr,
@@ -104,7 +104,10 @@ class PPOLagrangian(ExtendedPPO):
     def _setup_model(self) -> None:
         super()._setup_model()
         self.lagrange = Lagrange(**self.lagrange_kwargs)
-        obs_dim = int(np.prod(self.observation_space.shape))
+        obs_shape = self.observation_space.shape
+        if obs_shape is None:
+            raise ValueError("observation space without a shape")
+        obs_dim = int(np.prod(obs_shape))
         layers: list[th.nn.Module] = []
         width = obs_dim
         for h in self.cost_vf_net_arch:
@@ -149,10 +152,13 @@ class PPOLagrangian(ExtendedPPO):
         starts = buf.episode_starts
         adv = np.zeros_like(costs)
         last_gae = np.zeros(self.n_envs)
+        last_starts = self._last_episode_starts
+        if last_starts is None:
+            raise RuntimeError("cost advantages before any rollout")
         n = costs.shape[0]
         for t in reversed(range(n)):
             if t == n - 1:
-                non_terminal = 1.0 - self._last_episode_starts.astype(float)
+                non_terminal = 1.0 - last_starts.astype(float)
                 next_values = last_values
             else:
                 non_terminal = 1.0 - starts[t + 1]

@@ -17,6 +17,7 @@ finished tasks. Ray needs the ``ray`` extra (``pip install -e ".[ray]"``).
 
 from __future__ import annotations
 
+import logging
 import multiprocessing as mp
 import os
 from collections.abc import Callable, Sequence
@@ -112,6 +113,7 @@ def run_tasks(
     address: str | None = None,
     desc: str = "tasks",
     progress: bool = True,
+    on_done: Callable[[int, TaskOutcome], None] | None = None,
 ) -> list[TaskOutcome]:
     """``fn(item)`` for every item on ``backend``; one outcome per item, in order (see module docstring).
 
@@ -128,6 +130,7 @@ def run_tasks(
     :param address: Ray cluster address (``None``: start a local Ray).
     :param desc: progress-bar label.
     :param progress: show the bar over tasks.
+    :param on_done: called in this process as ``on_done(index, outcome)`` when a task finishes (in completion order).
     """
     check_backend(backend, address)
     if len(labels) != len(items):
@@ -136,18 +139,24 @@ def run_tasks(
     if not items:
         return outcomes
     bar = tqdm(total=len(items), desc=desc, unit="task", disable=not progress, dynamic_ncols=True)
+
+    def finished(i: int) -> None:
+        bar.update(1)
+        if on_done is not None:
+            on_done(i, outcomes[i])
+
     try:
         if backend == "ray":
-            _run_ray(fn, items, outcomes, max(int(workers), 1), address, bar)
+            _run_ray(fn, items, outcomes, max(int(workers), 1), address, finished)
         elif workers <= 1 or len(items) == 1:
-            for item, out in zip(items, outcomes, strict=True):
+            for i, (item, out) in enumerate(zip(items, outcomes, strict=True)):
                 try:
                     out.result = _call(fn, item)
                 except Exception as exc:  # noqa: BLE001 - reported per task, the others go on
                     out.error = _one_line(exc)
-                bar.update(1)
+                finished(i)
         else:
-            _run_processes(fn, items, outcomes, int(workers), bar)
+            _run_processes(fn, items, outcomes, int(workers), finished)
     except KeyboardInterrupt:
         for out in outcomes:
             if out.result is None and out.error is None:
@@ -158,7 +167,9 @@ def run_tasks(
     return outcomes
 
 
-def _run_processes(fn: Callable[[Any], Any], items: Sequence[Any], outcomes: list[TaskOutcome], workers: int, bar: tqdm) -> None:
+def _run_processes(
+    fn: Callable[[Any], Any], items: Sequence[Any], outcomes: list[TaskOutcome], workers: int, finished: Callable[[int], None]
+) -> None:
     with ProcessPoolExecutor(max_workers=min(workers, len(items)), mp_context=mp.get_context("spawn"), initializer=limit_threads) as pool:
         futures: dict[Future[Any], int] = {pool.submit(_call, fn, item): i for i, item in enumerate(items)}
         pending = set(futures)
@@ -173,7 +184,7 @@ def _run_processes(fn: Callable[[Any], Any], items: Sequence[Any], outcomes: lis
                     outcomes[i].result = f.result()
                 except Exception as exc:  # noqa: BLE001 - includes BrokenProcessPool: that task's error
                     outcomes[i].error = _one_line(exc)
-                bar.update(1)
+                finished(i)
 
         try:
             while pending:
@@ -200,14 +211,21 @@ def start_ray(workers: int, address: str | None) -> bool:
     # Workers inherit one thread; the driver's own env is not changed.
     env_vars = {"OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE", "MKL_NUM_THREADS": "1"}
     if address is None:
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": env_vars}, logging_level="ERROR")
+        ray.init(
+            num_cpus=workers, include_dashboard=False, log_to_driver=False, runtime_env={"env_vars": env_vars}, logging_level=logging.ERROR
+        )
     else:
-        ray.init(address=address, log_to_driver=False, runtime_env={"env_vars": env_vars}, logging_level="ERROR")
+        ray.init(address=address, log_to_driver=False, runtime_env={"env_vars": env_vars}, logging_level=logging.ERROR)
     return True
 
 
 def _run_ray(
-    fn: Callable[[Any], Any], items: Sequence[Any], outcomes: list[TaskOutcome], workers: int, address: str | None, bar: tqdm
+    fn: Callable[[Any], Any],
+    items: Sequence[Any],
+    outcomes: list[TaskOutcome],
+    workers: int,
+    address: str | None,
+    finished: Callable[[int], None],
 ) -> None:
     import ray
     from ray.exceptions import RayTaskError
@@ -229,7 +247,7 @@ def _run_ray(
                     outcomes[i].error = _one_line(cause)
                 except Exception as exc:  # noqa: BLE001 - worker died, task cancelled, ...
                     outcomes[i].error = _one_line(exc)
-                bar.update(1)
+                finished(i)
 
         try:
             while pending:

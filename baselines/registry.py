@@ -6,7 +6,6 @@ from pathlib import Path
 from typing import Any
 
 from stable_baselines3 import PPO
-from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv
 
 from sddc_gym.codesign.problem import CodesignInstance
@@ -15,7 +14,7 @@ from .config import check_algo
 from .ppo_certificate import PPOCertificate
 from .ppo_lagrangian import PPOLagrangian
 
-ALGO_CLASSES: dict[str, type[BaseAlgorithm]] = {
+ALGO_CLASSES: dict[str, type[PPO]] = {
     "ppo": PPO,
     "ppo-penalty": PPO,
     "ppo-lagrangian": PPOLagrangian,
@@ -32,7 +31,7 @@ def build_model(
     seed: int,
     tensorboard_log: str | Path | None = None,
     verbose: int = 0,
-) -> BaseAlgorithm:
+) -> PPO:
     """Instantiate a baseline with ``gamma = instance.alpha``.
 
     :param algo: baseline name.
@@ -67,7 +66,7 @@ def build_model(
     )
 
 
-def load_model(algo: str, path: str | Path) -> BaseAlgorithm:
+def load_model(algo: str, path: str | Path) -> PPO:
     """Load a saved baseline (without an env; enough for ``predict`` and the policy tables).
 
     :param algo: baseline name (selects the class).

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 
 class EpisodeCostWrapper(VecEnvWrapper):
@@ -20,11 +21,11 @@ class EpisodeCostWrapper(VecEnvWrapper):
         self.last_costs = np.zeros(self.num_envs)
         self._running = np.zeros(self.num_envs)
 
-    def reset(self) -> np.ndarray:
+    def reset(self) -> VecEnvObs:
         self._running[:] = 0.0
         return self.venv.reset()
 
-    def step_wait(self):
+    def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
         costs = np.array([float(info.get("cost", 0.0)) for info in infos])
         self.last_costs = costs
@@ -48,10 +49,10 @@ class CostPenaltyWrapper(VecEnvWrapper):
         super().__init__(venv)
         self.weight = float(weight)
 
-    def reset(self) -> np.ndarray:
+    def reset(self) -> VecEnvObs:
         return self.venv.reset()
 
-    def step_wait(self):
+    def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
         costs = np.array([float(info.get("cost", 0.0)) for info in infos], dtype=np.float32)
         return obs, rewards - self.weight * costs, dones, infos
