@@ -32,7 +32,7 @@ type: $(STAMP)
 	$(VENV)/bin/mypy
 
 demo: $(STAMP)
-	OMP_NUM_THREADS=1 $(PY) -m sddc_gym.demo
+	OMP_NUM_THREADS=1 $(PY) -m baselines.demo
 
 bench: $(STAMP)
 	$(PY) benchmarks/oracle.py

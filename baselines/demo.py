@@ -34,7 +34,7 @@ import numpy as np
 
 def build_parser() -> argparse.ArgumentParser:
     """The CLI."""
-    p = argparse.ArgumentParser(prog="python -m sddc_gym.demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(prog="python -m baselines.demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=Path, default=Path("results/demo"), help="output folder (default results/demo)")
     p.add_argument("--timesteps", type=int, default=60_000, help="training steps per baseline (default 60000)")
     p.add_argument("--episodes", type=int, default=1000, help="evaluation episodes per policy (default 1000)")
@@ -60,10 +60,10 @@ def plot_oracle_arm(result, paths: int, seed: int, path: Path, T: float = 0.005,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .arm import LoopConfig
-    from .channel import paper_channel
-    from .forklift import paper_two_state
-    from .simulation import simulate_paths
+    from sddc_gym.arm import LoopConfig
+    from sddc_gym.channel import paper_channel
+    from sddc_gym.forklift import paper_two_state
+    from sddc_gym.simulation import simulate_paths
 
     bundle = simulate_paths(
         paper_two_state(), paper_channel(), result.forklift_policy, result.power_policy, n_paths=paths, loop=LoopConfig(T=T), seed=seed
