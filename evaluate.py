@@ -1,6 +1,6 @@
 """Score trained runs and the reference policies on the same seeded episodes.
 
-References: oracle (co-design optimum), separation worst-case and sequential (MODEL.md
+References: oracle (co-design optimum), separation worst-case and sequential (docs/model.md
 section 6), always-high-power with the unconstrained forklift, uniformly random.
 Per policy: Monte Carlo J (95% CI), exact J where the policy is stationary in the forklift
 state, regret vs the oracle (absolute, %), kappa of the (marginal) stationary policy vs the

@@ -43,3 +43,18 @@ def test_imported_module_names_resolve_relative_imports():
     """The helper itself: ``from ..certificate import x`` in ``sddc_gym.codesign.problem`` is ``sddc_gym.certificate``."""
     path = ROOT / "sddc_gym" / "codesign" / "problem.py"
     assert "sddc_gym.certificate" in imported_modules(path, "sddc_gym.codesign")
+
+
+def test_the_repository_stands_alone():
+    """Nothing in code, docs or configs points outside the repository (the model is docs/model.md)."""
+    outside = ("MODEL.md", "shared/spec", "../shared")
+    hits = []
+    for path in sorted(ROOT.rglob("*")):
+        if not path.is_file() or any(part in {".venv", ".git", "results", "runs", "logs", "__pycache__"} for part in path.parts):
+            continue
+        if path.suffix not in {".py", ".md", ".yaml", ".yml", ".toml", ".cfg", ".txt"} and path.name not in {"Makefile", "run"}:
+            continue
+        text = path.read_text(errors="replace")
+        hits += [f"{path.relative_to(ROOT)}: {needle}" for needle in outside if needle in text and path.name != "test_architecture.py"]
+    assert hits == []
+    assert (ROOT / "docs" / "model.md").is_file()

@@ -1,4 +1,4 @@
-"""Co-design oracle (MODEL.md sections 4-7): globally optimal forklift and power policies under the safety certificate.
+"""Co-design oracle (docs/model.md, sections 4-7): globally optimal forklift and power policies under the safety certificate.
 
 Public API::
 

@@ -1,4 +1,4 @@
-"""Command line of the oracle (MODEL.md section 7).
+"""Command line of the oracle (docs/model.md, section 7).
 
 ``python -m sddc_gym.codesign solve INSTANCE.json [--gap G] [--method M] [--profile P] [--json]``
 ``python -m sddc_gym.codesign separation INSTANCE.json [--profile P] [--json]``

@@ -1,7 +1,7 @@
 """Exact sub-problems shared by the solvers: LPs that are exact, not relaxations.
 
 * the unconstrained MDP optimum (LP on occupation measures),
-* the least achievable ``kappa`` (MODEL.md section 5: exact infeasibility test),
+* the least achievable ``kappa`` (docs/model.md, section 5: exact infeasibility test),
 * the power best response to a fixed forklift policy (for fixed ``pi`` the
   co-design problem is an LP in ``u``: ``d`` is fixed, cost and certificate rows
   are linear in ``u``), used to turn any candidate ``pi`` into a feasible point,

@@ -9,7 +9,7 @@ Two GGP formulations (``formulation=``), same machinery:
   (next_state, row ``s``) ``sum_{a,s',l} P[a][s][s'] theta[s'][l] pi[s][a] u[s'][l] <= xi``,
   (paper) ``sum_{s,a} P[a][s][s'] Theta[s] pi[s][a] u[s'][l'] <= xi``  (posynomial <= const, no ``d``;
   ``xi`` here is the instance's ``threshold``),
-* equalities split into two posynomial inequalities (MODEL.md section 5): flow
+* equalities split into two posynomial inequalities (docs/model.md, section 5): flow
   ``d = (1-alpha) D0 + alpha P_pi^T d`` -> (F1) ``((1-alpha) D0 + alpha sum P pi d) / d <= 1`` and
   (F2) ``d - (1-alpha) D0 - alpha sum P pi d <= 0`` (negative part: monomials ``pi[s][a] d[s]``);
   simplices ``sum_a pi = 1``, ``sum_l u = 1`` -> (S1) ``sum <= 1`` and (S2) ``1 - sum <= 0``.

@@ -1,9 +1,9 @@
-"""Co-design problem instances (MODEL.md sections 4, 5 and 7).
+"""Co-design problem instances (docs/model.md, sections 4, 5 and 7).
 
 A :class:`CodesignInstance` bundles the forklift MDP, the SDDC channel, the power
 weight ``lambda``, the discount ``alpha``, the transmission interval ``T``, the
 safety constants and the certificate norm. It reads and writes exactly the
-instance file of MODEL.md section 7.
+instance file of docs/model.md, section 7.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from ..certificate.core import _number
 from ..channel import SDDCChannel, paper_channel
 from ..forklift import FiniteMDP, check_policy, discounted_cost, occupation_measure, paper_two_state
 
-#: Keys an instance file may carry (MODEL.md section 7); "name"/"description"/"comment" are tolerated as metadata.
+#: Keys an instance file may carry (docs/model.md, section 7); "name"/"description"/"comment" are tolerated as metadata.
 REQUIRED_KEYS = ("theta", "transitions", "cost", "power_cost", "alpha", "initial", "T")
 OPTIONAL_KEYS = ("lambda", "safety", "norm", "profile", "bound_level", "r_safe")
 META_KEYS = ("name", "description", "comment")
@@ -207,7 +207,7 @@ class CodesignInstance:
 
     # ---- file format ------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
-        """The MODEL.md section 7 instance object (all keys written)."""
+        """The docs/model.md, section 7 instance object (all keys written)."""
         s = self.safety
         return {
             "theta": self.theta.tolist(),

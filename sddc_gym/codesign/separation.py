@@ -1,4 +1,4 @@
-"""Separation design, the paper's baseline (MODEL.md section 6).
+"""Separation design, the paper's baseline (docs/model.md, section 6).
 
 1. Forklift alone: ``pi_sep`` minimises ``sum delta c`` (LP on occupation measures).
 2. Radio, worst case over the forklift: ``u_sep`` minimises ``lambda sum_s d_sep[s] c_p . u[s]``
@@ -47,7 +47,7 @@ class DesignResult:
     bound: float | None = None
 
     def to_json_dict(self) -> dict[str, Any]:
-        """JSON object with the MODEL.md section 7 keys."""
+        """JSON object with the docs/model.md, section 7 keys."""
         arr = lambda a: None if a is None else np.asarray(a).tolist()  # noqa: E731
         return {
             "status": self.status,
@@ -75,7 +75,7 @@ class SeparationResult:
     mdp_cost: float
 
     def to_json_dict(self) -> dict[str, Any]:
-        """MODEL.md section 7 ``separation`` object: worst case at top level, ``sequential`` nested."""
+        """docs/model.md, section 7 ``separation`` object: worst case at top level, ``sequential`` nested."""
         out = self.worst_case.to_json_dict()
         out["sequential"] = self.sequential.to_json_dict()
         out["mdp_cost"] = self.mdp_cost
@@ -104,7 +104,7 @@ def scaled_objective(c: np.ndarray) -> np.ndarray:
 
 
 def separation(instance: CodesignInstance) -> SeparationResult:
-    """Both separation designs of MODEL.md section 6.
+    """Both separation designs of docs/model.md, section 6.
 
     ``lambda`` only scales the power LPs' objectives, so they are solved with the objective
     normalised (:func:`scaled_objective`): any finite ``lambda`` works.

@@ -62,7 +62,7 @@ class CodesignResult:
     bound: float | None = None
 
     def to_json_dict(self) -> dict[str, Any]:
-        """The MODEL.md section 7 ``solve`` object (plus a few extra keys)."""
+        """The docs/model.md, section 7 ``solve`` object (plus a few extra keys)."""
 
         def arr(a):
             return None if a is None else np.asarray(a).tolist()

@@ -42,7 +42,7 @@ def header(settings: Settings, wall: float, command: str, backend: str) -> list[
         f"({platform.processor() or platform.machine()}), commit `{git_commit()}`, Monte Carlo backend `{backend}`. CSV data "
         "behind every figure are written next to the figures in the `--out` folder (default `results/paper/`, not committed).",
         "",
-        "Model: `docs/model.md` (the project's shared spec, docs/model.md) (binding). Its section 8 lists where the paper "
+        "Model: [docs/model.md](model.md), the project's own model document. Its section 8 lists where the paper "
         "contradicts itself; in particular (8.6) the Monte Carlo section and the co-design figures imply different certificate "
         "constants, so trends, not numbers, are reproduced. Verdicts below are computed by the script from the numbers in this file.",
         "",

@@ -15,7 +15,7 @@
 # (KeyError at the first episode end). baselines.zoo.episode_cost_monitor re-orders to
 # Monitor(EpisodeCostWrapper(env)): <log folder>/ppo/<env>_<n>/0.monitor.csv gets an `episode_cost` column
 # (the episode's summed cost: violating steps, can exceed 1).
-# gamma = alpha = 0.8: the instance's discount (the return is -J / (1 - alpha), MODEL.md section 5).
+# gamma = alpha = 0.8: the instance's discount (the return is -J / (1 - alpha), docs/model.md, section 5).
 
 SDDC-ArmForklift-v0: &ppo
   policy: MlpPolicy
