@@ -103,7 +103,7 @@ def test_sigint_saves_a_checkpoint_then_resume_appends_history_and_evaluate_scor
         time.sleep(0.2)
     assert ckpt.exists()
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
+    _, err = proc.communicate(timeout=300)  # generous: a loaded 2-core machine ran this 3x slower
     assert proc.returncode == 130 and "Traceback" not in err
     m = _manifest(out)
     d = out / "ppo" / "0"
