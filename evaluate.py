@@ -30,6 +30,7 @@ import sys
 from pathlib import Path
 from typing import NoReturn
 
+from baselines.cli import OneLineParser, die, nonnegative_int, positive_float, positive_int
 from baselines.envs import OBS_MODES
 from sddc_gym.certificate import DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES
 
@@ -39,17 +40,16 @@ def fail(message: str) -> NoReturn:
 
     :param message: the error, naming the flag.
     """
-    print(f"evaluate.py: error: {message}", file=sys.stderr)
-    raise SystemExit(2)
+    die("evaluate.py", message)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The CLI (``--help`` documents every option)."""
-    p = argparse.ArgumentParser(prog="evaluate.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog="evaluate.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument(
         "--runs", type=Path, default=Path("runs"), help="train.py output root (default runs/; missing or empty: references only)"
     )
-    p.add_argument("--episodes", type=int, default=1000, help="Monte Carlo episodes per policy (default 1000, vectorised)")
+    p.add_argument("--episodes", type=positive_int, default=1000, help="Monte Carlo episodes per policy (default 1000, vectorised)")
     p.add_argument(
         "--profile",
         choices=PROFILE_NAMES,
@@ -57,7 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="certificate profile (default proven; paper: the paper's constants and printed norm)",
     )
     p.add_argument(
-        "--T", type=float, default=None, help="transmission interval in seconds (default: the profile's, proven 0.005, paper 0.05)"
+        "--T", type=positive_float, default=None, help="transmission interval in seconds (default: the profile's, proven 0.005, paper 0.05)"
     )
     p.add_argument("--norm", choices=NORM_MODES, default=None, help="certificate norm (default: the profile's)")
     p.add_argument(
@@ -73,11 +73,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="certificate constants: the profile's (default), or estimated on the arm (sampling, not a proof)",
     )
     p.add_argument("--out", type=Path, default=Path("results/eval"), help="output folder (default results/eval)")
-    p.add_argument("--seed", type=int, default=0, help="base seed of the episodes (default 0)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="base seed of the episodes (default 0)")
     p.add_argument(
-        "--curve-episodes", type=int, default=200, help="episodes per checkpoint for the learning curves (default 200; 0 = none)"
+        "--curve-episodes",
+        type=nonnegative_int,
+        default=200,
+        help="episodes per checkpoint for the learning curves (default 200; 0 = none)",
     )
-    p.add_argument("--batch", type=int, default=1000, help="episodes simulated together (default 1000)")
+    p.add_argument("--batch", type=positive_int, default=1000, help="episodes simulated together (default 1000)")
     p.add_argument(
         "--backend",
         choices=("process", "ray"),
@@ -86,7 +89,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray); only with --backend ray")
     p.add_argument(
-        "--workers", type=int, default=1, help="runs scored in parallel (processes, or CPUs of the local Ray; default 1: in this process)"
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="runs scored in parallel (processes, or CPUs of the local Ray; default 1: in this process)",
     )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     return p
@@ -98,18 +104,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.episodes < 2:
         fail(f"--episodes: must be an integer >= 2, got {args.episodes}")
-    if args.batch < 1:
-        fail(f"--batch: must be a positive integer, got {args.batch}")
     if args.curve_episodes < 0 or args.curve_episodes == 1:
         fail(f"--curve-episodes: must be 0 or >= 2, got {args.curve_episodes}")
-    if args.seed < 0:
-        fail(f"--seed: must be >= 0, got {args.seed}")
-    if args.T is not None and not (args.T > 0 and float("inf") > args.T):
-        fail(f"--T: must be a positive number, got {args.T}")
     if args.runs.exists() and not args.runs.is_dir():
         fail(f"--runs: {args.runs} is not a folder")
-    if args.workers < 1:
-        fail(f"--workers: must be a positive integer, got {args.workers}")
     import torch
 
     torch.set_num_threads(1)

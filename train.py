@@ -30,28 +30,29 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import argparse
 import sys
 from pathlib import Path
+from typing import NoReturn
 
+from baselines.cli import OneLineParser, check_writable, die, nonnegative_int, positive_float, positive_int
 from baselines.config import ALGOS
 from baselines.envs import OBS_MODES
 from sddc_gym.certificate import DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES
 
 
-def fail(message: str) -> None:
+def fail(message: str) -> NoReturn:
     """Print one ``train.py: error: ...`` line and exit 2.
 
     :param message: the error, naming the flag.
     """
-    print(f"train.py: error: {message}", file=sys.stderr)
-    raise SystemExit(2)
+    die("train.py", message)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The CLI (``--help`` documents every option)."""
-    p = argparse.ArgumentParser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--algo", required=True, choices=ALGOS, help="baseline to train")
-    p.add_argument("--timesteps", type=int, default=None, help="environment steps per run (default: the config's n_timesteps)")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0], help="one run per seed (default: 0)")
-    p.add_argument("--n-envs", type=int, default=None, help="parallel sub-envs per run (default: the config's n_envs)")
+    p.add_argument("--timesteps", type=positive_int, default=None, help="environment steps per run (default: the config's n_timesteps)")
+    p.add_argument("--seeds", type=nonnegative_int, nargs="+", default=[0], help="one run per seed (default: 0)")
+    p.add_argument("--n-envs", type=positive_int, default=None, help="parallel sub-envs per run (default: the config's n_envs)")
     p.add_argument(
         "--profile",
         choices=PROFILE_NAMES,
@@ -59,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="certificate profile (default proven; paper: the paper's constants and printed norm)",
     )
     p.add_argument(
-        "--T", type=float, default=None, help="transmission interval in seconds (default: the profile's, proven 0.005, paper 0.05)"
+        "--T", type=positive_float, default=None, help="transmission interval in seconds (default: the profile's, proven 0.005, paper 0.05)"
     )
     p.add_argument(
         "--norm",
@@ -76,7 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--config", type=Path, default=None, help="YAML hyperparameter file (default baselines/configs/<algo>.yaml)")
     p.add_argument("--out", type=Path, default=Path("runs"), help="output root (default runs/)")
-    p.add_argument("--workers", type=int, default=1, help="seeds trained in parallel (processes, or CPUs of the local Ray; default 1)")
+    p.add_argument(
+        "--workers", type=positive_int, default=1, help="seeds trained in parallel (processes, or CPUs of the local Ray; default 1)"
+    )
     p.add_argument(
         "--backend",
         choices=("process", "ray"),
@@ -88,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="Ray cluster address (host:port, ray://host:port or auto; default: start a local Ray); only with --backend ray",
     )
-    p.add_argument("--checkpoint-freq", type=int, default=None, help="timesteps between checkpoints (default: the config's)")
+    p.add_argument("--checkpoint-freq", type=positive_int, default=None, help="timesteps between checkpoints (default: the config's)")
     p.add_argument(
         "--resume", action="store_true", help="continue unfinished runs from their newest checkpoint (monitor and TensorBoard appended)"
     )
@@ -101,17 +104,14 @@ def main(argv: list[str] | None = None) -> int:
     """Parse, validate (exit 2 with one line on bad input) and train."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    for name in ("timesteps", "n_envs", "workers", "checkpoint_freq"):
-        v = getattr(args, name)
-        if v is not None and v < 1:
-            fail(f"--{name.replace('_', '-')}: must be a positive integer, got {v}")
-    if args.T is not None and not (args.T > 0 and float("inf") > args.T):
-        fail(f"--T: must be a positive number, got {args.T}")
-    if len(set(args.seeds)) != len(args.seeds) or any(s < 0 for s in args.seeds):
+    if len(set(args.seeds)) != len(args.seeds):
         fail(f"--seeds: must be distinct non-negative integers, got {args.seeds}")
+    if args.resume and args.overwrite:
+        fail("--resume and --overwrite: choose one")
     from baselines.config import load_config
     from baselines.envs import certifiable, least_kappa, make_instance
     from baselines.ray_backend import check_backend
+    from baselines.registry import check_hyperparams
     from baselines.training import RunSpec, check_run_dir, train_many
 
     try:
@@ -120,7 +120,8 @@ def main(argv: list[str] | None = None) -> int:
         fail(str(exc))
 
     try:
-        load_config(args.algo, args.config)
+        check_writable(args.out)
+        cfg = load_config(args.algo, args.config)
         instance = make_instance(args.T, args.constants, args.profile, args.norm)
     except ValueError as exc:
         fail(str(exc))
@@ -131,6 +132,10 @@ def main(argv: list[str] | None = None) -> int:
                 f"--T: the {args.profile} certificate ({instance.norm} norm) certifies no policy at T = {instance.T:g} s "
                 f"(threshold {instance.threshold:.4f} < least kappa {least_kappa(instance):.4f}); the largest certifiable T is {T_max:.6g} s"
             )
+    try:
+        check_hyperparams(args.algo, cfg, instance, args.obs_mode)
+    except ValueError as exc:
+        fail(str(exc))
     specs = [
         RunSpec(
             algo=args.algo,
@@ -151,8 +156,6 @@ def main(argv: list[str] | None = None) -> int:
         )
         for s in args.seeds
     ]
-    if args.resume and args.overwrite:
-        fail("--resume and --overwrite: choose one")
     try:
         for spec in specs:
             check_run_dir(spec)

@@ -51,6 +51,12 @@ def load_config(algo: str, path: str | Path | None = None) -> dict[str, Any]:
         data = yaml.safe_load(p.read_text())
     except FileNotFoundError:
         raise ValueError(f"config: file not found: {p}") from None
+    except IsADirectoryError:
+        raise ValueError(f"config: {p} is a folder, not a YAML file") from None
+    except OSError as exc:
+        raise ValueError(f"config: cannot read {p} ({exc.strerror or type(exc).__name__})") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"config: {p} is not a text file") from None
     except yaml.YAMLError as exc:
         raise ValueError(f"config: {p} is not valid YAML ({str(exc).splitlines()[0]})") from None
     if not isinstance(data, dict):
@@ -66,7 +72,11 @@ def load_config(algo: str, path: str | Path | None = None) -> dict[str, Any]:
     cfg.setdefault("n_envs", 8)
     cfg.setdefault("n_timesteps", 50_000)
     cfg.setdefault("checkpoint_freq", 10_000)
+    if not isinstance(cfg.get("hyperparams") or {}, dict):
+        raise ValueError(f"config: {p}: hyperparams must be a mapping, got {type(cfg['hyperparams']).__name__}")
     cfg["hyperparams"] = dict(cfg.get("hyperparams") or {})
+    if not isinstance(cfg["policy"], str):
+        raise ValueError(f"config: {p}: policy must be a string, got {cfg['policy']!r}")
     if "gamma" in cfg["hyperparams"]:
         raise ValueError(f"config: {p} sets gamma; it is forced to the instance's alpha")
     if algo == "ppo-penalty":
@@ -74,6 +84,6 @@ def load_config(algo: str, path: str | Path | None = None) -> dict[str, Any]:
     elif "penalty_weight" in cfg:
         raise ValueError(f"config: penalty_weight only applies to ppo-penalty, not {algo}")
     for key in ("n_envs", "n_timesteps", "checkpoint_freq"):
-        if not isinstance(cfg[key], int) or cfg[key] < 1:
+        if not isinstance(cfg[key], int) or isinstance(cfg[key], bool) or cfg[key] < 1:
             raise ValueError(f"config: {key} must be a positive integer, got {cfg[key]!r}")
     return cfg

@@ -441,6 +441,22 @@ class RunJob:
     curve_episodes: int
 
 
+def obs_mismatch(model: Any, instance: CodesignInstance, obs_mode: str) -> str | None:
+    """Why ``model`` cannot act in obs mode ``obs_mode`` (``None``: it can).
+
+    :param model: a loaded SB3 model.
+    :param instance: the co-design instance.
+    :param obs_mode: the run's recorded observation mode.
+    """
+    env = make_vector_env(instance, 1, obs_mode)
+    want = tuple(env.single_observation_space.shape or ())
+    env.close()
+    have = tuple(getattr(model.observation_space, "shape", None) or ())
+    if have != want:
+        return f"its config.yaml says obs_mode {obs_mode} (observation shape {want}) but the model expects shape {have}"
+    return None
+
+
 def score_run_job(job: RunJob) -> dict[str, Any]:
     """Score one run and its learning curve (the per-run work of :func:`baselines.pipeline.evaluate_all`).
 
@@ -460,6 +476,10 @@ def score_run_job(job: RunJob) -> dict[str, Any]:
         problems.append(
             f"{job.name}: skipped, cannot load {Path(job.model_path).name} ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
         )
+        return {"row": None, "curve": None, "problems": problems}
+    mismatch = obs_mismatch(model, instance, job.obs_mode)
+    if mismatch is not None:
+        problems.append(f"{job.name}: skipped, {mismatch}")
         return {"row": None, "curve": None, "problems": problems}
     row = score(
         SB3Scorable(job.name, model, instance.n_states, job.obs_mode),

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import time
 import warnings
 from pathlib import Path
@@ -10,27 +9,13 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
+from .cli import check_writable
 from .envs import certifiable, check_obs_mode, make_instance
 from .evaluation import RunJob, score, score_run_job
 from .ray_backend import TaskOutcome, check_backend, run_tasks
 from .references import build_references
 from .report import plot_costs, plot_learning_curves, write_csv, write_json
 from .runs import find_runs
-
-
-def check_writable(out: Path) -> None:
-    """Create ``out`` and check a file can be written there, before any work.
-
-    :param out: the output folder.
-    :raises ValueError: one line naming ``--out``.
-    """
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / f".write-test-{os.getpid()}"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as exc:
-        raise ValueError(f"--out: {out} is not writable ({exc.strerror or type(exc).__name__})") from None
 
 
 def evaluate_all(

@@ -73,3 +73,26 @@ def load_model(algo: str, path: str | Path) -> PPO:
     :param path: the ``.zip`` file.
     """
     return ALGO_CLASSES[check_algo(algo)].load(str(path), device="cpu")
+
+
+def check_hyperparams(algo: str, config: dict[str, Any], instance: CodesignInstance, obs_mode: str) -> None:
+    """Build the model once on a one-env dummy env, so a bad ``hyperparams`` entry fails before any run starts.
+
+    :param algo: baseline name.
+    :param config: a config from :func:`baselines.config.load_config`.
+    :param instance: the co-design instance.
+    :param obs_mode: observation mode.
+    :raises ValueError: one line naming the config's ``hyperparams`` (unknown keyword, wrong type or value).
+    """
+    from .envs import make_train_env
+
+    env = make_train_env(instance, 1, obs_mode, seed=0)
+    try:
+        build_model(algo, env, config, instance, obs_mode, seed=0)
+    except Exception as exc:  # noqa: BLE001 - SB3 raises TypeError/ValueError/AssertionError on bad keywords
+        text = str(exc).strip().splitlines()
+        raise ValueError(
+            f"config: hyperparams {config['hyperparams']!r} rejected by {algo} ({type(exc).__name__}: {text[0] if text else ''})"
+        ) from None
+    finally:
+        env.close()

@@ -4,6 +4,7 @@ interrupted run, its newest checkpoint) and their checkpoints; report the folder
 from __future__ import annotations
 
 import json
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -12,6 +13,7 @@ from typing import Any
 import yaml
 
 from .config import ALGOS
+from .envs import OBS_MODES
 
 _CKPT = re.compile(r"model_(\d+)_steps\.zip$")
 
@@ -65,6 +67,27 @@ class Run:
         return sorted(out)
 
 
+def config_problem(config: Any) -> str | None:
+    """What is wrong with a run's ``config.yaml`` for scoring it (``None``: nothing).
+
+    Checks the keys :func:`baselines.pipeline.evaluate_all` reads: a mapping, ``obs_mode`` one of
+    the observation modes, ``T`` a positive finite number, ``profile`` and ``norm`` strings.
+
+    :param config: the parsed YAML.
+    """
+    if not isinstance(config, dict):
+        return f"a mapping expected, got {type(config).__name__}"
+    if config.get("obs_mode", "forklift") not in OBS_MODES:
+        return f"obs_mode must be one of {', '.join(OBS_MODES)}, got {config.get('obs_mode')!r}"
+    T = config.get("T", 1.0)
+    if isinstance(T, bool) or not isinstance(T, (int, float)) or not (math.isfinite(T) and T > 0):
+        return f"T must be a positive number, got {T!r}"
+    for key in ("profile", "norm"):
+        if key in config and not isinstance(config[key], str):
+            return f"{key} must be a string, got {config[key]!r}"
+    return None
+
+
 def find_runs(root: str | Path | None, problems: list[str] | None = None) -> list[Run]:
     """All scorable runs under ``root`` (missing or empty folder: none), ordered by algo then seed.
 
@@ -91,13 +114,20 @@ def find_runs(root: str | Path | None, problems: list[str] | None = None) -> lis
             name = f"{algo}/{sd.name}"
             try:
                 config = yaml.safe_load((sd / "config.yaml").read_text()) or {}
-            except (OSError, yaml.YAMLError) as exc:
+            except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
                 if problems is not None:
                     problems.append(f"{name}: skipped, config.yaml unreadable ({type(exc).__name__})")
+                continue
+            bad = config_problem(config)
+            if bad is not None:
+                if problems is not None:
+                    problems.append(f"{name}: skipped, config.yaml malformed ({bad})")
                 continue
             try:
                 manifest = json.loads((sd / "manifest.json").read_text()) if (sd / "manifest.json").is_file() else {}
             except (OSError, ValueError):
+                manifest = {}
+            if not isinstance(manifest, dict):
                 manifest = {}
             run = Run(algo=algo, seed=int(sd.name), path=sd, config=config, manifest=manifest)
             if not run.model_path.is_file():
