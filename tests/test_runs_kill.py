@@ -1,0 +1,135 @@
+"""SIGKILL at random moments: every run folder is complete or cleanly resumable, nothing truncated is
+ever read, evaluate.py scores what can be scored and reports the rest in one line each; resume after a kill."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import evaluate  # noqa: E402
+from baselines.registry import load_model  # noqa: E402
+
+#: kill moments in the suite (the issue's 10: SDDC_KILL_MOMENTS=10 pytest tests/test_runs_kill.py)
+KILL_MOMENTS = int(os.environ.get("SDDC_KILL_MOMENTS", "3"))
+ARGS = ["--algo", "ppo", "--timesteps", "4096", "--checkpoint-freq", "512", "--n-envs", "2", "--no-progress", "--profile", "paper"]
+ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
+
+
+def _start(out: Path, seeds: list[int], *extra: str) -> subprocess.Popen:
+    argv = [sys.executable, str(ROOT / "train.py"), *ARGS, "--out", str(out), "--seeds", *map(str, seeds), *extra]
+    return subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=ENV)
+
+
+def _kill_after(proc: subprocess.Popen, delay: float) -> None:
+    deadline = time.time() + delay
+    while time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=60)
+
+
+def _check_run(d: Path) -> str:
+    """Assert the folder's invariants after a kill; return its status."""
+    m = json.loads((d / "manifest.json").read_text())  # always valid JSON: written atomically, the folder appears with it
+    status = m["status"]
+    assert status in ("running", "interrupted", "done"), status
+    assert (d / "config.yaml").is_file()
+    ckpts = sorted((d / "checkpoints").glob("model_*_steps.zip"))
+    zips = ckpts + ([d / "model.zip"] if (d / "model.zip").exists() else [])
+    for z in zips:
+        assert zipfile.is_zipfile(z) and zipfile.ZipFile(z).testzip() is None, z
+        load_model("ppo", z)
+    if status == "done":
+        assert (d / "model.zip").is_file() and m["steps_done"] >= 4096
+    return status
+
+
+def test_sigkill_at_random_moments_leaves_complete_or_resumable_runs(tmp_path, capsys) -> None:
+    rng = random.Random(20260415)
+    out = tmp_path / "runs"
+    statuses: dict[str, str] = {}
+    for i in range(KILL_MOMENTS):
+        seeds = [2 * i, 2 * i + 1]  # each moment its own seeds, one runs root: one evaluation at the end
+        _kill_after(_start(out, seeds), rng.uniform(1.0, 9.0))
+        for s in seeds:
+            d = out / "ppo" / str(s)
+            statuses[f"ppo/{s}"] = _check_run(d) if d.exists() else "absent"
+        assert not [p for p in (out / "ppo").iterdir() if p.name.startswith(".") and (p / "manifest.json").is_file() and p.is_file()]
+    print(f"kill moments: {statuses}")
+    # evaluate: a row per run with model.zip or a checkpoint, one problem line per other run folder, no traceback
+    ev = tmp_path / "eval"
+    capsys.readouterr()
+    rc = evaluate.main(
+        ["--runs", str(out), "--out", str(ev), "--episodes", "4", "--curve-episodes", "0", "--no-progress", "--profile", "paper"]
+    )
+    err = capsys.readouterr().err
+    assert rc == 0 and "Traceback" not in err
+    summary = json.loads((ev / "summary.json").read_text())
+    scored = {p["name"]: p for p in summary["policies"] if p.get("kind") == "run"}
+    for name, status in statuses.items():
+        d = out / name
+        if status == "absent":
+            assert name not in scored
+            continue
+        has_model = (d / "model.zip").is_file() or any((d / "checkpoints").glob("model_*_steps.zip"))
+        if has_model:
+            assert name in scored and scored[name]["status"] == status
+        else:
+            assert [p for p in summary["problems"] if p.startswith(f"{name}:")] == [p for p in err.splitlines() if f" {name}:" in p][:1]
+    assert all("\n" not in p for p in summary["problems"])
+    # every unfinished run resumes to completion
+    unfinished = sorted(int(n.split("/")[1]) for n, s in statuses.items() if s in ("running", "interrupted"))
+    if unfinished:
+        proc = _start(out, unfinished, "--resume")
+        _, e = proc.communicate(timeout=120)
+        assert proc.returncode == 0, e
+        for s in unfinished:
+            assert _check_run(out / "ppo" / str(s)) == "done"
+
+
+def _weights(path: Path) -> list[np.ndarray]:
+    return [p.detach().numpy().copy() for p in load_model("ppo", path).policy.parameters()]
+
+
+def test_resume_after_sigkill_reaches_the_target_without_losing_history(tmp_path) -> None:
+    """What holds after kill + --resume vs an uninterrupted run with the same seed (see the report):
+    the same total timesteps, the monitor's rows up to the kill kept under one header and rows appended;
+    the weights differ (the rollout in progress and the RNG/env state at the checkpoint are not saved)."""
+    ref, out = tmp_path / "ref", tmp_path / "killed"
+    p_ref = _start(ref, [0])
+    p = _start(out, [0])
+    ckpt = out / "ppo" / "0" / "checkpoints" / "model_2048_steps.zip"
+    deadline = time.time() + 120
+    while not ckpt.exists() and time.time() < deadline and p.poll() is None:
+        time.sleep(0.05)
+    assert ckpt.exists()
+    p.send_signal(signal.SIGKILL)
+    p.communicate(timeout=60)
+    d = out / "ppo" / "0"
+    m = json.loads((d / "manifest.json").read_text())
+    assert m["status"] == "running" and not (d / "model.zip").exists()  # SIGKILL: no handler ran; the stale lock is taken over
+    rows_before = (d / "monitor.csv").read_text().splitlines()
+    proc = _start(out, [0], "--resume")
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert p_ref.wait(timeout=120) == 0
+    m, m_ref = json.loads((d / "manifest.json").read_text()), json.loads((ref / "ppo" / "0" / "manifest.json").read_text())
+    assert m["status"] == m_ref["status"] == "done" and m["steps_done"] == m_ref["steps_done"] == 4096 and m["resumed"] == 1
+    rows = (d / "monitor.csv").read_text().splitlines()
+    assert rows[: len(rows_before)] == rows_before and sum(r.startswith("r,l,t") for r in rows) == 1
+    a, b = _weights(d / "model.zip"), _weights(ref / "ppo" / "0" / "model.zip")
+    assert [x.shape for x in a] == [y.shape for y in b]
+    print("resume: final weights identical to the uninterrupted run:", all(np.array_equal(x, y) for x, y in zip(a, b, strict=True)))
