@@ -91,4 +91,4 @@ def test_mutated_instance_solves_or_is_refused_in_one_line(doc) -> None:
     else:
         lines = err.getvalue().strip().splitlines()
         assert len(lines) == 1, (err.getvalue(), doc)
-        assert "Traceback" not in err.getvalue() and ": error: " in lines[0]  # "...: error: <field>: ..."
+        assert "Traceback" not in err.getvalue() and lines[0].startswith("error: ") and lines[0].count(": ") >= 2  # "error: <field>: ..."
