@@ -66,19 +66,32 @@ from __future__ import annotations
 import heapq
 import itertools
 import time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-import cvxpy as cp
 import numpy as np
 
-from .exact import Candidate, candidate_from_pi, row_kind
+from .exact import Candidate, candidate_from_pi
+from .ggp_model import GGPModel, GGPPolicyModel, _propagate_box, _propagate_policy_box, _secant, certificate_row_constraints
 from .mccormick import BnBOutput, _d_bounds
 from .problem import CodesignInstance
 
+__all__ = [
+    "BRANCHING",
+    "DEFAULT_EPS",
+    "GGPModel",
+    "GGPOutput",
+    "GGPPolicyModel",
+    "certificate_row_constraints",
+    "ggp_branch_and_bound",
+]
+
 DEFAULT_EPS = 1e-7
+BRANCHING = ("x", "z", "violation")
+
+Box = tuple[np.ndarray, ...]
+SolveBox = Callable[..., tuple[float, np.ndarray | None, np.ndarray | None]]
 
 
 @dataclass
@@ -89,374 +102,304 @@ class GGPOutput(BnBOutput):
     info: dict[str, Any] = field(default_factory=dict)
 
 
-def _secant(zl: np.ndarray, zh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Slope and intercept of the chord of ``exp`` over ``[zl, zh]`` (tangent at ``zl`` if degenerate)."""
-    w = zh - zl
-    el = np.exp(zl)
-    small = w < 1e-12
-    A = np.where(small, el, el * np.expm1(np.where(small, 1.0, w)) / np.where(small, 1.0, w))
-    B = el - A * zl
-    return A, B
+@dataclass
+class _Formulation:
+    """One GGP formulation ready for branching.
+
+    :param model: the compiled node problem.
+    :param solve_box: ``solve_box(box, restricted=False) -> (value, x, u)``.
+    :param propagate: bound tightening of a box (``None`` if empty).
+    :param box0: the (tightened) root box, pairs ``(lo, hi)`` in ``Z``.
+    :param n_branch: how many leading ``(lo, hi)`` pairs of the box are branched on.
+    :param certifiable: ``d_min >= eps`` (the eps-shift argument holds).
+    """
+
+    model: GGPModel | GGPPolicyModel
+    solve_box: SolveBox
+    propagate: Callable[[Box], Box | None]
+    box0: Box
+    n_branch: int
+    certifiable: bool
 
 
-def certificate_row_constraints(
-    inst: CodesignInstance,
-    log_pi: Callable[[int, int], cp.Expression],
-    zu: cp.Variable,
-    slack: np.ndarray,
-    rho_on: cp.Parameter,
-) -> list[cp.Constraint]:
-    """The certificate rows of either norm mode as posynomial constraints in ``Z`` (exact in log space).
+def _formulation(inst: CodesignInstance, formulation: str, eps: float, d_lo: np.ndarray, d_hi: np.ndarray, branch_d: bool) -> _Formulation:
+    """Build the node problem, the propagator and the root box of ``formulation``.
 
-    aggregated / aggregated_factor, row ``s'``: ``sum_{s,a,l} P[a][s][s'] theta[s][l] pi[s][a] u[s][l] <= threshold``;
-    next_state, row ``s``: ``sum_{a,s',l} P[a][s][s'] theta[s'][l] pi[s][a] u[s'][l] <= threshold``;
-    paper, row ``(s', l')``: ``sum_{s,a} P[a][s][s'] (sum_l theta[s][l]) pi[s][a] u[s'][l'] <= threshold``.
-    Each row is loosened by ``rho_on * sum_k c_k slack[s_k]`` (the eps-floor correction).
-
-    :param inst: instance.
-    :param log_pi: ``(s, a) -> log pi[s][a]`` in the formulation's variables.
-    :param zu: ``log u``, shape ``(N, L)``.
-    :param slack: loosening per unit coefficient, per source state ``s``.
-    :param rho_on: 1 for the relaxed (loosened) problem, 0 for the restricted one.
+    :param inst: the instance.
+    :param formulation: ``"policy"`` or ``"delta"``.
+    :param eps: variable floor.
+    :param d_lo: lower bounds of the state distribution.
+    :param d_hi: upper bounds of the state distribution.
+    :param branch_d: policy formulation: also branch on ``d``.
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
-    P, th = inst.P, inst.theta
-    kind = row_kind(inst)
-    if kind == "source":
-        rows = [[(P[a, s, sp] * th[s, l], s, a, (s, l)) for s in range(n) for a in range(m) for l in range(lv)] for sp in range(n)]
-    elif kind == "next":
-        rows = [[(P[a, s, sp] * th[sp, l], s, a, (sp, l)) for a in range(m) for sp in range(n) for l in range(lv)] for s in range(n)]
-    else:
-        tot = th.sum(axis=1)
-        rows = [[(P[a, s, sp] * tot[s], s, a, (sp, lp)) for s in range(n) for a in range(m)] for sp in range(n) for lp in range(lv)]
-    cons = []
-    for row in rows:
-        row = [t for t in row if t[0] > 0]
-        if row:
-            lhs = cp.sum(cp.hstack([k * cp.exp(log_pi(s, a) + zu[iu]) for k, s, a, iu in row]))
-            cons.append(lhs <= inst.threshold + rho_on * float(sum(k * slack[s] for k, s, _, _ in row)))
-    return cons
+    le = np.log(eps)
+    # d is never clamped; its box must start at the true d_lo, so d_lo >= eps is needed
+    certifiable = bool(np.all(d_lo >= eps))
+    model: GGPModel | GGPPolicyModel
+    solve_box: SolveBox
+    propagate: Callable[[Box], Box | None]
+    if formulation == "policy":
+        model = GGPPolicyModel(inst, eps, d_lo, d_hi)
+        solve_box = model.solve
 
+        def propagate(box: Box) -> Box | None:
+            return _propagate_policy_box(inst, eps, box)
 
-class GGPModel:
-    """The parametrised relaxed/restricted convex problem (built once, DPP)."""
-
-    def __init__(self, inst: CodesignInstance, eps: float, d_lo: np.ndarray, d_hi: np.ndarray) -> None:
-        """:param inst: instance. :param eps: floor. :param d_lo: lower bounds of ``d``. :param d_hi: upper bounds of ``d``."""
-        n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
-        P, _th, al, D0 = inst.P, inst.theta, inst.alpha, inst.mdp.initial
-        self.n, self.m, self.lv = n, m, lv
-        zd = cp.Variable((n, m), name="z_delta")
-        zu = cp.Variable((n, lv), name="z_u")
-        zdd = cp.Variable(n, name="z_d")
-        self.zd, self.zu, self.zdd = zd, zu, zdd
-        self.lo_d = cp.Parameter((n, m))
-        self.hi_d = cp.Parameter((n, m))
-        self.lo_u = cp.Parameter((n, lv))
-        self.hi_u = cp.Parameter((n, lv))
-        self.A_d = cp.Parameter((n, m))
-        self.B_d = cp.Parameter((n, m))
-        self.A_u = cp.Parameter((n, lv))
-        self.B_u = cp.Parameter((n, lv))
-        self.rho_on = cp.Parameter(nonneg=True)  # 1: loosened (relaxed problem), 0: exact (restricted problem)
-        dl = np.maximum(d_lo, eps)
-        self.d_lo = dl
-        # loosening amounts (see module docstring); all scale with eps
-        inv = 1.0 / dl
-        term = eps * (inv + 1.0) + eps**2 * inv  # bound on (delta' u' - delta u) / d, per source s
-        cons = [zd >= self.lo_d, zd <= self.hi_d, zu >= self.lo_u, zu <= self.hi_u, zdd >= np.log(dl), zdd <= np.log(np.maximum(d_hi, dl))]
-        # certificate rows, with pi[s][a] = delta[s][a] / d[s]
-        cons += certificate_row_constraints(inst, lambda s, a: zd[s, a] - zdd[s], zu, term, self.rho_on)
-        sec_d = cp.multiply(self.A_d, zd) + self.B_d  # >= exp(zd) (secant) or <= (tangent)
-        sec_u = cp.multiply(self.A_u, zu) + self.B_u
-        for s in range(n):
-            cons.append(cp.sum(cp.exp(zd[s, :] - zdd[s])) <= 1.0 + self.rho_on * (m * eps * inv[s]))  # D1
-            cons.append(cp.exp(zdd[s]) <= cp.sum(sec_d[s, :]))  # D2 (negative part linearised)
-            cons.append(cp.sum(cp.exp(zu[s, :])) <= 1.0 + self.rho_on * (lv * eps))  # U1
-            cons.append(cp.sum(sec_u[s, :]) >= 1.0)  # U2
-        for sp in range(n):
-            ks = [(s, a, al * P[a, s, sp]) for s in range(n) for a in range(m) if P[a, s, sp] > 0]
-            f1 = [k * cp.exp(zd[s, a] - zdd[sp]) for s, a, k in ks]
-            if D0[sp] > 0:
-                f1.append((1 - al) * D0[sp] * cp.exp(-zdd[sp]))
-            rho_f = al * eps * sum(P[a, s, sp] for s in range(n) for a in range(m)) * inv[sp]
-            if f1:
-                cons.append(cp.sum(cp.hstack(f1)) <= 1.0 + self.rho_on * rho_f)  # F1
-            rhs = (1 - al) * D0[sp] + (cp.sum(cp.hstack([k * sec_d[s, a] for s, a, k in ks])) if ks else 0.0)
-            cons.append(cp.exp(zdd[sp]) <= rhs)  # F2
-        obj_terms = [inst.mdp.cost[s, a] * cp.exp(zd[s, a]) for s in range(n) for a in range(m) if inst.mdp.cost[s, a] > 0]
-        obj_terms += [
-            inst.weight * inst.channel.power_cost[l] * cp.exp(zu[s, l] + zdd[s])
-            for s in range(n)
-            for l in range(lv)
-            if inst.weight * inst.channel.power_cost[l] > 0
-        ]
-        obj = cp.sum(cp.hstack(obj_terms)) if obj_terms else cp.Constant(0.0)
-        self.problem = cp.Problem(cp.Minimize(obj), cons)
-        assert self.problem.is_dcp(dpp=True)  # type: ignore[call-arg]  # documented keyword; cvxpy's annotation omits it
-        self.rho_cost = eps * (float(inst.mdp.cost.sum()) + inst.weight * float(inst.channel.power_cost.sum()))
-
-    def solve(self, lo_d, hi_d, lo_u, hi_u, restricted: bool = False) -> tuple[float, np.ndarray | None, np.ndarray | None]:
-        """Solve the relaxed (secant, loosened) or restricted (tangent, exact) problem on a box.
-
-        :return: ``(value, delta, u)``; value ``inf`` if infeasible.
-        """
-        A_d, B_d = _secant(lo_d, hi_d)
-        A_u, B_u = _secant(lo_u, hi_u)
-        if restricted:  # parallel tangent: same slope, intercept A (1 - log A)
-            B_d, B_u = A_d * (1.0 - np.log(A_d)), A_u * (1.0 - np.log(A_u))
-        for p, v in (
-            (self.lo_d, lo_d),
-            (self.hi_d, hi_d),
-            (self.lo_u, lo_u),
-            (self.hi_u, hi_u),
-            (self.A_d, A_d),
-            (self.B_d, B_d),
-            (self.A_u, A_u),
-            (self.B_u, B_u),
-        ):
-            p.value = v
-        self.rho_on.value = 0.0 if restricted else 1.0
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # "inaccurate" statuses are handled below
-                self.problem.solve(solver=cp.CLARABEL, warm_start=True)
-        except cp.error.SolverError:
-            return (np.inf, None, None) if restricted else (-np.inf, None, None)
-        st = self.problem.status
-        if st in (cp.INFEASIBLE, cp.INFEASIBLE_INACCURATE):
-            return np.inf, None, None
-        if st not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.zd.value is None or self.zu.value is None:
-            # unknown outcome: a relaxed node keeps its parent's bound (valid), a restricted one is ignored
-            return (np.inf, None, None) if restricted else (-np.inf, None, None)
-        return float(self.problem.value), np.exp(self.zd.value), np.exp(self.zu.value)
-
-
-def _propagate_box(inst: CodesignInstance, d_lo: np.ndarray, d_hi: np.ndarray, eps: float, box):
-    """Valid X-space bound tightening of a node box (FBBT on the linear equalities); ``None`` if empty.
-
-    Bounds never go below ``eps`` (the floor stands for 0), so a feasible point's clamp
-    ``max(X, eps)`` stays inside the tightened box.
-    """
-    lo_d, hi_d, lo_u, hi_u = (np.exp(b) for b in box)
-    lo_d = np.where(box[0] <= np.log(eps) + 1e-12, 0.0, lo_d)
-    lo_u = np.where(box[2] <= np.log(eps) + 1e-12, 0.0, lo_u)
-    P, al, D0 = inst.P, inst.alpha, inst.mdp.initial
-    dl, dh = d_lo.copy(), d_hi.copy()
-    for _ in range(5):
-        # u rows sum to one
-        su_l, su_h = lo_u.sum(1, keepdims=True), hi_u.sum(1, keepdims=True)
-        hi_u = np.minimum(hi_u, 1.0 - (su_l - lo_u))
-        lo_u = np.maximum(lo_u, 1.0 - (su_h - hi_u))
-        # d = sum_a delta and the flow d[s'] = (1-alpha) D0 + alpha sum P delta
-        dl = np.maximum(dl, lo_d.sum(1))
-        dh = np.minimum(dh, hi_d.sum(1))
-        dl = np.maximum(dl, (1 - al) * D0 + al * np.einsum("ast,sa->t", P, lo_d))
-        dh = np.minimum(dh, (1 - al) * D0 + al * np.einsum("ast,sa->t", P, hi_d))
-        sd_l, sd_h = lo_d.sum(1, keepdims=True), hi_d.sum(1, keepdims=True)
-        hi_d = np.minimum(hi_d, dh[:, None] - (sd_l - lo_d))
-        lo_d = np.maximum(lo_d, dl[:, None] - (sd_h - hi_d))
-        if np.any(lo_u > hi_u + 1e-12) or np.any(lo_d > hi_d + 1e-12) or np.any(dl > dh + 1e-12):
-            return None
-
-    def f(x):
-        return np.log(np.maximum(x, eps))
-
-    return (f(lo_d), np.maximum(f(hi_d), f(lo_d)), f(lo_u), np.maximum(f(hi_u), f(lo_u)))
-
-
-class GGPPolicyModel:
-    """GGP in ``X = (pi[s][a], u[s][l], d[s])`` (default formulation, ``formulation="policy"``).
-
-    * objective ``sum_{s,a} c pi d + lambda sum_{s,l} c_p u d``  (posynomial, exact in ``Z``),
-    * certificate rows: aggregated ``sum P theta pi u <= xi``; paper ``sum P Theta pi u' <= xi``
-      (posynomials, exact in ``Z``; ``d`` does not appear),
-    * flow ``d[s'] = (1-alpha) D0 + alpha sum P pi d`` split into (F1) ``(...)/d <= 1`` (convex) and
-      (F2) ``d - (1-alpha) D0 - alpha sum P pi d <= 0`` whose negative part has the *monomial* terms
-      ``pi[s][a] d[s]`` (secant over ``[Y^L, Y^H]`` as in the paper, eq. (Y)),
-    * simplices ``sum_a pi = 1``, ``sum_l u = 1`` split into (S1) ``sum <= 1`` and (S2) ``1 - sum <= 0``.
-
-    Relaxed problem: S2/F2 negative parts by their secants (a lower bound). Restricted problem:
-    S2 by the parallel tangent, S1 and F2 dropped (parameter ``off``): its solution, with ``pi``
-    and ``u`` renormalised, is truly feasible (see the module docstring).
-    """
-
-    def __init__(self, inst: CodesignInstance, eps: float, d_lo: np.ndarray, d_hi: np.ndarray) -> None:
-        """:param inst: instance. :param eps: floor. :param d_lo: lower bounds of ``d``. :param d_hi: upper bounds of ``d``."""
-        n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
-        P, _th, al, D0 = inst.P, inst.theta, inst.alpha, inst.mdp.initial
-        self.n, self.m, self.lv = n, m, lv
-        zp = cp.Variable((n, m), name="z_pi")
-        zu = cp.Variable((n, lv), name="z_u")
-        zdd = cp.Variable(n, name="z_d")
-        self.zp, self.zu, self.zdd = zp, zu, zdd
-        self.par = {
-            k: cp.Parameter(shape)
-            for k, shape in (
-                ("lo_p", (n, m)),
-                ("hi_p", (n, m)),
-                ("lo_u", (n, lv)),
-                ("hi_u", (n, lv)),
-                ("lo_dd", n),
-                ("hi_dd", n),
-                ("A_p", (n, m)),
-                ("B_p", (n, m)),
-                ("A_u", (n, lv)),
-                ("B_u", (n, lv)),
-                ("A_f", (n, m)),
-                ("B_f", (n, m)),
-            )
-        }
-        p = self.par
-        self.rho_on = cp.Parameter(nonneg=True)  # 1: loosened (relaxed problem), 0: exact (restricted problem)
-        self.off = cp.Parameter(nonneg=True)  # 1: S1, F2 made redundant (restricted problem)
-        dl = np.maximum(d_lo, eps)
-        dh = np.maximum(d_hi, dl)
-        cons = [zp >= p["lo_p"], zp <= p["hi_p"], zu >= p["lo_u"], zu <= p["hi_u"], zdd >= p["lo_dd"], zdd <= p["hi_dd"]]
-        t2 = 2.0 * eps + eps**2  # bound on pi' u' - pi u under the clamp (pi, u <= 1)
-        cons += certificate_row_constraints(inst, lambda s, a: zp[s, a], zu, np.full(n, t2), self.rho_on)
-        sec_p = cp.multiply(p["A_p"], zp) + p["B_p"]  # >= exp(zp) (secant) or <= (tangent)
-        sec_u = cp.multiply(p["A_u"], zu) + p["B_u"]
-        zpd = zp + cp.reshape(zdd, (n, 1), order="F") @ np.ones((1, m))  # log of the monomial pi[s][a] d[s]
-        sec_f = cp.multiply(p["A_f"], zpd) + p["B_f"]
-        for s in range(n):
-            cons.append(cp.sum(cp.exp(zp[s, :])) <= 1.0 + self.rho_on * (m * eps) + self.off * m)  # S1 (pi)
-            cons.append(cp.sum(sec_p[s, :]) >= 1.0)  # S2 (pi)
-            cons.append(cp.sum(cp.exp(zu[s, :])) <= 1.0 + self.rho_on * (lv * eps) + self.off * lv)  # S1 (u)
-            cons.append(cp.sum(sec_u[s, :]) >= 1.0)  # S2 (u)
-        for sp in range(n):
-            ks = [(s, a, al * P[a, s, sp]) for s in range(n) for a in range(m) if P[a, s, sp] > 0]
-            f1 = [k * cp.exp(zpd[s, a] - zdd[sp]) for s, a, k in ks]
-            if D0[sp] > 0:
-                f1.append((1 - al) * D0[sp] * cp.exp(-zdd[sp]))
-            rho_f = al * eps * sum(k / al * dh[s] for s, a, k in ks) / dl[sp]
-            if f1:
-                cons.append(cp.sum(cp.hstack(f1)) <= 1.0 + self.rho_on * rho_f)  # F1
-            rhs = (1 - al) * D0[sp] + (cp.sum(cp.hstack([k * sec_f[s, a] for s, a, k in ks])) if ks else 0.0)
-            cons.append(cp.exp(zdd[sp]) <= rhs + self.off * 1.0)  # F2 (d <= 1 anyway)
-        obj_terms = [inst.mdp.cost[s, a] * cp.exp(zpd[s, a]) for s in range(n) for a in range(m) if inst.mdp.cost[s, a] > 0]
-        obj_terms += [
-            inst.weight * inst.channel.power_cost[l] * cp.exp(zu[s, l] + zdd[s])
-            for s in range(n)
-            for l in range(lv)
-            if inst.weight * inst.channel.power_cost[l] > 0
-        ]
-        obj = cp.sum(cp.hstack(obj_terms)) if obj_terms else cp.Constant(0.0)
-        self.problem = cp.Problem(cp.Minimize(obj), cons)
-        assert self.problem.is_dcp(dpp=True)  # type: ignore[call-arg]  # documented keyword; cvxpy's annotation omits it
-        per_state = inst.mdp.cost.sum(axis=1) + inst.weight * float(inst.channel.power_cost.sum())
-        self.rho_cost = eps * float(per_state.max())  # sum_s d[s] = 1
-
-    def solve(self, box, restricted: bool = False):
-        """Solve the relaxed (secant, loosened) or restricted (tangent) problem on a log-space box.
-
-        :param box: ``(lo_p, hi_p, lo_u, hi_u, lo_dd, hi_dd)``.
-        :return: ``(value, pi, u)``; value ``inf`` if infeasible, ``-inf`` (relaxed) if unknown.
-        """
-        lo_p, hi_p, lo_u, hi_u, lo_dd, hi_dd = box
-        A_p, B_p = _secant(lo_p, hi_p)
-        A_u, B_u = _secant(lo_u, hi_u)
-        A_f, B_f = _secant(lo_p + lo_dd[:, None], hi_p + hi_dd[:, None])
-        if restricted:  # parallel tangent: same slope, intercept A (1 - log A)
-            B_p, B_u = A_p * (1.0 - np.log(A_p)), A_u * (1.0 - np.log(A_u))
-        vals = dict(
-            lo_p=lo_p, hi_p=hi_p, lo_u=lo_u, hi_u=hi_u, lo_dd=lo_dd, hi_dd=hi_dd, A_p=A_p, B_p=B_p, A_u=A_u, B_u=B_u, A_f=A_f, B_f=B_f
+        ld = np.log(np.maximum(d_lo, eps))
+        box0: Box = (
+            np.full((n, m), le),
+            np.zeros((n, m)),
+            np.full((n, lv), le),
+            np.zeros((n, lv)),
+            ld,
+            np.maximum(np.log(np.maximum(d_hi, eps)), ld),
         )
-        for k, v in vals.items():
-            self.par[k].value = v
-        self.rho_on.value = 0.0 if restricted else 1.0
-        self.off.value = 1.0 if restricted else 0.0
-        fail = (np.inf, None, None) if restricted else (-np.inf, None, None)
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                # DPP: only the parameter values are re-applied to the compiled cone program; Clarabel
-                # is then called on it directly (cvxpy's result unpacking costs more than the solve)
-                data, chain, inv = self.problem.get_problem_data(cp.CLARABEL)
-                raw = chain.solver.solve_via_data(data, False, False, {})
-        except Exception:  # pragma: no cover - solver failure: unknown outcome
-            return fail
-        st = str(raw.status)
-        if st == "PrimalInfeasible" or (st == "AlmostPrimalInfeasible" and restricted):
-            return np.inf, None, None  # an inaccurate infeasibility verdict never prunes a relaxed node
-        if st not in ("Solved", "AlmostSolved"):
-            return fail
-        off = [d for d in inv if getattr(d, "var_offsets", None) and self.zp.id in d.var_offsets][-1].var_offsets
-        x = np.asarray(raw.x)
+        n_branch = 3 if branch_d else 2
+    else:
+        delta_model = GGPModel(inst, eps, d_lo, d_hi)
+        model = delta_model
 
-        def get(v):
-            return x[off[v.id] : off[v.id] + v.size].reshape(v.shape, order="F")
+        def solve_box(box: Box, restricted: bool = False) -> tuple[float, np.ndarray | None, np.ndarray | None]:
+            lo_d, hi_d, lo_u, hi_u = box
+            return delta_model.solve(lo_d, hi_d, lo_u, hi_u, restricted=restricted)
 
-        pi, u = np.exp(get(self.zp)), np.exp(get(self.zu))
-        if st == "AlmostSolved" and not restricted:
-            return -np.inf, pi, u  # inaccurate: the node keeps its parent's bound
-        # relaxed: the smaller of Clarabel's primal and dual objectives (they agree to ~1e-8)
-        val = float(raw.obj_val) if restricted else float(min(raw.obj_val, raw.obj_val_dual))
-        return val, pi, u
+        def propagate(box: Box) -> Box | None:
+            return _propagate_box(inst, d_lo, d_hi, eps, box)
+
+        box0 = (np.full((n, m), le), np.log(np.maximum(d_hi, eps))[:, None] * np.ones((1, m)), np.full((n, lv), le), np.zeros((n, lv)))
+        n_branch = 2
+    box0 = propagate(box0) or box0
+    return _Formulation(model, solve_box, propagate, box0, n_branch, certifiable)
 
 
-def _propagate_policy_box(inst: CodesignInstance, eps: float, box):
-    """Valid X-space bound tightening (FBBT) of a policy-formulation box; ``None`` if empty.
+def _branch_choice(
+    pairs: list[tuple[np.ndarray, np.ndarray]], sol: tuple[Any, Any], branching: str, n_branch: int, split_margin: float
+) -> tuple[int, tuple[int, ...], float]:
+    """Which coordinate to split, and where (``Z`` value); see :func:`ggp_branch_and_bound`.
 
-    Uses ``sum_a pi = 1``, ``sum_l u = 1``, the flow fixed point ``d = (1-alpha) D0 + alpha P_pi^T d``
-    over the ``pi`` box (interval iteration), ``sum_s d = 1`` and the certificate rows (an upper
-    bound on each ``pi``, ``u`` from the others' lower bounds). Lower bounds at the floor stand for 0
-    and bounds never go below ``eps``, so a feasible point's clamp ``max(X, eps)`` stays in the box.
+    :param pairs: the branched ``(lo, hi)`` pairs of the node box.
+    :param sol: the node's relaxed solution ``(x, u)`` (``x`` may be ``None``).
+    :param branching: ``"violation"``, ``"x"`` or ``"z"``.
+    :param n_branch: number of branched pairs.
+    :param split_margin: ``"violation"``: minimal distance of a split from the ends (fraction of the side).
+    :return: ``(pair index, entry index, split point in Z)``.
     """
-    lo_p, hi_p, lo_u, hi_u, lo_dd, hi_dd = box
-    fl = np.log(eps) + 1e-12
-    lp = np.where(lo_p <= fl, 0.0, np.exp(lo_p))
-    lu = np.where(lo_u <= fl, 0.0, np.exp(lo_u))
-    hp, hu, dl, dh = np.exp(hi_p), np.exp(hi_u), np.exp(lo_dd), np.exp(hi_dd)
-    P, al, D0, th, xi = inst.P, inst.alpha, inst.mdp.initial, inst.theta, inst.threshold
-    b = (1 - al) * D0
-    kind = row_kind(inst)
-    agg = kind != "paper"
-    tot = th.sum(axis=1)
-    for _ in range(4):
-        for lo, hi in ((lp, hp), (lu, hu)):
-            sl, sh = lo.sum(1, keepdims=True), hi.sum(1, keepdims=True)
-            hi[:] = np.minimum(hi, 1.0 - (sl - lo))
-            lo[:] = np.maximum(lo, 1.0 - (sh - hi))
-        dl = np.maximum(dl, b + al * np.einsum("ast,sa,s->t", P, lp, dl))
-        dh = np.minimum(dh, b + al * np.einsum("ast,sa,s->t", P, hp, dh))
-        sdl, sdh = dl.sum(), dh.sum()
-        dh = np.minimum(dh, 1.0 - (sdl - dl))
-        dl = np.maximum(dl, 1.0 - (sdh - dh))
-        # certificate rows: every term is <= xi minus the others' least values
-        if agg:
-            # least theta_eff[s]: the u lower bounds, the remaining mass on the least outage
-            tl = np.einsum("sl,sl->s", th, lu) + np.clip(1.0 - lu.sum(1), 0.0, None) * th.min(axis=1)
-            if kind == "source":
-                W = np.einsum("ast,s->tsa", P, tl)  # [row s'][s][a] least coefficient of pi[s][a]
-            else:  # next_state: row s holds pi[s][a] with coefficient (P[a] theta_eff)[s]
-                W = np.zeros((P.shape[1], P.shape[1], P.shape[0]))
-                W[np.arange(P.shape[1]), np.arange(P.shape[1]), :] = (P @ tl).T
-            row_lo = np.einsum("tsa,sa->t", W, lp)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                cap = (xi - (row_lo[:, None, None] - W * lp[None])) / W
-            cap = np.where(W > 0, cap, np.inf).min(axis=0)
-            hp = np.minimum(hp, np.maximum(cap, 0.0))
-        else:
-            R = np.einsum("ast,s->tsa", P, tot)
-            r_lo = np.einsum("tsa,sa->t", R, lp)  # least r[s']
-            with np.errstate(divide="ignore"):
-                hu = np.minimum(hu, np.where(r_lo[:, None] > 0, xi / np.maximum(r_lo, 1e-300)[:, None], np.inf))
-            ul = np.maximum(lu.max(axis=1), 1.0 / lu.shape[1])  # max_l' u[s'][l'] >= 1/L on the simplex
-            with np.errstate(divide="ignore", invalid="ignore"):
-                cap = (xi / ul[:, None, None] - (r_lo[:, None, None] - R * lp[None])) / R
-            cap = np.where((R > 0) & np.isfinite(cap), cap, np.inf).min(axis=0)
-            hp = np.minimum(hp, np.maximum(cap, 0.0))
-        if np.any(lp > hp + 1e-12) or np.any(lu > hu + 1e-12) or np.any(dl > dh + 1e-12):
+    wx = [np.exp(h) - np.exp(lo) for lo, h in pairs]
+    scores: list[np.ndarray]
+    if branching == "z":
+        scores = [h - lo for lo, h in pairs]
+    elif branching == "violation" and sol[0] is not None:
+        # secant excess at the relaxed point: how much the relaxation exploits each coordinate
+        scores = []
+        for k, (lo, h) in enumerate(pairs[:2]):
+            A, B = _secant(lo, h)
+            xv = np.clip(sol[k], np.exp(lo), np.exp(h))
+            scores.append(np.where(h - lo > 1e-9, A * np.log(xv) + B - xv, 0.0))
+        if n_branch == 3:
+            scores.append(np.zeros_like(pairs[2][0]))
+    else:
+        scores = wx
+    kb = int(np.argmax([s.max() for s in scores]))
+    lo, hi = pairs[kb]
+    idx = tuple(int(i) for i in np.unravel_index(np.argmax(scores[kb]), lo.shape))
+    xl, xh = np.exp(lo[idx]), np.exp(hi[idx])
+    if branching == "z":
+        return kb, idx, 0.5 * (lo[idx] + hi[idx])
+    xm = 0.5 * (xl + xh)
+    if branching == "violation" and sol[0] is not None and kb < 2:
+        xv = sol[kb][idx]
+        xm = xv if xl + split_margin * (xh - xl) <= xv <= xh - split_margin * (xh - xl) else xm
+    return kb, idx, np.log(xm)
+
+
+class _GGPSearch:
+    """State of one best-first GGP branch and bound: incumbent, open nodes, counters, history.
+
+    :param inst: the instance.
+    :param form: the formulation.
+    :param incumbent: feasible starting point (or ``None``).
+    :param abs_gap: absolute stopping gap.
+    :param rel_gap: relative stopping gap.
+    :param polish_fn: local improvement of new incumbents.
+    :param max_polish: cap on polishing calls.
+    :param restricted_every: solve the restricted problem every this many nodes (0: never).
+    :param info: diagnostics dict, updated in place.
+    :param bar: tqdm bar or ``None``.
+    """
+
+    def __init__(
+        self,
+        inst: CodesignInstance,
+        form: _Formulation,
+        incumbent: Candidate | None,
+        abs_gap: float,
+        rel_gap: float,
+        polish_fn: Callable[[Candidate], Candidate] | None,
+        max_polish: int,
+        restricted_every: int,
+        info: dict[str, Any],
+        bar: Any,
+    ) -> None:
+        self.inst, self.form = inst, form
+        self.abs_gap, self.rel_gap = abs_gap, rel_gap
+        self.polish_fn, self.max_polish, self.restricted_every = polish_fn, max_polish, restricted_every
+        self.info, self.bar = info, bar
+        self.shift = form.model.rho_cost  # LB on the loosened eps-problem minus this is a LB on the true problem
+        self.best = incumbent
+        self.ub = incumbent.cost if incumbent is not None else np.inf
+        self.hist_lb: list[float] = []
+        self.hist_ub: list[float] = []
+        self.n_polish = 0
+        self.seen: set[bytes] = set()
+        self.tie = itertools.count()
+        self.heap: list = []
+        self.nodes = 0
+        self.fathomed = np.inf
+
+    def tol(self, u: float) -> float:
+        """Stopping/pruning tolerance at upper bound ``u``.
+
+        :param u: an upper bound.
+        """
+        return max(self.abs_gap, self.rel_gap * abs(u)) if np.isfinite(u) else 0.0
+
+    def consider(self, x: np.ndarray | None) -> bool:
+        """Renormalise and repair a (relaxed or restricted) solution; keep it if it improves the incumbent.
+
+        :param x: the solution's first block (``pi`` or ``delta``), or ``None``.
+        :return: whether the incumbent improved.
+        """
+        if x is None:
+            return False
+        pi = x / x.sum(axis=1, keepdims=True)
+        key = np.round(pi, 6).tobytes()  # neighbouring nodes often return the same policy: repair it once
+        if key in self.seen:
+            return False
+        self.seen.add(key)
+        cand = candidate_from_pi(self.inst, pi)
+        if cand is not None and cand.cost < self.ub - 1e-15:
+            if self.polish_fn is not None and self.n_polish < self.max_polish:
+                cand = self.polish_fn(cand)
+                self.n_polish += 1
+            self.best, self.ub = cand, cand.cost
+            return True
+        return False
+
+    def evaluate(self, box: Box, parent_lb: float) -> tuple[float, tuple[Any, Any]] | None:
+        """Solve the relaxed problem on ``box`` (and now and then the restricted one).
+
+        :param box: the node box.
+        :param parent_lb: the parent's bound (kept if the solve is inconclusive).
+        :return: ``(bound, (x, u))``, or ``None`` if the node is infeasible.
+        """
+        val, x, uu = self.form.solve_box(box)
+        self.nodes += 1
+        if self.bar is not None:
+            self.bar.update(1)
+        if val == np.inf:
             return None
+        lb = max(val - self.shift, parent_lb)
+        self.consider(x)
+        if self.restricted_every and self.nodes % self.restricted_every == 1:
+            self.info["restricted_solved"] += 1
+            rv, rx, _ = self.form.solve_box(box, restricted=True)
+            if np.isfinite(rv):
+                self.info["restricted_feasible"] += 1
+                self.info["restricted_improved"] += int(self.consider(rx))
+        return lb, (x, uu)
 
-    def f(x):
-        return np.log(np.maximum(x, eps))
+    def push_root(self, root_lb: float) -> None:
+        """Evaluate the root box and open it.
 
-    return (f(lp), np.maximum(f(hp), f(lp)), f(lu), np.maximum(f(hu), f(lu)), f(dl), np.maximum(f(dh), f(dl)))
+        :param root_lb: a valid lower bound known before branching.
+        """
+        out0 = self.evaluate(self.form.box0, root_lb)
+        if out0 is not None:
+            heapq.heappush(self.heap, (out0[0], next(self.tie), self.form.box0, out0[1]))
+
+    def expand(self, lb: float, box: Box, sol: tuple[Any, Any], branching: str, split_margin: float) -> None:
+        """Split an open node in two, tighten and bound both children, open the promising ones.
+
+        :param lb: the node's bound.
+        :param box: the node box.
+        :param sol: its relaxed solution.
+        :param branching: branching rule.
+        :param split_margin: see :func:`_branch_choice`.
+        """
+        n_branch = self.form.n_branch
+        pairs = [(box[2 * k], box[2 * k + 1]) for k in range(n_branch)]
+        if max((np.exp(h) - np.exp(lo)).max() for lo, h in pairs) < 1e-10:
+            self.fathomed = min(self.fathomed, lb)
+            return
+        kb, idx, zmid = _branch_choice(pairs, sol, branching, n_branch, split_margin)
+        lo, hi = pairs[kb]
+        for side in (0, 1):
+            nlo, nhi = lo.copy(), hi.copy()
+            if side == 0:
+                nhi[idx] = zmid
+            else:
+                nlo[idx] = zmid
+            parts = list(box)
+            parts[2 * kb], parts[2 * kb + 1] = nlo, nhi
+            child = self.form.propagate(tuple(parts))
+            if child is None:
+                continue
+            cout = self.evaluate(child, lb)
+            if cout is None:
+                continue
+            clb = cout[0]
+            if clb < self.ub - self.tol(self.ub):
+                heapq.heappush(self.heap, (clb, next(self.tie), child, cout[1]))
+            else:
+                self.fathomed = min(self.fathomed, clb)
+
+    def run(self, max_nodes: int, time_limit: float, t0: float, branching: str, split_margin: float) -> None:
+        """Best-first loop until the gap closes or a budget runs out.
+
+        :param max_nodes: cap on relaxed problems solved.
+        :param time_limit: seconds since ``t0``.
+        :param t0: start time (``time.perf_counter()``).
+        :param branching: branching rule.
+        :param split_margin: see :func:`_branch_choice`.
+        """
+        while self.heap:
+            glb = min(self.heap[0][0], self.fathomed)
+            self.hist_lb.append(float(glb))
+            self.hist_ub.append(float(self.ub))
+            if self.bar is not None:
+                self.bar.set_postfix(LB=f"{glb:.6g}", UB=f"{self.ub:.6g}", refresh=False)
+            if self.ub - glb <= self.tol(self.ub) or self.nodes >= max_nodes or time.perf_counter() - t0 > time_limit:
+                break
+            lb, _, box, sol = heapq.heappop(self.heap)
+            if lb >= self.ub - self.tol(self.ub):
+                self.fathomed = min(self.fathomed, lb)
+                continue
+            self.expand(lb, box, sol, branching, split_margin)
+
+    def global_lb(self, root_lb: float) -> float:
+        """The bound over all open and fathomed nodes (at least ``root_lb``).
+
+        :param root_lb: a valid lower bound known before branching.
+        """
+        glb = min(self.heap[0][0] if self.heap else np.inf, self.fathomed, self.ub)
+        return max(glb, root_lb)
 
 
-BRANCHING = ("x", "z", "violation")
+def _check_ggp_options(branching: str, formulation: str) -> str:
+    """Validate ``branching`` (``"longest"`` is the old name of ``"x"``) and ``formulation``.
+
+    :param branching: branching rule.
+    :param formulation: ``"policy"`` or ``"delta"``.
+    :return: the canonical branching rule.
+    """
+    if branching == "longest":  # backwards-compatible name
+        branching = "x"
+    if branching not in BRANCHING:
+        raise ValueError(f"branching: must be one of {BRANCHING}, got {branching!r}")
+    if formulation not in ("policy", "delta"):
+        raise ValueError(f"formulation: must be 'policy' or 'delta', got {formulation!r}")
+    return branching
 
 
 def ggp_branch_and_bound(
@@ -501,59 +444,15 @@ def ggp_branch_and_bound(
     :param split_margin: ``"violation"``: split at the relaxed value if it lies at least this fraction of
         the side from both ends, else at the ``X``-midpoint (0.5: always the midpoint).
     """
-    if branching == "longest":  # backwards-compatible name
-        branching = "x"
-    if branching not in BRANCHING:
-        raise ValueError(f"branching: must be one of {BRANCHING}, got {branching!r}")
-    if formulation not in ("policy", "delta"):
-        raise ValueError(f"formulation: must be 'policy' or 'delta', got {formulation!r}")
+    branching = _check_ggp_options(branching, formulation)
     t0 = time.perf_counter()
-    n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     d_lo, d_hi = _d_bounds(inst, deadline=t0 + time_limit)
-    le = np.log(eps)
-    model: GGPModel | GGPPolicyModel
-    box0: tuple[np.ndarray, ...]
-    if formulation == "policy":
-        # d is never clamped; its box must start at the true d_lo, so d_lo >= eps is needed
-        certifiable = bool(np.all(d_lo >= eps))
-        model = GGPPolicyModel(inst, eps, d_lo, d_hi)
-        solve_box = model.solve
-
-        def propagate(box):
-            return _propagate_policy_box(inst, eps, box)
-
-        ld = np.log(np.maximum(d_lo, eps))
-        box0 = (
-            np.full((n, m), le),
-            np.zeros((n, m)),
-            np.full((n, lv), le),
-            np.zeros((n, lv)),
-            ld,
-            np.maximum(np.log(np.maximum(d_hi, eps)), ld),
-        )
-        n_branch = 3 if branch_d else 2
-    else:
-        certifiable = bool(np.all(d_lo >= eps))
-        model = GGPModel(inst, eps, d_lo, d_hi)
-
-        def solve_box(box, restricted=False):
-            return model.solve(*box, restricted=restricted)
-
-        def propagate(box):
-            return _propagate_box(inst, d_lo, d_hi, eps, box)
-
-        box0 = (np.full((n, m), le), np.log(np.maximum(d_hi, eps))[:, None] * np.ones((1, m)), np.full((n, lv), le), np.zeros((n, lv)))
-        n_branch = 2
-    box0 = propagate(box0) or box0
-    shift = model.rho_cost  # LB on the loosened eps-problem minus this is a LB on the true problem
-    best = incumbent
-    ub = best.cost if best is not None else np.inf
-    hist_lb, hist_ub = [], []
+    form = _formulation(inst, formulation, eps, d_lo, d_hi, branch_d)
     info: dict[str, Any] = {
         "restricted_solved": 0,
         "restricted_feasible": 0,
         "restricted_improved": 0,
-        "eps_cost_shift": shift,
+        "eps_cost_shift": form.model.rho_cost,
         "certificate": "ggp",
         "formulation": formulation,
         "branching": branching,
@@ -563,140 +462,32 @@ def ggp_branch_and_bound(
         from tqdm.auto import tqdm
 
         bar = tqdm(total=max_nodes, desc=f"ggp {inst.norm}", unit="node", leave=False)
-    n_polish = 0
-    seen: set[bytes] = set()
-
-    def tol(u: float) -> float:
-        return max(abs_gap, rel_gap * abs(u)) if np.isfinite(u) else 0.0
-
-    def consider(x: np.ndarray | None) -> bool:
-        nonlocal best, ub, n_polish
-        if x is None:
-            return False
-        pi = x / x.sum(axis=1, keepdims=True)
-        key = np.round(pi, 6).tobytes()  # neighbouring nodes often return the same policy: repair it once
-        if key in seen:
-            return False
-        seen.add(key)
-        cand = candidate_from_pi(inst, pi)
-        if cand is not None and cand.cost < ub - 1e-15:
-            if polish_fn is not None and n_polish < max_polish:
-                cand = polish_fn(cand)
-                n_polish += 1
-            best, ub = cand, cand.cost
-            return True
-        return False
-
-    tie = itertools.count()
-    heap: list = []
-    nodes = 0
-    fathomed = np.inf
-
-    def evaluate(box, parent_lb):
-        nonlocal nodes
-        val, x, uu = solve_box(box)
-        nodes += 1
-        if bar is not None:
-            bar.update(1)
-        if val == np.inf:
-            return None
-        lb = max(val - shift, parent_lb)
-        consider(x)
-        if restricted_every and nodes % restricted_every == 1:
-            info["restricted_solved"] += 1
-            rv, rx, _ = solve_box(box, restricted=True)
-            if np.isfinite(rv):
-                info["restricted_feasible"] += 1
-                info["restricted_improved"] += int(consider(rx))
-        return lb, (x, uu)
-
-    out0 = evaluate(box0, root_lb)
-    if out0 is not None:
-        heapq.heappush(heap, (out0[0], next(tie), box0, out0[1]))
-    while heap:
-        glb = min(heap[0][0], fathomed)
-        hist_lb.append(float(glb))
-        hist_ub.append(float(ub))
-        if bar is not None:
-            bar.set_postfix(LB=f"{glb:.6g}", UB=f"{ub:.6g}", refresh=False)
-        if ub - glb <= tol(ub) or nodes >= max_nodes or time.perf_counter() - t0 > time_limit:
-            break
-        lb, _, box, sol = heapq.heappop(heap)
-        if lb >= ub - tol(ub):
-            fathomed = min(fathomed, lb)
-            continue
-        pairs = [(box[2 * k], box[2 * k + 1]) for k in range(n_branch)]
-        wx = [np.exp(h) - np.exp(lo) for lo, h in pairs]
-        if max(w.max() for w in wx) < 1e-10:
-            fathomed = min(fathomed, lb)
-            continue
-        if branching == "z":
-            scores = [h - lo for lo, h in pairs]
-        elif branching == "violation" and sol[0] is not None:
-            # secant excess at the relaxed point: how much the relaxation exploits each coordinate
-            scores = []
-            for k, (lo, h) in enumerate(pairs[:2]):
-                A, B = _secant(lo, h)
-                xv = np.clip(sol[k], np.exp(lo), np.exp(h))
-                scores.append(np.where(h - lo > 1e-9, A * np.log(xv) + B - xv, 0.0))
-            if n_branch == 3:
-                scores.append(np.zeros_like(pairs[2][0]))
-        else:
-            scores = wx
-        kb = int(np.argmax([s.max() for s in scores]))
-        lo, hi = pairs[kb]
-        idx = np.unravel_index(np.argmax(scores[kb]), lo.shape)
-        xl, xh = np.exp(lo[idx]), np.exp(hi[idx])
-        if branching == "z":
-            zmid = 0.5 * (lo[idx] + hi[idx])
-        else:
-            xm = 0.5 * (xl + xh)
-            if branching == "violation" and sol[0] is not None and kb < 2:
-                xv = sol[kb][idx]
-                xm = xv if xl + split_margin * (xh - xl) <= xv <= xh - split_margin * (xh - xl) else xm
-            zmid = np.log(xm)
-        for side in (0, 1):
-            nlo, nhi = lo.copy(), hi.copy()
-            if side == 0:
-                nhi[idx] = zmid
-            else:
-                nlo[idx] = zmid
-            child = list(box)
-            child[2 * kb], child[2 * kb + 1] = nlo, nhi
-            child = propagate(tuple(child))
-            if child is None:
-                continue
-            cout = evaluate(child, lb)
-            if cout is None:
-                continue
-            clb = cout[0]
-            if clb < ub - tol(ub):
-                heapq.heappush(heap, (clb, next(tie), child, cout[1]))
-            else:
-                fathomed = min(fathomed, clb)
+    search = _GGPSearch(inst, form, incumbent, abs_gap, rel_gap, polish_fn, max_polish, restricted_every, info, bar)
+    search.push_root(root_lb)
+    search.run(max_nodes, time_limit, t0, branching, split_margin)
     if bar is not None:
         bar.close()
-    glb = min(heap[0][0] if heap else np.inf, fathomed, ub)
-    glb = max(glb, root_lb)
-    if not certifiable:
+    glb = search.global_lb(root_lb)
+    if not form.certifiable:
         # the eps argument needs d_min >= eps; certify the final bound with the exact method instead
         from .mccormick import branch_and_bound
 
-        exact = branch_and_bound(inst, best, root_lb, abs_gap, rel_gap, max_nodes, max(time_limit - (time.perf_counter() - t0), 1.0))
+        exact = branch_and_bound(inst, search.best, root_lb, abs_gap, rel_gap, max_nodes, max(time_limit - (time.perf_counter() - t0), 1.0))
         glb = exact.lower_bound
-        if exact.best is not None and exact.best.cost < ub:
-            best, ub = exact.best, exact.best.cost
+        if exact.best is not None and exact.best.cost < search.ub:
+            search.best, search.ub = exact.best, exact.best.cost
         info["certificate"] = "mccormick (d_min < eps)"
+    ub = search.ub
     glb = min(glb, ub)
-    hist_lb.append(float(glb))
-    hist_ub.append(float(ub))
+    search.hist_lb.append(float(glb))
+    search.hist_ub.append(float(ub))
     return GGPOutput(
-        best=best,
+        best=search.best,
         lower_bound=float(glb),
-        nodes=nodes,
-        history_lb=hist_lb,
-        history_ub=hist_ub,
-        closed=ub - glb <= tol(ub),
+        nodes=search.nodes,
+        history_lb=search.hist_lb,
+        history_ub=search.hist_ub,
+        closed=ub - glb <= search.tol(ub),
         eps=eps,
         info=info,
     )
