@@ -38,284 +38,34 @@ from __future__ import annotations
 import heapq
 import itertools
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from ._highs import new_highs, solve_dense
-from .exact import Candidate, candidate_from_pi, flow_matrix, row_kind
+from .exact import Candidate, candidate_from_pi
+from .mccormick_lp import (
+    FULL_PRODUCTS_MAX,
+    MAX_DENSE_ENTRIES,
+    _d_bounds,
+    _Relaxation,
+    build_relaxation,
+    relaxation_size,
+    relaxation_too_large,
+)
 from .problem import CodesignInstance
 
-
-@dataclass
-class _Relaxation:
-    """Static LP data plus the bilinear triples ``x[kp] = x[kx] * x[ky]``."""
-
-    c: np.ndarray
-    A_eq: np.ndarray
-    b_eq: np.ndarray
-    A_ub: np.ndarray
-    b_ub: np.ndarray
-    lo: np.ndarray  # root bounds of every variable
-    hi: np.ndarray
-    kp: np.ndarray
-    kx: np.ndarray
-    ky: np.ndarray
-    branch: np.ndarray  # indices of branching variables
-    simplex_groups: list[np.ndarray]  # index groups that sum to 1 (bound propagation)
-    r_index: np.ndarray | None  # paper mode: r variables and their linear map from pi
-    r_coef: np.ndarray | None  # [s'][s][a]
-    q_index: np.ndarray | None  # next_state: q[s][a] = sum_s' P[a][s][s'] t[s'] (flattened s * M + a)
-    q_map: np.ndarray | None  # (N*M, N): q = q_map @ t
-    pi_index: np.ndarray
-    d_index: np.ndarray
-    P: np.ndarray
-    base_flow: np.ndarray
-    alpha: float
-    xi: float  # the constraint's right-hand side (the instance's threshold)
-    t_index: np.ndarray
-    u_index: np.ndarray
-    n_levels: int
-    n_states: int
-    n_actions: int
-    c_scale: float = 1.0  # the LP minimises c / c_scale; node bounds are scaled back
-
-
-def _d_bounds(inst: CodesignInstance, deadline: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Range of each ``d[s]`` over the flow polytope (2N small LPs), valid even when cut short.
-
-    Every ``d[s]`` lies in ``[(1-alpha) D0[s], 1]`` (the flow equation with ``P >= 0``, and ``sum d = 1``);
-    the LPs only tighten that box, so when ``deadline`` (a ``time.perf_counter()`` value) passes, the
-    remaining states keep the trivial bounds.
-
-    :param inst: the instance.
-    :param deadline: stop tightening at this time (``None``: never).
-    """
-    n, m = inst.n_states, inst.n_actions
-    A, b = flow_matrix(inst)
-    lo, hi = b.copy(), np.ones(n)
-    h = new_highs()
-    h.setOptionValue("primal_feasibility_tolerance", 1e-10)
-    h.setOptionValue("dual_feasibility_tolerance", 1e-10)
-    col_lo, col_hi = np.zeros(n * m), np.ones(n * m)
-    for s in range(n):
-        for sign in (1.0, -1.0):
-            if deadline is not None and time.perf_counter() > deadline:
-                return np.clip(lo - 1e-9, 0.0, 1.0), np.clip(hi + 1e-9, 0.0, 1.0)
-            c = np.zeros(n * m)
-            c[s * m : (s + 1) * m] = sign
-            res = solve_dense(h, c, A, b, b, col_lo, col_hi)
-            if res.status != "optimal":  # pragma: no cover - keep the trivial bound
-                continue
-            # the safe (dual-recomputed) bound never cuts off a feasible point
-            if sign > 0:
-                lo[s] = max(lo[s], res.safe_bound)
-            else:
-                hi[s] = min(hi[s], -res.safe_bound)
-    # widen by a hair so rounding in the LP never cuts off a feasible point
-    return np.clip(lo - 1e-9, 0.0, 1.0), np.clip(hi + 1e-9, 0.0, 1.0)
-
-
-def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> _Relaxation:
-    """Assemble the static part of the McCormick LP for ``inst``.
-
-    :param inst: the instance.
-    :param d_bounds: valid bounds on ``d`` (default: :func:`_d_bounds`).
-    """
-    n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
-    P, theta = inst.P, inst.theta
-    kind = row_kind(inst)
-    agg = kind != "paper"
-    thr = inst.threshold
-    full = kind == "next" and n * m * n <= FULL_PRODUCTS_MAX
-    n_prod = n * m * n if full else (n * m if agg else n * lv)
-    sizes = {
-        "pi": n * m,
-        "t": n if agg else n * lv,
-        "d": n,
-        "delta": n * m,
-        "y": n * lv,
-        "aux": n,
-        "prod": n_prod,
-        "q": n * m if kind == "next" and not full else 0,
-    }
-    # aggregated/next_state: t=t, aux=z, prod=w ; paper: t=u, aux=r, prod=m ; next_state only: q
-    offs, pos = {}, 0
-    for key in ("pi", "t", "d", "delta", "y", "aux", "prod", "q"):
-        offs[key] = np.arange(pos, pos + sizes[key])
-        pos += sizes[key]
-    nv = pos
-    I_pi, I_t, I_d, I_del, I_y, I_aux, I_prod, I_q = (offs[k] for k in ("pi", "t", "d", "delta", "y", "aux", "prod", "q"))
-
-    c = np.zeros(nv)
-    c[I_del] = inst.mdp.cost.reshape(-1)
-    c[I_y] = inst.weight * np.tile(inst.channel.power_cost, n)
-
-    eq_rows, eq_rhs = [], []
-
-    def add_eq(coefs: dict, rhs: float):
-        row = np.zeros(nv)
-        for idx, val in coefs.items():
-            row[idx] += val
-        eq_rows.append(row)
-        eq_rhs.append(rhs)
-
-    A_flow, b_flow = flow_matrix(inst)
-    for s in range(n):
-        add_eq({I_pi[s * m + a]: 1.0 for a in range(m)}, 1.0)  # sum_a pi = 1
-        row = {I_del[s * m + a]: 1.0 for a in range(m)}
-        row[I_d[s]] = -1.0
-        add_eq(row, 0.0)  # sum_a delta = d
-        row = {I_y[s * lv + l]: 1.0 for l in range(lv)}
-        row[I_d[s]] = -1.0
-        add_eq(row, 0.0)  # sum_l y = d
-    for sp in range(n):
-        dense = np.zeros(nv)
-        dense[I_del] = A_flow[sp]
-        eq_rows.append(dense)
-        eq_rhs.append(b_flow[sp])
-    ub_rows: list[np.ndarray] = []
-    ub_rhs: list[float] = []
-    lo, hi = np.zeros(nv), np.ones(nv)
-    d_lo, d_hi = _d_bounds(inst) if d_bounds is None else d_bounds
-    lo[I_d], hi[I_d] = d_lo, d_hi
-    groups = [I_pi[s * m : (s + 1) * m] for s in range(n)]
-    r_coef = None
-    q_map = None
-    if agg:
-        lo[I_t], hi[I_t] = theta.min(axis=1), theta.max(axis=1)
-        for s in range(n):
-            row = {I_y[s * lv + l]: theta[s, l] for l in range(lv)}
-            row[I_aux[s]] = -1.0
-            add_eq(row, 0.0)  # z = sum_l theta y
-        if kind == "source":
-            for s in range(n):
-                row = {I_prod[s * m + a]: 1.0 for a in range(m)}
-                row[I_t[s]] = -1.0
-                add_eq(row, 0.0)  # RLT: sum_a w = t
-            coef = np.transpose(P, (2, 1, 0)).reshape(n, n * m)  # [s'][(s, a)]
-            ky_prod = np.repeat(I_t, m)
-        elif full:
-            # w[s][a][s'] = pi[s][a] t[s'] with the RLT equalities sum_a w[s][a][s'] = t[s'] (sum_a pi[s] = 1)
-            blk = np.zeros((n * n, nv))
-            wi = I_prod.reshape(n, m, n)
-            for s in range(n):
-                for sp in range(n):
-                    blk[s * n + sp, wi[s, :, sp]] = 1.0
-                    blk[s * n + sp, I_t[sp]] = -1.0
-            eq_rows.extend(blk)
-            eq_rhs.extend(np.zeros(n * n))
-            coef = np.zeros((n, n * m * n))  # row s: sum_{a,s'} P[a][s][s'] w[s][a][s']
-            for s in range(n):
-                coef[s, wi[s].reshape(-1) - I_prod[0]] = np.transpose(P[:, s, :], (0, 1)).reshape(-1)
-            ky_prod = np.tile(I_t, n * m)
-        else:
-            q_map = np.transpose(P, (1, 0, 2)).reshape(n * m, n)  # q[(s, a)] = sum_s' P[a][s][s'] t[s']
-            blk = np.zeros((n * m, nv))
-            blk[:, I_q] = np.eye(n * m)
-            blk[:, I_t] = -q_map
-            eq_rows.extend(blk)
-            eq_rhs.extend(np.zeros(n * m))
-            lo[I_q], hi[I_q] = q_map @ lo[I_t], q_map @ hi[I_t]
-            coef = np.kron(np.eye(n), np.ones((1, m)))  # row s: sum_a w[s][a]
-            ky_prod = I_q
-        blk = np.zeros((n, nv))
-        blk[:, I_prod] = coef
-        ub_rows.extend(blk)
-        ub_rhs.extend(np.full(n, thr))
-        kp = np.concatenate([I_del, I_aux, I_prod])
-        kx = np.concatenate([np.repeat(I_d, m), I_d, np.repeat(I_pi, n) if full else I_pi])
-        ky = np.concatenate([I_pi, I_t, ky_prod])
-        branch = np.concatenate([I_pi, I_t, I_d])
-    else:
-        groups += [I_t[s * lv : (s + 1) * lv] for s in range(n)]
-        r_coef = np.transpose(P, (2, 1, 0)) * theta.sum(axis=1)[None, :, None]  # [s'][s][a]
-        for sp in range(n):
-            dense = np.zeros(nv)
-            dense[I_pi] = -r_coef[sp].reshape(-1)
-            dense[I_aux[sp]] = 1.0
-            eq_rows.append(dense)  # r = sum coef pi
-            eq_rhs.append(0.0)
-            row = {I_prod[sp * lv + l]: 1.0 for l in range(lv)}
-            row[I_aux[sp]] = -1.0
-            add_eq(row, 0.0)  # RLT: sum_l m = r
-            add_eq({I_t[sp * lv + l]: 1.0 for l in range(lv)}, 1.0)  # sum_l u = 1
-        hi[I_aux] = r_coef.reshape(n, -1).sum(axis=1)
-        ub_rows.append(np.zeros(nv))  # placeholder keeps shapes uniform; m <= xi goes into the bounds
-        ub_rhs.append(0.0)
-        kp = np.concatenate([I_del, I_y, I_prod])
-        kx = np.concatenate([np.repeat(I_d, m), np.repeat(I_d, lv), I_t])
-        ky = np.concatenate([I_pi, I_t, np.repeat(I_aux, lv)])
-        branch = np.concatenate([I_pi, I_t, I_d, I_aux])
-        hi[I_prod] = max(thr, 0.0)
-    top = float(np.max(np.abs(c))) if c.size else 0.0
-    c_scale = top if top > 0 else 1.0  # a huge lambda would otherwise read as an infinite cost in HiGHS
-    return _Relaxation(
-        c_scale=c_scale,
-        c=c / c_scale,
-        A_eq=np.array(eq_rows),
-        b_eq=np.array(eq_rhs),
-        A_ub=np.array(ub_rows),
-        b_ub=np.array(ub_rhs),
-        lo=lo,
-        hi=hi,
-        kp=kp,
-        kx=kx,
-        ky=ky,
-        branch=branch,
-        simplex_groups=groups,
-        r_index=None if agg else I_aux,
-        r_coef=r_coef,
-        q_index=I_q if q_map is not None else None,
-        q_map=q_map,
-        pi_index=I_pi,
-        d_index=I_d,
-        P=P,
-        base_flow=(1 - inst.alpha) * inst.mdp.initial,
-        alpha=inst.alpha,
-        xi=thr,
-        t_index=I_t,
-        u_index=I_t,
-        n_levels=lv,
-        n_states=n,
-        n_actions=m,
-    )
-
-
-#: next_state: the full products ``pi[s][a] t[s']`` (tighter, with RLT) up to this many, else the aggregated ``q``.
-FULL_PRODUCTS_MAX = 600
-#: Above this many dense entries (variables x rows) the McCormick LP is not built (memory).
-MAX_DENSE_ENTRIES = 30_000_000
-
-
-def relaxation_size(inst: CodesignInstance) -> tuple[int, int]:
-    """``(variables, rows)`` of the dense McCormick LP of ``inst`` (without building it).
-
-    :param inst: the instance.
-    """
-    n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
-    kind = row_kind(inst)
-    if kind == "paper":
-        nv = 2 * n * m + 3 * n * lv + 2 * n
-        k = n * m + 2 * n * lv
-        neq = 6 * n
-    else:
-        full = kind == "next" and n * m * n <= FULL_PRODUCTS_MAX
-        nq = n * m if kind == "next" and not full else 0
-        n_prod = n * m * n if full else n * m
-        nv = 2 * n * m + n_prod + n * lv + 3 * n + nq
-        k = n * m + n_prod + n
-        neq = 6 * n + nq + (n * n if full else 0)
-    return nv, neq + n + 4 * k
-
-
-def relaxation_too_large(inst: CodesignInstance) -> bool:
-    """Whether the dense McCormick LP would exceed :data:`MAX_DENSE_ENTRIES`.
-
-    :param inst: the instance.
-    """
-    nv, rows = relaxation_size(inst)
-    return nv * rows > MAX_DENSE_ENTRIES
+__all__ = [
+    "FULL_PRODUCTS_MAX",
+    "MAX_DENSE_ENTRIES",
+    "BnBOutput",
+    "branch_and_bound",
+    "build_relaxation",
+    "relaxation_size",
+    "relaxation_too_large",
+]
 
 
 def _simplex_range(coef: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -462,6 +212,159 @@ class BnBOutput:
     closed: bool
 
 
+class _McCormickSearch:
+    """State of one best-first McCormick branch and bound: incumbent, open boxes, counters, history.
+
+    :param inst: the instance.
+    :param rel: its relaxation.
+    :param incumbent: a feasible starting point, if any.
+    :param abs_gap: absolute stopping gap.
+    :param rel_gap: relative stopping gap.
+    :param polish_fn: local improvement of new incumbents.
+    :param max_polish: cap on polishing calls.
+    :param bar: tqdm bar or ``None``.
+    """
+
+    def __init__(
+        self,
+        inst: CodesignInstance,
+        rel: _Relaxation,
+        incumbent: Candidate | None,
+        abs_gap: float,
+        rel_gap: float,
+        polish_fn: Callable[[Candidate], Candidate] | None,
+        max_polish: int,
+        bar: Any,
+    ) -> None:
+        self.inst, self.rel, self.h = inst, rel, new_highs()
+        self.abs_gap, self.rel_gap = abs_gap, rel_gap
+        self.polish_fn, self.max_polish, self.bar = polish_fn, max_polish, bar
+        self.best = incumbent
+        self.ub = incumbent.cost if incumbent is not None else np.inf
+        self.tie = itertools.count()
+        self.heap: list = []
+        self.hist_lb: list[float] = []
+        self.hist_ub: list[float] = []
+        self.nodes = 0
+        self.leaf_lb = np.inf  # least LB of boxes closed without proof of optimality (tolerance-fathomed or too small)
+        self.n_polish = 0
+
+    def tol(self, u: float) -> float:
+        """Stopping/pruning tolerance at upper bound ``u``.
+
+        :param u: an upper bound.
+        """
+        return max(self.abs_gap, self.rel_gap * abs(u)) if np.isfinite(u) else 0.0
+
+    def consider(self, x: np.ndarray | None) -> None:
+        """Repair the LP solution's policy; keep it if it improves the incumbent.
+
+        :param x: the LP solution, or ``None``.
+        """
+        if x is None:
+            return
+        cand = candidate_from_pi(self.inst, x[self.rel.pi_index].reshape(self.inst.n_states, self.inst.n_actions))
+        if cand is not None and cand.cost < self.ub - 1e-15:
+            # SLSQP is the expensive part of a node: polish only the first few improvements
+            if self.polish_fn is not None and self.n_polish < self.max_polish:
+                cand = self.polish_fn(cand)
+                self.n_polish += 1
+            self.best, self.ub = cand, cand.cost
+
+    def push_root(self, root_lb: float) -> None:
+        """Tighten, solve and open the root box.
+
+        :param root_lb: a valid lower bound known before branching.
+        """
+        lo, hi = self.rel.lo.copy(), self.rel.hi.copy()
+        if _propagate(self.rel, lo, hi):
+            out = _solve_node(self.rel, lo, hi, self.h)
+            self.nodes += 1
+            if out is not None:
+                lb, x = out
+                self.consider(x)
+                heapq.heappush(self.heap, (max(lb, root_lb), next(self.tie), lo, hi, x))
+
+    def expand(self, lb: float, lo: np.ndarray, hi: np.ndarray, x: np.ndarray | None) -> None:
+        """Branch an open box, tighten and solve both children, open the promising ones.
+
+        :param lb: the box's bound.
+        :param lo: its lower corner.
+        :param hi: its upper corner.
+        :param x: its LP solution.
+        """
+        choice = _choose_branch(self.rel, x, lo, hi)
+        if choice is None:
+            self.leaf_lb = min(self.leaf_lb, lb)
+            return
+        v, bp = choice
+        for side in (0, 1):
+            clo, chi = lo.copy(), hi.copy()
+            if side == 0:
+                chi[v] = bp
+            else:
+                clo[v] = bp
+            if not _propagate(self.rel, clo, chi):
+                continue
+            out = _solve_node(self.rel, clo, chi, self.h)
+            self.nodes += 1
+            if self.bar is not None:
+                self.bar.update(1)
+            if out is None:
+                continue
+            clb, cx = out
+            clb = max(clb, lb)
+            if clb < self.ub - self.tol(self.ub):
+                self.consider(cx)
+            if clb < self.ub - self.tol(self.ub):
+                heapq.heappush(self.heap, (clb, next(self.tie), clo, chi, cx))
+            else:
+                self.leaf_lb = min(self.leaf_lb, clb)
+
+    def run(self, max_nodes: int, time_limit: float, t0: float) -> None:
+        """Best-first loop until the gap closes or a budget runs out.
+
+        :param max_nodes: node cap.
+        :param time_limit: seconds since ``t0``.
+        :param t0: start time (``time.perf_counter()``).
+        """
+        while self.heap:
+            glb = min(self.heap[0][0], self.leaf_lb)
+            self.hist_lb.append(float(glb))
+            self.hist_ub.append(float(self.ub))
+            if self.bar is not None:
+                self.bar.set_postfix(LB=f"{glb:.6g}", UB=f"{self.ub:.6g}", refresh=False)
+            if self.ub - glb <= self.tol(self.ub):
+                break
+            if self.nodes >= max_nodes or time.perf_counter() - t0 > time_limit:
+                break
+            lb, _, lo, hi, x = heapq.heappop(self.heap)
+            if lb >= self.ub - self.tol(self.ub):
+                self.leaf_lb = min(self.leaf_lb, lb)  # fathomed within tolerance: its bound still limits the certificate
+                continue
+            self.expand(lb, lo, hi, x)
+
+    def output(self, root_lb: float) -> BnBOutput:
+        """The result: bound over open and closed boxes (at least ``root_lb``, at most the incumbent).
+
+        :param root_lb: a valid lower bound known before branching.
+        """
+        ub = self.ub
+        glb = min(self.heap[0][0] if self.heap else np.inf, self.leaf_lb, ub)
+        glb = max(glb, root_lb) if np.isfinite(glb) else root_lb
+        self.hist_lb.append(float(min(glb, ub)))
+        self.hist_ub.append(float(ub))
+        closed = ub - min(glb, ub) <= self.tol(ub)
+        return BnBOutput(
+            best=self.best,
+            lower_bound=float(min(glb, ub)),
+            nodes=self.nodes,
+            history_lb=self.hist_lb,
+            history_ub=self.hist_ub,
+            closed=closed,
+        )
+
+
 def branch_and_bound(
     inst: CodesignInstance,
     incumbent: Candidate | None,
@@ -489,97 +392,25 @@ def branch_and_bound(
     """
     t0 = time.perf_counter()
     rel = build_relaxation(inst, _d_bounds(inst, deadline=t0 + time_limit))
-    h = new_highs()
-    n, m = inst.n_states, inst.n_actions
-    best = incumbent
-    ub = best.cost if best is not None else np.inf
-    tie = itertools.count()
-    heap: list = []
-    hist_lb, hist_ub = [], []
-    nodes = 0
-    leaf_lb = np.inf  # least LB of boxes closed without proof of optimality (tolerance-fathomed or too small)
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=max_nodes, desc=f"mccormick {inst.norm}", unit="node", leave=False)
-
-    def tol(u: float) -> float:
-        return max(abs_gap, rel_gap * abs(u)) if np.isfinite(u) else 0.0
-
-    n_polish = 0
-
-    def consider(x: np.ndarray | None) -> None:
-        nonlocal best, ub, n_polish
-        if x is None:
-            return
-        cand = candidate_from_pi(inst, x[rel.pi_index].reshape(n, m))
-        if cand is not None and cand.cost < ub - 1e-15:
-            # SLSQP is the expensive part of a node: polish only the first few improvements
-            if polish_fn is not None and n_polish < max_polish:
-                cand = polish_fn(cand)
-                n_polish += 1
-            best, ub = cand, cand.cost
-
-    lo, hi = rel.lo.copy(), rel.hi.copy()
+    search = _McCormickSearch(inst, rel, incumbent, abs_gap, rel_gap, polish_fn, max_polish, bar)
     if time.perf_counter() - t0 > time_limit:
+        ub = search.ub
         lb0 = min(root_lb, ub)
         return BnBOutput(
-            best=best, lower_bound=float(lb0), nodes=0, history_lb=[float(lb0)], history_ub=[float(ub)], closed=ub - lb0 <= tol(ub)
+            best=search.best,
+            lower_bound=float(lb0),
+            nodes=0,
+            history_lb=[float(lb0)],
+            history_ub=[float(ub)],
+            closed=ub - lb0 <= search.tol(ub),
         )
-    if _propagate(rel, lo, hi):
-        out = _solve_node(rel, lo, hi, h)
-        nodes += 1
-        if out is not None:
-            lb, x = out
-            consider(x)
-            heapq.heappush(heap, (max(lb, root_lb), next(tie), lo, hi, x))
-    while heap:
-        glb = min(heap[0][0], leaf_lb)
-        hist_lb.append(float(glb))
-        hist_ub.append(float(ub))
-        if bar is not None:
-            bar.set_postfix(LB=f"{glb:.6g}", UB=f"{ub:.6g}", refresh=False)
-        if ub - glb <= tol(ub):
-            break
-        if nodes >= max_nodes or time.perf_counter() - t0 > time_limit:
-            break
-        lb, _, lo, hi, x = heapq.heappop(heap)
-        if lb >= ub - tol(ub):
-            leaf_lb = min(leaf_lb, lb)  # fathomed within tolerance: its bound still limits the certificate
-            continue
-        choice = _choose_branch(rel, x, lo, hi)
-        if choice is None:
-            leaf_lb = min(leaf_lb, lb)
-            continue
-        v, bp = choice
-        for side in (0, 1):
-            clo, chi = lo.copy(), hi.copy()
-            if side == 0:
-                chi[v] = bp
-            else:
-                clo[v] = bp
-            if not _propagate(rel, clo, chi):
-                continue
-            out = _solve_node(rel, clo, chi, h)
-            nodes += 1
-            if bar is not None:
-                bar.update(1)
-            if out is None:
-                continue
-            clb, cx = out
-            clb = max(clb, lb)
-            if clb < ub - tol(ub):
-                consider(cx)
-            if clb < ub - tol(ub):
-                heapq.heappush(heap, (clb, next(tie), clo, chi, cx))
-            else:
-                leaf_lb = min(leaf_lb, clb)
+    search.push_root(root_lb)
+    search.run(max_nodes, time_limit, t0)
     if bar is not None:
         bar.close()
-    glb = min(heap[0][0] if heap else np.inf, leaf_lb, ub)
-    glb = max(glb, root_lb) if np.isfinite(glb) else root_lb
-    hist_lb.append(float(min(glb, ub)))
-    hist_ub.append(float(ub))
-    closed = ub - min(glb, ub) <= tol(ub)
-    return BnBOutput(best=best, lower_bound=float(min(glb, ub)), nodes=nodes, history_lb=hist_lb, history_ub=hist_ub, closed=closed)
+    return search.output(root_lb)

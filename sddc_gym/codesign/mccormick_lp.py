@@ -1,0 +1,364 @@
+"""The McCormick LP of :mod:`.mccormick`: variable layout, static rows and bounds (the formulation is described there)."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._highs import new_highs, solve_dense
+from .exact import flow_matrix, row_kind
+from .problem import CodesignInstance
+
+
+@dataclass
+class _Relaxation:
+    """Static LP data plus the bilinear triples ``x[kp] = x[kx] * x[ky]``."""
+
+    c: np.ndarray
+    A_eq: np.ndarray
+    b_eq: np.ndarray
+    A_ub: np.ndarray
+    b_ub: np.ndarray
+    lo: np.ndarray  # root bounds of every variable
+    hi: np.ndarray
+    kp: np.ndarray
+    kx: np.ndarray
+    ky: np.ndarray
+    branch: np.ndarray  # indices of branching variables
+    simplex_groups: list[np.ndarray]  # index groups that sum to 1 (bound propagation)
+    r_index: np.ndarray | None  # paper mode: r variables and their linear map from pi
+    r_coef: np.ndarray | None  # [s'][s][a]
+    q_index: np.ndarray | None  # next_state: q[s][a] = sum_s' P[a][s][s'] t[s'] (flattened s * M + a)
+    q_map: np.ndarray | None  # (N*M, N): q = q_map @ t
+    pi_index: np.ndarray
+    d_index: np.ndarray
+    P: np.ndarray
+    base_flow: np.ndarray
+    alpha: float
+    xi: float  # the constraint's right-hand side (the instance's threshold)
+    t_index: np.ndarray
+    u_index: np.ndarray
+    n_levels: int
+    n_states: int
+    n_actions: int
+    c_scale: float = 1.0  # the LP minimises c / c_scale; node bounds are scaled back
+
+
+def _d_bounds(inst: CodesignInstance, deadline: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Range of each ``d[s]`` over the flow polytope (2N small LPs), valid even when cut short.
+
+    Every ``d[s]`` lies in ``[(1-alpha) D0[s], 1]`` (the flow equation with ``P >= 0``, and ``sum d = 1``);
+    the LPs only tighten that box, so when ``deadline`` (a ``time.perf_counter()`` value) passes, the
+    remaining states keep the trivial bounds.
+
+    :param inst: the instance.
+    :param deadline: stop tightening at this time (``None``: never).
+    """
+    n, m = inst.n_states, inst.n_actions
+    A, b = flow_matrix(inst)
+    lo, hi = b.copy(), np.ones(n)
+    h = new_highs()
+    h.setOptionValue("primal_feasibility_tolerance", 1e-10)
+    h.setOptionValue("dual_feasibility_tolerance", 1e-10)
+    col_lo, col_hi = np.zeros(n * m), np.ones(n * m)
+    for s in range(n):
+        for sign in (1.0, -1.0):
+            if deadline is not None and time.perf_counter() > deadline:
+                return np.clip(lo - 1e-9, 0.0, 1.0), np.clip(hi + 1e-9, 0.0, 1.0)
+            c = np.zeros(n * m)
+            c[s * m : (s + 1) * m] = sign
+            res = solve_dense(h, c, A, b, b, col_lo, col_hi)
+            if res.status != "optimal":  # pragma: no cover - keep the trivial bound
+                continue
+            # the safe (dual-recomputed) bound never cuts off a feasible point
+            if sign > 0:
+                lo[s] = max(lo[s], res.safe_bound)
+            else:
+                hi[s] = min(hi[s], -res.safe_bound)
+    # widen by a hair so rounding in the LP never cuts off a feasible point
+    return np.clip(lo - 1e-9, 0.0, 1.0), np.clip(hi + 1e-9, 0.0, 1.0)
+
+
+_VARIABLE_BLOCKS = ("pi", "t", "d", "delta", "y", "aux", "prod", "q")
+
+
+class _LPBuilder:
+    """Rows and variable bounds of the static McCormick LP, accumulated in order.
+
+    :param nv: number of variables.
+    """
+
+    def __init__(self, nv: int) -> None:
+        self.nv = nv
+        self.eq_rows: list[np.ndarray] = []
+        self.eq_rhs: list[float] = []
+        self.ub_rows: list[np.ndarray] = []
+        self.ub_rhs: list[float] = []
+        self.lo, self.hi = np.zeros(nv), np.ones(nv)
+
+    def add_eq(self, coefs: dict, rhs: float) -> None:
+        """Append one equality ``sum coefs[i] x[i] = rhs``.
+
+        :param coefs: ``{variable index: coefficient}`` (repeated indices add up).
+        :param rhs: right-hand side.
+        """
+        row = np.zeros(self.nv)
+        for idx, val in coefs.items():
+            row[idx] += val
+        self.eq_rows.append(row)
+        self.eq_rhs.append(rhs)
+
+    def add_eq_block(self, rows: np.ndarray, rhs: np.ndarray) -> None:
+        """Append dense equality rows.
+
+        :param rows: shape ``(k, nv)``.
+        :param rhs: shape ``(k,)``.
+        """
+        self.eq_rows.extend(rows)
+        self.eq_rhs.extend(rhs)
+
+
+def _variable_layout(inst: CodesignInstance, kind: str, full: bool) -> tuple[dict[str, np.ndarray], int]:
+    """Index ranges of the LP's variable blocks (:data:`_VARIABLE_BLOCKS`) and their total count.
+
+    aggregated/next_state: ``t`` = t, ``aux`` = z, ``prod`` = w; paper: ``t`` = u, ``aux`` = r,
+    ``prod`` = m; next_state only: ``q``.
+
+    :param inst: the instance.
+    :param kind: :func:`.exact.row_kind` of the instance.
+    :param full: next_state with the full products ``pi[s][a] t[s']``.
+    """
+    n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
+    agg = kind != "paper"
+    sizes = {
+        "pi": n * m,
+        "t": n if agg else n * lv,
+        "d": n,
+        "delta": n * m,
+        "y": n * lv,
+        "aux": n,
+        "prod": n * m * n if full else (n * m if agg else n * lv),
+        "q": n * m if kind == "next" and not full else 0,
+    }
+    offs, pos = {}, 0
+    for key in _VARIABLE_BLOCKS:
+        offs[key] = np.arange(pos, pos + sizes[key])
+        pos += sizes[key]
+    return offs, pos
+
+
+def _common_rows(inst: CodesignInstance, lp: _LPBuilder, ix: dict[str, np.ndarray]) -> None:
+    """Simplices, ``sum_a delta = d``, ``sum_l y = d`` and the flow equalities (every norm mode).
+
+    :param inst: the instance.
+    :param lp: the builder.
+    :param ix: variable layout.
+    """
+    n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
+    I_pi, I_d, I_del, I_y = ix["pi"], ix["d"], ix["delta"], ix["y"]
+    A_flow, b_flow = flow_matrix(inst)
+    for s in range(n):
+        lp.add_eq({I_pi[s * m + a]: 1.0 for a in range(m)}, 1.0)  # sum_a pi = 1
+        row = {I_del[s * m + a]: 1.0 for a in range(m)}
+        row[I_d[s]] = -1.0
+        lp.add_eq(row, 0.0)  # sum_a delta = d
+        row = {I_y[s * lv + l]: 1.0 for l in range(lv)}
+        row[I_d[s]] = -1.0
+        lp.add_eq(row, 0.0)  # sum_l y = d
+    for sp in range(n):
+        dense = np.zeros(lp.nv)
+        dense[I_del] = A_flow[sp]
+        lp.add_eq_block(dense[None], np.array([b_flow[sp]]))
+
+
+def _aggregated_rows(
+    inst: CodesignInstance, lp: _LPBuilder, ix: dict[str, np.ndarray], kind: str, full: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """Certificate rows of the aggregated and next_state modes (products ``w``, RLT equalities).
+
+    :param inst: the instance.
+    :param lp: the builder.
+    :param ix: variable layout.
+    :param kind: ``"source"`` or ``"next"``.
+    :param full: next_state with the full products.
+    :return: ``(kp, kx, ky, branch, q_map)``: product/factor indices, branching variables, ``q = q_map t``.
+    """
+    n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
+    P, theta = inst.P, inst.theta
+    I_pi, I_t, I_d, I_del, I_y, I_aux, I_prod, I_q = (ix[k] for k in _VARIABLE_BLOCKS)
+    q_map = None
+    lp.lo[I_t], lp.hi[I_t] = theta.min(axis=1), theta.max(axis=1)
+    for s in range(n):
+        row = {I_y[s * lv + l]: theta[s, l] for l in range(lv)}
+        row[I_aux[s]] = -1.0
+        lp.add_eq(row, 0.0)  # z = sum_l theta y
+    if kind == "source":
+        for s in range(n):
+            row = {I_prod[s * m + a]: 1.0 for a in range(m)}
+            row[I_t[s]] = -1.0
+            lp.add_eq(row, 0.0)  # RLT: sum_a w = t
+        coef = np.transpose(P, (2, 1, 0)).reshape(n, n * m)  # [s'][(s, a)]
+        ky_prod = np.repeat(I_t, m)
+    elif full:
+        # w[s][a][s'] = pi[s][a] t[s'] with the RLT equalities sum_a w[s][a][s'] = t[s'] (sum_a pi[s] = 1)
+        blk = np.zeros((n * n, lp.nv))
+        wi = I_prod.reshape(n, m, n)
+        for s in range(n):
+            for sp in range(n):
+                blk[s * n + sp, wi[s, :, sp]] = 1.0
+                blk[s * n + sp, I_t[sp]] = -1.0
+        lp.add_eq_block(blk, np.zeros(n * n))
+        coef = np.zeros((n, n * m * n))  # row s: sum_{a,s'} P[a][s][s'] w[s][a][s']
+        for s in range(n):
+            coef[s, wi[s].reshape(-1) - I_prod[0]] = np.transpose(P[:, s, :], (0, 1)).reshape(-1)
+        ky_prod = np.tile(I_t, n * m)
+    else:
+        q_map = np.transpose(P, (1, 0, 2)).reshape(n * m, n)  # q[(s, a)] = sum_s' P[a][s][s'] t[s']
+        blk = np.zeros((n * m, lp.nv))
+        blk[:, I_q] = np.eye(n * m)
+        blk[:, I_t] = -q_map
+        lp.add_eq_block(blk, np.zeros(n * m))
+        lp.lo[I_q], lp.hi[I_q] = q_map @ lp.lo[I_t], q_map @ lp.hi[I_t]
+        coef = np.kron(np.eye(n), np.ones((1, m)))  # row s: sum_a w[s][a]
+        ky_prod = I_q
+    blk = np.zeros((n, lp.nv))
+    blk[:, I_prod] = coef
+    lp.ub_rows.extend(blk)
+    lp.ub_rhs.extend(np.full(n, inst.threshold))
+    kp = np.concatenate([I_del, I_aux, I_prod])
+    kx = np.concatenate([np.repeat(I_d, m), I_d, np.repeat(I_pi, n) if full else I_pi])
+    ky = np.concatenate([I_pi, I_t, ky_prod])
+    branch = np.concatenate([I_pi, I_t, I_d])
+    return kp, kx, ky, branch, q_map
+
+
+def _paper_rows(
+    inst: CodesignInstance, lp: _LPBuilder, ix: dict[str, np.ndarray]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Certificate rows of the paper mode (``r = sum coef pi``, products ``m = u r``, ``m <= xi`` as bounds).
+
+    :param inst: the instance.
+    :param lp: the builder.
+    :param ix: variable layout.
+    :return: ``(kp, kx, ky, branch, r_coef)``.
+    """
+    n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
+    I_pi, I_t, I_d, I_del, I_y, I_aux, I_prod, _ = (ix[k] for k in _VARIABLE_BLOCKS)
+    r_coef = np.transpose(inst.P, (2, 1, 0)) * inst.theta.sum(axis=1)[None, :, None]  # [s'][s][a]
+    for sp in range(n):
+        dense = np.zeros(lp.nv)
+        dense[I_pi] = -r_coef[sp].reshape(-1)
+        dense[I_aux[sp]] = 1.0
+        lp.add_eq_block(dense[None], np.zeros(1))  # r = sum coef pi
+        row = {I_prod[sp * lv + l]: 1.0 for l in range(lv)}
+        row[I_aux[sp]] = -1.0
+        lp.add_eq(row, 0.0)  # RLT: sum_l m = r
+        lp.add_eq({I_t[sp * lv + l]: 1.0 for l in range(lv)}, 1.0)  # sum_l u = 1
+    lp.hi[I_aux] = r_coef.reshape(n, -1).sum(axis=1)
+    lp.ub_rows.append(np.zeros(lp.nv))  # placeholder keeps shapes uniform; m <= xi goes into the bounds
+    lp.ub_rhs.append(0.0)
+    kp = np.concatenate([I_del, I_y, I_prod])
+    kx = np.concatenate([np.repeat(I_d, m), np.repeat(I_d, lv), I_t])
+    ky = np.concatenate([I_pi, I_t, np.repeat(I_aux, lv)])
+    branch = np.concatenate([I_pi, I_t, I_d, I_aux])
+    lp.hi[I_prod] = max(inst.threshold, 0.0)
+    return kp, kx, ky, branch, r_coef
+
+
+def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> _Relaxation:
+    """Assemble the static part of the McCormick LP for ``inst``.
+
+    :param inst: the instance.
+    :param d_bounds: valid bounds on ``d`` (default: :func:`_d_bounds`).
+    """
+    n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
+    kind = row_kind(inst)
+    agg = kind != "paper"
+    full = kind == "next" and n * m * n <= FULL_PRODUCTS_MAX
+    ix, nv = _variable_layout(inst, kind, full)
+    I_pi, I_t, I_d, I_del, I_y, I_aux = ix["pi"], ix["t"], ix["d"], ix["delta"], ix["y"], ix["aux"]
+    c = np.zeros(nv)
+    c[I_del] = inst.mdp.cost.reshape(-1)
+    c[I_y] = inst.weight * np.tile(inst.channel.power_cost, n)
+    lp = _LPBuilder(nv)
+    _common_rows(inst, lp, ix)
+    d_lo, d_hi = _d_bounds(inst) if d_bounds is None else d_bounds
+    lp.lo[I_d], lp.hi[I_d] = d_lo, d_hi
+    groups = [I_pi[s * m : (s + 1) * m] for s in range(n)]
+    r_coef = None
+    q_map = None
+    if agg:
+        kp, kx, ky, branch, q_map = _aggregated_rows(inst, lp, ix, kind, full)
+    else:
+        groups += [I_t[s * lv : (s + 1) * lv] for s in range(n)]
+        kp, kx, ky, branch, r_coef = _paper_rows(inst, lp, ix)
+    top = float(np.max(np.abs(c))) if c.size else 0.0
+    c_scale = top if top > 0 else 1.0  # a huge lambda would otherwise read as an infinite cost in HiGHS
+    return _Relaxation(
+        c_scale=c_scale,
+        c=c / c_scale,
+        A_eq=np.array(lp.eq_rows),
+        b_eq=np.array(lp.eq_rhs),
+        A_ub=np.array(lp.ub_rows),
+        b_ub=np.array(lp.ub_rhs),
+        lo=lp.lo,
+        hi=lp.hi,
+        kp=kp,
+        kx=kx,
+        ky=ky,
+        branch=branch,
+        simplex_groups=groups,
+        r_index=None if agg else I_aux,
+        r_coef=r_coef,
+        q_index=ix["q"] if q_map is not None else None,
+        q_map=q_map,
+        pi_index=I_pi,
+        d_index=I_d,
+        P=inst.P,
+        base_flow=(1 - inst.alpha) * inst.mdp.initial,
+        alpha=inst.alpha,
+        xi=inst.threshold,
+        t_index=I_t,
+        u_index=I_t,
+        n_levels=lv,
+        n_states=n,
+        n_actions=m,
+    )
+
+
+#: next_state: the full products ``pi[s][a] t[s']`` (tighter, with RLT) up to this many, else the aggregated ``q``.
+FULL_PRODUCTS_MAX = 600
+#: Above this many dense entries (variables x rows) the McCormick LP is not built (memory).
+MAX_DENSE_ENTRIES = 30_000_000
+
+
+def relaxation_size(inst: CodesignInstance) -> tuple[int, int]:
+    """``(variables, rows)`` of the dense McCormick LP of ``inst`` (without building it).
+
+    :param inst: the instance.
+    """
+    n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
+    kind = row_kind(inst)
+    if kind == "paper":
+        nv = 2 * n * m + 3 * n * lv + 2 * n
+        k = n * m + 2 * n * lv
+        neq = 6 * n
+    else:
+        full = kind == "next" and n * m * n <= FULL_PRODUCTS_MAX
+        nq = n * m if kind == "next" and not full else 0
+        n_prod = n * m * n if full else n * m
+        nv = 2 * n * m + n_prod + n * lv + 3 * n + nq
+        k = n * m + n_prod + n
+        neq = 6 * n + nq + (n * n if full else 0)
+    return nv, neq + n + 4 * k
+
+
+def relaxation_too_large(inst: CodesignInstance) -> bool:
+    """Whether the dense McCormick LP would exceed :data:`MAX_DENSE_ENTRIES`.
+
+    :param inst: the instance.
+    """
+    nv, rows = relaxation_size(inst)
+    return nv * rows > MAX_DENSE_ENTRIES
