@@ -32,71 +32,19 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 from .._validation import check_nonnegative_scalar, check_open_unit, check_positive, check_positive_int
-from ..arm import ArmParameters, coriolis, forward_dynamics, gravity, mass_matrix, reference
+from ..arm import ArmParameters, mass_matrix, reference
+from .closed_loop import _inf, _period, closed_loop_field, reference_offset  # noqa: F401  (re-exported)
 from .core import SafetyConstants, mati, xi
 from .core import kappa as certificate_kappa
+from .iss import Gamma1Breakdown, _semigroup, impulse_l1_norm, iss_gain, linearisation  # noqa: F401  (re-exported)
 
 NORM = "inf"
 ERROR_CONVENTION = "e = [q - qh; qd - vh] (plant state now minus held measurement; paper: e = y(t) - y_hat(t_k))"
 #: The paper's Monte Carlo policy: Pr(stay|s1)=0.6, Pr(stay|s2)=0.4, high power everywhere.
 MONTE_CARLO_STAY = (0.6, 0.4)
 TABLE_INTERVALS = (0.01, 0.02, 0.05)
-
-
-# --- the closed loop in (t, x, e) -------------------------------------------------------------
-
-
-def closed_loop_field(
-    t: float | np.ndarray,
-    x: np.ndarray,
-    e: np.ndarray,
-    params: ArmParameters = ArmParameters(),
-    w: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Vector fields ``x_dot = f(t, x, e, w)`` and ``e_dot = g(t, x, e, w)`` between transmissions.
-
-    Built from the closed forms of :mod:`sddc_gym.arm` with the controller of docs/model.md, section 3
-    acting on the held measurement ``(qh, vh) = (q - e_q, qd - e_v)``.
-
-    :param t: time(s), scalar or shape ``(B,)``.
-    :param x: tracking state ``[q - q_d; qd - qd_d]``, shape ``(..., 4)``.
-    :param e: network-induced error ``[q - qh; qd - vh]``, shape ``(..., 4)``.
-    :param w: disturbance torque, shape ``(..., 2)`` (zero if ``None``).
-    :return: ``(x_dot, e_dot)``, each of shape ``x.shape``.
-    """
-    x = np.asarray(x, dtype=float)
-    e = np.asarray(e, dtype=float)
-    q_ref, v_ref, a_ref = reference(np.broadcast_to(np.asarray(t, dtype=float), x.shape[:-1]), params)
-    q = q_ref + x[..., :2]
-    qd = v_ref + x[..., 2:]
-    qh = q - e[..., :2]
-    vh = qd - e[..., 2:]
-    cmd = a_ref - (qh - q_ref) @ params.kp.T - (vh - v_ref) @ params.kd.T
-    tau = np.einsum("...ij,...j->...i", mass_matrix(qh, params), cmd) + coriolis(qh, vh, params) + gravity(qh, params)
-    if w is not None:
-        tau = tau + w
-    qdd = forward_dynamics(q, qd, tau, params)
-    x_dot = np.concatenate([x[..., 2:], qdd - a_ref], axis=-1)
-    e_dot = np.concatenate([qd, qdd], axis=-1)
-    return x_dot, e_dot
-
-
-def _inf(v: np.ndarray) -> np.ndarray:
-    return np.max(np.abs(v), axis=-1)
-
-
-def _period(params: ArmParameters) -> float:
-    return 1.0 / params.frequency if params.frequency > 0.0 else 1.0
-
-
-def reference_offset(params: ArmParameters = ArmParameters()) -> float:
-    """``sup_t |g(t, 0, 0, 0)|_inf = sup_t |[qd_d(t); qdd_d(t)]|_inf = max_i max(A_i w, A_i w^2)``."""
-    om = 2.0 * np.pi * params.frequency
-    amp = np.abs(params.amplitude)
-    return float(np.max(np.concatenate([amp * om, amp * om * om])))
 
 
 def error_box(params: ArmParameters, r_safe: float) -> np.ndarray:
@@ -218,134 +166,6 @@ def disturbance_gain(params: ArmParameters, r_safe: float, n_grid: int = 2001) -
     return float(np.max(np.abs(Minv).sum(axis=-1)))
 
 
-# --- Assumption 1: ISS gain from e to x -------------------------------------------------------
-
-
-def linearisation(t: float | np.ndarray, params: ArmParameters = ArmParameters(), step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
-    """``A(t) = df/dx`` and ``B(t) = df/de`` at ``(x, e) = (0, 0)`` by central finite differences.
-
-    :return: arrays of shape ``t.shape + (4, 4)`` each.
-    """
-    t = np.atleast_1d(np.asarray(t, dtype=float))
-    n = t.size
-    eye = np.eye(4) * step
-    jac = []
-    for which in ("x", "e"):
-        pert = np.concatenate([eye, -eye])  # (8, 4)
-        z0 = np.zeros((n, 8, 4))
-        xs = z0 + (pert if which == "x" else 0.0)
-        es = z0 + (pert if which == "e" else 0.0)
-        f, _ = closed_loop_field(np.repeat(t[:, None], 8, axis=1), xs, es, params)
-        jac.append(np.swapaxes((f[:, :4] - f[:, 4:]) / (2.0 * step), -1, -2))
-    return jac[0], jac[1]
-
-
-@dataclass(frozen=True, eq=False)
-class Gamma1Breakdown:
-    """Peak-to-peak gains from ``e`` to ``x`` (inf-induced; ``L1`` norms of impulse responses).
-
-    :param frozen_time: ``max_t0 || e^{A s} B(t0) ||_{L1}`` (the LTI gain frozen at reference time
-        ``t0``, maximised over a period); ``frozen_time_argmax`` is the maximising ``t0``.
-    :param ltv: the exact ``L_inf`` gain of the periodic linearisation ``x_dot = A x + B(t) e``:
-        ``sup_t max_i int_0^inf sum_j |(e^{A s} B(t - s))_ij| ds`` (``A`` is constant).
-    :param product_bound: ``||e^{A s}[0; I]||_{L1} * sup_t ||B_v(t)||_inf``, a cruder rigorous bound
-        on ``ltv``.
-    :param sector: nonlinear, over the safe set: ``||e^{A s}[0; I]||_{L1} * sector_slope`` with
-        ``sector_slope = sup |Delta(t, x, e)|_inf / |e|_inf`` over the samples, where
-        ``x_dot = A x + [0; Delta]`` and ``Delta(t, x, 0) = 0`` exactly. Valid while ``x`` stays in
-        the safe set and ``e`` in the error box (and up to sampling).
-    :param semigroup_l1: ``||e^{A s}[0; I]||_{L1}``.
-    :param used: which number went into ``constants.gamma1`` (times ``1 + margin``).
-    :param A: the (constant) state matrix; ``horizon``, ``step``: quadrature grid;
-        ``tail_bound``: bound on the neglected tail ``int_horizon^inf`` relative to the gain.
-    """
-
-    frozen_time: float
-    frozen_time_argmax: float
-    ltv: float
-    product_bound: float
-    sector: float
-    sector_slope: float
-    semigroup_l1: float
-    used: str
-    A: np.ndarray
-    horizon: float
-    step: float
-    tail_bound: float
-
-
-def impulse_l1_norm(A: np.ndarray, B: np.ndarray, horizon: float, step: float) -> np.ndarray:
-    """Row sums ``sum_j int_0^horizon |(e^{A s} B)_ij| ds`` by the trapezoid rule; ``B`` may be stacked ``(..., n, m)``.
-
-    The inf-induced ``L_inf -> L_inf`` gain of ``x_dot = A x + B u`` is the maximum row sum.
-    """
-    E = _semigroup(A, horizon, step)
-    H = np.abs(np.einsum("sik,...kj->...sij", E, B))
-    return np.trapezoid(H, dx=step, axis=-3).sum(axis=-1)
-
-
-def _semigroup(A: np.ndarray, horizon: float, step: float) -> np.ndarray:
-    n_steps = int(round(horizon / step))
-    Phi = scipy.linalg.expm(A * step)
-    E = np.empty((n_steps + 1,) + A.shape)
-    E[0] = np.eye(A.shape[0])
-    for k in range(n_steps):
-        E[k + 1] = E[k] @ Phi
-    return E
-
-
-def iss_gain(params: ArmParameters = ArmParameters(), n_time: int = 100, per_period: int = 1000, decades: float = 12.0) -> dict:
-    """The linear gains of :class:`Gamma1Breakdown` (without the sector bound).
-
-    :param n_time: reference/output times over one period at which gains are evaluated.
-    :param per_period: quadrature steps per period (the grid is aligned with the period).
-    :param decades: horizon chosen so that ``||e^{A s}||`` has decayed by ``10^-decades``.
-    """
-    period = _period(params)
-    step = period / per_period
-    times = np.arange(per_period) * step
-    A_all, B_all = linearisation(times, params)
-    A = A_all.mean(axis=0)
-    if np.max(np.abs(A_all - A)) > 1e-5:
-        raise ValueError(
-            "params: the linearised state matrix is not constant over the reference; the feedback-linearising controller is assumed"
-        )
-    eig = np.linalg.eigvals(A)
-    if np.max(eig.real) >= 0.0:
-        raise ValueError(f"gain: the closed loop A = [[0, I], [-Kp, -Kd]] must be Hurwitz, eigenvalues {eig}")
-    rate = -float(np.max(eig.real))
-    horizon = np.ceil(decades * np.log(10.0) / rate / period) * period
-    E = _semigroup(A, horizon, step)
-    n_s = E.shape[0]
-    # tail: e^{A(S+u)} = e^{AS} e^{Au}, so int_S^inf |e^{As} B| <= ||e^{AS}||_inf * int_0^inf |e^{Au} B|.
-    tail_factor = float(np.max(np.abs(E[-1]).sum(axis=1)))
-    tail_bound = tail_factor / max(1.0 - tail_factor, 1e-300)
-    idx_t = np.linspace(0, per_period, n_time, endpoint=False).astype(int)
-    frozen = np.abs(np.einsum("sik,tkj->tsij", E, B_all[idx_t]))
-    frozen_gain = np.trapezoid(frozen, dx=step, axis=1).sum(axis=-1).max(axis=-1)  # (n_time,)
-    k = np.arange(n_s)
-    ltv = np.empty(n_time)
-    for a, m in enumerate(idx_t):
-        Bs = B_all[(m - k) % per_period]  # B(t_m - s_k), periodic
-        H = np.abs(np.einsum("sik,skj->sij", E, Bs))
-        ltv[a] = np.trapezoid(H, dx=step, axis=0).sum(axis=-1).max()
-    semigroup = float(np.trapezoid(np.abs(E[:, :, 2:]), dx=step, axis=0).sum(axis=-1).max())
-    sup_Bv = float(np.max(np.abs(B_all[:, 2:, :]).sum(axis=-1)))
-    i_max = int(np.argmax(frozen_gain))
-    return {
-        "frozen_time": float(frozen_gain[i_max]),
-        "frozen_time_argmax": float(times[idx_t[i_max]]),
-        "ltv": float(ltv.max()),
-        "product_bound": semigroup * sup_Bv,
-        "semigroup_l1": semigroup,
-        "A": A,
-        "horizon": float(horizon),
-        "step": float(step),
-        "tail_bound": tail_bound,
-        "B_top_max": float(np.max(np.abs(B_all[:, :2, :]))),
-    }
-
-
 # --- the estimate -----------------------------------------------------------------------------
 
 
@@ -422,6 +242,153 @@ def _pareto_front(s: Samples, n_grid: int = 1500) -> np.ndarray:
     return np.column_stack([L2, _min_L1(s, L2)])
 
 
+def _check_estimate_args(
+    params: object,
+    r_safe: float,
+    n_samples: int,
+    seed: object,
+    margin: float,
+    kappa_ref: float,
+    gamma1_method: str,
+    climb_rounds: object,
+    n_climb: int,
+) -> tuple[float, int, float, float, int]:
+    """Validate the arguments of :func:`estimate_constants` (one ``ValueError`` naming the first bad one).
+
+    :param params: arm parameters.
+    :param r_safe: safe-set radius.
+    :param n_samples: number of sampled points.
+    :param seed: seed.
+    :param margin: relative safety margin.
+    :param kappa_ref: ``kappa`` selecting the front point.
+    :param gamma1_method: one of :data:`GAMMA1_METHODS`.
+    :param climb_rounds: rounds of local search.
+    :param n_climb: starts per round.
+    :return: ``(r_safe, n_samples, margin, kappa_ref, n_climb)`` normalised.
+    """
+    if not isinstance(params, ArmParameters):
+        raise ValueError(f"params: must be an ArmParameters, got {type(params).__name__}")
+    r_safe = check_positive(r_safe, "r_safe")
+    n_samples = check_positive_int(n_samples, "n_samples")
+    if n_samples < 300:
+        raise ValueError(f"n_samples: must be an integer >= 300, got {n_samples}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or int(seed) < 0:
+        raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
+    margin = check_nonnegative_scalar(margin, "margin")
+    if isinstance(climb_rounds, bool) or not isinstance(climb_rounds, (int, np.integer)) or int(climb_rounds) < 0:
+        raise ValueError(f"climb_rounds: must be an integer >= 0, got {climb_rounds!r}")
+    n_climb = check_positive_int(n_climb, "n_climb")
+    if n_climb > n_samples:
+        raise ValueError(f"n_climb: must be <= n_samples ({n_samples}), got {n_climb}")
+    kappa_ref = check_open_unit(kappa_ref, "kappa_ref")
+    if gamma1_method not in GAMMA1_METHODS:
+        raise ValueError(f"gamma1_method: must be one of {GAMMA1_METHODS}, got {gamma1_method!r}")
+    return r_safe, n_samples, margin, kappa_ref, n_climb
+
+
+def _sector_slope(
+    params: ArmParameters, A: np.ndarray, s: Samples, theta: np.ndarray, r_safe: float, n_climb: int, rng: np.random.Generator
+) -> tuple[float, float]:
+    """Sector bound: ``x_dot = A x + [0; Delta]``, ``Delta(t, x, 0) = 0``; sup of ``|Delta| / |e|``, sampled then climbed.
+
+    :param params: arm parameters.
+    :param A: the closed loop's constant state matrix.
+    :param s: the samples.
+    :param theta: their parameters (:func:`_theta_to_points`).
+    :param r_safe: safe-set radius.
+    :param n_climb: local-search starts.
+    :param rng: random generator.
+    :return: ``(slope on the random samples, slope after the local search)``.
+    """
+
+    def sector_ratio(t, x, e):
+        f, _ = closed_loop_field(t, x, e, params)
+        ex = _inf(e)
+        # |e| below 1e-9: Delta is rounding noise there (Delta(t, x, 0) = 0 exactly); ignore such points.
+        return np.where(ex > 1e-9, _inf(f - np.einsum("ij,...j->...i", A, x)) / np.maximum(ex, 1e-9), 0.0)
+
+    sr = sector_ratio(s.t, s.x, s.e)
+    slope_random = float(np.max(sr))
+    top = np.argsort(sr)[-n_climb:]
+    _, climbed = _climb(theta[top], sector_ratio, params, r_safe, rng)
+    return slope_random, max(slope_random, float(np.max(climbed)))
+
+
+def _choose_front_point(samples: Samples, kappa_ref: float, gamma1_raw: float) -> tuple[np.ndarray, float, float]:
+    """The ``(L1, L2)`` Pareto front of the samples and its point with the largest MATI at ``kappa_ref``.
+
+    :param samples: the samples.
+    :param kappa_ref: ``kappa`` whose MATI selects the point.
+    :param gamma1_raw: ``gamma1`` (without margin).
+    :return: ``(front, L1, L2)``.
+    """
+
+    def best(front: np.ndarray) -> tuple[float, float]:
+        taus = np.array(
+            [mati(kappa_ref, SafetyConstants(max(l1, 1e-12), l2, gamma1_raw, 1.0)) if np.isfinite(l1) else -1.0 for l2, l1 in front]
+        )
+        l2, l1 = (float(v) for v in front[int(np.argmax(taus))])
+        return l2, max(l1, 1e-12)
+
+    front = _pareto_front(samples)
+    l2, _ = best(front)
+    # refine around the coarse choice (the coarse grid steps by ~1.4 %)
+    fine = np.geomspace(l2 / 1.03, l2 * 1.03, 241)
+    l2, l1 = best(np.column_stack([fine, _min_L1(samples, fine)]))
+    return front, l1, l2
+
+
+def _climb_round(
+    params: ArmParameters, theta: np.ndarray, s: Samples, l1: float, l2: float, r_safe: float, n_climb: int, rng: np.random.Generator
+) -> tuple[np.ndarray, Samples]:
+    """One polishing round: climb the bound ratio from the worst samples and add the points found.
+
+    :param params: arm parameters.
+    :param theta: sample parameters.
+    :param s: the samples.
+    :param l1: current ``L1``.
+    :param l2: current ``L2``.
+    :param r_safe: safe-set radius.
+    :param n_climb: local-search starts.
+    :param rng: random generator.
+    :return: the enlarged ``(theta, samples)``.
+    """
+
+    def ratio(t, x, e):
+        _, g = closed_loop_field(t, x, e, params)
+        _, g0 = closed_loop_field(t, np.zeros_like(x), np.zeros_like(e), params)
+        den = l1 * _inf(e) + l2 * _inf(x)
+        return np.where(den > 0.0, _inf(g - g0) / np.maximum(den, 1e-300), 0.0)
+
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r_now = np.nan_to_num(s.lhs / (l1 * s.ex + l2 * s.xx), nan=0.0, posinf=np.inf)
+    top = np.argsort(r_now)[-n_climb:]
+    th_c, _ = _climb(theta[top], ratio, params, r_safe, rng)
+    theta = np.concatenate([theta, th_c])
+    return theta, _evaluate(params, *_theta_to_points(theta, params))
+
+
+def _sup_ratios(
+    s: Samples, L1_raw: float, L2_raw: float, k: float, constants: SafetyConstants, offset: float
+) -> tuple[float, float, float]:
+    """Largest ratios of the sampled left-hand sides to the fitted bounds.
+
+    :param s: the samples.
+    :param L1_raw: fitted ``L1`` (no margin).
+    :param L2_raw: fitted ``L2`` (no margin).
+    :param k: ``1 + margin``.
+    :param constants: the margined constants.
+    :param offset: :func:`reference_offset`.
+    :return: ``(raw, margined, total with offset)``.
+    """
+    lin_raw = L1_raw * s.ex + L2_raw * s.xx
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio_raw = np.where(s.lhs > 0.0, s.lhs / lin_raw, 0.0)
+    sup_raw = float(np.max(ratio_raw))
+    total = float(np.max(s.g_norm / (constants.L1 * s.ex + constants.L2 * s.xx + offset)))
+    return sup_raw, sup_raw / k, total
+
+
 def estimate_constants(
     params: ArmParameters = ArmParameters(),
     r_safe: float = 0.5,
@@ -456,92 +423,31 @@ def estimate_constants(
     :param climb_rounds: rounds of local search, an integer ``>= 0`` (0: random samples only).
     :param n_climb: starts per round, an integer in ``[1, n_samples]``.
     """
-    if not isinstance(params, ArmParameters):
-        raise ValueError(f"params: must be an ArmParameters, got {type(params).__name__}")
-    r_safe = check_positive(r_safe, "r_safe")
-    n_samples = check_positive_int(n_samples, "n_samples")
-    if n_samples < 300:
-        raise ValueError(f"n_samples: must be an integer >= 300, got {n_samples}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or int(seed) < 0:
-        raise ValueError(f"seed: must be an integer >= 0, got {seed!r}")
-    margin = check_nonnegative_scalar(margin, "margin")
-    if isinstance(climb_rounds, bool) or not isinstance(climb_rounds, (int, np.integer)) or int(climb_rounds) < 0:
-        raise ValueError(f"climb_rounds: must be an integer >= 0, got {climb_rounds!r}")
-    n_climb = check_positive_int(n_climb, "n_climb")
-    if n_climb > n_samples:
-        raise ValueError(f"n_climb: must be <= n_samples ({n_samples}), got {n_climb}")
-    kappa_ref = check_open_unit(kappa_ref, "kappa_ref")
-    if gamma1_method not in GAMMA1_METHODS:
-        raise ValueError(f"gamma1_method: must be one of {GAMMA1_METHODS}, got {gamma1_method!r}")
-
+    r_safe, n_samples, margin, kappa_ref, n_climb = _check_estimate_args(
+        params, r_safe, n_samples, seed, margin, kappa_ref, gamma1_method, climb_rounds, n_climb
+    )
     rng = np.random.default_rng(int(seed))
     theta = _sample_theta(params, r_safe, n_samples, rng)
     s = _evaluate(params, *_theta_to_points(theta, params))
 
     lin = iss_gain(params)
-    A = lin["A"]
-
-    def sector_ratio(t, x, e):
-        f, _ = closed_loop_field(t, x, e, params)
-        ex = _inf(e)
-        # |e| below 1e-9: Delta is rounding noise there (Delta(t, x, 0) = 0 exactly); ignore such points.
-        return np.where(ex > 1e-9, _inf(f - np.einsum("ij,...j->...i", A, x)) / np.maximum(ex, 1e-9), 0.0)
-
-    # Sector bound: x_dot = A x + [0; Delta], Delta(t, x, 0) = 0; sup of |Delta| / |e|, sampled then climbed.
-    sr = sector_ratio(s.t, s.x, s.e)
-    slope_random = float(np.max(sr))
-    top = np.argsort(sr)[-n_climb:]
-    _, climbed = _climb(theta[top], sector_ratio, params, r_safe, rng)
-    slope = max(slope_random, float(np.max(climbed)))
+    slope_random, slope = _sector_slope(params, lin["A"], s, theta, r_safe, n_climb, rng)
     sector = lin["semigroup_l1"] * slope
     gains = {"ltv": lin["ltv"], "frozen_time": lin["frozen_time"], "sector": sector}
     gamma1_raw = gains[gamma1_method]
 
-    def best(front: np.ndarray) -> tuple[float, float]:
-        taus = np.array(
-            [mati(kappa_ref, SafetyConstants(max(l1, 1e-12), l2, gamma1_raw, 1.0)) if np.isfinite(l1) else -1.0 for l2, l1 in front]
-        )
-        l2, l1 = (float(v) for v in front[int(np.argmax(taus))])
-        return l2, max(l1, 1e-12)
-
-    def choose(samples: Samples) -> tuple[np.ndarray, float, float]:
-        front = _pareto_front(samples)
-        l2, _ = best(front)
-        # refine around the coarse choice (the coarse grid steps by ~1.4 %)
-        fine = np.geomspace(l2 / 1.03, l2 * 1.03, 241)
-        l2, l1 = best(np.column_stack([fine, _min_L1(samples, fine)]))
-        return front, l1, l2
-
-    front, L1_random, L2_random = choose(s)
+    front, L1_random, L2_random = _choose_front_point(s, kappa_ref, gamma1_raw)
     L1_raw, L2_raw = L1_random, L2_random
     # Polish: climb the bound ratio from the worst samples, add the climbed points, refit.
     for _ in range(climb_rounds):
-        l1, l2 = L1_raw, L2_raw
-
-        def ratio(t, x, e, l1=l1, l2=l2):
-            _, g = closed_loop_field(t, x, e, params)
-            _, g0 = closed_loop_field(t, np.zeros_like(x), np.zeros_like(e), params)
-            den = l1 * _inf(e) + l2 * _inf(x)
-            return np.where(den > 0.0, _inf(g - g0) / np.maximum(den, 1e-300), 0.0)
-
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r_now = np.nan_to_num(s.lhs / (l1 * s.ex + l2 * s.xx), nan=0.0, posinf=np.inf)
-        top = np.argsort(r_now)[-n_climb:]
-        th_c, _ = _climb(theta[top], ratio, params, r_safe, rng)
-        theta = np.concatenate([theta, th_c])
-        s = _evaluate(params, *_theta_to_points(theta, params))
-        front, L1_raw, L2_raw = choose(s)
+        theta, s = _climb_round(params, theta, s, L1_raw, L2_raw, r_safe, n_climb, rng)
+        front, L1_raw, L2_raw = _choose_front_point(s, kappa_ref, gamma1_raw)
     L3_raw = disturbance_gain(params, r_safe)
 
     k = 1.0 + margin
     constants = SafetyConstants(L1=k * L1_raw, L2=k * L2_raw, gamma1=k * gamma1_raw, w_bar=1.0)
     offset = reference_offset(params)
-    lin_raw = L1_raw * s.ex + L2_raw * s.xx
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio_raw = np.where(s.lhs > 0.0, s.lhs / lin_raw, 0.0)
-    sup_raw = float(np.max(ratio_raw))
-    sup_margined = sup_raw / k
-    total = float(np.max(s.g_norm / (constants.L1 * s.ex + constants.L2 * s.xx + offset)))
+    sup_raw, sup_margined, total = _sup_ratios(s, L1_raw, L2_raw, k, constants, offset)
     breakdown = Gamma1Breakdown(
         frozen_time=lin["frozen_time"],
         frozen_time_argmax=lin["frozen_time_argmax"],

@@ -101,6 +101,60 @@ def unconstrained_bound(inst: CodesignInstance) -> tuple[float, np.ndarray, np.n
     return v + inst.weight * float(inst.channel.power_cost.min()), pi, u
 
 
+def _check_solve_args(method: str, abs_gap: float, rel_gap: float, max_nodes: int, time_limit: float) -> None:
+    """Validate the arguments of :func:`solve` (one ``ValueError`` naming the first bad one).
+
+    :param method: one of :data:`METHODS`.
+    :param abs_gap: absolute gap tolerance, finite ``>= 0``.
+    :param rel_gap: relative gap tolerance, finite ``>= 0`` (not both 0).
+    :param max_nodes: node limit, an integer ``>= 0``.
+    :param time_limit: seconds, finite ``>= 0``.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method: must be one of {METHODS}, got {method!r}")
+    for name, v in (("abs_gap", abs_gap), ("rel_gap", rel_gap)):
+        if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
+            raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
+    if abs_gap == 0 and rel_gap == 0:
+        raise ValueError("abs_gap, rel_gap: at least one must be > 0")
+    for name, v in (("time_limit", time_limit),):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
+            raise ValueError(f"{name}: must be a finite number >= 0 (seconds), got {v!r}")
+    if isinstance(max_nodes, bool) or not isinstance(max_nodes, (int, np.integer)) or max_nodes < 0:
+        raise ValueError(f"max_nodes: must be an integer >= 0, got {max_nodes!r}")
+
+
+def _infeasible(inst: CodesignInstance, k_min: float, T_max: float, seconds: float, eps: float, method: str) -> CodesignResult:
+    """The result of an instance whose least kappa exceeds its threshold.
+
+    :param inst: the instance.
+    :param k_min: its least kappa.
+    :param T_max: the largest feasible horizon (``inst.mati_of(k_min)``).
+    :param seconds: time spent.
+    :param eps: the method's floor.
+    :param method: the method name.
+    """
+    return CodesignResult(
+        status="infeasible",
+        forklift_policy=None,
+        power_policy=None,
+        cost=None,
+        lower_bound=None,
+        gap=None,
+        kappa=k_min,
+        xi=inst.xi,
+        nodes=0,
+        seconds=seconds,
+        eps=eps,
+        method=method,
+        history={"lower_bound": [], "upper_bound": []},
+        least_kappa=k_min,
+        largest_feasible_T=T_max,
+        threshold=inst.threshold,
+        bound=None,
+    )
+
+
 def solve(
     instance: CodesignInstance,
     method: str = "mccormick",
@@ -129,18 +183,7 @@ def solve(
         see :func:`sddc_gym.codesign.ggp.ggp_branch_and_bound`).
     :return: the :class:`CodesignResult`.
     """
-    if method not in METHODS:
-        raise ValueError(f"method: must be one of {METHODS}, got {method!r}")
-    for name, v in (("abs_gap", abs_gap), ("rel_gap", rel_gap)):
-        if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
-            raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
-    if abs_gap == 0 and rel_gap == 0:
-        raise ValueError("abs_gap, rel_gap: at least one must be > 0")
-    for name, v in (("time_limit", time_limit),):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
-            raise ValueError(f"{name}: must be a finite number >= 0 (seconds), got {v!r}")
-    if isinstance(max_nodes, bool) or not isinstance(max_nodes, (int, np.integer)) or max_nodes < 0:
-        raise ValueError(f"max_nodes: must be an integer >= 0, got {max_nodes!r}")
+    _check_solve_args(method, abs_gap, rel_gap, max_nodes, time_limit)
     t0 = time.perf_counter()
     deadline = t0 + float(time_limit)
     inst = instance
@@ -149,25 +192,7 @@ def solve(
     T_max = inst.mati_of(k_min)
     eps = float(method_options.get("eps", 0.0)) if method == "ggp" else 0.0
     if k_min > thr + CERT_TOL:
-        return CodesignResult(
-            status="infeasible",
-            forklift_policy=None,
-            power_policy=None,
-            cost=None,
-            lower_bound=None,
-            gap=None,
-            kappa=k_min,
-            xi=inst.xi,
-            nodes=0,
-            seconds=time.perf_counter() - t0,
-            eps=eps,
-            method=method,
-            history={"lower_bound": [], "upper_bound": []},
-            least_kappa=k_min,
-            largest_feasible_T=T_max,
-            threshold=thr,
-            bound=None,
-        )
+        return _infeasible(inst, k_min, T_max, time.perf_counter() - t0, eps, method)
     root_lb, pi0, u0 = unconstrained_bound(inst)
     if inst.kappa(pi0, u0) <= thr:  # constraint slack: the unconstrained optimum is certified
         cost = inst.cost(pi0, u0)
