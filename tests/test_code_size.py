@@ -16,9 +16,7 @@ MAX_FILE_LINES = 600
 MAX_FUNCTION_LINES = 100
 
 #: ``path -> lines`` of files still over :data:`MAX_FILE_LINES`.
-FILE_ALLOW: dict[str, int] = {
-    "sddc_gym/envs/_common.py": 612,
-}
+FILE_ALLOW: dict[str, int] = {}
 #: ``path:qualified name -> lines`` of functions still over :data:`MAX_FUNCTION_LINES`.
 FUNCTION_ALLOW: dict[str, int] = {
     "baselines/pipeline.py:evaluate_all": 165,
