@@ -19,13 +19,11 @@ from sddc_gym.certificate import CERT_TOL, DEFAULT_PROFILE, NORM_MODES, PROFILE_
 from sddc_gym.certificate.core import NormMode
 from sddc_gym.certificate.estimate import estimate_constants
 from sddc_gym.codesign.problem import CodesignInstance, paper_instance
+from sddc_gym.envs import OBS_MODES
 from sddc_gym.envs.sb3 import SB3VecEnvAdapter
 from sddc_gym.envs.vector import ArmForkliftVectorEnv
 
 from .wrappers import CostPenaltyWrapper, EpisodeCostWrapper
-
-OBS_MODES: tuple[str, ...] = ("full", "forklift")
-
 
 CONSTANTS: tuple[str, ...] = ("default", "estimated")
 

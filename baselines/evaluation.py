@@ -37,6 +37,7 @@ import torch
 
 from sddc_gym.certificate import CERT_TOL
 from sddc_gym.codesign.problem import CodesignInstance
+from sddc_gym.simulation import sample_categorical
 
 from .certificate_torch import policy_tables
 from .envs import make_vector_env
@@ -107,16 +108,6 @@ class SB3Scorable:
     def fallback_tables(self) -> tuple[np.ndarray, np.ndarray]:
         """Rows at the one-hot observations (used for states never visited)."""
         return policy_tables(self.policy, self.n_states)
-
-
-def sample_rows(probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One categorical draw per row (inverse CDF).
-
-    :param probs: ``(B, K)`` rows summing to 1.
-    :param rng: generator.
-    """
-    cdf = np.cumsum(probs, axis=1)
-    return np.minimum((rng.random(int(probs.shape[0]))[:, None] >= cdf).sum(axis=1), probs.shape[1] - 1)
 
 
 @dataclass
@@ -215,7 +206,7 @@ def rollout(
         for k in range(horizon):
             obs = venv.observations()
             pa, pl = policy.probabilities(obs)
-            actions = np.stack([sample_rows(pa, rng), sample_rows(pl, rng)], axis=1)
+            actions = np.stack([sample_categorical(pa, rng), sample_categorical(pl, rng)], axis=1)
             reward, term, trunc, info = venv.advance(actions)
             w = disc * alive
             J += (1.0 - alpha) * w * (-reward)

@@ -22,10 +22,10 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import RolloutBufferSamples
 
+from sddc_gym.envs import OBS_MODES
+
 from .certificate_torch import TORCH_NORMS, kappa_torch, policy_tables_torch
 from .extended_ppo import ExtendedPPO
-
-OBS_MODES = ("full", "forklift")
 
 
 class PPOCertificate(ExtendedPPO):
