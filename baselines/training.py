@@ -27,8 +27,12 @@ import json
 import os
 import re
 import shutil
+import signal
 import tempfile
+import threading
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -270,6 +274,42 @@ def save_model_atomic(model: Any, path: Path) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+class StopOnSignal(BaseCallback):
+    """Ends ``learn()`` at the next step once ``flag`` is set (SIGINT, see :func:`sigint_sets`).
+
+    :param flag: set by the signal handler.
+    """
+
+    def __init__(self, flag: threading.Event) -> None:
+        super().__init__()
+        self.flag = flag
+
+    def _on_step(self) -> bool:
+        return not self.flag.is_set()
+
+
+@contextmanager
+def sigint_sets(flag: threading.Event) -> Iterator[None]:
+    """While inside, SIGINT sets ``flag`` instead of raising ``KeyboardInterrupt``.
+
+    A ``KeyboardInterrupt`` raised at an arbitrary bytecode can land in a destructor, where Python
+    swallows it and training runs on; a flag checked at step boundaries cannot be lost and never
+    interrupts a checkpoint mid-write. Off the main thread (no handler can be installed there) the
+    default behaviour is kept.
+
+    :param flag: the event to set.
+    """
+    try:
+        previous = signal.signal(signal.SIGINT, lambda signum, frame: flag.set())
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 class AtomicCheckpointCallback(BaseCallback):
     """Save ``checkpoints/model_<steps>_steps.zip`` atomically every ``save_freq`` calls and record the steps in the manifest.
 
@@ -409,18 +449,30 @@ def train_run(spec: RunSpec) -> dict[str, Any]:
             model = build_model(spec.algo, env, cfg, instance, spec.obs_mode, spec.seed, tensorboard_log=run_dir / "tb")
             save_model_atomic(model, run_dir / "checkpoints" / "model_0_steps.zip")
         saver = AtomicCheckpointCallback(max(cfg["checkpoint_freq"] // cfg["n_envs"], 1), run_dir, manifest)
+        stop = threading.Event()
         callbacks = CallbackList(
-            [saver, TqdmCallback(cfg["n_timesteps"] - steps_done, f"{spec.algo}/{spec.seed}", spec.position, disable=not spec.progress)]
+            [
+                saver,
+                StopOnSignal(stop),
+                TqdmCallback(cfg["n_timesteps"] - steps_done, f"{spec.algo}/{spec.seed}", spec.position, disable=not spec.progress),
+            ]
         )
         started = time.perf_counter()
         remaining = max(cfg["n_timesteps"] - steps_done, 0)
         status = "done"
         try:
-            if remaining > 0:
-                model.learn(
-                    total_timesteps=remaining, callback=callbacks, tb_log_name="run", progress_bar=False, reset_num_timesteps=ckpt is None
-                )
-        except KeyboardInterrupt:
+            with sigint_sets(stop):
+                if remaining > 0:
+                    model.learn(
+                        total_timesteps=remaining,
+                        callback=callbacks,
+                        tb_log_name="run",
+                        progress_bar=False,
+                        reset_num_timesteps=ckpt is None,
+                    )
+        except KeyboardInterrupt:  # SIGINT before the handler was installed, or off the main thread
+            stop.set()
+        if stop.is_set():
             status = "interrupted"
             if saver.model is None:  # interrupted before learn() set the callbacks up
                 saver.init_callback(model)
