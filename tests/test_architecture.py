@@ -58,3 +58,15 @@ def test_the_repository_stands_alone():
         hits += [f"{path.relative_to(ROOT)}: {needle}" for needle in outside if needle in text and path.name != "test_architecture.py"]
     assert hits == []
     assert (ROOT / "docs" / "model.md").is_file()
+
+
+def test_shipped_proven_instance_is_the_proven_paper_instance():
+    """``paper_instance_proven.json`` (profile key, no safety/norm/T) is ``paper_instance()``; the other file keeps the paper's meaning."""
+    from sddc_gym.codesign import CodesignInstance, paper_instance
+
+    proven = CodesignInstance.from_json(ROOT / "sddc_gym" / "data" / "paper_instance_proven.json")
+    ref = paper_instance()
+    assert (proven.norm, proven.T, proven.bound_level, proven.safety) == (ref.norm, ref.T, ref.bound_level, ref.safety)
+    assert proven.threshold == ref.threshold
+    paper = CodesignInstance.from_json(ROOT / "sddc_gym" / "data" / "paper_instance.json")
+    assert (paper.norm, paper.T, paper.bound_level) == ("aggregated", 0.05, None)
