@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
+from typing import Any
 
 import cvxpy as cp
 import numpy as np
@@ -61,6 +62,25 @@ def certificate_row_constraints(
     return cons
 
 
+def _cost_posynomial(inst: CodesignInstance, z_delta: Any, z_power: Any, z_d: Any) -> Any:
+    """The cost ``J`` in log variables: ``sum c[s][a] exp(z_delta) + lambda sum c_p[l] exp(z_power + z_d)`` (zero terms dropped).
+
+    :param inst: the instance.
+    :param z_delta: ``log delta[s][a]`` (or the policy formulation's ``log pi + log d``), shape ``(N, M)``.
+    :param z_power: ``log u[s][l]``, shape ``(N, L)``.
+    :param z_d: ``log d[s]``, shape ``(N,)``.
+    """
+    n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
+    terms = [inst.mdp.cost[s, a] * cp.exp(z_delta[s, a]) for s in range(n) for a in range(m) if inst.mdp.cost[s, a] > 0]
+    terms += [
+        inst.weight * inst.channel.power_cost[l] * cp.exp(z_power[s, l] + z_d[s])
+        for s in range(n)
+        for l in range(lv)
+        if inst.weight * inst.channel.power_cost[l] > 0
+    ]
+    return cp.sum(cp.hstack(terms)) if terms else cp.Constant(0.0)
+
+
 class GGPModel:
     """The parametrised relaxed/restricted convex problem (built once, DPP)."""
 
@@ -107,15 +127,7 @@ class GGPModel:
                 cons.append(cp.sum(cp.hstack(f1)) <= 1.0 + self.rho_on * rho_f)  # F1
             rhs = (1 - al) * D0[sp] + (cp.sum(cp.hstack([k * sec_d[s, a] for s, a, k in ks])) if ks else 0.0)
             cons.append(cp.exp(zdd[sp]) <= rhs)  # F2
-        obj_terms = [inst.mdp.cost[s, a] * cp.exp(zd[s, a]) for s in range(n) for a in range(m) if inst.mdp.cost[s, a] > 0]
-        obj_terms += [
-            inst.weight * inst.channel.power_cost[l] * cp.exp(zu[s, l] + zdd[s])
-            for s in range(n)
-            for l in range(lv)
-            if inst.weight * inst.channel.power_cost[l] > 0
-        ]
-        obj = cp.sum(cp.hstack(obj_terms)) if obj_terms else cp.Constant(0.0)
-        self.problem = cp.Problem(cp.Minimize(obj), cons)
+        self.problem = cp.Problem(cp.Minimize(_cost_posynomial(inst, zd, zu, zdd)), cons)
         assert self.problem.is_dcp(dpp=True)  # type: ignore[call-arg]  # documented keyword; cvxpy's annotation omits it
         self.rho_cost = eps * (float(inst.mdp.cost.sum()) + inst.weight * float(inst.channel.power_cost.sum()))
 
@@ -257,15 +269,7 @@ class GGPPolicyModel:
                 cons.append(cp.sum(cp.hstack(f1)) <= 1.0 + self.rho_on * rho_f)  # F1
             rhs = (1 - al) * D0[sp] + (cp.sum(cp.hstack([k * sec_f[s, a] for s, a, k in ks])) if ks else 0.0)
             cons.append(cp.exp(zdd[sp]) <= rhs + self.off * 1.0)  # F2 (d <= 1 anyway)
-        obj_terms = [inst.mdp.cost[s, a] * cp.exp(zpd[s, a]) for s in range(n) for a in range(m) if inst.mdp.cost[s, a] > 0]
-        obj_terms += [
-            inst.weight * inst.channel.power_cost[l] * cp.exp(zu[s, l] + zdd[s])
-            for s in range(n)
-            for l in range(lv)
-            if inst.weight * inst.channel.power_cost[l] > 0
-        ]
-        obj = cp.sum(cp.hstack(obj_terms)) if obj_terms else cp.Constant(0.0)
-        self.problem = cp.Problem(cp.Minimize(obj), cons)
+        self.problem = cp.Problem(cp.Minimize(_cost_posynomial(inst, zpd, zu, zdd)), cons)
         assert self.problem.is_dcp(dpp=True)  # type: ignore[call-arg]  # documented keyword; cvxpy's annotation omits it
         per_state = inst.mdp.cost.sum(axis=1) + inst.weight * float(inst.channel.power_cost.sum())
         self.rho_cost = eps * float(per_state.max())  # sum_s d[s] = 1
