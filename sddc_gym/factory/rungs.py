@@ -1,0 +1,92 @@
+"""The named rungs of the factory ladder: N = 2, 4, 8, 16, 32, 64 joint forklift states (docs/factory.md).
+
+Every rung lives on the same 8 x 5 floor with the AP at the left wall and the arm at the right: the
+line of sight runs along row 2. Rungs differ in the forklifts and their routes:
+
+====  ==  ==========================  ==
+N     K   route lengths               M
+====  ==  ==========================  ==
+2     1   2                           2
+4     1   4 (a 2 x 2 loop)            2
+8     1   8 (a ring round a cell)     2
+16    2   4, 4                        4
+32    2   8, 4                        4
+64    3   4, 4, 4                     8
+====  ==  ==========================  ==
+
+The instance of each rung is shipped as package data (``sddc_gym/data/factory/N{n}.json``, written by
+``python -m sddc_gym.factory generate``); :func:`rung_instance` reads it.
+"""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+from ..codesign.problem import CodesignInstance
+from .floor import Cell, FactoryFloor
+
+RUNGS: tuple[int, ...] = (2, 4, 8, 16, 32, 64)
+WIDTH, HEIGHT = 8, 5
+AP = (0.5, 2.35)
+ARM = (7.5, 2.65)
+
+_LOOP_A = ((1, 2), (2, 2), (2, 1), (1, 1))
+_LOOP_B = ((3, 2), (4, 2), (4, 3), (3, 3))
+_LOOP_C = ((5, 2), (6, 2), (6, 1), (5, 1))
+_RING_A = ((1, 1), (2, 1), (3, 1), (3, 2), (3, 3), (2, 3), (1, 3), (1, 2))
+_RING_B = ((3, 1), (4, 1), (5, 1), (5, 2), (5, 3), (4, 3), (3, 3), (3, 2))
+_LOOP_D = ((5, 2), (6, 2), (6, 3), (5, 3))
+
+_ROUTES: dict[int, tuple[tuple[Cell, ...], ...]] = {
+    2: (((3, 2), (3, 3)),),
+    4: (_LOOP_B,),
+    8: (_RING_B,),
+    16: (_LOOP_A, _LOOP_D),
+    32: (_RING_A, _LOOP_D),
+    64: (_LOOP_A, _LOOP_B, _LOOP_C),
+}
+
+
+def _check_rung(n: object) -> int:
+    if isinstance(n, bool) or not isinstance(n, int) or n not in RUNGS:
+        raise ValueError(f"n: must be one of the rungs {RUNGS}, got {n!r}")
+    return n
+
+
+def rung_floor(n: int) -> FactoryFloor:
+    """The floor of rung ``n``.
+
+    :param n: one of :data:`RUNGS`.
+    :raises ValueError: ``n`` is not a rung.
+    """
+    n = _check_rung(n)
+    return FactoryFloor(name=f"factory-N{n}", width=WIDTH, height=HEIGHT, routes=_ROUTES[n], ap=AP, arm=ARM)
+
+
+def rung_path(n: int) -> Path:
+    """Path of the shipped instance JSON of rung ``n`` (``sddc_gym/data/factory/N{n}.json``).
+
+    :param n: one of :data:`RUNGS`.
+    :raises ValueError: ``n`` is not a rung.
+    """
+    n = _check_rung(n)
+    return Path(str(resources.files("sddc_gym.data").joinpath("factory", f"N{n}.json")))
+
+
+def rung_instance(n: int) -> CodesignInstance:
+    """The shipped instance of rung ``n`` (read from :func:`rung_path`).
+
+    :param n: one of :data:`RUNGS`.
+    :raises ValueError: ``n`` is not a rung, or the file is missing or invalid (one line).
+    """
+    return CodesignInstance.from_json(rung_path(n))
+
+
+def env_id(n: int) -> str:
+    """The Gymnasium id of rung ``n``: ``"SDDC-Factory-N{n}-v0"``.
+
+    :param n: one of :data:`RUNGS`.
+    :raises ValueError: ``n`` is not a rung.
+    """
+    return f"SDDC-Factory-N{_check_rung(n)}-v0"
