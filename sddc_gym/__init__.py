@@ -2,7 +2,8 @@
 
 Importing the package registers the Gymnasium environments ``SDDC-ArmForklift-v0`` (certificate
 profile ``proven``, ``T = 0.005 s``) and ``SDDC-ArmForklift-Paper-v0`` (profile ``paper``,
-``T = 0.05 s``).
+``T = 0.05 s``), and the factory ladder ``SDDC-Factory-N{n}-v0`` for ``n`` in 2, 4, 8, 16, 32, 64
+(docs/factory.md; the instance of each rung is shipped in ``sddc_gym/data/factory/``).
 """
 
 __version__ = "0.1.0"
@@ -27,4 +28,17 @@ for _id, _kwargs in _ENVS.items():
             entry_point="sddc_gym.envs.arm_forklift:ArmForkliftEnv",
             vector_entry_point="sddc_gym.envs.vector:ArmForkliftVectorEnv",
             kwargs=dict(_kwargs),
+        )
+
+# The factory ladder (docs/factory.md); the rungs are sddc_gym.factory.RUNGS, repeated here so that
+# registering does not import the factory package (a test checks the two agree).
+_FACTORY_RUNGS = (2, 4, 8, 16, 32, 64)
+for _n in _FACTORY_RUNGS:
+    _id = f"SDDC-Factory-N{_n}-v0"
+    if _id not in _registry:
+        _register(
+            id=_id,
+            entry_point="sddc_gym.factory.env:FactoryEnv",
+            vector_entry_point="sddc_gym.factory.env:FactoryVectorEnv",
+            kwargs={"rung": _n},
         )

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..certificate import get_profile
-from ..channel import SDDCChannel
+from ..channel import SDDCChannel, rayleigh_outage
 from ..codesign.exact import least_kappa, mdp_optimum
 from ..codesign.problem import CodesignInstance
 from ..forklift import FiniteMDP
@@ -23,6 +23,8 @@ from .floor import FactoryFloor, joint_cost, joint_transitions, shadow_factor
 PROFILE = "proven"
 #: Significant digits kept in the chosen ``T`` (a readable number; binding is re-checked after rounding).
 T_DIGITS = 3
+#: Decimals kept in ``theta``.
+THETA_DECIMALS = 12
 
 
 @dataclass(frozen=True)
@@ -53,16 +55,14 @@ class Calibration:
 def floor_channel(floor: FactoryFloor) -> SDDCChannel:
     """The SDDC of the floor: the corrected Rayleigh outage under the geometric shadowing ``psi(s)``.
 
+    ``theta`` is rounded to :data:`THETA_DECIMALS` decimals so that the shipped JSON does not depend
+    on the last bit of the platform's ``expm1``.
+
     :param floor: the floor.
     """
-    return SDDCChannel.from_rayleigh(
-        shadow_factor(floor),
-        np.array(floor.power_levels),
-        np.array(floor.power_cost),
-        noise_power=floor.noise_power,
-        snr_threshold=floor.snr_threshold,
-        sigma=floor.sigma,
-    )
+    levels = np.array(floor.power_levels)
+    theta = rayleigh_outage(shadow_factor(floor), levels, floor.noise_power, floor.snr_threshold, floor.sigma)
+    return SDDCChannel(outage=np.round(theta, THETA_DECIMALS), power_cost=np.array(floor.power_cost), power_levels=levels)
 
 
 def floor_mdp(floor: FactoryFloor) -> FiniteMDP:
@@ -131,5 +131,7 @@ def factory_instance(floor: FactoryFloor) -> CodesignInstance:
         raise ValueError(f"tightness: no T > 0 admits kappa {target:.6g} on floor {floor.name!r} (the threshold is below it at every T)")
     inst = probe.with_T(_round_sig(T_exact, T_DIGITS))
     if not calibrate(inst).binding:
-        raise ValueError(f"tightness: after rounding T to {inst.T!r} the constraint of floor {floor.name!r} no longer binds; move tightness")
+        raise ValueError(
+            f"tightness: after rounding T to {inst.T!r} the constraint of floor {floor.name!r} no longer binds; move tightness"
+        )
     return inst
