@@ -99,7 +99,7 @@ def _table(solve_seconds: float | None) -> int:
             if res.status == "optimal":
                 row += f" {res.cost:.6f} ({took:.1f} s) |"
             else:
-                row += f" open: gap {res.gap:.3g} after {took:.0f} s |"
+                row += f" open after {took:.0f} s: {res.lower_bound:.4f} <= J <= {res.cost:.4f} |"
         print(row, flush=True)
     return 0
 

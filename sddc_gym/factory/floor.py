@@ -76,7 +76,7 @@ class FactoryFloor:
     noise_power: float = 1.0
     sigma: float = 1.0
     slip: float = 0.1
-    idle_cost: float = 1.0
+    idle_cost: float = 0.5
     move_cost: float = 0.4
     weight: float = 1.0
     alpha: float = 0.8
