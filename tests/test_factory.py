@@ -159,7 +159,7 @@ def test_bad_floors_raise_one_value_error_naming_the_field(change, field):
 
 
 @pytest.mark.parametrize("fn", [rung_floor, rung_instance, rung_path, env_id])
-@pytest.mark.parametrize("bad", [3, 0, True, "16", 128])
+@pytest.mark.parametrize("bad", [3, 0, True, "16", 16.0, 128])
 def test_bad_rung_names_n_and_lists_the_rungs(fn, bad):
     with pytest.raises(ValueError, match=r"^n: must be one of the rungs \(2, 4, 8, 16, 32, 64\)"):
         fn(bad)
@@ -174,6 +174,7 @@ def test_rungs_and_env_ids():
         assert env_id(n) in gym.registry
         floor = rung_floor(n)
         assert floor.n_states == n and floor.n_actions <= 9
+    assert rung_floor(np.int64(16)) == rung_floor(16)
 
 
 @pytest.mark.parametrize("n", RUNGS)

@@ -40,7 +40,7 @@ class FactoryVectorEnv(ArmForkliftVectorEnv):
     :param kwargs: the other arguments of :class:`~sddc_gym.envs.ArmForkliftVectorEnv` (not ``instance``).
     """
 
-    def __init__(self, num_envs: int = 1, rung: int = 2, **kwargs: Any) -> None:
+    def __init__(self, num_envs: int = 1, *, rung: int, **kwargs: Any) -> None:
         _no_instance(kwargs)
         super().__init__(num_envs=num_envs, instance=rung_instance(rung), **kwargs)
         self.rung = rung

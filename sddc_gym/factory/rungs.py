@@ -20,8 +20,11 @@ The instance of each rung is shipped as package data (``sddc_gym/data/factory/N{
 
 from __future__ import annotations
 
+from functools import lru_cache
 from importlib import resources
 from pathlib import Path
+
+import numpy as np
 
 from ..codesign.problem import CodesignInstance
 from .floor import Cell, FactoryFloor
@@ -49,9 +52,9 @@ _ROUTES: dict[int, tuple[tuple[Cell, ...], ...]] = {
 
 
 def _check_rung(n: object) -> int:
-    if isinstance(n, bool) or not isinstance(n, int) or n not in RUNGS:
+    if isinstance(n, (bool, np.bool_)) or not isinstance(n, (int, np.integer)) or int(n) not in RUNGS:
         raise ValueError(f"n: must be one of the rungs {RUNGS}, got {n!r}")
-    return n
+    return int(n)
 
 
 def rung_floor(n: int) -> FactoryFloor:
@@ -74,8 +77,9 @@ def rung_path(n: int) -> Path:
     return Path(str(resources.files("sddc_gym.data").joinpath("factory", f"N{n}.json")))
 
 
+@lru_cache(maxsize=None, typed=True)
 def rung_instance(n: int) -> CodesignInstance:
-    """The shipped instance of rung ``n`` (read from :func:`rung_path`).
+    """The shipped instance of rung ``n`` (read from :func:`rung_path` once; the instance is immutable).
 
     :param n: one of :data:`RUNGS`.
     :raises ValueError: ``n`` is not a rung, or the file is missing or invalid (one line).
