@@ -1,4 +1,10 @@
-"""Score every run and the reference policies on the same episodes (what ``evaluate.py`` calls)."""
+"""Score every run and the reference policies on the same episodes (what ``evaluate.py`` calls).
+
+Split like SB3's ``collect_rollouts`` / ``train``: :func:`discover_jobs` turns the runs on disk into
+scoring tasks (:func:`run_job`, scored by :func:`~baselines.evaluation.score_run_job`),
+:class:`SummaryWriter` folds the outcomes into the summary table (rewritten after every policy, so a
+crash keeps the rows so far) and :func:`evaluate_all` wires them together and writes the final files.
+"""
 
 from __future__ import annotations
 
@@ -9,13 +15,207 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
+from sddc_gym.codesign.problem import CodesignInstance
+
 from .cli import check_writable
 from .envs import certifiable, check_obs_mode, make_instance
 from .evaluation import RunJob, score, score_run_job
 from .ray_backend import TaskOutcome, check_backend, run_tasks
-from .references import build_references
+from .references import References, build_references
 from .report import plot_costs, plot_learning_curves, write_csv, write_json
-from .runs import find_runs
+from .runs import Run, find_runs
+
+
+def warn_if_uncertifiable(instance: CodesignInstance, profile: str) -> tuple[bool, float]:
+    """Warn when the certificate certifies no policy at the instance's ``T``.
+
+    :param instance: the evaluation instance.
+    :param profile: its certificate profile (for the message).
+    :return: ``(certifiable, largest certifiable T)``.
+    """
+    ok, T_max = certifiable(instance)
+    if not ok:
+        warnings.warn(
+            f"T = {float(instance.T):g} s: the {profile} certificate certifies no policy (largest certifiable T {T_max:.6g} s); no oracle, certified is false for all",
+            stacklevel=3,
+        )
+    return ok, T_max
+
+
+def mismatches(run: Run, instance: CodesignInstance, profile: str) -> list[str]:
+    """Why a run's training setting differs from the evaluation's (``T``, profile, norm); empty if it does not.
+
+    :param run: a run found on disk.
+    :param instance: the evaluation instance.
+    :param profile: the evaluation certificate profile.
+    """
+    out = []
+    T_eval = float(instance.T)
+    if abs(float(run.config.get("T", T_eval)) - T_eval) > 1e-12:
+        out.append(f"{run.name}: trained at T={run.config.get('T')}, evaluated at T={T_eval}")
+    trained = (run.config.get("profile", "paper"), run.config.get("norm", "aggregated"))  # runs from before profiles: the paper's
+    if trained != (profile, instance.norm):
+        out.append(f"{run.name}: trained under profile {trained[0]} / norm {trained[1]}, evaluated under {profile} / {instance.norm}")
+    return out
+
+
+def run_job(run: Run, **scoring: Any) -> RunJob:
+    """The scoring task of one run.
+
+    :param run: a run found on disk.
+    :param scoring: the remaining :class:`~baselines.evaluation.RunJob` fields (``T``, ``constants``,
+        ``profile``, ``norm``, ``oracle_cost``, ``episodes``, ``seed``, ``batch``, ``curve_episodes``).
+    """
+    extra = {
+        "kind": "run",
+        "algo": run.algo,
+        "seed": run.seed,
+        "obs_mode": run.obs_mode,
+        "status": run.status,
+        "model": run.model_path.name,
+    }
+    return RunJob(
+        name=run.name,
+        algo=run.algo,
+        model_path=str(run.model_path.resolve()),
+        obs_mode=run.obs_mode,
+        extra=extra,
+        checkpoints=tuple((int(n), str(p.resolve())) for n, p in run.checkpoints()),
+        **scoring,
+    )
+
+
+def discover_jobs(runs_dir: str | Path | None, instance: CodesignInstance, problems: list[str], **scoring: Any) -> list[RunJob]:
+    """The scoring tasks of the runs in ``runs_dir``, in their order; warns about runs trained under another setting.
+
+    :param runs_dir: ``train.py``'s output folder (missing/empty: no runs).
+    :param instance: the evaluation instance.
+    :param problems: runs that cannot be loaded are appended here.
+    :param scoring: the :class:`~baselines.evaluation.RunJob` scoring fields (``profile`` among them).
+    """
+    jobs = []
+    for run in find_runs(runs_dir, problems):
+        for message in mismatches(run, instance, scoring["profile"]):
+            warnings.warn(message, stacklevel=3)  # points at evaluate_all's caller
+        jobs.append(run_job(run, **scoring))
+    return jobs
+
+
+class SummaryWriter:
+    """The summary table, built from the reference rows and the run outcomes so far.
+
+    :param out: output folder (``summary.json`` is rewritten there by :meth:`write`).
+    :param header: the summary's fixed fields (instance, settings), in output order.
+    :param jobs: the run tasks, in the runs' order.
+    :param problems: problems found before scoring (runs that could not be loaded).
+    :param started: ``time.perf_counter()`` at the start of the evaluation (``seconds`` counts from it).
+    """
+
+    def __init__(self, out: Path, header: dict[str, Any], jobs: list[RunJob], problems: list[str], started: float) -> None:
+        self.out = out
+        self.header = header
+        self.jobs = jobs
+        self.problems = problems
+        self.ref_rows: list[dict[str, Any]] = []
+        self.outcomes: dict[int, TaskOutcome] = {}
+        self.started = started
+
+    def summary(self, done: bool) -> dict[str, Any]:
+        """The summary object now: the runs in their own order whatever order the tasks finished in,
+        checkpoint problems last.
+
+        :param done: every task has finished (``complete``).
+        """
+        rows, curves, run_problems, later = list(self.ref_rows), {}, [], []
+        for i, job in enumerate(self.jobs):
+            o = self.outcomes.get(i)
+            if o is None:
+                continue
+            if not o.ok:
+                run_problems.append(f"{job.name}: skipped, scoring failed ({o.error})")
+            elif o.result["row"] is None:
+                run_problems.extend(o.result["problems"])
+            else:
+                rows.append(o.result["row"])
+                later.extend(o.result["problems"])
+                if o.result["curve"] is not None:
+                    curves[job.name] = o.result["curve"]
+        return {
+            **self.header,
+            "policies": rows,
+            "learning_curves": curves,
+            "problems": self.problems + run_problems + later,
+            "complete": done,
+            "seconds": time.perf_counter() - self.started,
+        }
+
+    def write(self, done: bool = False) -> dict[str, Any]:
+        """Write ``summary.json`` (incremental while ``done`` is false) and return the summary.
+
+        :param done: every task has finished.
+        """
+        summary = self.summary(done)
+        write_json(summary, self.out / "summary.json")
+        return summary
+
+    def add_reference(self, row: dict[str, Any]) -> None:
+        """Record a reference policy's row and rewrite the summary.
+
+        :param row: the policy's :meth:`~baselines.evaluation.PolicyScore.to_dict`.
+        """
+        self.ref_rows.append(row)
+        self.write()
+
+    def run_done(self, i: int, outcome: TaskOutcome) -> None:
+        """Record run task ``i``'s outcome and rewrite the summary (``run_tasks``'s ``on_done``).
+
+        :param i: index into :attr:`jobs`.
+        :param outcome: the task's outcome.
+        """
+        self.outcomes[i] = outcome
+        self.write()
+
+
+def summary_header(instance: CodesignInstance, refs: References, profile: str, constants: str, **settings: Any) -> dict[str, Any]:
+    """The summary's fixed fields, in output order.
+
+    :param instance: the evaluation instance.
+    :param refs: the reference policies (for the oracle cost).
+    :param profile: certificate profile.
+    :param constants: certificate constants.
+    :param settings: ``certifiable``, ``largest_certifiable_T``, ``episodes``, ``seed``, ``obs_mode``.
+    """
+    return {
+        "profile": profile,
+        "norm": instance.norm,
+        "T": float(instance.T),
+        "r_safe": float(instance.r_safe),
+        "threshold": float(instance.threshold),
+        "bound_level": instance.bound_level,
+        "sound": bool(instance.certificate.sound),
+        "constants": constants,
+        "certifiable": bool(settings["certifiable"]),
+        "largest_certifiable_T": float(settings["largest_certifiable_T"]),
+        "xi": float(instance.xi),
+        "oracle_cost": refs.oracle_cost,
+        "alpha": float(instance.alpha),
+        "episodes": int(settings["episodes"]),
+        "seed": int(settings["seed"]),
+        "obs_mode": settings["obs_mode"],
+    }
+
+
+def write_outputs(summary: dict[str, Any], out: Path) -> None:
+    """Write the final ``summary.json``, ``summary.csv``, ``costs.png`` and (with curves) ``learning_curves.png``.
+
+    :param summary: the complete summary.
+    :param out: output folder.
+    """
+    write_json(summary, out / "summary.json")
+    write_csv(summary, out / "summary.csv")
+    plot_costs(summary, out / "costs.png")
+    if summary["learning_curves"]:
+        plot_learning_curves(summary, out / "learning_curves.png")
 
 
 def evaluate_all(
@@ -66,105 +266,29 @@ def evaluate_all(
     out = Path(out)
     check_writable(out)
     instance = make_instance(T, constants, profile, norm)
-    T_eval = float(instance.T)
-    ok, T_max = certifiable(instance)
-    if not ok:
-        warnings.warn(
-            f"T = {T_eval:g} s: the {profile} certificate certifies no policy (largest certifiable T {T_max:.6g} s); no oracle, certified is false for all",
-            stacklevel=2,
-        )
+    ok, T_max = warn_if_uncertifiable(instance, profile)
     refs = build_references(instance)
-    oracle_cost = refs.oracle_cost
-    ref_rows: list[dict[str, Any]] = []
     problems: list[str] = []
-    runs = find_runs(runs_dir, problems)
-    jobs: list[RunJob] = []
-    for run in runs:
-        if abs(float(run.config.get("T", T_eval)) - T_eval) > 1e-12:
-            warnings.warn(f"{run.name}: trained at T={run.config.get('T')}, evaluated at T={T_eval}", stacklevel=2)
-        trained = (run.config.get("profile", "paper"), run.config.get("norm", "aggregated"))  # runs from before profiles: the paper's
-        if trained != (profile, instance.norm):
-            warnings.warn(
-                f"{run.name}: trained under profile {trained[0]} / norm {trained[1]}, evaluated under {profile} / {instance.norm}",
-                stacklevel=2,
-            )
-        extra = {
-            "kind": "run",
-            "algo": run.algo,
-            "seed": run.seed,
-            "obs_mode": run.obs_mode,
-            "status": run.status,
-            "model": run.model_path.name,
-        }
-        jobs.append(
-            RunJob(
-                name=run.name,
-                algo=run.algo,
-                model_path=str(run.model_path.resolve()),
-                obs_mode=run.obs_mode,
-                extra=extra,
-                checkpoints=tuple((int(n), str(p.resolve())) for n, p in run.checkpoints()),
-                T=T,
-                constants=constants,
-                profile=profile,
-                norm=norm,
-                oracle_cost=oracle_cost,
-                episodes=episodes,
-                seed=seed,
-                batch=batch,
-                curve_episodes=curve_episodes,
-            )
-        )
-    outcomes: dict[int, TaskOutcome] = {}
-
-    def summary_now(done: bool) -> dict[str, Any]:
-        # the runs in their own order, whatever order the tasks finished in; checkpoint problems last
-        rows, curves, run_problems, later = list(ref_rows), {}, [], []
-        for i, job in enumerate(jobs):
-            o = outcomes.get(i)
-            if o is None:
-                continue
-            if not o.ok:
-                run_problems.append(f"{job.name}: skipped, scoring failed ({o.error})")
-            elif o.result["row"] is None:
-                run_problems.extend(o.result["problems"])
-            else:
-                rows.append(o.result["row"])
-                later.extend(o.result["problems"])
-                if o.result["curve"] is not None:
-                    curves[job.name] = o.result["curve"]
-        return {
-            "profile": profile,
-            "norm": instance.norm,
-            "T": T_eval,
-            "r_safe": float(instance.r_safe),
-            "threshold": float(instance.threshold),
-            "bound_level": instance.bound_level,
-            "sound": bool(instance.certificate.sound),
-            "constants": constants,
-            "certifiable": bool(ok),
-            "largest_certifiable_T": float(T_max),
-            "xi": float(instance.xi),
-            "oracle_cost": oracle_cost,
-            "alpha": float(instance.alpha),
-            "episodes": int(episodes),
-            "seed": int(seed),
-            "obs_mode": obs_mode,
-            "policies": rows,
-            "learning_curves": curves,
-            "problems": problems + run_problems + later,
-            "complete": done,
-            "seconds": time.perf_counter() - started,
-        }
-
+    jobs = discover_jobs(
+        runs_dir,
+        instance,
+        problems,
+        profile=profile,
+        T=T,
+        constants=constants,
+        norm=norm,
+        oracle_cost=refs.oracle_cost,
+        episodes=episodes,
+        seed=seed,
+        batch=batch,
+        curve_episodes=curve_episodes,
+    )
+    header = summary_header(
+        instance, refs, profile, constants, certifiable=ok, largest_certifiable_T=T_max, episodes=episodes, seed=seed, obs_mode=obs_mode
+    )
+    writer = SummaryWriter(out, header, jobs, problems, started)
     for pol in tqdm(refs.policies, desc="evaluate", disable=not progress, leave=False):
-        ref_rows.append(score(pol, instance, oracle_cost, obs_mode, episodes, seed, batch, extra={"kind": "reference"}).to_dict())
-        write_json(summary_now(False), out / "summary.json")  # incremental: a crash keeps the rows so far
-
-    def run_done(i: int, outcome: TaskOutcome) -> None:
-        outcomes[i] = outcome
-        write_json(summary_now(False), out / "summary.json")
-
+        writer.add_reference(score(pol, instance, refs.oracle_cost, obs_mode, episodes, seed, batch, extra={"kind": "reference"}).to_dict())
     run_tasks(
         score_run_job,
         jobs,
@@ -174,12 +298,8 @@ def evaluate_all(
         address=address,
         desc="evaluate runs",
         progress=progress,
-        on_done=run_done,
+        on_done=writer.run_done,
     )
-    summary = summary_now(True)
-    write_json(summary, out / "summary.json")
-    write_csv(summary, out / "summary.csv")
-    plot_costs(summary, out / "costs.png")
-    if summary["learning_curves"]:
-        plot_learning_curves(summary, out / "learning_curves.png")
+    summary = writer.summary(True)
+    write_outputs(summary, out)
     return summary

@@ -1,9 +1,9 @@
 """A codebase people can carry on: no Python file over 600 lines, no function over 100 lines.
 
 Measured with ``ast`` over the library (``sddc_gym/``), the application (``baselines/``) and the two
-entry scripts. The known offenders that remain are listed with their current sizes: the test fails
-if one of them grows, or if a new offender appears. Shrink an entry (or drop it) when you split the
-code; the goal is an empty allow-list.
+entry scripts. The allow-lists are empty and should stay so; the mechanism is kept for an offender
+that cannot be split at once: list it with its current size, the test then fails if it grows, and an
+entry must be dropped once its code is split (:func:`test_the_allow_lists_are_current`).
 """
 
 from __future__ import annotations
@@ -18,9 +18,7 @@ MAX_FUNCTION_LINES = 100
 #: ``path -> lines`` of files still over :data:`MAX_FILE_LINES`.
 FILE_ALLOW: dict[str, int] = {}
 #: ``path:qualified name -> lines`` of functions still over :data:`MAX_FUNCTION_LINES`.
-FUNCTION_ALLOW: dict[str, int] = {
-    "baselines/pipeline.py:evaluate_all": 165,
-}
+FUNCTION_ALLOW: dict[str, int] = {}
 
 
 def python_files() -> list[Path]:
