@@ -55,6 +55,18 @@ def check_nonnegative(arr: np.ndarray, field: str) -> None:
         raise ValueError(f"{field}: must be >= 0")
 
 
+def check_not_boolean(value: Any, field: str) -> Any:
+    """``value`` unless it is a boolean (``True`` would read as 1 in the numeric checks).
+
+    :param value: a value about to be read as a number.
+    :param field: its name, for the message.
+    :raises ValueError: one line naming the field.
+    """
+    if isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{field}: must be a number, got {value!r}")
+    return value
+
+
 def check_positive(value: float, field: str) -> float:
     try:
         v = float(value)

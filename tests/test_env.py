@@ -195,8 +195,8 @@ def test_custom_instance_protocol() -> None:
 
 
 def test_codesign_instance_plugs_in() -> None:
-    problem = pytest.importorskip("sddc_gym.codesign.problem")
-    inst = problem.paper_instance()
+    instances = pytest.importorskip("sddc_gym.codesign.instances")
+    inst = instances.paper_instance()
     env = ArmForkliftEnv(instance=inst)
     obs, _ = env.reset(seed=0)
     _, r, _, _, info = env.step(np.array([1, 0]))

@@ -9,7 +9,8 @@ Public API::
 """
 
 from .exact import least_kappa, mdp_optimum
-from .problem import CodesignInstance, paper_instance, random_instance
+from .instances import paper_instance, random_instance
+from .problem import CodesignInstance
 from .separation import DesignResult, SeparationResult, separation
 from .solver import METHODS, CodesignResult, solve
 

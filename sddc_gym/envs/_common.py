@@ -68,7 +68,7 @@ def paper_env_instance(profile: str = DEFAULT_PROFILE) -> InstanceLike:
 
     :param profile: ``"proven"`` (default, ``T = 0.005 s``) or ``"paper"`` (``T = 0.05 s``).
     """
-    from ..codesign.problem import paper_instance
+    from ..codesign.instances import paper_instance
 
     return paper_instance(profile=check_profile(profile))
 
