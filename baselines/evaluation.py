@@ -37,7 +37,7 @@ import torch
 
 from sddc_gym.certificate import CERT_TOL
 from sddc_gym.codesign.problem import CodesignInstance
-from sddc_gym.simulation import sample_categorical
+from sddc_gym.kernels import sample_categorical
 
 from .certificate_torch import policy_tables
 from .envs import make_vector_env

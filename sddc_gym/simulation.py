@@ -1,23 +1,44 @@
-"""Monte Carlo of the closed loop under stationary forklift and power policies.
+"""Monte Carlo of the closed loop under stationary forklift and power policies: the one Monte Carlo path.
 
 One sample path = forklift chain ``s_k``, power levels ``l_k ~ u[s_k]``, deliveries
-``~ Bernoulli(1 - theta[s_k][l_k])`` and the networked arm, over ``n_steps``
-transmission intervals. All paths advance together (batched closed-form dynamics).
+``~ Bernoulli(1 - theta[s_k][l_k])`` and the networked arm, over ``n_steps`` transmission
+intervals. Every path advances through the native vector env's
+:meth:`~sddc_gym.envs.vector.ArmForkliftVectorEnv.advance` (no autoreset; a diverging path keeps
+going as inf/nan): the env draws the initial states, the packet fates, the forklift moves and the
+disturbances from its own generator, the policies draw from a second one (both spawned from
+``seed``), so a path depends only on the seed, not on the backend.
+
+Backends (:data:`BACKENDS`) name the arm integrator: ``"compiled"``, the env's numba kernel
+(:func:`sddc_gym.kernels.arm_interval`), and ``"numpy"``, the closed forms of
+:func:`sddc_gym.arm.batched_step` integrated alongside from the same initial state, deliveries and
+disturbances: the reference the compiled kernel is tested against (equal to round-off).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from tqdm.auto import tqdm
 
 from ._validation import check_positive, check_positive_int
-from .arm import ArmParameters, LoopConfig, batched_step, reference, tracking_error
+from .arm import ArmParameters, LoopConfig, batched_step, tracking_error
 from .channel import SDDCChannel
+from .envs.vector import ArmForkliftVectorEnv
 from .forklift import FiniteMDP, check_policy
+from .kernels import sample_categorical
 
+#: Arm integrators: the compiled kernel of the vector env, and the numpy closed forms (test oracle).
 BACKENDS: tuple[str, ...] = ("compiled", "numpy")
+
+
+def check_backend(backend: str) -> str:
+    """``backend`` if it is one of :data:`BACKENDS`, else one ``ValueError`` naming the field."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: must be one of {BACKENDS}, got {backend!r}")
+    return backend
 
 
 @dataclass(frozen=True)
@@ -44,9 +65,15 @@ class PathBundle:
         return np.where(np.isfinite(norm), norm, np.inf)
 
 
-def sample_categorical(probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One draw per row of ``probs`` (shape ``(B, K)``) by inverse CDF."""
-    return np.minimum((rng.random((probs.shape[0], 1)) >= np.cumsum(probs, axis=1)).sum(axis=1), probs.shape[1] - 1)
+@dataclass(frozen=True)
+class _Plant:
+    """The part of a co-design instance the vector env needs (weight and discount only price the rewards, unused here)."""
+
+    mdp: FiniteMDP
+    channel: SDDCChannel
+    T: float
+    weight: float = 0.0
+    alpha: float = 0.5
 
 
 def _check_policy_batch(policy: np.ndarray, shape: tuple[int, int], n_paths: int, field: str) -> np.ndarray:
@@ -61,21 +88,9 @@ def _check_policy_batch(policy: np.ndarray, shape: tuple[int, int], n_paths: int
     return np.broadcast_to(np.asarray(check_policy(arr, shape, field)), (n_paths, *shape))
 
 
-def _advance_fn(backend: str, params: ArmParameters, loop: LoopConfig):  # noqa: ANN202 - a closure over the backend
-    if backend not in BACKENDS:
-        raise ValueError(f"backend: must be one of {BACKENDS}, got {backend!r}")
-    if backend == "compiled":
-        from .kernels import arm_interval_numpy
-
-        def advance(t, q, qd, qh, vh, delivered, w):  # noqa: ANN001, ANN202 - same signature as batched_step
-            return arm_interval_numpy(params, loop, t, q, qd, qh, vh, delivered, w)
-
-        return advance
-
-    def advance_numpy(t, q, qd, qh, vh, delivered, w):  # noqa: ANN001, ANN202
-        return batched_step(t, q, qd, qh, vh, delivered, params, loop, w)
-
-    return advance_numpy
+def n_intervals(seconds: float, T: float) -> int:
+    """``ceil(seconds / T)`` transmission intervals (a hair of tolerance for round-off in ``seconds / T``)."""
+    return int(np.ceil(float(seconds) / T - 1e-9))
 
 
 def _run(
@@ -91,34 +106,53 @@ def _run(
     seed: int,
     progress: bool,
     backend: str,
-):  # noqa: ANN202 - a generator of (k, s, level, delivered, x(t_{k+1}))
-    """The one Monte Carlo loop: yields ``(k, s_k, l_k, delivered_k, x(t_{k+1}))`` per interval, after ``x(0)`` as ``k = -1``."""
-    advance = _advance_fn(backend, params, loop)
+) -> Iterator[tuple[int, Any, Any, Any, np.ndarray]]:  # Any: None for k = -1, else arrays
+    """The one Monte Carlo loop: yields ``(k, s_k, l_k, delivered_k, x(t_{k+1}))`` per interval, after ``x(0)`` as ``k = -1``.
+
+    Validates every argument before anything runs (one ``ValueError`` naming the field).
+    """
+    check_backend(backend)
     n_paths = check_positive_int(n_paths, "n_paths")
     seconds = check_positive(seconds, "seconds")
     pi = _check_policy_batch(forklift_policy, (mdp.n_states, mdp.n_actions), n_paths, "forklift_policy")
     u = _check_policy_batch(power_policy, (mdp.n_states, channel.n_levels), n_paths, "power_policy")
+    n_steps = n_intervals(seconds, loop.T)
+    venv = ArmForkliftVectorEnv(
+        num_envs=n_paths,
+        instance=_Plant(mdp, channel, loop.T),
+        T=loop.T,
+        n_sub=loop.n_sub,
+        max_episode_steps=n_steps,
+        disturbance=loop.disturbance,
+        init_q_noise=perturbation,
+        init_qd_noise=perturbation,
+        arm=params,
+        divergence_bound=1e300,  # no termination: diverging paths are reported through their norms
+        parallel=False,
+    )
+    env_seed, policy_seed = np.random.SeedSequence(seed).spawn(2)
+    venv.reset(seed=int(env_seed.generate_state(1)[0]))
+    rng = np.random.default_rng(policy_seed)
     rows = np.arange(n_paths)
-    rng = np.random.default_rng(seed)
-    n_steps = int(np.ceil(seconds / loop.T - 1e-9))
-    q_ref, v_ref, _ = reference(0.0, params)
-    q = q_ref + rng.uniform(-perturbation, perturbation, (n_paths, 2))
-    qd = v_ref + rng.uniform(-perturbation, perturbation, (n_paths, 2))
-    # The controller starts with a correct measurement of x(0).
-    qh, vh = q.copy(), qd.copy()
-    s = np.asarray(mdp.sample_initial(rng, size=n_paths))
-    yield -1, None, None, None, tracking_error(0.0, q, qd, params)
-    with np.errstate(all="ignore"):  # diverging paths overflow to inf/nan; reported via error norms
-        for k in tqdm(range(n_steps), desc="simulate", disable=not progress, leave=False):
-            t = k * loop.T
-            level = sample_categorical(u[rows, s], rng)
-            delivered = channel.sample_deliveries(s, level, rng)
-            w = rng.uniform(-loop.disturbance, loop.disturbance, (n_paths, 2)) if loop.disturbance > 0 else None
-            q, qd, qh, vh = advance(t, q, qd, qh, vh, delivered, w)
-            action = sample_categorical(pi[rows, s], rng)
-            s_now = s
-            s = mdp.sample_next(s, action, rng)
-            yield k, s_now, level, delivered, tracking_error(t + loop.T, q, qd, params)
+    actions = np.empty((n_paths, 2), dtype=np.int64)
+    # numpy oracle: (q, qd, qh, vh), starting like the env with a correct measurement of x(0)
+    oracle = (venv.q.copy(), venv.qd.copy(), venv.q.copy(), venv.qd.copy()) if backend == "numpy" else None
+    yield -1, None, None, None, venv.x.copy()
+    try:
+        with np.errstate(all="ignore"):  # diverging paths overflow to inf/nan; reported via error norms
+            for k in tqdm(range(n_steps), desc="simulate", disable=not progress, leave=False):
+                s = venv.state
+                actions[:, 1] = sample_categorical(u[rows, s], rng)
+                actions[:, 0] = sample_categorical(pi[rows, s], rng)
+                _, _, _, info = venv.advance(actions)
+                x = info["tracking_error"]
+                if oracle is not None:
+                    w = venv.disturbance_torque if loop.disturbance > 0 else None
+                    oracle = batched_step(k * loop.T, *oracle, info["delivered"], params, loop, w)
+                    x = tracking_error((k + 1) * loop.T, oracle[0], oracle[1], params)
+                yield k, info["forklift_state"], info["power_level"], info["delivered"], x
+    finally:
+        venv.close()
 
 
 def simulate_paths(
@@ -140,15 +174,15 @@ def simulate_paths(
     :param forklift_policy: ``pi[s][a]``, shape ``(N, M)``, or one per path ``(n_paths, N, M)``.
     :param power_policy: ``u[s][l]``, shape ``(N, L)``, or one per path ``(n_paths, N, L)``.
     :param perturbation: initial ``x(0)`` uniform on ``[-perturbation, perturbation]^4`` around the reference.
-    :param seed: seeds the one generator used for everything.
+    :param seed: seeds the env's and the policies' generators (:class:`numpy.random.SeedSequence` spawn).
     :param progress: show a progress bar.
-    :param backend: arm dynamics: ``"compiled"`` (the numba kernel of :mod:`sddc_gym.kernels`)
-        or ``"numpy"`` (:func:`sddc_gym.arm.batched_step`); equal to round-off.
+    :param backend: arm integrator (:data:`BACKENDS`): ``"compiled"`` (the vector env's numba kernel)
+        or ``"numpy"`` (:func:`sddc_gym.arm.batched_step`, the test oracle); same draws, paths equal to round-off.
     """
     it = _run(mdp, channel, forklift_policy, power_policy, n_paths, seconds, loop, params, perturbation, seed, progress, backend)
     _, _, _, _, x0 = next(it)
     n_paths = x0.shape[0]
-    n_steps = int(np.ceil(float(seconds) / loop.T - 1e-9))
+    n_steps = n_intervals(seconds, loop.T)
     error = np.empty((n_paths, n_steps + 1, 4))
     states = np.empty((n_paths, n_steps), dtype=np.int64)
     levels = np.empty((n_paths, n_steps), dtype=np.int64)
@@ -204,7 +238,7 @@ def simulate_statistics(
     late_seconds = check_positive(late_seconds, "late_seconds")
     if late_seconds > float(seconds):
         raise ValueError(f"late_seconds: must be <= seconds ({seconds}), got {late_seconds}")
-    n_steps = int(np.ceil(float(seconds) / loop.T - 1e-9))
+    n_steps = n_intervals(seconds, loop.T)
     first_late = n_steps - int(np.ceil(late_seconds / loop.T - 1e-9)) + 1  # sample index k + 1 of the window start
     it = _run(mdp, channel, forklift_policy, power_policy, n_paths, seconds, loop, params, perturbation, seed, progress, backend)
     _, _, _, _, x0 = next(it)

@@ -21,12 +21,12 @@ from sddc_gym.experiments.montecarlo import (
     TrialOutcome,
     WindowStats,
     converge_test,
-    monte_carlo,
     necessary_mati,
     settle_test,
     window_stats,
 )
 from sddc_gym.forklift import paper_two_state, stay_policy
+from sddc_gym.simulation import simulate_paths
 
 VERDICTS = ("holds", "does not hold", "partly holds", "differs because", "not run")
 
@@ -113,11 +113,11 @@ def test_backends_agree_in_distribution() -> None:
     mdp, ch = paper_two_state(), paper_channel()
     pi, u = stay_policy(0.6, 0.4), np.array([[0.0, 1.0], [0.0, 1.0]])
     stats = {}
-    for backend in ("env", "numpy"):
-        b = monte_carlo(mdp, ch, pi, u, 400, 4.0, LoopConfig(T=0.05), seed=1, backend=backend)
+    for backend in ("compiled", "numpy"):
+        b = simulate_paths(mdp, ch, pi, u, 400, 4.0, LoopConfig(T=0.05), seed=1, backend=backend)
         assert b.error.shape == (400, 81, 4)
         stats[backend] = (window_stats(b.time, b.error_norm, 1.0).mean_last, b.delivered.mean(), (b.forklift_state == 1).mean())
-    (m_env, d_env, s_env), (m_np, d_np, s_np) = stats["env"], stats["numpy"]
+    (m_env, d_env, s_env), (m_np, d_np, s_np) = stats["compiled"], stats["numpy"]
     assert m_env == pytest.approx(m_np, rel=0.1)
     assert d_env == pytest.approx(d_np, abs=0.02)
     assert s_env == pytest.approx(s_np, abs=0.03)
@@ -131,7 +131,7 @@ def test_cli_rejects_bad_arguments(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(SystemExit):
         paper.main(["--paths", "0"])
     with pytest.raises(ValueError, match="backend"):
-        monte_carlo(paper_two_state(), paper_channel(), stay_policy(0.5, 0.5), np.full((2, 2), 0.5), 2, 1.0, LoopConfig(), backend="gpu")
+        simulate_paths(paper_two_state(), paper_channel(), stay_policy(0.5, 0.5), np.full((2, 2), 0.5), 2, 1.0, LoopConfig(), backend="gpu")
 
 
 # --- the item modules: data -> tables, and the size limits of the package ---------------------------
@@ -195,7 +195,7 @@ def tiny_settings() -> paper.Settings:
         T_sweep={"aggregated": (0.05, 0.1), "paper": (0.01, 0.07)},
         ggp_time_limit=0.5,
         constants_samples=500,
-        backend="env",
+        backend="compiled",
     )
 
 

@@ -162,7 +162,7 @@ class ArmForkliftVectorEnv(VectorEnv):
         if n == 0:
             return
         rng = self.np_random
-        s0 = np.minimum(np.searchsorted(self._d0_cdf, rng.random(n), side="right"), self.cfg.n_states - 1)
+        s0 = kernels.inverse_cdf(self._d0_cdf, rng.random(n))
         q0, qd0 = sample_initial_arm(self.cfg, rng, n)
         if opts:
             s0 = opts.get("forklift_state", s0)
@@ -181,6 +181,11 @@ class ArmForkliftVectorEnv(VectorEnv):
         self.last_delivered[idx] = True
         self.last_level[idx] = -1
         self.prev_done[idx] = False
+
+    @property
+    def disturbance_torque(self) -> np.ndarray:
+        """The disturbance torques ``w`` of the last :meth:`advance`, ``(num_envs, 2)`` (a copy; zeros without disturbance)."""
+        return self._w.copy()
 
     def observations(self) -> np.ndarray:
         """Current observations of all sub-envs (a new float32 array)."""
@@ -219,8 +224,7 @@ class ArmForkliftVectorEnv(VectorEnv):
         T = self._T
         t = self.steps * T
         kernels.arm_interval(self._params, t, self.q, self.qd, self.qh, self.vh, self._w, dl, T, cfg.n_sub, self.parallel)
-        cdf = self._cdf[a, s]
-        s_next = np.minimum((u[1][:, None] >= cdf).sum(axis=1), cfg.n_states - 1)
+        s_next = kernels.inverse_cdf(self._cdf[a, s], u[1])
         step_cost = self._cost[s, a, lvl]
         self.steps += 1
         q_ref, qd_ref, _ = reference(self.steps * T, cfg.arm)

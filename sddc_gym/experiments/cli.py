@@ -10,9 +10,9 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from ..simulation import BACKENDS, check_backend
 from . import item1_tracking, item2_mati, item2b_disturbance, item3_bounds, item4_codesign, item5_fading
 from .common import Item, Section, Tables
-from .montecarlo import resolve_backend
 from .report import render_report
 from .settings import Settings, full_settings, quick_settings
 
@@ -78,8 +78,7 @@ def run(settings: Settings, out: Path, docs: Path | None, progress: bool, items:
     :return: path of the report in ``out``.
     """
     out.mkdir(parents=True, exist_ok=True)
-    backend = resolve_backend(settings.backend)
-    settings = replace(settings, backend=backend)
+    backend = check_backend(settings.backend)  # before any item runs
     t0 = time.perf_counter()
     shared: Tables = {}
     sections = [run_item(item, settings, out, progress, shared) for item in ITEMS if item.key in items]
@@ -119,9 +118,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--paths", type=int, default=None, help="override the number of Monte Carlo paths")
     p.add_argument(
         "--backend",
-        choices=("auto", "env", "numpy"),
-        default="auto",
-        help="Monte Carlo backend: the native vector env (numba kernel), simulate_paths (numpy), or auto",
+        choices=BACKENDS,
+        default="compiled",
+        help="arm integrator of the Monte Carlo paths (all run through the native vector env): the compiled "
+        "numba kernel (default) or the numpy closed forms (the test oracle; slower, same paths to round-off)",
     )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     return p

@@ -27,7 +27,7 @@ from ..certificate import NormMode  # noqa: E402
 from ..channel import SDDCChannel, paper_channel  # noqa: E402
 from ..codesign import CodesignInstance, paper_instance  # noqa: E402
 from ..forklift import FiniteMDP, paper_two_state, stay_policy  # noqa: E402
-from .montecarlo import PathBundle, monte_carlo  # noqa: E402
+from ..simulation import PathBundle, simulate_paths  # noqa: E402
 from .settings import HIGH_POWER, PROFILE, Settings  # noqa: E402
 
 DPI = 110
@@ -203,7 +203,7 @@ def run_paths(
     """
     mdp, channel = paper_problem()
     loop = LoopConfig(T=T, disturbance=disturbance)
-    return monte_carlo(
+    return simulate_paths(
         mdp,
         channel,
         stay_policy(*stay),

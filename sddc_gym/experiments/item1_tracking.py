@@ -9,8 +9,9 @@ import numpy as np
 import pandas as pd
 
 from ..certificate import get_profile, kappa, mati
+from ..simulation import PathBundle
 from .common import Claim, Item, Tables, fmt, kappa_args, md_table, run_paths, save_figure
-from .montecarlo import PathBundle, bar, window_stats
+from .montecarlo import bar, window_stats
 from .settings import PROFILE, REFERENCES, Settings
 
 COMPONENT_LABELS = ("$e_1 = q_1 - q_{d,1}$ [rad]", "$e_2 = q_2 - q_{d,2}$ [rad]", r"$\dot e_1$ [rad/s]", r"$\dot e_2$ [rad/s]")

@@ -49,6 +49,7 @@ def violation_rates(settings: Settings) -> pd.DataFrame:
                 late_seconds=settings.window,
                 loop=LoopConfig(T=VIOLATION_T),
                 seed=settings.seed,
+                backend=settings.backend,
             )
             row.update(
                 {

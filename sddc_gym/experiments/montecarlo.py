@@ -1,148 +1,20 @@
-"""Monte Carlo building blocks of the paper reproduction (Fig. 3a, Fig. 3b, Theorems 3.3/3.4).
+"""Monte Carlo tests of the paper reproduction (Fig. 3a, Fig. 3b, Theorems 3.3/3.4).
 
-* :func:`monte_carlo` samples closed-loop paths under stationary policies, through the native
-  vector environment (:class:`sddc_gym.envs.vector.ArmForkliftVectorEnv`, compiled numba kernel,
-  ``backend="env"``, the default) or through :func:`sddc_gym.simulation.simulate_paths` (``"numpy"``).
-* :func:`settle_test` and :func:`converge_test` are the two documented "the paths still behave"
-  tests used by the search for the empirical ("necessary") MATI, :func:`necessary_mati`.
+The paths themselves come from :func:`sddc_gym.simulation.simulate_paths` (the one Monte Carlo path,
+through the native vector env). Here: :func:`settle_test` and :func:`converge_test`, the two
+documented "the paths still behave" tests used by the search for the empirical ("necessary") MATI,
+:func:`necessary_mati`.
 
-Everything here is a pure function of its arguments (randomness only through ``seed``).
+Everything here is a pure function of its arguments.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 from tqdm.auto import tqdm
-
-from ..arm import ArmParameters, LoopConfig
-from ..channel import SDDCChannel
-from ..codesign.problem import CodesignInstance
-from ..envs.vector import ArmForkliftVectorEnv
-from ..forklift import FiniteMDP, check_policy
-from ..simulation import PathBundle, sample_categorical, simulate_paths
-
-Backend = Literal["auto", "env", "numpy"]
-BACKENDS: tuple[str, ...] = ("auto", "env", "numpy")
-
-
-def resolve_backend(backend: str) -> str:
-    """Map ``"auto"`` to ``"env"`` (the vector env is the faster backend); validate the name.
-
-    :param backend: one of :data:`BACKENDS`.
-    :return: ``"env"`` or ``"numpy"``.
-    """
-    if backend not in BACKENDS:
-        raise ValueError(f"backend: must be one of {BACKENDS}, got {backend!r}")
-    return "env" if backend == "auto" else backend
-
-
-def _simulate_env(
-    mdp: FiniteMDP,
-    channel: SDDCChannel,
-    pi: np.ndarray,
-    u: np.ndarray,
-    n_paths: int,
-    n_steps: int,
-    loop: LoopConfig,
-    params: ArmParameters,
-    perturbation: float,
-    seed: int,
-) -> PathBundle:
-    """Paths through :meth:`ArmForkliftVectorEnv.advance` (no autoreset; diverging paths keep going as inf/nan)."""
-    venv = ArmForkliftVectorEnv(
-        num_envs=n_paths,
-        instance=CodesignInstance(mdp=mdp, channel=channel, T=loop.T),
-        T=loop.T,
-        n_sub=loop.n_sub,
-        max_episode_steps=n_steps,
-        disturbance=loop.disturbance,
-        init_q_noise=perturbation,
-        init_qd_noise=perturbation,
-        arm=params,
-        divergence_bound=1e300,
-        parallel=False,
-    )
-    env_seed, policy_seed = np.random.SeedSequence(seed).spawn(2)
-    venv.reset(seed=int(env_seed.generate_state(1)[0]))
-    rng = np.random.default_rng(policy_seed)
-    error = np.empty((n_paths, n_steps + 1, 4))
-    states = np.empty((n_paths, n_steps), dtype=np.int64)
-    levels = np.empty((n_paths, n_steps), dtype=np.int64)
-    flags = np.empty((n_paths, n_steps), dtype=bool)
-    error[:, 0] = venv.x
-    actions = np.empty((n_paths, 2), dtype=np.int64)
-    with np.errstate(all="ignore"):
-        for k in range(n_steps):
-            s = venv.state
-            actions[:, 1] = sample_categorical(u[s], rng)
-            actions[:, 0] = sample_categorical(pi[s], rng)
-            _, _, _, info = venv.advance(actions)
-            error[:, k + 1] = info["tracking_error"]
-            states[:, k], levels[:, k], flags[:, k] = info["forklift_state"], info["power_level"], info["delivered"]
-    venv.close()
-    return PathBundle(time=np.arange(n_steps + 1) * loop.T, error=error, forklift_state=states, power_level=levels, delivered=flags)
-
-
-def monte_carlo(
-    mdp: FiniteMDP,
-    channel: SDDCChannel,
-    forklift_policy: np.ndarray,
-    power_policy: np.ndarray,
-    n_paths: int,
-    seconds: float,
-    loop: LoopConfig,
-    params: ArmParameters = ArmParameters(),
-    perturbation: float = 0.05,
-    seed: int = 0,
-    backend: str = "auto",
-) -> PathBundle:
-    """Sample ``n_paths`` closed-loop paths over ``ceil(seconds / T)`` transmission intervals.
-
-    Same model and initial condition as :func:`sddc_gym.simulation.simulate_paths` (``x(0)``
-    uniform on ``[-perturbation, perturbation]^4`` around the reference, held measurement
-    correct at ``t = 0``, ``s_0 ~ D0``); the two backends draw their random numbers in different
-    orders, so they agree in distribution, not path by path.
-
-    :param mdp: forklift MDP.
-    :param channel: SDDC channel.
-    :param forklift_policy: stationary ``pi[s][a]``.
-    :param power_policy: stationary ``u[s][l]``.
-    :param n_paths: number of sample paths, ``>= 1``.
-    :param seconds: horizon in seconds, ``> 0``.
-    :param loop: transmission interval, RK4 substeps and disturbance bound ``M_w``.
-    :param params: arm and reference parameters (``frequency=0`` gives a constant reference).
-    :param perturbation: half-width of the initial perturbation, ``>= 0``.
-    :param seed: seed of every random draw.
-    :param backend: ``"env"`` (vector env + numba kernel), ``"numpy"`` (``simulate_paths``) or ``"auto"``.
-    :return: the sampled :class:`~sddc_gym.simulation.PathBundle`.
-    """
-    backend = resolve_backend(backend)
-    if isinstance(n_paths, bool) or not isinstance(n_paths, (int, np.integer)) or n_paths < 1:
-        raise ValueError(f"n_paths: must be a positive integer, got {n_paths!r}")
-    if not (np.isfinite(seconds) and seconds > 0):
-        raise ValueError(f"seconds: must be > 0, got {seconds!r}")
-    if backend == "numpy":
-        return simulate_paths(
-            mdp,
-            channel,
-            forklift_policy,
-            power_policy,
-            n_paths=int(n_paths),
-            seconds=seconds,
-            loop=loop,
-            params=params,
-            perturbation=perturbation,
-            seed=seed,
-        )
-    pi = check_policy(forklift_policy, (mdp.n_states, mdp.n_actions), "forklift_policy")
-    u = check_policy(power_policy, (mdp.n_states, channel.n_levels), "power_policy")
-    n_steps = int(np.ceil(seconds / loop.T - 1e-9))
-    return _simulate_env(mdp, channel, pi, u, int(n_paths), n_steps, loop, params, perturbation, seed)
-
 
 # --- tests on a bundle of paths ------------------------------------------------------------------
 

@@ -75,7 +75,7 @@ class Settings:
     :param ggp_time_limit: time limit of the paper's GGP B&B in item 3 (s).
     :param constants_samples: samples for :func:`sddc_gym.certificate.estimate.estimate_constants`.
     :param seed: seed of every Monte Carlo run.
-    :param backend: Monte Carlo backend (``"auto"``, ``"env"``, ``"numpy"``).
+    :param backend: arm integrator of the Monte Carlo paths (:data:`sddc_gym.simulation.BACKENDS`).
     :param quick: whether these are the quick settings (recorded in the report).
     """
 
@@ -102,7 +102,7 @@ class Settings:
     ggp_time_limit: float = 60.0
     constants_samples: int = 30000
     seed: int = 0
-    backend: str = "auto"
+    backend: str = "compiled"
     quick: bool = False
 
 
