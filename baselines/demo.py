@@ -31,16 +31,18 @@ from pathlib import Path
 
 import numpy as np
 
+from sddc_gym._cli import OneLineParser, int_at_least, nonnegative_int, positive_int
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The CLI."""
-    p = argparse.ArgumentParser(prog="python -m baselines.demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = OneLineParser(prog="python -m baselines.demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=Path, default=Path("results/demo"), help="output folder (default results/demo)")
-    p.add_argument("--timesteps", type=int, default=60_000, help="training steps per baseline (default 60000)")
-    p.add_argument("--episodes", type=int, default=1000, help="evaluation episodes per policy (default 1000)")
-    p.add_argument("--seed", type=int, default=0, help="training and evaluation seed (default 0)")
-    p.add_argument("--workers", type=int, default=2, help="training processes (default 2)")
-    p.add_argument("--paths", type=int, default=200, help="arm paths for the tracking-error plot (default 200; 0 = skip)")
+    p.add_argument("--timesteps", type=positive_int, default=60_000, help="training steps per baseline (default 60000)")
+    p.add_argument("--episodes", type=int_at_least(2), default=1000, help="evaluation episodes per policy (default 1000)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="training and evaluation seed (default 0)")
+    p.add_argument("--workers", type=positive_int, default=2, help="training processes (default 2)")
+    p.add_argument("--paths", type=nonnegative_int, default=200, help="arm paths for the tracking-error plot (default 200; 0 = skip)")
     p.add_argument("--profile", choices=("proven", "paper"), default="proven", help="certificate profile (default proven)")
     return p
 
@@ -94,11 +96,6 @@ def main(argv: list[str] | None = None) -> int:
     """Run the main job; returns 0 (2 on bad arguments)."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    for name in ("timesteps", "episodes", "workers"):
-        if getattr(args, name) < (2 if name == "episodes" else 1):
-            parser.error(f"--{name}: too small ({getattr(args, name)})")
-    if args.paths < 0 or args.seed < 0:
-        parser.error("--paths and --seed must be >= 0")
     import torch
     from rich.console import Console
 

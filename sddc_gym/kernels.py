@@ -197,14 +197,14 @@ def _phase_tables(p: np.ndarray, T: float, n_sub: int) -> tuple[np.ndarray, np.n
 # Two separately named functions: numba's on-disk cache is keyed by the Python function,
 # so one function compiled twice (serial and parallel) would share, and confuse, one cache entry.
 @nb.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
-def _interval_serial(p, t, q, qd, qh, vh, w, delivered, T, n_sub):  # noqa: ANN001 - compiled
+def _interval_serial(p, t, q, qd, qh, vh, w, delivered, T, n_sub):  # untyped: numba types it from the call
     sin_tab, cos_tab = _phase_tables(p, T, n_sub)
     for b in range(q.shape[0]):
         _interval_one(p, t[b], q, qd, qh, vh, w, delivered, b, T, n_sub, sin_tab, cos_tab)
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy", fastmath=_FASTMATH)
-def _interval_parallel(p, t, q, qd, qh, vh, w, delivered, T, n_sub):  # noqa: ANN001 - compiled
+def _interval_parallel(p, t, q, qd, qh, vh, w, delivered, T, n_sub):  # untyped: numba types it from the call
     sin_tab, cos_tab = _phase_tables(p, T, n_sub)
     for b in nb.prange(q.shape[0]):
         _interval_one(p, t[b], q, qd, qh, vh, w, delivered, b, T, n_sub, sin_tab, cos_tab)

@@ -10,6 +10,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from .._cli import OneLineParser, positive_int
 from ..simulation import BACKENDS, check_backend
 from . import item1_tracking, item2_mati, item2b_disturbance, item3_bounds, item4_codesign, item5_fading
 from .common import Item, Section, Tables
@@ -97,7 +98,7 @@ def run(settings: Settings, out: Path, docs: Path | None, progress: bool, items:
 
 def parser() -> argparse.ArgumentParser:
     """The argument parser of ``python -m sddc_gym.experiments.paper``."""
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="python -m sddc_gym.experiments.paper", description=DESCRIPTION, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     p.add_argument("--quick", action="store_true", help="reduced sizes (the test suite's run; not the documented one)")
@@ -115,7 +116,7 @@ def parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--items", default=",".join(ITEM_KEYS), help=f"comma-separated subset of {','.join(ITEM_KEYS)} (default all)")
     p.add_argument("--seed", type=int, default=0, help="seed of every Monte Carlo run (default 0)")
-    p.add_argument("--paths", type=int, default=None, help="override the number of Monte Carlo paths")
+    p.add_argument("--paths", type=positive_int, default=None, help="override the number of Monte Carlo paths")
     p.add_argument(
         "--backend",
         choices=BACKENDS,
@@ -139,8 +140,6 @@ def main(argv: list[str] | None = None) -> int:
     bad = [i for i in items if i not in ITEM_KEYS]
     if bad or not items:
         p.error(f"--items: unknown item(s) {bad}; choose from {','.join(ITEM_KEYS)}")
-    if args.paths is not None and args.paths < 1:
-        p.error(f"--paths: must be a positive integer, got {args.paths}")
     settings = replace(quick_settings() if args.quick else full_settings(), seed=args.seed, backend=args.backend)
     if args.paths is not None:
         settings = replace(settings, n_paths=args.paths)

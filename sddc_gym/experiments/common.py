@@ -18,17 +18,17 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")  # headless: the reproduction only writes PNG files
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
 
-from ..arm import ArmParameters, LoopConfig  # noqa: E402
-from ..certificate import NormMode  # noqa: E402
-from ..channel import SDDCChannel, paper_channel  # noqa: E402
-from ..codesign import CodesignInstance, paper_instance  # noqa: E402
-from ..forklift import FiniteMDP, paper_two_state, stay_policy  # noqa: E402
-from ..simulation import PathBundle, simulate_paths  # noqa: E402
-from .settings import HIGH_POWER, PROFILE, Settings  # noqa: E402
+from ..arm import ArmParameters, LoopConfig
+from ..certificate import NormMode
+from ..channel import SDDCChannel, paper_channel
+from ..codesign import CodesignInstance, paper_instance
+from ..forklift import FiniteMDP, paper_two_state, stay_policy
+from ..simulation import PathBundle, simulate_paths
+from .settings import HIGH_POWER, PROFILE, Settings
 
 DPI = 110
 #: Named tables of one item (each is written as one CSV).
