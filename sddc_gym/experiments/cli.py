@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
-from .._cli import OneLineParser, positive_int
+from .._cli import OneLineParser, nonnegative_int, positive_int
 from ..simulation import BACKENDS, check_backend
 from . import item1_tracking, item2_mati, item2b_disturbance, item3_bounds, item4_codesign, item5_fading
 from .common import Item, Section, Tables
@@ -115,7 +115,7 @@ def parser() -> argparse.ArgumentParser:
         "figures to figures/paper/ next to it",
     )
     p.add_argument("--items", default=",".join(ITEM_KEYS), help=f"comma-separated subset of {','.join(ITEM_KEYS)} (default all)")
-    p.add_argument("--seed", type=int, default=0, help="seed of every Monte Carlo run (default 0)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="seed of every Monte Carlo run (default 0)")
     p.add_argument("--paths", type=positive_int, default=None, help="override the number of Monte Carlo paths")
     p.add_argument(
         "--backend",
