@@ -197,14 +197,14 @@ def _phase_tables(p: np.ndarray, T: float, n_sub: int) -> tuple[np.ndarray, np.n
 # Two separately named functions: numba's on-disk cache is keyed by the Python function,
 # so one function compiled twice (serial and parallel) would share, and confuse, one cache entry.
 @nb.njit(cache=True, error_model="numpy", fastmath=_FASTMATH)
-def _interval_serial(p, t, q, qd, qh, vh, w, delivered, T, n_sub):  # noqa: ANN001 - compiled
+def _interval_serial(p, t, q, qd, qh, vh, w, delivered, T, n_sub):  # untyped: numba types it from the call
     sin_tab, cos_tab = _phase_tables(p, T, n_sub)
     for b in range(q.shape[0]):
         _interval_one(p, t[b], q, qd, qh, vh, w, delivered, b, T, n_sub, sin_tab, cos_tab)
 
 
 @nb.njit(cache=True, parallel=True, error_model="numpy", fastmath=_FASTMATH)
-def _interval_parallel(p, t, q, qd, qh, vh, w, delivered, T, n_sub):  # noqa: ANN001 - compiled
+def _interval_parallel(p, t, q, qd, qh, vh, w, delivered, T, n_sub):  # untyped: numba types it from the call
     sin_tab, cos_tab = _phase_tables(p, T, n_sub)
     for b in nb.prange(q.shape[0]):
         _interval_one(p, t[b], q, qd, qh, vh, w, delivered, b, T, n_sub, sin_tab, cos_tab)
@@ -273,6 +273,30 @@ def arm_interval_numpy(
     w_arr = np.zeros((B, 2)) if w is None else np.ascontiguousarray(w, dtype=np.float64)
     arm_interval(pack_params(params), t_arr, q, qd, qh, vh, w_arr, np.ascontiguousarray(delivered, dtype=np.bool_), loop.T, loop.n_sub)
     return q, qd, qh, vh
+
+
+# --- categorical sampling: the one inverse-CDF sampler of the env, the simulation and the baselines ---
+
+
+def inverse_cdf(cdf: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
+    """Categorical draws by inverse CDF: per row, the first index whose cumulative probability exceeds the uniform.
+
+    Rounding can leave a CDF's last entry just below 1; such a draw is clipped to the last index.
+
+    :param cdf: cumulative probabilities, ``(B, K)`` (one distribution per row) or ``(K,)`` (shared).
+    :param uniforms: ``U[0, 1)`` draws, ``(B,)``.
+    :return: indices in ``0..K-1``, int64 ``(B,)``.
+    """
+    return np.minimum((uniforms[:, None] >= cdf).sum(axis=1), cdf.shape[-1] - 1)
+
+
+def sample_categorical(probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """One draw per row of ``probs`` (``(B, K)``), using ``B`` uniforms of ``rng``.
+
+    :param probs: one distribution per row.
+    :param rng: the generator.
+    """
+    return inverse_cdf(np.cumsum(probs, axis=1), np.asarray(rng.random(probs.shape[0])))
 
 
 def warmup() -> None:
