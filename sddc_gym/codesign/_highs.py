@@ -101,3 +101,108 @@ def solve_dense(
     row_part = np.where(y > 0, y * np.where(np.isfinite(row_lo), row_lo, 0.0), y * np.where(np.isfinite(row_hi), row_hi, 0.0))
     safe = float(row_part.sum() + np.sum(np.minimum(red * col_lo, red * col_hi)))
     return LPResult("optimal", x, float(h.getInfo().objective_function_value), min(safe, float(h.getInfo().objective_function_value)))
+
+
+@dataclass
+class WarmResult:
+    """Outcome of :meth:`PatternLP.solve`.
+
+    :param status: ``"optimal"``, ``"infeasible"`` or ``"error"``.
+    :param x: primal solution (``None`` unless optimal).
+    :param safe_bound: a valid lower bound on ``c.x`` over the rows and the box (weak duality).
+    :param reduced: reduced costs ``c - A^T y`` behind ``safe_bound`` (``None`` unless optimal).
+    :param row_part: the rows' share ``y.b`` of ``safe_bound`` (so ``safe = row_part + sum min(red lo, red hi)``).
+    :param basis: the optimal basis, to warm-start a child's solve.
+    """
+
+    status: str
+    x: np.ndarray | None
+    safe_bound: float
+    reduced: np.ndarray | None = None
+    row_part: float = 0.0
+    basis: highspy.HighsBasis | None = None
+
+
+class PatternLP:
+    """LPs ``min c.x, row_lo <= A x <= row_hi, col_lo <= x <= col_hi`` whose ``A`` keeps one sparsity pattern.
+
+    The pattern (COO ``rows``, ``cols``) is fixed once and converted to column-wise order once; a solve
+    only permutes the new values into place, passes the model to one reused ``Highs`` object and, given a
+    parent's basis, warm-starts the dual simplex from it (branching changes bounds and a few
+    coefficients, so the parent's basis is usually a few pivots from optimal).
+
+    :param n_rows: number of rows.
+    :param n_cols: number of columns.
+    :param rows: COO row indices.
+    :param cols: COO column indices.
+    """
+
+    def __init__(self, n_rows: int, n_cols: int, rows: np.ndarray, cols: np.ndarray) -> None:
+        self.m, self.n = n_rows, n_cols
+        self.order = np.lexsort((rows, cols))
+        self.index = rows[self.order].astype(np.int32)
+        self.cols = cols[self.order]
+        self.start = np.concatenate([[0], np.cumsum(np.bincount(self.cols, minlength=n_cols))]).astype(np.int32)
+        self.h = new_highs()
+
+    def _at_y(self, values: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """``A^T y`` for column-ordered ``values``."""
+        return np.bincount(self.cols, weights=values * y[self.index], minlength=self.n)
+
+    def solve(
+        self,
+        c: np.ndarray,
+        values: np.ndarray,
+        row_lo: np.ndarray,
+        row_hi: np.ndarray,
+        col_lo: np.ndarray,
+        col_hi: np.ndarray,
+        basis: highspy.HighsBasis | None = None,
+        time_limit: float = np.inf,
+    ) -> WarmResult:
+        """Solve with coefficient ``values`` (in the COO order of the pattern); the bound is safe.
+
+        :param c: objective.
+        :param values: coefficients, one per pattern entry.
+        :param row_lo: row lower bounds (``-inf`` allowed).
+        :param row_hi: row upper bounds (``+inf`` allowed).
+        :param col_lo: finite column lower bounds.
+        :param col_hi: finite column upper bounds.
+        :param basis: a basis of an LP of the same shape to start from.
+        :param time_limit: seconds for this solve (the bound stays valid if it is hit).
+        """
+        vals = values[self.order]
+        lp = highspy.HighsLp()
+        lp.num_col_, lp.num_row_ = self.n, self.m
+        lp.col_cost_, lp.col_lower_, lp.col_upper_ = c, col_lo, col_hi
+        lp.row_lower_, lp.row_upper_ = row_lo, row_hi
+        mat = lp.a_matrix_
+        mat.format_ = highspy.MatrixFormat.kColwise
+        mat.start_, mat.index_, mat.value_ = self.start, self.index, vals
+        lp.a_matrix_ = mat
+        h = self.h
+        h.clearSolver()
+        h.passModel(lp)
+        h.setOptionValue("time_limit", float(max(time_limit, 1e-3)) if np.isfinite(time_limit) else np.inf)
+        if basis is not None:
+            h.setBasis(basis)
+        h.run()
+        st = h.getModelStatus()
+        trivial = float(np.sum(np.minimum(c * col_lo, c * col_hi)))
+        if st == highspy.HighsModelStatus.kInfeasible:
+            return WarmResult("infeasible", None, np.inf)
+        if st != highspy.HighsModelStatus.kOptimal:
+            return WarmResult("error", None, trivial)
+        sol = h.getSolution()
+        x = np.array(sol.col_value)
+        y = np.array(sol.row_dual)
+        # a dual multiplier may only use the finite side of its row
+        y = np.where((y > 0) & ~np.isfinite(row_lo), 0.0, y)
+        y = np.where((y < 0) & ~np.isfinite(row_hi), 0.0, y)
+        red = c - self._at_y(vals, y)
+        row_part = float(
+            np.sum(np.where(y > 0, y * np.where(np.isfinite(row_lo), row_lo, 0.0), y * np.where(np.isfinite(row_hi), row_hi, 0.0)))
+        )
+        safe = row_part + float(np.sum(np.minimum(red * col_lo, red * col_hi)))
+        safe = min(safe, float(h.getInfo().objective_function_value))
+        return WarmResult("optimal", x, max(safe, trivial), red, row_part, h.getBasis())

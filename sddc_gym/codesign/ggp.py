@@ -63,8 +63,6 @@ capped by ``xi`` minus the other terms' least values; paper mode also ``u[s'][l'
 
 from __future__ import annotations
 
-import heapq
-import itertools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -72,15 +70,17 @@ from typing import Any
 
 import numpy as np
 
+from .bnb import BnBOutput, best_first, gap_tolerance
 from .exact import Candidate, candidate_from_pi
+from .flow_bounds import occupation_bounds
 from .ggp_model import GGPModel, GGPPolicyModel, _propagate_box, _propagate_policy_box, _secant, certificate_row_constraints
-from .mccormick import BnBOutput, _d_bounds
 from .problem import CodesignInstance
 
 __all__ = [
     "BRANCHING",
     "DEFAULT_EPS",
     "GGPModel",
+    "GGPNodeModel",
     "GGPOutput",
     "GGPPolicyModel",
     "certificate_row_constraints",
@@ -89,6 +89,8 @@ __all__ = [
 
 DEFAULT_EPS = 1e-7
 BRANCHING = ("x", "z", "violation")
+#: ``"violation"``: split at the relaxed value if it lies at least this fraction of the side from both ends.
+SPLIT_MARGIN = 0.1
 
 Box = tuple[np.ndarray, ...]
 SolveBox = Callable[..., tuple[float, np.ndarray | None, np.ndarray | None]]
@@ -109,8 +111,8 @@ class _Formulation:
     :param model: the compiled node problem.
     :param solve_box: ``solve_box(box, restricted=False) -> (value, x, u)``.
     :param propagate: bound tightening of a box (``None`` if empty).
-    :param box0: the (tightened) root box, pairs ``(lo, hi)`` in ``Z``.
-    :param n_branch: how many leading ``(lo, hi)`` pairs of the box are branched on.
+    :param box0: the (tightened) root box, pairs ``(lo, hi)`` in ``Z``; the first two pairs are branched
+        on (``pi`` or ``delta``, and ``u``), the policy formulation's ``d`` only tightened by FBBT.
     :param certifiable: ``d_min >= eps`` (the eps-shift argument holds).
     """
 
@@ -118,11 +120,10 @@ class _Formulation:
     solve_box: SolveBox
     propagate: Callable[[Box], Box | None]
     box0: Box
-    n_branch: int
     certifiable: bool
 
 
-def _formulation(inst: CodesignInstance, formulation: str, eps: float, d_lo: np.ndarray, d_hi: np.ndarray, branch_d: bool) -> _Formulation:
+def _formulation(inst: CodesignInstance, formulation: str, eps: float, d_lo: np.ndarray, d_hi: np.ndarray) -> _Formulation:
     """Build the node problem, the propagator and the root box of ``formulation``.
 
     :param inst: the instance.
@@ -130,7 +131,6 @@ def _formulation(inst: CodesignInstance, formulation: str, eps: float, d_lo: np.
     :param eps: variable floor.
     :param d_lo: lower bounds of the state distribution.
     :param d_hi: upper bounds of the state distribution.
-    :param branch_d: policy formulation: also branch on ``d``.
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     le = np.log(eps)
@@ -155,7 +155,6 @@ def _formulation(inst: CodesignInstance, formulation: str, eps: float, d_lo: np.
             ld,
             np.maximum(np.log(np.maximum(d_hi, eps)), ld),
         )
-        n_branch = 3 if branch_d else 2
     else:
         delta_model = GGPModel(inst, eps, d_lo, d_hi)
         model = delta_model
@@ -168,21 +167,16 @@ def _formulation(inst: CodesignInstance, formulation: str, eps: float, d_lo: np.
             return _propagate_box(inst, d_lo, d_hi, eps, box)
 
         box0 = (np.full((n, m), le), np.log(np.maximum(d_hi, eps))[:, None] * np.ones((1, m)), np.full((n, lv), le), np.zeros((n, lv)))
-        n_branch = 2
     box0 = propagate(box0) or box0
-    return _Formulation(model, solve_box, propagate, box0, n_branch, certifiable)
+    return _Formulation(model, solve_box, propagate, box0, certifiable)
 
 
-def _branch_choice(
-    pairs: list[tuple[np.ndarray, np.ndarray]], sol: tuple[Any, Any], branching: str, n_branch: int, split_margin: float
-) -> tuple[int, tuple[int, ...], float]:
+def _branch_choice(pairs: list[tuple[np.ndarray, np.ndarray]], sol: tuple[Any, Any], branching: str) -> tuple[int, tuple[int, ...], float]:
     """Which coordinate to split, and where (``Z`` value); see :func:`ggp_branch_and_bound`.
 
     :param pairs: the branched ``(lo, hi)`` pairs of the node box.
     :param sol: the node's relaxed solution ``(x, u)`` (``x`` may be ``None``).
     :param branching: ``"violation"``, ``"x"`` or ``"z"``.
-    :param n_branch: number of branched pairs.
-    :param split_margin: ``"violation"``: minimal distance of a split from the ends (fraction of the side).
     :return: ``(pair index, entry index, split point in Z)``.
     """
     wx = [np.exp(h) - np.exp(lo) for lo, h in pairs]
@@ -192,12 +186,10 @@ def _branch_choice(
     elif branching == "violation" and sol[0] is not None:
         # secant excess at the relaxed point: how much the relaxation exploits each coordinate
         scores = []
-        for k, (lo, h) in enumerate(pairs[:2]):
+        for k, (lo, h) in enumerate(pairs):
             A, B = _secant(lo, h)
             xv = np.clip(sol[k], np.exp(lo), np.exp(h))
             scores.append(np.where(h - lo > 1e-9, A * np.log(xv) + B - xv, 0.0))
-        if n_branch == 3:
-            scores.append(np.zeros_like(pairs[2][0]))
     else:
         scores = wx
     kb = int(np.argmax([s.max() for s in scores]))
@@ -207,194 +199,124 @@ def _branch_choice(
     if branching == "z":
         return kb, idx, 0.5 * (lo[idx] + hi[idx])
     xm = 0.5 * (xl + xh)
-    if branching == "violation" and sol[0] is not None and kb < 2:
+    if branching == "violation" and sol[0] is not None:
         xv = sol[kb][idx]
-        xm = xv if xl + split_margin * (xh - xl) <= xv <= xh - split_margin * (xh - xl) else xm
+        xm = xv if xl + SPLIT_MARGIN * (xh - xl) <= xv <= xh - SPLIT_MARGIN * (xh - xl) else xm
     return kb, idx, np.log(xm)
 
 
-class _GGPSearch:
-    """State of one best-first GGP branch and bound: incumbent, open nodes, counters, history.
+@dataclass
+class _GGPSolution:
+    """A node's relaxed point ``(x, u)`` (``x``: ``pi`` or ``delta``), and the restricted point when solved."""
+
+    x: np.ndarray | None
+    u: np.ndarray | None
+    restricted_x: np.ndarray | None = None
+
+
+class GGPNodeModel:
+    """The GGP node model of :func:`.bnb.best_first`: a node is a ``Z`` box, its bound the relaxed problem's value.
 
     :param inst: the instance.
     :param form: the formulation.
-    :param incumbent: feasible starting point (or ``None``).
-    :param abs_gap: absolute stopping gap.
-    :param rel_gap: relative stopping gap.
-    :param polish_fn: local improvement of new incumbents.
-    :param max_polish: cap on polishing calls.
-    :param restricted_every: solve the restricted problem every this many nodes (0: never).
-    :param info: diagnostics dict, updated in place.
-    :param bar: tqdm bar or ``None``.
+    :param branching: branching rule (see :func:`ggp_branch_and_bound`).
+    :param restricted_every: also solve the restricted problem every this many nodes (0: never).
+    :param info: diagnostics, updated in place (``restricted_solved``, ``restricted_feasible``,
+        ``restricted_improved``: the restricted point's repair beat both the relaxed point's and every
+        incumbent this model has seen).
+    :param ub: the starting incumbent's cost.
     """
 
     def __init__(
-        self,
-        inst: CodesignInstance,
-        form: _Formulation,
-        incumbent: Candidate | None,
-        abs_gap: float,
-        rel_gap: float,
-        polish_fn: Callable[[Candidate], Candidate] | None,
-        max_polish: int,
-        restricted_every: int,
-        info: dict[str, Any],
-        bar: Any,
+        self, inst: CodesignInstance, form: _Formulation, branching: str, restricted_every: int, info: dict[str, Any], ub: float
     ) -> None:
-        self.inst, self.form = inst, form
-        self.abs_gap, self.rel_gap = abs_gap, rel_gap
-        self.polish_fn, self.max_polish, self.restricted_every = polish_fn, max_polish, restricted_every
-        self.info, self.bar = info, bar
-        self.shift = form.model.rho_cost  # LB on the loosened eps-problem minus this is a LB on the true problem
-        self.best = incumbent
-        self.ub = incumbent.cost if incumbent is not None else np.inf
-        self.hist_lb: list[float] = []
-        self.hist_ub: list[float] = []
-        self.n_polish = 0
+        self.inst, self.form, self.branching = inst, form, branching
+        self.restricted_every, self.info = restricted_every, info
+        self.shift = form.model.rho_cost  # a bound on the loosened eps-problem minus this bounds the true problem
         self.seen: set[bytes] = set()
-        self.tie = itertools.count()
-        self.heap: list = []
-        self.nodes = 0
-        self.fathomed = np.inf
+        self.calls = 0
+        self.ub = ub
 
-    def tol(self, u: float) -> float:
-        """Stopping/pruning tolerance at upper bound ``u``.
+    def bound(self, node: Box, deadline: float) -> tuple[float, _GGPSolution] | None:
+        """Solve the relaxed problem on ``node`` (and now and then the restricted one).
 
-        :param u: an upper bound.
+        :param node: the box.
+        :param deadline: unused (one conic solve is short); the driver checks it between nodes.
+        :return: ``(bound, solution)`` (``-inf`` bound if the solve was inconclusive), ``None`` if infeasible.
         """
-        return max(self.abs_gap, self.rel_gap * abs(u)) if np.isfinite(u) else 0.0
+        val, x, uu = self.form.solve_box(node)
+        self.calls += 1
+        if val == np.inf:
+            return None
+        sol = _GGPSolution(x, uu)
+        if self.restricted_every and self.calls % self.restricted_every == 1:
+            self.info["restricted_solved"] += 1
+            rv, rx, _ = self.form.solve_box(node, restricted=True)
+            if np.isfinite(rv):
+                self.info["restricted_feasible"] += 1
+                sol.restricted_x = rx
+        return val - self.shift, sol
 
-    def consider(self, x: np.ndarray | None) -> bool:
-        """Renormalise and repair a (relaxed or restricted) solution; keep it if it improves the incumbent.
-
-        :param x: the solution's first block (``pi`` or ``delta``), or ``None``.
-        :return: whether the incumbent improved.
-        """
+    def _repair(self, x: np.ndarray | None) -> Candidate | None:
+        """Renormalise and repair a solution's first block (each distinct policy once)."""
         if x is None:
-            return False
+            return None
         pi = x / x.sum(axis=1, keepdims=True)
         key = np.round(pi, 6).tobytes()  # neighbouring nodes often return the same policy: repair it once
         if key in self.seen:
-            return False
-        self.seen.add(key)
-        cand = candidate_from_pi(self.inst, pi)
-        if cand is not None and cand.cost < self.ub - 1e-15:
-            if self.polish_fn is not None and self.n_polish < self.max_polish:
-                cand = self.polish_fn(cand)
-                self.n_polish += 1
-            self.best, self.ub = cand, cand.cost
-            return True
-        return False
-
-    def evaluate(self, box: Box, parent_lb: float) -> tuple[float, tuple[Any, Any]] | None:
-        """Solve the relaxed problem on ``box`` (and now and then the restricted one).
-
-        :param box: the node box.
-        :param parent_lb: the parent's bound (kept if the solve is inconclusive).
-        :return: ``(bound, (x, u))``, or ``None`` if the node is infeasible.
-        """
-        val, x, uu = self.form.solve_box(box)
-        self.nodes += 1
-        if self.bar is not None:
-            self.bar.update(1)
-        if val == np.inf:
             return None
-        lb = max(val - self.shift, parent_lb)
-        self.consider(x)
-        if self.restricted_every and self.nodes % self.restricted_every == 1:
-            self.info["restricted_solved"] += 1
-            rv, rx, _ = self.form.solve_box(box, restricted=True)
-            if np.isfinite(rv):
-                self.info["restricted_feasible"] += 1
-                self.info["restricted_improved"] += int(self.consider(rx))
-        return lb, (x, uu)
+        self.seen.add(key)
+        return candidate_from_pi(self.inst, pi)
 
-    def push_root(self, root_lb: float) -> None:
-        """Evaluate the root box and open it.
+    def candidate(self, sol: _GGPSolution) -> Candidate | None:
+        """The cheaper repaired point of the relaxed and the restricted solution.
 
-        :param root_lb: a valid lower bound known before branching.
+        :param sol: a node solution.
         """
-        out0 = self.evaluate(self.form.box0, root_lb)
-        if out0 is not None:
-            heapq.heappush(self.heap, (out0[0], next(self.tie), self.form.box0, out0[1]))
+        relaxed, restricted = self._repair(sol.x), self._repair(sol.restricted_x)
+        best = relaxed
+        if restricted is not None and restricted.cost < min(self.ub, relaxed.cost if relaxed is not None else np.inf) - 1e-15:
+            self.info["restricted_improved"] += 1
+            best = restricted
+        if best is not None:
+            self.ub = min(self.ub, best.cost)
+        return best
 
-    def expand(self, lb: float, box: Box, sol: tuple[Any, Any], branching: str, split_margin: float) -> None:
-        """Split an open node in two, tighten and bound both children, open the promising ones.
+    def branch(self, node: Box, sol: _GGPSolution, ub: float) -> list[Box] | None:
+        """Split ``node`` in two by the branching rule and tighten both children (FBBT).
 
-        :param lb: the node's bound.
-        :param box: the node box.
+        :param node: the box.
         :param sol: its relaxed solution.
-        :param branching: branching rule.
-        :param split_margin: see :func:`_branch_choice`.
+        :param ub: the incumbent's cost.
         """
-        n_branch = self.form.n_branch
-        pairs = [(box[2 * k], box[2 * k + 1]) for k in range(n_branch)]
+        self.ub = min(self.ub, ub)
+        pairs = [(node[0], node[1]), (node[2], node[3])]
         if max((np.exp(h) - np.exp(lo)).max() for lo, h in pairs) < 1e-10:
-            self.fathomed = min(self.fathomed, lb)
-            return
-        kb, idx, zmid = _branch_choice(pairs, sol, branching, n_branch, split_margin)
+            return None
+        kb, idx, zmid = _branch_choice(pairs, (sol.x, sol.u), self.branching)
         lo, hi = pairs[kb]
+        children = []
         for side in (0, 1):
             nlo, nhi = lo.copy(), hi.copy()
             if side == 0:
                 nhi[idx] = zmid
             else:
                 nlo[idx] = zmid
-            parts = list(box)
+            parts = list(node)
             parts[2 * kb], parts[2 * kb + 1] = nlo, nhi
             child = self.form.propagate(tuple(parts))
-            if child is None:
-                continue
-            cout = self.evaluate(child, lb)
-            if cout is None:
-                continue
-            clb = cout[0]
-            if clb < self.ub - self.tol(self.ub):
-                heapq.heappush(self.heap, (clb, next(self.tie), child, cout[1]))
-            else:
-                self.fathomed = min(self.fathomed, clb)
-
-    def run(self, max_nodes: int, time_limit: float, t0: float, branching: str, split_margin: float) -> None:
-        """Best-first loop until the gap closes or a budget runs out.
-
-        :param max_nodes: cap on relaxed problems solved.
-        :param time_limit: seconds since ``t0``.
-        :param t0: start time (``time.perf_counter()``).
-        :param branching: branching rule.
-        :param split_margin: see :func:`_branch_choice`.
-        """
-        while self.heap:
-            glb = min(self.heap[0][0], self.fathomed)
-            self.hist_lb.append(float(glb))
-            self.hist_ub.append(float(self.ub))
-            if self.bar is not None:
-                self.bar.set_postfix(LB=f"{glb:.6g}", UB=f"{self.ub:.6g}", refresh=False)
-            if self.ub - glb <= self.tol(self.ub) or self.nodes >= max_nodes or time.perf_counter() - t0 > time_limit:
-                break
-            lb, _, box, sol = heapq.heappop(self.heap)
-            if lb >= self.ub - self.tol(self.ub):
-                self.fathomed = min(self.fathomed, lb)
-                continue
-            self.expand(lb, box, sol, branching, split_margin)
-
-    def global_lb(self, root_lb: float) -> float:
-        """The bound over all open and fathomed nodes (at least ``root_lb``).
-
-        :param root_lb: a valid lower bound known before branching.
-        """
-        glb = min(self.heap[0][0] if self.heap else np.inf, self.fathomed, self.ub)
-        return max(glb, root_lb)
+            if child is not None:
+                children.append(child)
+        return children
 
 
 def _check_ggp_options(branching: str, formulation: str) -> str:
-    """Validate ``branching`` (``"longest"`` is the old name of ``"x"``) and ``formulation``.
+    """Validate ``branching`` and ``formulation``.
 
     :param branching: branching rule.
     :param formulation: ``"policy"`` or ``"delta"``.
-    :return: the canonical branching rule.
+    :return: the branching rule.
     """
-    if branching == "longest":  # backwards-compatible name
-        branching = "x"
     if branching not in BRANCHING:
         raise ValueError(f"branching: must be one of {BRANCHING}, got {branching!r}")
     if formulation not in ("policy", "delta"):
@@ -417,8 +339,6 @@ def ggp_branch_and_bound(
     max_polish: int = 8,
     branching: str = "violation",
     formulation: str = "policy",
-    branch_d: bool = False,
-    split_margin: float = 0.1,
 ) -> GGPOutput:
     """Best-first B&B on the GGP box (bisect one side, prune by bound and by infeasibility).
 
@@ -435,19 +355,17 @@ def ggp_branch_and_bound(
     :param restricted_every: solve the restricted (tangent) problem every this many nodes (0: never).
     :param max_polish: cap on polishing calls.
     :param branching: ``"violation"`` (default: the coordinate whose secant the relaxed point exploits
-        most, i.e. the largest ``A z + B - exp(z)``, split at the relaxed value in ``X``), ``"x"`` (longest
+        most, i.e. the largest ``A z + B - exp(z)``, split at the relaxed value in ``X`` unless that lies within
+        :data:`SPLIT_MARGIN` of an end), ``"x"`` (longest
         side measured in ``X = exp(Z)``, split at its ``X``-midpoint), or ``"z"`` (the paper's letter:
         longest side of the ``Z`` box, bisected in ``Z``).
     :param formulation: ``"policy"`` (default: ``X = (pi, u, d)``) or ``"delta"`` (``X = (delta, u, d)``,
         the paper's decision vector).
-    :param branch_d: policy formulation: also branch on ``d`` (else ``d`` is only tightened by FBBT).
-    :param split_margin: ``"violation"``: split at the relaxed value if it lies at least this fraction of
-        the side from both ends, else at the ``X``-midpoint (0.5: always the midpoint).
     """
     branching = _check_ggp_options(branching, formulation)
     t0 = time.perf_counter()
-    d_lo, d_hi = _d_bounds(inst, deadline=t0 + time_limit)
-    form = _formulation(inst, formulation, eps, d_lo, d_hi, branch_d)
+    deadline = t0 + time_limit
+    form = _formulation(inst, formulation, eps, *occupation_bounds(inst, deadline=deadline))
     info: dict[str, Any] = {
         "restricted_solved": 0,
         "restricted_feasible": 0,
@@ -457,37 +375,28 @@ def ggp_branch_and_bound(
         "formulation": formulation,
         "branching": branching,
     }
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=max_nodes, desc=f"ggp {inst.norm}", unit="node", leave=False)
-    search = _GGPSearch(inst, form, incumbent, abs_gap, rel_gap, polish_fn, max_polish, restricted_every, info, bar)
-    search.push_root(root_lb)
-    search.run(max_nodes, time_limit, t0, branching, split_margin)
-    if bar is not None:
-        bar.close()
-    glb = search.global_lb(root_lb)
+    model = GGPNodeModel(inst, form, branching, restricted_every, info, incumbent.cost if incumbent is not None else np.inf)
+    desc = f"ggp {inst.norm}" if progress else None
+    out = best_first(model, form.box0, incumbent, root_lb, abs_gap, rel_gap, max_nodes, deadline, polish_fn, max_polish, desc)
+    best, glb = out.best, out.lower_bound
     if not form.certifiable:
         # the eps argument needs d_min >= eps; certify the final bound with the exact method instead
         from .mccormick import branch_and_bound
 
-        exact = branch_and_bound(inst, search.best, root_lb, abs_gap, rel_gap, max_nodes, max(time_limit - (time.perf_counter() - t0), 1.0))
+        exact = branch_and_bound(inst, best, root_lb, abs_gap, rel_gap, max_nodes, max(deadline - time.perf_counter(), 1.0))
         glb = exact.lower_bound
-        if exact.best is not None and exact.best.cost < search.ub:
-            search.best, search.ub = exact.best, exact.best.cost
+        if exact.best is not None and (best is None or exact.best.cost < best.cost):
+            best = exact.best
         info["certificate"] = "mccormick (d_min < eps)"
-    ub = search.ub
+    ub = best.cost if best is not None else np.inf
     glb = min(glb, ub)
-    search.hist_lb.append(float(glb))
-    search.hist_ub.append(float(ub))
     return GGPOutput(
-        best=search.best,
+        best=best,
         lower_bound=float(glb),
-        nodes=search.nodes,
-        history_lb=search.hist_lb,
-        history_ub=search.hist_ub,
-        closed=ub - glb <= search.tol(ub),
+        nodes=out.nodes,
+        history_lb=out.history_lb[:-1] + [float(glb)],
+        history_ub=out.history_ub[:-1] + [float(ub)],
+        closed=ub - glb <= gap_tolerance(ub, abs_gap, rel_gap),
         eps=eps,
         info=info,
     )

@@ -35,21 +35,20 @@ solver's tolerances (Neumaier-Shcherbina style).
 
 from __future__ import annotations
 
-import heapq
-import itertools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
+import highspy
 import numpy as np
 
-from ._highs import new_highs, solve_dense
+from ._highs import PatternLP
+from .bnb import BnBOutput, best_first
 from .exact import Candidate, candidate_from_pi
+from .flow_bounds import occupation_bounds
 from .mccormick_lp import (
     FULL_PRODUCTS_MAX,
     MAX_DENSE_ENTRIES,
-    _d_bounds,
     _Relaxation,
     build_relaxation,
     relaxation_size,
@@ -61,6 +60,7 @@ __all__ = [
     "FULL_PRODUCTS_MAX",
     "MAX_DENSE_ENTRIES",
     "BnBOutput",
+    "McCormickModel",
     "branch_and_bound",
     "build_relaxation",
     "relaxation_size",
@@ -147,33 +147,6 @@ def _propagate(rel: _Relaxation, lo: np.ndarray, hi: np.ndarray) -> bool:
     return bool(np.all(lo <= hi + 1e-12))
 
 
-def _solve_node(rel: _Relaxation, lo: np.ndarray, hi: np.ndarray, h=None):
-    """Solve one McCormick LP; returns ``(safe_lower_bound, x)`` or ``None`` if infeasible."""
-    xl, xh, yl, yh = lo[rel.kx], hi[rel.kx], lo[rel.ky], hi[rel.ky]
-    k = rel.kp.size
-    nv = rel.c.size
-    A = np.zeros((4 * k, nv))
-    b = np.empty(4 * k)
-    r = np.arange(k)
-    # p >= xl y + yl x - xl yl ; p >= xh y + yh x - xh yh ; p <= xh y + yl x - xh yl ; p <= xl y + yh x - xl yh
-    for j, (sp, ax, ay, rhs) in enumerate(
-        ((-1.0, yl, xl, xl * yl), (-1.0, yh, xh, xh * yh), (1.0, -yl, -xh, -xh * yl), (1.0, -yh, -xl, -xl * yh))
-    ):
-        rows = j * k + r
-        A[rows, rel.kp] += sp
-        A[rows, rel.kx] += ax
-        A[rows, rel.ky] += ay
-        b[rows] = rhs
-    lo_c, hi_c = np.minimum(lo, hi), np.maximum(lo, hi)
-    full = np.vstack([rel.A_eq, rel.A_ub, A])
-    row_lo = np.concatenate([rel.b_eq, np.full(rel.b_ub.size + 4 * k, -np.inf)])
-    row_hi = np.concatenate([rel.b_eq, rel.b_ub, b])
-    res = solve_dense(h if h is not None else new_highs(), rel.c, full, row_lo, row_hi, lo_c, hi_c)
-    if res.status == "infeasible":
-        return None
-    return res.safe_bound * rel.c_scale, res.x
-
-
 def _choose_branch(rel: _Relaxation, x: np.ndarray | None, lo: np.ndarray, hi: np.ndarray) -> tuple[int, float] | None:
     """Branching variable (largest total McCormick violation of its products) and branch point."""
     width = hi - lo
@@ -201,168 +174,126 @@ def _choose_branch(rel: _Relaxation, x: np.ndarray | None, lo: np.ndarray, hi: n
 
 
 @dataclass
-class BnBOutput:
-    """Raw output of a branch-and-bound run."""
+class _Box:
+    """A McCormick node: the variable box and the basis of its parent's LP (warm start)."""
 
-    best: Candidate | None
-    lower_bound: float
-    nodes: int
-    history_lb: list[float]
-    history_ub: list[float]
-    closed: bool
+    lo: np.ndarray
+    hi: np.ndarray
+    basis: highspy.HighsBasis | None = None
 
 
-class _McCormickSearch:
-    """State of one best-first McCormick branch and bound: incumbent, open boxes, counters, history.
+@dataclass
+class _LPSolution:
+    """A node LP's primal point and the duals behind its safe bound (for reduced-cost tightening)."""
+
+    x: np.ndarray
+    reduced: np.ndarray
+    row_part: float
+    basis: highspy.HighsBasis | None
+
+
+class McCormickModel:
+    """The McCormick node model of :func:`.bnb.best_first`: one warm-started HiGHS LP per search.
+
+    The LP's rows are the static rows of ``rel`` and four McCormick rows per product whose coefficients
+    follow the node box; the sparsity pattern never changes, so it is laid out once (:class:`._highs.PatternLP`).
+    ``branch`` first tightens the box by the parent's reduced costs (a point of the box costing at most
+    the incumbent satisfies ``red_j x_j <= UB - safe + min(red_j lo_j, red_j hi_j)``, as SCIP's
+    reduced-cost propagator), then by :func:`_propagate`, then splits it by :func:`_choose_branch`.
 
     :param inst: the instance.
     :param rel: its relaxation.
-    :param incumbent: a feasible starting point, if any.
-    :param abs_gap: absolute stopping gap.
-    :param rel_gap: relative stopping gap.
-    :param polish_fn: local improvement of new incumbents.
-    :param max_polish: cap on polishing calls.
-    :param bar: tqdm bar or ``None``.
     """
 
-    def __init__(
-        self,
-        inst: CodesignInstance,
-        rel: _Relaxation,
-        incumbent: Candidate | None,
-        abs_gap: float,
-        rel_gap: float,
-        polish_fn: Callable[[Candidate], Candidate] | None,
-        max_polish: int,
-        bar: Any,
-    ) -> None:
-        self.inst, self.rel, self.h = inst, rel, new_highs()
-        self.abs_gap, self.rel_gap = abs_gap, rel_gap
-        self.polish_fn, self.max_polish, self.bar = polish_fn, max_polish, bar
-        self.best = incumbent
-        self.ub = incumbent.cost if incumbent is not None else np.inf
-        self.tie = itertools.count()
-        self.heap: list = []
-        self.hist_lb: list[float] = []
-        self.hist_ub: list[float] = []
-        self.nodes = 0
-        self.leaf_lb = np.inf  # least LB of boxes closed without proof of optimality (tolerance-fathomed or too small)
-        self.n_polish = 0
+    def __init__(self, inst: CodesignInstance, rel: _Relaxation) -> None:
+        self.inst, self.rel = inst, rel
+        static = np.vstack([rel.A_eq, rel.A_ub])
+        sr, sc = np.nonzero(static)
+        self.static_values = static[sr, sc]
+        k = rel.kp.size
+        self.n_static, self.k = static.shape[0], k
+        mr = self.n_static + np.arange(4 * k)
+        rows = np.concatenate([sr, np.repeat(mr, 3)])
+        cols = np.concatenate([sc, np.stack([np.tile(rel.kp, 4), np.tile(rel.kx, 4), np.tile(rel.ky, 4)], axis=1).reshape(-1)])
+        self.lp = PatternLP(self.n_static + 4 * k, rel.c.size, rows, cols)
+        self.row_lo = np.concatenate([rel.b_eq, np.full(rel.b_ub.size + 4 * k, -np.inf)])
+        self.row_hi_static = np.concatenate([rel.b_eq, rel.b_ub])
 
-    def tol(self, u: float) -> float:
-        """Stopping/pruning tolerance at upper bound ``u``.
-
-        :param u: an upper bound.
-        """
-        return max(self.abs_gap, self.rel_gap * abs(u)) if np.isfinite(u) else 0.0
-
-    def consider(self, x: np.ndarray | None) -> None:
-        """Repair the LP solution's policy; keep it if it improves the incumbent.
-
-        :param x: the LP solution, or ``None``.
-        """
-        if x is None:
-            return
-        cand = candidate_from_pi(self.inst, x[self.rel.pi_index].reshape(self.inst.n_states, self.inst.n_actions))
-        if cand is not None and cand.cost < self.ub - 1e-15:
-            # SLSQP is the expensive part of a node: polish only the first few improvements
-            if self.polish_fn is not None and self.n_polish < self.max_polish:
-                cand = self.polish_fn(cand)
-                self.n_polish += 1
-            self.best, self.ub = cand, cand.cost
-
-    def push_root(self, root_lb: float) -> None:
-        """Tighten, solve and open the root box.
-
-        :param root_lb: a valid lower bound known before branching.
-        """
+    def root(self) -> _Box | None:
+        """The root box tightened by :func:`_propagate` (``None`` if empty)."""
         lo, hi = self.rel.lo.copy(), self.rel.hi.copy()
-        if _propagate(self.rel, lo, hi):
-            out = _solve_node(self.rel, lo, hi, self.h)
-            self.nodes += 1
-            if out is not None:
-                lb, x = out
-                self.consider(x)
-                heapq.heappush(self.heap, (max(lb, root_lb), next(self.tie), lo, hi, x))
+        return _Box(lo, hi) if _propagate(self.rel, lo, hi) else None
 
-    def expand(self, lb: float, lo: np.ndarray, hi: np.ndarray, x: np.ndarray | None) -> None:
-        """Branch an open box, tighten and solve both children, open the promising ones.
+    def bound(self, node: _Box, deadline: float) -> tuple[float, _LPSolution] | None:
+        """Solve the node's McCormick LP (warm-started); safe bound and solution, ``None`` if infeasible.
 
-        :param lb: the box's bound.
-        :param lo: its lower corner.
-        :param hi: its upper corner.
-        :param x: its LP solution.
+        :param node: the box.
+        :param deadline: ``time.perf_counter()`` value that cuts the LP short (its bound stays valid).
         """
-        choice = _choose_branch(self.rel, x, lo, hi)
-        if choice is None:
-            self.leaf_lb = min(self.leaf_lb, lb)
+        rel = self.rel
+        lo, hi = node.lo, node.hi
+        xl, xh, yl, yh = lo[rel.kx], hi[rel.kx], lo[rel.ky], hi[rel.ky]
+        one = np.ones(self.k)
+        # p >= xl y + yl x - xl yl ; p >= xh y + yh x - xh yh ; p <= xh y + yl x - xh yl ; p <= xl y + yh x - xl yh
+        mc = np.stack(
+            [np.stack([-one, yl, xl], 1), np.stack([-one, yh, xh], 1), np.stack([one, -yl, -xh], 1), np.stack([one, -yh, -xl], 1)]
+        )
+        values = np.concatenate([self.static_values, mc.reshape(-1)])
+        row_hi = np.concatenate([self.row_hi_static, xl * yl, xh * yh, -xh * yl, -xl * yh])
+        col_lo, col_hi = np.minimum(lo, hi), np.maximum(lo, hi)
+        res = self.lp.solve(rel.c, values, self.row_lo, row_hi, col_lo, col_hi, node.basis, deadline - time.perf_counter())
+        if res.status == "infeasible":
+            return None
+        if res.x is None or res.reduced is None:  # solve cut short: a valid bound, nothing to branch on
+            return res.safe_bound * rel.c_scale, _LPSolution(0.5 * (col_lo + col_hi), np.zeros(rel.c.size), -np.inf, None)
+        return res.safe_bound * rel.c_scale, _LPSolution(res.x, res.reduced, res.row_part, res.basis)
+
+    def _reduced_cost_tighten(self, lo: np.ndarray, hi: np.ndarray, sol: _LPSolution, ub: float) -> None:
+        """Shrink the box to the points whose cost may be at most ``ub`` (in place)."""
+        if not np.isfinite(ub) or not np.isfinite(sol.row_part):
             return
+        red = sol.reduced
+        safe = sol.row_part + float(np.sum(np.minimum(red * lo, red * hi)))
+        slack = ub / self.rel.c_scale - safe
+        slack += 1e-9 * (1.0 + abs(ub / self.rel.c_scale))  # rounding margin: never cut a point of cost <= ub
+        with np.errstate(divide="ignore", invalid="ignore"):
+            pos, neg = red > 1e-9, red < -1e-9
+            hi[pos] = np.minimum(hi[pos], lo[pos] + max(slack, 0.0) / red[pos])
+            lo[neg] = np.maximum(lo[neg], hi[neg] - max(slack, 0.0) / -red[neg])
+
+    def branch(self, node: _Box, sol: _LPSolution, ub: float) -> list[_Box] | None:
+        """Tighten the box (reduced costs, then FBBT) and split it in two; ``None`` if it cannot be split.
+
+        :param node: the box.
+        :param sol: its LP solution.
+        :param ub: the incumbent's cost.
+        """
+        lo, hi = node.lo.copy(), node.hi.copy()
+        self._reduced_cost_tighten(lo, hi, sol, ub)
+        if not _propagate(self.rel, lo, hi):
+            return []  # no point of the box costs at most ub
+        choice = _choose_branch(self.rel, sol.x, lo, hi)
+        if choice is None:
+            return None
         v, bp = choice
+        children = []
         for side in (0, 1):
             clo, chi = lo.copy(), hi.copy()
             if side == 0:
                 chi[v] = bp
             else:
                 clo[v] = bp
-            if not _propagate(self.rel, clo, chi):
-                continue
-            out = _solve_node(self.rel, clo, chi, self.h)
-            self.nodes += 1
-            if self.bar is not None:
-                self.bar.update(1)
-            if out is None:
-                continue
-            clb, cx = out
-            clb = max(clb, lb)
-            if clb < self.ub - self.tol(self.ub):
-                self.consider(cx)
-            if clb < self.ub - self.tol(self.ub):
-                heapq.heappush(self.heap, (clb, next(self.tie), clo, chi, cx))
-            else:
-                self.leaf_lb = min(self.leaf_lb, clb)
+            if _propagate(self.rel, clo, chi):
+                children.append(_Box(clo, chi, sol.basis))
+        return children
 
-    def run(self, max_nodes: int, time_limit: float, t0: float) -> None:
-        """Best-first loop until the gap closes or a budget runs out.
+    def candidate(self, sol: _LPSolution) -> Candidate | None:
+        """Repair the LP solution's policy (exact power best response); ``None`` if it is infeasible.
 
-        :param max_nodes: node cap.
-        :param time_limit: seconds since ``t0``.
-        :param t0: start time (``time.perf_counter()``).
+        :param sol: an LP solution.
         """
-        while self.heap:
-            glb = min(self.heap[0][0], self.leaf_lb)
-            self.hist_lb.append(float(glb))
-            self.hist_ub.append(float(self.ub))
-            if self.bar is not None:
-                self.bar.set_postfix(LB=f"{glb:.6g}", UB=f"{self.ub:.6g}", refresh=False)
-            if self.ub - glb <= self.tol(self.ub):
-                break
-            if self.nodes >= max_nodes or time.perf_counter() - t0 > time_limit:
-                break
-            lb, _, lo, hi, x = heapq.heappop(self.heap)
-            if lb >= self.ub - self.tol(self.ub):
-                self.leaf_lb = min(self.leaf_lb, lb)  # fathomed within tolerance: its bound still limits the certificate
-                continue
-            self.expand(lb, lo, hi, x)
-
-    def output(self, root_lb: float) -> BnBOutput:
-        """The result: bound over open and closed boxes (at least ``root_lb``, at most the incumbent).
-
-        :param root_lb: a valid lower bound known before branching.
-        """
-        ub = self.ub
-        glb = min(self.heap[0][0] if self.heap else np.inf, self.leaf_lb, ub)
-        glb = max(glb, root_lb) if np.isfinite(glb) else root_lb
-        self.hist_lb.append(float(min(glb, ub)))
-        self.hist_ub.append(float(ub))
-        closed = ub - min(glb, ub) <= self.tol(ub)
-        return BnBOutput(
-            best=self.best,
-            lower_bound=float(min(glb, ub)),
-            nodes=self.nodes,
-            history_lb=self.hist_lb,
-            history_ub=self.hist_ub,
-            closed=closed,
-        )
+        n, m = self.inst.n_states, self.inst.n_actions
+        return candidate_from_pi(self.inst, sol.x[self.rel.pi_index].reshape(n, m))
 
 
 def branch_and_bound(
@@ -374,10 +305,10 @@ def branch_and_bound(
     max_nodes: int,
     time_limit: float,
     progress: bool = False,
-    polish_fn=None,
+    polish_fn: Callable[[Candidate], Candidate] | None = None,
     max_polish: int = 8,
 ) -> BnBOutput:
-    """Best-first spatial B&B on the McCormick relaxation.
+    """Best-first spatial B&B on the McCormick relaxation (the driver is :func:`.bnb.best_first`).
 
     :param inst: the instance (known feasible).
     :param incumbent: a feasible starting point, if any.
@@ -390,27 +321,9 @@ def branch_and_bound(
     :param polish_fn: ``Candidate -> Candidate`` local improvement applied to new incumbents.
     :param max_polish: at most this many polishing calls.
     """
-    t0 = time.perf_counter()
-    rel = build_relaxation(inst, _d_bounds(inst, deadline=t0 + time_limit))
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=max_nodes, desc=f"mccormick {inst.norm}", unit="node", leave=False)
-    search = _McCormickSearch(inst, rel, incumbent, abs_gap, rel_gap, polish_fn, max_polish, bar)
-    if time.perf_counter() - t0 > time_limit:
-        ub = search.ub
-        lb0 = min(root_lb, ub)
-        return BnBOutput(
-            best=search.best,
-            lower_bound=float(lb0),
-            nodes=0,
-            history_lb=[float(lb0)],
-            history_ub=[float(ub)],
-            closed=ub - lb0 <= search.tol(ub),
-        )
-    search.push_root(root_lb)
-    search.run(max_nodes, time_limit, t0)
-    if bar is not None:
-        bar.close()
-    return search.output(root_lb)
+    deadline = time.perf_counter() + time_limit
+    rel = build_relaxation(inst, occupation_bounds(inst, deadline=deadline))
+    model = McCormickModel(inst, rel)
+    root = model.root()
+    desc = f"mccormick {inst.norm}" if progress else None
+    return best_first(model, root, incumbent, root_lb, abs_gap, rel_gap, max_nodes, deadline, polish_fn, max_polish, desc)

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
 
-from ._highs import new_highs, solve_dense
 from .exact import flow_matrix, row_kind
+from .flow_bounds import occupation_bounds
 from .problem import CodesignInstance
 
 
@@ -44,41 +43,6 @@ class _Relaxation:
     n_states: int
     n_actions: int
     c_scale: float = 1.0  # the LP minimises c / c_scale; node bounds are scaled back
-
-
-def _d_bounds(inst: CodesignInstance, deadline: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Range of each ``d[s]`` over the flow polytope (2N small LPs), valid even when cut short.
-
-    Every ``d[s]`` lies in ``[(1-alpha) D0[s], 1]`` (the flow equation with ``P >= 0``, and ``sum d = 1``);
-    the LPs only tighten that box, so when ``deadline`` (a ``time.perf_counter()`` value) passes, the
-    remaining states keep the trivial bounds.
-
-    :param inst: the instance.
-    :param deadline: stop tightening at this time (``None``: never).
-    """
-    n, m = inst.n_states, inst.n_actions
-    A, b = flow_matrix(inst)
-    lo, hi = b.copy(), np.ones(n)
-    h = new_highs()
-    h.setOptionValue("primal_feasibility_tolerance", 1e-10)
-    h.setOptionValue("dual_feasibility_tolerance", 1e-10)
-    col_lo, col_hi = np.zeros(n * m), np.ones(n * m)
-    for s in range(n):
-        for sign in (1.0, -1.0):
-            if deadline is not None and time.perf_counter() > deadline:
-                return np.clip(lo - 1e-9, 0.0, 1.0), np.clip(hi + 1e-9, 0.0, 1.0)
-            c = np.zeros(n * m)
-            c[s * m : (s + 1) * m] = sign
-            res = solve_dense(h, c, A, b, b, col_lo, col_hi)
-            if res.status != "optimal":  # pragma: no cover - keep the trivial bound
-                continue
-            # the safe (dual-recomputed) bound never cuts off a feasible point
-            if sign > 0:
-                lo[s] = max(lo[s], res.safe_bound)
-            else:
-                hi[s] = min(hi[s], -res.safe_bound)
-    # widen by a hair so rounding in the LP never cuts off a feasible point
-    return np.clip(lo - 1e-9, 0.0, 1.0), np.clip(hi + 1e-9, 0.0, 1.0)
 
 
 _VARIABLE_BLOCKS = ("pi", "t", "d", "delta", "y", "aux", "prod", "q")
@@ -271,7 +235,7 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
     """Assemble the static part of the McCormick LP for ``inst``.
 
     :param inst: the instance.
-    :param d_bounds: valid bounds on ``d`` (default: :func:`_d_bounds`).
+    :param d_bounds: valid bounds on ``d`` (default: :func:`.flow_bounds.occupation_bounds`).
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     kind = row_kind(inst)
@@ -284,7 +248,7 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
     c[I_y] = inst.weight * np.tile(inst.channel.power_cost, n)
     lp = _LPBuilder(nv)
     _common_rows(inst, lp, ix)
-    d_lo, d_hi = _d_bounds(inst) if d_bounds is None else d_bounds
+    d_lo, d_hi = occupation_bounds(inst) if d_bounds is None else d_bounds
     lp.lo[I_d], lp.hi[I_d] = d_lo, d_hi
     groups = [I_pi[s * m : (s + 1) * m] for s in range(n)]
     r_coef = None

@@ -1,0 +1,233 @@
+"""One best-first branch-and-bound driver for the oracle's spatial B&B methods (McCormick, GGP).
+
+Layering as in SCIP (the tree search owns nodes, the relaxation owns the LP/cone problem) and cvxpy
+(a solver sees a problem only through a narrow interface): the driver knows nothing of McCormick or
+GGP. A :class:`NodeModel` supplies
+
+* ``bound(node, deadline) -> (lb, solution) | None``: a valid lower bound of the node's subproblem and
+  the relaxation's solution (``None``: the node is infeasible and pruned);
+* ``branch(node, solution, ub) -> children | None``: the children boxes, already tightened (an empty list
+  when every child is empty; ``None`` when the node cannot be split further, so its bound is final);
+  ``ub`` is the incumbent's cost, which the model may use for reduced-cost bound tightening;
+* ``candidate(solution) -> Candidate | None``: a feasible point repaired from the relaxation's solution.
+
+The driver owns the heap, fathoming with the gap rule ``UB - LB <= max(abs_gap, rel_gap |UB|)``, the
+incumbent (new incumbents go through the ``polish`` callback a few times), the bound history, the node
+and time limits (a ``deadline`` checked between nodes and handed to ``bound`` so a node's solve can be
+cut short) and a tqdm bar showing LB, UB and gap. The lower bound it returns is the least bound over
+open nodes and nodes closed without proof (fathomed within the tolerance or not splittable), at least
+the caller's ``root_lb`` and at most the incumbent: valid whenever each ``bound`` is.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Generic, Protocol, TypeVar
+
+import numpy as np
+
+from .exact import Candidate
+
+__all__ = ["BnBOutput", "NodeModel", "best_first", "gap_tolerance"]
+
+NodeT = TypeVar("NodeT")
+SolT = TypeVar("SolT")
+
+
+class NodeModel(Protocol[NodeT, SolT]):
+    """What a relaxation must supply to :func:`best_first` (see the module docstring)."""
+
+    def bound(self, node: NodeT, deadline: float) -> tuple[float, SolT] | None:
+        """Lower bound and relaxed solution of ``node``; ``None`` if infeasible.
+
+        :param node: the node.
+        :param deadline: ``time.perf_counter()`` value after which the solve may stop early (the bound
+            must stay valid).
+        """
+        ...
+
+    def branch(self, node: NodeT, solution: SolT, ub: float) -> Sequence[NodeT] | None:
+        """Children of ``node`` (tightened); ``None`` if it cannot be split.
+
+        :param node: the node.
+        :param solution: its relaxed solution.
+        :param ub: the incumbent's cost (``inf`` if none).
+        """
+        ...
+
+    def candidate(self, solution: SolT) -> Candidate | None:
+        """A feasible point repaired from a relaxed solution, if any.
+
+        :param solution: a relaxed solution.
+        """
+        ...
+
+
+@dataclass
+class BnBOutput:
+    """Raw output of a branch-and-bound run.
+
+    :param best: the incumbent (``None`` if none was found or given).
+    :param lower_bound: a valid lower bound on the optimum (at most ``best.cost``).
+    :param nodes: relaxations solved.
+    :param history_lb: the global lower bound after each node selection.
+    :param history_ub: the incumbent's cost alongside.
+    :param closed: the gap rule holds at the end.
+    """
+
+    best: Candidate | None
+    lower_bound: float
+    nodes: int
+    history_lb: list[float]
+    history_ub: list[float]
+    closed: bool
+
+
+def gap_tolerance(ub: float, abs_gap: float, rel_gap: float) -> float:
+    """``max(abs_gap, rel_gap |ub|)`` (0 without a finite incumbent): prune a node whose bound is within it of ``ub``.
+
+    :param ub: the incumbent's cost.
+    :param abs_gap: absolute gap.
+    :param rel_gap: relative gap.
+    """
+    return max(abs_gap, rel_gap * abs(ub)) if np.isfinite(ub) else 0.0
+
+
+class _Search(Generic[NodeT, SolT]):
+    """State of one run: incumbent, heap of open nodes, closed-node bound, counters, history."""
+
+    def __init__(
+        self,
+        model: NodeModel[NodeT, SolT],
+        incumbent: Candidate | None,
+        abs_gap: float,
+        rel_gap: float,
+        polish: Callable[[Candidate], Candidate] | None,
+        max_polish: int,
+        bar: Any,
+    ) -> None:
+        self.model, self.abs_gap, self.rel_gap = model, abs_gap, rel_gap
+        self.polish, self.max_polish, self.bar = polish, max_polish, bar
+        self.best = incumbent
+        self.ub = incumbent.cost if incumbent is not None else np.inf
+        self.heap: list[tuple[float, int, NodeT, SolT]] = []
+        self.tie = itertools.count()
+        self.closed_lb = np.inf  # least bound of nodes closed without proof (within tolerance, or unsplittable)
+        self.nodes = self.n_polish = 0
+        self.hist_lb: list[float] = []
+        self.hist_ub: list[float] = []
+
+    def tol(self) -> float:
+        return gap_tolerance(self.ub, self.abs_gap, self.rel_gap)
+
+    def consider(self, solution: SolT) -> None:
+        cand = self.model.candidate(solution)
+        if cand is not None and cand.cost < self.ub - 1e-15:
+            # polishing (SLSQP) is the expensive part of a node: only the first few improvements
+            if self.polish is not None and self.n_polish < self.max_polish:
+                cand = self.polish(cand)
+                self.n_polish += 1
+            self.best, self.ub = cand, cand.cost
+
+    def evaluate(self, node: NodeT, parent_lb: float, deadline: float) -> None:
+        """Bound ``node``, try its repaired point, and open it unless it is fathomed."""
+        out = self.model.bound(node, deadline)
+        self.nodes += 1
+        if self.bar is not None:
+            self.bar.update(1)
+        if out is None:
+            return
+        lb, sol = max(out[0], parent_lb), out[1]
+        if lb < self.ub - self.tol():
+            self.consider(sol)
+        if lb < self.ub - self.tol():
+            heapq.heappush(self.heap, (lb, next(self.tie), node, sol))
+        else:
+            self.closed_lb = min(self.closed_lb, lb)
+
+    def global_lb(self) -> float:
+        return min(self.heap[0][0] if self.heap else np.inf, self.closed_lb)
+
+    def record(self) -> float:
+        glb = self.global_lb()
+        self.hist_lb.append(float(glb))
+        self.hist_ub.append(float(self.ub))
+        if self.bar is not None:
+            gap = self.ub - glb if np.isfinite(self.ub) and np.isfinite(glb) else np.inf
+            self.bar.set_postfix(LB=f"{glb:.6g}", UB=f"{self.ub:.6g}", gap=f"{gap:.2e}", refresh=False)
+        return glb
+
+    def run(self, max_nodes: int, deadline: float) -> None:
+        while self.heap:
+            glb = self.record()
+            if self.ub - glb <= self.tol() or self.nodes >= max_nodes or time.perf_counter() > deadline:
+                break
+            lb, _, node, sol = heapq.heappop(self.heap)
+            if lb >= self.ub - self.tol():
+                self.closed_lb = min(self.closed_lb, lb)  # fathomed within tolerance: its bound still limits the certificate
+                continue
+            children = self.model.branch(node, sol, self.ub)
+            if children is None:
+                self.closed_lb = min(self.closed_lb, lb)
+                continue
+            for child in children:
+                self.evaluate(child, lb, deadline)
+
+
+def best_first(
+    model: NodeModel[NodeT, SolT],
+    root: NodeT | None,
+    incumbent: Candidate | None,
+    root_lb: float,
+    abs_gap: float,
+    rel_gap: float,
+    max_nodes: int,
+    deadline: float,
+    polish: Callable[[Candidate], Candidate] | None = None,
+    max_polish: int = 8,
+    progress: str | None = None,
+) -> BnBOutput:
+    """Best-first branch and bound of ``model`` from ``root`` until the gap rule holds or a limit is hit.
+
+    :param model: the node model.
+    :param root: the root node (``None``: the root is empty, e.g. cut off by tightening).
+    :param incumbent: a feasible starting point, if any.
+    :param root_lb: a valid lower bound known before branching.
+    :param abs_gap: absolute stopping gap.
+    :param rel_gap: relative stopping gap (times ``|UB|``).
+    :param max_nodes: cap on bounded nodes (each ``bound`` call counts).
+    :param deadline: ``time.perf_counter()`` value; checked between nodes and handed to ``bound``.
+    :param polish: ``Candidate -> Candidate`` local improvement applied to new incumbents.
+    :param max_polish: at most this many polishing calls.
+    :param progress: tqdm bar description (``None``: no bar).
+    """
+    bar = None
+    if progress is not None:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=max_nodes, desc=progress, unit="node", leave=False)
+    search = _Search(model, incumbent, abs_gap, rel_gap, polish, max_polish, bar)
+    started = max_nodes > 0 and time.perf_counter() <= deadline
+    if started and root is not None:
+        search.evaluate(root, root_lb, deadline)
+        search.run(max_nodes, deadline)
+    if bar is not None:
+        bar.close()
+    ub = search.ub
+    # once the search ran, every part of the domain is open, closed with a bound, or proven empty
+    glb = max(min(search.global_lb(), ub), root_lb) if started else root_lb
+    glb = float(min(glb, ub))
+    search.hist_lb.append(glb)
+    search.hist_ub.append(float(ub))
+    return BnBOutput(
+        best=search.best,
+        lower_bound=glb,
+        nodes=search.nodes,
+        history_lb=search.hist_lb,
+        history_ub=search.hist_ub,
+        closed=ub - glb <= search.tol(),
+    )

@@ -1,0 +1,48 @@
+"""Bounds shared by the oracle's branch-and-bound methods, taken from the flow polytope."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ._highs import new_highs, solve_dense
+from .exact import flow_matrix
+from .problem import CodesignInstance
+
+__all__ = ["occupation_bounds"]
+
+
+def occupation_bounds(inst: CodesignInstance, deadline: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Range of each occupation ``d[s]`` over the flow polytope (2N small LPs), valid even when cut short.
+
+    Every ``d[s]`` lies in ``[(1-alpha) D0[s], 1]`` (the flow equation with ``P >= 0``, and ``sum d = 1``);
+    the LPs only tighten that box, so when ``deadline`` (a ``time.perf_counter()`` value) passes, the
+    remaining states keep the trivial bounds.
+
+    :param inst: the instance.
+    :param deadline: stop tightening at this time (``None``: never).
+    """
+    n, m = inst.n_states, inst.n_actions
+    A, b = flow_matrix(inst)
+    lo, hi = b.copy(), np.ones(n)
+    h = new_highs()
+    h.setOptionValue("primal_feasibility_tolerance", 1e-10)
+    h.setOptionValue("dual_feasibility_tolerance", 1e-10)
+    col_lo, col_hi = np.zeros(n * m), np.ones(n * m)
+    for s in range(n):
+        for sign in (1.0, -1.0):
+            if deadline is not None and time.perf_counter() > deadline:
+                return np.clip(lo - 1e-9, 0.0, 1.0), np.clip(hi + 1e-9, 0.0, 1.0)
+            c = np.zeros(n * m)
+            c[s * m : (s + 1) * m] = sign
+            res = solve_dense(h, c, A, b, b, col_lo, col_hi)
+            if res.status != "optimal":  # pragma: no cover - keep the trivial bound
+                continue
+            # the safe (dual-recomputed) bound never cuts off a feasible point
+            if sign > 0:
+                lo[s] = max(lo[s], res.safe_bound)
+            else:
+                hi[s] = min(hi[s], -res.safe_bound)
+    # widen by a hair so rounding in the LP never cuts off a feasible point
+    return np.clip(lo - 1e-9, 0.0, 1.0), np.clip(hi + 1e-9, 0.0, 1.0)
