@@ -121,6 +121,7 @@ class WarmResult:
     reduced: np.ndarray | None = None
     row_part: float = 0.0
     basis: highspy.HighsBasis | None = None
+    row_dual: np.ndarray | None = None
 
 
 class PatternLP:
@@ -205,4 +206,4 @@ class PatternLP:
         )
         safe = row_part + float(np.sum(np.minimum(red * col_lo, red * col_hi)))
         safe = min(safe, float(h.getInfo().objective_function_value))
-        return WarmResult("optimal", x, max(safe, trivial), red, row_part, h.getBasis())
+        return WarmResult("optimal", x, max(safe, trivial), red, row_part, h.getBasis(), y)

@@ -9,7 +9,8 @@ GGP. A :class:`NodeModel` supplies
 * ``branch(node, solution, ub) -> children | None``: the children boxes, already tightened (an empty list
   when every child is empty; ``None`` when the node cannot be split further, so its bound is final);
   ``ub`` is the incumbent's cost, which the model may use for reduced-cost bound tightening;
-* ``candidate(solution) -> Candidate | None``: a feasible point repaired from the relaxation's solution.
+* ``candidate(solution, ub) -> Candidate | None``: a feasible point repaired from the relaxation's solution
+  (the model may skip the repair when it can tell the point would not cost less than the incumbent ``ub``).
 
 The driver owns the heap, fathoming with the gap rule ``UB - LB <= max(abs_gap, rel_gap |UB|)``, the
 incumbent (new incumbents go through the ``polish`` callback a few times), the bound history, the node
@@ -59,10 +60,11 @@ class NodeModel(Protocol[NodeT, SolT]):
         """
         ...
 
-    def candidate(self, solution: SolT) -> Candidate | None:
+    def candidate(self, solution: SolT, ub: float) -> Candidate | None:
         """A feasible point repaired from a relaxed solution, if any.
 
         :param solution: a relaxed solution.
+        :param ub: the incumbent's cost (``inf`` if none).
         """
         ...
 
@@ -125,7 +127,7 @@ class _Search(Generic[NodeT, SolT]):
         return gap_tolerance(self.ub, self.abs_gap, self.rel_gap)
 
     def consider(self, solution: SolT) -> None:
-        cand = self.model.candidate(solution)
+        cand = self.model.candidate(solution, self.ub)
         if cand is not None and cand.cost < self.ub - 1e-15:
             # polishing (SLSQP) is the expensive part of a node: only the first few improvements
             if self.polish is not None and self.n_polish < self.max_polish:

@@ -235,7 +235,6 @@ class GGPNodeModel:
         self.shift = form.model.rho_cost  # a bound on the loosened eps-problem minus this bounds the true problem
         self.seen: set[bytes] = set()
         self.calls = 0
-        self.ub = ub
 
     def bound(self, node: Box, deadline: float) -> tuple[float, _GGPSolution] | None:
         """Solve the relaxed problem on ``node`` (and now and then the restricted one).
@@ -268,19 +267,17 @@ class GGPNodeModel:
         self.seen.add(key)
         return candidate_from_pi(self.inst, pi)
 
-    def candidate(self, sol: _GGPSolution) -> Candidate | None:
+    def candidate(self, sol: _GGPSolution, ub: float) -> Candidate | None:
         """The cheaper repaired point of the relaxed and the restricted solution.
 
         :param sol: a node solution.
+        :param ub: the incumbent's cost.
         """
         relaxed, restricted = self._repair(sol.x), self._repair(sol.restricted_x)
-        best = relaxed
-        if restricted is not None and restricted.cost < min(self.ub, relaxed.cost if relaxed is not None else np.inf) - 1e-15:
+        if restricted is not None and restricted.cost < min(ub, relaxed.cost if relaxed is not None else np.inf) - 1e-15:
             self.info["restricted_improved"] += 1
-            best = restricted
-        if best is not None:
-            self.ub = min(self.ub, best.cost)
-        return best
+            return restricted
+        return relaxed
 
     def branch(self, node: Box, sol: _GGPSolution, ub: float) -> list[Box] | None:
         """Split ``node`` in two by the branching rule and tighten both children (FBBT).
@@ -289,7 +286,6 @@ class GGPNodeModel:
         :param sol: its relaxed solution.
         :param ub: the incumbent's cost.
         """
-        self.ub = min(self.ub, ub)
         pairs = [(node[0], node[1]), (node[2], node[3])]
         if max((np.exp(h) - np.exp(lo)).max() for lo, h in pairs) < 1e-10:
             return None
@@ -375,7 +371,7 @@ def ggp_branch_and_bound(
         "formulation": formulation,
         "branching": branching,
     }
-    model = GGPNodeModel(inst, form, branching, restricted_every, info, incumbent.cost if incumbent is not None else np.inf)
+    model = GGPNodeModel(inst, form, branching, restricted_every, info)
     desc = f"ggp {inst.norm}" if progress else None
     out = best_first(model, form.box0, incumbent, root_lb, abs_gap, rel_gap, max_nodes, deadline, polish_fn, max_polish, desc)
     best, glb = out.best, out.lower_bound

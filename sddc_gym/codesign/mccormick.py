@@ -44,7 +44,7 @@ import numpy as np
 
 from ._highs import PatternLP
 from .bnb import BnBOutput, best_first
-from .exact import Candidate, candidate_from_pi
+from .exact import Candidate, candidate_from_pi, normalise_rows
 from .flow_bounds import occupation_bounds
 from .mccormick_lp import (
     FULL_PRODUCTS_MAX,
@@ -147,8 +147,23 @@ def _propagate(rel: _Relaxation, lo: np.ndarray, hi: np.ndarray) -> bool:
     return bool(np.all(lo <= hi + 1e-12))
 
 
-def _choose_branch(rel: _Relaxation, x: np.ndarray | None, lo: np.ndarray, hi: np.ndarray) -> tuple[int, float] | None:
-    """Branching variable (largest total McCormick violation of its products) and branch point."""
+def _choose_branch(
+    rel: _Relaxation, x: np.ndarray | None, lo: np.ndarray, hi: np.ndarray, mc_dual: np.ndarray | None = None
+) -> tuple[int, float] | None:
+    """Branching variable and branch point.
+
+    Each product's violation ``|p - x y|`` is weighted by its cost sensitivity, the summed ``|dual|`` of
+    its four McCormick rows (a violated envelope whose rows carry no dual does not hold the bound down);
+    a variable scores the weighted violations of its products, times ``1 + width``. The point is pulled
+    towards the middle as SCIP does (``branching/midpull = 0.75``): ``0.75 mid + 0.25 x``. On random
+    dense next_state instances this halves the nodes of the unweighted rule (docs/oracle.md).
+
+    :param rel: the relaxation.
+    :param x: the node's LP solution (``None``: bisect the widest).
+    :param lo: the node box's lower corner.
+    :param hi: its upper corner.
+    :param mc_dual: ``|dual|`` summed over each product's McCormick rows (``None``: unweighted).
+    """
     width = hi - lo
     cand = rel.branch[width[rel.branch] > 1e-9]
     if cand.size == 0:
@@ -157,6 +172,8 @@ def _choose_branch(rel: _Relaxation, x: np.ndarray | None, lo: np.ndarray, hi: n
         v = int(cand[np.argmax(width[cand])])
         return v, 0.5 * (lo[v] + hi[v])
     viol = np.abs(x[rel.kp] - x[rel.kx] * x[rel.ky])
+    if mc_dual is not None:
+        viol = viol * mc_dual
     score = np.zeros(rel.c.size)
     np.add.at(score, rel.kx, viol)
     np.add.at(score, rel.ky, viol)
@@ -168,9 +185,7 @@ def _choose_branch(rel: _Relaxation, x: np.ndarray | None, lo: np.ndarray, hi: n
         return v, 0.5 * (lo[v] + hi[v])
     v = int(cand[np.argmax(s * (1.0 + width[cand]))])
     val, l, h = x[v], lo[v], hi[v]
-    w = h - l
-    bp = val if l + 0.2 * w <= val <= h - 0.2 * w else 0.5 * (l + h)
-    return v, float(bp)
+    return v, float(0.75 * 0.5 * (l + h) + 0.25 * min(max(val, l), h))
 
 
 @dataclass
@@ -190,6 +205,7 @@ class _LPSolution:
     reduced: np.ndarray
     row_part: float
     basis: highspy.HighsBasis | None
+    mc_dual: np.ndarray | None = None
 
 
 class McCormickModel:
@@ -218,6 +234,61 @@ class McCormickModel:
         self.lp = PatternLP(self.n_static + 4 * k, rel.c.size, rows, cols)
         self.row_lo = np.concatenate([rel.b_eq, np.full(rel.b_ub.size + 4 * k, -np.inf)])
         self.row_hi_static = np.concatenate([rel.b_eq, rel.b_ub])
+        # the same LP with the objective cutoff c.x <= UB as a last row (optimality-based bound tightening)
+        self.c_cols = np.flatnonzero(rel.c)
+        cut_rows = np.concatenate([rows, np.full(self.c_cols.size, self.n_static + 4 * k)])
+        self.cut_lp = PatternLP(self.n_static + 4 * k + 1, rel.c.size, cut_rows, np.concatenate([cols, self.c_cols]))
+
+    def _rows(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Coefficients (pattern order) and row upper bounds of the LP on the box ``[lo, hi]``."""
+        rel = self.rel
+        xl, xh, yl, yh = lo[rel.kx], hi[rel.kx], lo[rel.ky], hi[rel.ky]
+        one = np.ones(self.k)
+        # p >= xl y + yl x - xl yl ; p >= xh y + yh x - xh yh ; p <= xh y + yl x - xh yl ; p <= xl y + yh x - xl yh
+        mc = np.stack(
+            [np.stack([-one, yl, xl], 1), np.stack([-one, yh, xh], 1), np.stack([one, -yl, -xh], 1), np.stack([one, -yh, -xl], 1)]
+        )
+        values = np.concatenate([self.static_values, mc.reshape(-1)])
+        return values, np.concatenate([self.row_hi_static, xl * yl, xh * yh, -xh * yl, -xl * yh])
+
+    def tighten_root(self, root: _Box, ub: float, deadline: float, rounds: int = 2) -> _Box | None:
+        """Optimality-based bound tightening of the branching variables at the root (``None``: box empty).
+
+        For each branching variable, ``min`` and ``max`` of it over the McCormick LP with the cutoff
+        ``c.x <= UB``; every point of the box that costs at most ``UB`` keeps its value within the
+        (safe, dual-recomputed) range, so no improving point is lost.
+
+        :param root: the root box.
+        :param ub: the incumbent's cost (``inf``: no cutoff).
+        :param deadline: stop at this ``time.perf_counter()`` value (the box stays valid).
+        :param rounds: passes over the variables (each pass uses the McCormick rows of the tightened box).
+        """
+        rel = self.rel
+        lo, hi = root.lo.copy(), root.hi.copy()
+        cut = ub / rel.c_scale + 1e-9 * (1.0 + abs(ub / rel.c_scale)) if np.isfinite(ub) else np.inf
+        for _ in range(rounds):
+            values, row_hi = self._rows(lo, hi)
+            values = np.concatenate([values, rel.c[self.c_cols]])
+            row_lo, row_hi = np.append(self.row_lo, -np.inf), np.append(row_hi, cut)
+            basis = None
+            for v in rel.branch:
+                for sign in (1.0, -1.0):
+                    if time.perf_counter() > deadline or hi[v] - lo[v] < 1e-9:
+                        break
+                    obj = np.zeros(rel.c.size)
+                    obj[v] = sign
+                    res = self.cut_lp.solve(obj, values, row_lo, row_hi, lo, hi, basis, deadline - time.perf_counter())
+                    if res.status == "infeasible":
+                        return None
+                    basis = res.basis
+                    if res.status == "optimal":
+                        if sign > 0:
+                            lo[v] = max(lo[v], min(res.safe_bound, hi[v]))
+                        else:
+                            hi[v] = min(hi[v], max(-res.safe_bound, lo[v]))
+            if not _propagate(rel, lo, hi):
+                return None
+        return _Box(lo, hi)
 
     def root(self) -> _Box | None:
         """The root box tightened by :func:`_propagate` (``None`` if empty)."""
@@ -232,21 +303,16 @@ class McCormickModel:
         """
         rel = self.rel
         lo, hi = node.lo, node.hi
-        xl, xh, yl, yh = lo[rel.kx], hi[rel.kx], lo[rel.ky], hi[rel.ky]
-        one = np.ones(self.k)
-        # p >= xl y + yl x - xl yl ; p >= xh y + yh x - xh yh ; p <= xh y + yl x - xh yl ; p <= xl y + yh x - xl yh
-        mc = np.stack(
-            [np.stack([-one, yl, xl], 1), np.stack([-one, yh, xh], 1), np.stack([one, -yl, -xh], 1), np.stack([one, -yh, -xl], 1)]
-        )
-        values = np.concatenate([self.static_values, mc.reshape(-1)])
-        row_hi = np.concatenate([self.row_hi_static, xl * yl, xh * yh, -xh * yl, -xl * yh])
+        values, row_hi = self._rows(lo, hi)
         col_lo, col_hi = np.minimum(lo, hi), np.maximum(lo, hi)
         res = self.lp.solve(rel.c, values, self.row_lo, row_hi, col_lo, col_hi, node.basis, deadline - time.perf_counter())
         if res.status == "infeasible":
             return None
         if res.x is None or res.reduced is None:  # solve cut short: a valid bound, nothing to branch on
             return res.safe_bound * rel.c_scale, _LPSolution(0.5 * (col_lo + col_hi), np.zeros(rel.c.size), -np.inf, None)
-        return res.safe_bound * rel.c_scale, _LPSolution(res.x, res.reduced, res.row_part, res.basis)
+        assert res.row_dual is not None
+        mc_dual = np.abs(res.row_dual[self.n_static :]).reshape(4, self.k).sum(axis=0)
+        return res.safe_bound * rel.c_scale, _LPSolution(res.x, res.reduced, res.row_part, res.basis, mc_dual)
 
     def _reduced_cost_tighten(self, lo: np.ndarray, hi: np.ndarray, sol: _LPSolution, ub: float) -> None:
         """Shrink the box to the points whose cost may be at most ``ub`` (in place)."""
@@ -272,7 +338,7 @@ class McCormickModel:
         self._reduced_cost_tighten(lo, hi, sol, ub)
         if not _propagate(self.rel, lo, hi):
             return []  # no point of the box costs at most ub
-        choice = _choose_branch(self.rel, sol.x, lo, hi)
+        choice = _choose_branch(self.rel, sol.x, lo, hi, sol.mc_dual)
         if choice is None:
             return None
         v, bp = choice
@@ -287,13 +353,21 @@ class McCormickModel:
                 children.append(_Box(clo, chi, sol.basis))
         return children
 
-    def candidate(self, sol: _LPSolution) -> Candidate | None:
-        """Repair the LP solution's policy (exact power best response); ``None`` if it is infeasible.
+    def candidate(self, sol: _LPSolution, ub: float) -> Candidate | None:
+        """Repair the LP solution's policy (exact power best response); ``None`` if infeasible or no cheaper than ``ub``.
+
+        The repair's LP is skipped when even the cheapest power level everywhere would not beat ``ub``.
 
         :param sol: an LP solution.
+        :param ub: the incumbent's cost.
         """
-        n, m = self.inst.n_states, self.inst.n_actions
-        return candidate_from_pi(self.inst, sol.x[self.rel.pi_index].reshape(n, m))
+        inst = self.inst
+        pi = normalise_rows(np.clip(sol.x[self.rel.pi_index].reshape(inst.n_states, inst.n_actions), 0.0, None))
+        d = inst.occupation(pi)
+        least = float(d @ ((pi * inst.mdp.cost).sum(axis=1) + inst.weight * inst.channel.power_cost.min()))
+        if least >= ub * (1.0 + 1e-12) + 1e-12:
+            return None
+        return candidate_from_pi(inst, pi)
 
 
 def branch_and_bound(
@@ -307,6 +381,7 @@ def branch_and_bound(
     progress: bool = False,
     polish_fn: Callable[[Candidate], Candidate] | None = None,
     max_polish: int = 8,
+    obbt: bool = True,
 ) -> BnBOutput:
     """Best-first spatial B&B on the McCormick relaxation (the driver is :func:`.bnb.best_first`).
 
@@ -320,10 +395,13 @@ def branch_and_bound(
     :param progress: show a tqdm bar.
     :param polish_fn: ``Candidate -> Candidate`` local improvement applied to new incumbents.
     :param max_polish: at most this many polishing calls.
+    :param obbt: optimality-based bound tightening of the root box (:meth:`McCormickModel.tighten_root`).
     """
     deadline = time.perf_counter() + time_limit
     rel = build_relaxation(inst, occupation_bounds(inst, deadline=deadline))
     model = McCormickModel(inst, rel)
     root = model.root()
+    if root is not None and obbt:
+        root = model.tighten_root(root, incumbent.cost if incumbent is not None else np.inf, deadline)
     desc = f"mccormick {inst.norm}" if progress else None
     return best_first(model, root, incumbent, root_lb, abs_gap, rel_gap, max_nodes, deadline, polish_fn, max_polish, desc)
