@@ -222,14 +222,10 @@ class GGPNodeModel:
     :param branching: branching rule (see :func:`ggp_branch_and_bound`).
     :param restricted_every: also solve the restricted problem every this many nodes (0: never).
     :param info: diagnostics, updated in place (``restricted_solved``, ``restricted_feasible``,
-        ``restricted_improved``: the restricted point's repair beat both the relaxed point's and every
-        incumbent this model has seen).
-    :param ub: the starting incumbent's cost.
+        ``restricted_improved``: the restricted point's repair beat both the relaxed point's and the incumbent).
     """
 
-    def __init__(
-        self, inst: CodesignInstance, form: _Formulation, branching: str, restricted_every: int, info: dict[str, Any], ub: float
-    ) -> None:
+    def __init__(self, inst: CodesignInstance, form: _Formulation, branching: str, restricted_every: int, info: dict[str, Any]) -> None:
         self.inst, self.form, self.branching = inst, form, branching
         self.restricted_every, self.info = restricted_every, info
         self.shift = form.model.rho_cost  # a bound on the loosened eps-problem minus this bounds the true problem

@@ -297,28 +297,31 @@ class GGPPolicyModel:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                # DPP: only the parameter values are re-applied to the compiled cone program; Clarabel
-                # is then called on it directly (cvxpy's result unpacking costs more than the solve)
-                data, chain, inv = self.problem.get_problem_data(cp.CLARABEL)
-                raw = chain.solver.solve_via_data(data, False, False, {})
-        except Exception:  # pragma: no cover - solver failure: unknown outcome
+                # cvxpy's documented three-step solve (Problem.get_problem_data): with DPP only the parameter
+                # values are re-applied to the compiled cone program; the raw Clarabel result is kept for its
+                # status and its dual objective, the variables come back through unpack_results
+                # (solver_opts={}: Clarabel's inverse step reads the options; None would fail in cvxpy 1.9)
+                data, chain, inv = self.problem.get_problem_data(cp.CLARABEL, solver_opts={})
+                raw = chain.solve_via_data(self.problem, data, solver_opts={})
+        except cp.error.SolverError:  # pragma: no cover - solver failure: unknown outcome
             return fail
         st = str(raw.status)
         if st == "PrimalInfeasible" or (st == "AlmostPrimalInfeasible" and restricted):
             return np.inf, None, None  # an inaccurate infeasibility verdict never prunes a relaxed node
         if st not in ("Solved", "AlmostSolved"):
             return fail
-        off = [d for d in inv if getattr(d, "var_offsets", None) and self.zp.id in d.var_offsets][-1].var_offsets
-        x = np.asarray(raw.x)
-
-        def get(v):
-            return x[off[v.id] : off[v.id] + v.size].reshape(v.shape, order="F")
-
-        pi, u = np.exp(get(self.zp)), np.exp(get(self.zu))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "inaccurate" is handled below
+            self.problem.unpack_results(raw, chain, inv)
+        if self.zp.value is None or self.zu.value is None or self.problem.value is None:  # pragma: no cover
+            return fail
+        pi, u = np.exp(self.zp.value), np.exp(self.zu.value)
         if st == "AlmostSolved" and not restricted:
             return -np.inf, pi, u  # inaccurate: the node keeps its parent's bound
-        # relaxed: the smaller of Clarabel's primal and dual objectives (they agree to ~1e-8)
-        val = float(raw.obj_val) if restricted else float(min(raw.obj_val, raw.obj_val_dual))
+        # relaxed: the smaller of the primal and dual objectives (they agree to ~1e-8); the problem's value
+        # is Clarabel's primal objective plus cvxpy's constant offset, which the dual objective shares
+        value = float(self.problem.value)
+        val = value if restricted else min(value, value - float(raw.obj_val) + float(raw.obj_val_dual))
         return val, pi, u
 
 
