@@ -402,6 +402,8 @@ def branch_and_bound(
     model = McCormickModel(inst, rel)
     root = model.root()
     if root is not None and obbt:
-        root = model.tighten_root(root, incumbent.cost if incumbent is not None else np.inf, deadline)
+        # at most a fifth of the budget: a short run still gets to branch
+        obbt_deadline = time.perf_counter() + 0.2 * max(deadline - time.perf_counter(), 0.0)
+        root = model.tighten_root(root, incumbent.cost if incumbent is not None else np.inf, obbt_deadline)
     desc = f"mccormick {inst.norm}" if progress else None
     return best_first(model, root, incumbent, root_lb, abs_gap, rel_gap, max_nodes, deadline, polish_fn, max_polish, desc)
