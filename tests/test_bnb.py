@@ -145,3 +145,19 @@ def test_mccormick_ggp_and_a_grid_agree_on_a_tiny_instance(seed):
     assert grid - mc.cost < 0.02 * abs(mc.cost)  # and the grid (step 1/40) comes close
     assert gg.cost == pytest.approx(mc.cost, rel=1e-4)
     assert gg.lower_bound <= mc.cost + 1e-9 and mc.lower_bound <= gg.cost + 1e-9
+
+
+def test_speed_benchmark_smoke(capsys):
+    # the before/after benchmark runs with this checkout's own package as the baseline
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("mccormick_speed", root / "benchmarks" / "mccormick_speed.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    bench.main(["--baseline", str(root / "sddc_gym" / "codesign"), "--sizes", "2", "--seeds", "0", "--time-limit", "5"])
+    rows = capsys.readouterr().out.strip().splitlines()
+    assert rows[0].startswith("| N | seed |") and len(rows) == 3
+    before, after = rows[2].split("|")[3:5]
+    assert before.split(",")[1:] == after.split(",")[1:]  # same code: same nodes and gap
