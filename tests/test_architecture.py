@@ -116,7 +116,6 @@ PRIVATE_ALLOW: dict[tuple[str, str], str] = {
     ("sddc_gym.certificate.iss", "sddc_gym.certificate.closed_loop"): "certificate internals (_period), same issue",
     ("sddc_gym.certificate.validated.witness", "sddc_gym.certificate.estimate"): "_theta_to_points, same issue",
     # temporary: codesign/mccormick.py and ggp.py are being rewritten on another branch (removes these)
-    ("sddc_gym.codesign.ggp", "sddc_gym.codesign.mccormick"): "temporary: _d_bounds, removed by the GGP/McCormick rewrite",
     ("sddc_gym.codesign.ggp", "sddc_gym.codesign.ggp_model"): "temporary: _propagate_box, _propagate_policy_box, _secant "
     "(file under the GGP/McCormick rewrite)",
     ("sddc_gym.codesign.mccormick", "sddc_gym.codesign.mccormick_lp"): "temporary: _d_bounds, _Relaxation "
