@@ -100,6 +100,23 @@ class PPOCertificate(ExtendedPPO):
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_cert_data"]
 
+    def extra_state(self) -> dict[str, Any]:
+        """The dual variable and the per-env step counters (:class:`baselines.resume.Resumable`)."""
+        return {
+            "cert_lambda": self.cert_lambda,
+            "last_kappa": self.last_kappa,
+            "episode_step": None if self._episode_step is None else self._episode_step.copy(),
+        }
+
+    def set_extra_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`extra_state`.
+
+        :param state: the saved state.
+        """
+        self.cert_lambda = float(state["cert_lambda"])
+        self.last_kappa = float(state["last_kappa"])
+        self._episode_step = None if state["episode_step"] is None else np.array(state["episode_step"], copy=True)
+
     @property
     def constraint_threshold(self) -> float:
         """The right-hand side in use (``threshold``; ``xi`` for a model saved without one)."""

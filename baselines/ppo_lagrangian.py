@@ -121,6 +121,31 @@ class PPOLagrangian(ExtendedPPO):
         self._finished_episode_costs: list[float] = []
         self.last_episode_cost = float("nan")
 
+    # ---- exact resume (baselines.resume.Resumable) -------------------------------------
+    def extra_state(self) -> dict[str, Any]:
+        """What ``_setup_model`` rebuilds on load: the multiplier and its optimizer, the cost critic and its optimizer, running costs."""
+        return {
+            "multiplier": self.lagrange.multiplier.detach().clone(),
+            "lambda_optimizer": self.lagrange.optimizer.state_dict(),
+            "cost_critic": self.cost_critic.state_dict(),
+            "cost_critic_optimizer": self.cost_critic_optimizer.state_dict(),
+            "running_cost": self._running_cost.copy(),
+            "last_episode_cost": self.last_episode_cost,
+        }
+
+    def set_extra_state(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`extra_state`.
+
+        :param state: the saved state.
+        """
+        with th.no_grad():
+            self.lagrange.multiplier.copy_(state["multiplier"])
+        self.lagrange.optimizer.load_state_dict(state["lambda_optimizer"])
+        self.cost_critic.load_state_dict(state["cost_critic"])
+        self.cost_critic_optimizer.load_state_dict(state["cost_critic_optimizer"])
+        self._running_cost = np.array(state["running_cost"], copy=True)
+        self.last_episode_cost = float(state["last_episode_cost"])
+
     # ---- rollout -------------------------------------------------------------------
     def _record_costs(self, infos: list[dict], dones: np.ndarray) -> None:
         costs = np.array([float(info.get("cost", 0.0)) for info in infos])

@@ -1,21 +1,196 @@
 """Discover trained runs (``<runs>/<algo>/<seed>/``: ``config.yaml`` and ``model.zip`` or, for an
-interrupted run, its newest checkpoint) and their checkpoints; report the folders that are not runs."""
+interrupted run, its newest checkpoint) and their checkpoints; report the folders that are not runs.
+Also the run folder's ``manifest.json`` and its writer's ``.lock`` (shared by ``train.py`` and ``evaluate.py``).
+
+The lock holds ``{"pid", "host", "started", "proc_start"}`` of the writing process. It is *live*
+when the host is another machine (its processes cannot be checked from here, so it is assumed
+alive), or on this host when ``os.kill(pid, 0)`` finds the process and, where ``/proc`` tells the
+process start time, that time is the recorded one (a recycled pid is not the writer). Otherwise it
+is *stale*: the writer died (SIGKILL, power loss) without removing it.
+"""
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import re
+import socket
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from sddc_gym._io import atomic_write_text
+
 from .config import ALGOS
 from .envs import OBS_MODES
 
 _CKPT = re.compile(r"model_(\d+)_steps\.zip$")
+MANIFEST = "manifest.json"
+LOCK = ".lock"
+STATUSES: tuple[str, ...] = ("running", "done", "interrupted")
+STALE = "interrupted (stale lock)"
+
+
+def read_manifest(run_dir: str | Path) -> dict[str, Any] | None:
+    """The run's ``manifest.json`` (``None``: missing, unreadable or not a mapping).
+
+    :param run_dir: the run folder.
+    """
+    try:
+        m = json.loads((Path(run_dir) / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return None
+    return m if isinstance(m, dict) else None
+
+
+def write_manifest(run_dir: Path, manifest: dict[str, Any]) -> None:
+    """Write ``manifest.json`` atomically.
+
+    :param run_dir: the run folder.
+    :param manifest: config, seed, steps done, package version, status, resume points.
+    """
+    atomic_write_text(run_dir / MANIFEST, json.dumps(manifest, indent=2) + "\n")
+
+
+def _proc_start(pid: int) -> int | None:
+    """Start time of ``pid`` in clock ticks since boot (Linux ``/proc``; ``None`` elsewhere or if gone)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        return int(stat.rsplit(")", 1)[1].split()[19])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def lock_text() -> str:
+    """What this process writes into a lock it takes (JSON: pid, host, start time)."""
+    pid = os.getpid()
+    info = {
+        "pid": pid,
+        "host": socket.gethostname(),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "proc_start": _proc_start(pid),
+    }
+    return json.dumps(info)
+
+
+def read_lock(run_dir: Path) -> dict[str, Any] | None:
+    """The lock's holder (``None``: no lock; a bare pid, as older runs wrote, is a holder on this host).
+
+    :param run_dir: the run folder.
+    """
+    try:
+        text = (run_dir / LOCK).read_text().strip()
+    except OSError:
+        return None
+    try:
+        info = json.loads(text) if text else {}
+    except ValueError:
+        info = {}
+    if isinstance(info, int):
+        info = {"pid": info}
+    if not isinstance(info, dict):
+        info = {}
+    pid = info.get("pid")
+    info["pid"] = pid if isinstance(pid, int) and not isinstance(pid, bool) else 0
+    info.setdefault("host", socket.gethostname())
+    return info
+
+
+def lock_holder_alive(info: dict[str, Any]) -> bool:
+    """Whether the lock's holder may still be writing (see the module docstring).
+
+    :param info: from :func:`read_lock`.
+    """
+    if info.get("host") != socket.gethostname():
+        return True  # another machine's process cannot be checked: assume it lives
+    pid = int(info.get("pid") or 0)
+    if pid <= 0 or not _pid_alive(pid):
+        return False
+    recorded, now = info.get("proc_start"), _proc_start(pid)
+    return recorded is None or now is None or recorded == now
+
+
+def locked_by_other(run_dir: Path) -> dict[str, Any] | None:
+    """The live holder of the run's lock if it is another process (``None``: free, stale or ours).
+
+    :param run_dir: the run folder.
+    """
+    info = read_lock(run_dir)
+    if info is None or (info["pid"] == os.getpid() and info["host"] == socket.gethostname()):
+        return None
+    return info if lock_holder_alive(info) else None
+
+
+def lock_message(run_dir: Path, info: dict[str, Any]) -> str:
+    """One line: who holds the lock.
+
+    :param run_dir: the run folder.
+    :param info: the live holder.
+    """
+    where = "" if info.get("host") == socket.gethostname() else f" on host {info.get('host')} (treated as live)"
+    return f"{run_dir}: locked by running process {info['pid']}{where} (another train.py writes this run)"
+
+
+def acquire_lock(run_dir: Path) -> None:
+    """Create ``run_dir/.lock`` for this process; a stale lock is taken over.
+
+    :param run_dir: the run folder.
+    :raises ValueError: another live process holds the lock (one line).
+    """
+    path = run_dir / LOCK
+    for _ in range(2):
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            holder = locked_by_other(run_dir)
+            if holder is not None:
+                raise ValueError(lock_message(run_dir, holder)) from None
+            path.unlink(missing_ok=True)  # stale (or ours)
+            continue
+        with os.fdopen(fd, "w") as fh:
+            fh.write(lock_text())
+        return
+    raise ValueError(f"{run_dir}: cannot take the lock {path}")
+
+
+def release_lock(run_dir: Path) -> None:
+    """Remove the lock if this process holds it.
+
+    :param run_dir: the run folder.
+    """
+    info = read_lock(run_dir)
+    if info is not None and info["pid"] == os.getpid() and info["host"] == socket.gethostname():
+        (run_dir / LOCK).unlink(missing_ok=True)
+
+
+def run_status(run_dir: Path, manifest: dict[str, Any] | None) -> str:
+    """The manifest's status, with ``running`` of a writer that is gone shown as :data:`STALE`.
+
+    :param run_dir: the run folder.
+    :param manifest: its manifest (``None``: a run from before manifests, ``done`` if it has ``model.zip``).
+    """
+    if not manifest:
+        return "done" if (run_dir / "model.zip").is_file() else "unknown"
+    status = str(manifest.get("status", "done"))
+    if status == "running" and locked_by_other(run_dir) is None:
+        info = read_lock(run_dir)
+        if info is None or not (info["pid"] == os.getpid() and info["host"] == socket.gethostname()):
+            return STALE
+    return status
 
 
 @dataclass(frozen=True)
@@ -41,8 +216,11 @@ class Run:
 
     @property
     def status(self) -> str:
-        """``done``, ``interrupted`` or ``running`` (the manifest's; ``done`` for runs from before manifests)."""
-        return str(self.manifest.get("status", "done"))
+        """``done``, ``interrupted``, ``running`` (the manifest's; ``done`` for runs from before manifests), or
+        ``interrupted (stale lock)`` for a ``running`` run whose writer is gone (killed)."""
+        if not self.manifest:
+            return "done"
+        return run_status(self.path, self.manifest)
 
     @property
     def model_path(self) -> Path:
@@ -123,12 +301,7 @@ def find_runs(root: str | Path | None, problems: list[str] | None = None) -> lis
                 if problems is not None:
                     problems.append(f"{name}: skipped, config.yaml malformed ({bad})")
                 continue
-            try:
-                manifest = json.loads((sd / "manifest.json").read_text()) if (sd / "manifest.json").is_file() else {}
-            except (OSError, ValueError):
-                manifest = {}
-            if not isinstance(manifest, dict):
-                manifest = {}
+            manifest = read_manifest(sd) or {}
             run = Run(algo=algo, seed=int(sd.name), path=sd, config=config, manifest=manifest)
             if not run.model_path.is_file():
                 if problems is not None:

@@ -22,8 +22,6 @@ With torch's default two threads SB3 PPO ran 25-50x slower whenever the other co
 
 from __future__ import annotations
 
-import io
-import json
 import os
 import re
 import shutil
@@ -47,6 +45,30 @@ from sddc_gym.codesign.problem import CodesignInstance
 from .config import check_algo, load_config
 from .envs import check_obs_mode, make_instance, make_train_env
 from .ray_backend import limit_threads
+from .resume import (
+    RESUME_DIR,
+    load_state,
+    newest_resume_point,
+    pair_paths,
+    restore_logger,
+    restore_state,
+    rewind,
+    save_model_atomic,
+    save_resume_point,
+)
+from .runs import (
+    LOCK,
+    STALE,
+    acquire_lock,
+    lock_message,
+    lock_text,
+    locked_by_other,
+    read_lock,
+    read_manifest,
+    release_lock,
+    run_status,
+    write_manifest,
+)
 
 
 @dataclass(frozen=True)
@@ -168,31 +190,6 @@ def resolve_config(spec: RunSpec) -> dict[str, Any]:
     return cfg
 
 
-MANIFEST = "manifest.json"
-LOCK = ".lock"
-STATUSES: tuple[str, ...] = ("running", "done", "interrupted")
-
-
-def read_manifest(run_dir: str | Path) -> dict[str, Any] | None:
-    """The run's ``manifest.json`` (``None``: missing or unreadable).
-
-    :param run_dir: the run folder.
-    """
-    try:
-        return json.loads((Path(run_dir) / MANIFEST).read_text())
-    except (OSError, ValueError):
-        return None
-
-
-def write_manifest(run_dir: Path, manifest: dict[str, Any]) -> None:
-    """Write ``manifest.json`` atomically.
-
-    :param run_dir: the run folder.
-    :param manifest: config, seed, steps done, package version, status.
-    """
-    atomic_write_text(run_dir / MANIFEST, json.dumps(manifest, indent=2) + "\n")
-
-
 def _package_version() -> str:
     try:
         from importlib.metadata import version
@@ -200,54 +197,6 @@ def _package_version() -> str:
         return version("sddc-gym")
     except Exception:  # noqa: BLE001 - metadata missing in a source checkout
         return "unknown"
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def acquire_lock(run_dir: Path) -> None:
-    """Create ``run_dir/.lock`` holding this pid; a stale lock (dead pid) is taken over.
-
-    :param run_dir: the run folder.
-    :raises ValueError: another live process holds the lock (one line).
-    """
-    path = run_dir / LOCK
-    for _ in range(2):
-        try:
-            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            try:
-                pid = int(path.read_text().strip() or "0")
-            except (OSError, ValueError):
-                pid = 0
-            if pid and pid != os.getpid() and _pid_alive(pid):
-                raise ValueError(f"{run_dir}: locked by running process {pid} (another train.py writes this run)") from None
-            path.unlink(missing_ok=True)  # stale
-            continue
-        with os.fdopen(fd, "w") as fh:
-            fh.write(str(os.getpid()))
-        return
-    raise ValueError(f"{run_dir}: cannot take the lock {path}")
-
-
-def release_lock(run_dir: Path) -> None:
-    """Remove the lock if this process holds it.
-
-    :param run_dir: the run folder.
-    """
-    path = run_dir / LOCK
-    try:
-        if int(path.read_text().strip() or "0") == os.getpid():
-            path.unlink()
-    except (OSError, ValueError):
-        pass
 
 
 def last_checkpoint(run_dir: Path) -> tuple[int, Path] | None:
@@ -261,31 +210,6 @@ def last_checkpoint(run_dir: Path) -> tuple[int, Path] | None:
         if m:
             out.append((int(m.group(1)), p))
     return max(out) if out else None
-
-
-def save_model_atomic(model: Any, path: Path) -> None:
-    """``model.save`` through a temporary file and a rename (a reader never sees half a zip).
-
-    :param model: an SB3 algorithm.
-    :param path: destination ``.zip``.
-    """
-    buf = io.BytesIO()
-    model.save(buf)
-    atomic_write_bytes(path, buf.getvalue())
-
-
-class StopOnSignal(BaseCallback):
-    """Ends ``learn()`` at the next step once ``flag`` is set (SIGINT, see :func:`sigint_sets`).
-
-    :param flag: set by the signal handler.
-    """
-
-    def __init__(self, flag: threading.Event) -> None:
-        super().__init__()
-        self.flag = flag
-
-    def _on_step(self) -> bool:
-        return not self.flag.is_set()
 
 
 @contextmanager
@@ -310,27 +234,60 @@ def sigint_sets(flag: threading.Event) -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
-class AtomicCheckpointCallback(BaseCallback):
-    """Save ``checkpoints/model_<steps>_steps.zip`` atomically every ``save_freq`` calls and record the steps in the manifest.
+class RunSaver(BaseCallback):
+    """Learning-curve checkpoints, resume points and the SIGINT stop.
 
-    :param save_freq: calls (vector steps) between checkpoints.
+    * ``checkpoints/model_<steps>_steps.zip`` every ``save_freq`` vector steps (as before: these
+      may fall inside a rollout; they are for ``evaluate.py``'s learning curves);
+    * a resume point (:func:`save_resume_point`) at every rollout boundary;
+    * once ``stop`` is set (SIGINT), training ends at the first step after the next resume point,
+      so the rollout in progress and its update are finished and nothing is lost.
+
+    :param save_freq: vector steps between checkpoints.
     :param run_dir: the run folder.
     :param manifest: the manifest to update.
+    :param stop: set by the SIGINT handler.
+    :param last_point: timesteps of the newest resume point already on disk.
+    :param resume_state: the state being resumed from (its logger values are put back at the start).
     """
 
-    def __init__(self, save_freq: int, run_dir: Path, manifest: dict[str, Any]) -> None:
+    def __init__(
+        self,
+        save_freq: int,
+        run_dir: Path,
+        manifest: dict[str, Any],
+        stop: threading.Event,
+        last_point: int | None = None,
+        resume_state: dict[str, Any] | None = None,
+    ) -> None:
         super().__init__()
-        self.save_freq, self.run_dir, self.manifest = int(save_freq), run_dir, manifest
+        self.save_freq, self.run_dir, self.manifest, self.stop = int(save_freq), run_dir, manifest, stop
+        self.last_point, self.resume_state = last_point, resume_state
+        self.stopping = self.stopped = False
 
-    def save(self) -> None:
+    def _on_training_start(self) -> None:
+        if self.resume_state is not None:
+            restore_logger(self.model, self.resume_state)
+            self.resume_state = None
+
+    def _on_rollout_start(self) -> None:
+        if self.last_point is None or self.model.num_timesteps > self.last_point:
+            self.last_point = save_resume_point(self.model, self.run_dir, self.manifest)
+        self.stopping = self.stop.is_set()
+
+    def checkpoint(self) -> None:
         """Checkpoint now (at ``num_timesteps``)."""
-        save_model_atomic(self.model, self.run_dir / "checkpoints" / f"model_{self.model.num_timesteps}_steps.zip")
-        self.manifest["steps_done"] = int(self.model.num_timesteps)
+        steps = int(self.model.num_timesteps)
+        save_model_atomic(self.model, self.run_dir / "checkpoints" / f"model_{steps}_steps.zip")
+        self.manifest["steps_done"] = steps
         write_manifest(self.run_dir, self.manifest)
 
     def _on_step(self) -> bool:
-        if self.n_calls % self.save_freq == 0:
-            self.save()
+        if self.stopping:
+            self.stopped = True
+            return False
+        if (self.model.num_timesteps // self.training_env.num_envs) % self.save_freq == 0:
+            self.checkpoint()
         return True
 
 
@@ -340,24 +297,25 @@ def check_run_dir(spec: RunSpec) -> None:
     :param spec: the run.
     """
     run_dir = spec.run_dir
-    if not run_dir.exists() or spec.overwrite and not _locked(run_dir):
+    if not run_dir.exists():
         return
-    if _locked(run_dir):
-        raise ValueError(f"{run_dir}: locked by running process {(run_dir / LOCK).read_text().strip()} (another train.py writes this run)")
+    holder = locked_by_other(run_dir)
+    if holder is not None:
+        raise ValueError(lock_message(run_dir, holder))
+    if spec.overwrite:
+        return
     old = read_manifest(run_dir)
-    status = old.get("status", "unknown") if old else ("done" if (run_dir / "model.zip").is_file() else "unknown")
+    status = run_status(run_dir, old)
     if spec.resume and status == "done":
         raise ValueError(f"--resume: {run_dir} is a finished run; pass --overwrite to train it again")
+    if not spec.resume and status == STALE:
+        info = read_lock(run_dir)
+        pid = f" {info['pid']}" if info and info["pid"] else ""
+        raise ValueError(
+            f"{run_dir}: the run was interrupted (its process{pid} is gone); pass --resume to continue it or --overwrite to replace it"
+        )
     if not spec.resume:
         raise ValueError(f"{run_dir}: a {status} run exists; pass --resume to continue it or --overwrite to replace it")
-
-
-def _locked(run_dir: Path) -> bool:
-    try:
-        pid = int((run_dir / LOCK).read_text().strip() or "0")
-    except (OSError, ValueError):
-        return False
-    return bool(pid) and pid != os.getpid() and _pid_alive(pid)
 
 
 def _prepare_run_dir(spec: RunSpec, cfg: dict[str, Any]) -> tuple[Path, tuple[int, Path] | None, dict[str, Any]]:
@@ -365,11 +323,13 @@ def _prepare_run_dir(spec: RunSpec, cfg: dict[str, Any]) -> tuple[Path, tuple[in
 
     :param spec: the run.
     :param cfg: the resolved config.
-    :return: ``(run_dir, checkpoint to resume from or None, manifest)``.
+    :return: ``(run_dir, checkpoint to resume from or None, manifest)``; with a complete resume
+        point the checkpoint is its zip (``manifest["resume_from"]`` names it), else the newest
+        checkpoint (a run from before resume points: continued approximately).
     :raises ValueError: the run exists and neither ``resume`` nor ``overwrite`` allows touching it, or it is locked.
     """
     run_dir = spec.run_dir
-    manifest = {
+    manifest: dict[str, Any] = {
         "algo": spec.algo,
         "seed": int(spec.seed),
         "status": "running",
@@ -377,6 +337,7 @@ def _prepare_run_dir(spec: RunSpec, cfg: dict[str, Any]) -> tuple[Path, tuple[in
         "n_timesteps": int(cfg["n_timesteps"]),
         "package_version": _package_version(),
         "config": cfg,
+        "resume_points": [],
     }
     if run_dir.exists():
         old = read_manifest(run_dir)
@@ -388,10 +349,17 @@ def _prepare_run_dir(spec: RunSpec, cfg: dict[str, Any]) -> tuple[Path, tuple[in
             if status == "done":
                 raise ValueError(f"--resume: {run_dir} is a finished run; pass --overwrite to train it again")
             acquire_lock(run_dir)
-            ckpt = last_checkpoint(run_dir)
+            point = newest_resume_point(run_dir, old)
+            ckpt = (int(point["steps"]), pair_paths(run_dir, int(point["steps"]))[0]) if point else last_checkpoint(run_dir)
             if old:
-                manifest.update(steps_done=int(ckpt[0]) if ckpt else 0, resumed=int(old.get("resumed", 0)) + 1)
-            manifest["status"] = "running"
+                manifest.update(
+                    steps_done=int(ckpt[0]) if ckpt else 0,
+                    resumed=int(old.get("resumed", 0)) + 1,
+                    resume_points=list(old.get("resume_points") or []),
+                )
+            if point is not None:
+                rewind(run_dir, point, manifest)
+                manifest["resume_from"] = int(point["steps"])
             atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))
             write_manifest(run_dir, manifest)
             return run_dir, ckpt, manifest
@@ -401,9 +369,10 @@ def _prepare_run_dir(spec: RunSpec, cfg: dict[str, Any]) -> tuple[Path, tuple[in
     run_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{run_dir.name}.", suffix=".tmp", dir=run_dir.parent))
     try:
-        (tmp / LOCK).write_text(str(os.getpid()))
+        (tmp / LOCK).write_text(lock_text())
         (tmp / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
         (tmp / "checkpoints").mkdir()
+        (tmp / RESUME_DIR).mkdir()
         write_manifest(tmp, manifest)
         os.rename(tmp, run_dir)
     except OSError:
@@ -412,85 +381,123 @@ def _prepare_run_dir(spec: RunSpec, cfg: dict[str, Any]) -> tuple[Path, tuple[in
     return run_dir, None, manifest
 
 
+def _build(
+    spec: RunSpec, cfg: dict[str, Any], run_dir: Path, ckpt: tuple[int, Path] | None, manifest: dict[str, Any]
+) -> tuple[Any, Any, dict[str, Any] | None]:
+    """The env and the model of a run: new, restored exactly from a resume point, or loaded from a bare checkpoint.
+
+    :param spec: the run.
+    :param cfg: the resolved config.
+    :param run_dir: the run folder.
+    :param ckpt: what to resume from (see :func:`_prepare_run_dir`).
+    :param manifest: the manifest (``resume_from`` marks an exact resume).
+    :return: ``(env, model, the restored state or None)``.
+    """
+    from .registry import ALGO_CLASSES, build_model
+
+    instance = spec_instance(spec)
+    exact = ckpt is not None and manifest.get("resume_from") == ckpt[0]
+    monitor = run_dir / "monitor.csv"
+    env = make_train_env(
+        instance,
+        cfg["n_envs"],
+        spec.obs_mode,
+        # exact: the env state is restored below; a bare checkpoint continues on a fresh, deterministic stream
+        seed=spec.seed + (0 if exact or ckpt is None else ckpt[0]),
+        monitor_path=monitor,
+        penalty_weight=cfg.get("penalty_weight") if spec.algo == "ppo-penalty" else None,
+        append_monitor=ckpt is not None and monitor.is_file() and monitor.stat().st_size > 0,
+    )
+    if ckpt is None:
+        model = build_model(spec.algo, env, cfg, instance, spec.obs_mode, spec.seed, tensorboard_log=run_dir / "tb")
+        save_model_atomic(model, run_dir / "checkpoints" / "model_0_steps.zip")
+        save_resume_point(model, run_dir, manifest)
+        return env, model, None
+    model = ALGO_CLASSES[spec.algo].load(str(ckpt[1]), env=env, device="cpu", tensorboard_log=str(run_dir / "tb"))
+    if not exact:
+        return env, model, None
+    state = load_state(pair_paths(run_dir, ckpt[0])[1])
+    restore_state(model, state)
+    return env, model, state
+
+
+def _finish_interrupted(model: Any, saver: RunSaver, run_dir: Path) -> int:
+    """After a stop: the run's resumable step, its model copied to ``checkpoints/`` for ``evaluate.py``.
+
+    :param model: the algorithm.
+    :param saver: the run's saver (its newest resume point).
+    :param run_dir: the run folder.
+    :return: the timesteps of the newest resume point (what ``--resume`` continues from).
+    """
+    if saver.last_point is None:  # no resume point at all (cannot happen after _build): keep the model as it is
+        saver.init_callback(model)
+        saver.checkpoint()
+        return int(model.num_timesteps)
+    steps = int(saver.last_point)
+    dest = run_dir / "checkpoints" / f"model_{steps}_steps.zip"
+    if not dest.is_file():
+        atomic_write_bytes(dest, pair_paths(run_dir, steps)[0].read_bytes())
+    return steps
+
+
 def train_run(spec: RunSpec) -> dict[str, Any]:
     """Train one run and save everything under ``spec.run_dir``; returns a small summary.
 
     The folder is created atomically with ``manifest.json`` (config, seed, steps done, package
-    version, status ``running | done | interrupted``) and a lock; checkpoints and the final model
-    are written atomically. ``spec.resume`` continues from the newest checkpoint (monitor CSV and
-    TensorBoard appended); SIGINT (``KeyboardInterrupt``) saves a last checkpoint and marks the run
-    ``interrupted``.
+    version, status ``running | done | interrupted``, resume points) and a lock; checkpoints,
+    resume points and the final model are written atomically. ``spec.resume`` continues exactly
+    from the newest resume point (:mod:`baselines.resume`; monitor CSV and TensorBoard cut back to
+    it, then appended); SIGINT finishes the rollout in progress, saves a resume point and marks the
+    run ``interrupted``.
 
     :param spec: the run.
     :raises ValueError: the run exists (without ``resume``/``overwrite``), is finished (``resume``), or is locked.
     """
     limit_threads()
-    from .registry import ALGO_CLASSES, build_model
-
     check_algo(spec.algo)
     check_obs_mode(spec.obs_mode)
     cfg = resolve_config(spec)
-    instance = spec_instance(spec)
     run_dir, ckpt, manifest = _prepare_run_dir(spec, cfg)
     try:
-        steps_done = ckpt[0] if ckpt else 0
-        env = make_train_env(
-            instance,
-            cfg["n_envs"],
-            spec.obs_mode,
-            seed=spec.seed + steps_done,  # a resumed run continues on a fresh, deterministic env stream
-            monitor_path=run_dir / "monitor.csv",
-            penalty_weight=cfg.get("penalty_weight") if spec.algo == "ppo-penalty" else None,
-            append_monitor=ckpt is not None,
-        )
-        if ckpt is not None:
-            model = ALGO_CLASSES[spec.algo].load(str(ckpt[1]), env=env, device="cpu", tensorboard_log=str(run_dir / "tb"))
-        else:
-            model = build_model(spec.algo, env, cfg, instance, spec.obs_mode, spec.seed, tensorboard_log=run_dir / "tb")
-            save_model_atomic(model, run_dir / "checkpoints" / "model_0_steps.zip")
-        saver = AtomicCheckpointCallback(max(cfg["checkpoint_freq"] // cfg["n_envs"], 1), run_dir, manifest)
+        env, model, state = _build(spec, cfg, run_dir, ckpt, manifest)
+        steps_done = int(model.num_timesteps)
         stop = threading.Event()
-        callbacks = CallbackList(
-            [
-                saver,
-                StopOnSignal(stop),
-                TqdmCallback(cfg["n_timesteps"] - steps_done, f"{spec.algo}/{spec.seed}", spec.position, disable=not spec.progress),
-            ]
+        points = manifest.get("resume_points") or []
+        saver = RunSaver(
+            max(cfg["checkpoint_freq"] // cfg["n_envs"], 1),
+            run_dir,
+            manifest,
+            stop,
+            last_point=max((int(p["steps"]) for p in points), default=None),
+            resume_state=state,
         )
+        bar = TqdmCallback(cfg["n_timesteps"] - steps_done, f"{spec.algo}/{spec.seed}", spec.position, disable=not spec.progress)
         started = time.perf_counter()
         remaining = max(cfg["n_timesteps"] - steps_done, 0)
-        status = "done"
         try:
             with sigint_sets(stop):
                 if remaining > 0:
                     model.learn(
                         total_timesteps=remaining,
-                        callback=callbacks,
+                        callback=CallbackList([saver, bar]),
                         tb_log_name="run",
                         progress_bar=False,
                         reset_num_timesteps=ckpt is None,
                     )
-        except KeyboardInterrupt:  # SIGINT before the handler was installed, or off the main thread
-            stop.set()
-        if stop.is_set():
-            status = "interrupted"
-            if saver.model is None:  # interrupted before learn() set the callbacks up
-                saver.init_callback(model)
-            saver.save()
+        except KeyboardInterrupt:  # off the main thread: the rollout in progress is lost, the last resume point stands
+            saver.stopped = True
+        status = "interrupted" if saver.stopped else "done"
         seconds = time.perf_counter() - started
         if status == "done":
+            save_resume_point(model, run_dir, manifest)
             save_model_atomic(model, run_dir / "model.zip")
+            steps = int(model.num_timesteps)
+        else:
+            steps = _finish_interrupted(model, saver, run_dir)
         env.close()
-        manifest.update(status=status, steps_done=int(model.num_timesteps))
+        manifest.update(status=status, steps_done=steps)
         write_manifest(run_dir, manifest)
-        summary = {
-            "algo": spec.algo,
-            "seed": spec.seed,
-            "run_dir": str(run_dir),
-            "timesteps": int(model.num_timesteps),
-            "seconds": seconds,
-            "status": status,
-        }
+        summary = {"algo": spec.algo, "seed": spec.seed, "run_dir": str(run_dir), "timesteps": steps, "seconds": seconds, "status": status}
         if status == "done":
             atomic_write_text(run_dir / "train_summary.yaml", yaml.safe_dump(summary, sort_keys=False))
         return summary

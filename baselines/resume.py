@@ -1,0 +1,391 @@
+"""Exact resume: what a checkpoint must carry beyond SB3's ``model.save`` so that training
+continued from it is bit-identical to a run that was never stopped.
+
+A *resume point* is taken at a rollout boundary (after ``train()``, before the next rollout's
+first step) and is a pair under ``<run>/resume/``: ``model_<steps>_steps.zip`` (SB3 save: policy,
+optimizer, ``num_timesteps``, ``_n_updates``, schedules, ...) and ``model_<steps>_steps.state``
+(pickled :func:`capture_state`: the continuation's inputs SB3 does not save or that its
+``load`` overwrites). The manifest lists the complete pairs (``resume_points``, with the
+monitor CSV's byte size and the TensorBoard step at that moment); a pair missing either file is
+ignored.
+
+What :func:`capture_state` holds:
+
+* ``_last_obs``, ``_last_episode_starts``, ``_last_original_obs`` (``load`` discards the first),
+  ``ep_info_buffer``/``ep_success_buffer``, ``_episode_num``, ``num_timesteps``, ``_n_updates``;
+* the global RNG states (torch, numpy, ``random``) and the action space's generator (``load``
+  calls ``_setup_model``, which reseeds all of them with the run's seed);
+* every layer of the VecEnv stack (monitor counters and episode sums, the cost wrapper's running
+  cost, pending seeds, and the native vector env's arrays: arm ``q``/``qd``, held measurement,
+  forklift state, step counters, packet age, ... and its ``np_random`` bit-generator state), taken
+  generically as each layer's plain attributes, so the env itself is unchanged;
+* the logger's pending values (``train/*`` recorded by the last update, dumped at the next
+  iteration), so the TensorBoard rows match too;
+* algorithm state that ``_setup_model`` rebuilds (multipliers, extra critics and their
+  optimizers), through the :class:`Resumable` protocol.
+"""
+
+from __future__ import annotations
+
+import copy
+import io
+import pickle
+import random
+import re
+import struct
+from collections import deque
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+import torch
+from stable_baselines3.common.logger import TensorBoardOutputFormat
+
+from sddc_gym._io import atomic_write_bytes
+
+from .runs import write_manifest
+
+STATE_VERSION = 1
+RESUME_DIR = "resume"
+_STEPS = re.compile(r"model_(\d+)_steps\.")
+_MODEL_ATTRS = ("num_timesteps", "_n_updates", "_episode_num", "_last_episode_starts", "_last_original_obs", "_current_progress_remaining")
+
+
+@runtime_checkable
+class Resumable(Protocol):
+    """An algorithm with state that SB3's save/load does not restore (``_setup_model`` rebuilds it)."""
+
+    def extra_state(self) -> dict[str, Any]:
+        """Picklable state (tensors, arrays, numbers) needed to continue training exactly."""
+        ...
+
+    def set_extra_state(self, state: dict[str, Any]) -> None:
+        """Restore what :meth:`extra_state` returned.
+
+        :param state: the saved state.
+        """
+        ...
+
+
+def pair_paths(run_dir: Path, steps: int) -> tuple[Path, Path]:
+    """``(model zip, state file)`` of the resume point at ``steps``.
+
+    :param run_dir: the run folder.
+    :param steps: timesteps of the resume point.
+    """
+    d = run_dir / RESUME_DIR
+    return d / f"model_{int(steps)}_steps.zip", d / f"model_{int(steps)}_steps.state"
+
+
+# ---- env stack --------------------------------------------------------------------------------
+
+
+def _layers(env: Any) -> Iterator[Any]:
+    """The VecEnv wrappers from the outside in, then the native env at the bottom."""
+    while env is not None:
+        yield env
+        env = getattr(env, "venv", None)
+
+
+def _plain(value: Any) -> bool:
+    """Whether ``value`` is data (arrays, numbers, strings, containers of them), not an object with behaviour."""
+    if value is None or isinstance(value, (bool, int, float, str, np.generic)):
+        return True
+    if isinstance(value, np.ndarray):
+        return value.dtype != object
+    if isinstance(value, (list, tuple)):
+        return all(_plain(v) for v in value)
+    if isinstance(value, dict):
+        return all(isinstance(k, str) and _plain(v) for k, v in value.items())
+    return False
+
+
+def env_state(env: Any) -> list[dict[str, Any]]:
+    """Per layer of the env stack: its plain attributes and the states of its numpy generators.
+
+    :param env: the training VecEnv (outermost wrapper).
+    """
+    out = []
+    for layer in _layers(env):
+        plain, gens = {}, {}
+        for key, value in vars(layer).items():
+            if isinstance(value, np.random.Generator):
+                gens[key] = copy.deepcopy(value.bit_generator.state)
+            elif _plain(value):
+                plain[key] = copy.deepcopy(value)
+        out.append({"type": type(layer).__name__, "attrs": plain, "generators": gens})
+    return out
+
+
+def set_env_state(env: Any, state: list[dict[str, Any]]) -> None:
+    """Restore :func:`env_state` into an env stack built the same way.
+
+    Arrays are copied in place where shape and dtype match (other objects may hold views of them).
+
+    :param env: the training VecEnv (outermost wrapper).
+    :param state: what :func:`env_state` returned.
+    :raises ValueError: the stack's layers differ from the saved ones.
+    """
+    layers = list(_layers(env))
+    types = [type(layer).__name__ for layer in layers]
+    if types != [s["type"] for s in state]:
+        raise ValueError(f"resume: env stack {types} differs from the saved {[s['type'] for s in state]}")
+    for layer, saved in zip(layers, state, strict=True):
+        for key, value in saved["attrs"].items():
+            current = getattr(layer, key, None)
+            same = isinstance(current, np.ndarray) and isinstance(value, np.ndarray) and current.shape == value.shape
+            if same and not current.flags.writeable:
+                continue  # a read-only table (the env's constants): nothing to restore
+            if same and current.dtype == value.dtype:
+                current[...] = value
+            else:
+                setattr(layer, key, copy.deepcopy(value))
+        for key, gen_state in saved["generators"].items():
+            gen = getattr(layer, key, None)
+            if not isinstance(gen, np.random.Generator):
+                gen = np.random.Generator(getattr(np.random, gen_state["bit_generator"])())
+                setattr(layer, key, gen)
+            gen.bit_generator.state = copy.deepcopy(gen_state)
+
+
+# ---- model ------------------------------------------------------------------------------------
+
+
+def capture_state(model: Any) -> dict[str, Any]:
+    """Everything the continuation of ``learn()`` reads that SB3's zip does not restore (module docstring).
+
+    Call at a rollout boundary (or before the first ``learn``).
+
+    :param model: the SB3 algorithm, with its training env.
+    """
+    logger = getattr(model, "_logger", None)
+    action_rng = getattr(model.action_space, "_np_random", None)
+    return {
+        "version": STATE_VERSION,
+        "model": {k: copy.deepcopy(getattr(model, k, None)) for k in _MODEL_ATTRS},
+        "last_obs": None if model._last_obs is None else np.array(model._last_obs, copy=True),
+        "ep_info_buffer": None if model.ep_info_buffer is None else list(model.ep_info_buffer),
+        "ep_success_buffer": None if model.ep_success_buffer is None else list(model.ep_success_buffer),
+        "rng": {
+            "torch": torch.get_rng_state(),
+            "numpy": np.random.get_state(),
+            "random": random.getstate(),
+            "action_space": None if action_rng is None else copy.deepcopy(action_rng.bit_generator.state),
+        },
+        "env": env_state(model.get_env()),
+        "algo": model.extra_state() if isinstance(model, Resumable) else {},
+        "logger": None
+        if logger is None
+        else {
+            "values": dict(logger.name_to_value),
+            "counts": dict(logger.name_to_count),
+            "excluded": dict(logger.name_to_excluded),
+        },
+    }
+
+
+def restore_state(model: Any, state: dict[str, Any]) -> None:
+    """Put :func:`capture_state` back into a model just loaded from the pair's zip (with its env).
+
+    The logger's pending values are restored by :func:`restore_logger` once ``learn`` built the logger.
+
+    :param model: the loaded algorithm.
+    :param state: the saved state.
+    :raises ValueError: the state file is of another version.
+    """
+    if state.get("version") != STATE_VERSION:
+        raise ValueError(f"resume: state version {state.get('version')!r}, expected {STATE_VERSION}")
+    for key, value in state["model"].items():
+        setattr(model, key, copy.deepcopy(value))
+    model._last_obs = None if state["last_obs"] is None else np.array(state["last_obs"], copy=True)
+    window = model._stats_window_size
+    model.ep_info_buffer = None if state["ep_info_buffer"] is None else deque(state["ep_info_buffer"], maxlen=window)
+    model.ep_success_buffer = None if state["ep_success_buffer"] is None else deque(state["ep_success_buffer"], maxlen=window)
+    set_env_state(model.get_env(), state["env"])
+    if isinstance(model, Resumable):
+        model.set_extra_state(state["algo"])
+    rng = state["rng"]
+    torch.set_rng_state(rng["torch"])
+    np.random.set_state(rng["numpy"])
+    random.setstate(rng["random"])
+    if rng["action_space"] is not None:
+        model.action_space.np_random.bit_generator.state = copy.deepcopy(rng["action_space"])
+
+
+def restore_logger(model: Any, state: dict[str, Any]) -> None:
+    """Put back the logger values the last update recorded but the killed run had not dumped yet.
+
+    :param model: the algorithm, inside ``learn`` (its logger is configured).
+    :param state: the saved state.
+    """
+    saved = state.get("logger")
+    if saved:
+        model.logger.name_to_value.update(saved["values"])
+        model.logger.name_to_count.update(saved["counts"])
+        model.logger.name_to_excluded.update(saved["excluded"])
+
+
+def save_state(path: Path, state: dict[str, Any]) -> None:
+    """Pickle ``state`` to ``path`` atomically.
+
+    :param path: destination.
+    :param state: from :func:`capture_state`.
+    """
+    atomic_write_bytes(path, pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def load_state(path: Path) -> dict[str, Any]:
+    """Read a state file this package wrote (a pickle: only load run folders you trust, as with SB3 zips).
+
+    :param path: the ``.state`` file.
+    """
+    return pickle.loads(path.read_bytes())
+
+
+def flush_tensorboard(model: Any) -> None:
+    """Flush the TensorBoard writer, so every event up to now is on disk at the resume point.
+
+    :param model: the algorithm.
+    """
+    logger = getattr(model, "_logger", None)
+    for fmt in getattr(logger, "output_formats", []):
+        if isinstance(fmt, TensorBoardOutputFormat):
+            fmt.writer.flush()
+
+
+# ---- history files ----------------------------------------------------------------------------
+
+
+def truncate_file(path: Path, size: int) -> None:
+    """Cut ``path`` to its first ``size`` bytes, atomically (a file already shorter is kept).
+
+    :param path: the monitor CSV.
+    :param size: bytes to keep.
+    """
+    data = path.read_bytes()
+    if len(data) > size:
+        atomic_write_bytes(path, data[:size])
+
+
+def purge_tensorboard(tb_dir: Path, max_step: int) -> int:
+    """Drop from every event file under ``tb_dir`` the events after ``max_step`` and a torn last record.
+
+    TFRecord framing: ``u64 length``, ``u32 crc``, payload, ``u32 crc``; each payload is an
+    ``Event`` whose ``step`` is read with TensorBoard's own proto. Kept records are copied byte
+    for byte (CRCs are not checked: a record cut by a kill is detected by its length). Each file
+    is rewritten atomically.
+
+    :param tb_dir: the run's ``tb/`` folder.
+    :param max_step: last step to keep (the resume point's timesteps).
+    :return: number of events dropped.
+    """
+    from google.protobuf.message import DecodeError
+    from tensorboard.compat.proto.event_pb2 import Event
+
+    dropped = 0
+    for path in sorted(tb_dir.rglob("events.out.tfevents.*")):
+        data = path.read_bytes()
+        kept, off = [], 0
+        while off + 12 <= len(data):
+            (length,) = struct.unpack("<Q", data[off : off + 8])
+            end = off + 12 + length + 4
+            if end > len(data):
+                break
+            try:
+                event = Event.FromString(data[off + 12 : off + 12 + length])
+            except DecodeError:  # a damaged record: nothing after it can be trusted
+                break
+            if event.step <= max_step:
+                kept.append(data[off:end])
+            else:
+                dropped += 1
+            off = end
+        new = b"".join(kept)
+        if new != data:
+            atomic_write_bytes(path, new)
+    return dropped
+
+
+# ---- resume points on disk --------------------------------------------------------------------
+
+
+def newest_resume_point(run_dir: Path, manifest: dict[str, Any] | None) -> dict[str, Any] | None:
+    """The manifest's newest resume point whose two files both exist (``None``: none).
+
+    :param run_dir: the run folder.
+    :param manifest: its manifest.
+    """
+    points = (manifest or {}).get("resume_points") or []
+    for point in sorted(points, key=lambda p: int(p["steps"]), reverse=True):
+        if all(p.is_file() for p in pair_paths(run_dir, int(point["steps"]))):
+            return point
+    return None
+
+
+def save_model_atomic(model: Any, path: Path) -> None:
+    """``model.save`` through a temporary file and a rename (a reader never sees half a zip).
+
+    :param model: an SB3 algorithm.
+    :param path: destination ``.zip``.
+    """
+    buf = io.BytesIO()
+    model.save(buf)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def save_resume_point(model: Any, run_dir: Path, manifest: dict[str, Any], keep: int = 2) -> int:
+    """Write the resume pair at ``model.num_timesteps`` (zip, then state), then list it in the manifest.
+
+    TensorBoard is flushed first, so every event up to this step is on disk; the monitor CSV's
+    size is recorded (its writer flushes every row). Older pairs beyond ``keep`` are deleted after
+    the manifest no longer lists them.
+
+    :param model: the algorithm, at a rollout boundary.
+    :param run_dir: the run folder.
+    :param manifest: the manifest to update.
+    :param keep: pairs kept.
+    :return: the pair's timesteps.
+    """
+    steps = int(model.num_timesteps)
+    zip_path, state_path = pair_paths(run_dir, steps)
+    zip_path.parent.mkdir(exist_ok=True)
+    flush_tensorboard(model)
+    save_model_atomic(model, zip_path)
+    save_state(state_path, capture_state(model))
+    monitor = run_dir / "monitor.csv"
+    point = {"steps": steps, "monitor_bytes": monitor.stat().st_size if monitor.is_file() else 0, "tb_step": steps}
+    points = [p for p in manifest.get("resume_points", []) if int(p["steps"]) != steps] + [point]
+    manifest["resume_points"], old = points[-keep:], points[:-keep]
+    write_manifest(run_dir, manifest)
+    for p in old:
+        for f in pair_paths(run_dir, int(p["steps"])):
+            f.unlink(missing_ok=True)
+    return steps
+
+
+def rewind(run_dir: Path, point: dict[str, Any], manifest: dict[str, Any]) -> None:
+    """Cut the run's history back to the resume point: what the killed process wrote after it is dropped.
+
+    Checkpoints and resume pairs after it are deleted, ``monitor.csv`` is truncated to its size
+    then, TensorBoard events after its step are purged, and ``tb/run_1`` exists so SB3 (with
+    ``reset_num_timesteps=False``) continues that run.
+
+    :param run_dir: the run folder.
+    :param point: the resume point.
+    :param manifest: the new manifest (its ``resume_points`` are trimmed).
+    """
+    steps = int(point["steps"])
+    for n, path in [(int(m.group(1)), p) for p in (run_dir / "checkpoints").glob("model_*_steps.zip") if (m := _STEPS.search(p.name))]:
+        if n > steps:
+            path.unlink()
+    for path in (run_dir / RESUME_DIR).glob("model_*_steps.*"):
+        m = _STEPS.search(path.name)
+        if m and int(m.group(1)) > steps:
+            path.unlink()
+    manifest["resume_points"] = [p for p in manifest.get("resume_points", []) if int(p["steps"]) <= steps]
+    monitor = run_dir / "monitor.csv"
+    if monitor.is_file():
+        truncate_file(monitor, int(point["monitor_bytes"]))
+    purge_tensorboard(run_dir / "tb", int(point["tb_step"]))
+    (run_dir / "tb" / "run_1").mkdir(parents=True, exist_ok=True)

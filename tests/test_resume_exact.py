@@ -1,0 +1,138 @@
+"""``train.py --resume`` after SIGKILL (or SIGINT) reproduces the uninterrupted run exactly.
+
+Per algorithm: an uninterrupted run, and a run with the same seed and total timesteps that is
+killed (a subprocess, SIGKILL as soon as a resume point after a few rollouts exists, so the kill
+lands mid-rollout at an arbitrary moment) and then resumed. Compared: every policy parameter
+(``torch.equal``), the algorithm's own state at the end (multipliers, cost critic), the monitor
+CSV rows (all columns but the wall-clock ``t``), and the TensorBoard scalars (all tags but the
+wall-clock ``time/fps``). Tiny rollouts (2 envs x 32 steps) keep each case a few seconds.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import train  # noqa: E402
+from baselines.registry import load_model  # noqa: E402
+from baselines.resume import load_state, pair_paths  # noqa: E402
+
+ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
+ROLLOUT = 64  # 2 envs x n_steps 32
+TOTAL = 24 * ROLLOUT
+KILL_AFTER = 3 * ROLLOUT  # kill once this resume point exists (21 rollouts remain)
+
+
+def _config(tmp: Path, algo: str) -> Path:
+    cfg = yaml.safe_load((ROOT / "baselines" / "configs" / f"{algo}.yaml").read_text())
+    cfg["hyperparams"].update(n_steps=32, batch_size=32, n_epochs=2, policy_kwargs={"net_arch": [16, 16]})
+    if algo == "ppo-lagrangian":
+        cfg["hyperparams"].update(cost_vf_epochs=2, cost_vf_net_arch=[16, 16])
+    path = tmp / f"{algo}.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def _argv(algo: str, config: Path, out: Path) -> list[str]:
+    return [
+        "--algo",
+        algo,
+        "--config",
+        str(config),
+        "--timesteps",
+        str(TOTAL),
+        "--n-envs",
+        "2",
+        "--checkpoint-freq",
+        str(2 * ROLLOUT),
+        "--no-progress",
+        "--profile",
+        "paper",
+        "--seeds",
+        "3",
+        "--out",
+        str(out),
+    ]
+
+
+def _kill_once_resumable(argv: list[str], run: Path, sig: int) -> None:
+    proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *argv], cwd=ROOT, env=ENV, stderr=subprocess.PIPE, text=True)
+    marker = pair_paths(run, KILL_AFTER)[1]
+    deadline = time.time() + 120
+    while not marker.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.002)
+    time.sleep(0.1)  # into a later rollout (about 0.1 s each here)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert "Traceback" not in err, err
+    status = json.loads((run / "manifest.json").read_text())["status"]
+    assert status == ("running" if sig == signal.SIGKILL else "interrupted"), "the run ended before the signal"
+
+
+def _monitor_rows(run: Path) -> list[dict[str, str]]:
+    with (run / "monitor.csv").open() as fh:
+        header = fh.readline()
+        assert header.startswith("#")
+        rows = list(csv.DictReader(fh))
+    for r in rows:
+        del r["t"]  # wall clock
+    return rows
+
+
+def _tb_scalars(run: Path) -> dict[str, list[tuple[int, float]]]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    dirs = [p for p in (run / "tb").iterdir()]
+    assert [p.name for p in dirs] == ["run_1"]
+    acc = EventAccumulator(str(dirs[0]), size_guidance={"scalars": 0})
+    acc.Reload()
+    return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"] if tag != "time/fps"}
+
+
+@pytest.mark.parametrize(
+    ("algo", "sig"),
+    [("ppo", signal.SIGKILL), ("ppo-certificate", signal.SIGKILL), ("ppo-lagrangian", signal.SIGKILL), ("ppo-penalty", signal.SIGINT)],
+)
+def test_resume_after_a_kill_gives_the_uninterrupted_weights_monitor_and_tensorboard(tmp_path, algo, sig) -> None:
+    config = _config(tmp_path, algo)
+    ref_out, out = tmp_path / "ref", tmp_path / "killed"
+    ref, run = ref_out / algo / "3", out / algo / "3"
+    _kill_once_resumable(_argv(algo, config, out), run, sig)
+    assert train.main([*_argv(algo, config, out), "--resume"]) == 0
+    assert train.main(_argv(algo, config, ref_out)) == 0
+
+    m = json.loads((run / "manifest.json").read_text())
+    assert m["status"] == "done" and m["steps_done"] == TOTAL and m["resumed"] == 1 and m["resume_from"] >= KILL_AFTER - ROLLOUT
+    a, b = load_model(algo, run / "model.zip"), load_model(algo, ref / "model.zip")
+    pa, pb = dict(a.policy.named_parameters()), dict(b.policy.named_parameters())
+    assert pa.keys() == pb.keys() and all(torch.equal(pa[k], pb[k]) for k in pa)
+    # the algorithm's own state at the end (not in model.zip's parameters): the final resume points
+    sa, sb = load_state(pair_paths(run, TOTAL)[1])["algo"], load_state(pair_paths(ref, TOTAL)[1])["algo"]
+    assert sa.keys() == sb.keys()
+    if algo == "ppo-lagrangian":
+        assert torch.equal(sa["multiplier"], sb["multiplier"]) and float(sa["multiplier"]) != pytest.approx(0.001)  # it moved
+        assert all(torch.equal(sa["cost_critic"][k], sb["cost_critic"][k]) for k in sb["cost_critic"])
+    if algo == "ppo-certificate":
+        assert sa["cert_lambda"] == sb["cert_lambda"] and sa["cert_lambda"] != 1.0  # the dual moved
+    # no duplicated or missing history
+    rows, rows_ref = _monitor_rows(run), _monitor_rows(ref)
+    assert len(rows_ref) >= TOTAL // (2 * 160) and rows == rows_ref  # paper profile: 160-step episodes
+    tb, tb_ref = _tb_scalars(run), _tb_scalars(ref)
+    assert tb.keys() == tb_ref.keys() and "train/loss" in tb
+    for tag in tb_ref:
+        assert tb[tag] == tb_ref[tag], tag
+    if sig == signal.SIGKILL:  # SIGINT adds its resume point to the checkpoints (what evaluate.py scores)
+        assert sorted(p.name for p in (run / "checkpoints").iterdir()) == sorted(p.name for p in (ref / "checkpoints").iterdir())
