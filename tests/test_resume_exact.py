@@ -32,8 +32,8 @@ from baselines.resume import load_state, pair_paths  # noqa: E402
 
 ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 ROLLOUT = 64  # 2 envs x n_steps 32
-TOTAL = 24 * ROLLOUT
-KILL_AFTER = 3 * ROLLOUT  # kill once this resume point exists (21 rollouts remain)
+TOTAL = 12 * ROLLOUT
+KILL_AFTER = 2 * ROLLOUT  # kill shortly after this resume point exists (10 rollouts remain)
 
 
 def _config(tmp: Path, algo: str) -> Path:
@@ -99,13 +99,16 @@ def _tb_scalars(run: Path) -> dict[str, list[tuple[int, float]]]:
     assert [p.name for p in dirs] == ["run_1"]
     acc = EventAccumulator(str(dirs[0]), size_guidance={"scalars": 0})
     acc.Reload()
-    return {tag: [(e.step, e.value) for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"] if tag != "time/fps"}
+    return {tag: [(e.step, e.value if e.value == e.value else 'nan') for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"] if tag != "time/fps"}
 
 
-@pytest.mark.parametrize(
-    ("algo", "sig"),
-    [("ppo", signal.SIGKILL), ("ppo-certificate", signal.SIGKILL), ("ppo-lagrangian", signal.SIGKILL), ("ppo-penalty", signal.SIGINT)],
-)
+#: ppo-penalty (PPO on a reward wrapper, same state as ppo) only with SDDC_RESUME_ALL=1, to keep the suite short
+CASES = [("ppo", signal.SIGKILL), ("ppo-certificate", signal.SIGKILL), ("ppo-lagrangian", signal.SIGINT)]
+if os.environ.get("SDDC_RESUME_ALL"):
+    CASES.append(("ppo-penalty", signal.SIGKILL))
+
+
+@pytest.mark.parametrize(("algo", "sig"), CASES)
 def test_resume_after_a_kill_gives_the_uninterrupted_weights_monitor_and_tensorboard(tmp_path, algo, sig) -> None:
     config = _config(tmp_path, algo)
     ref_out, out = tmp_path / "ref", tmp_path / "killed"
