@@ -134,13 +134,13 @@ def set_env_state(env: Any, state: list[dict[str, Any]]) -> None:
     for layer, saved in zip(layers, state, strict=True):
         for key, value in saved["attrs"].items():
             current = getattr(layer, key, None)
-            same = isinstance(current, np.ndarray) and isinstance(value, np.ndarray) and current.shape == value.shape
-            if same and not current.flags.writeable:
-                continue  # a read-only table (the env's constants): nothing to restore
-            if same and current.dtype == value.dtype:
-                current[...] = value
-            else:
-                setattr(layer, key, copy.deepcopy(value))
+            if isinstance(current, np.ndarray) and isinstance(value, np.ndarray) and current.shape == value.shape:
+                if not current.flags.writeable:
+                    continue  # a read-only table (the env's constants): nothing to restore
+                if current.dtype == value.dtype:
+                    current[...] = value
+                    continue
+            setattr(layer, key, copy.deepcopy(value))
         for key, gen_state in saved["generators"].items():
             gen = getattr(layer, key, None)
             if not isinstance(gen, np.random.Generator):

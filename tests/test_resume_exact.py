@@ -99,7 +99,11 @@ def _tb_scalars(run: Path) -> dict[str, list[tuple[int, float]]]:
     assert [p.name for p in dirs] == ["run_1"]
     acc = EventAccumulator(str(dirs[0]), size_guidance={"scalars": 0})
     acc.Reload()
-    return {tag: [(e.step, e.value if e.value == e.value else 'nan') for e in acc.Scalars(tag)] for tag in acc.Tags()["scalars"] if tag != "time/fps"}
+    return {
+        tag: [(e.step, e.value if e.value == e.value else "nan") for e in acc.Scalars(tag)]
+        for tag in acc.Tags()["scalars"]
+        if tag != "time/fps"
+    }
 
 
 #: ppo-penalty (PPO on a reward wrapper, same state as ppo) only with SDDC_RESUME_ALL=1, to keep the suite short

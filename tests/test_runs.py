@@ -172,3 +172,56 @@ def test_evaluate_checks_out_is_writable_before_any_work(tmp_path, capsys) -> No
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--out" in err
+
+
+def _dead_pid() -> int:
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid  # exited and reaped: os.kill(pid, 0) finds nothing (unless recycled within the test)
+
+
+def test_a_sigkilled_run_is_reported_interrupted_and_scored_from_its_last_checkpoint(tmp_path, capsys) -> None:
+    """What a SIGKILL leaves (status running, the writer's lock, no model.zip), built by hand: train.py
+    without --resume says in one line that the process is gone; evaluate.py marks the stale lock and
+    scores the newest checkpoint; a lock from another host counts as live."""
+    import socket
+
+    out = tmp_path / "runs"
+    assert _train(out) == 0
+    d = out / "ppo" / "0"
+    m = _manifest(out)
+    assert m["resume_points"] and all((d / "resume" / f"model_{p['steps']}_steps.state").is_file() for p in m["resume_points"])
+    m["status"] = "running"
+    (d / "manifest.json").write_text(json.dumps(m))
+    (d / "model.zip").unlink()
+    pid = _dead_pid()
+    (d / ".lock").write_text(json.dumps({"pid": pid, "host": socket.gethostname(), "started": "2026-01-01T00:00:00Z", "proc_start": None}))
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        _train(out)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert (
+        len(err.splitlines()) == 1
+        and "interrupted" in err
+        and f"process {pid} is gone" in err
+        and "--resume" in err
+        and "--overwrite" in err
+    )
+    ev = tmp_path / "eval"
+    args = ["--runs", str(out), "--out", str(ev), "--episodes", "4", "--curve-episodes", "0", "--no-progress", "--profile", "paper"]
+    assert evaluate.main(args) == 0
+    row = {p["name"]: p for p in json.loads((ev / "summary.json").read_text())["policies"]}["ppo/0"]
+    assert row["status"] == "interrupted (stale lock)" and row["model"] == "model_512_steps.zip"
+    # a lock written on another machine cannot be checked from here: treated as live (refused, shown running)
+    (d / ".lock").write_text(json.dumps({"pid": pid, "host": "elsewhere.invalid", "started": "2026-01-01T00:00:00Z"}))
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        _train(out, "--resume")
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and len(err.splitlines()) == 1 and "locked" in err and "elsewhere.invalid" in err
+    assert find_runs(out)[0].status == "running"
+    # back on this host, the stale lock is taken over by --resume, which finishes the run
+    (d / ".lock").write_text(str(pid))  # the bare-pid format of older runs
+    assert _train(out, "--resume") == 0
+    assert _manifest(out)["status"] == "done" and not (d / ".lock").exists()

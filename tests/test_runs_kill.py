@@ -20,6 +20,7 @@ sys.path.insert(0, str(ROOT))
 
 import evaluate  # noqa: E402
 from baselines.registry import load_model  # noqa: E402
+from baselines.runs import STALE  # noqa: E402
 
 #: kill moments in the suite (the issue's 10: SDDC_KILL_MOMENTS=10 pytest tests/test_runs_kill.py)
 KILL_MOMENTS = int(os.environ.get("SDDC_KILL_MOMENTS", "3"))
@@ -67,7 +68,8 @@ def test_sigkill_at_random_moments_leaves_complete_or_resumable_runs(tmp_path, c
         for s in seeds:
             d = out / "ppo" / str(s)
             statuses[f"ppo/{s}"] = _check_run(d) if d.exists() else "absent"
-        assert not [p for p in (out / "ppo").iterdir() if p.name.startswith(".") and (p / "manifest.json").is_file() and p.is_file()]
+        folders = list((out / "ppo").iterdir()) if (out / "ppo").is_dir() else []  # a kill during the imports leaves nothing
+        assert not [p for p in folders if p.name.startswith(".") and (p / "manifest.json").is_file() and p.is_file()]
     print(f"kill moments: {statuses}")
     # evaluate: a row per run with model.zip or a checkpoint, one problem line per other run folder, no traceback
     ev = tmp_path / "eval"
@@ -86,7 +88,8 @@ def test_sigkill_at_random_moments_leaves_complete_or_resumable_runs(tmp_path, c
             continue
         has_model = (d / "model.zip").is_file() or any((d / "checkpoints").glob("model_*_steps.zip"))
         if has_model:
-            assert name in scored and scored[name]["status"] == status
+            # a SIGKILLed run stays "running" in its manifest; its writer is gone, so evaluate.py marks the stale lock
+            assert name in scored and scored[name]["status"] == (STALE if status == "running" else status)
         else:
             assert [p for p in summary["problems"] if p.startswith(f"{name}:")] == [p for p in err.splitlines() if f" {name}:" in p][:1]
     assert all("\n" not in p for p in summary["problems"])
@@ -105,9 +108,9 @@ def _weights(path: Path) -> list[np.ndarray]:
 
 
 def test_resume_after_sigkill_reaches_the_target_without_losing_history(tmp_path) -> None:
-    """What holds after kill + --resume vs an uninterrupted run with the same seed (see the report):
-    the same total timesteps, the monitor's rows up to the kill kept under one header and rows appended;
-    the weights differ (the rollout in progress and the RNG/env state at the checkpoint are not saved)."""
+    """kill + --resume vs an uninterrupted run with the same seed: the same total timesteps, the same
+    monitor rows (the killed process's rows after the resume point are cut, not duplicated; only the
+    wall-clock ``t`` differs), bit-identical final weights (tests/test_resume_exact.py checks more)."""
     ref, out = tmp_path / "ref", tmp_path / "killed"
     p_ref = _start(ref, [0])
     p = _start(out, [0])
@@ -121,15 +124,18 @@ def test_resume_after_sigkill_reaches_the_target_without_losing_history(tmp_path
     d = out / "ppo" / "0"
     m = json.loads((d / "manifest.json").read_text())
     assert m["status"] == "running" and not (d / "model.zip").exists()  # SIGKILL: no handler ran; the stale lock is taken over
-    rows_before = (d / "monitor.csv").read_text().splitlines()
     proc = _start(out, [0], "--resume")
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
     assert p_ref.wait(timeout=120) == 0
     m, m_ref = json.loads((d / "manifest.json").read_text()), json.loads((ref / "ppo" / "0" / "manifest.json").read_text())
     assert m["status"] == m_ref["status"] == "done" and m["steps_done"] == m_ref["steps_done"] == 4096 and m["resumed"] == 1
-    rows = (d / "monitor.csv").read_text().splitlines()
-    assert rows[: len(rows_before)] == rows_before and sum(r.startswith("r,l,t") for r in rows) == 1
+
+    def rows(run: Path) -> list[list[str]]:
+        lines = (run / "monitor.csv").read_text().splitlines()
+        assert lines[0].startswith("#") and lines[1].startswith("r,l,t") and sum(r.startswith("r,l,t") for r in lines) == 1
+        return [r.split(",")[:2] + r.split(",")[3:] for r in lines[2:]]  # without t (wall clock)
+
+    assert rows(d) == rows(ref / "ppo" / "0") and len(rows(d)) >= 4096 // (2 * 160)
     a, b = _weights(d / "model.zip"), _weights(ref / "ppo" / "0" / "model.zip")
-    assert [x.shape for x in a] == [y.shape for y in b]
-    print("resume: final weights identical to the uninterrupted run:", all(np.array_equal(x, y) for x, y in zip(a, b, strict=True)))
+    assert [x.shape for x in a] == [y.shape for y in b] and all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
