@@ -10,7 +10,9 @@ violation, rate of divergence. The certificate profile (--profile, default prove
 constants, norm, bound level and default T; at a T where nothing is certifiable there is no
 oracle and every policy is scored with certified false.
 Writes <out>/summary.json, summary.csv, costs.png and learning_curves.png (checkpoints).
-A missing or empty --runs scores the references alone.
+A missing or empty --runs scores the references alone. An interrupted run is scored from its
+newest checkpoint; one whose writer was killed (manifest still running, lock of a process that is
+gone) is marked "interrupted (stale lock)".
 Per-run work (scoring, learning curve) can run in parallel: --workers N local processes, or
 --backend ray (a local Ray with --workers CPUs, or the cluster at --address; the ray extra);
 same seeds, same numbers as the sequential default.

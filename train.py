@@ -7,9 +7,13 @@ the instance ppo-certificate constrains; --T and --norm override its parts.
 Each run writes runs/<algo>/<seed>/: model.zip, config.yaml (resolved), monitor.csv,
 tb/ (TensorBoard: `tensorboard --logdir runs`), checkpoints/model_<steps>_steps.zip and
 manifest.json (config, seed, steps done, package version, status running|done|interrupted).
-Run folders appear atomically and are locked while written; an existing run is never replaced
-without --overwrite; --resume continues an interrupted run from its newest checkpoint; Ctrl-C
-saves a last checkpoint, marks the run interrupted and exits 130.
+Run folders appear atomically and are locked while written (the lock names pid, host and start
+time; a lock from another host is treated as live); an existing run is never replaced without
+--overwrite. A resume point (model + RNG, env, monitor and algorithm state) is saved at every
+rollout boundary: --resume continues an interrupted or killed run from the newest one, with the
+same final weights as a run never stopped (same seed and --timesteps), monitor.csv and
+TensorBoard cut back to it first. Ctrl-C finishes the rollout in progress, saves a resume point,
+marks the run interrupted and exits 130.
 Hyperparameters: baselines/configs/<algo>.yaml (RL-Zoo style); gamma is forced to alpha = 0.8.
 Every process uses one torch thread; --workers runs seeds in parallel: spawned processes
 (--backend process, default) or Ray tasks (--backend ray: a local Ray with --workers CPUs, or the
@@ -93,7 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--checkpoint-freq", type=positive_int, default=None, help="timesteps between checkpoints (default: the config's)")
     p.add_argument(
-        "--resume", action="store_true", help="continue unfinished runs from their newest checkpoint (monitor and TensorBoard appended)"
+        "--resume",
+        action="store_true",
+        help="continue unfinished runs exactly from their newest resume point (monitor and TensorBoard cut back to it, then appended)",
     )
     p.add_argument("--overwrite", action="store_true", help="replace existing runs (finished, interrupted or stale)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")

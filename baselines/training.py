@@ -2,16 +2,19 @@
 
 Nothing lost: a run folder appears atomically (built under a temporary name, then renamed) with
 ``manifest.json`` (config, seed, steps done, package version, status ``running | done |
-interrupted``) and a ``.lock`` holding the writer's pid (a second writer is refused; a lock of a
-dead process is stale and taken over). Checkpoints and the final model are written atomically;
-SIGINT saves a last checkpoint and marks the run ``interrupted``; ``resume`` continues from the
-newest checkpoint, appending to the monitor CSV and the TensorBoard run.
+interrupted``, resume points) and a ``.lock`` naming the writer (pid, host, start time; a second
+writer is refused, a lock whose process is gone is stale and taken over, see
+:mod:`baselines.runs`). Checkpoints, resume points and the final model are written atomically.
+A resume point is taken at every rollout boundary (:mod:`baselines.resume`); ``resume``
+continues from the newest one exactly as if the run had never stopped, after cutting
+``monitor.csv`` and TensorBoard back to it. SIGINT finishes the rollout in progress, takes a
+resume point and marks the run ``interrupted``.
 
 Every run writes ``<out>/<algo>/<seed>/``: ``model.zip`` (the SB3 model), ``config.yaml`` (the
 resolved config: file contents plus CLI overrides, ``gamma``, ``T``, ``obs_mode``),
 ``monitor.csv`` (SB3 monitor: return ``r``, length ``l``, time ``t``, ``episode_cost``),
-``tb/`` (TensorBoard) and ``checkpoints/model_<timesteps>_steps.zip`` (including step 0), which
-``evaluate.py`` turns into learning curves.
+``tb/`` (TensorBoard), ``checkpoints/model_<timesteps>_steps.zip`` (including step 0), which
+``evaluate.py`` turns into learning curves, and ``resume/`` (the last two resume points).
 
 Threads: each run calls ``torch.set_num_threads(1)``; parallelism is across seeds: spawned
 processes (``backend="process"``) or Ray tasks (``backend="ray"``, :mod:`baselines.ray_backend`),
@@ -364,6 +367,7 @@ def _prepare_run_dir(spec: RunSpec, cfg: dict[str, Any]) -> tuple[Path, tuple[in
             write_manifest(run_dir, manifest)
             return run_dir, ckpt, manifest
         else:
+            check_run_dir(spec)  # the one-line refusal (interrupted, stale lock, ...)
             raise ValueError(f"{run_dir}: a {status} run exists; pass --resume to continue it or --overwrite to replace it")
     # A new run folder appears complete (manifest, config, lock) or not at all: build it under a temporary name.
     run_dir.parent.mkdir(parents=True, exist_ok=True)

@@ -42,7 +42,9 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     try:
         with tempfile.TemporaryDirectory() as d:
             t = time.perf_counter()
-            training.train_run(training.RunSpec(algo=args.algo, seed=0, out=d, timesteps=args.timesteps, progress=False, profile=args.profile))
+            training.train_run(
+                training.RunSpec(algo=args.algo, seed=0, out=d, timesteps=args.timesteps, progress=False, profile=args.profile)
+            )
             total = time.perf_counter() - t
     finally:
         training.save_resume_point = original
