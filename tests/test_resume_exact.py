@@ -106,10 +106,11 @@ def _tb_scalars(run: Path) -> dict[str, list[tuple[int, float]]]:
     }
 
 
-#: ppo-penalty (PPO on a reward wrapper, same state as ppo) only with SDDC_RESUME_ALL=1, to keep the suite short
-CASES = [("ppo", signal.SIGKILL), ("ppo-certificate", signal.SIGKILL), ("ppo-lagrangian", signal.SIGINT)]
+#: ppo and ppo-penalty only with SDDC_RESUME_ALL=1, to keep the suite short: plain PPO's exact resume
+#: (weights, monitor rows) is also checked by tests/test_runs_kill.py, and ppo-penalty is PPO on a reward wrapper
+CASES = [("ppo-certificate", signal.SIGKILL), ("ppo-lagrangian", signal.SIGINT)]
 if os.environ.get("SDDC_RESUME_ALL"):
-    CASES.append(("ppo-penalty", signal.SIGKILL))
+    CASES += [("ppo", signal.SIGKILL), ("ppo-penalty", signal.SIGKILL)]
 
 
 @pytest.mark.parametrize(("algo", "sig"), CASES)
@@ -143,3 +144,23 @@ def test_resume_after_a_kill_gives_the_uninterrupted_weights_monitor_and_tensorb
         assert tb[tag] == tb_ref[tag], tag
     if sig == signal.SIGKILL:  # SIGINT adds its resume point to the checkpoints (what evaluate.py scores)
         assert sorted(p.name for p in (run / "checkpoints").iterdir()) == sorted(p.name for p in (ref / "checkpoints").iterdir())
+
+
+def test_purge_tensorboard_drops_later_steps_and_a_torn_record(tmp_path) -> None:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from torch.utils.tensorboard import SummaryWriter
+
+    from baselines.resume import purge_tensorboard
+
+    w = SummaryWriter(str(tmp_path))
+    for step in range(1, 6):
+        w.add_scalar("x", float(step), step)
+    w.close()
+    (path,) = tmp_path.glob("events.out.tfevents.*")
+    with path.open("ab") as fh:  # a record cut by a kill: a length header announcing more bytes than follow
+        fh.write((1000).to_bytes(8, "little") + b"\0\0\0\0" + b"partial")
+    assert purge_tensorboard(tmp_path, 3) == 2
+    acc = EventAccumulator(str(tmp_path))
+    acc.Reload()
+    assert [(e.step, e.value) for e in acc.Scalars("x")] == [(1, 1.0), (2, 2.0), (3, 3.0)]
+    assert not path.read_bytes().endswith(b"partial")

@@ -225,3 +225,29 @@ def test_a_sigkilled_run_is_reported_interrupted_and_scored_from_its_last_checkp
     (d / ".lock").write_text(str(pid))  # the bare-pid format of older runs
     assert _train(out, "--resume") == 0
     assert _manifest(out)["status"] == "done" and not (d / ".lock").exists()
+
+
+def test_a_resume_point_missing_its_state_file_is_ignored(tmp_path) -> None:
+    """The newest pair without its .state file is skipped: --resume goes back to the previous one (here step 0,
+    before any env reset) and still ends on the uninterrupted run's weights, with monitor.csv cut back and regrown."""
+    import torch
+
+    from baselines.registry import load_model
+
+    out = tmp_path / "runs"
+    assert _train(out) == 0
+    d = out / "ppo" / "0"
+    before = {k: v.clone() for k, v in load_model("ppo", d / "model.zip").policy.state_dict().items()}
+    monitor = (d / "monitor.csv").read_text().splitlines()
+    m = _manifest(out)
+    assert [p["steps"] for p in m["resume_points"]] == [0, 512]
+    (d / "resume" / "model_512_steps.state").unlink()
+    m["status"] = "interrupted"
+    (d / "manifest.json").write_text(json.dumps(m))
+    assert _train(out, "--resume") == 0
+    m = _manifest(out)
+    assert m["resume_from"] == 0 and m["status"] == "done" and m["steps_done"] == 512
+    after = load_model("ppo", d / "model.zip").policy.state_dict()
+    assert before.keys() == after.keys() and all(torch.equal(before[k], after[k]) for k in before)
+    rows = (d / "monitor.csv").read_text().splitlines()
+    assert len(rows) == len(monitor) and [r.split(",")[:2] for r in rows[2:]] == [r.split(",")[:2] for r in monitor[2:]]
