@@ -33,6 +33,7 @@ import pickle
 import random
 import re
 import struct
+import time
 from collections import deque
 from collections.abc import Iterator
 from pathlib import Path
@@ -268,6 +269,20 @@ def truncate_file(path: Path, size: int) -> None:
         atomic_write_bytes(path, data[:size])
 
 
+def after_event_files(tb_dir: Path) -> None:
+    """Wait (at most a second) until an event file created now sorts after every existing one.
+
+    TensorBoard reads a run's event files in name order, ``events.out.tfevents.<%010d seconds>.<host>.<pid>...``:
+    a resumed file created within the same second as the killed run's would sort by pid, possibly
+    first, and TensorBoard would then take the old steps for a restart and drop the new ones.
+
+    :param tb_dir: the run's ``tb/`` folder.
+    """
+    stamps = [int(p.name.split(".")[3]) for p in tb_dir.rglob("events.out.tfevents.*") if p.name.split(".")[3].isdigit()]
+    while stamps and int(time.time()) <= max(stamps):
+        time.sleep(0.05)
+
+
 def purge_tensorboard(tb_dir: Path, max_step: int) -> int:
     """Drop from every event file under ``tb_dir`` the events after ``max_step`` and a torn last record.
 
@@ -389,3 +404,4 @@ def rewind(run_dir: Path, point: dict[str, Any], manifest: dict[str, Any]) -> No
         truncate_file(monitor, int(point["monitor_bytes"]))
     purge_tensorboard(run_dir / "tb", int(point["tb_step"]))
     (run_dir / "tb" / "run_1").mkdir(parents=True, exist_ok=True)
+    after_event_files(run_dir / "tb")

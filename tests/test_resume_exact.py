@@ -1,8 +1,8 @@
 """``train.py --resume`` after SIGKILL (or SIGINT) reproduces the uninterrupted run exactly.
 
 Per algorithm: an uninterrupted run, and a run with the same seed and total timesteps that is
-killed (a subprocess, SIGKILL as soon as a resume point after a few rollouts exists, so the kill
-lands mid-rollout at an arbitrary moment) and then resumed. Compared: every policy parameter
+killed (a forked child process, SIGKILL or SIGINT shortly after a resume point after a few rollouts
+exists, so the kill lands mid-rollout) and then resumed. Compared: every policy parameter
 (``torch.equal``), the algorithm's own state at the end (multipliers, cost critic), the monitor
 CSV rows (all columns but the wall-clock ``t``), and the TensorBoard scalars (all tags but the
 wall-clock ``time/fps``). Tiny rollouts (2 envs x 32 steps) keep each case a few seconds.
@@ -12,9 +12,9 @@ from __future__ import annotations
 
 import csv
 import json
+import multiprocessing as mp
 import os
 import signal
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -30,7 +30,6 @@ import train  # noqa: E402
 from baselines.registry import load_model  # noqa: E402
 from baselines.resume import load_state, pair_paths  # noqa: E402
 
-ENV = {**os.environ, "OMP_NUM_THREADS": "1"}
 ROLLOUT = 64  # 2 envs x n_steps 32
 TOTAL = 12 * ROLLOUT
 KILL_AFTER = 2 * ROLLOUT  # kill shortly after this resume point exists (10 rollouts remain)
@@ -68,16 +67,24 @@ def _argv(algo: str, config: Path, out: Path) -> list[str]:
     ]
 
 
+def _train_child(argv: list[str]) -> None:
+    sys.exit(train.main(argv))
+
+
 def _kill_once_resumable(argv: list[str], run: Path, sig: int) -> None:
-    proc = subprocess.Popen([sys.executable, str(ROOT / "train.py"), *argv], cwd=ROOT, env=ENV, stderr=subprocess.PIPE, text=True)
+    """Run ``train.py`` in a forked child (the test process has done the imports: no start-up cost) and
+    signal it shortly after the resume point at ``KILL_AFTER`` steps exists."""
+    child = mp.get_context("fork").Process(target=_train_child, args=(argv,))
+    child.start()
     marker = pair_paths(run, KILL_AFTER)[1]
     deadline = time.time() + 120
-    while not marker.exists() and proc.poll() is None and time.time() < deadline:
+    while not marker.exists() and child.is_alive() and time.time() < deadline:
         time.sleep(0.002)
     time.sleep(0.1)  # into a later rollout (about 0.1 s each here)
-    proc.send_signal(sig)
-    _, err = proc.communicate(timeout=120)
-    assert "Traceback" not in err, err
+    assert child.pid is not None
+    os.kill(child.pid, sig)
+    child.join(timeout=120)
+    assert child.exitcode == (-signal.SIGKILL if sig == signal.SIGKILL else 130), child.exitcode
     status = json.loads((run / "manifest.json").read_text())["status"]
     assert status == ("running" if sig == signal.SIGKILL else "interrupted"), "the run ended before the signal"
 
@@ -106,11 +113,7 @@ def _tb_scalars(run: Path) -> dict[str, list[tuple[int, float]]]:
     }
 
 
-#: ppo and ppo-penalty only with SDDC_RESUME_ALL=1, to keep the suite short: plain PPO's exact resume
-#: (weights, monitor rows) is also checked by tests/test_runs_kill.py, and ppo-penalty is PPO on a reward wrapper
-CASES = [("ppo-certificate", signal.SIGKILL), ("ppo-lagrangian", signal.SIGINT)]
-if os.environ.get("SDDC_RESUME_ALL"):
-    CASES += [("ppo", signal.SIGKILL), ("ppo-penalty", signal.SIGKILL)]
+CASES = [("ppo", signal.SIGKILL), ("ppo-penalty", signal.SIGKILL), ("ppo-certificate", signal.SIGKILL), ("ppo-lagrangian", signal.SIGINT)]
 
 
 @pytest.mark.parametrize(("algo", "sig"), CASES)
@@ -118,9 +121,9 @@ def test_resume_after_a_kill_gives_the_uninterrupted_weights_monitor_and_tensorb
     config = _config(tmp_path, algo)
     ref_out, out = tmp_path / "ref", tmp_path / "killed"
     ref, run = ref_out / algo / "3", out / algo / "3"
+    assert train.main(_argv(algo, config, ref_out)) == 0  # first: it also warms up the imports the forked child inherits
     _kill_once_resumable(_argv(algo, config, out), run, sig)
     assert train.main([*_argv(algo, config, out), "--resume"]) == 0
-    assert train.main(_argv(algo, config, ref_out)) == 0
 
     m = json.loads((run / "manifest.json").read_text())
     assert m["status"] == "done" and m["steps_done"] == TOTAL and m["resumed"] == 1 and m["resume_from"] >= KILL_AFTER - ROLLOUT
