@@ -2,7 +2,7 @@
 
 Methods, in the same run: our fast McCormick-LP B&B (``mccormick``), our GGP B&B
 (the paper's method, ``ggp``, capped by ``--ggp-time``) and SCIP (pyscipopt, the
-nonconvex QCQP of ``benchmarks/scip_reference.py``).
+nonconvex QCQP, ``solve(method="scip")`` through ``benchmarks/scip_reference.py``).
 
 Cases: the paper instance in the paper profile (printed ``aggregated`` norm, T = 0.02 ... 0.09),
 the paper instance in the proven profile (``next_state``, T = 0.005, bound level), and random
@@ -30,7 +30,7 @@ def run_case(name: str, inst, ggp_time: float) -> dict:
     """Solve one instance with the three methods; returns a row of the table."""
     row = {"case": name, "norm": inst.norm, "T": inst.T}
     t = time.perf_counter()
-    f = solve(inst, rel_gap=1e-4)
+    f = solve(inst, method="mccormick", rel_gap=1e-4)
     row["mc_s"], row["mc_nodes"], row["mc_status"], row["cost"] = time.perf_counter() - t, f.nodes, f.status, f.cost
     if f.status == "infeasible":
         row.update(ggp_s=float("nan"), ggp_nodes=0, ggp_gap="-", scip_s=float("nan"), scip_nodes=0, scip_obj=None)

@@ -4,21 +4,26 @@ Public API::
 
     from sddc_gym.codesign import CodesignInstance, paper_instance, random_instance, solve, separation
 
-    res = solve(paper_instance(T=0.05))            # fast exact McCormick-LP branch-and-bound
-    res = solve(paper_instance(T=0.05), method="ggp")  # the paper's GGP branch-and-bound
+    res = solve(paper_instance(T=0.05))                 # method="auto": the fastest certified backend for the size
+    res = solve(paper_instance(T=0.05), method="mccormick")  # the project's McCormick-LP spatial branch-and-bound
+    res = solve(paper_instance(T=0.05), method="ggp")   # the paper's GGP branch-and-bound
+    res = solve(paper_instance(T=0.05), method="scip")  # SCIP's nonconvex QCQP (pyscipopt)
 """
 
 from .exact import least_kappa, mdp_optimum
 from .problem import CodesignInstance, paper_instance, random_instance
 from .separation import DesignResult, SeparationResult, separation
-from .solver import METHODS, CodesignResult, solve
+from .solver import AUTO_RULE, METHODS, SOLVE_METHODS, CodesignResult, choose_method, solve
 
 __all__ = [
     "CodesignInstance",
     "CodesignResult",
     "DesignResult",
     "SeparationResult",
+    "AUTO_RULE",
     "METHODS",
+    "SOLVE_METHODS",
+    "choose_method",
     "least_kappa",
     "mdp_optimum",
     "paper_instance",

@@ -1,6 +1,6 @@
 """Command line of the oracle (docs/model.md, section 7).
 
-``python -m sddc_gym.codesign solve INSTANCE.json [--gap G] [--method M] [--profile P] [--json]``
+``python -m sddc_gym.codesign solve INSTANCE.json [--gap G] [--method auto|mccormick|ggp|scip] [--progress] [--profile P] [--json]``
 ``python -m sddc_gym.codesign separation INSTANCE.json [--profile P] [--json]``
 ``python -m sddc_gym.codesign evaluate INSTANCE.json POLICY.json [--profile P] [--json]``
 
@@ -26,7 +26,7 @@ from ..certificate import PROFILE_NAMES
 from ..certificate.core import CERT_TOL
 from .problem import CodesignInstance
 from .separation import separation
-from .solver import METHODS, solve
+from .solver import SOLVE_METHODS, solve
 
 
 class _Parser(argparse.ArgumentParser):
@@ -64,10 +64,15 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("instance", type=Path)
     s.add_argument("--gap", type=_finite_nonneg, default=1e-4, help="relative optimality gap (default 1e-4)")
     s.add_argument("--abs-gap", type=_finite_nonneg, default=1e-6, help="absolute optimality gap (default 1e-6)")
-    s.add_argument("--method", choices=METHODS, default="mccormick")
+    s.add_argument(
+        "--method",
+        choices=SOLVE_METHODS,
+        default="auto",
+        help="auto (default: the fastest certified method for the size), mccormick, ggp, scip",
+    )
     s.add_argument("--time-limit", type=_finite_nonneg, default=600.0, help="seconds (covers every stage)")
     s.add_argument("--max-nodes", type=_nonneg_int, default=200_000)
-    s.add_argument("--progress", action="store_true", help="tqdm progress bar on stderr")
+    s.add_argument("--progress", action="store_true", help="progress bar on stderr with the lower and upper bounds as they move")
     s.add_argument("--json", action="store_true", help="print one JSON object")
     e = sub.add_parser("separation", help="separation designs (worst case and sequential)")
     e.add_argument("instance", type=Path)
@@ -194,6 +199,7 @@ def _run(args: argparse.Namespace) -> int:
                         ("power policy u[s][l]", res.power_policy),
                         ("nodes", res.nodes),
                         ("seconds", res.seconds),
+                        ("method", res.method + (f" ({res.info['auto']})" if "auto" in res.info else "")),
                         ("eps", res.eps),
                     ],
                 )

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -12,7 +13,10 @@ from ..certificate.core import CERT_TOL
 from .exact import Candidate, candidate_from_pi, least_kappa, mdp_optimum, polish
 from .problem import CodesignInstance
 
-METHODS = ("mccormick", "ggp")
+#: The concrete backends (each with a certified lower bound); see :data:`BACKENDS`.
+METHODS = ("mccormick", "ggp", "scip")
+#: What ``solve(method=...)`` and the CLI accept: ``"auto"`` (the default) picks one of :data:`METHODS`.
+SOLVE_METHODS = ("auto", *METHODS)
 #: SLSQP polishing (dense, cubic in the variables) only below this many policy entries ``N (M + L)``.
 POLISH_MAX_VARS = 200
 
@@ -33,7 +37,7 @@ class CodesignResult:
     :param nodes: B&B nodes solved (relaxations solved).
     :param seconds: wall-clock time.
     :param eps: variable floor used by the method (0 for mccormick).
-    :param method: ``"mccormick"`` or ``"ggp"``.
+    :param method: the backend actually used: ``"mccormick"``, ``"ggp"`` or ``"scip"`` (``"auto"`` resolved).
     :param history: ``{"lower_bound": [...], "upper_bound": [...]}`` per iteration.
     :param least_kappa: the least achievable kappa over all policy pairs.
     :param largest_feasible_T: the MATI of ``least_kappa`` (largest T for which the problem is feasible).
@@ -104,14 +108,14 @@ def unconstrained_bound(inst: CodesignInstance) -> tuple[float, np.ndarray, np.n
 def _check_solve_args(method: str, abs_gap: float, rel_gap: float, max_nodes: int, time_limit: float) -> None:
     """Validate the arguments of :func:`solve` (one ``ValueError`` naming the first bad one).
 
-    :param method: one of :data:`METHODS`.
+    :param method: one of :data:`SOLVE_METHODS`.
     :param abs_gap: absolute gap tolerance, finite ``>= 0``.
     :param rel_gap: relative gap tolerance, finite ``>= 0`` (not both 0).
     :param max_nodes: node limit, an integer ``>= 0``.
     :param time_limit: seconds, finite ``>= 0``.
     """
-    if method not in METHODS:
-        raise ValueError(f"method: must be one of {METHODS}, got {method!r}")
+    if method not in SOLVE_METHODS:
+        raise ValueError(f"method: must be one of {SOLVE_METHODS}, got {method!r}")
     for name, v in (("abs_gap", abs_gap), ("rel_gap", rel_gap)):
         if not (isinstance(v, (int, float)) and np.isfinite(v) and v >= 0):
             raise ValueError(f"{name}: must be a finite number >= 0, got {v!r}")
@@ -155,9 +159,86 @@ def _infeasible(inst: CodesignInstance, k_min: float, T_max: float, seconds: flo
     )
 
 
+@dataclass(frozen=True)
+class Backend:
+    """One method of :func:`solve`, run after the shared preprocessing (infeasibility, slack, start pair).
+
+    :param name: the method name.
+    :param run: ``run(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, polish, options)``
+        returning ``(output, info, eps)``; ``output`` has ``best``, ``lower_bound``, ``nodes``,
+        ``history_lb``, ``history_ub``, ``closed``.
+    :param options: the ``method_options`` it accepts (``None``: any, checked by the method itself).
+    """
+
+    name: str
+    run: Callable[..., tuple[Any, dict[str, Any], float]]
+    options: tuple[str, ...] | None = ()
+
+
+def _run_mccormick(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol, options):
+    from .mccormick import BnBOutput, branch_and_bound, relaxation_too_large
+
+    if relaxation_too_large(inst):
+        out = BnBOutput(start, root_lb, 0, [root_lb], [start.cost], False)
+        return (
+            out,
+            {"slack": False, "stopped": "McCormick relaxation too large for the dense LP path; bound is V_mdp + lambda min c_p"},
+            0.0,
+        )
+    return branch_and_bound(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol), {"slack": False}, 0.0
+
+
+def _run_ggp(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol, options):
+    from .ggp import ggp_branch_and_bound
+
+    out = ggp_branch_and_bound(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol, **options)
+    return out, dict(out.info), out.eps
+
+
+def _run_scip(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol, options):
+    from .scip import scip_branch_and_bound
+
+    out = scip_branch_and_bound(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol)
+    return out, dict(out.info), 0.0
+
+
+#: The method registry (cvxpy-style): name -> backend.
+BACKENDS: dict[str, Backend] = {
+    "mccormick": Backend("mccormick", _run_mccormick),
+    "ggp": Backend("ggp", _run_ggp, None),
+    "scip": Backend("scip", _run_scip),
+}
+
+#: The rule of ``method="auto"``, the one place to re-tune it: per norm (``"*"``: any other), rungs
+#: ``(largest N, method)`` tried in order. Decided from ``benchmarks/oracle_scaling.py`` (docs/oracle.md, "auto").
+AUTO_RULE: dict[str, tuple[tuple[float, str], ...]] = {
+    "*": ((2, "mccormick"), (float("inf"), "scip")),
+}
+
+
+def choose_method(inst: CodesignInstance) -> tuple[str, str]:
+    """The backend ``method="auto"`` uses for this instance, and why (from :data:`AUTO_RULE`).
+
+    :param inst: the instance.
+    :return: ``(method, reason)``.
+    """
+    rungs = AUTO_RULE.get(inst.norm, AUTO_RULE["*"])
+    n = inst.n_states
+    for largest, name in rungs:
+        if n <= largest:
+            reason = f"AUTO_RULE[{inst.norm if inst.norm in AUTO_RULE else '*'!r}]: N = {n} <= {largest:g} -> {name}"
+            if name == "mccormick":
+                from .mccormick import relaxation_too_large
+
+                if relaxation_too_large(inst):
+                    return "scip", reason + "; McCormick relaxation too large for the dense LP path -> scip"
+            return name, reason
+    return "scip", f"N = {n} beyond every rung of AUTO_RULE -> scip"
+
+
 def solve(
     instance: CodesignInstance,
-    method: str = "mccormick",
+    method: str = "auto",
     abs_gap: float = 1e-6,
     rel_gap: float = 1e-4,
     max_nodes: int = 200_000,
@@ -170,46 +251,46 @@ def solve(
     Stops when ``UB - LB <= max(abs_gap, rel_gap * |UB|)``. Never raises on a feasible instance
     (least kappa ``<= threshold``): the least-kappa pair is always a feasible fallback, and the time
     limit covers every stage (preprocessing, polishing, branching); a run cut short returns the
-    best pair found, a certified lower bound and the gap (status ``"limit"``).
+    best pair found, a certified lower bound and the gap (status ``"limit"``). Every method shares the
+    preprocessing (infeasibility by the least kappa, the slack check, the start pair) and returns a pair
+    re-certified in the project's arithmetic.
 
     :param instance: the co-design instance.
-    :param method: ``"mccormick"`` (default, McCormick-LP spatial B&B) or ``"ggp"`` (the paper's GGP B&B).
+    :param method: ``"auto"`` (default: the fastest method for the instance's size and norm, :func:`choose_method`),
+        ``"mccormick"`` (McCormick-LP spatial B&B), ``"ggp"`` (the paper's GGP B&B) or ``"scip"`` (SCIP's nonconvex QCQP).
     :param abs_gap: absolute gap tolerance.
     :param rel_gap: relative gap tolerance.
     :param max_nodes: node limit.
     :param time_limit: wall-clock limit in seconds.
-    :param progress: show a tqdm progress bar.
-    :param method_options: passed to the method (ggp: ``eps``, ``branching``, ``formulation``, ``restricted_every``, ...;
+    :param progress: show a tqdm progress bar with the bounds.
+    :param method_options: passed to the method (ggp only: ``eps``, ``branching``, ``formulation``, ``restricted_every``, ...;
         see :func:`sddc_gym.codesign.ggp.ggp_branch_and_bound`).
-    :return: the :class:`CodesignResult`.
+    :return: the :class:`CodesignResult`; ``method`` is the backend used, ``info["auto"]`` says why when ``method="auto"``.
     """
     _check_solve_args(method, abs_gap, rel_gap, max_nodes, time_limit)
     t0 = time.perf_counter()
     deadline = t0 + float(time_limit)
     inst = instance
+    auto_info: dict[str, Any] = {}
+    if method == "auto":
+        method, why = choose_method(inst)
+        auto_info = {"auto": why}
+    backend = BACKENDS[method]
+    if backend.options is not None and set(method_options) - set(backend.options):
+        raise ValueError(f"method_options: method {method!r} takes none of {sorted(set(method_options) - set(backend.options))}")
     thr = inst.threshold
     k_min, pi_k, u_k = least_kappa(inst)
     T_max = inst.mati_of(k_min)
     eps = float(method_options.get("eps", 0.0)) if method == "ggp" else 0.0
     if k_min > thr + CERT_TOL:
-        return _infeasible(inst, k_min, T_max, time.perf_counter() - t0, eps, method)
+        res = _infeasible(inst, k_min, T_max, time.perf_counter() - t0, eps, method)
+        return replace(res, info={**res.info, **auto_info})
     root_lb, pi0, u0 = unconstrained_bound(inst)
     if inst.kappa(pi0, u0) <= thr:  # constraint slack: the unconstrained optimum is certified
         cost = inst.cost(pi0, u0)
+        cand0 = Candidate(cost, pi0, u0, inst.kappa(pi0, u0))
         return _finish(
-            inst,
-            Candidate(cost, pi0, u0, inst.kappa(pi0, u0)),
-            min(root_lb, cost),
-            0,
-            t0,
-            eps,
-            method,
-            [root_lb],
-            [cost],
-            k_min,
-            T_max,
-            True,
-            {"slack": True},
+            inst, cand0, min(root_lb, cost), 0, t0, eps, method, [root_lb], [cost], k_min, T_max, True, {"slack": True, **auto_info}
         )
     # any pair certified at least-kappa is feasible: start from the best response of its pi (cheaper
     # power where the constraint allows), else from the least-kappa pair itself (tolerance-aware)
@@ -223,25 +304,13 @@ def solve(
         return polish(inst, c, deadline=deadline) if small and time.perf_counter() < deadline else c
 
     start = pol(start)
-    info: dict[str, Any] = {"slack": False}
     remaining = deadline - time.perf_counter()
     if remaining <= 0 or max_nodes == 0:
-        info["stopped"] = "time limit reached before branching" if remaining <= 0 else "max_nodes = 0"
+        info = {"slack": False, "stopped": "time limit reached before branching" if remaining <= 0 else "max_nodes = 0", **auto_info}
         return _finish(inst, start, root_lb, 0, t0, eps, method, [root_lb], [start.cost], k_min, T_max, False, info)
-    if method == "mccormick":
-        from .mccormick import branch_and_bound, relaxation_too_large
-
-        if relaxation_too_large(inst):
-            info["stopped"] = "McCormick relaxation too large for the dense LP path; bound is V_mdp + lambda min c_p"
-            return _finish(inst, start, root_lb, 0, t0, eps, method, [root_lb], [start.cost], k_min, T_max, False, info)
-        out = branch_and_bound(inst, start, root_lb, abs_gap, rel_gap, max_nodes, remaining, progress, pol)
-    else:
-        from .ggp import ggp_branch_and_bound
-
-        out = ggp_branch_and_bound(inst, start, root_lb, abs_gap, rel_gap, max_nodes, remaining, progress, pol, **method_options)
-        info = dict(out.info)
-        eps = out.eps
+    out, info, eps = backend.run(inst, start, root_lb, abs_gap, rel_gap, max_nodes, remaining, progress, pol, method_options)
     best = out.best if out.best is not None and out.best.cost <= start.cost else start
+    info = {**info, **auto_info}
     return _finish(inst, best, out.lower_bound, out.nodes, t0, eps, method, out.history_lb, out.history_ub, k_min, T_max, out.closed, info)
 
 

@@ -1,0 +1,282 @@
+"""``method="scip"``: the co-design problem as a nonconvex QCQP solved globally by SCIP (pyscipopt).
+
+Formulation (docs/oracle.md, "The SCIP backend"): policies ``pi[s][a]``, ``u[s][l]`` (rows on the simplex),
+the discounted occupation ``d[s]`` on the flow polytope and the occupation measures ``delta = d pi``,
+``y = d u`` (bilinear equalities), so the cost ``sum c delta + lambda sum c_p y`` is linear. The
+certificate rows are bilinear through linear auxiliaries with few products:
+
+* ``aggregated`` / ``aggregated_factor``: ``t[s] = theta[s] . u[s]``; row ``s'``: ``sum_{s,a} P[a][s][s'] pi[s][a] t[s]``,
+* ``next_state``: ``q[s][a] = sum_s' P[a][s][s'] theta[s'] . u[s']``; row ``s``: ``sum_a pi[s][a] q[s][a]``,
+* ``paper``: ``r[s'] = sum_{s,a} P[a][s][s'] (sum_l theta[s][l]) pi[s][a]``; row ``(s', l')``: ``u[s'][l'] r[s']``,
+
+each ``<= inst.threshold``. SCIP's dual bound is a lower bound on this problem up to its tolerances;
+its solutions satisfy the rows only up to its feasibility tolerance, so every returned pair is
+re-certified here in the project's arithmetic (``inst.kappa``) and repaired by the exact power best
+response of its ``pi`` (:func:`sddc_gym.codesign.exact.candidate_from_pi`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from pyscipopt import SCIP_EVENTTYPE, Eventhdlr, Model, quicksum
+
+from .exact import Candidate, candidate_from_pi, normalise_rows
+from .problem import CodesignInstance
+
+#: SCIP's primal solutions tried for repair (best first).
+MAX_REPAIR_SOLS = 5
+#: SCIP stops at this fraction of the requested gaps, so that the small cost increase of the exact repair
+#: (of the order of SCIP's feasibility tolerance) does not reopen the gap.
+GAP_SAFETY = 0.5
+
+
+@dataclass
+class ScipOutput:
+    """Raw output of a SCIP run (same fields as the project's B&B outputs, plus ``info``)."""
+
+    best: Candidate | None
+    lower_bound: float
+    nodes: int
+    history_lb: list[float]
+    history_ub: list[float]
+    closed: bool
+    info: dict[str, Any] = field(default_factory=dict)
+    eps: float = 0.0
+
+
+class _BoundTracker(Eventhdlr):
+    """Records SCIP's (dual, primal) bounds when they move; drives the optional progress bar.
+
+    :param bar: a tqdm bar or ``None``.
+    """
+
+    def __init__(self, root_lb: float, start_ub: float, bar: Any = None) -> None:
+        self.root_lb, self.start_ub, self.bar = root_lb, start_ub, bar
+        self.lb: list[float] = []
+        self.ub: list[float] = []
+        self._last_draw = 0.0
+
+    def eventinit(self) -> None:  # noqa: D102 - SCIP callback
+        for ev in (SCIP_EVENTTYPE.BESTSOLFOUND, SCIP_EVENTTYPE.NODESOLVED):
+            self.model.catchEvent(ev, self)
+
+    def eventexit(self) -> None:  # noqa: D102 - SCIP callback
+        for ev in (SCIP_EVENTTYPE.BESTSOLFOUND, SCIP_EVENTTYPE.NODESOLVED):
+            self.model.dropEvent(ev, self)
+
+    def eventexec(self, event: Any) -> dict:  # noqa: D102 - SCIP callback
+        # both stay valid bounds: the prior root bound and the prior (exactly certified) incumbent
+        lb = max(self.root_lb, float(self.model.getDualbound()))
+        ub = min(self.start_ub, float(self.model.getPrimalbound()))
+        if not self.lb or lb != self.lb[-1] or ub != self.ub[-1]:
+            self.lb.append(lb)
+            self.ub.append(ub)
+        now = time.perf_counter()
+        if self.bar is not None and now - self._last_draw >= 0.5:  # redraw at most twice a second
+            self._last_draw = now
+            self.bar.n = int(self.model.getNNodes())
+            self.bar.set_postfix(LB=f"{lb:.6g}", UB=f"{ub:.6g}", refresh=False)
+            self.bar.refresh()
+        return {}
+
+
+def _row_exprs(inst: CodesignInstance, mdl: Model, pi: dict, u: dict) -> tuple[list, dict]:
+    """The certificate rows as SCIP expressions, with their linear auxiliaries.
+
+    :param inst: the instance.
+    :param mdl: the model (auxiliaries are added to it).
+    :param pi: ``pi[s, a]`` variables.
+    :param u: ``u[s, l]`` variables.
+    :return: ``(rows, aux)``: the row expressions and ``{name: (vars dict, value function of (pi, u))}``.
+    """
+    P, th = inst.P, inst.theta
+    M, N, _ = P.shape
+    L = th.shape[1]
+    S, A, Lr = range(N), range(M), range(L)
+    if inst.norm == "paper":
+        tot = th.sum(axis=1)
+        r_ub = np.einsum("sz,s->z", P.max(axis=0), tot)  # r[s'] <= sum_s max_a P[a][s][s'] tot[s]
+        r = {z: mdl.addVar(lb=0.0, ub=float(r_ub[z]), name=f"r_{z}") for z in S}
+        for z in S:
+            mdl.addCons(r[z] == quicksum(float(P[a, s, z] * tot[s]) * pi[s, a] for s in S for a in A if P[a, s, z] != 0.0))
+        rows = [u[z, lp] * r[z] for z in S for lp in Lr]
+        return rows, {"r": (r, lambda p, v: np.einsum("asz,s,sa->z", P, tot, p))}
+    t = {s: mdl.addVar(lb=float(th[s].min()), ub=float(th[s].max()), name=f"t_{s}") for s in S}
+    for s in S:
+        mdl.addCons(t[s] == quicksum(float(th[s, l]) * u[s, l] for l in Lr))
+
+    def t_val(p, v):
+        return np.einsum("sl,sl->s", th, v)
+
+    if inst.norm == "next_state":
+        q = {
+            (s, a): mdl.addVar(lb=float(P[a, s] @ th.min(axis=1)), ub=float(P[a, s] @ th.max(axis=1)), name=f"q_{s}_{a}")
+            for s in S
+            for a in A
+        }
+        for s in S:
+            for a in A:
+                mdl.addCons(q[s, a] == quicksum(float(P[a, s, z]) * t[z] for z in S if P[a, s, z] != 0.0))
+        rows = [quicksum(pi[s, a] * q[s, a] for a in A) for s in S]
+        return rows, {"t": (t, t_val), "q": (q, lambda p, v: np.einsum("asz,z->sa", P, t_val(p, v)))}
+    rows = [quicksum(float(P[a, s, z]) * pi[s, a] * t[s] for s in S for a in A if P[a, s, z] != 0.0) for z in S]
+    return rows, {"t": (t, t_val)}
+
+
+def build_model(inst: CodesignInstance) -> tuple[Model, dict[str, Any]]:
+    """The SCIP model of the instance (rows ``<= inst.threshold``), output hidden.
+
+    :param inst: the instance.
+    :return: ``(model, variables)`` with keys ``pi``, ``u``, ``d``, ``delta``, ``y`` and the auxiliaries.
+    """
+    P, c, cp = inst.P, inst.mdp.cost, inst.channel.power_cost
+    M, N, _ = P.shape
+    L = inst.n_levels
+    S, A, Lr = range(N), range(M), range(L)
+    mdl = Model("codesign")
+    mdl.hideOutput()
+    pi = {(s, a): mdl.addVar(lb=0.0, ub=1.0, name=f"pi_{s}_{a}") for s in S for a in A}
+    u = {(s, l): mdl.addVar(lb=0.0, ub=1.0, name=f"u_{s}_{l}") for s in S for l in Lr}
+    d0 = (1.0 - inst.alpha) * inst.mdp.initial  # d >= (1 - alpha) D0: valid and tightens the products
+    d = {s: mdl.addVar(lb=float(d0[s]), ub=1.0, name=f"d_{s}") for s in S}
+    de = {(s, a): mdl.addVar(lb=0.0, ub=1.0, name=f"delta_{s}_{a}") for s in S for a in A}
+    y = {(s, l): mdl.addVar(lb=0.0, ub=1.0, name=f"y_{s}_{l}") for s in S for l in Lr}
+    for s in S:
+        mdl.addCons(quicksum(pi[s, a] for a in A) == 1)
+        mdl.addCons(quicksum(u[s, l] for l in Lr) == 1)
+        mdl.addCons(quicksum(de[s, a] for a in A) == d[s])
+        mdl.addCons(quicksum(y[s, l] for l in Lr) == d[s])
+        for a in A:
+            mdl.addCons(de[s, a] == d[s] * pi[s, a])
+        for l in Lr:
+            mdl.addCons(y[s, l] == d[s] * u[s, l])
+    for z in S:
+        inflow = quicksum(float(P[a, s, z]) * de[s, a] for s in S for a in A if P[a, s, z] != 0.0)
+        mdl.addCons(d[z] - inst.alpha * inflow == float(d0[z]))
+    mdl.addCons(quicksum(d[s] for s in S) == 1)  # implied by the flow rows; helps SCIP's propagation
+    rows, aux = _row_exprs(inst, mdl, pi, u)
+    for row in rows:
+        mdl.addCons(row <= float(inst.threshold))
+    mdl.setObjective(
+        quicksum(float(c[s, a]) * de[s, a] for s in S for a in A)
+        + float(inst.weight) * quicksum(float(cp[l]) * y[s, l] for s in S for l in Lr),
+        "minimize",
+    )
+    return mdl, {"pi": pi, "u": u, "d": d, "delta": de, "y": y, "aux": aux}
+
+
+def _add_start(inst: CodesignInstance, mdl: Model, var: dict[str, Any], cand: Candidate) -> None:
+    """Hand a feasible pair to SCIP as its first incumbent (all variables set consistently).
+
+    :param inst: the instance.
+    :param mdl: the model.
+    :param var: its variables.
+    :param cand: the pair.
+    """
+    pi, u = cand.pi, cand.u
+    d = inst.occupation(pi)
+    vals = {"pi": pi, "u": u, "d": d, "delta": d[:, None] * pi, "y": d[:, None] * u}
+    sol = mdl.createSol()
+    for key in ("pi", "u", "d", "delta", "y"):
+        for idx, v in var[key].items():
+            mdl.setSolVal(sol, v, float(vals[key][idx]))
+    for vs, fn in var["aux"].values():
+        x = fn(pi, u)
+        for idx, v in vs.items():
+            mdl.setSolVal(sol, v, float(x[idx]))
+    mdl.addSol(sol, free=True)
+
+
+def _repair(inst: CodesignInstance, mdl: Model, var: dict[str, Any]) -> tuple[Candidate | None, int]:
+    """The cheapest exactly certified pair among SCIP's best solutions (as given, or repaired).
+
+    :param inst: the instance.
+    :param mdl: the solved model.
+    :param var: its variables.
+    :return: ``(candidate or None, how many of SCIP's pairs violated kappa <= threshold as given)``.
+    """
+    n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
+    best: Candidate | None = None
+    violated = 0
+    for sol in mdl.getSols()[:MAX_REPAIR_SOLS]:
+        pi = normalise_rows(np.array([[mdl.getSolVal(sol, var["pi"][s, a]) for a in range(m)] for s in range(n)]))
+        u = normalise_rows(np.array([[mdl.getSolVal(sol, var["u"][s, l]) for l in range(lv)] for s in range(n)]))
+        k = inst.kappa(pi, u)
+        options = [candidate_from_pi(inst, pi)]
+        if k <= inst.threshold:
+            options.append(Candidate(inst.cost(pi, u), pi, u, k))
+        else:
+            violated += 1
+        for cand in options:
+            if cand is not None and (best is None or cand.cost < best.cost):
+                best = cand
+    return best, violated
+
+
+def scip_branch_and_bound(
+    inst: CodesignInstance,
+    incumbent: Candidate | None,
+    root_lb: float,
+    abs_gap: float,
+    rel_gap: float,
+    max_nodes: int,
+    time_limit: float,
+    progress: bool = False,
+    polish_fn: Callable[[Candidate], Candidate] | None = None,
+) -> ScipOutput:
+    """Solve the instance with SCIP; the returned pair is exactly certified (``inst.kappa <= threshold``).
+
+    :param inst: the instance (known feasible).
+    :param incumbent: a feasible starting point handed to SCIP, if any.
+    :param root_lb: a valid lower bound known before solving.
+    :param abs_gap: absolute stopping gap.
+    :param rel_gap: relative stopping gap (times ``|UB|``).
+    :param max_nodes: SCIP node limit.
+    :param time_limit: wall-clock cap in seconds, model building included.
+    :param progress: show a tqdm bar with SCIP's dual and primal bounds.
+    :param polish_fn: ``Candidate -> Candidate`` local improvement of the repaired pair.
+    """
+    t0 = time.perf_counter()
+    mdl, var = build_model(inst)
+    if incumbent is not None:
+        _add_start(inst, mdl, var, incumbent)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(desc=f"scip {inst.norm}", unit="node", leave=False)
+    start_ub = incumbent.cost if incumbent is not None else np.inf
+    tracker = _BoundTracker(root_lb, start_ub, bar)
+    mdl.includeEventhdlr(tracker, "codesign_bounds", "records SCIP's bounds for the oracle's history")
+    mdl.setParam("limits/gap", GAP_SAFETY * rel_gap)
+    mdl.setParam("limits/absgap", GAP_SAFETY * abs_gap)
+    mdl.setParam("limits/nodes", int(max_nodes))
+    remaining = time_limit - (time.perf_counter() - t0)
+    info: dict[str, Any] = {"slack": False, "scip_version": str(mdl.version())}
+    if remaining > 0:
+        mdl.setParam("limits/time", remaining)
+        mdl.optimize()
+        status = str(mdl.getStatus())
+    else:
+        status = "not started (time limit reached while building the model)"
+    if bar is not None:
+        bar.close()
+    dual = float(mdl.getDualbound()) if remaining > 0 else -np.inf
+    # SCIP "infeasible" on a feasible instance can only be a tolerance artefact: keep the prior bound only
+    lb = root_lb if status == "infeasible" or not np.isfinite(dual) else max(root_lb, dual)
+    best, violated = _repair(inst, mdl, var) if remaining > 0 else (None, 0)
+    if best is not None and polish_fn is not None:
+        best = polish_fn(best)
+    if incumbent is not None and (best is None or incumbent.cost < best.cost):
+        best = incumbent
+    ub = best.cost if best is not None else np.inf
+    lb = min(lb, ub)
+    tol = max(abs_gap, rel_gap * abs(ub)) if np.isfinite(ub) else 0.0
+    info.update(scip_status=status, scip_dual_bound=dual, scip_primal_bound=float(mdl.getPrimalbound()), scip_violated=violated)
+    hl, hu = [root_lb, *tracker.lb, lb], [start_ub, *tracker.ub, ub]
+    return ScipOutput(best, float(lb), int(mdl.getNNodes()), hl, hu, bool(ub - lb <= tol), info)

@@ -1,0 +1,177 @@
+"""``method="scip"`` and ``method="auto"`` of the oracle, and the scaling benchmark's smoke test.
+
+Independent checks: SCIP against the McCormick B&B (a different algorithm and relaxation) on random
+instances, and against a brute-force grid on 2-state instances, for every norm; every returned pair is
+re-evaluated with formulas written here from scratch (no package helpers) and must satisfy
+``kappa <= threshold`` with no tolerance.
+"""
+
+import csv
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sddc_gym.codesign import AUTO_RULE, METHODS, SOLVE_METHODS, choose_method, random_instance, solve
+
+NORMS = ("next_state", "aggregated", "aggregated_factor", "paper")
+REL = 1e-4
+
+
+def indep_rows(inst, pi, u):
+    """Certificate rows of every norm from scratch (vectorised over leading grid axes of ``pi``, ``u``)."""
+    P, th = np.asarray(inst.P), np.asarray(inst.theta)
+    P_pi = np.einsum("...sa,ast->...st", pi, P)
+    te = np.einsum("...sl,sl->...s", u, th)
+    if inst.norm == "next_state":
+        return np.einsum("...st,...t->...s", P_pi, te)
+    if inst.norm == "paper":
+        return u * np.einsum("...st,s->...t", P_pi, th.sum(axis=1))[..., None]
+    return np.einsum("...st,...s->...t", P_pi, te)
+
+
+def indep_cost(inst, pi, u):
+    P = np.asarray(inst.P)
+    n = P.shape[1]
+    P_pi = np.einsum("sa,ast->st", pi, P)
+    d = (1 - inst.alpha) * np.linalg.solve(np.eye(n) - inst.alpha * P_pi.T, inst.mdp.initial)
+    return float(d @ ((pi * inst.mdp.cost).sum(1) + inst.weight * u @ inst.channel.power_cost))
+
+
+def check_exact(inst, res):
+    """Certified in the project's arithmetic (no tolerance) and by the independent rows (rounding only)."""
+    assert res.status in ("optimal", "limit")
+    assert inst.kappa(res.forklift_policy, res.power_policy) <= inst.threshold
+    assert res.kappa <= res.threshold
+    assert np.max(indep_rows(inst, res.forklift_policy, res.power_policy)) <= inst.threshold + 1e-12
+    assert res.cost == pytest.approx(indep_cost(inst, res.forklift_policy, res.power_policy), abs=1e-10)
+    assert res.lower_bound <= res.cost
+    hl, hu = np.asarray(res.history["lower_bound"]), np.asarray(res.history["upper_bound"])
+    assert len(hl) == len(hu) >= 2 and np.all(hl <= hu + 1e-12)
+
+
+@pytest.mark.parametrize("norm", NORMS)
+@pytest.mark.parametrize("n,seed", [(3, 11), (4, 12)])
+def test_scip_agrees_with_mccormick(norm, n, seed):
+    inst = random_instance(n, 3, 2, seed, norm=norm)
+    s = solve(inst, method="scip", time_limit=60)
+    m = solve(inst, method="mccormick", time_limit=60)
+    check_exact(inst, s)
+    assert s.status == m.status == "optimal"
+    assert s.method == "scip" and s.info["scip_status"] in ("optimal", "gaplimit")
+    assert s.gap <= max(1e-6, REL * abs(s.cost))
+    # each method's certified bound is below the other's feasible cost; the costs agree to the gap
+    assert s.lower_bound <= m.cost + 1e-12 and m.lower_bound <= s.cost + 1e-12
+    assert s.cost == pytest.approx(m.cost, rel=2 * REL)
+
+
+def grid_values(inst, p1, p2, h1, h2):
+    """``(J, kappa)`` on a 2-state, 2-action, 2-level instance at ``pi[s] = (p_s, 1 - p_s)``, ``u[s] = (1 - h_s, h_s)``."""
+    pi = np.stack([np.stack([p1, 1 - p1], -1), np.stack([p2, 1 - p2], -1)], axis=1)
+    u = np.stack([np.stack([1 - h1, h1], -1), np.stack([1 - h2, h2], -1)], axis=1)
+    rows = indep_rows(inst, pi, u).reshape(len(p1), -1)
+    P_pi = np.einsum("gsa,ast->gst", pi, np.asarray(inst.P))
+    A = np.eye(2)[None] - inst.alpha * np.transpose(P_pi, (0, 2, 1))
+    d = (1 - inst.alpha) * np.linalg.solve(A, np.broadcast_to(inst.mdp.initial, (len(p1), 2))[..., None])[..., 0]
+    r = (pi * inst.mdp.cost).sum(2) + inst.weight * u @ inst.channel.power_cost
+    return (d * r).sum(1), rows.max(axis=1)
+
+
+def grid_optimum(inst, k=25, zooms=4, keep=6):
+    """Brute force: a grid over the 4 free parameters, then finer grids around the best feasible points.
+
+    Every value returned is ``J`` of a pair that is feasible by the rows written above, so it is an
+    upper bound on the optimum; the zooms bring it to the optimum where the grid found its basin.
+    """
+    g = np.linspace(0.0, 1.0, k)
+    pts = np.stack([x.ravel() for x in np.meshgrid(g, g, g, g, indexing="ij")], axis=1)
+    step, best = 1.0 / (k - 1), np.inf
+    for _ in range(zooms + 1):
+        J, kap = grid_values(inst, *pts.T)
+        feas = kap <= inst.threshold
+        if not feas.any():
+            return None if not np.isfinite(best) else best
+        best = min(best, float(J[feas].min()))
+        centres = pts[feas][np.argsort(J[feas])[:keep]]
+        loc = np.linspace(-step, step, 9)
+        off = np.stack([x.ravel() for x in np.meshgrid(loc, loc, loc, loc, indexing="ij")], axis=1)
+        pts = np.clip((centres[:, None, :] + off[None]).reshape(-1, 4), 0.0, 1.0)
+        step /= 4
+    return best
+
+
+@pytest.mark.parametrize("norm", NORMS)
+@pytest.mark.parametrize("seed", [3])
+def test_scip_against_grid_on_two_states(norm, seed):
+    inst = random_instance(2, 2, 2, seed, norm=norm)
+    res = solve(inst, method="scip", time_limit=60)
+    check_exact(inst, res)
+    ref = grid_optimum(inst)
+    assert ref is not None
+    # the grid's best is feasible, so the certified bound is below it; the cost is optimal to the gap
+    assert res.lower_bound <= ref + 1e-12
+    assert res.cost <= ref + max(1e-6, REL * abs(ref))
+    assert res.cost == pytest.approx(ref, rel=2e-4)  # measured: the zoomed grid is within 6e-5 of the cost
+
+
+def test_scip_time_limit_falls_back_to_a_feasible_pair():
+    inst = random_instance(8, 3, 3, 0, norm="next_state")
+    res = solve(inst, method="scip", time_limit=0.5)
+    check_exact(inst, res)
+    assert res.status == "limit" and res.gap > 0
+    res = solve(inst, method="scip", max_nodes=1)
+    check_exact(inst, res)
+    assert res.nodes <= 1
+
+
+def test_scip_rejects_method_options():
+    with pytest.raises(ValueError, match="method_options"):
+        solve(random_instance(2, 2, 2, 0), method="scip", eps=1e-3)
+
+
+def test_scip_progress_bar(capfd):
+    inst = random_instance(3, 2, 2, 1, norm="next_state")
+    res = solve(inst, method="scip", progress=True)
+    check_exact(inst, res)
+    assert "scip next_state" in capfd.readouterr().err
+
+
+def test_auto_picks_by_the_rule_and_reports_it():
+    for n in (2, 3, 6):
+        inst = random_instance(n, 2, 2, 0, norm="next_state")
+        name, why = choose_method(inst)
+        assert name in METHODS and why
+        rungs = AUTO_RULE.get(inst.norm, AUTO_RULE["*"])
+        assert name == next(m for largest, m in rungs if n <= largest)
+        res = solve(inst)
+        assert res.method == name and res.info["auto"] == why
+        check_exact(inst, res)
+
+
+def test_bad_method_lists_the_methods():
+    with pytest.raises(ValueError, match="method: must be one of") as exc:
+        solve(random_instance(2, 2, 2, 0), method="baron")
+    for m in SOLVE_METHODS:
+        assert m in str(exc.value)
+
+
+def test_oracle_scaling_smoke(tmp_path, capsys):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import oracle_scaling
+
+    out = tmp_path / "scaling"
+    args = ["--sizes", "2,3", "--methods", "mccormick,scip,auto", "--time-limit", "5", "--out", str(out)]
+    assert oracle_scaling.main(args) == 0
+    with out.with_suffix(".csv").open() as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["N"], r["method"]) for r in rows] == [(n, m) for n in ("2", "3") for m in ("mccormick", "scip", "auto")]
+    for r in rows:
+        assert r["status"] in ("optimal", "limit") and float(r["seconds"]) <= 5 + 5
+        assert r["method_used"] in METHODS
+    assert "| random N=2 seed=0 | 2 |" in out.with_suffix(".md").read_text()
+    assert out.with_suffix(".png").stat().st_size > 0
+    # resumable: a second run redoes nothing
+    before = out.with_suffix(".csv").read_text()
+    assert oracle_scaling.main(args) == 0
+    assert out.with_suffix(".csv").read_text() == before
