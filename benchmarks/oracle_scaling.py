@@ -4,8 +4,8 @@ Per instance and per method (``mccormick``, ``ggp``, ``scip``, ``auto``), one af
 process: the seconds ``solve`` takes to close the gap (``--rel-gap``, default 1e-4), or the gap it
 reaches within ``--time-limit`` (default 600 s). Rows are appended to ``OUT.csv`` as they finish
 (atomically: temp file + rename), so an interrupted run resumes where it stopped (rows already in
-the file are skipped); ``OUT.md`` (table) and ``OUT.png`` (log-log seconds vs N, the relative gap
-written next to runs that did not close) are rewritten after every row.
+the file are skipped); ``OUT.md`` (table) is rewritten after every row and ``OUT.png`` (log-log seconds
+vs N, the relative gap written next to runs that did not close) at the end.
 
 Instances: ``--instances random``: ``random_instance(N, 3, 3, seed, tightness=0.5, norm="next_state")``
 for ``N`` in ``--sizes`` (default 2..15); ``--instances ladder``: the factory rungs
@@ -220,11 +220,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             rows.append({k: str(v) for k, v in row.items()})
             write_rows(csv_path, rows)
             _write_atomic(md_path, markdown(rows, args.methods))
-            plot(rows, args.methods, png_path)
             print(
                 f"{name:24s} {m:10s} {row['method_used']:10s} {row['status']:8s} {row['seconds']:>9s} s  gap {row['rel_gap']}", flush=True
             )
     _write_atomic(md_path, markdown(rows, args.methods))
+    plot(rows, args.methods, png_path)
     print(markdown(rows, args.methods))
     return 0
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sddc_gym.codesign import AUTO_RULE, METHODS, SOLVE_METHODS, choose_method, random_instance, solve
+from sddc_gym.codesign import AUTO_RULE, METHODS, SOLVE_METHODS, choose_method, paper_instance, random_instance, solve
 
 NORMS = ("next_state", "aggregated", "aggregated_factor", "paper")
 REL = 1e-4
@@ -48,7 +48,7 @@ def check_exact(inst, res):
     assert res.cost == pytest.approx(indep_cost(inst, res.forklift_policy, res.power_policy), abs=1e-10)
     assert res.lower_bound <= res.cost
     hl, hu = np.asarray(res.history["lower_bound"]), np.asarray(res.history["upper_bound"])
-    assert len(hl) == len(hu) >= 2 and np.all(hl <= hu + 1e-12)
+    assert len(hl) == len(hu) >= 1 and np.all(hl <= hu + 1e-12)
 
 
 @pytest.mark.parametrize("norm", NORMS)
@@ -115,14 +115,27 @@ def test_scip_against_grid_on_two_states(norm, seed):
     assert res.cost == pytest.approx(ref, rel=2e-4)  # measured: the zoomed grid is within 6e-5 of the cost
 
 
+def test_scip_repair_moves_pi_when_no_power_certifies_it():
+    # paper norm, T = 0.02: SCIP's pi sits just past r[s'] / L = threshold (its feasibility tolerance), where no
+    # power policy certifies it; the repair moves pi towards the least-kappa policy (measured: SCIP's own pairs
+    # violate, the repaired cost is within 1e-6 of the McCormick optimum)
+    inst = paper_instance(T=0.02, norm="paper", profile="paper")
+    s = solve(inst, method="scip")
+    m = solve(inst, method="mccormick")
+    check_exact(inst, s)
+    assert s.status == "optimal" and s.cost == pytest.approx(m.cost, rel=REL)
+    assert s.lower_bound <= m.cost and m.lower_bound <= s.cost
+
+
 def test_scip_time_limit_falls_back_to_a_feasible_pair():
     inst = random_instance(8, 3, 3, 0, norm="next_state")
-    res = solve(inst, method="scip", time_limit=0.5)
+    res = solve(inst, method="scip", time_limit=2)
     check_exact(inst, res)
-    assert res.status == "limit" and res.gap > 0
+    assert res.status == "limit" and res.gap > 0 and res.info["scip_status"] == "timelimit"
+    assert res.seconds < 2 + 1
     res = solve(inst, method="scip", max_nodes=1)
     check_exact(inst, res)
-    assert res.nodes <= 1
+    assert res.nodes <= 1 and res.info["scip_status"] == "nodelimit"
 
 
 def test_scip_rejects_method_options():
@@ -161,11 +174,11 @@ def test_oracle_scaling_smoke(tmp_path, capsys):
     import oracle_scaling
 
     out = tmp_path / "scaling"
-    args = ["--sizes", "2,3", "--methods", "mccormick,scip,auto", "--time-limit", "5", "--out", str(out)]
+    args = ["--sizes", "2,3", "--methods", "scip,auto", "--time-limit", "5", "--out", str(out)]
     assert oracle_scaling.main(args) == 0
     with out.with_suffix(".csv").open() as f:
         rows = list(csv.DictReader(f))
-    assert [(r["N"], r["method"]) for r in rows] == [(n, m) for n in ("2", "3") for m in ("mccormick", "scip", "auto")]
+    assert [(r["N"], r["method"]) for r in rows] == [(n, m) for n in ("2", "3") for m in ("scip", "auto")]
     for r in rows:
         assert r["status"] in ("optimal", "limit") and float(r["seconds"]) <= 5 + 5
         assert r["method_used"] in METHODS

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from pyscipopt import SCIP_EVENTTYPE, Eventhdlr, Model, quicksum
 
-from .exact import Candidate, candidate_from_pi, normalise_rows
+from .exact import Candidate, candidate_from_pi, least_kappa, normalise_rows
 from .problem import CodesignInstance
 
 #: SCIP's primal solutions tried for repair (best first).
@@ -33,6 +33,8 @@ MAX_REPAIR_SOLS = 5
 #: SCIP stops at this fraction of the requested gaps, so that the small cost increase of the exact repair
 #: (of the order of SCIP's feasibility tolerance) does not reopen the gap.
 GAP_SAFETY = 0.5
+#: Steps ``t`` of the repair's line search ``pi_t = (1 - t) pi_scip + t pi_kmin`` (``t = 1`` is always certifiable).
+REPAIR_STEPS = (1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0)
 
 
 @dataclass
@@ -192,6 +194,25 @@ def _add_start(inst: CodesignInstance, mdl: Model, var: dict[str, Any], cand: Ca
     mdl.addSol(sol, free=True)
 
 
+def _repair_pi(inst: CodesignInstance, pi: np.ndarray, pi_k: np.ndarray) -> Candidate | None:
+    """The power best response of ``pi``; if none certifies it, of the first ``(1 - t) pi + t pi_k`` that works.
+
+    SCIP's ``pi`` may sit just past the edge where no power policy certifies it (e.g. ``paper``: ``r[s'] / L``
+    just above the threshold); moving it towards the least-kappa forklift policy ``pi_k`` by ``t`` (of the
+    order of the violation) brings it back at a cost of the same order.
+
+    :param inst: the instance.
+    :param pi: SCIP's forklift policy.
+    :param pi_k: the least-kappa forklift policy.
+    """
+    cand = candidate_from_pi(inst, pi)
+    for t in REPAIR_STEPS if cand is None else ():
+        cand = candidate_from_pi(inst, (1.0 - t) * pi + t * pi_k)
+        if cand is not None:
+            break
+    return cand
+
+
 def _repair(inst: CodesignInstance, mdl: Model, var: dict[str, Any]) -> tuple[Candidate | None, int]:
     """The cheapest exactly certified pair among SCIP's best solutions (as given, or repaired).
 
@@ -201,13 +222,14 @@ def _repair(inst: CodesignInstance, mdl: Model, var: dict[str, Any]) -> tuple[Ca
     :return: ``(candidate or None, how many of SCIP's pairs violated kappa <= threshold as given)``.
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
+    pi_k = least_kappa(inst)[1]
     best: Candidate | None = None
     violated = 0
     for sol in mdl.getSols()[:MAX_REPAIR_SOLS]:
         pi = normalise_rows(np.array([[mdl.getSolVal(sol, var["pi"][s, a]) for a in range(m)] for s in range(n)]))
         u = normalise_rows(np.array([[mdl.getSolVal(sol, var["u"][s, l]) for l in range(lv)] for s in range(n)]))
         k = inst.kappa(pi, u)
-        options = [candidate_from_pi(inst, pi)]
+        options = [_repair_pi(inst, pi, pi_k)]
         if k <= inst.threshold:
             options.append(Candidate(inst.cost(pi, u), pi, u, k))
         else:

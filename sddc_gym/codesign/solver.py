@@ -212,7 +212,8 @@ BACKENDS: dict[str, Backend] = {
 #: The rule of ``method="auto"``, the one place to re-tune it: per norm (``"*"``: any other), rungs
 #: ``(largest N, method)`` tried in order. Decided from ``benchmarks/oracle_scaling.py`` (docs/oracle.md, "auto").
 AUTO_RULE: dict[str, tuple[tuple[float, str], ...]] = {
-    "*": ((2, "mccormick"), (float("inf"), "scip")),
+    "*": ((2, "mccormick"), (float("inf"), "scip")),  # McCormick wins only at N = 2 (no SCIP start-up cost)
+    "paper": ((float("inf"), "scip"),),  # the printed norm: SCIP was faster from N = 2 on
 }
 
 
