@@ -107,3 +107,19 @@ def test_missing_file_bad_json_bad_policy(tmp_path, inst_file):
         assert r.returncode == 2, args
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and "Traceback" not in r.stderr, (args, r.stderr)
+
+
+def test_solve_methods_scip_and_auto(inst_file):
+    auto = json.loads(run("solve", inst_file, "--json").stdout)  # default: auto
+    scip = json.loads(run("solve", inst_file, "--json", "--method", "scip", "--progress").stdout)
+    mc = json.loads(run("solve", inst_file, "--json", "--method", "mccormick").stdout)
+    assert auto["method"] in ("mccormick", "scip") and scip["method"] == "scip" and mc["method"] == "mccormick"
+    for out in (auto, scip, mc):
+        assert out["status"] == "optimal" and out["kappa"] <= out["threshold"]
+        assert out["cost"] == pytest.approx(mc["cost"], rel=2e-4)
+    assert scip["lower_bound"] <= mc["cost"] and mc["lower_bound"] <= scip["cost"]
+
+
+def test_solve_bad_method_exits_2(inst_file):
+    r = run("solve", inst_file, "--method", "baron")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "auto" in r.stderr

@@ -4,7 +4,7 @@
   (Pr(stay|s1), Pr(stay|s2), Pr(pH|s1), Pr(pH|s2)) plus SLSQP polishing,
 * random instances (3-5 states): SCIP (pyscipopt) on an independent nonconvex
   quadratic model,
-* the two methods of the package (mccormick, ggp) against each other.
+* the methods of the package (mccormick, ggp, and scip through the default auto) against each other.
 Every returned policy is re-evaluated here with an independent formula.
 """
 
@@ -195,9 +195,10 @@ def scip_reference(inst):
         (5, 2, 2, 9, "paper"),
     ],
 )
-def test_random_against_scip(n, m, L, seed, norm):
+@pytest.mark.parametrize("method", ["auto", "mccormick"])  # auto is scip from N = 3: keep McCormick checked too
+def test_random_against_scip(n, m, L, seed, norm, method):
     inst = random_instance(n, m, L, seed, norm=norm)
-    res = solve(inst)
+    res = solve(inst, method=method)
     check_result(inst, res)
     primal, dual = scip_reference(inst)
     assert res.lower_bound <= primal * (1 + 1e-6)
