@@ -87,15 +87,17 @@ class _BoundTracker(Eventhdlr):
         return {}
 
 
-def _row_exprs(inst: CodesignInstance, mdl: Model, pi: dict, u: dict) -> tuple[list, dict]:
-    """The certificate rows as SCIP expressions, with their linear auxiliaries.
+def _add_rows(inst: CodesignInstance, mdl: Model, add: Callable[[Any], None], pi: dict, u: dict) -> dict:
+    """Add the certificate rows ``<= inst.threshold`` and their linear auxiliaries to the model.
 
     :param inst: the instance.
-    :param mdl: the model (auxiliaries are added to it).
+    :param mdl: the model.
+    :param add: adds one constraint (and checks the deadline).
     :param pi: ``pi[s, a]`` variables.
     :param u: ``u[s, l]`` variables.
-    :return: ``(rows, aux)``: the row expressions and ``{name: (vars dict, value function of (pi, u))}``.
+    :return: the auxiliaries, ``{name: (vars dict, value function of (pi, u))}``.
     """
+    thr = float(inst.threshold)
     P, th = inst.P, inst.theta
     M, N, _ = P.shape
     L = th.shape[1]
@@ -105,12 +107,13 @@ def _row_exprs(inst: CodesignInstance, mdl: Model, pi: dict, u: dict) -> tuple[l
         r_ub = np.einsum("sz,s->z", P.max(axis=0), tot)  # r[s'] <= sum_s max_a P[a][s][s'] tot[s]
         r = {z: mdl.addVar(lb=0.0, ub=float(r_ub[z]), name=f"r_{z}") for z in S}
         for z in S:
-            mdl.addCons(r[z] == quicksum(float(P[a, s, z] * tot[s]) * pi[s, a] for s in S for a in A if P[a, s, z] != 0.0))
-        rows = [u[z, lp] * r[z] for z in S for lp in Lr]
-        return rows, {"r": (r, lambda p, v: np.einsum("asz,s,sa->z", P, tot, p))}
+            add(r[z] == quicksum(float(P[a, s, z] * tot[s]) * pi[s, a] for s in S for a in A if P[a, s, z] != 0.0))
+            for lp in Lr:
+                add(u[z, lp] * r[z] <= thr)
+        return {"r": (r, lambda p, v: np.einsum("asz,s,sa->z", P, tot, p))}
     t = {s: mdl.addVar(lb=float(th[s].min()), ub=float(th[s].max()), name=f"t_{s}") for s in S}
     for s in S:
-        mdl.addCons(t[s] == quicksum(float(th[s, l]) * u[s, l] for l in Lr))
+        add(t[s] == quicksum(float(th[s, l]) * u[s, l] for l in Lr))
 
     def t_val(p, v):
         return np.einsum("sl,sl->s", th, v)
@@ -123,17 +126,23 @@ def _row_exprs(inst: CodesignInstance, mdl: Model, pi: dict, u: dict) -> tuple[l
         }
         for s in S:
             for a in A:
-                mdl.addCons(q[s, a] == quicksum(float(P[a, s, z]) * t[z] for z in S if P[a, s, z] != 0.0))
-        rows = [quicksum(pi[s, a] * q[s, a] for a in A) for s in S]
-        return rows, {"t": (t, t_val), "q": (q, lambda p, v: np.einsum("asz,z->sa", P, t_val(p, v)))}
-    rows = [quicksum(float(P[a, s, z]) * pi[s, a] * t[s] for s in S for a in A if P[a, s, z] != 0.0) for z in S]
-    return rows, {"t": (t, t_val)}
+                add(q[s, a] == quicksum(float(P[a, s, z]) * t[z] for z in S if P[a, s, z] != 0.0))
+            add(quicksum(pi[s, a] * q[s, a] for a in A) <= thr)
+        return {"t": (t, t_val), "q": (q, lambda p, v: np.einsum("asz,z->sa", P, t_val(p, v)))}
+    for z in S:
+        add(quicksum(float(P[a, s, z]) * pi[s, a] * t[s] for s in S for a in A if P[a, s, z] != 0.0) <= thr)
+    return {"t": (t, t_val)}
 
 
-def build_model(inst: CodesignInstance) -> tuple[Model, dict[str, Any]]:
+class _BuildTimeout(Exception):
+    """The deadline passed while the model was being built."""
+
+
+def build_model(inst: CodesignInstance, deadline: float = np.inf) -> tuple[Model, dict[str, Any]]:
     """The SCIP model of the instance (rows ``<= inst.threshold``), output hidden.
 
     :param inst: the instance.
+    :param deadline: a ``time.perf_counter()`` value; past it, building stops with ``_BuildTimeout``.
     :return: ``(model, variables)`` with keys ``pi``, ``u``, ``d``, ``delta``, ``y`` and the auxiliaries.
     """
     P, c, cp = inst.P, inst.mdp.cost, inst.channel.power_cost
@@ -142,6 +151,12 @@ def build_model(inst: CodesignInstance) -> tuple[Model, dict[str, Any]]:
     S, A, Lr = range(N), range(M), range(L)
     mdl = Model("codesign")
     mdl.hideOutput()
+
+    def add(cons: Any) -> None:  # large instances take seconds to build: honour the time limit here too
+        if time.perf_counter() > deadline:
+            raise _BuildTimeout
+        mdl.addCons(cons)
+
     pi = {(s, a): mdl.addVar(lb=0.0, ub=1.0, name=f"pi_{s}_{a}") for s in S for a in A}
     u = {(s, l): mdl.addVar(lb=0.0, ub=1.0, name=f"u_{s}_{l}") for s in S for l in Lr}
     d0 = (1.0 - inst.alpha) * inst.mdp.initial  # d >= (1 - alpha) D0: valid and tightens the products
@@ -149,21 +164,19 @@ def build_model(inst: CodesignInstance) -> tuple[Model, dict[str, Any]]:
     de = {(s, a): mdl.addVar(lb=0.0, ub=1.0, name=f"delta_{s}_{a}") for s in S for a in A}
     y = {(s, l): mdl.addVar(lb=0.0, ub=1.0, name=f"y_{s}_{l}") for s in S for l in Lr}
     for s in S:
-        mdl.addCons(quicksum(pi[s, a] for a in A) == 1)
-        mdl.addCons(quicksum(u[s, l] for l in Lr) == 1)
-        mdl.addCons(quicksum(de[s, a] for a in A) == d[s])
-        mdl.addCons(quicksum(y[s, l] for l in Lr) == d[s])
+        add(quicksum(pi[s, a] for a in A) == 1)
+        add(quicksum(u[s, l] for l in Lr) == 1)
+        add(quicksum(de[s, a] for a in A) == d[s])
+        add(quicksum(y[s, l] for l in Lr) == d[s])
         for a in A:
-            mdl.addCons(de[s, a] == d[s] * pi[s, a])
+            add(de[s, a] == d[s] * pi[s, a])
         for l in Lr:
-            mdl.addCons(y[s, l] == d[s] * u[s, l])
+            add(y[s, l] == d[s] * u[s, l])
     for z in S:
         inflow = quicksum(float(P[a, s, z]) * de[s, a] for s in S for a in A if P[a, s, z] != 0.0)
-        mdl.addCons(d[z] - inst.alpha * inflow == float(d0[z]))
-    mdl.addCons(quicksum(d[s] for s in S) == 1)  # implied by the flow rows; helps SCIP's propagation
-    rows, aux = _row_exprs(inst, mdl, pi, u)
-    for row in rows:
-        mdl.addCons(row <= float(inst.threshold))
+        add(d[z] - inst.alpha * inflow == float(d0[z]))
+    add(quicksum(d[s] for s in S) == 1)  # implied by the flow rows; helps SCIP's propagation
+    aux = _add_rows(inst, mdl, add, pi, u)
     mdl.setObjective(
         quicksum(float(c[s, a]) * de[s, a] for s in S for a in A)
         + float(inst.weight) * quicksum(float(cp[l]) * y[s, l] for s in S for l in Lr),
@@ -264,7 +277,14 @@ def scip_branch_and_bound(
     :param polish_fn: ``Candidate -> Candidate`` local improvement of the repaired pair.
     """
     t0 = time.perf_counter()
-    mdl, var = build_model(inst)
+    start_ub = incumbent.cost if incumbent is not None else np.inf
+    try:
+        mdl, var = build_model(inst, deadline=t0 + time_limit)
+    except _BuildTimeout:
+        lb0 = min(root_lb, start_ub)
+        info0 = {"slack": False, "scip_status": "not started (time limit reached while building the model)"}
+        tol0 = max(abs_gap, rel_gap * abs(start_ub)) if np.isfinite(start_ub) else 0.0
+        return ScipOutput(incumbent, float(lb0), 0, [root_lb, lb0], [start_ub, start_ub], bool(start_ub - lb0 <= tol0), info0)
     if incumbent is not None:
         _add_start(inst, mdl, var, incumbent)
     bar = None
@@ -272,7 +292,6 @@ def scip_branch_and_bound(
         from tqdm.auto import tqdm
 
         bar = tqdm(desc=f"scip {inst.norm}", unit="node", leave=False)
-    start_ub = incumbent.cost if incumbent is not None else np.inf
     tracker = _BoundTracker(root_lb, start_ub, bar)
     mdl.includeEventhdlr(tracker, "codesign_bounds", "records SCIP's bounds for the oracle's history")
     mdl.setParam("limits/gap", GAP_SAFETY * rel_gap)
@@ -299,6 +318,8 @@ def scip_branch_and_bound(
     ub = best.cost if best is not None else np.inf
     lb = min(lb, ub)
     tol = max(abs_gap, rel_gap * abs(ub)) if np.isfinite(ub) else 0.0
-    info.update(scip_status=status, scip_dual_bound=dual, scip_primal_bound=float(mdl.getPrimalbound()), scip_violated=violated)
+    solved = remaining > 0  # SCIP's getters crash on a model that never reached solving
+    primal = float(mdl.getPrimalbound()) if solved else np.inf
+    info.update(scip_status=status, scip_dual_bound=dual, scip_primal_bound=primal, scip_violated=violated)
     hl, hu = [root_lb, *tracker.lb, lb], [start_ub, *tracker.ub, ub]
-    return ScipOutput(best, float(lb), int(mdl.getNNodes()), hl, hu, bool(ub - lb <= tol), info)
+    return ScipOutput(best, float(lb), int(mdl.getNNodes()) if solved else 0, hl, hu, bool(ub - lb <= tol), info)
