@@ -176,6 +176,7 @@ class Backend:
 
 
 def _run_mccormick(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol, options):
+    """McCormick-LP spatial B&B (:func:`sddc_gym.codesign.mccormick.branch_and_bound`); arguments as :attr:`Backend.run`."""
     from .mccormick import BnBOutput, branch_and_bound, relaxation_too_large
 
     if relaxation_too_large(inst):
@@ -189,6 +190,7 @@ def _run_mccormick(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, p
 
 
 def _run_ggp(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol, options):
+    """The paper's GGP B&B (:func:`sddc_gym.codesign.ggp.ggp_branch_and_bound`); ``options`` are its keywords."""
     from .ggp import ggp_branch_and_bound
 
     out = ggp_branch_and_bound(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol, **options)
@@ -196,6 +198,7 @@ def _run_ggp(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progres
 
 
 def _run_scip(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol, options):
+    """SCIP's nonconvex QCQP (:func:`sddc_gym.codesign.scip.scip_branch_and_bound`); arguments as :attr:`Backend.run`."""
     from .scip import scip_branch_and_bound
 
     out = scip_branch_and_bound(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol)
