@@ -195,7 +195,7 @@ def scip_reference(inst):
         (5, 2, 2, 9, "paper"),
     ],
 )
-@pytest.mark.parametrize("method", ["auto", "mccormick"])  # auto is scip from N = 3: keep McCormick checked too
+@pytest.mark.parametrize("method", ["auto", "scip"])  # the SCIP backend against the independent SCIP model too
 def test_random_against_scip(n, m, L, seed, norm, method):
     inst = random_instance(n, m, L, seed, norm=norm)
     res = solve(inst, method=method)

@@ -215,8 +215,11 @@ BACKENDS: dict[str, Backend] = {
 #: The rule of ``method="auto"``, the one place to re-tune it: per norm (``"*"``: any other), rungs
 #: ``(largest N, method)`` tried in order. Decided from ``benchmarks/oracle_scaling.py`` (docs/oracle.md, "auto").
 AUTO_RULE: dict[str, tuple[tuple[float, str], ...]] = {
-    "*": ((2, "mccormick"), (float("inf"), "scip")),  # McCormick wins only at N = 2 (no SCIP start-up cost)
-    "paper": ((float("inf"), "scip"),),  # the printed norm: SCIP was faster from N = 2 on
+    # measured with main's rewritten McCormick B&B (docs/oracle.md, "auto"): it beats SCIP 1.5-2.4x at N = 2..8 and
+    # reaches a smaller gap at N = 10; beyond N = 10 nothing was measured and the McCormick default is kept
+    "*": ((float("inf"), "mccormick"),),
+    # the printed norm: SCIP was 2.2x faster at N = 6; at N = 2..4 the two were within 0.1 s (one seed each)
+    "paper": ((4, "mccormick"), (float("inf"), "scip")),
 }
 
 
