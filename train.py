@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         instance = make_instance(args.T, args.constants, args.profile, args.norm)
     except ValueError as exc:
         fail(str(exc))
-    if args.algo == "ppo-certificate":
+    if args.algo in ("ppo-certificate", "ppo-certificate-mf"):
         ok, T_max = certifiable(instance)
         if not ok:
             fail(

@@ -25,7 +25,9 @@ from stable_baselines3.common.buffers import RolloutBufferSamples
 from sddc_gym.envs import OBS_MODES
 
 from .certificate_torch import TORCH_NORMS, kappa_torch, policy_tables_torch
+from .certified_projection import project_policy
 from .extended_ppo import ExtendedPPO
+from .model_estimate import ConfidenceModel
 
 
 class PPOCertificate(ExtendedPPO):
@@ -48,6 +50,10 @@ class PPOCertificate(ExtendedPPO):
     :param cert_batch: rollout-buffer observations used per minibatch in mode ``"full"`` (a random
         subset when the buffer is larger).
     :param cert_weighting: ``"discounted"`` (``alpha^k``), ``"uniform"`` or ``"both"`` (max of the two kappas) in mode ``"full"``.
+    :param final_projection: at the end of ``learn`` (obs mode ``forklift``), replace the pair by the
+        cheapest certified one of :func:`baselines.certified_projection.project_policy` (known model).
+    :param step_cost: ``c[s][a] + lambda c_p[l]``, shape ``(N, M, L)`` (needed by ``final_projection``).
+    :param initial: ``D0``, shape ``(N,)`` (needed by ``final_projection``).
     :param kwargs: passed to :class:`stable_baselines3.PPO`.
     """
 
@@ -68,6 +74,9 @@ class PPOCertificate(ExtendedPPO):
         cert_penalty: float = 100.0,
         cert_batch: int = 512,
         cert_weighting: str = "both",
+        final_projection: bool = False,
+        step_cost: np.ndarray | None = None,
+        initial: np.ndarray | None = None,
         **kwargs: Any,
     ) -> None:
         if obs_mode not in OBS_MODES:
@@ -92,10 +101,35 @@ class PPOCertificate(ExtendedPPO):
         if cert_weighting not in ("discounted", "uniform", "both"):
             raise ValueError(f"cert_weighting: must be 'discounted', 'uniform' or 'both', got {cert_weighting!r}")
         self.cert_weighting = cert_weighting
+        self.final_projection = bool(final_projection)
+        self.step_cost = None if step_cost is None else np.asarray(step_cost, dtype=float)
+        self.initial = None if initial is None else np.asarray(initial, dtype=float)
+        self.projection: dict[str, Any] | None = None
         self._cert_data: tuple[th.Tensor, th.Tensor] | None = None
         self._episode_step: np.ndarray | None = None
         self.last_kappa = float("nan")
         super().__init__(policy, env, **kwargs)
+
+    def learn(self, *args: Any, **kwargs: Any) -> PPOCertificate:
+        """SB3's ``learn``; then, once the budget is spent, the final projection if enabled.
+
+        :param args: passed to :meth:`stable_baselines3.PPO.learn`.
+        :param kwargs: passed to :meth:`stable_baselines3.PPO.learn`.
+        """
+        super().learn(*args, **kwargs)
+        if getattr(self, "final_projection", False) and self.obs_mode == "forklift" and self.num_timesteps >= self._total_timesteps:
+            conf = self._projection_model()
+            if conf is not None:
+                self.projection = project_policy(self.policy, conf, self.constraint_threshold, self.gamma)
+        return self
+
+    def _projection_model(self) -> ConfidenceModel | None:
+        """The model the projection trusts: the instance's, as a point (``None`` without ``step_cost``/``initial``)."""
+        if getattr(self, "step_cost", None) is None or getattr(self, "initial", None) is None:
+            return None
+        P = self.transitions.astype(float)
+        theta = self.outage.astype(float)
+        return ConfidenceModel(P, theta, P, P, theta, np.asarray(self.initial, float), np.asarray(self.step_cost, float), 0.0)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_cert_data"]
@@ -155,17 +189,25 @@ class PPOCertificate(ExtendedPPO):
         :param obs: observations to average over (mode ``"full"``); ``None`` for the one-hot rows.
         :param weights: weight per observation (``None``: uniform).
         """
-        P = th.as_tensor(self.transitions, device=self.device)
-        theta = th.as_tensor(self.outage, device=self.device)
         if obs is None or weights is None:
             pi, u = policy_tables_torch(self.policy, self.n_states, obs)
-            return kappa_torch(P, theta, pi, u, self.norm)
+            return self._kappa_of(pi, u)
         values = []
         if self.cert_weighting in ("discounted", "both"):
-            values.append(kappa_torch(P, theta, *policy_tables_torch(self.policy, self.n_states, obs, weights), self.norm))
+            values.append(self._kappa_of(*policy_tables_torch(self.policy, self.n_states, obs, weights)))
         if self.cert_weighting in ("uniform", "both"):
-            values.append(kappa_torch(P, theta, *policy_tables_torch(self.policy, self.n_states, obs), self.norm))
+            values.append(self._kappa_of(*policy_tables_torch(self.policy, self.n_states, obs)))
         return th.stack(values).max()
+
+    def _kappa_of(self, pi: th.Tensor, u: th.Tensor) -> th.Tensor:
+        """The constrained ``kappa`` of rows ``(pi, u)``: the instance's (a pessimistic bound in the model-free subclass).
+
+        :param pi: ``(N, M)``.
+        :param u: ``(N, L)``.
+        """
+        P = th.as_tensor(self.transitions, device=self.device)
+        theta = th.as_tensor(self.outage, device=self.device)
+        return kappa_torch(P, theta, pi, u, self.norm)
 
     def _before_update(self) -> None:
         with th.no_grad():

@@ -12,6 +12,7 @@ from sddc_gym.codesign.problem import CodesignInstance
 
 from .config import check_algo
 from .ppo_certificate import PPOCertificate
+from .ppo_certificate_mf import PPOCertificateMF
 from .ppo_lagrangian import PPOLagrangian
 
 ALGO_CLASSES: dict[str, type[PPO]] = {
@@ -19,6 +20,7 @@ ALGO_CLASSES: dict[str, type[PPO]] = {
     "ppo-penalty": PPO,
     "ppo-lagrangian": PPOLagrangian,
     "ppo-certificate": PPOCertificate,
+    "ppo-certificate-mf": PPOCertificateMF,
 }
 
 
@@ -37,7 +39,9 @@ def build_model(
     :param algo: baseline name.
     :param env: the training VecEnv.
     :param config: a config from :func:`baselines.config.load_config`.
-    :param instance: the co-design instance (``alpha``; ``P``, ``theta``, ``threshold``, ``xi``, ``norm`` for ppo-certificate).
+    :param instance: the co-design instance (``alpha``; ``P``, ``theta``, ``threshold``, ``xi``, ``norm``
+        for ppo-certificate, plus costs and ``D0`` when its ``final_projection`` is on; only the sizes,
+        ``threshold``, ``xi`` and ``norm`` for ppo-certificate-mf).
     :param obs_mode: observation mode of ``env``.
     :param seed: seed of the algorithm (torch, numpy, action sampling).
     :param tensorboard_log: TensorBoard folder (``None``: off).
@@ -49,6 +53,20 @@ def build_model(
         kwargs.update(
             transitions=instance.P,
             outage=instance.theta,
+            threshold=instance.threshold,
+            xi=instance.xi,
+            norm=instance.norm,
+            obs_mode=obs_mode,
+        )
+        if kwargs.get("final_projection"):
+            cfg = instance.mdp.cost[:, :, None] + float(instance.weight) * instance.channel.power_cost[None, None, :]
+            kwargs.update(step_cost=cfg, initial=instance.mdp.initial)
+    elif algo == "ppo-certificate-mf":
+        # the model-free learner gets the sizes and the certificate's right-hand side, never P, theta, costs or D0
+        kwargs.update(
+            n_states=instance.n_states,
+            n_actions=instance.n_actions,
+            n_levels=instance.n_levels,
             threshold=instance.threshold,
             xi=instance.xi,
             norm=instance.norm,

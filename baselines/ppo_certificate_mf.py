@@ -1,0 +1,171 @@
+"""``ppo-certificate-mf``: ``ppo-certificate`` without the model: it estimates ``P`` and ``theta`` from its own steps.
+
+The learner never reads the instance's transitions or outage (nor its costs or ``D0``). It knows
+only the sizes ``(N, M, L)``, the certificate's right-hand side ``threshold`` and its norm
+(``next_state``, the ``proven`` profile's; the bound is derived for that norm only). After every
+rollout it adds the rollout's steps, read from the training env's per-step info
+(``forklift_state``, ``forklift_action``, ``power_level``, ``next_forklift_state``, ``outage``,
+``step_cost``; the adapter's batched ``last_info``), to :class:`baselines.model_estimate.ModelCounts`,
+and rebuilds the confidence model (:func:`baselines.model_estimate.confidence_model`, level
+``cert_delta``, anytime Clopper-Pearson bounds). The constraint of the augmented Lagrangian is then
+the **pessimistic** ``kappa`` (:func:`baselines.model_estimate.pessimistic_kappa_torch`), which bounds
+the true ``kappa`` of every policy pair at once with probability ``>= 1 - cert_delta``. Exploration
+comes from PPO's initially uniform policy, and from the bound itself: an unexplored cell has a wide
+interval, so the pessimistic rows push the policy away from transitions into poorly known states.
+
+With ``final_projection`` (default on, obs mode ``forklift``) the end of ``learn`` runs
+:func:`baselines.certified_projection.project_policy` on the **estimated** model: the cheapest pair
+(estimated ``J``) whose pessimistic certificate holds. Whether the pair is certified is decided by
+``evaluate.py`` with the true instance; the learner's bound is a confidence statement, not a proof.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+
+from sddc_gym.envs.sb3 import SB3VecEnvAdapter
+
+from .model_estimate import ConfidenceModel, ModelCounts, confidence_model, pessimistic_kappa_torch
+from .ppo_certificate import PPOCertificate
+
+
+class PPOCertificateMF(PPOCertificate):
+    """Model-free PPO-certificate (see module docstring).
+
+    :param policy: SB3 policy name or class.
+    :param env: the training VecEnv (built on :class:`sddc_gym.envs.sb3.SB3VecEnvAdapter`).
+    :param n_states: ``N``.
+    :param n_actions: ``M``.
+    :param n_levels: ``L``.
+    :param threshold: the certificate's right-hand side.
+    :param xi: ``xi_F(T)`` (logged).
+    :param norm: must be ``"next_state"``.
+    :param cert_delta: level of the confidence statement, in ``(0, 1)``.
+    :param cert_prior: pseudo-count of the point estimates.
+    :param cert_anytime: split the level over sample counts (valid at the data-dependent final count).
+    :param final_projection: the end-of-training projection on the estimated model.
+    :param kwargs: the other :class:`~baselines.ppo_certificate.PPOCertificate` / SB3 PPO arguments.
+    """
+
+    def __init__(
+        self,
+        policy: Any,
+        env: Any,
+        n_states: int = 1,
+        n_actions: int = 1,
+        n_levels: int = 1,
+        threshold: float | None = None,
+        xi: float = 0.0,
+        norm: str = "next_state",
+        cert_delta: float = 0.05,
+        cert_prior: float = 0.5,
+        cert_anytime: bool = True,
+        final_projection: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        if norm != "next_state":
+            raise ValueError(f"norm: ppo-certificate-mf bounds the next_state certificate only, got {norm!r}")
+        if not 0.0 < float(cert_delta) < 1.0:
+            raise ValueError(f"cert_delta: must be in (0, 1), got {cert_delta!r}")
+        if not float(cert_prior) > 0.0:
+            raise ValueError(f"cert_prior: must be > 0, got {cert_prior!r}")
+        self.cert_delta = float(cert_delta)
+        self.cert_prior = float(cert_prior)
+        self.cert_anytime = bool(cert_anytime)
+        self.model_counts = ModelCounts(int(n_states), int(n_actions), int(n_levels))
+        self._n_states = int(n_states)
+        self._conf: ConfidenceModel | None = None
+        self._conf_t: tuple[th.Tensor, th.Tensor, th.Tensor] | None = None
+        self._adapter: SB3VecEnvAdapter | None = None
+        self._new_episode: np.ndarray | None = None
+        # placeholders: the parent's model arrays are never filled with the instance's
+        dummy_p, dummy_t = np.zeros((n_actions, n_states, n_states)), np.zeros((n_states, n_levels))
+        super().__init__(
+            policy,
+            env,
+            transitions=dummy_p,
+            outage=dummy_t,
+            threshold=threshold,
+            xi=xi,
+            norm=norm,
+            final_projection=final_projection,
+            **kwargs,
+        )
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_conf", "_conf_t", "_adapter", "_new_episode"]
+
+    @property
+    def n_states(self) -> int:
+        """``N``."""
+        return self._n_states
+
+    def extra_state(self) -> dict[str, Any]:
+        """What a resume must restore besides the SB3 model: the counts and the multiplier."""
+        return {"counts": self.model_counts.to_dict(), "cert_lambda": float(self.cert_lambda)}
+
+    def set_extra_state(self, state: dict[str, Any]) -> None:
+        """Inverse of :meth:`extra_state`.
+
+        :param state: a mapping from :meth:`extra_state`.
+        """
+        self.model_counts = ModelCounts.from_dict(state["counts"])
+        self.cert_lambda = float(state["cert_lambda"])
+        self._refresh_model()
+
+    def confidence(self) -> ConfidenceModel:
+        """The current confidence model (from the counts so far)."""
+        if self._conf is None:
+            self._refresh_model()
+        assert self._conf is not None
+        return self._conf
+
+    def _refresh_model(self) -> None:
+        self._conf = confidence_model(self.model_counts, self.cert_delta, self.cert_prior, self.cert_anytime)
+        self._conf_t = tuple(  # type: ignore[assignment]  # three tensors
+            th.as_tensor(x, dtype=th.float32, device=self.device) for x in (self._conf.P_lo, self._conf.P_hi, self._conf.theta_hi)
+        )
+
+    def _find_adapter(self) -> SB3VecEnvAdapter:
+        env: Any = self.env
+        while not isinstance(env, SB3VecEnvAdapter):
+            if not hasattr(env, "venv"):
+                raise ValueError("env: ppo-certificate-mf needs a training env built on SB3VecEnvAdapter (its per-step info)")
+            env = env.venv
+        return env
+
+    def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
+        """SB3 calls this after every env step of a rollout: count the step's transitions and outages."""
+        super()._update_info_buffer(infos, dones)
+        if self._adapter is None:
+            self._adapter = self._find_adapter()
+        info = self._adapter.last_info
+        if not info or "next_forklift_state" not in info:
+            return
+        s = np.asarray(info["forklift_state"])
+        if self._new_episode is None or self._new_episode.shape != s.shape:
+            self._new_episode = np.ones(s.shape, dtype=bool)
+        if self._new_episode.any():
+            self.model_counts.update_initial(s[self._new_episode])
+        self.model_counts.update(
+            s, info["forklift_action"], info["power_level"], info["next_forklift_state"], info["outage"], info.get("step_cost")
+        )
+        self._new_episode = np.zeros(s.shape, dtype=bool) if dones is None else np.asarray(dones, dtype=bool).copy()
+
+    def collect_rollouts(self, env, callback, rollout_buffer, n_rollout_steps: int) -> bool:
+        """The parent's rollout, then rebuild the confidence model from the updated counts."""
+        ok = super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+        self._refresh_model()
+        return ok
+
+    def _kappa_of(self, pi: th.Tensor, u: th.Tensor) -> th.Tensor:
+        if self._conf_t is None:
+            self._refresh_model()
+        assert self._conf_t is not None
+        return pessimistic_kappa_torch(*self._conf_t, pi, u)
+
+    def _projection_model(self) -> ConfidenceModel | None:
+        return self.confidence()
