@@ -125,6 +125,8 @@ def main(argv: list[str] | None = None) -> int:
         instance = make_instance(args.T, args.constants, args.profile, args.norm)
     except ValueError as exc:
         fail(str(exc))
+    if args.algo == "ppo-certificate-mf" and instance.norm != "next_state":
+        fail(f"--norm: ppo-certificate-mf bounds the next_state certificate only, got {instance.norm}")
     if args.algo in ("ppo-certificate", "ppo-certificate-mf"):
         ok, T_max = certifiable(instance)
         if not ok:

@@ -27,7 +27,7 @@ hyperparams:
   cert_weighting: both
   cert_delta: 0.05             # the learner's bound holds for all policy pairs with probability >= 0.95
   cert_prior: 0.5              # pseudo-count of the point estimates (not of the bounds)
-  cert_anytime: true           # level split over sample counts: valid at the data-dependent final count
+  cert_anytime: true           # time-uniform (beta-binomial mixture) bounds: valid at the data-dependent final count
   final_projection: true
   policy_kwargs:
     net_arch: [64, 64]
