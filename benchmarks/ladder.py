@@ -41,7 +41,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-LEARNERS = ("ppo", "ppo-certificate", "ppo-certificate-mf")
+#: The learners; ``ppo-certificate-proj`` is ``ppo-certificate`` with its ``final_projection`` on (known model).
+LEARNERS = ("ppo", "ppo-certificate", "ppo-certificate-proj", "ppo-certificate-mf")
 COLUMNS = (
     "instances",
     "N",
@@ -140,7 +141,10 @@ def train_and_score(algo: str, seed: int, inst: Any, oracle: dict[str, Any], arg
     from baselines.registry import build_model
 
     torch.set_num_threads(1)
-    cfg = load_config(algo)
+    base = "ppo-certificate" if algo == "ppo-certificate-proj" else algo
+    cfg = load_config(base)
+    if algo == "ppo-certificate-proj":
+        cfg["hyperparams"]["final_projection"] = True
     if args.n_envs is not None:
         cfg["n_envs"] = args.n_envs
     if args.n_steps is not None:
@@ -148,7 +152,7 @@ def train_and_score(algo: str, seed: int, inst: Any, oracle: dict[str, Any], arg
         cfg["hyperparams"]["batch_size"] = min(cfg["hyperparams"].get("batch_size", 64), args.n_steps * cfg["n_envs"])
     env = make_train_env(inst, cfg["n_envs"], "forklift", seed=seed)
     t0 = time.perf_counter()
-    model = build_model(algo, env, cfg, inst, "forklift", seed)
+    model = build_model(base, env, cfg, inst, "forklift", seed)
     model.learn(total_timesteps=args.timesteps)
     train_s = time.perf_counter() - t0
     env.close()
