@@ -122,7 +122,7 @@ def test_pessimistic_torch_equals_numpy_and_has_gradients() -> None:
     pi = torch.tensor(np.full((3, 2), 0.5), requires_grad=True)
     u = torch.tensor(np.full((3, 2), 0.5), requires_grad=True)
     k = pessimistic_kappa_torch(*(torch.as_tensor(x) for x in (conf.P_lo, conf.P_hi, conf.theta_hi)), pi, u)
-    assert float(k) == pytest.approx(pessimistic_kappa(conf, pi.detach().numpy(), u.detach().numpy()), abs=1e-12)
+    assert float(k.detach()) == pytest.approx(pessimistic_kappa(conf, pi.detach().numpy(), u.detach().numpy()), abs=1e-12)
     k.backward()
     assert u.grad is not None and float(u.grad.abs().sum()) > 0
 
