@@ -271,6 +271,10 @@ def plot(summary: list[dict[str, Any]], path: Path, title: str) -> None:
         err = np.array([[m - s["regret_min"], s["regret_max"] - m] for s, m in zip(ss, mean)]).T
         ax1.errorbar(n, mean, yerr=err, marker="o", capsize=3, label=algo)
         ax2.plot(n, [s["certified_rate"] for s in ss], marker="o", label=algo)
+    open_gap = [s for s in summary if s["bound"]]
+    if open_gap:
+        ax1.scatter([s["N"] for s in open_gap], [s["regret_mean"] for s in open_gap], s=140, facecolors="none", edgecolors="k",
+                    label="vs oracle lower bound (upper bound)")  # fmt: skip
     for ax in (ax1, ax2):
         ax.set_xscale("log", base=2)
         ax.set_xlabel("forklift states N")
