@@ -104,16 +104,29 @@ class PPOCertificateMF(PPOCertificate):
         return self._n_states
 
     def extra_state(self) -> dict[str, Any]:
-        """What a resume must restore besides the SB3 model: the counts and the multiplier."""
-        return {"counts": self.model_counts.to_dict(), "cert_lambda": float(self.cert_lambda)}
+        """What a resume must restore besides the SB3 model: the parent's state (where it has one), the counts,
+        the multiplier and the per-env episode-start flags (picklable)."""
+        parent = getattr(super(), "extra_state", None)
+        base = dict(parent()) if callable(parent) else {}
+        base.update(
+            counts=self.model_counts.to_dict(),
+            cert_lambda=float(self.cert_lambda),
+            new_episode=None if self._new_episode is None else self._new_episode.copy(),
+        )
+        return base
 
     def set_extra_state(self, state: dict[str, Any]) -> None:
         """Inverse of :meth:`extra_state`.
 
         :param state: a mapping from :meth:`extra_state`.
         """
+        parent = getattr(super(), "set_extra_state", None)
+        if callable(parent):
+            parent(state)
         self.model_counts = ModelCounts.from_dict(state["counts"])
         self.cert_lambda = float(state["cert_lambda"])
+        flags = state.get("new_episode")
+        self._new_episode = None if flags is None else np.array(flags, dtype=bool, copy=True)
         self._refresh_model()
 
     def confidence(self) -> ConfidenceModel:
