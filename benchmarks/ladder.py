@@ -97,7 +97,7 @@ def rung_instances(kind: str, rungs: list[int] | None, actions: int, levels: int
         from sddc_gym.factory import RUNGS, rung_instance  # the factory ladder (lazy: optional on a branch without it)
 
         return [(n, rung_instance(n)) for n in (rungs or list(RUNGS))]
-    from sddc_gym.codesign.problem import random_instance
+    from sddc_gym.codesign import random_instance
 
     return [(n, random_instance(n, actions, levels, seed=n, norm="next_state")) for n in (rungs or [2, 4, 8])]
 

@@ -24,7 +24,7 @@ from baselines.model_estimate import (
 )
 from baselines.registry import build_model, load_model
 from sddc_gym.certificate.core import kappa as true_kappa
-from sddc_gym.codesign.problem import random_instance
+from sddc_gym.codesign import random_instance
 
 
 def simulate(P: np.ndarray, theta: np.ndarray, steps: int, rng: np.random.Generator) -> ModelCounts:
