@@ -226,19 +226,29 @@ def _repair_pi(inst: CodesignInstance, pi: np.ndarray, pi_k: np.ndarray) -> Cand
     return cand
 
 
-def _repair(inst: CodesignInstance, mdl: Model, var: dict[str, Any]) -> tuple[Candidate | None, int]:
+def _repair(
+    inst: CodesignInstance, mdl: Model, var: dict[str, Any], start_ub: float = np.inf, deadline: float = np.inf
+) -> tuple[Candidate | None, int]:
     """The cheapest exactly certified pair among SCIP's best solutions (as given, or repaired).
+
+    Each repair is a power LP (seconds on hundreds of states), so the time limit covers it too: past the
+    deadline only SCIP's best solution is repaired, and only if SCIP claims it beats the start pair.
 
     :param inst: the instance.
     :param mdl: the solved model.
     :param var: its variables.
+    :param start_ub: cost of the start pair the caller keeps as its fallback.
+    :param deadline: a ``time.perf_counter()`` value.
     :return: ``(candidate or None, how many of SCIP's pairs violated kappa <= threshold as given)``.
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     pi_k = least_kappa(inst)[1]
     best: Candidate | None = None
     violated = 0
-    for sol in mdl.getSols()[:MAX_REPAIR_SOLS]:
+    for i, sol in enumerate(mdl.getSols()[:MAX_REPAIR_SOLS]):
+        late = time.perf_counter() > deadline
+        if late and (i > 0 or mdl.getSolObjVal(sol) >= start_ub):
+            break
         pi = normalise_rows(np.array([[mdl.getSolVal(sol, var["pi"][s, a]) for a in range(m)] for s in range(n)]))
         u = normalise_rows(np.array([[mdl.getSolVal(sol, var["u"][s, l]) for l in range(lv)] for s in range(n)]))
         k = inst.kappa(pi, u)
@@ -310,7 +320,7 @@ def scip_branch_and_bound(
     dual = float(mdl.getDualbound()) if remaining > 0 else -np.inf
     # SCIP "infeasible" on a feasible instance can only be a tolerance artefact: keep the prior bound only
     lb = root_lb if status == "infeasible" or not np.isfinite(dual) else max(root_lb, dual)
-    best, violated = _repair(inst, mdl, var) if remaining > 0 else (None, 0)
+    best, violated = _repair(inst, mdl, var, start_ub, t0 + time_limit) if remaining > 0 else (None, 0)
     if best is not None and polish_fn is not None:
         best = polish_fn(best)
     if incumbent is not None and (best is None or incumbent.cost < best.cost):
