@@ -109,18 +109,7 @@ PRIVATE_WITHIN: dict[str, str] = {
     "witness, prove); its _ helpers are the proof's internals, re-exported by its __init__ for the tests",
 }
 #: ``(importer, owner) -> reason`` for the remaining imports of private names across modules.
-PRIVATE_ALLOW: dict[tuple[str, str], str] = {
-    ("sddc_gym.certificate.estimate", "sddc_gym.certificate.closed_loop"): "certificate internals (_inf, _period); "
-    "the certificate package is restructured by the issue 'Certified must mean safe'",
-    ("sddc_gym.certificate.estimate", "sddc_gym.certificate.iss"): "certificate internals (_semigroup), same issue",
-    ("sddc_gym.certificate.iss", "sddc_gym.certificate.closed_loop"): "certificate internals (_period), same issue",
-    ("sddc_gym.certificate.validated.witness", "sddc_gym.certificate.estimate"): "_theta_to_points, same issue",
-    # temporary: codesign/mccormick.py and ggp.py are being rewritten on another branch (removes these)
-    ("sddc_gym.codesign.ggp", "sddc_gym.codesign.ggp_model"): "temporary: _propagate_box, _propagate_policy_box, _secant "
-    "(file under the GGP/McCormick rewrite)",
-    ("sddc_gym.codesign.mccormick", "sddc_gym.codesign.mccormick_lp"): "temporary: _d_bounds, _Relaxation "
-    "(file under the GGP/McCormick rewrite)",
-}
+PRIVATE_ALLOW: dict[tuple[str, str], str] = {}
 
 
 def private_imports(modules: dict[str, Path]) -> dict[tuple[str, str], list[str]]:

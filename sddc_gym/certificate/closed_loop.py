@@ -42,11 +42,20 @@ def closed_loop_field(
     return x_dot, e_dot
 
 
-def _inf(v: np.ndarray) -> np.ndarray:
+def inf_norm(v: np.ndarray) -> np.ndarray:
+    """Infinity norm over the last axis (the norm of the safe set and of every certificate bound).
+
+    :param v: vectors, shape ``(..., n)``.
+    :return: ``max_i |v_i|``, shape ``v.shape[:-1]``.
+    """
     return np.max(np.abs(v), axis=-1)
 
 
-def _period(params: ArmParameters) -> float:
+def reference_period(params: ArmParameters) -> float:
+    """Period of the reference trajectory, ``1 / frequency`` (``1`` for a constant reference).
+
+    :param params: arm parameters (``frequency`` in Hz).
+    """
     return 1.0 / params.frequency if params.frequency > 0.0 else 1.0
 
 

@@ -40,7 +40,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from .._validation import check_nonnegative_scalar, check_positive
+from .._validation import check_nonnegative_scalar, check_not_boolean, check_positive
 from ..forklift import policy_transition_matrix
 
 NormMode = Literal["next_state", "aggregated_factor", "aggregated", "paper"]
@@ -80,14 +80,14 @@ class SafetyConstants:
 
     def __post_init__(self) -> None:
         for name in ("L1", "L2", "gamma1", "w_bar"):
-            object.__setattr__(self, name, check_positive(_number(getattr(self, name), f"safety.{name}"), f"safety.{name}"))
-        w_lower = self.w_bar if self.w_lower is None else check_positive(_number(self.w_lower, "safety.w_lower"), "safety.w_lower")
+            object.__setattr__(self, name, check_positive(check_not_boolean(getattr(self, name), f"safety.{name}"), f"safety.{name}"))
+        w_lower = self.w_bar if self.w_lower is None else check_positive(check_not_boolean(self.w_lower, "safety.w_lower"), "safety.w_lower")
         if w_lower > self.w_bar:
             raise ValueError(f"safety.w_lower: must be <= w_bar ({self.w_bar:g}), got {w_lower:g}")
         object.__setattr__(self, "w_lower", w_lower)
-        object.__setattr__(self, "offset", check_nonnegative_scalar(_number(self.offset, "safety.c0"), "safety.c0"))
+        object.__setattr__(self, "offset", check_nonnegative_scalar(check_not_boolean(self.offset, "safety.c0"), "safety.c0"))
         if self.L3 is not None:
-            object.__setattr__(self, "L3", check_positive(_number(self.L3, "safety.L3"), "safety.L3"))
+            object.__setattr__(self, "L3", check_positive(check_not_boolean(self.L3, "safety.L3"), "safety.L3"))
 
     @property
     def w(self) -> float:
@@ -120,13 +120,6 @@ class SafetyConstants:
         if "c0" in data:
             kwargs["offset"] = data["c0"]
         return cls(**kwargs)
-
-
-def _number(value: Any, field: str) -> Any:
-    # Booleans are not numbers (True would read as 1).
-    if isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{field}: must be a number, got {value!r}")
-    return value
 
 
 def check_norm(norm: str) -> str:
@@ -356,9 +349,9 @@ class Certificate:
         if not isinstance(self.constants, SafetyConstants):
             raise ValueError(f"safety: must be a SafetyConstants, got {type(self.constants).__name__}")
         check_norm(self.norm)
-        object.__setattr__(self, "r_safe", check_positive(_number(self.r_safe, "r_safe"), "r_safe"))
+        object.__setattr__(self, "r_safe", check_positive(check_not_boolean(self.r_safe, "r_safe"), "r_safe"))
         if self.bound_level is not None:
-            object.__setattr__(self, "bound_level", check_positive(_number(self.bound_level, "bound_level"), "bound_level"))
+            object.__setattr__(self, "bound_level", check_positive(check_not_boolean(self.bound_level, "bound_level"), "bound_level"))
             if not is_sound(self.norm):
                 raise ValueError(
                     f"bound_level: needs a norm the proof supports {SOUND_NORMS}; norm {self.norm!r} is the printed form and has no bound"

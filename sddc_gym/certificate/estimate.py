@@ -35,10 +35,10 @@ import numpy as np
 
 from .._validation import check_nonnegative_scalar, check_open_unit, check_positive, check_positive_int
 from ..arm import ArmParameters, mass_matrix, reference
-from .closed_loop import _inf, _period, closed_loop_field, reference_offset  # noqa: F401  (re-exported)
+from .closed_loop import inf_norm, reference_period, closed_loop_field, reference_offset  # noqa: F401  (re-exported)
 from .core import SafetyConstants, mati, xi
 from .core import kappa as certificate_kappa
-from .iss import Gamma1Breakdown, _semigroup, impulse_l1_norm, iss_gain, linearisation  # noqa: F401  (re-exported)
+from .iss import Gamma1Breakdown, impulse_l1_norm, iss_gain, linearisation  # noqa: F401  (re-exported)
 
 NORM = "inf"
 ERROR_CONVENTION = "e = [q - qh; qd - vh] (plant state now minus held measurement; paper: e = y(t) - y_hat(t_k))"
@@ -81,13 +81,13 @@ _N_THETA = 12
 
 
 def _theta_bounds(params: ArmParameters, r_safe: float) -> tuple[np.ndarray, np.ndarray]:
-    period = _period(params)
+    period = reference_period(params)
     lo = np.concatenate([[0.0, 0.0], -r_safe * np.ones(8), [-4.0, -4.0]])
     hi = np.concatenate([[period, period], r_safe * np.ones(8), [0.0, 0.0]])
     return lo, hi
 
 
-def _theta_to_points(theta: np.ndarray, params: ArmParameters) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def theta_to_points(theta: np.ndarray, params: ArmParameters) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Map parameters to ``(t, x, e)``: ``x = s_x x0``, ``e = s_e ((ref(t) + x0) - (ref(t_h) + x_h))``."""
     t, t_h = theta[..., 0], theta[..., 1]
     x0, x_h = theta[..., 2:6], theta[..., 6:10]
@@ -119,7 +119,7 @@ def sample_region(params: ArmParameters, r_safe: float, n: int, rng: np.random.G
     sit); (iii) as (i) with ``x`` and ``e`` each shrunk by an independent factor ``10^U(-4, 0)``
     (the regime near the origin).
     """
-    return _theta_to_points(_sample_theta(params, r_safe, n, rng), params)
+    return theta_to_points(_sample_theta(params, r_safe, n, rng), params)
 
 
 def _climb(
@@ -133,12 +133,12 @@ def _climb(
     lo, hi = _theta_bounds(params, r_safe)
     width = hi - lo
     theta = theta.copy()
-    val = objective(*_theta_to_points(theta, params))
+    val = objective(*theta_to_points(theta, params))
     step = np.full((theta.shape[0], 1, 1), 0.05)
     for _ in range(iters):
         cand = theta[:, None, :] + step * width * rng.normal(size=(theta.shape[0], n_cand, _N_THETA))
         cand = np.clip(cand, lo, hi)
-        cv = objective(*_theta_to_points(cand, params))
+        cv = objective(*theta_to_points(cand, params))
         best = np.argmax(cv, axis=1)
         bv = cv[np.arange(theta.shape[0]), best]
         ok = bv > val
@@ -151,7 +151,7 @@ def _climb(
 def _evaluate(params: ArmParameters, t: np.ndarray, x: np.ndarray, e: np.ndarray) -> Samples:
     _, g = closed_loop_field(t, x, e, params)
     _, g0 = closed_loop_field(t, np.zeros_like(x), np.zeros_like(e), params)
-    return Samples(t=t, x=x, e=e, lhs=_inf(g - g0), ex=_inf(e), xx=_inf(x), g_norm=_inf(g))
+    return Samples(t=t, x=x, e=e, lhs=inf_norm(g - g0), ex=inf_norm(e), xx=inf_norm(x), g_norm=inf_norm(g))
 
 
 def disturbance_gain(params: ArmParameters, r_safe: float, n_grid: int = 2001) -> float:
@@ -215,9 +215,9 @@ class ConstantsEstimate:
     def bound(self, x: np.ndarray, e: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
         """Right-hand side ``L1 |e| + L2 |x| + L3 |w| + offset`` (inf norms) of the estimated Assumption 2."""
         c = self.constants
-        out = c.L1 * _inf(np.asarray(e, dtype=float)) + c.L2 * _inf(np.asarray(x, dtype=float)) + self.offset
+        out = c.L1 * inf_norm(np.asarray(e, dtype=float)) + c.L2 * inf_norm(np.asarray(x, dtype=float)) + self.offset
         if w is not None:
-            out = out + self.L3 * _inf(np.asarray(w, dtype=float))
+            out = out + self.L3 * inf_norm(np.asarray(w, dtype=float))
         return out
 
 
@@ -294,7 +294,7 @@ def _sector_slope(
     :param params: arm parameters.
     :param A: the closed loop's constant state matrix.
     :param s: the samples.
-    :param theta: their parameters (:func:`_theta_to_points`).
+    :param theta: their parameters (:func:`theta_to_points`).
     :param r_safe: safe-set radius.
     :param n_climb: local-search starts.
     :param rng: random generator.
@@ -303,9 +303,9 @@ def _sector_slope(
 
     def sector_ratio(t, x, e):
         f, _ = closed_loop_field(t, x, e, params)
-        ex = _inf(e)
+        ex = inf_norm(e)
         # |e| below 1e-9: Delta is rounding noise there (Delta(t, x, 0) = 0 exactly); ignore such points.
-        return np.where(ex > 1e-9, _inf(f - np.einsum("ij,...j->...i", A, x)) / np.maximum(ex, 1e-9), 0.0)
+        return np.where(ex > 1e-9, inf_norm(f - np.einsum("ij,...j->...i", A, x)) / np.maximum(ex, 1e-9), 0.0)
 
     sr = sector_ratio(s.t, s.x, s.e)
     slope_random = float(np.max(sr))
@@ -357,15 +357,15 @@ def _climb_round(
     def ratio(t, x, e):
         _, g = closed_loop_field(t, x, e, params)
         _, g0 = closed_loop_field(t, np.zeros_like(x), np.zeros_like(e), params)
-        den = l1 * _inf(e) + l2 * _inf(x)
-        return np.where(den > 0.0, _inf(g - g0) / np.maximum(den, 1e-300), 0.0)
+        den = l1 * inf_norm(e) + l2 * inf_norm(x)
+        return np.where(den > 0.0, inf_norm(g - g0) / np.maximum(den, 1e-300), 0.0)
 
     with np.errstate(divide="ignore", invalid="ignore"):
         r_now = np.nan_to_num(s.lhs / (l1 * s.ex + l2 * s.xx), nan=0.0, posinf=np.inf)
     top = np.argsort(r_now)[-n_climb:]
     th_c, _ = _climb(theta[top], ratio, params, r_safe, rng)
     theta = np.concatenate([theta, th_c])
-    return theta, _evaluate(params, *_theta_to_points(theta, params))
+    return theta, _evaluate(params, *theta_to_points(theta, params))
 
 
 def _sup_ratios(
@@ -428,7 +428,7 @@ def estimate_constants(
     )
     rng = np.random.default_rng(int(seed))
     theta = _sample_theta(params, r_safe, n_samples, rng)
-    s = _evaluate(params, *_theta_to_points(theta, params))
+    s = _evaluate(params, *theta_to_points(theta, params))
 
     lin = iss_gain(params)
     slope_random, slope = _sector_slope(params, lin["A"], s, theta, r_safe, n_climb, rng)

@@ -8,7 +8,7 @@ import numpy as np
 import scipy.linalg
 
 from ..arm import ArmParameters
-from .closed_loop import _period, closed_loop_field
+from .closed_loop import reference_period, closed_loop_field
 
 
 def linearisation(t: float | np.ndarray, params: ArmParameters = ArmParameters(), step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
@@ -69,12 +69,19 @@ def impulse_l1_norm(A: np.ndarray, B: np.ndarray, horizon: float, step: float) -
 
     The inf-induced ``L_inf -> L_inf`` gain of ``x_dot = A x + B u`` is the maximum row sum.
     """
-    E = _semigroup(A, horizon, step)
+    E = semigroup_samples(A, horizon, step)
     H = np.abs(np.einsum("sik,...kj->...sij", E, B))
     return np.trapezoid(H, dx=step, axis=-3).sum(axis=-1)
 
 
-def _semigroup(A: np.ndarray, horizon: float, step: float) -> np.ndarray:
+def semigroup_samples(A: np.ndarray, horizon: float, step: float) -> np.ndarray:
+    """``e^{A k step}`` for ``k = 0 .. round(horizon / step)``, by repeated products of ``e^{A step}``.
+
+    :param A: square matrix.
+    :param horizon: last time sampled.
+    :param step: sampling step, ``> 0``.
+    :return: shape ``(n_steps + 1,) + A.shape``.
+    """
     n_steps = int(round(horizon / step))
     Phi = scipy.linalg.expm(A * step)
     E = np.empty((n_steps + 1,) + A.shape)
@@ -91,7 +98,7 @@ def iss_gain(params: ArmParameters = ArmParameters(), n_time: int = 100, per_per
     :param per_period: quadrature steps per period (the grid is aligned with the period).
     :param decades: horizon chosen so that ``||e^{A s}||`` has decayed by ``10^-decades``.
     """
-    period = _period(params)
+    period = reference_period(params)
     step = period / per_period
     times = np.arange(per_period) * step
     A_all, B_all = linearisation(times, params)
@@ -105,7 +112,7 @@ def iss_gain(params: ArmParameters = ArmParameters(), n_time: int = 100, per_per
         raise ValueError(f"gain: the closed loop A = [[0, I], [-Kp, -Kd]] must be Hurwitz, eigenvalues {eig}")
     rate = -float(np.max(eig.real))
     horizon = np.ceil(decades * np.log(10.0) / rate / period) * period
-    E = _semigroup(A, horizon, step)
+    E = semigroup_samples(A, horizon, step)
     n_s = E.shape[0]
     # tail: e^{A(S+u)} = e^{AS} e^{Au}, so int_S^inf |e^{As} B| <= ||e^{AS}||_inf * int_0^inf |e^{Au} B|.
     tail_factor = float(np.max(np.abs(E[-1]).sum(axis=1)))

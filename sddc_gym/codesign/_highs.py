@@ -16,6 +16,8 @@ import highspy
 import numpy as np
 
 _BANNER_DONE = False
+#: HiGHS's own default for ``simplex_iteration_limit`` (the largest ``int``).
+_NO_LIMIT = 2**31 - 1
 
 
 def new_highs() -> highspy.Highs:
@@ -113,6 +115,8 @@ class WarmResult:
     :param reduced: reduced costs ``c - A^T y`` behind ``safe_bound`` (``None`` unless optimal).
     :param row_part: the rows' share ``y.b`` of ``safe_bound`` (so ``safe = row_part + sum min(red lo, red hi)``).
     :param basis: the optimal basis, to warm-start a child's solve.
+    :param row_dual: the row duals behind ``safe_bound`` (``None`` unless optimal).
+    :param iterations: simplex iterations the solve took (also when cut short).
     """
 
     status: str
@@ -122,6 +126,7 @@ class WarmResult:
     row_part: float = 0.0
     basis: highspy.HighsBasis | None = None
     row_dual: np.ndarray | None = None
+    iterations: int = 0
 
 
 class PatternLP:
@@ -160,6 +165,7 @@ class PatternLP:
         col_hi: np.ndarray,
         basis: highspy.HighsBasis | None = None,
         time_limit: float = np.inf,
+        iteration_limit: int | None = None,
     ) -> WarmResult:
         """Solve with coefficient ``values`` (in the COO order of the pattern); the bound is safe.
 
@@ -171,6 +177,8 @@ class PatternLP:
         :param col_hi: finite column upper bounds.
         :param basis: a basis of an LP of the same shape to start from.
         :param time_limit: seconds for this solve (the bound stays valid if it is hit).
+        :param iteration_limit: simplex iterations for this solve (``None``: no limit); a deterministic
+            work cap, unlike ``time_limit`` (status ``"error"`` with the trivial bound if it is hit).
         """
         vals = values[self.order]
         lp = highspy.HighsLp()
@@ -184,16 +192,19 @@ class PatternLP:
         h = self.h
         h.clearSolver()
         h.passModel(lp)
-        h.setOptionValue("time_limit", float(max(time_limit, 1e-3)) if np.isfinite(time_limit) else np.inf)
+        # HiGHS checks time_limit against the object's run time summed over all its runs, not this run's
+        h.setOptionValue("time_limit", h.getRunTime() + float(max(time_limit, 1e-3)) if np.isfinite(time_limit) else np.inf)
+        h.setOptionValue("simplex_iteration_limit", _NO_LIMIT if iteration_limit is None else max(int(iteration_limit), 0))
         if basis is not None:
             h.setBasis(basis)
         h.run()
         st = h.getModelStatus()
+        iterations = int(h.getInfo().simplex_iteration_count)
         trivial = float(np.sum(np.minimum(c * col_lo, c * col_hi)))
         if st == highspy.HighsModelStatus.kInfeasible:
-            return WarmResult("infeasible", None, np.inf)
+            return WarmResult("infeasible", None, np.inf, iterations=iterations)
         if st != highspy.HighsModelStatus.kOptimal:
-            return WarmResult("error", None, trivial)
+            return WarmResult("error", None, trivial, iterations=iterations)
         sol = h.getSolution()
         x = np.array(sol.col_value)
         y = np.array(sol.row_dual)
@@ -206,4 +217,4 @@ class PatternLP:
         )
         safe = row_part + float(np.sum(np.minimum(red * col_lo, red * col_hi)))
         safe = min(safe, float(h.getInfo().objective_function_value))
-        return WarmResult("optimal", x, max(safe, trivial), red, row_part, h.getBasis(), y)
+        return WarmResult("optimal", x, max(safe, trivial), red, row_part, h.getBasis(), y, iterations)

@@ -73,7 +73,7 @@ import numpy as np
 from .bnb import BnBOutput, best_first, gap_tolerance
 from .exact import Candidate, candidate_from_pi
 from .flow_bounds import occupation_bounds
-from .ggp_model import GGPModel, GGPPolicyModel, _propagate_box, _propagate_policy_box, _secant, certificate_row_constraints
+from .ggp_model import GGPModel, GGPPolicyModel, propagate_box, propagate_policy_box, secant_coefficients, certificate_row_constraints
 from .problem import CodesignInstance
 
 __all__ = [
@@ -144,7 +144,7 @@ def _formulation(inst: CodesignInstance, formulation: str, eps: float, d_lo: np.
         solve_box = model.solve
 
         def propagate(box: Box) -> Box | None:
-            return _propagate_policy_box(inst, eps, box)
+            return propagate_policy_box(inst, eps, box)
 
         ld = np.log(np.maximum(d_lo, eps))
         box0: Box = (
@@ -164,7 +164,7 @@ def _formulation(inst: CodesignInstance, formulation: str, eps: float, d_lo: np.
             return delta_model.solve(lo_d, hi_d, lo_u, hi_u, restricted=restricted)
 
         def propagate(box: Box) -> Box | None:
-            return _propagate_box(inst, d_lo, d_hi, eps, box)
+            return propagate_box(inst, d_lo, d_hi, eps, box)
 
         box0 = (np.full((n, m), le), np.log(np.maximum(d_hi, eps))[:, None] * np.ones((1, m)), np.full((n, lv), le), np.zeros((n, lv)))
     box0 = propagate(box0) or box0
@@ -187,7 +187,7 @@ def _branch_choice(pairs: list[tuple[np.ndarray, np.ndarray]], sol: tuple[Any, A
         # secant excess at the relaxed point: how much the relaxation exploits each coordinate
         scores = []
         for k, (lo, h) in enumerate(pairs):
-            A, B = _secant(lo, h)
+            A, B = secant_coefficients(lo, h)
             xv = np.clip(sol[k], np.exp(lo), np.exp(h))
             scores.append(np.where(h - lo > 1e-9, A * np.log(xv) + B - xv, 0.0))
     else:
@@ -375,7 +375,7 @@ def ggp_branch_and_bound(
         # the eps argument needs d_min >= eps; certify the final bound with the exact method instead
         from .mccormick import branch_and_bound
 
-        exact = branch_and_bound(inst, best, root_lb, abs_gap, rel_gap, max_nodes, max(deadline - time.perf_counter(), 1.0))
+        exact = branch_and_bound(inst, best, root_lb, abs_gap, rel_gap, max_nodes, max(deadline - time.perf_counter(), 0.0))
         glb = exact.lower_bound
         if exact.best is not None and (best is None or exact.best.cost < best.cost):
             best = exact.best

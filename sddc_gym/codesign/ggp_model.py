@@ -4,17 +4,28 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import cvxpy as cp
 import numpy as np
 
 from .exact import row_kind
 from .problem import CodesignInstance
 
+if TYPE_CHECKING:
+    import cvxpy as cp
 
-def _secant(zl: np.ndarray, zh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Slope and intercept of the chord of ``exp`` over ``[zl, zh]`` (tangent at ``zl`` if degenerate)."""
+# cvxpy is imported where a model is built or solved, not here: its import takes seconds on a cold, loaded
+# machine, and ``solve(method="ggp", time_limit=t)`` imports this module after starting its clock, so an
+# import here would overrun ``t``; inside ``ggp_branch_and_bound`` the deadline covers it.
+
+
+def secant_coefficients(zl: np.ndarray, zh: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Slope and intercept of the chord of ``exp`` over ``[zl, zh]`` (tangent at ``zl`` if degenerate).
+
+    :param zl: lower ends, any shape.
+    :param zh: upper ends, same shape, ``>= zl``.
+    :return: ``(A, B)``; where ``zh > zl``, ``A z + B >= exp(z)`` on ``[zl, zh]`` with equality at both ends.
+    """
     w = zh - zl
     el = np.exp(zl)
     small = w < 1e-12
@@ -43,6 +54,8 @@ def certificate_row_constraints(
     :param slack: loosening per unit coefficient, per source state ``s``.
     :param rho_on: 1 for the relaxed (loosened) problem, 0 for the restricted one.
     """
+    import cvxpy as cp
+
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     P, th = inst.P, inst.theta
     kind = row_kind(inst)
@@ -70,6 +83,8 @@ def _cost_posynomial(inst: CodesignInstance, z_delta: Any, z_power: Any, z_d: An
     :param z_power: ``log u[s][l]``, shape ``(N, L)``.
     :param z_d: ``log d[s]``, shape ``(N,)``.
     """
+    import cvxpy as cp
+
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     terms = [inst.mdp.cost[s, a] * cp.exp(z_delta[s, a]) for s in range(n) for a in range(m) if inst.mdp.cost[s, a] > 0]
     terms += [
@@ -86,6 +101,8 @@ class GGPModel:
 
     def __init__(self, inst: CodesignInstance, eps: float, d_lo: np.ndarray, d_hi: np.ndarray) -> None:
         """:param inst: instance. :param eps: floor. :param d_lo: lower bounds of ``d``. :param d_hi: upper bounds of ``d``."""
+        import cvxpy as cp
+
         n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
         P, _th, al, D0 = inst.P, inst.theta, inst.alpha, inst.mdp.initial
         self.n, self.m, self.lv = n, m, lv
@@ -136,8 +153,10 @@ class GGPModel:
 
         :return: ``(value, delta, u)``; value ``inf`` if infeasible.
         """
-        A_d, B_d = _secant(lo_d, hi_d)
-        A_u, B_u = _secant(lo_u, hi_u)
+        import cvxpy as cp
+
+        A_d, B_d = secant_coefficients(lo_d, hi_d)
+        A_u, B_u = secant_coefficients(lo_u, hi_u)
         if restricted:  # parallel tangent: same slope, intercept A (1 - log A)
             B_d, B_u = A_d * (1.0 - np.log(A_d)), A_u * (1.0 - np.log(A_u))
         for p, v in (
@@ -167,7 +186,7 @@ class GGPModel:
         return float(self.problem.value), np.exp(self.zd.value), np.exp(self.zu.value)
 
 
-def _propagate_box(inst: CodesignInstance, d_lo: np.ndarray, d_hi: np.ndarray, eps: float, box):
+def propagate_box(inst: CodesignInstance, d_lo: np.ndarray, d_hi: np.ndarray, eps: float, box):
     """Valid X-space bound tightening of a node box (FBBT on the linear equalities); ``None`` if empty.
 
     Bounds never go below ``eps`` (the floor stands for 0), so a feasible point's clamp
@@ -218,6 +237,8 @@ class GGPPolicyModel:
 
     def __init__(self, inst: CodesignInstance, eps: float, d_lo: np.ndarray, d_hi: np.ndarray) -> None:
         """:param inst: instance. :param eps: floor. :param d_lo: lower bounds of ``d``. :param d_hi: upper bounds of ``d``."""
+        import cvxpy as cp
+
         n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
         P, _th, al, D0 = inst.P, inst.theta, inst.alpha, inst.mdp.initial
         self.n, self.m, self.lv = n, m, lv
@@ -280,10 +301,12 @@ class GGPPolicyModel:
         :param box: ``(lo_p, hi_p, lo_u, hi_u, lo_dd, hi_dd)``.
         :return: ``(value, pi, u)``; value ``inf`` if infeasible, ``-inf`` (relaxed) if unknown.
         """
+        import cvxpy as cp
+
         lo_p, hi_p, lo_u, hi_u, lo_dd, hi_dd = box
-        A_p, B_p = _secant(lo_p, hi_p)
-        A_u, B_u = _secant(lo_u, hi_u)
-        A_f, B_f = _secant(lo_p + lo_dd[:, None], hi_p + hi_dd[:, None])
+        A_p, B_p = secant_coefficients(lo_p, hi_p)
+        A_u, B_u = secant_coefficients(lo_u, hi_u)
+        A_f, B_f = secant_coefficients(lo_p + lo_dd[:, None], hi_p + hi_dd[:, None])
         if restricted:  # parallel tangent: same slope, intercept A (1 - log A)
             B_p, B_u = A_p * (1.0 - np.log(A_p)), A_u * (1.0 - np.log(A_u))
         vals = dict(
@@ -325,7 +348,7 @@ class GGPPolicyModel:
         return val, pi, u
 
 
-def _propagate_policy_box(inst: CodesignInstance, eps: float, box):
+def propagate_policy_box(inst: CodesignInstance, eps: float, box):
     """Valid X-space bound tightening (FBBT) of a policy-formulation box; ``None`` if empty.
 
     Uses ``sum_a pi = 1``, ``sum_l u = 1``, the flow fixed point ``d = (1-alpha) D0 + alpha P_pi^T d``

@@ -49,7 +49,7 @@ from .flow_bounds import occupation_bounds
 from .mccormick_lp import (
     FULL_PRODUCTS_MAX,
     MAX_DENSE_ENTRIES,
-    _Relaxation,
+    Relaxation,
     build_relaxation,
     relaxation_size,
     relaxation_too_large,
@@ -59,6 +59,7 @@ from .problem import CodesignInstance
 __all__ = [
     "FULL_PRODUCTS_MAX",
     "MAX_DENSE_ENTRIES",
+    "OBBT_ITERATIONS_PER_ENTRY",
     "BnBOutput",
     "McCormickModel",
     "branch_and_bound",
@@ -66,6 +67,12 @@ __all__ = [
     "relaxation_size",
     "relaxation_too_large",
 ]
+
+#: Root OBBT's work cap: simplex iterations per row and column of its LP, a deterministic budget (a time
+#: cap made the search depend on the load). Full OBBT with the incumbent's cutoff took 10, 16 and 22
+#: iterations per entry on ``random_instance(N, 3, 3, 0 or 1, tightness=0.5)`` for N = 4, 6, 8, so the
+#: cap only binds on larger instances.
+OBBT_ITERATIONS_PER_ENTRY = 50
 
 
 def _simplex_range(coef: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -88,7 +95,7 @@ def _simplex_range(coef: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np
     return out[0], out[1]
 
 
-def _propagate(rel: _Relaxation, lo: np.ndarray, hi: np.ndarray) -> bool:
+def _propagate(rel: Relaxation, lo: np.ndarray, hi: np.ndarray) -> bool:
     """Tighten derived bounds in place; returns False if the box is empty."""
     for g in rel.simplex_groups:
         sl, sh = lo[g].sum(), hi[g].sum()
@@ -148,7 +155,7 @@ def _propagate(rel: _Relaxation, lo: np.ndarray, hi: np.ndarray) -> bool:
 
 
 def _choose_branch(
-    rel: _Relaxation, x: np.ndarray | None, lo: np.ndarray, hi: np.ndarray, mc_dual: np.ndarray | None = None
+    rel: Relaxation, x: np.ndarray | None, lo: np.ndarray, hi: np.ndarray, mc_dual: np.ndarray | None = None
 ) -> tuple[int, float] | None:
     """Branching variable and branch point.
 
@@ -221,7 +228,7 @@ class McCormickModel:
     :param rel: its relaxation.
     """
 
-    def __init__(self, inst: CodesignInstance, rel: _Relaxation) -> None:
+    def __init__(self, inst: CodesignInstance, rel: Relaxation) -> None:
         self.inst, self.rel = inst, rel
         static = np.vstack([rel.A_eq, rel.A_ub])
         sr, sc = np.nonzero(static)
@@ -256,16 +263,19 @@ class McCormickModel:
 
         For each branching variable, ``min`` and ``max`` of it over the McCormick LP with the cutoff
         ``c.x <= UB``; every point of the box that costs at most ``UB`` keeps its value within the
-        (safe, dual-recomputed) range, so no improving point is lost.
+        (safe, dual-recomputed) range, so no improving point is lost. The work is capped by a number of
+        simplex iterations (:data:`OBBT_ITERATIONS_PER_ENTRY` per row and column), not by time, so the
+        tightened box, hence the whole search, does not depend on the machine's load.
 
         :param root: the root box.
         :param ub: the incumbent's cost (``inf``: no cutoff).
-        :param deadline: stop at this ``time.perf_counter()`` value (the box stays valid).
+        :param deadline: the solve's ``time.perf_counter()`` safety stop (the box stays valid).
         :param rounds: passes over the variables (each pass uses the McCormick rows of the tightened box).
         """
         rel = self.rel
         lo, hi = root.lo.copy(), root.hi.copy()
         cut = ub / rel.c_scale + 1e-9 * (1.0 + abs(ub / rel.c_scale)) if np.isfinite(ub) else np.inf
+        budget = OBBT_ITERATIONS_PER_ENTRY * (self.cut_lp.m + self.cut_lp.n)
         for _ in range(rounds):
             values, row_hi = self._rows(lo, hi)
             values = np.concatenate([values, rel.c[self.c_cols]])
@@ -273,11 +283,12 @@ class McCormickModel:
             basis = None
             for v in rel.branch:
                 for sign in (1.0, -1.0):
-                    if time.perf_counter() > deadline or hi[v] - lo[v] < 1e-9:
+                    if budget <= 0 or time.perf_counter() > deadline or hi[v] - lo[v] < 1e-9:
                         break
                     obj = np.zeros(rel.c.size)
                     obj[v] = sign
-                    res = self.cut_lp.solve(obj, values, row_lo, row_hi, lo, hi, basis, deadline - time.perf_counter())
+                    res = self.cut_lp.solve(obj, values, row_lo, row_hi, lo, hi, basis, deadline - time.perf_counter(), budget)
+                    budget -= max(res.iterations, 1)
                     if res.status == "infeasible":
                         return None
                     basis = res.basis
@@ -402,8 +413,6 @@ def branch_and_bound(
     model = McCormickModel(inst, rel)
     root = model.root()
     if root is not None and obbt:
-        # at most a fifth of the budget: a short run still gets to branch
-        obbt_deadline = time.perf_counter() + 0.2 * max(deadline - time.perf_counter(), 0.0)
-        root = model.tighten_root(root, incumbent.cost if incumbent is not None else np.inf, obbt_deadline)
+        root = model.tighten_root(root, incumbent.cost if incumbent is not None else np.inf, deadline)
     desc = f"mccormick {inst.norm}" if progress else None
     return best_first(model, root, incumbent, root_lb, abs_gap, rel_gap, max_nodes, deadline, polish_fn, max_polish, desc)

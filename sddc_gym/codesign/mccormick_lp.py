@@ -12,7 +12,7 @@ from .problem import CodesignInstance
 
 
 @dataclass
-class _Relaxation:
+class Relaxation:
     """Static LP data plus the bilinear triples ``x[kp] = x[kx] * x[ky]``."""
 
     c: np.ndarray
@@ -231,7 +231,7 @@ def _paper_rows(
     return kp, kx, ky, branch, r_coef
 
 
-def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> _Relaxation:
+def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> Relaxation:
     """Assemble the static part of the McCormick LP for ``inst``.
 
     :param inst: the instance.
@@ -260,7 +260,7 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
         kp, kx, ky, branch, r_coef = _paper_rows(inst, lp, ix)
     top = float(np.max(np.abs(c))) if c.size else 0.0
     c_scale = top if top > 0 else 1.0  # a huge lambda would otherwise read as an infinite cost in HiGHS
-    return _Relaxation(
+    return Relaxation(
         c_scale=c_scale,
         c=c / c_scale,
         A_eq=np.array(lp.eq_rows),

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..._validation import check_positive, check_positive_int
 from ...arm import ArmParameters
-from ..estimate import _theta_to_points, closed_loop_field
+from ..estimate import theta_to_points, closed_loop_field
 from .box import _check_params, proof_box
 from .jacobian import jacobian_norm_numpy, jacobian_numpy
 
@@ -32,7 +32,7 @@ def sector_ratio(t: np.ndarray, x: np.ndarray, e: np.ndarray, params: ArmParamet
 def _region_points(theta: np.ndarray, params: ArmParameters) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``theta = (t, t_h, x (4), x_h (4))`` -> ``(t, x, e)`` of the region (no shrinking)."""
     full = np.concatenate([theta, np.zeros(theta.shape[:-1] + (2,))], axis=-1)
-    return _theta_to_points(full, params)
+    return theta_to_points(full, params)
 
 
 def _local_search(
