@@ -13,6 +13,7 @@ import numpy as np
 
 from ._validation import as_float_array, check_nonnegative, check_open_unit, check_stochastic
 from .channel import SDDCChannel
+from .kernels import inverse_cdf
 
 STAY, GO = 0, 1
 
@@ -62,8 +63,7 @@ class FiniteMDP:
         states = np.asarray(states)
         cdf = np.cumsum(self.transitions[np.asarray(actions), states], axis=-1)
         u = rng.random(states.shape)
-        nxt = (u[..., None] >= cdf).sum(axis=-1)
-        return np.minimum(nxt, self.n_states - 1)
+        return inverse_cdf(cdf.reshape(-1, self.n_states), u.reshape(-1)).reshape(states.shape)
 
 
 def paper_two_state(slip: float = 0.0) -> FiniteMDP:

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from .forklift import FiniteMDP, check_policy, policy_transition_matrix
+from .kernels import inverse_cdf
 
 
 class StationaryPolicy:
@@ -95,8 +96,8 @@ class StationaryPolicy:
             lvl = np.argmax(self.power_policy[s], axis=1)
         else:
             r = self.rng.random((2, s.shape[0]))
-            a = np.minimum((r[0][:, None] >= self._pi_cdf[s]).sum(axis=1), self.forklift_policy.shape[1] - 1)
-            lvl = np.minimum((r[1][:, None] >= self._u_cdf[s]).sum(axis=1), self.power_policy.shape[1] - 1)
+            a = inverse_cdf(self._pi_cdf[s], r[0])
+            lvl = inverse_cdf(self._u_cdf[s], r[1])
         actions = np.stack([a, lvl], axis=1).astype(np.int64)
         return (actions[0] if single else actions), None
 

@@ -81,7 +81,9 @@ class SafetyConstants:
     def __post_init__(self) -> None:
         for name in ("L1", "L2", "gamma1", "w_bar"):
             object.__setattr__(self, name, check_positive(check_not_boolean(getattr(self, name), f"safety.{name}"), f"safety.{name}"))
-        w_lower = self.w_bar if self.w_lower is None else check_positive(check_not_boolean(self.w_lower, "safety.w_lower"), "safety.w_lower")
+        w_lower = (
+            self.w_bar if self.w_lower is None else check_positive(check_not_boolean(self.w_lower, "safety.w_lower"), "safety.w_lower")
+        )
         if w_lower > self.w_bar:
             raise ValueError(f"safety.w_lower: must be <= w_bar ({self.w_bar:g}), got {w_lower:g}")
         object.__setattr__(self, "w_lower", w_lower)

@@ -8,7 +8,7 @@ import numpy as np
 import scipy.linalg
 
 from ..arm import ArmParameters
-from .closed_loop import reference_period, closed_loop_field
+from .closed_loop import closed_loop_field, reference_period
 
 
 def linearisation(t: float | np.ndarray, params: ArmParameters = ArmParameters(), step: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:

@@ -73,7 +73,7 @@ import numpy as np
 from .bnb import BnBOutput, best_first, gap_tolerance
 from .exact import Candidate, candidate_from_pi
 from .flow_bounds import occupation_bounds
-from .ggp_model import GGPModel, GGPPolicyModel, propagate_box, propagate_policy_box, secant_coefficients, certificate_row_constraints
+from .ggp_model import GGPModel, GGPPolicyModel, certificate_row_constraints, propagate_box, propagate_policy_box, secant_coefficients
 from .problem import CodesignInstance
 
 __all__ = [
@@ -340,7 +340,9 @@ def ggp_branch_and_bound(
     :param abs_gap: absolute stopping gap.
     :param rel_gap: relative stopping gap.
     :param max_nodes: cap on relaxed problems solved.
-    :param time_limit: seconds.
+    :param time_limit: seconds, counted from this call (cvxpy's import and the model's build included); the
+        deadline is checked between nodes, so the run may exceed it by one node's conic solve (the first one
+        includes cvxpy's compilation of the problem).
     :param progress: tqdm bar.
     :param polish_fn: local improvement of new incumbents.
     :param eps: variable floor (``pi``/``delta``, ``u >= eps``).

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..._validation import check_positive, check_positive_int
 from ...arm import ArmParameters
-from ..estimate import theta_to_points, closed_loop_field
+from ..estimate import closed_loop_field, theta_to_points
 from .box import _check_params, proof_box
 from .jacobian import jacobian_norm_numpy, jacobian_numpy
 

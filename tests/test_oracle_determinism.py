@@ -1,0 +1,78 @@
+"""The oracle's search is a function of the instance and the options, not of the machine's load or of a
+time limit that does not bind; ``method="ggp"`` keeps to a short time limit."""
+
+from __future__ import annotations
+
+import hashlib
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from sddc_gym.codesign import mccormick as mc
+from sddc_gym.codesign import paper_instance, random_instance, solve
+from sddc_gym.codesign._highs import PatternLP
+
+
+def _fingerprint(r) -> tuple:
+    digest = hashlib.sha256(r.forklift_policy.tobytes() + r.power_policy.tobytes()).hexdigest()
+    return r.status, r.nodes, r.cost, r.lower_bound, digest
+
+
+def test_mccormick_result_ignores_a_non_binding_time_limit_and_the_load(monkeypatch):
+    inst = random_instance(4, 3, 3, 1, tightness=0.5, norm="next_state")
+    obbt_iterations = []
+    tighten = mc.McCormickModel.tighten_root
+
+    def spy(self, *args, **kwargs):
+        out = tighten(self, *args, **kwargs)
+        obbt_iterations.append(self.cut_lp.h.getInfo().simplex_iteration_count)
+        return out
+
+    monkeypatch.setattr(mc.McCormickModel, "tighten_root", spy)
+    a = solve(inst, rel_gap=1e-4, time_limit=600)
+    b = solve(inst, rel_gap=1e-4, time_limit=300)
+    burner = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        c = solve(inst, rel_gap=1e-4, time_limit=600)
+    finally:
+        burner.kill()
+        burner.wait()
+    assert len(obbt_iterations) == 3  # root OBBT ran in each solve
+    assert a.status == "optimal" and a.nodes > 1
+    assert _fingerprint(a) == _fingerprint(b) == _fingerprint(c)
+
+
+def test_obbt_work_cap_is_deterministic_and_keeps_the_bound_valid(monkeypatch):
+    """A tiny iteration budget cuts OBBT short the same way every time; the optimum is unchanged."""
+    inst = random_instance(4, 3, 3, 0, tightness=0.5, norm="next_state")
+    full = solve(inst, rel_gap=1e-4, time_limit=600)
+    monkeypatch.setattr(mc, "OBBT_ITERATIONS_PER_ENTRY", 0.3)
+    cut = [solve(inst, rel_gap=1e-4, time_limit=t) for t in (600, 300)]
+    assert _fingerprint(cut[0]) == _fingerprint(cut[1])
+    assert cut[0].status == "optimal" and abs(cut[0].cost - full.cost) <= 1e-4 * abs(full.cost) + 1e-9
+    assert cut[0].lower_bound <= full.cost + 1e-9
+
+
+def test_highs_time_limit_is_per_solve():
+    """HiGHS sums run time over a reused object's runs; a per-solve limit must not see the earlier runs."""
+    inst = random_instance(4, 3, 3, 0, tightness=0.5, norm="next_state")
+    rel = mc.build_relaxation(inst)
+    model = mc.McCormickModel(inst, rel)
+    values, row_hi = model._rows(rel.lo, rel.hi)
+    lp: PatternLP = model.lp
+    started = time.perf_counter()
+    while lp.h.getRunTime() < 0.3 and time.perf_counter() - started < 30:
+        assert lp.solve(rel.c, values, model.row_lo, row_hi, rel.lo, rel.hi).status == "optimal"
+    limit = 0.5 * lp.h.getRunTime()  # below the summed run time, far above one solve's
+    res = lp.solve(rel.c, values, model.row_lo, row_hi, rel.lo, rel.hi, time_limit=limit)
+    assert res.status == "optimal" and np.isfinite(res.safe_bound)
+
+
+def test_ggp_keeps_to_a_short_time_limit():
+    start = time.perf_counter()
+    r = solve(paper_instance(), method="ggp", time_limit=2.0)
+    elapsed = time.perf_counter() - start
+    assert elapsed < 4.0, f"time_limit=2 took {elapsed:.1f} s"
+    assert r.lower_bound <= r.cost + 1e-9
