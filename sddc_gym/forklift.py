@@ -13,7 +13,7 @@ import numpy as np
 
 from ._validation import as_float_array, check_nonnegative, check_open_unit, check_stochastic
 from .channel import SDDCChannel
-from .kernels import inverse_cdf
+from .sampling import inverse_cdf
 
 STAY, GO = 0, 1
 

@@ -25,6 +25,8 @@ import numba as nb
 import numpy as np
 
 from .arm import ArmParameters, LoopConfig
+from .sampling import inverse_cdf as inverse_cdf  # re-exported: the vector env, simulation and baselines use it
+from .sampling import sample_categorical as sample_categorical
 
 #: Batches at least this large use the ``parallel=True`` build of the interval kernel.
 PARALLEL_MIN_BATCH = 256
@@ -276,27 +278,6 @@ def arm_interval_numpy(
 
 
 # --- categorical sampling: the one inverse-CDF sampler of the env, the simulation and the baselines ---
-
-
-def inverse_cdf(cdf: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
-    """Categorical draws by inverse CDF: per row, the first index whose cumulative probability exceeds the uniform.
-
-    Rounding can leave a CDF's last entry just below 1; such a draw is clipped to the last index.
-
-    :param cdf: cumulative probabilities, ``(B, K)`` (one distribution per row) or ``(K,)`` (shared).
-    :param uniforms: ``U[0, 1)`` draws, ``(B,)``.
-    :return: indices in ``0..K-1``, int64 ``(B,)``.
-    """
-    return np.minimum((uniforms[:, None] >= cdf).sum(axis=1), cdf.shape[-1] - 1)
-
-
-def sample_categorical(probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """One draw per row of ``probs`` (``(B, K)``), using ``B`` uniforms of ``rng``.
-
-    :param probs: one distribution per row.
-    :param rng: the generator.
-    """
-    return inverse_cdf(np.cumsum(probs, axis=1), np.asarray(rng.random(probs.shape[0])))
 
 
 def warmup() -> None:

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from .forklift import FiniteMDP, check_policy, policy_transition_matrix
-from .kernels import inverse_cdf
+from .sampling import inverse_cdf
 
 
 class StationaryPolicy:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from sddc_gym.forklift import FiniteMDP
-from sddc_gym.kernels import inverse_cdf
+from sddc_gym.sampling import inverse_cdf
 
 
 def _loop(cdf: np.ndarray, u: float) -> int:

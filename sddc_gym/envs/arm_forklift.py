@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import EnvSpec
 
-from ..kernels import inverse_cdf
+from ..sampling import inverse_cdf
 from ._common import (
     EnvConfig,
     build_observation,
