@@ -70,7 +70,15 @@ def test_highs_time_limit_is_per_solve():
     assert res.status == "optimal" and np.isfinite(res.safe_bound)
 
 
+def test_ggp_imports_cvxpy_inside_its_clock():
+    """``solve`` imports ``ggp`` after computing the time left; cvxpy's import (seconds when cold) must come later."""
+    code = "import sys, sddc_gym.codesign.ggp; assert 'cvxpy' not in sys.modules"
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0
+
+
 def test_ggp_keeps_to_a_short_time_limit():
+    import cvxpy  # noqa: F401  (warm: the cold import is covered by the test above; this one times the search)
+
     start = time.perf_counter()
     r = solve(paper_instance(), method="ggp", time_limit=2.0)
     elapsed = time.perf_counter() - start

@@ -70,8 +70,8 @@ __all__ = [
 
 #: Root OBBT's work cap: simplex iterations per row and column of its LP, a deterministic budget (a time
 #: cap made the search depend on the load). Full OBBT with the incumbent's cutoff took 10, 16 and 22
-#: iterations per entry on ``random_instance(N, 3, 3, 0 or 1, tightness=0.5)`` for N = 4, 6, 8, so the
-#: cap only binds on larger instances.
+#: iterations per entry on ``random_instance(N, 3, 3, seed, tightness=0.5, norm="next_state")`` for
+#: (N, seed) = (4, 0), (6, 0), (8, 1), so the cap only binds on larger instances.
 OBBT_ITERATIONS_PER_ENTRY = 50
 
 
