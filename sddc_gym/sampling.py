@@ -8,9 +8,12 @@ and the baselines' evaluation (the last two through :func:`sample_categorical`).
 
 from __future__ import annotations
 
+import bisect
+from collections.abc import Sequence
+
 import numpy as np
 
-__all__ = ["inverse_cdf", "sample_categorical"]
+__all__ = ["inverse_cdf", "inverse_cdf_one", "sample_categorical"]
 
 
 def inverse_cdf(cdf: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
@@ -23,6 +26,17 @@ def inverse_cdf(cdf: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
     :return: indices in ``0..K-1``, int64 ``(B,)``.
     """
     return np.minimum((uniforms[:, None] >= cdf).sum(axis=1), cdf.shape[-1] - 1)
+
+
+def inverse_cdf_one(cdf: Sequence[float], uniform: float) -> int:
+    """:func:`inverse_cdf` for one draw, on a Python list (the scalar env's per-step path, ~20x faster than
+    building arrays): ``bisect_right`` counts the entries ``<= uniform``, the same rule, the same clipping.
+
+    :param cdf: one distribution's cumulative probabilities, non-decreasing.
+    :param uniform: a ``U[0, 1)`` draw.
+    :return: an index in ``0..len(cdf)-1``.
+    """
+    return min(bisect.bisect_right(cdf, uniform), len(cdf) - 1)
 
 
 def sample_categorical(probs: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from sddc_gym.forklift import FiniteMDP
-from sddc_gym.sampling import inverse_cdf
+from sddc_gym.sampling import inverse_cdf, inverse_cdf_one
 
 
 def _loop(cdf: np.ndarray, u: float) -> int:
@@ -27,6 +27,7 @@ def test_inverse_cdf_matches_searchsorted_and_the_loop_at_ties_and_boundaries():
     ref = np.minimum(np.searchsorted(cdf, u, side="right"), cdf.size - 1)
     assert np.array_equal(got, ref)
     assert np.array_equal(got, [_loop(cdf, float(x)) for x in u])
+    assert np.array_equal(got, [inverse_cdf_one(cdf.tolist(), float(x)) for x in u])
     assert probs[got].min() > 0.0  # a zero-mass entry is never drawn
     assert list(got[:4]) == [1, 3, 4, 4]  # u on a CDF value goes to the next index with mass
 

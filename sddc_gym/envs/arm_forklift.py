@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import EnvSpec
 
-from ..sampling import inverse_cdf
+from ..sampling import inverse_cdf_one
 from ._common import (
     EnvConfig,
     build_observation,
@@ -245,8 +245,8 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         self.observation_space, self.action_space = make_spaces(cfg)
         inst = cfg.instance
         self._outage = inst.channel.outage.tolist()
-        self._cdf = np.cumsum(inst.mdp.transitions, axis=2)
-        self._d0_cdf = np.cumsum(inst.mdp.initial)
+        self._cdf = np.cumsum(inst.mdp.transitions, axis=2).tolist()
+        self._d0_cdf = np.cumsum(inst.mdp.initial).tolist()
         self._cost = cfg.step_cost_table.tolist()
         self._n_actions, self._n_levels, self._n_states = cfg.n_actions, cfg.n_levels, cfg.n_states
         integrator = PinocchioIntegrator if dynamics == "pinocchio" else CompiledIntegrator
@@ -310,7 +310,7 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         opts = check_reset_options(options, self._n_states, None)
         super().reset(seed=seed)
         rng = self.np_random
-        s0 = int(inverse_cdf(self._d0_cdf, np.array([rng.random()]))[0])
+        s0 = inverse_cdf_one(self._d0_cdf, rng.random())
         q0, qd0 = sample_initial_arm(self.cfg, rng, 1)
         q0, qd0 = q0[0], qd0[0]
         if opts:
@@ -351,7 +351,7 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         dl = u_d >= self._outage[s][lvl] if delivered is None else bool(delivered)
         w = rng.uniform(-cfg.disturbance, cfg.disturbance, size=2) if cfg.disturbance > 0.0 else None
         self._arm.step(self._k * self._T, dl, w)
-        s_next = int(inverse_cdf(self._cdf[a, s], np.array([u_s]))[0])
+        s_next = inverse_cdf_one(self._cdf[a][s], u_s)
         step_cost = self._cost[s][a][lvl]
         self._k += 1
         x = self._error(self._k * self._T)
