@@ -463,7 +463,7 @@ def score_run_job(job: RunJob) -> dict[str, Any]:
     problems: list[str] = []
     try:
         model = load_model(job.algo, job.model_path)
-    except Exception as exc:  # broad on purpose: a corrupt or foreign zip must not stop the others
+    except Exception as exc:  # noqa: BLE001 - a corrupt or foreign zip must not stop the others
         problems.append(
             f"{job.name}: skipped, cannot load {Path(job.model_path).name} ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
         )
@@ -488,7 +488,7 @@ def score_run_job(job: RunJob) -> dict[str, Any]:
         for steps, path in job.checkpoints:
             try:
                 ckpt_model = load_model(job.algo, path)
-            except Exception as exc:  # broad on purpose: one unreadable checkpoint skips only its point
+            except Exception as exc:  # noqa: BLE001 - one unreadable checkpoint skips only its point
                 problems.append(f"{job.name}: checkpoint {Path(path).name} skipped ({type(exc).__name__})")
                 continue
             m, h = monte_carlo_cost(

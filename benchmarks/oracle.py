@@ -21,9 +21,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from scip_reference import scip_instance  # noqa: E402
+from scip_reference import scip_instance
 
-from sddc_gym.codesign import paper_instance, random_instance, solve  # noqa: E402
+from sddc_gym.codesign import paper_instance, random_instance, solve
 
 
 def run_case(name: str, inst, ggp_time: float) -> dict:

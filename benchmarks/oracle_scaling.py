@@ -30,7 +30,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sddc_gym.codesign import random_instance, solve  # noqa: E402
+from sddc_gym.codesign import random_instance, solve
 
 METHODS = ("mccormick", "ggp", "scip", "auto")
 FIELDS = (

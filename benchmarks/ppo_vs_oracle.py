@@ -29,7 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from baselines.config import ALGOS  # noqa: E402
+from baselines.config import ALGOS
 
 
 def main(argv: list[str] | None = None) -> int:

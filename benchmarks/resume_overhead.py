@@ -16,7 +16,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import baselines.training as training  # noqa: E402
+import baselines.training as training
 
 
 def main(argv: list[str] | None = None) -> dict[str, float]:

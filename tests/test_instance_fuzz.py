@@ -57,7 +57,7 @@ def mutated(draw: st.DrawFn) -> Any:
             for k in path[:-1]:
                 parent = parent[k]
             key = path[-1]
-            parent[key]  # noqa: B018 - the path may be gone after an earlier mutation
+            parent[key]  # the path may be gone after an earlier mutation
         except (KeyError, IndexError, TypeError):
             continue
         op = draw(st.sampled_from(["replace", "delete", "extra", "nest", "reshape"]))

@@ -63,15 +63,15 @@ class _BoundTracker(Eventhdlr):
         self.ub: list[float] = []
         self._last_draw = 0.0
 
-    def eventinit(self) -> None:  # noqa: D102 - SCIP callback
+    def eventinit(self) -> None:
         for ev in (SCIP_EVENTTYPE.BESTSOLFOUND, SCIP_EVENTTYPE.NODESOLVED):
             self.model.catchEvent(ev, self)
 
-    def eventexit(self) -> None:  # noqa: D102 - SCIP callback
+    def eventexit(self) -> None:
         for ev in (SCIP_EVENTTYPE.BESTSOLFOUND, SCIP_EVENTTYPE.NODESOLVED):
             self.model.dropEvent(ev, self)
 
-    def eventexec(self, event: Any) -> dict:  # noqa: D102 - SCIP callback
+    def eventexec(self, event: Any) -> dict:
         # both stay valid bounds: the prior root bound and the prior (exactly certified) incumbent
         lb = max(self.root_lb, float(self.model.getDualbound()))
         ub = min(self.start_ub, float(self.model.getPrimalbound()))
