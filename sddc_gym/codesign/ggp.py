@@ -92,6 +92,29 @@ BRANCHING = ("x", "z", "violation")
 #: ``"violation"``: split at the relaxed value if it lies at least this fraction of the side from both ends.
 SPLIT_MARGIN = 0.1
 
+#: Refuse the GGP method when cvxpy's compilation of its node problem is predicted above this many GB
+#: (see :func:`compile_memory_gb`); cvxpy's DPP compilation grows fast (random N = 12: 11 GB; factory N = 32
+#: was OOM-killed at 24 GB), and an OOM kill would lose the whole call.
+MAX_COMPILE_GB = 4.0
+
+
+def compile_memory_gb(inst: CodesignInstance) -> float:
+    """Predicted peak memory (GB) of cvxpy's first compilation of the GGP node problem.
+
+    The fit ``11 GB x terms^2 x params / 1e9`` (``terms``: exponential terms of the certificate and flow rows,
+    ``params``: scalar parameters of the box and secants) was measured on the first ``solve_box`` of the
+    policy formulation (maximum resident set size): random dense ``N = 8, 10, 12`` (``M = L = 3``) 1.8, 4.8,
+    11.3 GB, factory rung 16 8.3 GB; the fit gives 1.7, 5.1, 12.7, 7.2 GB.
+
+    :param inst: the instance.
+    """
+    n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
+    nnz = int((inst.P > 0).sum())  # every norm's rows hold one term per (a, s, s') with P > 0 and level
+    terms = nnz * lv + nnz + int((inst.mdp.initial > 0).sum())
+    params = (6 * m + 4 * lv + 2) * n
+    return 11.0 * terms**2 * params / 1e9
+
+
 Box = tuple[np.ndarray, ...]
 SolveBox = Callable[..., tuple[float, np.ndarray | None, np.ndarray | None]]
 
@@ -357,6 +380,22 @@ def ggp_branch_and_bound(
         the paper's decision vector).
     """
     branching = _check_ggp_options(branching, formulation)
+    predicted = compile_memory_gb(inst)
+    if predicted > MAX_COMPILE_GB:  # refused up front: an OOM kill would lose the start pair too
+        lb0 = min(root_lb, incumbent.cost) if incumbent is not None else root_lb
+        ub0 = incumbent.cost if incumbent is not None else np.inf
+        stopped = f"GGP refused: cvxpy's compilation predicted at {predicted:.1f} GB > MAX_COMPILE_GB = {MAX_COMPILE_GB:g}"
+        closed = bool(ub0 - lb0 <= gap_tolerance(ub0, abs_gap, rel_gap))
+        return GGPOutput(
+            best=incumbent,
+            lower_bound=float(lb0),
+            nodes=0,
+            history_lb=[root_lb],
+            history_ub=[ub0],
+            closed=closed,
+            eps=eps,
+            info={"stopped": stopped},
+        )
     t0 = time.perf_counter()
     deadline = t0 + time_limit
     form = _formulation(inst, formulation, eps, *occupation_bounds(inst, deadline=deadline))

@@ -1,0 +1,51 @@
+"""The GGP method refuses, up front, instances whose cvxpy compilation would exhaust memory.
+
+Factory rung 32 was OOM-killed at 24 GB before the guard; the predictor is checked against a measured
+compilation, in a fresh process so that the maximum resident set size is this compilation's.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import pytest
+
+from sddc_gym.codesign import random_instance, solve
+from sddc_gym.codesign.ggp import MAX_COMPILE_GB, compile_memory_gb
+from sddc_gym.factory import rung_instance
+
+MEASURE = """
+import resource, sys
+from sddc_gym.codesign import random_instance
+from sddc_gym.codesign.flow_bounds import occupation_bounds
+from sddc_gym.codesign.ggp import _formulation
+inst = random_instance(8, 3, 3, 0, norm="next_state")
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+form = _formulation(inst, "policy", 1e-7, *occupation_bounds(inst))
+form.solve_box(form.box0)
+print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1e6)
+"""
+
+
+def test_predicted_compile_memory_matches_a_measurement_within_2x():
+    out = subprocess.run([sys.executable, "-c", MEASURE], capture_output=True, text=True, timeout=300, check=True)
+    measured_gb = float(out.stdout.strip().splitlines()[-1])
+    predicted = compile_memory_gb(random_instance(8, 3, 3, 0, norm="next_state"))
+    assert 0.5 * measured_gb <= predicted <= 2.0 * measured_gb, (predicted, measured_gb)
+
+
+def test_too_large_instance_is_refused_with_the_start_pair():
+    inst = rung_instance(32)
+    assert compile_memory_gb(inst) > MAX_COMPILE_GB
+    t = time.perf_counter()
+    res = solve(inst, method="ggp", time_limit=60)
+    assert time.perf_counter() - t < 30  # no compilation was attempted
+    assert res.status == "limit" and "MAX_COMPILE_GB" in res.info["stopped"]
+    assert res.kappa <= res.threshold and res.lower_bound <= res.cost
+
+
+@pytest.mark.parametrize("n", [2, 4, 8])
+def test_small_rungs_are_not_refused(n):
+    assert compile_memory_gb(rung_instance(n)) < MAX_COMPILE_GB
