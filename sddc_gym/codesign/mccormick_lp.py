@@ -84,7 +84,7 @@ class _LPBuilder:
         self.eq_rhs.extend(rhs)
 
 
-def _variable_layout(inst: CodesignInstance, kind: str, full: bool) -> tuple[dict[str, np.ndarray], int]:
+def _variable_layout(inst: CodesignInstance, kind: str, support: np.ndarray | None) -> tuple[dict[str, np.ndarray], int]:
     """Index ranges of the LP's variable blocks (:data:`_VARIABLE_BLOCKS`) and their total count.
 
     aggregated/next_state: ``t`` = t, ``aux`` = z, ``prod`` = w; paper: ``t`` = u, ``aux`` = r,
@@ -92,10 +92,11 @@ def _variable_layout(inst: CodesignInstance, kind: str, full: bool) -> tuple[dic
 
     :param inst: the instance.
     :param kind: :func:`.exact.row_kind` of the instance.
-    :param full: next_state with the full products ``pi[s][a] t[s']``.
+    :param support: next_state with the full products: :func:`product_support` (``None``: compact ``q``).
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     agg = kind != "paper"
+    full = support is not None
     sizes = {
         "pi": n * m,
         "t": n if agg else n * lv,
@@ -103,7 +104,7 @@ def _variable_layout(inst: CodesignInstance, kind: str, full: bool) -> tuple[dic
         "delta": n * m,
         "y": n * lv,
         "aux": n,
-        "prod": n * m * n if full else (n * m if agg else n * lv),
+        "prod": m * int(support.sum()) if support is not None else (n * m if agg else n * lv),
         "q": n * m if kind == "next" and not full else 0,
     }
     offs, pos = {}, 0
@@ -138,7 +139,7 @@ def _common_rows(inst: CodesignInstance, lp: _LPBuilder, ix: dict[str, np.ndarra
 
 
 def _aggregated_rows(
-    inst: CodesignInstance, lp: _LPBuilder, ix: dict[str, np.ndarray], kind: str, full: bool
+    inst: CodesignInstance, lp: _LPBuilder, ix: dict[str, np.ndarray], kind: str, support: np.ndarray | None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """Certificate rows of the aggregated and next_state modes (products ``w``, RLT equalities).
 
@@ -146,13 +147,14 @@ def _aggregated_rows(
     :param lp: the builder.
     :param ix: variable layout.
     :param kind: ``"source"`` or ``"next"``.
-    :param full: next_state with the full products.
+    :param support: next_state with the full products: :func:`product_support` (``None``: compact ``q``).
     :return: ``(kp, kx, ky, branch, q_map)``: product/factor indices, branching variables, ``q = q_map t``.
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     P, theta = inst.P, inst.theta
     I_pi, I_t, I_d, I_del, I_y, I_aux, I_prod, I_q = (ix[k] for k in _VARIABLE_BLOCKS)
     q_map = None
+    kx_prod = I_pi
     lp.lo[I_t], lp.hi[I_t] = theta.min(axis=1), theta.max(axis=1)
     for s in range(n):
         row = {I_y[s * lv + l]: theta[s, l] for l in range(lv)}
@@ -165,19 +167,24 @@ def _aggregated_rows(
             lp.add_eq(row, 0.0)  # RLT: sum_a w = t
         coef = np.transpose(P, (2, 1, 0)).reshape(n, n * m)  # [s'][(s, a)]
         ky_prod = np.repeat(I_t, m)
-    elif full:
-        # w[s][a][s'] = pi[s][a] t[s'] with the RLT equalities sum_a w[s][a][s'] = t[s'] (sum_a pi[s] = 1)
-        blk = np.zeros((n * n, lp.nv))
-        wi = I_prod.reshape(n, m, n)
-        for s in range(n):
-            for sp in range(n):
-                blk[s * n + sp, wi[s, :, sp]] = 1.0
-                blk[s * n + sp, I_t[sp]] = -1.0
-        lp.add_eq_block(blk, np.zeros(n * n))
-        coef = np.zeros((n, n * m * n))  # row s: sum_{a,s'} P[a][s][s'] w[s][a][s']
-        for s in range(n):
-            coef[s, wi[s].reshape(-1) - I_prod[0]] = np.transpose(P[:, s, :], (0, 1)).reshape(-1)
-        ky_prod = np.tile(I_t, n * m)
+    elif support is not None:
+        # w[s][a][s'] = pi[s][a] t[s'] for the (s, s') of the support, every a (order s, a, s'), with the
+        # RLT equalities sum_a w[s][a][s'] = t[s'] (exact: sum_a pi[s] = 1 and all M products exist)
+        srow, scol = np.nonzero(support)  # row-major: pairs grouped by s, s' increasing
+        deg = support.sum(axis=1)
+        start = np.concatenate([[0], np.cumsum(m * deg)])  # products of state s: I_prod[start[s]:start[s + 1]]
+        pos = start[srow] + (np.arange(srow.size) - np.concatenate([[0], np.cumsum(deg)])[srow])  # a = 0
+        w_of = pos[:, None] + deg[srow][:, None] * np.arange(m)[None, :]  # [pair][a] product offset
+        blk = np.zeros((srow.size, lp.nv))
+        blk[np.arange(srow.size)[:, None], I_prod[w_of]] = 1.0
+        blk[np.arange(srow.size), I_t[scol]] = -1.0
+        lp.add_eq_block(blk, np.zeros(srow.size))
+        coef = np.zeros((n, I_prod.size))  # row s: sum_{a,s'} P[a][s][s'] w[s][a][s'] (absent w have P = 0)
+        coef[srow[:, None], w_of] = P[:, srow, scol].T
+        kx_prod = np.empty(I_prod.size, dtype=I_pi.dtype)
+        kx_prod[w_of] = I_pi[srow[:, None] * m + np.arange(m)[None, :]]
+        ky_prod = np.empty(I_prod.size, dtype=I_t.dtype)
+        ky_prod[w_of] = I_t[scol][:, None]
     else:
         q_map = np.transpose(P, (1, 0, 2)).reshape(n * m, n)  # q[(s, a)] = sum_s' P[a][s][s'] t[s']
         blk = np.zeros((n * m, lp.nv))
@@ -192,7 +199,7 @@ def _aggregated_rows(
     lp.ub_rows.extend(blk)
     lp.ub_rhs.extend(np.full(n, inst.threshold))
     kp = np.concatenate([I_del, I_aux, I_prod])
-    kx = np.concatenate([np.repeat(I_d, m), I_d, np.repeat(I_pi, n) if full else I_pi])
+    kx = np.concatenate([np.repeat(I_d, m), I_d, kx_prod if support is not None else I_pi])
     ky = np.concatenate([I_pi, I_t, ky_prod])
     branch = np.concatenate([I_pi, I_t, I_d])
     return kp, kx, ky, branch, q_map
@@ -231,17 +238,41 @@ def _paper_rows(
     return kp, kx, ky, branch, r_coef
 
 
-def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndarray] | None = None) -> Relaxation:
+def product_support(inst: CodesignInstance, products: str = "auto") -> np.ndarray | None:
+    """The ``(s, s')`` pairs that get the full products ``pi[s][a] t[s']`` (for every ``a``), or ``None`` (compact ``q``).
+
+    A pair is in the support when ``P[a][s][s'] > 0`` for some ``a``: the other pairs never enter a
+    certificate row. Its products exist for every action, so the RLT equality ``sum_a w = t[s']`` stays
+    exact; on a sparse ``P`` this is ``M`` times the number of nonzero pairs instead of ``N M N``.
+
+    :param inst: the instance.
+    :param products: ``"auto"`` (full while ``M * |support| <= FULL_PRODUCTS_MAX``), ``"full"``, ``"compact"``
+        or ``"dense"`` (every pair, the form before sparsity was exploited; for comparisons).
+    """
+    if products not in ("auto", "full", "compact", "dense"):
+        raise ValueError(f"products must be 'auto', 'full', 'compact' or 'dense', got {products!r}")
+    if row_kind(inst) != "next" or products == "compact":
+        return None
+    if products == "dense":
+        return np.ones((inst.n_states, inst.n_states), dtype=bool)
+    support = np.any(inst.P > 0, axis=0)  # [s][s']
+    if products == "auto" and inst.n_actions * int(support.sum()) > FULL_PRODUCTS_MAX:
+        return None
+    return support
+
+
+def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndarray] | None = None, products: str = "auto") -> Relaxation:
     """Assemble the static part of the McCormick LP for ``inst``.
 
     :param inst: the instance.
     :param d_bounds: valid bounds on ``d`` (default: :func:`.flow_bounds.occupation_bounds`).
+    :param products: next_state product form, see :func:`product_support`.
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     kind = row_kind(inst)
     agg = kind != "paper"
-    full = kind == "next" and n * m * n <= FULL_PRODUCTS_MAX
-    ix, nv = _variable_layout(inst, kind, full)
+    support = product_support(inst, products)
+    ix, nv = _variable_layout(inst, kind, support)
     I_pi, I_t, I_d, I_del, I_y, I_aux = ix["pi"], ix["t"], ix["d"], ix["delta"], ix["y"], ix["aux"]
     c = np.zeros(nv)
     c[I_del] = inst.mdp.cost.reshape(-1)
@@ -254,7 +285,7 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
     r_coef = None
     q_map = None
     if agg:
-        kp, kx, ky, branch, q_map = _aggregated_rows(inst, lp, ix, kind, full)
+        kp, kx, ky, branch, q_map = _aggregated_rows(inst, lp, ix, kind, support)
     else:
         groups += [I_t[s * lv : (s + 1) * lv] for s in range(n)]
         kp, kx, ky, branch, r_coef = _paper_rows(inst, lp, ix)
@@ -292,7 +323,8 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
     )
 
 
-#: next_state: the full products ``pi[s][a] t[s']`` (tighter, with RLT) up to this many, else the aggregated ``q``.
+#: next_state: the full products ``pi[s][a] t[s']`` on the support of ``P`` (tighter, with RLT) up to this many
+#: (:func:`product_support`), else the aggregated ``q``.
 FULL_PRODUCTS_MAX = 600
 #: Above this many dense entries (variables x rows) the McCormick LP is not built (memory).
 MAX_DENSE_ENTRIES = 30_000_000
@@ -310,12 +342,13 @@ def relaxation_size(inst: CodesignInstance) -> tuple[int, int]:
         k = n * m + 2 * n * lv
         neq = 6 * n
     else:
-        full = kind == "next" and n * m * n <= FULL_PRODUCTS_MAX
-        nq = n * m if kind == "next" and not full else 0
-        n_prod = n * m * n if full else n * m
+        support = product_support(inst)
+        nq = n * m if kind == "next" and support is None else 0
+        n_pairs = int(support.sum()) if support is not None else 0
+        n_prod = m * n_pairs if support is not None else n * m
         nv = 2 * n * m + n_prod + n * lv + 3 * n + nq
         k = n * m + n_prod + n
-        neq = 6 * n + nq + (n * n if full else 0)
+        neq = 6 * n + nq + n_pairs
     return nv, neq + n + 4 * k
 
 
