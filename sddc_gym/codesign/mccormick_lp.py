@@ -246,7 +246,7 @@ def product_support(inst: CodesignInstance, products: str = "auto") -> np.ndarra
     exact; on a sparse ``P`` this is ``M`` times the number of nonzero pairs instead of ``N M N``.
 
     :param inst: the instance.
-    :param products: ``"auto"`` (full while ``M * |support| <= FULL_PRODUCTS_MAX``), ``"full"``, ``"compact"``
+    :param products: ``"auto"`` (full while ``N M N <= FULL_PRODUCTS_MAX``, docs/oracle.md), ``"full"``, ``"compact"``
         or ``"dense"`` (every pair, the form before sparsity was exploited; for comparisons).
     """
     if products not in ("auto", "full", "compact", "dense"):
@@ -256,7 +256,10 @@ def product_support(inst: CodesignInstance, products: str = "auto") -> np.ndarra
     if products == "dense":
         return np.ones((inst.n_states, inst.n_states), dtype=bool)
     support = np.any(inst.P > 0, axis=0)  # [s][s']
-    if products == "auto" and inst.n_actions * int(support.sum()) > FULL_PRODUCTS_MAX:
+    # the choice stays by the dense count: on the factory rungs the sparse full form takes fewer nodes than
+    # the compact one but more time (N = 16: 738 vs 1129 nodes, 12.5 vs 10.5 s; docs/oracle.md)
+    n = inst.n_states
+    if products == "auto" and n * inst.n_actions * n > FULL_PRODUCTS_MAX:
         return None
     return support
 
@@ -323,8 +326,8 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
     )
 
 
-#: next_state: the full products ``pi[s][a] t[s']`` on the support of ``P`` (tighter, with RLT) up to this many
-#: (:func:`product_support`), else the aggregated ``q``.
+#: next_state: the full products ``pi[s][a] t[s']`` (on the support of ``P``; tighter, with RLT) while ``N M N``
+#: is at most this (:func:`product_support`), else the aggregated ``q``.
 FULL_PRODUCTS_MAX = 600
 #: Above this many dense entries (variables x rows) the McCormick LP is not built (memory).
 MAX_DENSE_ENTRIES = 30_000_000
