@@ -215,9 +215,10 @@ BACKENDS: dict[str, Backend] = {
 #: The rule of ``method="auto"``, the one place to re-tune it: per norm (``"*"``: any other), rungs
 #: ``(largest N, method)`` tried in order. Decided from ``benchmarks/oracle_scaling.py`` (docs/oracle.md, "auto").
 AUTO_RULE: dict[str, tuple[tuple[float, str], ...]] = {
-    # measured with main's rewritten McCormick B&B (docs/oracle.md, "auto"): it beats SCIP 1.5-2.4x at N = 2..8 and
-    # reaches a smaller gap at N = 10; beyond N = 10 nothing was measured and the McCormick default is kept
-    "*": ((float("inf"), "mccormick"),),
+    # benchmarks/oracle_scaling.py (docs/oracle.md, "auto"): McCormick beats SCIP 1.2-3.3x on random N = 2..9 and on
+    # factory rungs 2..16 (rung 16: 20 s vs 68 s); from rung 32 SCIP does better (rung 64 at 120 s: gap 0.9 % vs
+    # 17 %, where McCormick's root LP alone outlasts the limit)
+    "*": ((16, "mccormick"), (float("inf"), "scip")),
     # the printed norm: SCIP was 2.2x faster at N = 6; at N = 2..4 the two were within 0.1 s (one seed each)
     "paper": ((4, "mccormick"), (float("inf"), "scip")),
 }
