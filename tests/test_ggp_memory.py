@@ -6,6 +6,7 @@ compilation, in a fresh process so that the maximum resident set size is this co
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import time
@@ -17,18 +18,26 @@ from sddc_gym.codesign.ggp import MAX_COMPILE_GB, compile_memory_gb
 from sddc_gym.factory import rung_instance
 
 MEASURE = """
-import resource, sys
 from sddc_gym.codesign import random_instance
 from sddc_gym.codesign.flow_bounds import occupation_bounds
 from sddc_gym.codesign.ggp import _formulation
+
+def status_kb(key):
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith(key))
+
 inst = random_instance(8, 3, 3, 0, norm="next_state")
-before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+import cvxpy  # imported (and any first-run JIT compilation done) before the peak is reset
+with open("/proc/self/clear_refs", "w") as f:
+    f.write("5")  # resets VmHWM: the peak below is the compilation's, not the imports'
+base = status_kb("VmRSS:")
 form = _formulation(inst, "policy", 1e-7, *occupation_bounds(inst))
 form.solve_box(form.box0)
-print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1e6)
+print((status_kb("VmHWM:") - base) / 1e6)
 """
 
 
+@pytest.mark.skipif(not os.access("/proc/self/clear_refs", os.W_OK), reason="needs Linux /proc/self/clear_refs to reset the peak RSS")
 def test_predicted_compile_memory_matches_a_measurement_within_2x():
     out = subprocess.run([sys.executable, "-c", MEASURE], capture_output=True, text=True, timeout=300, check=True)
     measured_gb = float(out.stdout.strip().splitlines()[-1])
