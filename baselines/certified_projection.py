@@ -1,4 +1,7 @@
-"""A final certified projection of a learned policy pair (``ppo-certificate`` and ``ppo-certificate-mf``).
+"""A final projection of a learned policy pair onto the certificate (``ppo-certificate`` and ``ppo-certificate-mf``).
+
+With a known model the projected pair meets the true certificate; with the estimated model (``-mf``) it meets
+the pessimistic one, a 95 % confidence statement about the true model, not a proof.
 
 PPO ends near, not on, the constrained optimum: its forklift rows keep some probability on costly
 actions and its power rows some slack or some excess. Power does not move the forklift, so for a
