@@ -382,7 +382,8 @@ def save_resume_point(model: Any, run_dir: Path, manifest: dict[str, Any], keep:
 def rewind(run_dir: Path, point: dict[str, Any], manifest: dict[str, Any]) -> None:
     """Cut the run's history back to the resume point: what the killed process wrote after it is dropped.
 
-    Checkpoints and resume pairs after it are deleted, ``monitor.csv`` is truncated to its size
+    Temporary files of atomic writes the kill cut short are removed, checkpoints and resume pairs
+    after it are deleted, ``monitor.csv`` is truncated to its size
     then, TensorBoard events after its step are purged, and ``tb/run_1`` exists so SB3 (with
     ``reset_num_timesteps=False``) continues that run.
 
@@ -391,6 +392,10 @@ def rewind(run_dir: Path, point: dict[str, Any], manifest: dict[str, Any]) -> No
     :param manifest: the new manifest (its ``resume_points`` are trimmed).
     """
     steps = int(point["steps"])
+    for folder in (run_dir, run_dir / "checkpoints", run_dir / RESUME_DIR):
+        for path in folder.glob(".*.tmp"):  # an atomic write the kill cut short (sddc_gym._io's temporary names)
+            if path.is_file():
+                path.unlink()
     for n, path in [(int(m.group(1)), p) for p in (run_dir / "checkpoints").glob("model_*_steps.zip") if (m := _STEPS.search(p.name))]:
         if n > steps:
             path.unlink()
