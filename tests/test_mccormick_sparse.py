@@ -38,7 +38,7 @@ CASES = [("rung8", lambda: rung_instance(8)), ("random_sparse0", lambda: _sparse
 def test_sparse_rows_and_rlt_are_exact_at_product_points(name, make):
     inst = make()
     n, m = inst.n_states, inst.n_actions
-    rel = build_relaxation(inst, products="full")
+    rel = build_relaxation(inst, products="full", flow_rows=False)
     support = product_support(inst, "full")
     assert support is not None and rel.kp.size - n * m - n == m * int(support.sum()) < n * m * n
     if name.startswith("random"):  # some supported pair lacks some action: the completion over a is exercised
@@ -59,8 +59,8 @@ def test_sparse_rows_and_rlt_are_exact_at_product_points(name, make):
     np.testing.assert_allclose(rel.A_eq[rlt] @ x, rel.b_eq[rlt], rtol=0, atol=1e-12)
 
 
-def _root_bound(inst, products: str) -> float:
-    rel = build_relaxation(inst, products=products)
+def _root_bound(inst, products: str, flow_rows: bool = False) -> float:
+    rel = build_relaxation(inst, products=products, flow_rows=flow_rows)
     model = McCormickModel(inst, rel)
     root = model.root()
     assert root is not None
@@ -80,4 +80,6 @@ def test_sparse_root_bound_is_valid_tight_and_the_optimum_matches_scip(name, mak
     assert sparse <= scip.cost + tol and sparse <= mc.cost + tol
     assert sparse >= compact - tol  # the P-weighted sum of the w envelopes is the envelope of pi q
     assert abs(sparse - dense) <= tol  # absent products enter no row
+    flow = _root_bound(inst, "auto", flow_rows=True)  # the flow rows only add valid rows (tests/test_flow_rows.py)
+    assert compact - tol <= flow <= scip.cost + tol
     assert abs(mc.cost - scip.cost) <= 1e-4 * abs(scip.cost) + 1e-6

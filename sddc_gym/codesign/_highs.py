@@ -16,6 +16,10 @@ import highspy
 import numpy as np
 
 _BANNER_DONE = False
+#: A cold solve (no basis) of an LP with at least this many rows plus columns runs HiGHS's interior point
+#: method with crossover instead of the dual simplex: on factory rung 64's occupation-form root LP (5504
+#: columns, 19072 rows) 1.3 s against 5.0 s, and crossover leaves the basis that warm-starts the children.
+COLD_IPM_MIN_SIZE = 10_000
 #: HiGHS's own default for ``simplex_iteration_limit`` (the largest ``int``).
 _NO_LIMIT = 2**31 - 1
 
@@ -195,9 +199,17 @@ class PatternLP:
         # HiGHS checks time_limit against the object's run time summed over all its runs, not this run's
         h.setOptionValue("time_limit", h.getRunTime() + float(max(time_limit, 1e-3)) if np.isfinite(time_limit) else np.inf)
         h.setOptionValue("simplex_iteration_limit", _NO_LIMIT if iteration_limit is None else max(int(iteration_limit), 0))
+        cold = basis is None and self.m + self.n >= COLD_IPM_MIN_SIZE
         if basis is not None:
             h.setBasis(basis)
+        elif cold:  # interior point with crossover: a basis for the children's warm starts, 4x faster cold
+            h.setOptionValue("solver", "ipm")
+            h.setOptionValue("presolve", "on")
+            h.setOptionValue("run_crossover", "on")
         h.run()
+        if cold:
+            h.setOptionValue("solver", "choose")
+            h.setOptionValue("presolve", "off")
         st = h.getModelStatus()
         iterations = int(h.getInfo().simplex_iteration_count)
         trivial = float(np.sum(np.minimum(c * col_lo, c * col_hi)))

@@ -333,3 +333,89 @@ def polish(inst: CodesignInstance, cand: Candidate, maxiter: int = 200, deadline
         return cand
     new = candidate_from_pi(inst, split(x)[0])
     return new if new is not None and new.cost < cand.cost else cand
+
+
+def cheapest_power(inst: CodesignInstance, outage: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per state, the cheapest power mix whose effective outage is at most ``outage[s]``, and its cost.
+
+    The LP ``min c_p . u[s]`` over the simplex with ``theta[s] . u[s] <= outage[s]`` has a vertex optimum:
+    one level, or two levels mixed so that the outage row is tight; all are enumerated, vectorised.
+
+    :param inst: the instance.
+    :param outage: shape ``(N,)``, clipped to ``[min_l theta[s][l], max_l theta[s][l]]``.
+    :return: ``(u, cost)`` of shapes ``(N, L)`` and ``(N,)``.
+    """
+    theta, cp = inst.theta, inst.channel.power_cost
+    n, lv = theta.shape
+    t = np.clip(outage, theta.min(axis=1), theta.max(axis=1))[:, None, None]
+    hi, lo = theta[:, :, None], theta[:, None, :]  # pair (i, j): theta_i > t >= theta_j
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = np.where(hi > lo, (t - lo) / (hi - lo), 0.0)
+    ok = (hi >= t) & (lo <= t) & (w >= 0.0) & (w <= 1.0)  # i == j: a single level with theta_i == t, or below it
+    ok |= np.eye(lv, dtype=bool)[None] & (lo <= t)
+    w = np.where(np.eye(lv, dtype=bool)[None], 1.0, w)
+    cost = np.where(ok, w * cp[None, :, None] + (1.0 - w) * cp[None, None, :], np.inf).reshape(n, -1)
+    best = np.argmin(cost, axis=1)
+    i, j = np.divmod(best, lv)
+    u = np.zeros((n, lv))
+    wb = w.reshape(n, -1)[np.arange(n), best]
+    np.add.at(u, (np.arange(n), i), wb)
+    np.add.at(u, (np.arange(n), j), 1.0 - wb)
+    return u, cost[np.arange(n), best]
+
+
+def candidate_from_outage(inst: CodesignInstance, outage: np.ndarray) -> Candidate | None:
+    """The best forklift policy for fixed per-state outages, re-certified exactly (``next_state`` heuristic).
+
+    With ``theta_eff = outage`` fixed, the co-design problem is an LP in the occupation ``delta``: the cost
+    is ``sum delta (c + lambda g(outage))`` with ``g`` from :func:`cheapest_power`, and row ``s`` times
+    ``d[s]`` is ``sum_a delta[s][a] (P[a][s] . outage - threshold) <= 0``. Its ``pi = delta / d`` then gets
+    the exact power best response (:func:`candidate_from_pi`), which is never worse than ``g``.
+
+    :param inst: the instance (``next_state`` norm).
+    :param outage: per-state effective outage, shape ``(N,)``.
+    :return: a certified candidate, or ``None`` if the LP or the re-certification is infeasible.
+    """
+    n, m = inst.n_states, inst.n_actions
+    theta = inst.theta
+    t = np.clip(np.asarray(outage, dtype=float), theta.min(axis=1), theta.max(axis=1))
+    _, g = cheapest_power(inst, t)
+    q = np.einsum("ast,t->sa", inst.P, t)  # q[s][a] = P[a][s] . t
+    A_flow, b_flow = flow_matrix(inst)
+    A_row = np.zeros((n, n * m))
+    A_row[np.repeat(np.arange(n), m), np.arange(n * m)] = (q - (inst.threshold - FEAS_MARGIN)).reshape(-1)
+    c = (inst.mdp.cost + inst.weight * g[:, None]).reshape(-1)
+    top = float(np.max(np.abs(c)))
+    global _BR_HIGHS
+    if _BR_HIGHS is None:
+        _BR_HIGHS = new_highs()
+        _BR_HIGHS.setOptionValue("primal_feasibility_tolerance", 1e-10)
+        _BR_HIGHS.setOptionValue("dual_feasibility_tolerance", 1e-10)
+    res = solve_dense(
+        _BR_HIGHS,
+        c / top if top > 0 else c,
+        np.vstack([A_flow, A_row]),
+        np.concatenate([b_flow, np.full(n, -np.inf)]),
+        np.concatenate([b_flow, np.zeros(n)]),
+        np.zeros(n * m),
+        np.ones(n * m),
+    )
+    if res.status != "optimal" or res.x is None:
+        return None
+    fallback = np.eye(m)[np.argmin(q, axis=1)]  # states the LP leaves without mass: the least-outage action
+    return candidate_from_pi(inst, policy_from_occupation(res.x.reshape(n, m), fallback))
+
+
+def improve_by_outage(inst: CodesignInstance, cand: Candidate, rounds: int = 10) -> Candidate:
+    """Alternate the two exact LPs (power for fixed ``pi``, ``pi`` for fixed outage) while the cost falls.
+
+    :param inst: the instance (``next_state`` norm).
+    :param cand: a certified candidate.
+    :param rounds: at most this many alternations.
+    """
+    for _ in range(rounds):
+        new = candidate_from_outage(inst, (cand.u * inst.theta).sum(axis=1))
+        if new is None or new.cost >= cand.cost * (1.0 - 1e-12):
+            break
+        cand = new
+    return cand

@@ -17,6 +17,12 @@ All flow and cost terms are linear in ``delta[s][a] = d[s] pi[s][a]`` and
     q[s][a]     = sum_s' P[a][s][s'] t[s']              (linear in t; its box follows the t box)
     w[s][a]     = pi[s][a] q[s][a]  (certificate row s: sum_a w[s][a] <= threshold)
 
+``next_state`` with the flow rows (the default on sparse ``P``; ``F`` is the flow from ``s`` to ``s'``)::
+
+    F[s][s'] = sum_a P[a][s][s'] delta[s][a]            (linear in delta)
+    X[s][s'] = F[s][s'] t[s']     (row s times d[s]: sum_s' X[s][s'] <= threshold d[s];
+                                   flow equality of s' times t[s']: alpha sum_s X[s][s'] = z[s'] - (1 - alpha) D0[s'] t[s'])
+
 ``aggregated_factor`` is ``aggregated`` with another right-hand side. Every row uses the
 instance's ``threshold`` (``xi_F(T)`` tightened by the bound level) as its right-hand side.
 
@@ -44,7 +50,7 @@ import numpy as np
 
 from ._highs import PatternLP
 from .bnb import BnBOutput, best_first
-from .exact import Candidate, candidate_from_pi, normalise_rows
+from .exact import Candidate, candidate_from_outage, candidate_from_pi, normalise_rows, policy_from_occupation
 from .flow_bounds import occupation_bounds
 from .mccormick_lp import (
     FULL_PRODUCTS_MAX,
@@ -68,6 +74,10 @@ __all__ = [
     "relaxation_too_large",
 ]
 
+#: Strong branching (:meth:`McCormickModel._strong_branch`) tries at most this many ``t`` and ``d``.
+STRONG_CANDIDATES = 16
+#: Below this best dual-weighted violation score the branching rule scores the plain violations (:func:`_choose_branch`).
+DUAL_SCORE_FLOOR = 1e-9
 #: Root OBBT's work cap: simplex iterations per row and column of its LP, a deterministic budget (a time
 #: cap made the search depend on the load). Full OBBT with the incumbent's cutoff took 10, 16 and 22
 #: iterations per entry on ``random_instance(N, 3, 3, seed, tightness=0.5, norm="next_state")`` for
@@ -122,6 +132,13 @@ def _propagate(rel: Relaxation, lo: np.ndarray, hi: np.ndarray) -> bool:
         return False
     # keep a hair of slack so rounding never cuts off a feasible point
     lo[rel.d_index], hi[rel.d_index] = np.maximum(dl - 1e-10, 0.0), np.minimum(dh + 1e-10, 1.0)
+    if rel.f_index is not None and rel.f_pairs is not None:  # flow rows: F = d[s] P_pi[s][s']
+        src, dst = rel.f_pairs
+        fi = rel.f_index
+        lo[fi] = np.maximum(lo[fi], lo[rel.d_index][src] * pmin[src, dst] - 1e-12)
+        hi[fi] = np.minimum(hi[fi], hi[rel.d_index][src] * pmax[src, dst] + 1e-12)
+        if np.any(lo[fi] > hi[fi] + 1e-12):
+            return False
     if rel.r_index is not None:
         assert rel.r_coef is not None  # built together with r_index (mode paper)
         plo, phi = lo[rel.pi_index].reshape(n, m), hi[rel.pi_index].reshape(n, m)
@@ -179,14 +196,20 @@ def _choose_branch(
         v = int(cand[np.argmax(width[cand])])
         return v, 0.5 * (lo[v] + hi[v])
     viol = np.abs(x[rel.kp] - x[rel.kx] * x[rel.ky])
-    if mc_dual is not None:
-        viol = viol * mc_dual
-    score = np.zeros(rel.c.size)
-    np.add.at(score, rel.kx, viol)
-    np.add.at(score, rel.ky, viol)
-    if rel.q_index is not None and rel.q_map is not None:  # q is a linear image of t: hand its violation to the t it is made of
-        score[rel.t_index] += rel.q_map.T @ score[rel.q_index]
-    s = score[cand]
+
+    def scores(weights: np.ndarray) -> np.ndarray:
+        score = np.zeros(rel.c.size)
+        np.add.at(score, rel.kx, weights)
+        np.add.at(score, rel.ky, weights)
+        if rel.q_index is not None and rel.q_map is not None:  # q is a linear image of t: hand its violation to the t it is made of
+            score[rel.t_index] += rel.q_map.T @ score[rel.q_index]
+        return score[cand]
+
+    s = scores(viol * mc_dual) if mc_dual is not None else scores(viol)
+    if mc_dual is not None and s.max() <= DUAL_SCORE_FLOOR:
+        # a degenerate LP can leave violated envelopes binding with zero duals: bisecting the widest variable then
+        # never tightens them (factory rung 8 stalled at gap 5e-4 for 3000 nodes); score the violations instead
+        s = scores(viol)
     if s.max() <= 1e-12:
         v = int(cand[np.argmax(width[cand])])
         return v, 0.5 * (lo[v] + hi[v])
@@ -202,6 +225,7 @@ class _Box:
     lo: np.ndarray
     hi: np.ndarray
     basis: highspy.HighsBasis | None = None
+    parent_bound: float = -np.inf  # the parent's LP bound (stagnation test of strong branching)
 
 
 @dataclass
@@ -213,6 +237,7 @@ class _LPSolution:
     row_part: float
     basis: highspy.HighsBasis | None
     mc_dual: np.ndarray | None = None
+    bound: float = -np.inf  # this LP's safe bound
 
 
 class McCormickModel:
@@ -226,10 +251,12 @@ class McCormickModel:
 
     :param inst: the instance.
     :param rel: its relaxation.
+    :param deadline: ``time.perf_counter()`` value past which strong branching tries no more candidates.
     """
 
-    def __init__(self, inst: CodesignInstance, rel: Relaxation) -> None:
+    def __init__(self, inst: CodesignInstance, rel: Relaxation, deadline: float = np.inf) -> None:
         self.inst, self.rel = inst, rel
+        self.deadline = deadline  # time.perf_counter() value that also stops strong branching
         static = np.vstack([rel.A_eq, rel.A_ub])
         sr, sc = np.nonzero(static)
         self.static_values = static[sr, sc]
@@ -281,7 +308,7 @@ class McCormickModel:
             values = np.concatenate([values, rel.c[self.c_cols]])
             row_lo, row_hi = np.append(self.row_lo, -np.inf), np.append(row_hi, cut)
             basis = None
-            for v in rel.branch:
+            for v in rel.branch if rel.obbt_index is None else rel.obbt_index:
                 for sign in (1.0, -1.0):
                     if budget <= 0 or time.perf_counter() > deadline or hi[v] - lo[v] < 1e-9:
                         break
@@ -323,7 +350,8 @@ class McCormickModel:
             return res.safe_bound * rel.c_scale, _LPSolution(0.5 * (col_lo + col_hi), np.zeros(rel.c.size), -np.inf, None)
         assert res.row_dual is not None
         mc_dual = np.abs(res.row_dual[self.n_static :]).reshape(4, self.k).sum(axis=0)
-        return res.safe_bound * rel.c_scale, _LPSolution(res.x, res.reduced, res.row_part, res.basis, mc_dual)
+        bound = res.safe_bound * rel.c_scale
+        return bound, _LPSolution(res.x, res.reduced, res.row_part, res.basis, mc_dual, bound)
 
     def _reduced_cost_tighten(self, lo: np.ndarray, hi: np.ndarray, sol: _LPSolution, ub: float) -> None:
         """Shrink the box to the points whose cost may be at most ``ub`` (in place)."""
@@ -353,6 +381,8 @@ class McCormickModel:
         if choice is None:
             return None
         v, bp = choice
+        if self.rel.flow and sol.bound <= node.parent_bound + 1e-9 * (1.0 + abs(sol.bound)):
+            v, bp = self._strong_branch(lo, hi, sol, (v, bp))
         children = []
         for side in (0, 1):
             clo, chi = lo.copy(), hi.copy()
@@ -361,8 +391,49 @@ class McCormickModel:
             else:
                 clo[v] = bp
             if _propagate(self.rel, clo, chi):
-                children.append(_Box(clo, chi, sol.basis))
+                children.append(_Box(clo, chi, sol.basis, sol.bound))
         return children
+
+    def _strong_branch(self, lo: np.ndarray, hi: np.ndarray, sol: _LPSolution, default: tuple[int, float]) -> tuple[int, float]:
+        """The ``t`` or ``d`` whose bisection raises the lesser child bound most (SCIP's strong branching).
+
+        Used where a node's bound did not rise above its parent's: the violation scores can then point at
+        envelopes that do not hold the bound (factory rung 8 stalled at gap 5e-4 for 3000 nodes, while
+        bisecting one ``d`` fathomed both children). The candidates are the :data:`STRONG_CANDIDATES` ``t`` and
+        ``d`` of largest ``width * (1 + violation score)``; each child LP is warm-started from the node's basis.
+
+        :param lo: the node box's lower corner (tightened).
+        :param hi: its upper corner.
+        :param sol: the node's LP solution.
+        :param default: the choice of :func:`_choose_branch`, kept unless a candidate beats it.
+        """
+        rel = self.rel
+        cand = np.concatenate([rel.t_index, rel.d_index])
+        width = hi[cand] - lo[cand]
+        cand, width = cand[width > 1e-9], width[width > 1e-9]
+        if cand.size == 0:
+            return default
+        cand = cand[np.argsort(-width, kind="stable")[:STRONG_CANDIDATES]]
+        best, best_score = default, -np.inf
+        for v in cand:
+            if time.perf_counter() > self.deadline:
+                break
+            mid = 0.5 * (lo[v] + hi[v])
+            score = np.inf
+            for side in (0, 1):
+                clo, chi = lo.copy(), hi.copy()
+                if side == 0:
+                    chi[v] = mid
+                else:
+                    clo[v] = mid
+                if not _propagate(rel, clo, chi):
+                    continue
+                out = self.bound(_Box(clo, chi, sol.basis), self.deadline)
+                if out is not None:
+                    score = min(score, out[0])
+            if score > best_score:
+                best, best_score = (int(v), float(mid)), score
+        return best
 
     def candidate(self, sol: _LPSolution, ub: float) -> Candidate | None:
         """Repair the LP solution's policy (exact power best response); ``None`` if infeasible or no cheaper than ``ub``.
@@ -372,13 +443,41 @@ class McCormickModel:
         :param sol: an LP solution.
         :param ub: the incumbent's cost.
         """
+        inst, rel = self.inst, self.rel
+        n, m = inst.n_states, inst.n_actions
+        if rel.flow:
+            return self._flow_candidate(sol, ub)
+        pi = normalise_rows(np.clip(sol.x[rel.pi_index].reshape(n, m), 0.0, None))
+        return self._repair(pi, ub)
+
+    def _repair(self, pi: np.ndarray, ub: float) -> Candidate | None:
+        """:func:`.exact.candidate_from_pi`, skipped when even the cheapest power would not beat ``ub``."""
         inst = self.inst
-        pi = normalise_rows(np.clip(sol.x[self.rel.pi_index].reshape(inst.n_states, inst.n_actions), 0.0, None))
         d = inst.occupation(pi)
         least = float(d @ ((pi * inst.mdp.cost).sum(axis=1) + inst.weight * inst.channel.power_cost.min()))
         if least >= ub * (1.0 + 1e-12) + 1e-12:
             return None
         return candidate_from_pi(inst, pi)
+
+    def _flow_candidate(self, sol: _LPSolution, ub: float) -> Candidate | None:
+        """With the flow rows: the better of ``delta``'s policy repaired and the exact LP at the node's outage ``t``.
+
+        The flow rows read ``delta``, not ``pi``, so the policy is ``delta / d``. For a fixed outage the problem
+        is an LP (:func:`.exact.candidate_from_outage`); where the LP point's ``t`` admits no certified policy,
+        it is moved half-way to the least outage.
+        """
+        inst, rel = self.inst, self.rel
+        n, m = inst.n_states, inst.n_actions
+        delta = np.clip(sol.x[rel.delta_index].reshape(n, m), 0.0, None)
+        options = [self._repair(policy_from_occupation(delta, normalise_rows(np.clip(sol.x[rel.pi_index].reshape(n, m), 0.0, None))), ub)]
+        t = sol.x[rel.t_index]
+        for step in (0.0, 0.5):
+            cand = candidate_from_outage(inst, (1.0 - step) * t + step * inst.theta.min(axis=1))
+            if cand is not None:
+                options.append(cand)
+                break
+        best = min((c for c in options if c is not None), key=lambda c: c.cost, default=None)
+        return best if best is not None and best.cost < ub else None
 
 
 def branch_and_bound(
@@ -393,6 +492,8 @@ def branch_and_bound(
     polish_fn: Callable[[Candidate], Candidate] | None = None,
     max_polish: int = 8,
     obbt: bool = True,
+    products: str = "auto",
+    flow_rows: bool | None = None,
 ) -> BnBOutput:
     """Best-first spatial B&B on the McCormick relaxation (the driver is :func:`.bnb.best_first`).
 
@@ -407,10 +508,12 @@ def branch_and_bound(
     :param polish_fn: ``Candidate -> Candidate`` local improvement applied to new incumbents.
     :param max_polish: at most this many polishing calls.
     :param obbt: optimality-based bound tightening of the root box (:meth:`McCormickModel.tighten_root`).
+    :param products: next_state product form (:func:`.mccormick_lp.product_support`).
+    :param flow_rows: next_state: the flow rows (:func:`.mccormick_lp.build_relaxation`; ``None``: the default).
     """
     deadline = time.perf_counter() + time_limit
-    rel = build_relaxation(inst, occupation_bounds(inst, deadline=deadline))
-    model = McCormickModel(inst, rel)
+    rel = build_relaxation(inst, occupation_bounds(inst, deadline=deadline), products, flow_rows)
+    model = McCormickModel(inst, rel, deadline)
     root = model.root()
     if root is not None and obbt:
         root = model.tighten_root(root, incumbent.cost if incumbent is not None else np.inf, deadline)

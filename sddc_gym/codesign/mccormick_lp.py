@@ -33,6 +33,7 @@ class Relaxation:
     q_map: np.ndarray | None  # (N*M, N): q = q_map @ t
     pi_index: np.ndarray
     d_index: np.ndarray
+    delta_index: np.ndarray
     P: np.ndarray
     base_flow: np.ndarray
     alpha: float
@@ -43,9 +44,13 @@ class Relaxation:
     n_states: int
     n_actions: int
     c_scale: float = 1.0  # the LP minimises c / c_scale; node bounds are scaled back
+    flow: bool = False  # next_state: with the flow rows (:func:`_flow_rows`)
+    obbt_index: np.ndarray | None = None  # variables of root OBBT (``None``: the branching variables)
+    f_index: np.ndarray | None = None  # flow rows: F[pair] = d[s] P_pi[s][s'] for the support pairs (s, s')
+    f_pairs: tuple[np.ndarray, ...] | None = None
 
 
-_VARIABLE_BLOCKS = ("pi", "t", "d", "delta", "y", "aux", "prod", "q")
+_VARIABLE_BLOCKS = ("pi", "t", "d", "delta", "y", "aux", "prod", "q", "flow", "xprod")
 
 
 class _LPBuilder:
@@ -84,19 +89,23 @@ class _LPBuilder:
         self.eq_rhs.extend(rhs)
 
 
-def _variable_layout(inst: CodesignInstance, kind: str, support: np.ndarray | None) -> tuple[dict[str, np.ndarray], int]:
+def _variable_layout(
+    inst: CodesignInstance, kind: str, support: np.ndarray | None, flow: bool = False
+) -> tuple[dict[str, np.ndarray], int]:
     """Index ranges of the LP's variable blocks (:data:`_VARIABLE_BLOCKS`) and their total count.
 
     aggregated/next_state: ``t`` = t, ``aux`` = z, ``prod`` = w; paper: ``t`` = u, ``aux`` = r,
-    ``prod`` = m; next_state only: ``q``.
+    ``prod`` = m; next_state only: ``q``; the flow rows: ``flow`` = F and ``xprod`` = X.
 
     :param inst: the instance.
     :param kind: :func:`.exact.row_kind` of the instance.
     :param support: next_state with the full products: :func:`product_support` (``None``: compact ``q``).
+    :param flow: next_state: with the flow rows (:func:`_flow_rows`), one ``F`` and one ``X`` per nonzero pair of ``P``.
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     agg = kind != "paper"
     full = support is not None
+    n_flow = int(np.any(inst.P > 0, axis=0).sum()) if flow else 0
     sizes = {
         "pi": n * m,
         "t": n if agg else n * lv,
@@ -106,6 +115,8 @@ def _variable_layout(inst: CodesignInstance, kind: str, support: np.ndarray | No
         "aux": n,
         "prod": m * int(support.sum()) if support is not None else (n * m if agg else n * lv),
         "q": n * m if kind == "next" and not full else 0,
+        "flow": n_flow,
+        "xprod": n_flow,
     }
     offs, pos = {}, 0
     for key in _VARIABLE_BLOCKS:
@@ -139,7 +150,7 @@ def _common_rows(inst: CodesignInstance, lp: _LPBuilder, ix: dict[str, np.ndarra
 
 
 def _aggregated_rows(
-    inst: CodesignInstance, lp: _LPBuilder, ix: dict[str, np.ndarray], kind: str, support: np.ndarray | None
+    inst: CodesignInstance, lp: _LPBuilder, ix: dict[str, np.ndarray], kind: str, support: np.ndarray | None, flow: bool = False
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """Certificate rows of the aggregated and next_state modes (products ``w``, RLT equalities).
 
@@ -148,11 +159,12 @@ def _aggregated_rows(
     :param ix: variable layout.
     :param kind: ``"source"`` or ``"next"``.
     :param support: next_state with the full products: :func:`product_support` (``None``: compact ``q``).
+    :param flow: next_state: add the flow rows (:func:`_flow_rows`).
     :return: ``(kp, kx, ky, branch, q_map)``: product/factor indices, branching variables, ``q = q_map t``.
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     P, theta = inst.P, inst.theta
-    I_pi, I_t, I_d, I_del, I_y, I_aux, I_prod, I_q = (ix[k] for k in _VARIABLE_BLOCKS)
+    I_pi, I_t, I_d, I_del, I_y, I_aux, I_prod, I_q = (ix[k] for k in _VARIABLE_BLOCKS[:8])
     q_map = None
     kx_prod = I_pi
     lp.lo[I_t], lp.hi[I_t] = theta.min(axis=1), theta.max(axis=1)
@@ -170,11 +182,7 @@ def _aggregated_rows(
     elif support is not None:
         # w[s][a][s'] = pi[s][a] t[s'] for the (s, s') of the support, every a (order s, a, s'), with the
         # RLT equalities sum_a w[s][a][s'] = t[s'] (exact: sum_a pi[s] = 1 and all M products exist)
-        srow, scol = np.nonzero(support)  # row-major: pairs grouped by s, s' increasing
-        deg = support.sum(axis=1)
-        start = np.concatenate([[0], np.cumsum(m * deg)])  # products of state s: I_prod[start[s]:start[s + 1]]
-        pos = start[srow] + (np.arange(srow.size) - np.concatenate([[0], np.cumsum(deg)])[srow])  # a = 0
-        w_of = pos[:, None] + deg[srow][:, None] * np.arange(m)[None, :]  # [pair][a] product offset
+        srow, scol, w_of = _support_layout(support, m)
         blk = np.zeros((srow.size, lp.nv))
         blk[np.arange(srow.size)[:, None], I_prod[w_of]] = 1.0
         blk[np.arange(srow.size), I_t[scol]] = -1.0
@@ -201,8 +209,61 @@ def _aggregated_rows(
     kp = np.concatenate([I_del, I_aux, I_prod])
     kx = np.concatenate([np.repeat(I_d, m), I_d, kx_prod if support is not None else I_pi])
     ky = np.concatenate([I_pi, I_t, ky_prod])
+    if flow:
+        kp, kx, ky = (np.concatenate([a, b]) for a, b in zip((kp, kx, ky), _flow_rows(inst, lp, ix), strict=True))
     branch = np.concatenate([I_pi, I_t, I_d])
     return kp, kx, ky, branch, q_map
+
+
+def _support_layout(support: np.ndarray, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Product offsets of the support pairs: ``(srow, scol, w_of)``, ``w_of[pair][a]`` (order ``s, a, s'``).
+
+    :param support: ``[s][s']`` pairs that get products.
+    :param m: number of actions.
+    """
+    srow, scol = np.nonzero(support)  # row-major: pairs grouped by s, s' increasing
+    deg = support.sum(axis=1)
+    start = np.concatenate([[0], np.cumsum(m * deg)])  # products of state s: I_prod[start[s]:start[s + 1]]
+    pos = start[srow] + (np.arange(srow.size) - np.concatenate([[0], np.cumsum(deg)])[srow])  # a = 0
+    return srow, scol, pos[:, None] + deg[srow][:, None] * np.arange(m)[None, :]
+
+
+def _flow_rows(inst: CodesignInstance, lp: _LPBuilder, ix: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """next_state: the certificate rows in occupation form and the flow equalities times ``t`` (RLT).
+
+    Row ``s`` times ``d[s] > 0`` reads ``sum_s' X[s][s'] <= threshold d[s]`` with ``X[s][s'] = F[s][s'] t[s']`` and
+    ``F[s][s'] = sum_a P[a][s][s'] delta[s][a]``, the flow from ``s`` to ``s'`` (linear in ``delta``). The flow
+    equality of ``s'`` times ``t[s']`` is, with ``z[s'] = d[s'] t[s']``,
+    ``alpha sum_s X[s][s'] = z[s'] - (1 - alpha) D0[s'] t[s']``. Both are exact; the second ties the rows'
+    products to ``z``, hence to the power mix ``y`` the cost pays for (summed over ``s'`` the rows give
+    ``sum z - (1 - alpha) D0 . t <= alpha threshold``: the occupation-weighted outage is bounded). One
+    product per nonzero pair ``(s, s')`` of ``P``; its envelope becomes exact as the ``t`` box shrinks.
+
+    :param inst: the instance.
+    :param lp: the builder (``z`` rows already added).
+    :param ix: variable layout.
+    :return: ``(kp, kx, ky)`` of the products ``X = F t``.
+    """
+    n, m = inst.n_states, inst.n_actions
+    P = inst.P
+    I_t, I_d, I_del, I_aux, I_f, I_x = ix["t"], ix["d"], ix["delta"], ix["aux"], ix["flow"], ix["xprod"]
+    srow, scol = np.nonzero(np.any(P > 0, axis=0))
+    k = srow.size
+    blk = np.zeros((k, lp.nv))  # F[pair] = sum_a P[a][s][s'] delta[s][a]
+    blk[np.arange(k), I_f] = -1.0
+    blk[np.arange(k)[:, None], I_del[srow[:, None] * m + np.arange(m)[None, :]]] = P[:, srow, scol].T
+    lp.add_eq_block(blk, np.zeros(k))
+    blk = np.zeros((n, lp.nv))  # row s: sum_s' X[s][s'] - threshold d[s] <= 0
+    blk[srow, I_x] = 1.0
+    blk[np.arange(n), I_d] = -inst.threshold
+    lp.ub_rows.extend(blk)
+    lp.ub_rhs.extend(np.zeros(n))
+    blk = np.zeros((n, lp.nv))  # flow-RLT of s': alpha sum_s X[s][s'] - z[s'] + (1 - alpha) D0[s'] t[s'] = 0
+    blk[scol, I_x] = inst.alpha
+    blk[np.arange(n), I_aux] = -1.0
+    blk[np.arange(n), I_t] = (1.0 - inst.alpha) * inst.mdp.initial
+    lp.add_eq_block(blk, np.zeros(n))
+    return I_x, I_f, I_t[scol]
 
 
 def _paper_rows(
@@ -216,7 +277,7 @@ def _paper_rows(
     :return: ``(kp, kx, ky, branch, r_coef)``.
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
-    I_pi, I_t, I_d, I_del, I_y, I_aux, I_prod, _ = (ix[k] for k in _VARIABLE_BLOCKS)
+    I_pi, I_t, I_d, I_del, I_y, I_aux, I_prod = (ix[k] for k in _VARIABLE_BLOCKS[:7])
     r_coef = np.transpose(inst.P, (2, 1, 0)) * inst.theta.sum(axis=1)[None, :, None]  # [s'][s][a]
     for sp in range(n):
         dense = np.zeros(lp.nv)
@@ -249,8 +310,8 @@ def product_support(inst: CodesignInstance, products: str = "auto") -> np.ndarra
     :param products: ``"auto"`` (full while ``N M N <= FULL_PRODUCTS_MAX``, docs/oracle.md), ``"full"``, ``"compact"``
         or ``"dense"`` (every pair, the form before sparsity was exploited; for comparisons).
     """
-    if products not in ("auto", "full", "compact", "dense"):
-        raise ValueError(f"products must be 'auto', 'full', 'compact' or 'dense', got {products!r}")
+    if products not in PRODUCT_FORMS:
+        raise ValueError(f"products must be one of {PRODUCT_FORMS}, got {products!r}")
     if row_kind(inst) != "next" or products == "compact":
         return None
     if products == "dense":
@@ -264,18 +325,23 @@ def product_support(inst: CodesignInstance, products: str = "auto") -> np.ndarra
     return support
 
 
-def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndarray] | None = None, products: str = "auto") -> Relaxation:
+def build_relaxation(
+    inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndarray] | None = None, products: str = "auto", flow_rows: bool | None = None
+) -> Relaxation:
     """Assemble the static part of the McCormick LP for ``inst``.
 
     :param inst: the instance.
     :param d_bounds: valid bounds on ``d`` (default: :func:`.flow_bounds.occupation_bounds`).
-    :param products: next_state product form, see :func:`product_support`.
+    :param products: next_state product form of the policy rows, see :func:`product_support`.
+    :param flow_rows: next_state: add the rows in occupation form and the flow-RLT equalities (:func:`_flow_rows`);
+        ``None``: :func:`use_flow_rows`.
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     kind = row_kind(inst)
     agg = kind != "paper"
     support = product_support(inst, products)
-    ix, nv = _variable_layout(inst, kind, support)
+    flow = kind == "next" and (use_flow_rows(inst) if flow_rows is None else bool(flow_rows))
+    ix, nv = _variable_layout(inst, kind, support, flow)
     I_pi, I_t, I_d, I_del, I_y, I_aux = ix["pi"], ix["t"], ix["d"], ix["delta"], ix["y"], ix["aux"]
     c = np.zeros(nv)
     c[I_del] = inst.mdp.cost.reshape(-1)
@@ -288,13 +354,19 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
     r_coef = None
     q_map = None
     if agg:
-        kp, kx, ky, branch, q_map = _aggregated_rows(inst, lp, ix, kind, support)
+        kp, kx, ky, branch, q_map = _aggregated_rows(inst, lp, ix, kind, support, flow)
     else:
         groups += [I_t[s * lv : (s + 1) * lv] for s in range(n)]
         kp, kx, ky, branch, r_coef = _paper_rows(inst, lp, ix)
     top = float(np.max(np.abs(c))) if c.size else 0.0
     c_scale = top if top > 0 else 1.0  # a huge lambda would otherwise read as an infinite cost in HiGHS
     return Relaxation(
+        flow=flow,
+        f_index=ix["flow"] if flow else None,
+        f_pairs=np.nonzero(np.any(inst.P > 0, axis=0)) if flow else None,
+        # with the flow rows, OBBT on d is what pays most (rung 32, 120 s: gap 3.2e-4 with d only, 1.4e-3 with pi
+        # only, 3.6e-4 with every branching variable): d first, then the others while the budget lasts
+        obbt_index=np.concatenate([I_d, I_pi, I_t]) if flow else None,
         c_scale=c_scale,
         c=c / c_scale,
         A_eq=np.array(lp.eq_rows),
@@ -314,6 +386,7 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
         q_map=q_map,
         pi_index=I_pi,
         d_index=I_d,
+        delta_index=I_del,
         P=inst.P,
         base_flow=(1 - inst.alpha) * inst.mdp.initial,
         alpha=inst.alpha,
@@ -326,11 +399,35 @@ def build_relaxation(inst: CodesignInstance, d_bounds: tuple[np.ndarray, np.ndar
     )
 
 
+#: Values of ``products`` (:func:`product_support`, :func:`build_relaxation`).
+PRODUCT_FORMS = ("auto", "full", "compact", "dense")
 #: next_state: the full products ``pi[s][a] t[s']`` (on the support of ``P``; tighter, with RLT) while ``N M N``
 #: is at most this (:func:`product_support`), else the aggregated ``q``.
 FULL_PRODUCTS_MAX = 600
 #: Above this many dense entries (variables x rows) the McCormick LP is not built (memory).
 MAX_DENSE_ENTRIES = 30_000_000
+
+
+def use_flow_rows(inst: CodesignInstance) -> bool:
+    """Whether :func:`build_relaxation` adds the flow rows by default: next_state, unless ``P`` is dense and small.
+
+    Measured (docs/oracle.md, "The flow rows"): they win on every factory rung (rung 16: 39 nodes and 1.6 s
+    against 741 nodes and 5.1 s; rungs 32 and 64 close only with them) and on the random dense instances in the
+    compact regime (``N M N > FULL_PRODUCTS_MAX``); on random dense instances with the full products the
+    evidence is mixed (N = 9: 5.5 s against 14.2 s, N = 8: 13 s against 3.4 s), so those keep the LP they had.
+
+    :param inst: the instance.
+    """
+    if row_kind(inst) != "next":
+        return False
+    n, m = inst.n_states, inst.n_actions
+    density = float(np.any(inst.P > 0, axis=0).mean())
+    return density <= FLOW_ROWS_MAX_DENSITY or n * m * n > FULL_PRODUCTS_MAX
+
+
+#: The flow rows are the default when at most this fraction of the pairs ``(s, s')`` is in the support of ``P``
+#: (factory rungs: 0.125 to 0.25; random Dirichlet instances: 1).
+FLOW_ROWS_MAX_DENSITY = 0.5
 
 
 def relaxation_size(inst: CodesignInstance) -> tuple[int, int]:
@@ -352,6 +449,12 @@ def relaxation_size(inst: CodesignInstance) -> tuple[int, int]:
         nv = 2 * n * m + n_prod + n * lv + 3 * n + nq
         k = n * m + n_prod + n
         neq = 6 * n + nq + n_pairs
+        if use_flow_rows(inst):  # F and X per nonzero pair, the F rows, n flow-RLT rows and n more rows
+            n_flow = int(np.any(inst.P > 0, axis=0).sum())
+            nv += 2 * n_flow
+            k += n_flow
+            neq += n_flow + n
+            return nv, neq + 2 * n + 4 * k
     return nv, neq + n + 4 * k
 
 

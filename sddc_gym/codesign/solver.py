@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..certificate.core import CERT_TOL
-from .exact import Candidate, candidate_from_pi, least_kappa, mdp_optimum, polish
+from .exact import Candidate, candidate_from_outage, candidate_from_pi, improve_by_outage, least_kappa, mdp_optimum, polish, row_kind
 from .problem import CodesignInstance
 
 #: The concrete backends (each with a certified lower bound); see :data:`BACKENDS`.
@@ -186,7 +186,13 @@ def _run_mccormick(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, p
             {"slack": False, "stopped": "McCormick relaxation too large for the dense LP path; bound is V_mdp + lambda min c_p"},
             0.0,
         )
-    return branch_and_bound(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol), {"slack": False}, 0.0
+    opts = dict(options or {})
+    if not (opts.get("flow_rows") is None or isinstance(opts["flow_rows"], bool)):
+        raise ValueError(f"method_options: flow_rows must be True, False or None (the default), got {opts['flow_rows']!r}")
+    if not isinstance(opts.get("obbt", True), bool):
+        raise ValueError(f"method_options: obbt must be True or False, got {opts['obbt']!r}")
+    out = branch_and_bound(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol, **opts)
+    return out, {"slack": False}, 0.0
 
 
 def _run_ggp(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol, options):
@@ -207,7 +213,7 @@ def _run_scip(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progre
 
 #: The method registry (cvxpy-style): name -> backend.
 BACKENDS: dict[str, Backend] = {
-    "mccormick": Backend("mccormick", _run_mccormick),
+    "mccormick": Backend("mccormick", _run_mccormick, ("products", "flow_rows", "obbt")),
     "ggp": Backend("ggp", _run_ggp, None),
     "scip": Backend("scip", _run_scip),
 }
@@ -215,10 +221,10 @@ BACKENDS: dict[str, Backend] = {
 #: The rule of ``method="auto"``, the one place to re-tune it: per norm (``"*"``: any other), rungs
 #: ``(largest N, method)`` tried in order. Decided from ``benchmarks/oracle_scaling.py`` (docs/oracle.md, "auto").
 AUTO_RULE: dict[str, tuple[tuple[float, str], ...]] = {
-    # benchmarks/oracle_scaling.py (docs/oracle.md, "auto"): McCormick beats SCIP 1.2-3.3x on random N = 2..9 and on
-    # factory rungs 2..16 (rung 16: 20 s vs 68 s); from rung 32 SCIP does better (rung 64 at 120 s: gap 0.9 % vs
-    # 17 %, where McCormick's root LP alone outlasts the limit)
-    "*": ((16, "mccormick"), (float("inf"), "scip")),
+    # benchmarks/oracle_scaling.py (docs/oracle.md, "auto"): McCormick beats SCIP on random N = 2..10 and, with the
+    # flow rows, on every factory rung (rung 64: gap 6.7e-4 after 300 s against SCIP's 8.0e-3 after 600 s); beyond
+    # MAX_DENSE_ENTRIES its LP is not built and SCIP takes over (choose_method)
+    "*": ((float("inf"), "mccormick"),),
     # the printed norm: SCIP was 2.2x faster at N = 6; at N = 2..4 the two were within 0.1 s (one seed each)
     "paper": ((4, "mccormick"), (float("inf"), "scip")),
 }
@@ -271,8 +277,9 @@ def solve(
     :param max_nodes: node limit.
     :param time_limit: wall-clock limit in seconds.
     :param progress: show a tqdm progress bar with the bounds.
-    :param method_options: passed to the method (ggp only: ``eps``, ``branching``, ``formulation``, ``restricted_every``, ...;
-        see :func:`sddc_gym.codesign.ggp.ggp_branch_and_bound`).
+    :param method_options: passed to the method (ggp: ``eps``, ``branching``, ``formulation``, ``restricted_every``, ...;
+        see :func:`sddc_gym.codesign.ggp.ggp_branch_and_bound`; mccormick: ``products``, ``flow_rows``, ``obbt``, see
+        :func:`sddc_gym.codesign.mccormick.branch_and_bound`).
     :return: the :class:`CodesignResult`; ``method`` is the backend used, ``info["auto"]`` says why when ``method="auto"``.
     """
     _check_solve_args(method, abs_gap, rel_gap, max_nodes, time_limit)
@@ -306,9 +313,15 @@ def solve(
     if start is None:
         start = Candidate(inst.cost(pi_k, u_k), pi_k, u_k, k_min)
     small = inst.n_states * (inst.n_actions + inst.n_levels) <= POLISH_MAX_VARS
+    by_outage = row_kind(inst) == "next"
+    if by_outage:
+        start = min([start, *_outage_starts(inst, deadline)], key=lambda c: c.cost)
 
     def pol(c: Candidate) -> Candidate:
-        # SLSQP is dense (cubic in the variables): only for small instances and while time is left
+        # next_state: alternate the two exact LPs (cheap); SLSQP is dense (cubic in the variables): only for small
+        # instances; both only while time is left
+        if by_outage and time.perf_counter() < deadline:
+            c = improve_by_outage(inst, c)
         return polish(inst, c, deadline=deadline) if small and time.perf_counter() < deadline else c
 
     start = pol(start)
@@ -320,6 +333,30 @@ def solve(
     best = out.best if out.best is not None and out.best.cost <= start.cost else start
     info = {**info, **auto_info}
     return _finish(inst, best, out.lower_bound, out.nodes, t0, eps, method, out.history_lb, out.history_ub, k_min, T_max, out.closed, info)
+
+
+#: Outage points of the next_state start heuristic: ``(1 - w) theta_max + w theta_min`` for these ``w``.
+OUTAGE_START_WEIGHTS = (0.25, 0.5, 0.75, 1.0)
+
+
+def _outage_starts(inst: CodesignInstance, deadline: float) -> list[Candidate]:
+    """next_state start pairs: the exact LP at outages between the cheapest and the largest power, improved.
+
+    The first ``w`` of :data:`OUTAGE_START_WEIGHTS` whose LP is feasible is improved by alternating the two exact
+    LPs (:func:`.exact.improve_by_outage`); on factory rung 64 this gives J = 1.41849 in 0.15 s, where the
+    least-kappa pair costs 1.69.
+
+    :param inst: the instance (``next_state`` norm).
+    :param deadline: a ``time.perf_counter()`` value; no LP starts after it.
+    """
+    theta = inst.theta
+    for w in OUTAGE_START_WEIGHTS:
+        if time.perf_counter() > deadline:
+            break
+        cand = candidate_from_outage(inst, (1.0 - w) * theta.max(axis=1) + w * theta.min(axis=1))
+        if cand is not None:
+            return [improve_by_outage(inst, cand) if time.perf_counter() < deadline else cand]
+    return []
 
 
 def _finish(
