@@ -155,9 +155,10 @@ def plot(rows: list[dict[str, str]], methods: Sequence[str], path: Path) -> None
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    for m in methods:
+    for i, m in enumerate(methods):
         rs = sorted((r for r in rows if r["method"] == m and r["status"] != "infeasible"), key=lambda r: int(r["N"]))
         if not rs:
             continue
@@ -166,9 +167,13 @@ def plot(rows: list[dict[str, str]], methods: Sequence[str], path: Path) -> None
         for x, y, r in zip(xs, ys, rs):
             if r["status"] != "optimal":
                 ax.plot([x], [y], marker="o", mfc="white", color=line.get_color())
-                ax.annotate(f"gap {float(r['rel_gap']):.0e}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
+                # one label row per method, so runs of two methods stopped at the same limit stay readable
+                ax.annotate(f"gap {float(r['rel_gap']):.0e}", (x, y), textcoords="offset points", xytext=(4, 4 - 10 * i), fontsize=7)
     ax.set_xscale("log")
     ax.set_yscale("log")
+    sizes = sorted({int(r["N"]) for r in rows})
+    ax.set_xticks(sizes, [str(n) for n in sizes])
+    ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
     ax.set_xlabel("states N")
     ax.set_ylabel("seconds to rel. gap 1e-4 (hollow: time limit, gap shown)")
     ax.grid(True, which="both", alpha=0.3)
