@@ -28,6 +28,16 @@ LP_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance
 FEAS_MARGIN = 1e-11
 
 
+def _exact_highs():
+    """The reused HiGHS object of the exact LPs (best response, fixed outage), with :data:`LP_OPTIONS`'s tolerances."""
+    global _BR_HIGHS
+    if _BR_HIGHS is None:
+        _BR_HIGHS = new_highs()
+        for key, value in LP_OPTIONS.items():
+            _BR_HIGHS.setOptionValue(key, value)
+    return _BR_HIGHS
+
+
 def solve_lp(c, A_ub=None, b_ub=None, A_eq=None, b_eq=None, bounds=None):
     """``scipy.optimize.linprog(method="highs")`` with :data:`LP_OPTIONS`; returns the OptimizeResult.
 
@@ -219,13 +229,8 @@ def best_response_power(inst: CodesignInstance, pi: np.ndarray, margin: float = 
     A_ub, n_rows = power_rows(inst, P_pi)
     b_ub = np.full(n_rows, rhs)
     A_eq = np.kron(np.eye(n), np.ones((1, lv)))
-    global _BR_HIGHS
-    if _BR_HIGHS is None:
-        _BR_HIGHS = new_highs()
-        _BR_HIGHS.setOptionValue("primal_feasibility_tolerance", 1e-10)
-        _BR_HIGHS.setOptionValue("dual_feasibility_tolerance", 1e-10)
     res = solve_dense(
-        _BR_HIGHS,
+        _exact_highs(),
         c,
         np.vstack([A_ub, A_eq]),
         np.concatenate([np.full(b_ub.size, -np.inf), np.ones(n)]),
@@ -386,13 +391,8 @@ def candidate_from_outage(inst: CodesignInstance, outage: np.ndarray) -> Candida
     A_row[np.repeat(np.arange(n), m), np.arange(n * m)] = (q - (inst.threshold - FEAS_MARGIN)).reshape(-1)
     c = (inst.mdp.cost + inst.weight * g[:, None]).reshape(-1)
     top = float(np.max(np.abs(c)))
-    global _BR_HIGHS
-    if _BR_HIGHS is None:
-        _BR_HIGHS = new_highs()
-        _BR_HIGHS.setOptionValue("primal_feasibility_tolerance", 1e-10)
-        _BR_HIGHS.setOptionValue("dual_feasibility_tolerance", 1e-10)
     res = solve_dense(
-        _BR_HIGHS,
+        _exact_highs(),
         c / top if top > 0 else c,
         np.vstack([A_flow, A_row]),
         np.concatenate([b_flow, np.full(n, -np.inf)]),
