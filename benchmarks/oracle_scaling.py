@@ -168,7 +168,9 @@ def plot(rows: list[dict[str, str]], methods: Sequence[str], path: Path) -> None
             if r["status"] != "optimal":
                 ax.plot([x], [y], marker="o", mfc="white", color=line.get_color())
                 # one label row per method, so runs of two methods stopped at the same limit stay readable
-                ax.annotate(f"gap {float(r['rel_gap']):.0e}", (x, y), textcoords="offset points", xytext=(4, 4 - 10 * i), fontsize=7)
+                ax.annotate(
+                    f"gap {float(r['rel_gap']):.0e}", (x, y), textcoords="offset points", xytext=(2, -8 - 10 * i), fontsize=7, rotation=-30
+                )
     ax.set_xscale("log")
     ax.set_yscale("log")
     sizes = sorted({int(r["N"]) for r in rows})
