@@ -406,6 +406,21 @@ def candidate_from_outage(inst: CodesignInstance, outage: np.ndarray) -> Candida
     return candidate_from_pi(inst, policy_from_occupation(res.x.reshape(n, m), fallback))
 
 
+def candidate_towards_least_outage(inst: CodesignInstance, outage: np.ndarray, steps: tuple[float, ...]) -> Candidate | None:
+    """The first certified :func:`candidate_from_outage` along ``(1 - w) outage + w theta_min``, ``w`` in ``steps``.
+
+    :param inst: the instance (``next_state`` norm).
+    :param outage: the starting per-state outage, shape ``(N,)``.
+    :param steps: the weights ``w`` tried in order (``w = 1``: maximum power everywhere).
+    """
+    least = inst.theta.min(axis=1)
+    for w in steps:
+        cand = candidate_from_outage(inst, (1.0 - w) * np.asarray(outage, dtype=float) + w * least)
+        if cand is not None:
+            return cand
+    return None
+
+
 def improve_by_outage(inst: CodesignInstance, cand: Candidate, rounds: int = 10) -> Candidate:
     """Alternate the two exact LPs (power for fixed ``pi``, ``pi`` for fixed outage) while the cost falls.
 

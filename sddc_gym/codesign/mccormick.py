@@ -50,7 +50,7 @@ import numpy as np
 
 from ._highs import PatternLP
 from .bnb import BnBOutput, best_first
-from .exact import Candidate, candidate_from_outage, candidate_from_pi, normalise_rows, policy_from_occupation
+from .exact import Candidate, candidate_from_pi, candidate_towards_least_outage, normalise_rows, policy_from_occupation
 from .flow_bounds import occupation_bounds
 from .mccormick_lp import (
     FULL_PRODUCTS_MAX,
@@ -470,12 +470,7 @@ class McCormickModel:
         n, m = inst.n_states, inst.n_actions
         delta = np.clip(sol.x[rel.delta_index].reshape(n, m), 0.0, None)
         options = [self._repair(policy_from_occupation(delta, normalise_rows(np.clip(sol.x[rel.pi_index].reshape(n, m), 0.0, None))), ub)]
-        t = sol.x[rel.t_index]
-        for step in (0.0, 0.5):
-            cand = candidate_from_outage(inst, (1.0 - step) * t + step * inst.theta.min(axis=1))
-            if cand is not None:
-                options.append(cand)
-                break
+        options.append(candidate_towards_least_outage(inst, sol.x[rel.t_index], (0.0, 0.5)))
         best = min((c for c in options if c is not None), key=lambda c: c.cost, default=None)
         return best if best is not None and best.cost < ub else None
 

@@ -10,7 +10,16 @@ from typing import Any
 import numpy as np
 
 from ..certificate.core import CERT_TOL
-from .exact import Candidate, candidate_from_outage, candidate_from_pi, improve_by_outage, least_kappa, mdp_optimum, polish, row_kind
+from .exact import (
+    Candidate,
+    candidate_from_pi,
+    candidate_towards_least_outage,
+    improve_by_outage,
+    least_kappa,
+    mdp_optimum,
+    polish,
+    row_kind,
+)
 from .problem import CodesignInstance
 
 #: The concrete backends (each with a certified lower bound); see :data:`BACKENDS`.
@@ -342,21 +351,19 @@ OUTAGE_START_WEIGHTS = (0.25, 0.5, 0.75, 1.0)
 def _outage_starts(inst: CodesignInstance, deadline: float) -> list[Candidate]:
     """next_state start pairs: the exact LP at outages between the cheapest and the largest power, improved.
 
-    The first ``w`` of :data:`OUTAGE_START_WEIGHTS` whose LP is feasible is improved by alternating the two exact
-    LPs (:func:`.exact.improve_by_outage`); on factory rung 64 this gives J = 1.41849 in 0.15 s, where the
-    least-kappa pair costs 1.69.
+    The first ``w`` of :data:`OUTAGE_START_WEIGHTS` whose LP is feasible (:func:`.exact.candidate_towards_least_outage`
+    from the cheapest power's outage) is improved by alternating the two exact LPs (:func:`.exact.improve_by_outage`);
+    on factory rung 64 this gives J = 1.41849 in 0.15 s, where the least-kappa pair costs 1.69.
 
     :param inst: the instance (``next_state`` norm).
-    :param deadline: a ``time.perf_counter()`` value; no LP starts after it.
+    :param deadline: a ``time.perf_counter()`` value; nothing starts after it.
     """
-    theta = inst.theta
-    for w in OUTAGE_START_WEIGHTS:
-        if time.perf_counter() > deadline:
-            break
-        cand = candidate_from_outage(inst, (1.0 - w) * theta.max(axis=1) + w * theta.min(axis=1))
-        if cand is not None:
-            return [improve_by_outage(inst, cand) if time.perf_counter() < deadline else cand]
-    return []
+    if time.perf_counter() > deadline:
+        return []
+    cand = candidate_towards_least_outage(inst, inst.theta.max(axis=1), OUTAGE_START_WEIGHTS)
+    if cand is None:
+        return []
+    return [improve_by_outage(inst, cand) if time.perf_counter() < deadline else cand]
 
 
 def _finish(
