@@ -18,11 +18,10 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 from sddc_gym.certificate import CERT_TOL, DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES, SafetyConstants
 from sddc_gym.certificate.core import NormMode
 from sddc_gym.certificate.estimate import estimate_constants
-from sddc_gym.codesign.instances import paper_instance
-from sddc_gym.codesign.problem import CodesignInstance
 from sddc_gym.envs import OBS_MODES
 from sddc_gym.envs.sb3 import SB3VecEnvAdapter
 from sddc_gym.envs.vector import ArmForkliftVectorEnv
+from sddc_gym.model import CodesignInstance, paper_instance
 
 from .wrappers import CostPenaltyWrapper, EpisodeCostWrapper
 

@@ -36,8 +36,8 @@ import numpy as np
 import torch
 
 from sddc_gym.certificate import CERT_TOL
-from sddc_gym.codesign.problem import CodesignInstance
 from sddc_gym.kernels import sample_categorical
+from sddc_gym.model import CodesignInstance
 
 from .certificate_torch import policy_tables
 from .envs import make_vector_env

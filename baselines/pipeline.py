@@ -15,7 +15,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from sddc_gym.codesign.problem import CodesignInstance
+from sddc_gym.model import CodesignInstance
 
 from .cli import check_writable
 from .envs import certifiable, check_obs_mode, make_instance

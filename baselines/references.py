@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sddc_gym import policies
-from sddc_gym.codesign.problem import CodesignInstance
+from sddc_gym.model import CodesignInstance
 
 from .evaluation import StationaryScorable
 

@@ -8,7 +8,7 @@ from typing import Any
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecEnv
 
-from sddc_gym.codesign.problem import CodesignInstance
+from sddc_gym.model import CodesignInstance
 
 from .config import check_algo
 from .ppo_certificate import PPOCertificate

@@ -43,7 +43,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from tqdm.auto import tqdm
 
 from sddc_gym._io import atomic_write_bytes, atomic_write_text
-from sddc_gym.codesign.problem import CodesignInstance
+from sddc_gym.model import CodesignInstance
 
 from .config import check_algo, load_config
 from .envs import check_obs_mode, make_instance, make_train_env

@@ -176,9 +176,52 @@ def test_the_library_does_not_import_the_application():
 
 
 def test_imported_module_names_resolve_relative_imports():
-    """The helper itself: ``from ..certificate import x`` in ``sddc_gym.codesign.problem`` is ``sddc_gym.certificate``."""
-    path = ROOT / "sddc_gym" / "codesign" / "problem.py"
-    assert "sddc_gym.certificate" in imported_modules(path, "sddc_gym.codesign")
+    """The helper itself: ``from ..certificate import x`` in ``sddc_gym.model.instance`` is ``sddc_gym.certificate``."""
+    path = ROOT / "sddc_gym" / "model" / "instance.py"
+    assert "sddc_gym.certificate" in imported_modules(path, "sddc_gym.model")
+
+
+#: ``package -> packages it must not import``: the model sits below both of its users (the env and
+#: the oracle), and the env does not depend on the oracle (the env's instance type is the model's).
+LAYERS: dict[str, tuple[str, ...]] = {
+    "sddc_gym.envs": ("sddc_gym.codesign",),
+    "sddc_gym.model": ("sddc_gym.envs", "sddc_gym.codesign", "sddc_gym.factory", "sddc_gym.experiments"),
+}
+
+
+def layer_violations(modules: dict[str, Path], layers: dict[str, tuple[str, ...]]) -> list[str]:
+    """``"importer -> imported (line n)"`` for every import (function-level ones included) that crosses a forbidden layer."""
+    out = []
+    for name, path in modules.items():
+        for package, forbidden in layers.items():
+            if not within(name, package):
+                continue
+            for module, imported, line in imports_of(path, name):
+                target = f"{module}.{imported}" if imported is not None else module
+                if any(within(module, f) or within(target, f) for f in forbidden):
+                    out.append(f"{name} -> {target} (line {line})")
+    return out
+
+
+def test_the_env_and_the_model_do_not_import_the_oracle():
+    """``sddc_gym.envs`` imports nothing from ``sddc_gym.codesign``; ``sddc_gym.model`` imports none of its users."""
+    assert layer_violations(package_modules(), LAYERS) == []
+
+
+def test_layer_violations_are_found(tmp_path):
+    """The helper itself, on a tiny package: a function-level import and a ``from pkg import sub`` both count."""
+    pkg = tmp_path / "sddc_gym"
+    for sub in ("envs", "codesign"):
+        (pkg / sub).mkdir(parents=True)
+        (pkg / sub / "__init__.py").write_text("")
+    (pkg / "__init__.py").write_text("")
+    (pkg / "codesign" / "problem.py").write_text("X = 1\n")
+    (pkg / "envs" / "a.py").write_text("def f():\n    from ..codesign.problem import X\n    return X\n")
+    (pkg / "envs" / "b.py").write_text("from .. import codesign\n")
+    (pkg / "envs" / "c.py").write_text("from . import a\n")
+    modules = {".".join(p.relative_to(tmp_path).with_suffix("").parts).removesuffix(".__init__"): p for p in sorted(pkg.rglob("*.py"))}
+    found = layer_violations(modules, {"sddc_gym.envs": ("sddc_gym.codesign",)})
+    assert found == ["sddc_gym.envs.a -> sddc_gym.codesign.problem.X (line 2)", "sddc_gym.envs.b -> sddc_gym.codesign (line 1)"]
 
 
 def test_the_repository_stands_alone():

@@ -195,7 +195,7 @@ def test_custom_instance_protocol() -> None:
 
 
 def test_codesign_instance_plugs_in() -> None:
-    instances = pytest.importorskip("sddc_gym.codesign.instances")
+    instances = pytest.importorskip("sddc_gym.model")
     inst = instances.paper_instance()
     env = ArmForkliftEnv(instance=inst)
     obs, _ = env.reset(seed=0)

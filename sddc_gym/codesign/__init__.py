@@ -10,9 +10,9 @@ Public API::
     res = solve(paper_instance(T=0.05), method="scip")  # SCIP's nonconvex QCQP (pyscipopt)
 """
 
+from ..model import CodesignInstance, paper_instance  # the model below the oracle and the env, re-exported
 from .exact import least_kappa, mdp_optimum
-from .instances import paper_instance, random_instance
-from .problem import CodesignInstance
+from .instances import random_instance
 from .separation import DesignResult, SeparationResult, separation
 from .solver import AUTO_RULE, METHODS, SOLVE_METHODS, CodesignResult, choose_method, solve
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..certificate import PROFILE_NAMES
 from ..certificate.core import CERT_TOL
-from .problem import CodesignInstance
+from ..model import CodesignInstance
 from .separation import separation
 from .solver import SOLVE_METHODS, solve
 

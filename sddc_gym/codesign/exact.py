@@ -17,8 +17,8 @@ import numpy as np
 from scipy.optimize import linprog, minimize
 
 from ..forklift import policy_transition_matrix
+from ..model import CodesignInstance
 from ._highs import new_highs, solve_dense
-from .problem import CodesignInstance
 
 _BR_HIGHS = None  # reused HiGHS object for the power best-response LP
 

@@ -6,9 +6,9 @@ import time
 
 import numpy as np
 
+from ..model import CodesignInstance
 from ._highs import new_highs, solve_dense
 from .exact import flow_matrix
-from .problem import CodesignInstance
 
 __all__ = ["occupation_bounds"]
 

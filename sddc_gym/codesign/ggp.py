@@ -70,11 +70,11 @@ from typing import Any
 
 import numpy as np
 
+from ..model import CodesignInstance
 from .bnb import BnBOutput, best_first, gap_tolerance
 from .exact import Candidate, candidate_from_pi
 from .flow_bounds import occupation_bounds
 from .ggp_model import GGPModel, GGPPolicyModel, certificate_row_constraints, propagate_box, propagate_policy_box, secant_coefficients
-from .problem import CodesignInstance
 
 __all__ = [
     "BRANCHING",

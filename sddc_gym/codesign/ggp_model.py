@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ..model import CodesignInstance
 from .exact import row_kind
-from .problem import CodesignInstance
 
 if TYPE_CHECKING:
     import cvxpy as cp

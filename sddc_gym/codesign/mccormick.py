@@ -48,6 +48,7 @@ from dataclasses import dataclass
 import highspy
 import numpy as np
 
+from ..model import CodesignInstance
 from ._highs import PatternLP
 from .bnb import BnBOutput, best_first
 from .exact import Candidate, candidate_from_pi, candidate_towards_least_outage, normalise_rows, policy_from_occupation
@@ -60,7 +61,6 @@ from .mccormick_lp import (
     relaxation_size,
     relaxation_too_large,
 )
-from .problem import CodesignInstance
 
 __all__ = [
     "FULL_PRODUCTS_MAX",

@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..model import CodesignInstance
 from .exact import flow_matrix, row_kind
 from .flow_bounds import occupation_bounds
-from .problem import CodesignInstance
 
 
 @dataclass

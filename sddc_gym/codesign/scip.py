@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 from pyscipopt import SCIP_EVENTTYPE, Eventhdlr, Model, quicksum
 
+from ..model import CodesignInstance
 from .exact import Candidate, candidate_from_pi, least_kappa, normalise_rows
-from .problem import CodesignInstance
 
 #: SCIP's primal solutions tried for repair (best first).
 MAX_REPAIR_SOLS = 5

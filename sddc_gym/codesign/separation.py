@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 
 from ..certificate.core import CERT_TOL
+from ..model import CodesignInstance
 from .exact import best_response_power, mdp_optimum, normalise_rows, row_kind, solve_lp
-from .problem import CodesignInstance
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..certificate.core import CERT_TOL
+from ..model import CodesignInstance
 from .exact import (
     Candidate,
     candidate_from_pi,
@@ -20,7 +21,6 @@ from .exact import (
     polish,
     row_kind,
 )
-from .problem import CodesignInstance
 
 #: The concrete backends (each with a certified lower bound); see :data:`BACKENDS`.
 METHODS = ("mccormick", "ggp", "scip")

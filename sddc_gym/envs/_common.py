@@ -20,6 +20,7 @@ from .._validation import check_nonnegative_scalar, check_open_unit, check_posit
 from ..arm import ArmParameters, reference
 from ..channel import SDDCChannel
 from ..forklift import FiniteMDP
+from ..model import CodesignInstance, paper_instance
 from ._checks import check_action_range, check_reset_options, coerce_actions  # noqa: F401  (re-exported)
 
 #: Observation modes: ``"full"`` (one-hot, scaled error, age, last flag) and ``"forklift"`` (one-hot only).
@@ -41,7 +42,7 @@ MAX_N_SUB = 10_000
 
 @runtime_checkable
 class InstanceLike(Protocol):
-    """What the env needs from a co-design instance (``sddc_gym.codesign.problem.CodesignInstance`` fits).
+    """What the env needs from a co-design instance (``sddc_gym.model.CodesignInstance`` fits).
 
     :ivar mdp: the forklift MDP (:class:`~sddc_gym.forklift.FiniteMDP`).
     :ivar channel: the SDDC (:class:`~sddc_gym.channel.SDDCChannel`).
@@ -64,12 +65,10 @@ class InstanceLike(Protocol):
 
 
 def paper_env_instance(profile: str = DEFAULT_PROFILE) -> InstanceLike:
-    """The env's default: the oracle's paper instance ``sddc_gym.codesign.paper_instance(profile=profile)``.
+    """The env's default: the paper instance ``sddc_gym.model.paper_instance(profile=profile)`` (the oracle's too).
 
     :param profile: ``"proven"`` (default, ``T = 0.005 s``) or ``"paper"`` (``T = 0.05 s``).
     """
-    from ..codesign.instances import paper_instance
-
     return paper_instance(profile=check_profile(profile))
 
 
@@ -94,8 +93,6 @@ def resolve_instance(instance: Any, profile: str | None) -> Any:
     if instance is None:
         return paper_env_instance(DEFAULT_PROFILE if profile is None else profile)
     if isinstance(instance, Mapping):
-        from ..codesign.problem import CodesignInstance
-
         instance = CodesignInstance.from_dict(instance, profile)
     own = getattr(instance, "profile", None)
     if profile is not None and own is not None and own != profile:

@@ -15,8 +15,8 @@ import numpy as np
 from ..certificate import get_profile
 from ..channel import SDDCChannel, rayleigh_outage
 from ..codesign.exact import least_kappa, mdp_optimum
-from ..codesign.problem import CodesignInstance
 from ..forklift import FiniteMDP
+from ..model import CodesignInstance
 from .floor import FactoryFloor, joint_cost, joint_transitions, shadow_factor
 
 #: Certificate profile of every factory instance.

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..codesign.problem import CodesignInstance
+from ..model import CodesignInstance
 from .floor import Cell, FactoryFloor
 
 RUNGS: tuple[int, ...] = (2, 4, 8, 16, 32, 64)

@@ -1,4 +1,4 @@
-"""Co-design problem instances (docs/model.md, sections 4, 5 and 7).
+"""The co-design instance (docs/model.md, sections 4, 5 and 7).
 
 A :class:`CodesignInstance` bundles the forklift MDP, the SDDC channel, the power
 weight ``lambda``, the discount ``alpha``, the transmission interval ``T``, the
