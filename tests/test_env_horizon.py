@@ -184,3 +184,46 @@ def test_env_profiles_are_the_certificate_profiles() -> None:
     assert PROFILES == PROFILE_NAMES and ENV_DEFAULT == DEFAULT_PROFILE
     for name in PROFILES:
         assert ArmForkliftEnv(profile=name).max_episode_steps == math.ceil(8 / get_profile(name).T - 1e-9)
+
+
+# --- one T: the env's instance carries the env's interval ---------------------------------------
+
+
+@pytest.mark.parametrize(("env_id", "profile"), [(ID, "proven"), (PAPER_ID, "paper")])
+def test_the_env_instance_carries_the_env_T(env_id: str, profile: str) -> None:
+    """``gym.make(id, T=0.02)``: the oracle of the env's own instance certifies at 0.02, not at the profile's T."""
+    from sddc_gym.codesign import least_kappa, solve
+
+    env = gym.make(env_id, T=0.02)
+    inst = env.unwrapped.cfg.instance
+    assert env.unwrapped.cfg.T == inst.T == 0.02 and inst.profile == profile
+    ref = paper_instance(T=0.02, profile=profile)  # built independently, at that T from the start
+    assert ref.threshold != paper_instance(profile=profile).threshold  # the interval matters
+    res = solve(inst, time_limit=60)
+    assert (res.xi, res.threshold) == (ref.xi, ref.threshold)
+    if least_kappa(ref)[0] > ref.threshold:  # proven at 0.02: no pair meets b = 0.125 (at 0.005 one does)
+        assert res.status == "infeasible"
+        assert least_kappa(paper_instance(profile=profile))[0] <= paper_instance(profile=profile).threshold
+    else:
+        assert res.status == "optimal"
+        assert ref.is_certified(res.forklift_policy, res.power_policy, tol=1e-9)
+
+
+def test_T_moves_an_explicit_instance_and_its_vector_twin() -> None:
+    inst = paper_instance(profile="paper", slip=0.1, weight=2.0)
+    for cfg in (ArmForkliftEnv(instance=inst, T=0.01).cfg, ArmForkliftVectorEnv(2, instance=inst, T=0.01).cfg):
+        moved = cfg.instance
+        assert cfg.T == moved.T == 0.01
+        assert moved.to_dict() == paper_instance(T=0.01, profile="paper", slip=0.1, weight=2.0).to_dict()
+    assert ArmForkliftEnv(instance=inst).cfg.instance is inst  # no T: the instance as given
+
+
+def test_T_mismatch_without_with_T_is_one_error() -> None:
+    """An instance that only satisfies the protocol (no ``with_T``) cannot be moved: one ValueError naming T."""
+    from types import SimpleNamespace
+
+    base = paper_instance(profile="paper")
+    bare = SimpleNamespace(mdp=base.mdp, channel=base.channel, weight=base.weight, alpha=base.alpha, T=base.T)
+    assert ArmForkliftEnv(instance=bare, T=0.05).cfg.T == 0.05  # its own T is fine
+    with pytest.raises(ValueError, match=r"^T: 0\.02 differs from instance\.T = 0\.05"):
+        ArmForkliftEnv(instance=bare, T=0.02)

@@ -100,6 +100,30 @@ def resolve_instance(instance: Any, profile: str | None) -> Any:
     return instance
 
 
+def instance_at(instance: Any, T: float) -> Any:
+    """``instance`` at the interval ``T``: one ``T`` for the env and its instance.
+
+    An instance with ``with_T`` (``CodesignInstance``) is rebuilt through it, so its threshold,
+    ``xi`` and bound follow ``T`` and ``solve(env.unwrapped.cfg.instance)`` certifies at the env's
+    interval. An instance without it is accepted only at its own ``T``.
+
+    :param instance: a validated :class:`InstanceLike`.
+    :param T: the env's interval (s), ``> 0``.
+    :raises ValueError: the instance has another ``T`` and no ``with_T`` to move it.
+    """
+    if float(instance.T) == T:
+        return instance
+    with_T = getattr(instance, "with_T", None)
+    if not callable(with_T):
+        raise ValueError(
+            f"T: {T!r} differs from instance.T = {instance.T!r} and the instance has no with_T to move it; "
+            "pass an instance at that T or leave T unset"
+        )
+    moved = with_T(T)
+    check_instance(moved)
+    return moved
+
+
 def check_real(value: Any, field: str) -> Any:
     """Refuse booleans (``T=True`` is not a number) and non-numbers before the range checks."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
@@ -171,7 +195,8 @@ class EnvConfig:
 
     :param instance: co-design instance (:class:`InstanceLike` or its ``to_dict()`` mapping);
         ``None`` gives the paper instance of ``profile``.
-    :param T: transmission interval (s) ``> 0``; ``None`` takes ``instance.T``.
+    :param T: transmission interval (s) ``> 0``; ``None`` takes ``instance.T``. Given, the instance
+        is moved to it (``instance.with_T(T)``), so ``cfg.T == cfg.instance.T`` always.
     :param n_sub: RK4 substeps per interval, integer in ``1..MAX_N_SUB``.
     :param r_safe: radius of the safe set ``|x|_inf <= r_safe``, ``> 0``.
     :param obs_mode: ``"full"`` or ``"forklift"``.
@@ -206,10 +231,12 @@ class EnvConfig:
     def __post_init__(self) -> None:
         inst = resolve_instance(self.instance, self.profile)
         check_instance(inst)
+        if self.T is not None:
+            inst = instance_at(inst, check_positive(check_real(self.T, "T"), "T"))
         object.__setattr__(self, "instance", inst)
         own = getattr(inst, "profile", None)
         object.__setattr__(self, "profile", self.profile if self.profile is not None else own)
-        T = check_positive(inst.T if self.T is None else check_real(self.T, "T"), "T")
+        T = float(inst.T)
         object.__setattr__(self, "T", T)
         n_sub = check_positive_int(self.n_sub, "n_sub")
         if n_sub > MAX_N_SUB:
