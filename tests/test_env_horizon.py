@@ -79,20 +79,42 @@ def test_make_with_T_runs_8_seconds() -> None:
     assert _episode_length(gym.make(PAPER_ID)) == 160
 
 
-@pytest.mark.parametrize("n", [300, 2000])
-def test_make_max_episode_steps_reaches_the_env(n: int) -> None:
-    """``gym.make(id, max_episode_steps=N)``: N steps (also beyond ceil(8/T)), env horizon and spec agree."""
-    env = gym.make(ID, max_episode_steps=n)
-    assert env.unwrapped.max_episode_steps == n and env.spec.max_episode_steps == n
-    assert env.unwrapped.spec.max_episode_steps == n
-    assert _episode_length(env) == n
+def test_make_max_episode_steps_is_gymnasium_time_limit() -> None:
+    """``gym.make(id, max_episode_steps=N)``: Gymnasium consumes ``N`` and adds ``TimeLimit(N)``; the env never sees it.
+
+    So ``N`` shortens an episode (the wrapper's spec reports it) and cannot lengthen one: the env's
+    own 8 s horizon still ends it. No stack frame is read to learn ``N``.
+    """
+    env = gym.make(ID, max_episode_steps=300)
+    assert env.spec.max_episode_steps == 300 and _episode_length(env) == 300
+    assert env.unwrapped.max_episode_steps == env.unwrapped.spec.max_episode_steps == math.ceil(8 / 0.005)
+    longer = gym.make(PAPER_ID, max_episode_steps=300)  # ceil(8 / 0.05) = 160 < 300
+    assert _episode_length(longer) == 160
 
 
-def test_make_max_episode_steps_beyond_the_paper_horizon() -> None:
-    env = gym.make(PAPER_ID, max_episode_steps=300)  # ceil(8 / 0.05) = 160 < 300
-    assert _episode_length(env) == 300
+@pytest.mark.parametrize(("env_id", "seconds", "steps"), [(ID, 10.0, 2000), (PAPER_ID, 15.0, 300)])
+def test_make_episode_seconds_sets_the_horizon(env_id: str, seconds: float, steps: int) -> None:
+    """``episode_seconds`` reaches the env through ``gym.make`` (also beyond 8 s): horizon, spec and penalty agree."""
+    env = gym.make(env_id, episode_seconds=seconds)
+    T = env.unwrapped.cfg.T
+    assert steps == math.ceil(seconds / T - 1e-9)
+    assert env.unwrapped.max_episode_steps == steps and env.spec.max_episode_steps == steps
+    assert env.unwrapped.spec.max_episode_steps == steps
+    assert _episode_length(env) == steps
     # the divergence penalty counts the steps left to that horizon
-    assert env.unwrapped.cfg.penalty(np.array(100)) == pytest.approx(env.unwrapped.cfg.max_step_cost * 200)
+    assert env.unwrapped.cfg.penalty(np.array(100)) == pytest.approx(env.unwrapped.cfg.max_step_cost * (steps - 100))
+    again = gym.make(gym.envs.registration.EnvSpec.from_json(env.spec.to_json()))
+    assert again.unwrapped.max_episode_steps == steps
+
+
+def test_constructor_max_episode_steps_sets_the_horizon() -> None:
+    """Direct construction: ``max_episode_steps`` is the horizon, shorter or longer than 8 s."""
+    for n in (300, 2000):
+        env = ArmForkliftEnv(max_episode_steps=n)
+        assert env.max_episode_steps == n and _episode_length(env) == n
+    assert ArmForkliftEnv(profile="paper", max_episode_steps=300).cfg.penalty(np.array(100)) == pytest.approx(
+        ArmForkliftEnv(profile="paper").cfg.max_step_cost * 200
+    )
 
 
 def test_make_without_time_limit() -> None:
@@ -115,15 +137,31 @@ def test_make_vec_horizon_follows_T(mode: str | None) -> None:
 
 
 @pytest.mark.parametrize("mode", [None, "sync", "async"])
-def test_make_vec_max_episode_steps(mode: str | None) -> None:
+def test_make_vec_episode_seconds(mode: str | None) -> None:
     kw = {} if mode is None else {"vectorization_mode": mode}
-    venv = gym.make_vec(PAPER_ID, num_envs=2, max_episode_steps=200, **kw)
+    venv = gym.make_vec(PAPER_ID, num_envs=2, episode_seconds=10.0, **kw)  # 200 steps > ceil(8 / 0.05)
     try:
         assert _vector_episode_length(venv) == 200
         if mode == "sync":
             assert all(e.unwrapped.max_episode_steps == 200 for e in venv.envs)
     finally:
         venv.close()
+
+
+@pytest.mark.parametrize(("mode", "steps"), [(None, 200), ("sync", 160), ("async", 160)])
+def test_make_vec_max_episode_steps(mode: str | None, steps: int) -> None:
+    """Native: ``max_episode_steps`` reaches the constructor (the horizon); sync/async pass it to ``gym.make`` (a TimeLimit)."""
+    kw = {} if mode is None else {"vectorization_mode": mode}
+    venv = gym.make_vec(PAPER_ID, num_envs=2, max_episode_steps=200, **kw)
+    try:
+        assert _vector_episode_length(venv) == steps
+    finally:
+        venv.close()
+    short = gym.make_vec(PAPER_ID, num_envs=2, max_episode_steps=50, **kw)  # shorter than 8 s: the same in every mode
+    try:
+        assert _vector_episode_length(short) == 50
+    finally:
+        short.close()
 
 
 def test_vector_spec_has_the_horizon() -> None:
@@ -178,8 +216,8 @@ def test_instance_as_dict() -> None:
 
 def test_env_profiles_are_the_certificate_profiles() -> None:
     from sddc_gym.certificate.profiles import DEFAULT_PROFILE, PROFILE_NAMES, get_profile
-    from sddc_gym.envs._common import DEFAULT_PROFILE as ENV_DEFAULT
-    from sddc_gym.envs._common import PROFILES
+    from sddc_gym.envs import DEFAULT_PROFILE as ENV_DEFAULT
+    from sddc_gym.envs import PROFILES
 
     assert PROFILES == PROFILE_NAMES and ENV_DEFAULT == DEFAULT_PROFILE
     for name in PROFILES:

@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 
 import sddc_gym  # noqa: F401  (registers the envs)
-from sddc_gym.envs import ArmForkliftEnv, ArmForkliftVectorEnv
-from sddc_gym.envs._common import INFO_FIELDS
+from sddc_gym.envs import INFO_FIELDS, ArmForkliftEnv, ArmForkliftVectorEnv
 
 ID = "SDDC-ArmForklift-Paper-v0"
 MODES = ["vector_entry_point", "sync", "async"]

@@ -7,8 +7,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sddc_gym.envs import ArmForkliftEnv, ArmForkliftVectorEnv
-from sddc_gym.envs._common import MAX_N_SUB
+from sddc_gym.envs import MAX_N_SUB, ArmForkliftEnv, ArmForkliftVectorEnv
 
 BAD_ACTIONS = [
     (np.array([0.7, 1.9]), "integers"),

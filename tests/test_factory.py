@@ -255,7 +255,9 @@ def test_env_horizon_rule_and_vector_env():
         *_, terminated, truncated, _ = env.step(env.action_space.sample())
         if terminated or truncated:
             break
-    assert steps == 3 and env.unwrapped.max_episode_steps == 3
+    assert steps == 3 and env.spec.max_episode_steps == 3  # gym.make's TimeLimit(3)
+    T = env.unwrapped.cfg.T
+    assert gym.make(env_id(2), episode_seconds=3 * T).unwrapped.max_episode_steps == 3  # the env's own horizon
     venv = gym.make_vec(env_id(4), num_envs=2)
     obs, _ = venv.reset(seed=0)
     assert obs.shape[0] == 2

@@ -3,6 +3,9 @@
 * :class:`ArmForkliftEnv` - the scalar env (Pinocchio plant), ids ``SDDC-ArmForklift-v0``
   (profile ``proven``, ``T = 0.005 s``) and ``SDDC-ArmForklift-Paper-v0`` (profile ``paper``, ``T = 0.05 s``);
 * :class:`ArmForkliftVectorEnv` - its native vector env (next-step autoreset, numba kernel);
+* both build one :class:`EnvCore` (:mod:`.core`: tables, spaces, start draws, observations) from an
+  :class:`EnvConfig` (:mod:`.config`: settings, the one ``T``, the horizon) and report the infos of
+  :mod:`.info`; :mod:`.spec` keeps ``env.spec`` JSON-able;
 * :class:`SB3VecEnvAdapter` / :func:`make_sb3_vec_env` - the vector env as a Stable-Baselines3
   ``VecEnv`` (imported lazily: importing this package does not import SB3 or torch).
 """
@@ -11,10 +14,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from ._common import (
+from .arm_forklift import ArmForkliftEnv
+from .config import (
     AGE_CAP,
+    DEFAULT_PROFILE,
     EPISODE_SECONDS,
-    INFO_FIELDS,
     MAX_N_SUB,
     OBS_ERROR_CLIP,
     OBS_MODES,
@@ -23,7 +27,8 @@ from ._common import (
     InstanceLike,
     paper_env_instance,
 )
-from .arm_forklift import ArmForkliftEnv
+from .core import EnvCore
+from .info import INFO_FIELDS
 from .vector import ArmForkliftVectorEnv
 
 ENV_ID = "SDDC-ArmForklift-v0"
@@ -31,6 +36,7 @@ PAPER_ENV_ID = "SDDC-ArmForklift-Paper-v0"
 
 __all__ = [
     "AGE_CAP",
+    "DEFAULT_PROFILE",
     "ENV_ID",
     "EPISODE_SECONDS",
     "INFO_FIELDS",
@@ -42,6 +48,7 @@ __all__ = [
     "ArmForkliftEnv",
     "ArmForkliftVectorEnv",
     "EnvConfig",
+    "EnvCore",
     "InstanceLike",
     "SB3VecEnvAdapter",
     "make_sb3_vec_env",

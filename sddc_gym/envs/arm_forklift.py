@@ -10,21 +10,12 @@ import numpy as np
 from gymnasium.envs.registration import EnvSpec
 
 from ..sampling import inverse_cdf_one
-from ._common import (
-    EnvConfig,
-    build_observation,
-    check_action_range,
-    check_reset_options,
-    coerce_actions,
-    make_info,
-    make_spaces,
-    normalise_spec,
-    reset_info,
-    sample_initial_arm,
-    time_limit_of_gym_make,
-)
+from ._checks import check_action_range, check_reset_options, coerce_actions
 from ._compiled import CompiledIntegrator
 from ._pinocchio import PinocchioIntegrator
+from .core import EnvCore
+from .info import make_info, reset_info
+from .spec import normalise_spec
 
 DYNAMICS = ("pinocchio", "compiled")
 
@@ -99,7 +90,7 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     ``power_level``, ``next_forklift_state`` (``s_{k+1}``), ``tracking_error`` (``x(t_{k+1})``,
     shape ``(4,)``, unscaled), ``diverged``, ``age``, ``time`` (``t_{k+1}``), ``reset`` (False).
     Values are numpy: ``np.float64`` / ``np.int64`` scalars, 0-d ``bool`` arrays, a float64
-    ``(4,)`` array (``sddc_gym.envs._common.INFO_FIELDS``). ``reset`` returns the same keys with
+    ``(4,)`` array (``sddc_gym.envs.info.INFO_FIELDS``). ``reset`` returns the same keys with
     neutral values (cost 0, no packet, ``forklift_action = power_level = -1``, age 0, time 0,
     ``reset = True``), so every vector mode (native, ``"sync"``, ``"async"``) batches the same
     keys and dtypes, autoreset steps included. ``sddc_gym.wrappers`` sums the cost per episode
@@ -210,15 +201,13 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         :param render_mode: ``None``, ``"rgb_array"`` or ``"human"`` (needs the ``human`` extra).
         :param dynamics: ``"pinocchio"`` or ``"compiled"``.
         :param profile: ``"proven"`` (default) or ``"paper"``: the default instance and so ``T``.
-        :param config_kwargs: further :class:`~sddc_gym.envs._common.EnvConfig` fields.
+        :param config_kwargs: further :class:`~sddc_gym.envs.config.EnvConfig` fields.
         """
         if render_mode not in (None, "rgb_array", "human"):
             raise ValueError(f"render_mode: must be None, 'rgb_array' or 'human', got {render_mode!r}")
         if dynamics not in DYNAMICS:
             raise ValueError(f"dynamics: must be one of {DYNAMICS}, got {dynamics!r}")
-        if max_episode_steps is None:
-            max_episode_steps = time_limit_of_gym_make(type(self))
-        self.cfg = EnvConfig(
+        core = EnvCore.from_arguments(
             instance=instance,
             T=T,
             n_sub=n_sub,
@@ -228,12 +217,10 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
             profile=profile,
             **config_kwargs,
         )
-        cfg = self.cfg
-        # EnvConfig.__post_init__ resolves T (None: instance.T) and the horizon (None: ceil(8 s / T)).
-        T, horizon = cfg.T, cfg.max_episode_steps
-        assert T is not None and horizon is not None
-        self._T: float = T
-        self._horizon: int = horizon
+        self.core = core
+        self.cfg = cfg = core.cfg
+        self._T: float = core.T
+        self._horizon: int = core.horizon
         self._window: Any = None
         if render_mode == "human":
             from .render import HumanWindow  # matplotlib and pygame only when rendering
@@ -241,16 +228,15 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
             self._window = HumanWindow(self.metadata["render_fps"])
         self.render_mode = render_mode
         self.profile = cfg.profile
-        self.max_episode_steps = horizon
-        self.observation_space, self.action_space = make_spaces(cfg)
-        inst = cfg.instance
-        self._outage = inst.channel.outage.tolist()
-        self._cdf = np.cumsum(inst.mdp.transitions, axis=2).tolist()
-        self._d0_cdf = np.cumsum(inst.mdp.initial).tolist()
-        self._cost = cfg.step_cost_table.tolist()
+        self.max_episode_steps = core.horizon
+        self.observation_space, self.action_space = core.observation_space, core.action_space
+        # The step's draws read Python lists: one bisect on a list is ~20x faster than numpy on one row.
+        self._outage = core.outage.tolist()
+        self._cdf = core.cdf.tolist()
+        self._cost = core.cost.tolist()
         self._n_actions, self._n_levels, self._n_states = cfg.n_actions, cfg.n_levels, cfg.n_states
         integrator = PinocchioIntegrator if dynamics == "pinocchio" else CompiledIntegrator
-        self._arm = integrator(cfg.arm, T, cfg.n_sub)
+        self._arm = integrator(cfg.arm, core.T, cfg.n_sub)
         self.dynamics = dynamics
         p = cfg.arm
         self._om = 2.0 * math.pi * p.frequency
@@ -280,9 +266,7 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         return [q0 - a0 * s, q1 - a1 * s, v0 - a0 * self._om * c, v1 - a1 * self._om * c]
 
     def _obs(self) -> np.ndarray:
-        return build_observation(
-            self.cfg, np.array([self._state]), self._x[None, :], np.array([self._age]), np.array([self._last_delivered])
-        )[0]
+        return self.core.observe(np.array([self._state]), self._x[None, :], np.array([self._age]), np.array([self._last_delivered]))[0]
 
     @property
     def arm_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -309,16 +293,10 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         """
         opts = check_reset_options(options, self._n_states, None)
         super().reset(seed=seed)
-        rng = self.np_random
-        s0 = inverse_cdf_one(self._d0_cdf, rng.random())
-        q0, qd0 = sample_initial_arm(self.cfg, rng, 1)
-        q0, qd0 = q0[0], qd0[0]
-        if opts:
-            s0 = int(opts.get("forklift_state", s0))
-            q0 = opts.get("q", q0)
-            qd0 = opts.get("qd", qd0)
+        s0s, q0, qd0 = self.core.draw_start(self.np_random, 1, opts)
+        s0 = int(s0s[0])
         self._state = s0
-        self._arm.set_state(q0, qd0)
+        self._arm.set_state(q0[0], qd0[0])
         self._k = 0
         self._age = 0
         self._last_delivered = True

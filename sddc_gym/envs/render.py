@@ -12,7 +12,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Rectangle
 
 from ..arm import reference
-from ._common import EnvConfig
+from .config import EnvConfig
 
 #: Frame size in pixels (width, height).
 FRAME_SIZE = (480, 360)

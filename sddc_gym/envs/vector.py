@@ -10,7 +10,7 @@ first observation with reward 0 and both flags ``False``; its info entries are t
 (``info["reset"]`` marks it; cost 0, no packet, action and power level ``-1``, age 0, time 0), so
 nothing of the discarded step leaks into them.
 
-``info`` has the keys and dtypes of :data:`~sddc_gym.envs._common.INFO_FIELDS` plus Gymnasium's
+``info`` has the keys and dtypes of :data:`~sddc_gym.envs.info.INFO_FIELDS` plus Gymnasium's
 ``"_key"`` masks, on every ``step`` and ``reset``: the same dict Gymnasium's ``SyncVectorEnv`` /
 ``AsyncVectorEnv`` assemble from the scalar env (``vectorization_mode="sync"/"async"``).
 
@@ -29,20 +29,10 @@ from gymnasium.vector.utils import batch_space
 
 from .. import kernels
 from ..arm import reference
-from ._common import (
-    INFO_FIELDS,
-    EnvConfig,
-    add_info_masks,
-    build_observation,
-    check_action_range,
-    check_reset_options,
-    coerce_actions,
-    make_info,
-    make_spaces,
-    normalise_spec,
-    reset_info,
-    sample_initial_arm,
-)
+from ._checks import check_action_range, check_reset_options, coerce_actions
+from .core import EnvCore
+from .info import INFO_FIELDS, add_info_masks, make_info, reset_info
+from .spec import normalise_spec
 
 
 class ArmForkliftVectorEnv(VectorEnv):
@@ -61,7 +51,7 @@ class ArmForkliftVectorEnv(VectorEnv):
     :param parallel: use the multi-threaded (``prange``) kernel; default ``False`` (on a shared,
         loaded machine the threaded build was slower than the serial one); ``None`` decides by
         batch size (threads from ``kernels.PARALLEL_MIN_BATCH`` envs).
-    :param config_kwargs: further :class:`~sddc_gym.envs._common.EnvConfig` fields
+    :param config_kwargs: further :class:`~sddc_gym.envs.config.EnvConfig` fields
         (``divergence_bound``, ``init_q_noise``, ``init_qd_noise``, ``disturbance``,
         ``divergence_penalty``, ``arm``).
     :param profile: ``"proven"`` (default, ``T = 0.005 s``) or ``"paper"`` (``T = 0.05 s``).
@@ -88,7 +78,7 @@ class ArmForkliftVectorEnv(VectorEnv):
             raise ValueError(f"num_envs: must be a positive integer, got {num_envs!r}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: must be None or 'rgb_array', got {render_mode!r}")
-        self.cfg = EnvConfig(
+        core = EnvCore.from_arguments(
             instance=instance,
             T=T,
             n_sub=n_sub,
@@ -98,27 +88,21 @@ class ArmForkliftVectorEnv(VectorEnv):
             profile=profile,
             **config_kwargs,
         )
-        cfg = self.cfg
-        # EnvConfig.__post_init__ resolves T (None: instance.T) and the horizon (None: ceil(8 s / T)).
-        T, horizon = cfg.T, cfg.max_episode_steps
-        assert T is not None and horizon is not None
-        self._T: float = T
-        self._horizon: int = horizon
+        self.core = core
+        self.cfg = cfg = core.cfg
+        self._T: float = core.T
+        self._horizon: int = core.horizon
         self.profile = cfg.profile
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.parallel = parallel
-        self.max_episode_steps = horizon
-        self.single_observation_space, self.single_action_space = make_spaces(cfg)
+        self.max_episode_steps = core.horizon
+        self.single_observation_space, self.single_action_space = core.observation_space, core.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
-        inst = cfg.instance
         self._params = kernels.pack_params(cfg.arm)
-        self._outage = np.ascontiguousarray(inst.channel.outage)
-        self._cdf = np.cumsum(inst.mdp.transitions, axis=2)  # [a][s][s']
-        self._d0_cdf = np.cumsum(inst.mdp.initial)
-        self._cost = cfg.step_cost_table  # [s][a][l]
+        self._outage, self._cdf, self._cost = core.outage, core.cdf, core.cost
         B = self.num_envs
         self.q = np.zeros((B, 2))
         self.qd = np.zeros((B, 2))
@@ -161,13 +145,7 @@ class ArmForkliftVectorEnv(VectorEnv):
         opts = check_reset_options(options, self.cfg.n_states, n)
         if n == 0:
             return
-        rng = self.np_random
-        s0 = kernels.inverse_cdf(self._d0_cdf, rng.random(n))
-        q0, qd0 = sample_initial_arm(self.cfg, rng, n)
-        if opts:
-            s0 = opts.get("forklift_state", s0)
-            q0 = opts.get("q", q0)
-            qd0 = opts.get("qd", qd0)
+        s0, q0, qd0 = self.core.draw_start(self.np_random, n, opts)
         self.state[idx] = s0
         self.q[idx] = q0
         self.qd[idx] = qd0
@@ -189,7 +167,7 @@ class ArmForkliftVectorEnv(VectorEnv):
 
     def observations(self) -> np.ndarray:
         """Current observations of all sub-envs (a new float32 array)."""
-        return build_observation(self.cfg, self.state, self.x, self.age, self.last_delivered)
+        return self.core.observe(self.state, self.x, self.age, self.last_delivered)
 
     def advance(
         self, actions: np.ndarray, delivered: np.ndarray | None = None

@@ -1,8 +1,7 @@
 """Gymnasium envs of the factory rungs: the arm-forklift env on a shipped rung instance.
 
-Subclasses (not factory functions) so that ``gym.make(id, max_episode_steps=N)`` still reaches the
-env's own horizon logic (``time_limit_of_gym_make`` looks for the class being built), and so that
-``env.spec`` keeps the JSON-able kwarg ``rung`` from which ``gym.make(env.spec)`` rebuilds the env.
+Subclasses (not factory functions) so that ``env.spec`` keeps the JSON-able kwarg ``rung`` from
+which ``gym.make(env.spec)`` rebuilds the env.
 """
 
 from __future__ import annotations
