@@ -12,8 +12,8 @@ __version__ = "0.1.0"
 # String entry points: registering imports neither the env modules nor numba/SB3.
 # No max_episode_steps: an episode is 8 s of simulated time, ceil(8 / T) steps, and the env
 # truncates itself at that horizon whatever T is (gym.make(id, T=0.02) gives 400 steps).
-# gym.make(id, max_episode_steps=N) sets the env's horizon to N as well as adding TimeLimit(N);
-# env.spec.max_episode_steps reports the horizon (see ArmForkliftEnv's docstring, "Episode End").
+# gym.make(id, max_episode_steps=N) is Gymnasium's TimeLimit(N) (it can only shorten an episode);
+# gym.make(id, episode_seconds=s) sets the env's own horizon, ceil(s / T) (ArmForkliftEnv, "Episode End").
 from gymnasium.envs.registration import register as _register
 from gymnasium.envs.registration import registry as _registry
 

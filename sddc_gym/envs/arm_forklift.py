@@ -111,16 +111,18 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
 
     1. Termination (divergence): ``|x(t_{k+1})|_inf > divergence_bound`` (default ``1e3``) or
        ``x`` non-finite. ``info["diverged"]`` is ``True`` and the observation is finite.
-    2. Truncation: an episode is 8 s of simulated time, ``max_episode_steps = ceil(8 s / T)``
-       steps (1600 at the default ``T = 0.005``, 160 at ``T = 0.05``, 400 for
-       ``gym.make(id, T=0.02)``). The env truncates itself at this horizon; the ids are
-       registered without a ``TimeLimit``, so the rule holds however the env is made (scalar,
-       ``gym.make_vec`` native, ``"sync"`` or ``"async"``). ``max_episode_steps=N`` overrides
-       it: as a constructor argument, through ``gym.make_vec(id, max_episode_steps=N)``, and
-       through ``gym.make(id, max_episode_steps=N)`` (Gymnasium consumes that argument and adds
-       ``TimeLimit(N)``; the env reads the limit of the ``gym.make`` call that builds it, so
-       its horizon and divergence penalty agree with the wrapper). ``env.spec.max_episode_steps``
-       is the horizon.
+    2. Truncation: an episode is ``episode_seconds`` (default 8 s) of simulated time,
+       ``max_episode_steps = ceil(episode_seconds / T)`` steps (1600 at the default
+       ``T = 0.005``, 160 at ``T = 0.05``, 400 for ``gym.make(id, T=0.02)``). The env truncates
+       itself at this horizon; the ids are registered without a ``TimeLimit``, so the rule holds
+       however the env is made (scalar, ``gym.make_vec`` native, ``"sync"`` or ``"async"``).
+       The horizon comes from the constructor's arguments only: ``max_episode_steps=N`` (direct
+       construction, ``gym.make_vec`` native) sets it to ``N``; ``episode_seconds`` sets it in
+       every way of making the env, ``gym.make`` included. ``gym.make(id, max_episode_steps=N)``
+       is Gymnasium's own ``TimeLimit(N)``: Gymnasium consumes ``N`` (the env never sees it), so
+       it shortens an episode and cannot lengthen one past the env's horizon, and the divergence
+       penalty counts to the env's horizon. ``env.spec.max_episode_steps`` is the limit in force
+       (the wrapper's ``N``, else the env's horizon).
 
     ## Arguments
 
@@ -133,11 +135,12 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     | Parameter            | Type            | Default       | Description                                              |
     |----------------------|-----------------|---------------|----------------------------------------------------------|
     | `instance`           | co-design inst. | profile's     | anything with `mdp, channel, weight, alpha, T`, or its `to_dict()` |
-    | `T`                  | float           | `instance.T`  | transmission interval (s), > 0                           |
+    | `T`                  | float           | `instance.T`  | transmission interval (s), > 0; moves the instance to it |
     | `n_sub`              | int             | 10            | RK4 substeps per interval (at most 10 000)               |
     | `r_safe`             | float           | 0.5           | safe-set radius for `info["cost"]`                       |
     | `obs_mode`           | str             | `"full"`      | `"full"` or `"forklift"`                                 |
-    | `max_episode_steps`  | int or None     | `ceil(8/T)`   | truncation horizon                                       |
+    | `max_episode_steps`  | int or None     | `ceil(8/T)`   | truncation horizon (steps)                               |
+    | `episode_seconds`    | float           | 8.0           | horizon in simulated seconds, `ceil(episode_seconds/T)`  |
     | `divergence_bound`   | float           | 1e3           | termination threshold on `abs(x).max()`                  |
     | `divergence_penalty` | float or None   | None          | extra cost on divergence (None: worst cost x steps left) |
     | `init_q_noise`       | float           | 0.05          | half-width of the initial angle perturbation (rad)       |
@@ -170,6 +173,8 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     * v0: Initial version (docs/model.md, sections 1-4; Pinocchio plant; SDDC from the env's RNG).
       Default profile ``proven`` (``T = 0.005 s``); ``SDDC-ArmForklift-Paper-v0`` for the paper's
       ``T = 0.05 s``; registered without ``max_episode_steps`` (the env's own 8 s horizon).
+      The horizon comes from the arguments (``max_episode_steps``, ``episode_seconds``), no longer
+      from the ``gym.make`` call's frame; an explicit ``T`` moves the instance to it (one ``T``).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
@@ -196,8 +201,8 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         :param n_sub: RK4 substeps per interval (``1..MAX_N_SUB``).
         :param r_safe: safe-set radius of ``info["cost"]``.
         :param obs_mode: ``"full"`` or ``"forklift"``.
-        :param max_episode_steps: truncation horizon; ``None``: the ``TimeLimit`` of the
-            ``gym.make`` call building the env if any, else ``ceil(8 s / T)``.
+        :param max_episode_steps: truncation horizon in steps; ``None``: ``ceil(episode_seconds / T)``
+            (``episode_seconds`` is an :class:`~sddc_gym.envs.config.EnvConfig` field, default 8 s).
         :param render_mode: ``None``, ``"rgb_array"`` or ``"human"`` (needs the ``human`` extra).
         :param dynamics: ``"pinocchio"`` or ``"compiled"``.
         :param profile: ``"proven"`` (default) or ``"paper"``: the default instance and so ``T``.

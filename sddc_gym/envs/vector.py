@@ -45,15 +45,16 @@ class ArmForkliftVectorEnv(VectorEnv):
     :param n_sub: RK4 substeps per interval.
     :param r_safe: safe-set radius for ``info["cost"]``.
     :param obs_mode: ``"full"`` or ``"forklift"``.
-    :param max_episode_steps: truncation horizon; ``None`` gives ``ceil(8 s / T)`` (8 s of
-        simulated time, the scalar env's rule; ``gym.make_vec(id, max_episode_steps=N)`` passes ``N``).
+    :param max_episode_steps: truncation horizon; ``None`` gives ``ceil(episode_seconds / T)``
+        (default 8 s of simulated time, the scalar env's rule; ``gym.make_vec(id, max_episode_steps=N)``
+        passes ``N`` here).
     :param render_mode: ``None`` or ``"rgb_array"`` (renders every sub-env).
     :param parallel: use the multi-threaded (``prange``) kernel; default ``False`` (on a shared,
         loaded machine the threaded build was slower than the serial one); ``None`` decides by
         batch size (threads from ``kernels.PARALLEL_MIN_BATCH`` envs).
     :param config_kwargs: further :class:`~sddc_gym.envs.config.EnvConfig` fields
-        (``divergence_bound``, ``init_q_noise``, ``init_qd_noise``, ``disturbance``,
-        ``divergence_penalty``, ``arm``).
+        (``episode_seconds``, ``divergence_bound``, ``init_q_noise``, ``init_qd_noise``,
+        ``disturbance``, ``divergence_penalty``, ``arm``).
     :param profile: ``"proven"`` (default, ``T = 0.005 s``) or ``"paper"`` (``T = 0.05 s``).
     """
 
