@@ -7,20 +7,18 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.envs.registration import EnvSpec
 
 from ..sampling import inverse_cdf_one
 from ._checks import check_action_range, check_reset_options, coerce_actions
 from ._compiled import CompiledIntegrator
 from ._pinocchio import PinocchioIntegrator
-from .core import EnvCore
+from .core import CoreBacked, EnvCore
 from .info import make_info, reset_info
-from .spec import normalise_spec
 
 DYNAMICS = ("pinocchio", "compiled")
 
 
-class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
+class ArmForkliftEnv(CoreBacked, gym.Env[np.ndarray, np.ndarray]):
     """
     ## Description
 
@@ -178,7 +176,6 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
-    _spec: EnvSpec | None = None
 
     def __init__(
         self,
@@ -222,18 +219,14 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
             profile=profile,
             **config_kwargs,
         )
-        self.core = core
-        self.cfg = cfg = core.cfg
-        self._T: float = core.T
-        self._horizon: int = core.horizon
+        self._adopt(core)
+        cfg = core.cfg
         self._window: Any = None
         if render_mode == "human":
             from .render import HumanWindow  # matplotlib and pygame only when rendering
 
             self._window = HumanWindow(self.metadata["render_fps"])
         self.render_mode = render_mode
-        self.profile = cfg.profile
-        self.max_episode_steps = core.horizon
         self.observation_space, self.action_space = core.observation_space, core.action_space
         # The step's draws read Python lists: one bisect on a list is ~20x faster than numpy on one row.
         self._outage = core.outage.tolist()
@@ -253,15 +246,6 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         self._last_level = -1
         self._x = np.zeros(4)
         self._needs_reset = True
-
-    @property
-    def spec(self) -> EnvSpec | None:
-        """The ``EnvSpec`` given by ``gym.make``, with ``max_episode_steps`` = the env's horizon and JSON-able kwargs."""
-        return self._spec
-
-    @spec.setter
-    def spec(self, value: EnvSpec | None) -> None:
-        self._spec = normalise_spec(value, self.max_episode_steps)
 
     # --- helpers -------------------------------------------------------------------------------
 
@@ -339,6 +323,8 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         self._k += 1
         x = self._error(self._k * self._T)
         err = max(abs(x[0]), abs(x[1]), abs(x[2]), abs(x[3]))
+        # The rules of a step's outcome (divergence, cost, penalty, truncation) stand again on arrays in
+        # ArmForkliftVectorEnv.advance: Python floats keep the scalar step fast; test_env_vector holds the two together.
         diverged = not (err <= cfg.divergence_bound) or not all(map(math.isfinite, x))
         cost = 1.0 if (diverged or err > cfg.r_safe) else 0.0
         self._age = 1 if dl else self._age + 1

@@ -13,10 +13,12 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 
 from ..arm import reference
 from ..sampling import inverse_cdf
 from .config import AGE_CAP, OBS_ERROR_CLIP, EnvConfig
+from .spec import normalise_spec
 
 
 class EnvCore:
@@ -89,6 +91,39 @@ class EnvCore:
         :param out: optional float32 ``(B, obs_dim)`` buffer.
         """
         return build_observation(self.cfg, state, x, age, last_delivered, out)
+
+
+class CoreBacked:
+    """What both env classes expose of their :class:`EnvCore`, and their ``spec``: a mixin listed before the Gymnasium base.
+
+    :ivar core: the core.
+    :ivar cfg: its settings.
+    :ivar profile: the certificate profile of the instance (``None`` for none).
+    :ivar max_episode_steps: the horizon.
+    """
+
+    _spec: EnvSpec | None = None
+
+    def _adopt(self, core: EnvCore) -> None:
+        """Take the core's settings, interval and horizon (the stepping loops read ``_T`` and ``_horizon``).
+
+        :param core: the env's core.
+        """
+        self.core = core
+        self.cfg = core.cfg
+        self.profile = core.cfg.profile
+        self.max_episode_steps = core.horizon
+        self._T = core.T
+        self._horizon = core.horizon
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The ``EnvSpec`` given by ``gym.make`` / ``gym.make_vec``, with ``max_episode_steps`` = the horizon where it had none and JSON-able kwargs."""
+        return self._spec
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        self._spec = normalise_spec(value, self.max_episode_steps)
 
 
 def make_spaces(cfg: EnvConfig) -> tuple[spaces.Box, spaces.MultiDiscrete]:

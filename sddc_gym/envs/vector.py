@@ -23,19 +23,17 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from gymnasium.envs.registration import EnvSpec
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .. import kernels
 from ..arm import reference
 from ._checks import check_action_range, check_reset_options, coerce_actions
-from .core import EnvCore
+from .core import CoreBacked, EnvCore
 from .info import INFO_FIELDS, add_info_masks, make_info, reset_info
-from .spec import normalise_spec
 
 
-class ArmForkliftVectorEnv(VectorEnv):
+class ArmForkliftVectorEnv(CoreBacked, VectorEnv):
     """``num_envs`` copies of the arm-forklift env stepped as one batch.
 
     :param num_envs: number of sub-environments, positive integer.
@@ -59,7 +57,6 @@ class ArmForkliftVectorEnv(VectorEnv):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20, "autoreset_mode": AutoresetMode.NEXT_STEP}
-    _spec: EnvSpec | None = None
 
     def __init__(
         self,
@@ -89,15 +86,11 @@ class ArmForkliftVectorEnv(VectorEnv):
             profile=profile,
             **config_kwargs,
         )
-        self.core = core
-        self.cfg = cfg = core.cfg
-        self._T: float = core.T
-        self._horizon: int = core.horizon
-        self.profile = cfg.profile
+        self._adopt(core)
+        cfg = core.cfg
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.parallel = parallel
-        self.max_episode_steps = core.horizon
         self.single_observation_space, self.single_action_space = core.observation_space, core.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -119,15 +112,6 @@ class ArmForkliftVectorEnv(VectorEnv):
         self._w = np.zeros((B, 2))
         self._obs = np.zeros((B, cfg.obs_dim), dtype=np.float32)
         self._has_reset = False
-
-    @property
-    def spec(self) -> EnvSpec | None:
-        """The ``EnvSpec`` given by ``gym.make_vec``, with ``max_episode_steps`` = the horizon and JSON-able kwargs."""
-        return self._spec
-
-    @spec.setter
-    def spec(self, value: EnvSpec | None) -> None:
-        self._spec = normalise_spec(value, self.max_episode_steps)
 
     # --- low-level API (also used by the SB3 adapter) ---------------------------------------
 
@@ -211,6 +195,7 @@ class ArmForkliftVectorEnv(VectorEnv):
         np.subtract(self.q, q_ref, out=x[:, :2])
         np.subtract(self.qd, qd_ref, out=x[:, 2:])
         err = np.abs(x).max(axis=1)
+        # ArmForkliftEnv.step applies the same outcome rules on Python floats (it says there why twice).
         diverged = ~(err <= cfg.divergence_bound)  # NaN counts as diverged
         cost = ((err > cfg.r_safe) | diverged).astype(np.float64)
         self.age = np.where(dl, 1, self.age + 1)
