@@ -7,29 +7,18 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.envs.registration import EnvSpec
 
 from ..sampling import inverse_cdf_one
-from ._common import (
-    EnvConfig,
-    build_observation,
-    check_action_range,
-    check_reset_options,
-    coerce_actions,
-    make_info,
-    make_spaces,
-    normalise_spec,
-    reset_info,
-    sample_initial_arm,
-    time_limit_of_gym_make,
-)
+from ._checks import check_action_range, check_reset_options, coerce_actions
 from ._compiled import CompiledIntegrator
 from ._pinocchio import PinocchioIntegrator
+from .core import CoreBacked, EnvCore
+from .info import make_info, reset_info
 
 DYNAMICS = ("pinocchio", "compiled")
 
 
-class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
+class ArmForkliftEnv(CoreBacked, gym.Env[np.ndarray, np.ndarray]):
     """
     ## Description
 
@@ -99,7 +88,7 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     ``power_level``, ``next_forklift_state`` (``s_{k+1}``), ``tracking_error`` (``x(t_{k+1})``,
     shape ``(4,)``, unscaled), ``diverged``, ``age``, ``time`` (``t_{k+1}``), ``reset`` (False).
     Values are numpy: ``np.float64`` / ``np.int64`` scalars, 0-d ``bool`` arrays, a float64
-    ``(4,)`` array (``sddc_gym.envs._common.INFO_FIELDS``). ``reset`` returns the same keys with
+    ``(4,)`` array (``sddc_gym.envs.info.INFO_FIELDS``). ``reset`` returns the same keys with
     neutral values (cost 0, no packet, ``forklift_action = power_level = -1``, age 0, time 0,
     ``reset = True``), so every vector mode (native, ``"sync"``, ``"async"``) batches the same
     keys and dtypes, autoreset steps included. ``sddc_gym.wrappers`` sums the cost per episode
@@ -120,16 +109,18 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
 
     1. Termination (divergence): ``|x(t_{k+1})|_inf > divergence_bound`` (default ``1e3``) or
        ``x`` non-finite. ``info["diverged"]`` is ``True`` and the observation is finite.
-    2. Truncation: an episode is 8 s of simulated time, ``max_episode_steps = ceil(8 s / T)``
-       steps (1600 at the default ``T = 0.005``, 160 at ``T = 0.05``, 400 for
-       ``gym.make(id, T=0.02)``). The env truncates itself at this horizon; the ids are
-       registered without a ``TimeLimit``, so the rule holds however the env is made (scalar,
-       ``gym.make_vec`` native, ``"sync"`` or ``"async"``). ``max_episode_steps=N`` overrides
-       it: as a constructor argument, through ``gym.make_vec(id, max_episode_steps=N)``, and
-       through ``gym.make(id, max_episode_steps=N)`` (Gymnasium consumes that argument and adds
-       ``TimeLimit(N)``; the env reads the limit of the ``gym.make`` call that builds it, so
-       its horizon and divergence penalty agree with the wrapper). ``env.spec.max_episode_steps``
-       is the horizon.
+    2. Truncation: an episode is ``episode_seconds`` (default 8 s) of simulated time,
+       ``max_episode_steps = ceil(episode_seconds / T)`` steps (1600 at the default
+       ``T = 0.005``, 160 at ``T = 0.05``, 400 for ``gym.make(id, T=0.02)``). The env truncates
+       itself at this horizon; the ids are registered without a ``TimeLimit``, so the rule holds
+       however the env is made (scalar, ``gym.make_vec`` native, ``"sync"`` or ``"async"``).
+       The horizon comes from the constructor's arguments only: ``max_episode_steps=N`` (direct
+       construction, ``gym.make_vec`` native) sets it to ``N``; ``episode_seconds`` sets it in
+       every way of making the env, ``gym.make`` included. ``gym.make(id, max_episode_steps=N)``
+       is Gymnasium's own ``TimeLimit(N)``: Gymnasium consumes ``N`` (the env never sees it), so
+       it shortens an episode and cannot lengthen one past the env's horizon, and the divergence
+       penalty counts to the env's horizon. ``env.spec.max_episode_steps`` is the limit in force
+       (the wrapper's ``N``, else the env's horizon).
 
     ## Arguments
 
@@ -142,11 +133,12 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     | Parameter            | Type            | Default       | Description                                              |
     |----------------------|-----------------|---------------|----------------------------------------------------------|
     | `instance`           | co-design inst. | profile's     | anything with `mdp, channel, weight, alpha, T`, or its `to_dict()` |
-    | `T`                  | float           | `instance.T`  | transmission interval (s), > 0                           |
+    | `T`                  | float           | `instance.T`  | transmission interval (s), > 0; moves the instance to it |
     | `n_sub`              | int             | 10            | RK4 substeps per interval (at most 10 000)               |
     | `r_safe`             | float           | 0.5           | safe-set radius for `info["cost"]`                       |
     | `obs_mode`           | str             | `"full"`      | `"full"` or `"forklift"`                                 |
-    | `max_episode_steps`  | int or None     | `ceil(8/T)`   | truncation horizon                                       |
+    | `max_episode_steps`  | int or None     | `ceil(8/T)`   | truncation horizon (steps)                               |
+    | `episode_seconds`    | float           | 8.0           | horizon in simulated seconds, `ceil(episode_seconds/T)`  |
     | `divergence_bound`   | float           | 1e3           | termination threshold on `abs(x).max()`                  |
     | `divergence_penalty` | float or None   | None          | extra cost on divergence (None: worst cost x steps left) |
     | `init_q_noise`       | float           | 0.05          | half-width of the initial angle perturbation (rad)       |
@@ -179,10 +171,11 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
     * v0: Initial version (docs/model.md, sections 1-4; Pinocchio plant; SDDC from the env's RNG).
       Default profile ``proven`` (``T = 0.005 s``); ``SDDC-ArmForklift-Paper-v0`` for the paper's
       ``T = 0.05 s``; registered without ``max_episode_steps`` (the env's own 8 s horizon).
+      The horizon comes from the arguments (``max_episode_steps``, ``episode_seconds``), no longer
+      from the ``gym.make`` call's frame; an explicit ``T`` moves the instance to it (one ``T``).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
-    _spec: EnvSpec | None = None
 
     def __init__(
         self,
@@ -205,20 +198,18 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         :param n_sub: RK4 substeps per interval (``1..MAX_N_SUB``).
         :param r_safe: safe-set radius of ``info["cost"]``.
         :param obs_mode: ``"full"`` or ``"forklift"``.
-        :param max_episode_steps: truncation horizon; ``None``: the ``TimeLimit`` of the
-            ``gym.make`` call building the env if any, else ``ceil(8 s / T)``.
+        :param max_episode_steps: truncation horizon in steps; ``None``: ``ceil(episode_seconds / T)``
+            (``episode_seconds`` is an :class:`~sddc_gym.envs.config.EnvConfig` field, default 8 s).
         :param render_mode: ``None``, ``"rgb_array"`` or ``"human"`` (needs the ``human`` extra).
         :param dynamics: ``"pinocchio"`` or ``"compiled"``.
         :param profile: ``"proven"`` (default) or ``"paper"``: the default instance and so ``T``.
-        :param config_kwargs: further :class:`~sddc_gym.envs._common.EnvConfig` fields.
+        :param config_kwargs: further :class:`~sddc_gym.envs.config.EnvConfig` fields.
         """
         if render_mode not in (None, "rgb_array", "human"):
             raise ValueError(f"render_mode: must be None, 'rgb_array' or 'human', got {render_mode!r}")
         if dynamics not in DYNAMICS:
             raise ValueError(f"dynamics: must be one of {DYNAMICS}, got {dynamics!r}")
-        if max_episode_steps is None:
-            max_episode_steps = time_limit_of_gym_make(type(self))
-        self.cfg = EnvConfig(
+        core = EnvCore.from_arguments(
             instance=instance,
             T=T,
             n_sub=n_sub,
@@ -228,29 +219,22 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
             profile=profile,
             **config_kwargs,
         )
-        cfg = self.cfg
-        # EnvConfig.__post_init__ resolves T (None: instance.T) and the horizon (None: ceil(8 s / T)).
-        T, horizon = cfg.T, cfg.max_episode_steps
-        assert T is not None and horizon is not None
-        self._T: float = T
-        self._horizon: int = horizon
+        self._adopt(core)
+        cfg = core.cfg
         self._window: Any = None
         if render_mode == "human":
             from .render import HumanWindow  # matplotlib and pygame only when rendering
 
             self._window = HumanWindow(self.metadata["render_fps"])
         self.render_mode = render_mode
-        self.profile = cfg.profile
-        self.max_episode_steps = horizon
-        self.observation_space, self.action_space = make_spaces(cfg)
-        inst = cfg.instance
-        self._outage = inst.channel.outage.tolist()
-        self._cdf = np.cumsum(inst.mdp.transitions, axis=2).tolist()
-        self._d0_cdf = np.cumsum(inst.mdp.initial).tolist()
-        self._cost = cfg.step_cost_table.tolist()
+        self.observation_space, self.action_space = core.observation_space, core.action_space
+        # The step's draws read Python lists: one bisect on a list is ~20x faster than numpy on one row.
+        self._outage = core.outage.tolist()
+        self._cdf = core.cdf.tolist()
+        self._cost = core.cost.tolist()
         self._n_actions, self._n_levels, self._n_states = cfg.n_actions, cfg.n_levels, cfg.n_states
         integrator = PinocchioIntegrator if dynamics == "pinocchio" else CompiledIntegrator
-        self._arm = integrator(cfg.arm, T, cfg.n_sub)
+        self._arm = integrator(cfg.arm, core.T, cfg.n_sub)
         self.dynamics = dynamics
         p = cfg.arm
         self._om = 2.0 * math.pi * p.frequency
@@ -263,15 +247,6 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         self._x = np.zeros(4)
         self._needs_reset = True
 
-    @property
-    def spec(self) -> EnvSpec | None:
-        """The ``EnvSpec`` given by ``gym.make``, with ``max_episode_steps`` = the env's horizon and JSON-able kwargs."""
-        return self._spec
-
-    @spec.setter
-    def spec(self, value: EnvSpec | None) -> None:
-        self._spec = normalise_spec(value, self.max_episode_steps)
-
     # --- helpers -------------------------------------------------------------------------------
 
     def _error(self, t: float) -> list[float]:
@@ -280,9 +255,7 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         return [q0 - a0 * s, q1 - a1 * s, v0 - a0 * self._om * c, v1 - a1 * self._om * c]
 
     def _obs(self) -> np.ndarray:
-        return build_observation(
-            self.cfg, np.array([self._state]), self._x[None, :], np.array([self._age]), np.array([self._last_delivered])
-        )[0]
+        return self.core.observe(np.array([self._state]), self._x[None, :], np.array([self._age]), np.array([self._last_delivered]))[0]
 
     @property
     def arm_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -309,16 +282,10 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         """
         opts = check_reset_options(options, self._n_states, None)
         super().reset(seed=seed)
-        rng = self.np_random
-        s0 = inverse_cdf_one(self._d0_cdf, rng.random())
-        q0, qd0 = sample_initial_arm(self.cfg, rng, 1)
-        q0, qd0 = q0[0], qd0[0]
-        if opts:
-            s0 = int(opts.get("forklift_state", s0))
-            q0 = opts.get("q", q0)
-            qd0 = opts.get("qd", qd0)
+        s0s, q0, qd0 = self.core.draw_start(self.np_random, 1, opts)
+        s0 = int(s0s[0])
         self._state = s0
-        self._arm.set_state(q0, qd0)
+        self._arm.set_state(q0[0], qd0[0])
         self._k = 0
         self._age = 0
         self._last_delivered = True
@@ -356,6 +323,8 @@ class ArmForkliftEnv(gym.Env[np.ndarray, np.ndarray]):
         self._k += 1
         x = self._error(self._k * self._T)
         err = max(abs(x[0]), abs(x[1]), abs(x[2]), abs(x[3]))
+        # The rules of a step's outcome (divergence, cost, penalty, truncation) stand again on arrays in
+        # ArmForkliftVectorEnv.advance: Python floats keep the scalar step fast; test_env_vector holds the two together.
         diverged = not (err <= cfg.divergence_bound) or not all(map(math.isfinite, x))
         cost = 1.0 if (diverged or err > cfg.r_safe) else 0.0
         self._age = 1 if dl else self._age + 1

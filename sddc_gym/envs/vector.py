@@ -10,7 +10,7 @@ first observation with reward 0 and both flags ``False``; its info entries are t
 (``info["reset"]`` marks it; cost 0, no packet, action and power level ``-1``, age 0, time 0), so
 nothing of the discarded step leaks into them.
 
-``info`` has the keys and dtypes of :data:`~sddc_gym.envs._common.INFO_FIELDS` plus Gymnasium's
+``info`` has the keys and dtypes of :data:`~sddc_gym.envs.info.INFO_FIELDS` plus Gymnasium's
 ``"_key"`` masks, on every ``step`` and ``reset``: the same dict Gymnasium's ``SyncVectorEnv`` /
 ``AsyncVectorEnv`` assemble from the scalar env (``vectorization_mode="sync"/"async"``).
 
@@ -23,29 +23,17 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from gymnasium.envs.registration import EnvSpec
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .. import kernels
 from ..arm import reference
-from ._common import (
-    INFO_FIELDS,
-    EnvConfig,
-    add_info_masks,
-    build_observation,
-    check_action_range,
-    check_reset_options,
-    coerce_actions,
-    make_info,
-    make_spaces,
-    normalise_spec,
-    reset_info,
-    sample_initial_arm,
-)
+from ._checks import check_action_range, check_reset_options, coerce_actions
+from .core import CoreBacked, EnvCore
+from .info import INFO_FIELDS, add_info_masks, make_info, reset_info
 
 
-class ArmForkliftVectorEnv(VectorEnv):
+class ArmForkliftVectorEnv(CoreBacked, VectorEnv):
     """``num_envs`` copies of the arm-forklift env stepped as one batch.
 
     :param num_envs: number of sub-environments, positive integer.
@@ -55,20 +43,20 @@ class ArmForkliftVectorEnv(VectorEnv):
     :param n_sub: RK4 substeps per interval.
     :param r_safe: safe-set radius for ``info["cost"]``.
     :param obs_mode: ``"full"`` or ``"forklift"``.
-    :param max_episode_steps: truncation horizon; ``None`` gives ``ceil(8 s / T)`` (8 s of
-        simulated time, the scalar env's rule; ``gym.make_vec(id, max_episode_steps=N)`` passes ``N``).
+    :param max_episode_steps: truncation horizon; ``None`` gives ``ceil(episode_seconds / T)``
+        (default 8 s of simulated time, the scalar env's rule; ``gym.make_vec(id, max_episode_steps=N)``
+        passes ``N`` here).
     :param render_mode: ``None`` or ``"rgb_array"`` (renders every sub-env).
     :param parallel: use the multi-threaded (``prange``) kernel; default ``False`` (on a shared,
         loaded machine the threaded build was slower than the serial one); ``None`` decides by
         batch size (threads from ``kernels.PARALLEL_MIN_BATCH`` envs).
-    :param config_kwargs: further :class:`~sddc_gym.envs._common.EnvConfig` fields
-        (``divergence_bound``, ``init_q_noise``, ``init_qd_noise``, ``disturbance``,
-        ``divergence_penalty``, ``arm``).
+    :param config_kwargs: further :class:`~sddc_gym.envs.config.EnvConfig` fields
+        (``episode_seconds``, ``divergence_bound``, ``init_q_noise``, ``init_qd_noise``,
+        ``disturbance``, ``divergence_penalty``, ``arm``).
     :param profile: ``"proven"`` (default, ``T = 0.005 s``) or ``"paper"`` (``T = 0.05 s``).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20, "autoreset_mode": AutoresetMode.NEXT_STEP}
-    _spec: EnvSpec | None = None
 
     def __init__(
         self,
@@ -88,7 +76,7 @@ class ArmForkliftVectorEnv(VectorEnv):
             raise ValueError(f"num_envs: must be a positive integer, got {num_envs!r}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: must be None or 'rgb_array', got {render_mode!r}")
-        self.cfg = EnvConfig(
+        core = EnvCore.from_arguments(
             instance=instance,
             T=T,
             n_sub=n_sub,
@@ -98,27 +86,17 @@ class ArmForkliftVectorEnv(VectorEnv):
             profile=profile,
             **config_kwargs,
         )
-        cfg = self.cfg
-        # EnvConfig.__post_init__ resolves T (None: instance.T) and the horizon (None: ceil(8 s / T)).
-        T, horizon = cfg.T, cfg.max_episode_steps
-        assert T is not None and horizon is not None
-        self._T: float = T
-        self._horizon: int = horizon
-        self.profile = cfg.profile
+        self._adopt(core)
+        cfg = core.cfg
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
         self.parallel = parallel
-        self.max_episode_steps = horizon
-        self.single_observation_space, self.single_action_space = make_spaces(cfg)
+        self.single_observation_space, self.single_action_space = core.observation_space, core.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
-        inst = cfg.instance
         self._params = kernels.pack_params(cfg.arm)
-        self._outage = np.ascontiguousarray(inst.channel.outage)
-        self._cdf = np.cumsum(inst.mdp.transitions, axis=2)  # [a][s][s']
-        self._d0_cdf = np.cumsum(inst.mdp.initial)
-        self._cost = cfg.step_cost_table  # [s][a][l]
+        self._outage, self._cdf, self._cost = core.outage, core.cdf, core.cost
         B = self.num_envs
         self.q = np.zeros((B, 2))
         self.qd = np.zeros((B, 2))
@@ -134,15 +112,6 @@ class ArmForkliftVectorEnv(VectorEnv):
         self._w = np.zeros((B, 2))
         self._obs = np.zeros((B, cfg.obs_dim), dtype=np.float32)
         self._has_reset = False
-
-    @property
-    def spec(self) -> EnvSpec | None:
-        """The ``EnvSpec`` given by ``gym.make_vec``, with ``max_episode_steps`` = the horizon and JSON-able kwargs."""
-        return self._spec
-
-    @spec.setter
-    def spec(self, value: EnvSpec | None) -> None:
-        self._spec = normalise_spec(value, self.max_episode_steps)
 
     # --- low-level API (also used by the SB3 adapter) ---------------------------------------
 
@@ -161,13 +130,7 @@ class ArmForkliftVectorEnv(VectorEnv):
         opts = check_reset_options(options, self.cfg.n_states, n)
         if n == 0:
             return
-        rng = self.np_random
-        s0 = kernels.inverse_cdf(self._d0_cdf, rng.random(n))
-        q0, qd0 = sample_initial_arm(self.cfg, rng, n)
-        if opts:
-            s0 = opts.get("forklift_state", s0)
-            q0 = opts.get("q", q0)
-            qd0 = opts.get("qd", qd0)
+        s0, q0, qd0 = self.core.draw_start(self.np_random, n, opts)
         self.state[idx] = s0
         self.q[idx] = q0
         self.qd[idx] = qd0
@@ -189,7 +152,7 @@ class ArmForkliftVectorEnv(VectorEnv):
 
     def observations(self) -> np.ndarray:
         """Current observations of all sub-envs (a new float32 array)."""
-        return build_observation(self.cfg, self.state, self.x, self.age, self.last_delivered)
+        return self.core.observe(self.state, self.x, self.age, self.last_delivered)
 
     def advance(
         self, actions: np.ndarray, delivered: np.ndarray | None = None
@@ -232,6 +195,7 @@ class ArmForkliftVectorEnv(VectorEnv):
         np.subtract(self.q, q_ref, out=x[:, :2])
         np.subtract(self.qd, qd_ref, out=x[:, 2:])
         err = np.abs(x).max(axis=1)
+        # ArmForkliftEnv.step applies the same outcome rules on Python floats (it says there why twice).
         diverged = ~(err <= cfg.divergence_bound)  # NaN counts as diverged
         cost = ((err > cfg.r_safe) | diverged).astype(np.float64)
         self.age = np.where(dl, 1, self.age + 1)
