@@ -39,7 +39,7 @@ from typing import NoReturn
 from baselines.cli import OneLineParser, check_writable, die, nonnegative_int, positive_float, positive_int
 from baselines.config import ALGOS
 from baselines.envs import OBS_MODES
-from sddc_gym.certificate import DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES
+from sddc_gym.certificate import DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES, get_norm
 
 
 def fail(message: str) -> NoReturn:
@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
         instance = make_instance(args.T, args.constants, args.profile, args.norm)
     except ValueError as exc:
         fail(str(exc))
-    if args.algo == "ppo-certificate-mf" and instance.norm != "next_state":
+    if args.algo == "ppo-certificate-mf" and get_norm(instance.norm).row_kind != "next":
         fail(f"--norm: ppo-certificate-mf bounds the next_state certificate only, got {instance.norm}")
     if args.algo in ("ppo-certificate", "ppo-certificate-mf"):
         ok, T_max = certifiable(instance)

@@ -16,8 +16,10 @@ import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch.distributions import Categorical
 
-#: Norms :func:`kappa_torch` supports (all of ``sddc_gym.certificate.NORM_MODES``).
-TORCH_NORMS: tuple[str, ...] = ("next_state", "aggregated_factor", "aggregated", "paper")
+from sddc_gym.certificate import NORM_MODES, get_norm
+
+#: Norms :func:`kappa_torch` supports: every registered norm (its rows are written once, for numpy and torch).
+TORCH_NORMS: tuple[str, ...] = NORM_MODES
 
 
 def certificate_rows_torch(
@@ -27,7 +29,8 @@ def certificate_rows_torch(
     power_policy: torch.Tensor,
     norm: str = "next_state",
 ) -> torch.Tensor:
-    """The rows whose maximum is ``kappa``, differentiable (``sddc_gym.certificate.certificate_rows`` in torch).
+    """The rows whose maximum is ``kappa``, differentiable: the norm's one definition
+    (:meth:`sddc_gym.certificate.CertificateNorm.rows`) evaluated on torch tensors.
 
     With ``P_pi[s][s'] = sum_a pi[s][a] P[a][s][s']`` and ``theta_eff[s] = sum_l u[s][l] theta[s][l]``:
 
@@ -43,13 +46,9 @@ def certificate_rows_torch(
     :param norm: one of :data:`TORCH_NORMS`.
     :raises ValueError: unknown norm (one line).
     """
-    if norm not in TORCH_NORMS:
-        raise ValueError(f"norm: must be one of {TORCH_NORMS}, got {norm!r}")
+    form = get_norm(norm)
     P_pi = torch.einsum("sa,ast->st", forklift_policy, transitions)
-    if norm == "paper":
-        return power_policy * (P_pi.T @ outage.sum(dim=1))[:, None]
-    theta_eff = (power_policy * outage).sum(dim=1)
-    return P_pi @ theta_eff if norm == "next_state" else P_pi.T @ theta_eff
+    return form.rows(P_pi, outage, power_policy)
 
 
 def kappa_torch(

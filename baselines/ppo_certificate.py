@@ -22,9 +22,10 @@ import numpy as np
 import torch as th
 from stable_baselines3.common.buffers import RolloutBufferSamples
 
+from sddc_gym.certificate import get_norm
 from sddc_gym.envs import OBS_MODES
 
-from .certificate_torch import TORCH_NORMS, kappa_torch, policy_tables_torch
+from .certificate_torch import kappa_torch, policy_tables_torch
 from .certified_projection import project_policy
 from .extended_ppo import ExtendedPPO
 from .model_estimate import ConfidenceModel
@@ -81,8 +82,7 @@ class PPOCertificate(ExtendedPPO):
     ) -> None:
         if obs_mode not in OBS_MODES:
             raise ValueError(f"obs_mode: must be one of {OBS_MODES}, got {obs_mode!r}")
-        if norm not in TORCH_NORMS:
-            raise ValueError(f"norm: must be one of {TORCH_NORMS}, got {norm!r}")
+        get_norm(norm)  # one ValueError naming the field for an unknown norm
         if (transitions is None or outage is None) and kwargs.get("_init_setup_model", True):
             raise ValueError("transitions and outage are required (the instance's P and theta)")
         # (SB3's load() builds the object without them, then restores the saved attributes.)

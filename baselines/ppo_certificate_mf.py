@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 import torch as th
 
+from sddc_gym.certificate import get_norm
 from sddc_gym.envs.sb3 import SB3VecEnvAdapter
 
 from .model_estimate import ConfidenceModel, ModelCounts, confidence_model, pessimistic_kappa_torch
@@ -66,7 +67,7 @@ class PPOCertificateMF(PPOCertificate):
         final_projection: bool = True,
         **kwargs: Any,
     ) -> None:
-        if norm != "next_state":
+        if get_norm(norm).row_kind != "next":
             raise ValueError(f"norm: ppo-certificate-mf bounds the next_state certificate only, got {norm!r}")
         if not 0.0 < float(cert_delta) < 1.0:
             raise ValueError(f"cert_delta: must be in (0, 1), got {cert_delta!r}")

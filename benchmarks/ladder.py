@@ -306,10 +306,12 @@ def main(argv: list[str] | None = None) -> int:
     csv_path = args.out / "ladder.csv"
     rows: list[dict[str, Any]] = list(read_rows(csv_path))
     done = {(r["instances"], int(r["N"]), r["algo"], int(r["seed"]), int(r["timesteps"])) for r in rows}
+    from sddc_gym.certificate import get_norm
+
     for n, inst in rung_instances(args.instances, args.rungs, args.actions, args.levels):
         oracle = oracle_for(n, inst, args.out, args.oracle_time_limit)
         for algo in args.algos:
-            if algo == "ppo-certificate-mf" and inst.norm != "next_state":
+            if algo == "ppo-certificate-mf" and get_norm(inst.norm).row_kind != "next":
                 print(f"N={n}: {algo} skipped (norm {inst.norm}; it bounds next_state only)")
                 continue
             for seed in args.seeds:

@@ -1,6 +1,8 @@
 """The safety certificate (docs/certificate.md): constants, norms, thresholds, bounds and profiles.
 
-* :mod:`.core` - ``xi_F(T)``, the MATI, ``kappa`` per norm, the ultimate bound ``B``, :class:`Certificate`;
+* :mod:`.norms` - the norm registry: one object per certificate form (rows, soundness, threshold), :func:`get_norm`;
+* :mod:`.theorem` - the safety constants and Theorem 1's formulas: ``xi_F(T)``, the MATI, the ultimate bound ``B``;
+* :mod:`.core` - ``kappa`` per norm on numpy policy tables, :class:`Certificate` and its verdict;
 * :mod:`.profiles` - the ``proven`` (default) and ``paper`` profiles;
 * :mod:`.validated` - proof of the constants by interval arithmetic (python-flint);
 * :mod:`.estimate` - the earlier sampling estimator of the constants (witness search, comparison).
@@ -10,42 +12,57 @@
 
 from .core import (
     CERT_TOL,
-    NORM_MODES,
-    SOUND_NORMS,
-    STATE_ROW_NORMS,
     Assessment,
     Certificate,
-    NormMode,
-    SafetyConstants,
     certificate_rows,
     check_norm,
     is_sound,
     joint_chain_matrix,
     kappa,
     largest_certified_interval,
-    mati,
     norm_factor,
     paper_certificate_matrix,
     spectral_certificate,
-    ultimate_bound,
-    xi,
+)
+from .norms import (
+    BOUND_NORMS,
+    FORMS,
+    NORM_MODES,
+    NORMS,
+    SOUND_NORMS,
+    SPECTRAL,
+    STATE_ROW_NORMS,
+    CertificateForm,
+    CertificateNorm,
+    NormMode,
+    RowKind,
+    get_norm,
 )
 from .profiles import DEFAULT_PROFILE, PROFILE_NAMES, Profile, get_profile, proven_constants, proven_record
+from .theorem import SafetyConstants, mati, ultimate_bound, xi
 
 __all__ = [
+    "BOUND_NORMS",
     "CERT_TOL",
     "DEFAULT_PROFILE",
+    "FORMS",
+    "NORMS",
     "NORM_MODES",
     "PROFILE_NAMES",
     "SOUND_NORMS",
+    "SPECTRAL",
     "STATE_ROW_NORMS",
     "Assessment",
     "Certificate",
+    "CertificateForm",
+    "CertificateNorm",
     "NormMode",
     "Profile",
+    "RowKind",
     "SafetyConstants",
     "certificate_rows",
     "check_norm",
+    "get_norm",
     "get_profile",
     "is_sound",
     "joint_chain_matrix",

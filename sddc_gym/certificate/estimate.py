@@ -36,9 +36,9 @@ import numpy as np
 from .._validation import check_nonnegative_scalar, check_open_unit, check_positive, check_positive_int
 from ..arm import ArmParameters, mass_matrix, reference
 from .closed_loop import closed_loop_field, inf_norm, reference_offset, reference_period
-from .core import SafetyConstants, mati, xi
 from .core import kappa as certificate_kappa
 from .iss import Gamma1Breakdown, impulse_l1_norm, iss_gain, linearisation  # noqa: F401  (re-exported)
+from .theorem import SafetyConstants, mati, xi
 
 NORM = "inf"
 ERROR_CONVENTION = "e = [q - qh; qd - vh] (plant state now minus held measurement; paper: e = y(t) - y_hat(t_k))"

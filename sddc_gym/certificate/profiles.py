@@ -11,12 +11,15 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
 from typing import Any
 
-from .core import Certificate, NormMode, SafetyConstants, check_norm
+from .core import Certificate
+from .norms import NormMode, get_norm
+from .theorem import SafetyConstants
 
 PROFILE_NAMES: tuple[str, ...] = ("proven", "paper")
 DEFAULT_PROFILE = "proven"
@@ -48,7 +51,7 @@ class Profile:
     description: str
 
     def __post_init__(self) -> None:
-        check_norm(self.norm)
+        get_norm(self.norm)
 
     @property
     def certificate(self) -> Certificate:
@@ -78,25 +81,22 @@ def proven_constants() -> SafetyConstants:
     )
 
 
-def get_profile(name: str = DEFAULT_PROFILE) -> Profile:
-    """The profile called ``name``.
+def _paper_profile() -> Profile:
+    """The ``paper`` profile (docs/certificate.md, section 6)."""
+    return Profile(
+        name="paper",
+        constants=SafetyConstants(),
+        norm="aggregated",
+        T=0.05,
+        bound_level=None,
+        r_safe=0.5,
+        proven=False,
+        description="the paper's constants and printed norm at T = 0.05 s: for reproduction, not a guarantee for this arm",
+    )
 
-    :param name: one of :data:`PROFILE_NAMES`.
-    :raises ValueError: unknown name (one line).
-    """
-    if not isinstance(name, str) or name not in PROFILE_NAMES:
-        raise ValueError(f"profile: must be one of {PROFILE_NAMES}, got {name!r}")
-    if name == "paper":
-        return Profile(
-            name="paper",
-            constants=SafetyConstants(),
-            norm="aggregated",
-            T=0.05,
-            bound_level=None,
-            r_safe=0.5,
-            proven=False,
-            description="the paper's constants and printed norm at T = 0.05 s: for reproduction, not a guarantee for this arm",
-        )
+
+def _proven_profile() -> Profile:
+    """The ``proven`` profile (docs/certificate.md, section 6)."""
     return Profile(
         name="proven",
         constants=proven_constants(),
@@ -107,3 +107,18 @@ def get_profile(name: str = DEFAULT_PROFILE) -> Profile:
         proven=True,
         description="proven constants, next_state norm, ultimate bound E|x|_inf <= 0.125 = r_safe/4, T = 0.005 s",
     )
+
+
+#: ``name -> builder`` of each profile (built on demand: ``proven`` reads the shipped proof record).
+_PROFILES: dict[str, Callable[[], Profile]] = {"proven": _proven_profile, "paper": _paper_profile}
+
+
+def get_profile(name: str = DEFAULT_PROFILE) -> Profile:
+    """The profile called ``name``.
+
+    :param name: one of :data:`PROFILE_NAMES`.
+    :raises ValueError: unknown name (one line).
+    """
+    if not isinstance(name, str) or name not in PROFILE_NAMES:
+        raise ValueError(f"profile: must be one of {PROFILE_NAMES}, got {name!r}")
+    return _PROFILES[name]()

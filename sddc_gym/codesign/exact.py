@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linprog, minimize
 
+from ..certificate.norms import RowKind, get_norm
 from ..forklift import policy_transition_matrix
 from ._highs import new_highs, solve_dense
 from .problem import CodesignInstance
@@ -125,18 +126,17 @@ def mdp_optimum(inst: CodesignInstance, max_iter: int = 1000) -> tuple[np.ndarra
     return policy_from_occupation(res.x.reshape(n, m), fallback=greedy), float(res.fun)
 
 
-def row_kind(inst: CodesignInstance) -> str:
-    """How the instance's certificate rows couple ``pi`` and ``u``.
+def row_kind(inst: CodesignInstance) -> RowKind:
+    """How the instance's certificate rows couple ``pi`` and ``u`` (the norm's :attr:`~sddc_gym.certificate.CertificateNorm.row_kind`).
 
     ``"source"`` (``aggregated``, ``aggregated_factor``): row ``s'`` is ``sum_s P_pi[s][s'] theta_eff[s]``
     (``pi[s]`` meets ``u[s]``, the same state); ``"next"`` (``next_state``): row ``s`` is
-    ``sum_s' P_pi[s][s'] theta_eff[s']`` (``pi[s]`` meets ``u[s']``, the successor); ``"paper"``.
+    ``sum_s' P_pi[s][s'] theta_eff[s']`` (``pi[s]`` meets ``u[s']``, the successor); ``"pair"`` (``paper``):
+    rows per ``(s', l')``.
 
     :param inst: the instance.
     """
-    if inst.norm == "paper":
-        return "paper"
-    return "next" if inst.norm == "next_state" else "source"
+    return get_norm(inst.norm).row_kind
 
 
 def state_row_matrix(inst: CodesignInstance, P_pi: np.ndarray) -> np.ndarray:
@@ -156,7 +156,7 @@ def certificate_weights(inst: CodesignInstance) -> np.ndarray:
 
     :param inst: the instance.
     """
-    return inst.theta.sum(axis=1) if inst.norm == "paper" else inst.theta.min(axis=1)
+    return inst.theta.sum(axis=1) if row_kind(inst) == "pair" else inst.theta.min(axis=1)
 
 
 def least_kappa(inst: CodesignInstance) -> tuple[float, np.ndarray, np.ndarray]:
@@ -176,7 +176,7 @@ def least_kappa(inst: CodesignInstance) -> tuple[float, np.ndarray, np.ndarray]:
     w = certificate_weights(inst)
     u = np.zeros((n, lv))
     u[np.arange(n), np.argmin(inst.theta, axis=1)] = 1.0
-    if inst.norm == "paper":
+    if row_kind(inst) == "pair":
         u = np.full((n, lv), 1.0 / lv)
     if row_kind(inst) == "next":
         q = inst.P @ w  # q[a][s] = sum_s' P[a][s][s'] theta_min[s']
@@ -204,7 +204,7 @@ def power_rows(inst: CodesignInstance, P_pi: np.ndarray) -> tuple[np.ndarray, in
     :return: ``(A, rows)``: ``rows(u) = A @ u.ravel()``.
     """
     n, lv = inst.n_states, inst.n_levels
-    if inst.norm == "paper":
+    if row_kind(inst) == "pair":
         r = P_pi.T @ inst.theta.sum(axis=1)  # row (s', l'): u[s'][l'] r[s']
         return np.diag(np.repeat(r, lv)), n * lv
     R = state_row_matrix(inst, P_pi)
@@ -305,9 +305,7 @@ def polish(inst: CodesignInstance, cand: Candidate, maxiter: int = 200, deadline
     def rows(x):
         pi, u = split(x)
         P_pi = np.einsum("sa,ast->st", pi, P)
-        if inst.norm != "paper":
-            return state_row_matrix(inst, P_pi) @ (u * theta).sum(1)
-        return (u * (P_pi.T @ theta.sum(1))[:, None]).reshape(-1)
+        return get_norm(inst.norm).rows(P_pi, theta, u).reshape(-1)
 
     A_eq = np.zeros((2 * n, k + n * lv))
     for s in range(n):

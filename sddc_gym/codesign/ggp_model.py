@@ -364,7 +364,7 @@ def propagate_policy_box(inst: CodesignInstance, eps: float, box):
     P, al, D0, th, xi = inst.P, inst.alpha, inst.mdp.initial, inst.theta, inst.threshold
     b = (1 - al) * D0
     kind = row_kind(inst)
-    agg = kind != "paper"
+    agg = kind != "pair"
     tot = th.sum(axis=1)
     for _ in range(4):
         for lo, hi in ((lp, hp), (lu, hu)):

@@ -103,7 +103,7 @@ def _variable_layout(
     :param flow: next_state: with the flow rows (:func:`_flow_rows`), one ``F`` and one ``X`` per nonzero pair of ``P``.
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
-    agg = kind != "paper"
+    agg = kind != "pair"
     full = support is not None
     n_flow = int(np.any(inst.P > 0, axis=0).sum()) if flow else 0
     sizes = {
@@ -338,7 +338,7 @@ def build_relaxation(
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     kind = row_kind(inst)
-    agg = kind != "paper"
+    agg = kind != "pair"
     support = product_support(inst, products)
     flow = kind == "next" and (use_flow_rows(inst) if flow_rows is None else bool(flow_rows))
     ix, nv = _variable_layout(inst, kind, support, flow)
@@ -437,7 +437,7 @@ def relaxation_size(inst: CodesignInstance) -> tuple[int, int]:
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     kind = row_kind(inst)
-    if kind == "paper":
+    if kind == "pair":
         nv = 2 * n * m + 3 * n * lv + 2 * n
         k = n * m + 2 * n * lv
         neq = 6 * n

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 from pyscipopt import SCIP_EVENTTYPE, Eventhdlr, Model, quicksum
 
-from .exact import Candidate, candidate_from_pi, least_kappa, normalise_rows
+from .exact import Candidate, candidate_from_pi, least_kappa, normalise_rows, row_kind
 from .problem import CodesignInstance
 
 #: SCIP's primal solutions tried for repair (best first).
@@ -102,7 +102,7 @@ def _add_rows(inst: CodesignInstance, mdl: Model, add: Callable[[Any], None], pi
     M, N, _ = P.shape
     L = th.shape[1]
     S, A, Lr = range(N), range(M), range(L)
-    if inst.norm == "paper":
+    if row_kind(inst) == "pair":
         tot = th.sum(axis=1)
         r_ub = np.einsum("sz,s->z", P.max(axis=0), tot)  # r[s'] <= sum_s max_a P[a][s][s'] tot[s]
         r = {z: mdl.addVar(lb=0.0, ub=float(r_ub[z]), name=f"r_{z}") for z in S}
@@ -118,7 +118,7 @@ def _add_rows(inst: CodesignInstance, mdl: Model, add: Callable[[Any], None], pi
     def t_val(p, v):
         return np.einsum("sl,sl->s", th, v)
 
-    if inst.norm == "next_state":
+    if row_kind(inst) == "next":
         q = {
             (s, a): mdl.addVar(lb=float(P[a, s] @ th.min(axis=1)), ub=float(P[a, s] @ th.max(axis=1)), name=f"q_{s}_{a}")
             for s in S

@@ -26,26 +26,46 @@ DEFAULT_THETA_T: dict[str, float] = {"aggregated": 0.04, "paper": 0.004}
 VIOLATION_T = 0.05
 
 
-def default_T_sweep(norm: str) -> tuple[float, ...]:
-    """T grid of items 4 and 5 (paper constants; see the report for why).
+#: T grids of items 4 and 5 per norm (paper constants; see the report for why). ``aggregated``: 0.005 .. 0.1 step
+#: 0.0025 (co-design turns infeasible at 0.094, separation at 0.058); ``paper``: 0.001 .. 0.01 step 0.001, then
+#: 0.0125 .. 0.07 step 0.0025 (separation infeasible above 0.0103, co-design above 0.064).
+DEFAULT_T_SWEEP: dict[str, tuple[float, ...]] = {
+    "aggregated": tuple(np.round(np.arange(0.005, 0.1 + 1e-9, 0.0025), 6)),
+    "paper": tuple(np.round(np.concatenate([np.arange(0.001, 0.01 + 1e-9, 0.001), np.arange(0.0125, 0.07 + 1e-9, 0.0025)]), 6)),
+}
+#: Coarse T grids of the quick run per norm.
+QUICK_T_SWEEP: dict[str, tuple[float, ...]] = {
+    "aggregated": (0.01, 0.03, 0.05, 0.07, 0.09, 0.1),
+    "paper": (0.002, 0.006, 0.01, 0.02, 0.05, 0.07),
+}
 
-    ``aggregated``: 0.005 .. 0.1 step 0.0025 (co-design turns infeasible at 0.094, separation at 0.058);
-    ``paper``: 0.001 .. 0.01 step 0.001, then 0.0125 .. 0.07 step 0.0025 (separation infeasible above
-    0.0103, co-design above 0.064).
+
+def _sweep(grids: dict[str, tuple[float, ...]], norm: str) -> tuple[float, ...]:
+    """The grid of ``norm`` in ``grids`` (data per norm name, not a property of the norm).
+
+    :param grids: :data:`DEFAULT_T_SWEEP` or :data:`QUICK_T_SWEEP`.
+    :param norm: one of :data:`NORMS`.
+    :raises ValueError: a norm the reproduction has no grid for.
+    """
+    if norm not in grids:
+        raise ValueError(f"norm: the reproduction has T grids for {tuple(grids)} only, got {norm!r}")
+    return grids[norm]
+
+
+def default_T_sweep(norm: str) -> tuple[float, ...]:
+    """T grid of items 4 and 5 (:data:`DEFAULT_T_SWEEP`).
 
     :param norm: ``"aggregated"`` or ``"paper"``.
     """
-    if norm == "aggregated":
-        return tuple(np.round(np.arange(0.005, 0.1 + 1e-9, 0.0025), 6))
-    return tuple(np.round(np.concatenate([np.arange(0.001, 0.01 + 1e-9, 0.001), np.arange(0.0125, 0.07 + 1e-9, 0.0025)]), 6))
+    return _sweep(DEFAULT_T_SWEEP, norm)
 
 
 def quick_T_sweep(norm: str) -> tuple[float, ...]:
-    """Coarse T grid of the quick run.
+    """Coarse T grid of the quick run (:data:`QUICK_T_SWEEP`).
 
     :param norm: ``"aggregated"`` or ``"paper"``.
     """
-    return (0.01, 0.03, 0.05, 0.07, 0.09, 0.1) if norm == "aggregated" else (0.002, 0.006, 0.01, 0.02, 0.05, 0.07)
+    return _sweep(QUICK_T_SWEEP, norm)
 
 
 @dataclass(frozen=True)

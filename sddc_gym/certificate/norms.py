@@ -1,0 +1,324 @@
+"""The certificate norms: one object per certificate form, the registry :data:`NORMS` and :func:`get_norm`.
+
+A policy pair ``(pi, u)`` has the forklift chain ``P_pi[s][s'] = sum_a pi[s][a] P[a][s][s']`` and the
+effective outage ``theta_eff[s] = sum_l u[s][l] theta[s][l]``. A *norm* says which rows of those the
+certificate value ``kappa = max(rows)`` is taken over, whether the written proof implies its
+condition, and the threshold ``kappa`` is held to (docs/certificate.md):
+
+=======================  ==============================================================  ========  =====  ===========
+name                     row                                                             ``F``     sound  proof
+=======================  ==============================================================  ========  =====  ===========
+``next_state``           ``s``: ``sum_s' P_pi[s][s'] theta_eff[s']``                     1         yes    section 3
+``aggregated_factor``    ``s'``: ``sum_s P_pi[s][s'] theta_eff[s]``                      ``N``     yes    section 4
+``aggregated``           the same rows (the first release's default)                     1         no     section 5.1
+``paper``                ``(s', l')``: ``u[s'][l'] sum_s P_pi[s][s'] sum_l theta[s][l]``  1         no     section 5.1
+=======================  ==============================================================  ========  =====  ===========
+
+and the spectral form (:data:`SPECTRAL`, section 4), whose factor depends on the policy: evaluation
+only, not a row norm, so neither instances nor the oracle nor the learners take it.
+
+**One definition, two array libraries.** :meth:`CertificateNorm.rows` is written with operations that
+numpy arrays and torch tensors share (``@``, ``.T``, ``.sum(axis)``, ``*``, ``[:, None]``), so
+:func:`sddc_gym.certificate.certificate_rows` (numpy) and
+``baselines.certificate_torch.certificate_rows_torch`` (torch, differentiable) evaluate this one
+definition; this module imports neither torch nor any caller.
+
+**Names are the identity.** Instance files, YAML configs, CLI flags and saved models keep the string
+``name``; code resolves it here, once, with :func:`get_norm`, and asks the object (``sound``,
+``row_kind``, ``factor``, ``threshold``, ...) instead of comparing names.
+
+**Adding a norm** is one subclass of :class:`CertificateNorm` decorated with :func:`register` (its
+name, soundness flag, proof reference, row kind and rows; a threshold only if it is not
+``xi_F(T)``), its name in :data:`NormMode`, and its tests (``tests/test_norms.py`` asks every
+registered norm for an independent reference). Its ``row_kind`` tells the oracle which of the three
+row shapes it builds; a norm of a new shape needs the oracle taught that shape.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any, Literal, TypeVar
+
+import numpy as np
+
+from .theorem import SafetyConstants, mati, ultimate_bound, xi
+
+#: The names of the registered row norms (kept equal to :data:`NORMS` by ``tests/test_norms.py``).
+NormMode = Literal["next_state", "aggregated_factor", "aggregated", "paper"]
+#: How a norm's rows couple ``pi`` and ``u``, the one property the oracle builds its constraints from:
+#: ``"next"`` (row ``s``: ``pi[s]`` meets ``u[s']`` of the successor), ``"source"`` (row ``s'``: ``pi[s]``
+#: meets ``u[s]`` of the same state), ``"pair"`` (rows per ``(s', l')``: ``u[s'][l']`` times a linear
+#: function of ``pi``; the paper's printed form).
+RowKind = Literal["next", "source", "pair"]
+#: A numpy array or a torch tensor: the rows use only operations both support.
+Array = Any
+
+
+def effective_outage(outage: Array, power_policy: Array) -> Array:
+    """``theta_eff[s] = sum_l u[s][l] theta[s][l]`` (numpy or torch).
+
+    :param outage: ``theta[s][l]``, shape ``(N, L)``.
+    :param power_policy: ``u[s][l]``, shape ``(N, L)``.
+    """
+    return (power_policy * outage).sum(1)
+
+
+@dataclass(frozen=True)
+class CertificateForm:
+    """What every certificate form owns: its name, its soundness flag and where its proof is.
+
+    :param name: the public, serialisable identity.
+    :param sound: whether the written proof (docs/certificate.md) implies the form's conclusion.
+    :param proof: where that proof, or the counterexample to the printed form, is.
+    :param summary: one line for tables and ``--help``.
+    """
+
+    name: str
+    sound: bool
+    proof: str
+    summary: str
+
+
+@dataclass(frozen=True)
+class CertificateNorm(CertificateForm):
+    """A row norm: ``kappa = max(rows(P_pi, theta, u))`` held to a threshold (``xi_F(T)`` by default).
+
+    :param row_kind: the shape of the rows (:data:`RowKind`).
+    """
+
+    row_kind: RowKind
+
+    def rows(self, chain: Array, outage: Array, power_policy: Array) -> Array:
+        """The rows whose maximum is ``kappa``, from numpy arrays or torch tensors (the same operations on both).
+
+        :param chain: the forklift chain ``P_pi[s][s']``, shape ``(N, N)``.
+        :param outage: ``theta[s][l]``, shape ``(N, L)``.
+        :param power_policy: ``u[s][l]``, shape ``(N, L)``.
+        """
+        raise NotImplementedError  # pragma: no cover - every registered norm defines it
+
+    def kappa(self, chain: Array, outage: Array, power_policy: Array) -> Array:
+        """``max`` of :meth:`rows` (a 0-d array or tensor; differentiable in torch).
+
+        :param chain: ``P_pi``, shape ``(N, N)``.
+        :param outage: ``theta``, shape ``(N, L)``.
+        :param power_policy: ``u``, shape ``(N, L)``.
+        """
+        return self.rows(chain, outage, power_policy).max()
+
+    @property
+    def has_bound(self) -> bool:
+        """Whether the proof gives an ultimate bound ``B`` (so a bound level may tighten the threshold)."""
+        return self.sound
+
+    @property
+    def lower_w(self) -> bool:
+        """Whether the threshold uses the lower constant ``w_lower`` of ``W`` (the proof's) or ``w_bar`` (the paper's)."""
+        return self.sound
+
+    def factor(self, n_states: int) -> float:
+        """The factor ``F`` the proof charges for closing the loop through the scalar plant (1 unless overridden).
+
+        :param n_states: ``N``.
+        """
+        return 1.0
+
+    def xi(self, T: float, constants: SafetyConstants, n_states: int) -> float:
+        """The small-gain threshold ``xi_F(T)``.
+
+        :param T: transmission interval ``> 0``.
+        :param constants: the safety constants.
+        :param n_states: ``N``.
+        """
+        return float(xi(T, constants, self.factor(n_states), lower=self.lower_w))
+
+    def threshold(self, T: float, constants: SafetyConstants, n_states: int, bound_level: float | None = None) -> float:
+        """The largest certified ``kappa``: ``xi_F(T)``, tightened by a bound level ``b`` to ``B(kappa, T) <= b``,
+        that is ``xi_F(T) - F gamma1 c0 (1 - e^{-L1 T}) / (L1 w b)``.
+
+        :param T: transmission interval ``> 0``.
+        :param constants: the safety constants.
+        :param n_states: ``N``.
+        :param bound_level: ``b``, or ``None`` for the plain small-gain threshold.
+        :raises ValueError: a bound level for a norm without a bound.
+        """
+        base = self.xi(T, constants, n_states)
+        if bound_level is None:
+            return base
+        if not self.has_bound:
+            raise ValueError(f"bound_level: norm {self.name!r} has no ultimate bound (norms with one: {BOUND_NORMS})")
+        c = constants
+        F = self.factor(n_states)
+        return base - F * c.gamma1 * c.offset * float(-np.expm1(-c.L1 * float(T))) / (c.L1 * c.w * bound_level)
+
+    def bound(self, kappa_value: float, T: float, constants: SafetyConstants, n_states: int) -> float | None:
+        """The ultimate bound ``B(kappa, T)`` (``inf`` when ``kappa >= xi_F(T)``); ``None`` for a norm without one.
+
+        :param kappa_value: a certificate value in this norm.
+        :param T: transmission interval.
+        :param constants: the safety constants.
+        :param n_states: ``N``.
+        """
+        if not self.has_bound:
+            return None
+        return float(ultimate_bound(kappa_value, T, constants, self.factor(n_states)))
+
+    def mati(self, kappa_value: float, constants: SafetyConstants, n_states: int) -> float:
+        """The largest ``T`` with ``kappa_value <= xi_F(T)`` (no bound level): the MATI ``tau*(kappa)``.
+
+        :param kappa_value: a certificate value ``>= 0``.
+        :param constants: the safety constants.
+        :param n_states: ``N``.
+        """
+        return float(mati(kappa_value, constants, self.factor(n_states), lower=self.lower_w))
+
+
+_NORMS: dict[str, CertificateNorm] = {}
+NormT = TypeVar("NormT", bound=type[CertificateNorm])
+
+
+def register(**fields: Any) -> Callable[[NormT], NormT]:
+    """Class decorator: instantiate the norm class with ``fields`` and add it to :data:`NORMS`.
+
+    :param fields: the :class:`CertificateNorm` fields (``name``, ``sound``, ``proof``, ``summary``, ``row_kind``).
+    :raises ValueError: a name registered twice.
+    """
+
+    def add(cls: NormT) -> NormT:
+        norm = cls(**fields)
+        if norm.name in _NORMS:
+            raise ValueError(f"norm: {norm.name!r} is registered twice")
+        _NORMS[norm.name] = norm
+        return cls
+
+    return add
+
+
+@register(
+    name="next_state",
+    sound=True,
+    proof="docs/certificate.md, section 3 (Theorem 1)",
+    summary="max over source states of the expected outage at the next state; sound, F = 1",
+    row_kind="next",
+)
+@dataclass(frozen=True)
+class NextStateNorm(CertificateNorm):
+    """Row ``s``: ``sum_s' P_pi[s][s'] theta_eff[s']``, the expected outage one step after ``s``."""
+
+    def rows(self, chain: Array, outage: Array, power_policy: Array) -> Array:
+        return chain @ effective_outage(outage, power_policy)
+
+
+@dataclass(frozen=True)
+class _InflowRows(CertificateNorm):
+    """Row ``s'``: ``sum_s P_pi[s][s'] theta_eff[s]``, the outage-weighted inflow into ``s'``."""
+
+    def rows(self, chain: Array, outage: Array, power_policy: Array) -> Array:
+        return chain.T @ effective_outage(outage, power_policy)
+
+
+@register(
+    name="aggregated_factor",
+    sound=True,
+    proof="docs/certificate.md, section 4 (factor F = N)",
+    summary="max over destination states of the outage-weighted inflow; sound with F = N",
+    row_kind="source",
+)
+@dataclass(frozen=True)
+class AggregatedFactorNorm(_InflowRows):
+    """The inflow rows with the factor ``F = N`` the plant's sum over states costs."""
+
+    def factor(self, n_states: int) -> float:
+        return float(n_states)
+
+
+@register(
+    name="aggregated",
+    sound=False,
+    proof="not implied: docs/certificate.md, section 5.1 (counterexamples in tests/test_certificate_soundness.py)",
+    summary="the inflow rows without the factor: the first release's default, printed, not a guarantee",
+    row_kind="source",
+)
+@dataclass(frozen=True)
+class AggregatedNorm(_InflowRows):
+    """The inflow rows held to ``xi(T)`` with ``F = 1`` and ``w_bar``, as printed."""
+
+
+@register(
+    name="paper",
+    sound=False,
+    proof="not implied: docs/certificate.md, section 5.1 (counterexamples in tests/test_certificate_soundness.py)",
+    summary="the paper's printed ||Pm diag(theta)||_inf: rows per (state, level), not a guarantee",
+    row_kind="pair",
+)
+@dataclass(frozen=True)
+class PaperNorm(CertificateNorm):
+    """Row ``(s', l')``: ``u[s'][l'] sum_s P_pi[s][s'] sum_l theta[s][l]``, shape ``(N, L)``."""
+
+    def rows(self, chain: Array, outage: Array, power_policy: Array) -> Array:
+        return power_policy * (chain.T @ outage.sum(1))[:, None]
+
+
+@dataclass(frozen=True)
+class SpectralForm(CertificateForm):
+    """The spectral form (docs/certificate.md, section 4): ``rho(diag(theta_eff) P_pi)`` with ``F = max nu / min nu``.
+
+    Its factor depends on the policy, so it is no fixed threshold on a row: evaluation only
+    (:func:`sddc_gym.certificate.spectral_certificate`).
+    """
+
+    def value(self, chain: np.ndarray, theta_eff: np.ndarray, regularisation: float = 1e-9) -> tuple[float, float]:
+        """``(rho', F)`` with ``diag(theta_eff) P_pi nu <= rho' nu`` and ``F = max nu / min nu``.
+
+        ``nu`` is the Perron vector of ``diag(theta_eff) P_pi + eps 11^T`` (``eps = regularisation``),
+        positive even when the chain is reducible, and ``rho'`` its Perron root.
+
+        :param chain: ``P_pi``, shape ``(N, N)``.
+        :param theta_eff: ``theta_eff``, shape ``(N,)``.
+        :param regularisation: ``eps``.
+        """
+        n = chain.shape[0]
+        mat = theta_eff[:, None] * chain + float(regularisation)
+        vals, vecs = np.linalg.eig(mat)
+        i = int(np.argmax(vals.real))
+        nu = np.abs(vecs[:, i].real)
+        rho = float(np.max(mat @ nu / nu))  # the exact sub-eigenvalue for this nu (>= the root, up to rounding)
+        return rho, float(nu.max() / nu.min()) if n > 1 else 1.0
+
+
+#: The spectral form (evaluation only; not in :data:`NORMS`).
+SPECTRAL = SpectralForm(
+    name="spectral",
+    sound=True,
+    proof="docs/certificate.md, section 4 (F = max nu / min nu)",
+    summary="Perron root of diag(theta_eff) P_pi with a policy-dependent factor; evaluation only",
+)
+#: ``name -> norm`` of every row norm, in registration order (read-only).
+NORMS: Mapping[str, CertificateNorm] = MappingProxyType(_NORMS)
+#: Every certificate form, the row norms and the spectral form.
+FORMS: Mapping[str, CertificateForm] = MappingProxyType({**_NORMS, SPECTRAL.name: SPECTRAL})
+#: The row norms' names (CLI choices, instance files).
+NORM_MODES: tuple[str, ...] = tuple(NORMS)
+#: Norms whose condition the written proof implies.
+SOUND_NORMS: tuple[str, ...] = tuple(name for name, norm in NORMS.items() if norm.sound)
+#: Norms with an ultimate bound (a bound level may tighten their threshold).
+BOUND_NORMS: tuple[str, ...] = tuple(name for name, norm in NORMS.items() if norm.has_bound)
+#: Norms with one row per state (``(N,)`` rows); the others have ``(N, L)`` rows.
+STATE_ROW_NORMS: tuple[str, ...] = tuple(name for name, norm in NORMS.items() if norm.row_kind != "pair")
+
+
+def get_norm(name: object) -> CertificateNorm:
+    """The registered norm called ``name``.
+
+    :param name: a norm name, one of :data:`NORM_MODES`.
+    :raises ValueError: ``norm: must be one of (...)``, one line; the spectral form is named as evaluation only.
+    """
+    if isinstance(name, str) and name in NORMS:
+        return NORMS[name]
+    if isinstance(name, str) and name in FORMS:
+        raise ValueError(
+            f"norm: {name!r} is evaluation only (sddc_gym.certificate.spectral_certificate), not a row norm; must be one of {NORM_MODES}"
+        )
+    raise ValueError(f"norm: must be one of {NORM_MODES}, got {name!r}")
