@@ -59,9 +59,15 @@ Array = Any
 def effective_outage(outage: Array, power_policy: Array) -> Array:
     """``theta_eff[s] = sum_l u[s][l] theta[s][l]`` (numpy or torch).
 
+    The one place the two libraries take different operations: numpy keeps the ``einsum`` the package
+    has always used, torch the product and sum its learners have always used. The two round
+    differently (by an ulp), and either change would move every published ``kappa`` or training run.
+
     :param outage: ``theta[s][l]``, shape ``(N, L)``.
     :param power_policy: ``u[s][l]``, shape ``(N, L)``.
     """
+    if isinstance(outage, np.ndarray) and isinstance(power_policy, np.ndarray):
+        return np.einsum("sl,sl->s", power_policy, outage)
     return (power_policy * outage).sum(1)
 
 

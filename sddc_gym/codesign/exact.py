@@ -305,7 +305,9 @@ def polish(inst: CodesignInstance, cand: Candidate, maxiter: int = 200, deadline
     def rows(x):
         pi, u = split(x)
         P_pi = np.einsum("sa,ast->st", pi, P)
-        return get_norm(inst.norm).rows(P_pi, theta, u).reshape(-1)
+        if row_kind(inst) != "pair":  # its own arithmetic (not the norms' einsum): SLSQP's path stays as it was
+            return state_row_matrix(inst, P_pi) @ (u * theta).sum(1)
+        return (u * (P_pi.T @ theta.sum(1))[:, None]).reshape(-1)
 
     A_eq = np.zeros((2 * n, k + n * lv))
     for s in range(n):
