@@ -46,7 +46,8 @@ def _rows_by_loops(P: np.ndarray, theta: np.ndarray, pi: np.ndarray, u: np.ndarr
     return np.array([[u[t][k] * sum(P_pi[s][t] * sum(theta[s]) for s in range(n)) for k in range(lv)] for t in range(n)])
 
 
-@pytest.mark.parametrize("norm", NORM_MODES)
+# the norms _rows_by_loops writes out (tests/test_norms.py holds every registered norm to its own loop)
+@pytest.mark.parametrize("norm", ("next_state", "aggregated_factor", "aggregated", "paper"))
 def test_certificate_rows_torch_match_the_package_and_explicit_sums(norm: str) -> None:
     assert set(TORCH_NORMS) == set(NORM_MODES)
     rng = np.random.default_rng(11)
