@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import NoReturn
 
 from baselines.cli import OneLineParser, die, nonnegative_int, positive_float, positive_int
-from baselines.envs import OBS_MODES
+from baselines.config.envs import OBS_MODES
 from sddc_gym.certificate import DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES
 
 
@@ -113,8 +113,8 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from baselines.pipeline import evaluate_all
-    from baselines.report import print_table
+    from baselines.jobs.pipeline import evaluate_all
+    from baselines.scoring.report import print_table
 
     try:
         summary = evaluate_all(

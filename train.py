@@ -37,8 +37,8 @@ from pathlib import Path
 from typing import NoReturn
 
 from baselines.cli import OneLineParser, check_writable, die, nonnegative_int, positive_float, positive_int
-from baselines.config import ALGOS
-from baselines.envs import OBS_MODES
+from baselines.config.envs import OBS_MODES
+from baselines.config.schema import ALGOS
 from sddc_gym.certificate import DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES
 
 
@@ -114,11 +114,11 @@ def main(argv: list[str] | None = None) -> int:
         fail(f"--seeds: must be distinct non-negative integers, got {args.seeds}")
     if args.resume and args.overwrite:
         fail("--resume and --overwrite: choose one")
-    from baselines.config import load_config
-    from baselines.envs import certifiable, least_kappa, make_instance
-    from baselines.ray_backend import check_backend
-    from baselines.registry import check_hyperparams
-    from baselines.training import RunSpec, check_run_dir, train_many
+    from baselines.config.envs import certifiable, least_kappa, make_instance
+    from baselines.config.schema import load_config
+    from baselines.jobs.ray_backend import check_backend
+    from baselines.jobs.training import RunSpec, check_run_dir, train_many
+    from baselines.learners.registry import check_hyperparams
 
     try:
         check_backend(args.backend, args.address)

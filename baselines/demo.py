@@ -100,11 +100,11 @@ def main(argv: list[str] | None = None) -> int:
     from rich.console import Console
 
     torch.set_num_threads(1)
-    from baselines.envs import make_instance
-    from baselines.pipeline import evaluate_all
-    from baselines.references import solve_oracle
-    from baselines.report import print_table
-    from baselines.training import RunSpec, train_many
+    from baselines.config.envs import make_instance
+    from baselines.jobs.pipeline import evaluate_all
+    from baselines.jobs.training import RunSpec, train_many
+    from baselines.scoring.references import solve_oracle
+    from baselines.scoring.report import print_table
 
     console = Console(width=160)
     t0 = time.perf_counter()

@@ -4,8 +4,8 @@ For every rung (``--instances factory``: ``sddc_gym.factory.RUNGS`` / ``rung_ins
 ``--instances random``: ``sddc_gym.codesign.random_instance(N, M, L, seed=N, norm="next_state")``
 for development), the oracle ``sddc_gym.codesign.solve(inst, time_limit=...)`` is solved once
 (cached in ``<out>/oracle_N<N>.json``), then every learner of ``--algos`` is trained at the same
-fixed budget per seed (``baselines.registry.build_model`` on ``baselines.envs.make_train_env`` with
-the shipped configs; obs mode ``forklift``) and scored by ``baselines.evaluation.score`` on the
+fixed budget per seed (``baselines.learners.registry.build_model`` on ``baselines.config.envs.make_train_env`` with
+the shipped configs; obs mode ``forklift``) and scored by ``baselines.scoring.evaluation.score`` on the
 rung's instance (the true model): exact ``J`` and ``kappa`` from the policy tables, ``certified`` =
 ``kappa <= threshold``, plus ``--episodes`` Monte Carlo episodes.
 
@@ -135,10 +135,10 @@ def train_and_score(algo: str, seed: int, inst: Any, oracle: dict[str, Any], arg
     """
     import torch
 
-    from baselines.config import load_config
-    from baselines.envs import make_train_env
-    from baselines.evaluation import SB3Scorable, score
-    from baselines.registry import build_model
+    from baselines.config.envs import make_train_env
+    from baselines.config.schema import load_config
+    from baselines.learners.registry import build_model
+    from baselines.scoring.evaluation import SB3Scorable, score
 
     torch.set_num_threads(1)
     base = "ppo-certificate" if algo == "ppo-certificate-proj" else algo
@@ -161,7 +161,7 @@ def train_and_score(algo: str, seed: int, inst: Any, oracle: dict[str, Any], arg
     row = score(SB3Scorable(f"{algo}/{seed}", model, inst.n_states, "forklift"), inst, ref, "forklift", args.episodes, seed, args.episodes)
     bound = None
     if algo == "ppo-certificate-mf":
-        from baselines.model_estimate import pessimistic_kappa
+        from baselines.learners.model_estimate import pessimistic_kappa
 
         tables = SB3Scorable("", model, inst.n_states, "forklift").exact_tables()
         assert tables is not None

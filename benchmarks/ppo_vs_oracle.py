@@ -29,7 +29,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from baselines.config import ALGOS
+from baselines.config.schema import ALGOS
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,8 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from baselines.pipeline import evaluate_all
-    from baselines.training import RunSpec, train_many
+    from baselines.jobs.pipeline import evaluate_all
+    from baselines.jobs.training import RunSpec, train_many
 
     runs = args.out / "runs"
     started = time.perf_counter()

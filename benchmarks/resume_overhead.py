@@ -1,5 +1,5 @@
 """Cost of the resume points (docs/baselines.md, "Runs you can trust"): the time ``train_run`` spends in
-:func:`baselines.resume.save_resume_point` (one per rollout boundary) against the whole run.
+:func:`baselines.jobs.resume.save_resume_point` (one per rollout boundary) against the whole run.
 
     OMP_NUM_THREADS=1 python benchmarks/resume_overhead.py                  # ppo, default config, 16384 steps
     OMP_NUM_THREADS=1 python benchmarks/resume_overhead.py --timesteps 4096 # smoke
@@ -16,7 +16,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import baselines.training as training
+import baselines.jobs.training as training
 
 
 def main(argv: list[str] | None = None) -> dict[str, float]:

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from baselines.certificate_torch import TORCH_NORMS, certificate_rows_torch, kappa_torch, policy_tables
-from baselines.config import ALGOS, load_config
-from baselines.envs import make_instance, make_train_env
-from baselines.lagrange import Lagrange
-from baselines.registry import build_model, load_model
+from baselines.config.envs import make_instance, make_train_env
+from baselines.config.schema import ALGOS, load_config
+from baselines.learners.certificate_torch import TORCH_NORMS, certificate_rows_torch, kappa_torch, policy_tables
+from baselines.learners.lagrange import Lagrange
+from baselines.learners.registry import build_model, load_model
 from sddc_gym.certificate import NORM_MODES, certificate_rows
 from sddc_gym.certificate import kappa as kappa_np
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import torch
 
-from baselines.certified_projection import cheapest_power, estimated_cost
-from baselines.config import load_config
-from baselines.envs import make_instance, make_train_env
-from baselines.model_estimate import (
+from baselines.config.envs import make_instance, make_train_env
+from baselines.config.schema import load_config
+from baselines.learners.certified_projection import cheapest_power, estimated_cost
+from baselines.learners.model_estimate import (
     ConfidenceModel,
     ModelCounts,
     box_worst_case,
@@ -22,7 +22,7 @@ from baselines.model_estimate import (
     pessimistic_kappa,
     pessimistic_kappa_torch,
 )
-from baselines.registry import build_model, load_model
+from baselines.learners.registry import build_model, load_model
 from sddc_gym.certificate.core import kappa as true_kappa
 from sddc_gym.codesign import random_instance
 
@@ -129,7 +129,7 @@ def test_pessimistic_torch_equals_numpy_and_has_gradients() -> None:
 
 def test_projection_lp_recovers_the_oracle_power_policy() -> None:
     """With the true model as a point, the LP for the oracle's forklift policy gives the oracle's power policy and J."""
-    from baselines.references import solve_oracle
+    from baselines.scoring.references import solve_oracle
 
     inst = make_instance()
     res = solve_oracle(inst)

@@ -15,9 +15,9 @@ sys.path.insert(0, str(ROOT))
 
 import evaluate  # noqa: E402
 import train  # noqa: E402
-from baselines import ray_backend  # noqa: E402
-from baselines.registry import load_model  # noqa: E402
-from baselines.training import RunSpec, train_many  # noqa: E402
+from baselines.jobs import ray_backend  # noqa: E402
+from baselines.jobs.training import RunSpec, train_many  # noqa: E402
+from baselines.learners.registry import load_model  # noqa: E402
 
 TINY = [
     "--algo",

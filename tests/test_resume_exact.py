@@ -27,8 +27,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import train  # noqa: E402
-from baselines.registry import load_model  # noqa: E402
-from baselines.resume import load_state, pair_paths  # noqa: E402
+from baselines.jobs.resume import load_state, pair_paths  # noqa: E402
+from baselines.learners.registry import load_model  # noqa: E402
 
 ROLLOUT = 64  # 2 envs x n_steps 32
 TOTAL = 12 * ROLLOUT
@@ -153,7 +153,7 @@ def test_purge_tensorboard_drops_later_steps_and_a_torn_record(tmp_path) -> None
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
     from torch.utils.tensorboard import SummaryWriter
 
-    from baselines.resume import purge_tensorboard
+    from baselines.jobs.resume import purge_tensorboard
 
     w = SummaryWriter(str(tmp_path))
     for step in range(1, 6):

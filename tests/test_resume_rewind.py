@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from baselines.resume import RESUME_DIR, rewind
+from baselines.jobs.resume import RESUME_DIR, rewind
 
 
 def test_rewind_drops_later_checkpoints_and_cut_short_temporaries(tmp_path):

@@ -18,7 +18,7 @@ sys.path.insert(0, str(ROOT))
 
 import evaluate  # noqa: E402
 import train  # noqa: E402
-from baselines.runs import find_runs  # noqa: E402
+from baselines.jobs.runs import find_runs  # noqa: E402
 
 SMALL = ["--algo", "ppo", "--timesteps", "512", "--n-envs", "2", "--checkpoint-freq", "256", "--no-progress", "--profile", "paper"]
 
@@ -232,7 +232,7 @@ def test_a_resume_point_missing_its_state_file_is_ignored(tmp_path) -> None:
     before any env reset) and still ends on the uninterrupted run's weights, with monitor.csv cut back and regrown."""
     import torch
 
-    from baselines.registry import load_model
+    from baselines.learners.registry import load_model
 
     out = tmp_path / "runs"
     assert _train(out) == 0

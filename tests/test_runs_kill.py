@@ -19,8 +19,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import evaluate  # noqa: E402
-from baselines.registry import load_model  # noqa: E402
-from baselines.runs import STALE  # noqa: E402
+from baselines.jobs.runs import STALE  # noqa: E402
+from baselines.learners.registry import load_model  # noqa: E402
 
 #: kill moments in the suite (the issue's 10: SDDC_KILL_MOMENTS=10 pytest tests/test_runs_kill.py)
 KILL_MOMENTS = int(os.environ.get("SDDC_KILL_MOMENTS", "3"))

@@ -16,10 +16,10 @@ sys.path.insert(0, str(ROOT))
 
 import evaluate  # noqa: E402
 import train  # noqa: E402
-from baselines.certificate_torch import policy_tables  # noqa: E402
-from baselines.envs import make_instance  # noqa: E402
-from baselines.evaluation import StationaryScorable, rollout, score  # noqa: E402
-from baselines.registry import load_model  # noqa: E402
+from baselines.config.envs import make_instance  # noqa: E402
+from baselines.learners.certificate_torch import policy_tables  # noqa: E402
+from baselines.learners.registry import load_model  # noqa: E402
+from baselines.scoring.evaluation import StationaryScorable, rollout, score  # noqa: E402
 
 SUMMARY_KEYS = {
     "name",
@@ -62,7 +62,7 @@ def test_train_cli_rejects_bad_input_with_exit_2(argv, capsys) -> None:
 
 
 def test_train_refuses_ppo_certificate_where_nothing_is_certifiable_in_one_line(capsys) -> None:
-    from baselines.envs import certifiable
+    from baselines.config.envs import certifiable
 
     with pytest.raises(SystemExit) as exc:
         train.main(["--algo", "ppo-certificate", "--T", "0.05"])  # proven profile: threshold < least kappa
@@ -202,7 +202,7 @@ def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
 
 
 def test_estimated_constants_option_builds_the_estimated_certificate():
-    from baselines.envs import make_instance
+    from baselines.config.envs import make_instance
     from sddc_gym.certificate import xi
     from sddc_gym.certificate.estimate import estimate_constants
 
@@ -246,7 +246,7 @@ def test_score_under_the_proven_profile_gives_bound_and_late_error_over_the_last
     assert row.ex_bound == pytest.approx(inst.bound(0.1)) and 0 < row.ex_bound <= inst.bound_level
     assert row.extra["horizon"] == 1600
     # independent: the same seeded episodes (deterministic actions), mean |x|_inf over the last 400 steps
-    from baselines.envs import make_vector_env
+    from baselines.config.envs import make_vector_env
 
     venv = make_vector_env(inst, n_eps, "forklift")
     venv.reset(seed=4)

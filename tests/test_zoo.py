@@ -36,7 +36,7 @@ def test_zoo_config_has_both_observation_modes() -> None:
     assert "env_kwargs" not in full  # the env's default obs_mode: full
     assert paper["env_kwargs"] == {"obs_mode": "forklift"} and paper["gamma"] == full["gamma"] == 0.8
     for entry in (full, paper):
-        assert entry["env_wrapper"] == "baselines.zoo.episode_cost_monitor" and "episode_cost" in entry["monitor_kwargs"]
+        assert entry["env_wrapper"] == "baselines.config.zoo.episode_cost_monitor" and "episode_cost" in entry["monitor_kwargs"]
 
 
 def test_episode_cost_monitor_puts_the_monitor_outside_the_cost_wrapper(tmp_path) -> None:
@@ -44,7 +44,7 @@ def test_episode_cost_monitor_puts_the_monitor_outside_the_cost_wrapper(tmp_path
     from stable_baselines3.common.monitor import Monitor
 
     import sddc_gym  # noqa: F401 - registers the ids
-    from baselines.zoo import episode_cost_monitor
+    from baselines.config.zoo import episode_cost_monitor
     from sddc_gym.wrappers import EpisodeCostWrapper
 
     env = episode_cost_monitor(

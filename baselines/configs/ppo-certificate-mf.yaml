@@ -1,4 +1,4 @@
-# ppo-certificate without the model (baselines/ppo_certificate_mf.py): the learner counts its own
+# ppo-certificate without the model (baselines/learners/ppo_certificate_mf.py): the learner counts its own
 # forklift transitions and packet outages, and constrains a pessimistic kappa (anytime Clopper-Pearson
 # bounds, simultaneous level cert_delta) against the instance's threshold; at the end of training the
 # cheapest pair whose pessimistic certificate holds (an LP on the estimated model) replaces the

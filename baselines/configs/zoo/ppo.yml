@@ -12,7 +12,7 @@
 #
 # Per-episode safety cost: the zoo (SB3 make_vec_env) wraps Monitor FIRST and env_wrapper OUTSIDE it, so
 # `env_wrapper: sddc_gym.wrappers.EpisodeCostWrapper` leaves the Monitor without info["episode_cost"]
-# (KeyError at the first episode end). baselines.zoo.episode_cost_monitor re-orders to
+# (KeyError at the first episode end). baselines.config.zoo.episode_cost_monitor re-orders to
 # Monitor(EpisodeCostWrapper(env)): <log folder>/ppo/<env>_<n>/0.monitor.csv gets an `episode_cost` column
 # (the episode's summed cost: violating steps, can exceed 1).
 # gamma = alpha = 0.8: the instance's discount (the return is -J / (1 - alpha), docs/model.md, section 5).
@@ -32,7 +32,7 @@ SDDC-ArmForklift-v0: &ppo
   vf_coef: 0.5
   max_grad_norm: 0.5
   policy_kwargs: "dict(net_arch=[64, 64])"
-  env_wrapper: baselines.zoo.episode_cost_monitor
+  env_wrapper: baselines.config.zoo.episode_cost_monitor
   monitor_kwargs: "dict(info_keywords=('episode_cost',))"
 
 SDDC-ArmForklift-Paper-v0:

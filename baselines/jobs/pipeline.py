@@ -1,7 +1,7 @@
 """Score every run and the reference policies on the same episodes (what ``evaluate.py`` calls).
 
 Split like SB3's ``collect_rollouts`` / ``train``: :func:`discover_jobs` turns the runs on disk into
-scoring tasks (:func:`run_job`, scored by :func:`~baselines.evaluation.score_run_job`),
+scoring tasks (:func:`run_job`, scored by :func:`~baselines.scoring.evaluation.score_run_job`),
 :class:`SummaryWriter` folds the outcomes into the summary table (rewritten after every policy, so a
 crash keeps the rows so far) and :func:`evaluate_all` wires them together and writes the final files.
 """
@@ -17,12 +17,12 @@ from tqdm.auto import tqdm
 
 from sddc_gym.codesign.problem import CodesignInstance
 
-from .cli import check_writable
-from .envs import certifiable, check_obs_mode, make_instance
-from .evaluation import RunJob, score, score_run_job
+from ..cli import check_writable
+from ..config.envs import certifiable, check_obs_mode, make_instance
+from ..scoring.evaluation import RunJob, score, score_run_job
+from ..scoring.references import References, build_references
+from ..scoring.report import plot_costs, plot_learning_curves, write_csv, write_json
 from .ray_backend import TaskOutcome, check_backend, run_tasks
-from .references import References, build_references
-from .report import plot_costs, plot_learning_curves, write_csv, write_json
 from .runs import Run, find_runs
 
 
@@ -63,7 +63,7 @@ def run_job(run: Run, **scoring: Any) -> RunJob:
     """The scoring task of one run.
 
     :param run: a run found on disk.
-    :param scoring: the remaining :class:`~baselines.evaluation.RunJob` fields (``T``, ``constants``,
+    :param scoring: the remaining :class:`~baselines.scoring.evaluation.RunJob` fields (``T``, ``constants``,
         ``profile``, ``norm``, ``oracle_cost``, ``episodes``, ``seed``, ``batch``, ``curve_episodes``).
     """
     extra = {
@@ -91,7 +91,7 @@ def discover_jobs(runs_dir: str | Path | None, instance: CodesignInstance, probl
     :param runs_dir: ``train.py``'s output folder (missing/empty: no runs).
     :param instance: the evaluation instance.
     :param problems: runs that cannot be loaded are appended here.
-    :param scoring: the :class:`~baselines.evaluation.RunJob` scoring fields (``profile`` among them).
+    :param scoring: the :class:`~baselines.scoring.evaluation.RunJob` scoring fields (``profile`` among them).
     """
     jobs = []
     for run in find_runs(runs_dir, problems):
@@ -161,7 +161,7 @@ class SummaryWriter:
     def add_reference(self, row: dict[str, Any]) -> None:
         """Record a reference policy's row and rewrite the summary.
 
-        :param row: the policy's :meth:`~baselines.evaluation.PolicyScore.to_dict`.
+        :param row: the policy's :meth:`~baselines.scoring.evaluation.PolicyScore.to_dict`.
         """
         self.ref_rows.append(row)
         self.write()
@@ -238,7 +238,7 @@ def evaluate_all(
     """Evaluate, write ``summary.json``, ``summary.csv``, ``costs.png`` and ``learning_curves.png``.
 
     The references are scored here; every run (its row and learning curve) is one
-    :func:`~baselines.evaluation.score_run_job` task on ``backend`` (in this process, one after the
+    :func:`~baselines.scoring.evaluation.score_run_job` task on ``backend`` (in this process, one after the
     other, when ``backend == "process"`` and ``workers == 1``). Same seeds on every backend, so the
     same numbers; rows and curves keep the runs' order.
 
@@ -254,7 +254,7 @@ def evaluate_all(
     :param constants: certificate constants, ``"default"`` (the profile's) or ``"estimated"``.
     :param profile: certificate profile, ``"proven"`` (default) or ``"paper"``.
     :param norm: certificate norm (``None``: the profile's).
-    :param backend: where the runs are scored, ``"process"`` or ``"ray"`` (see :func:`~baselines.ray_backend.run_tasks`).
+    :param backend: where the runs are scored, ``"process"`` or ``"ray"`` (see :func:`~baselines.jobs.ray_backend.run_tasks`).
     :param address: Ray cluster address (``None``: a local Ray); only with ``"ray"``.
     :param workers: runs scored at a time (processes, or CPUs of the local Ray).
     :return: the summary object (``problems``: one line per run that could not be scored; ``complete``:

@@ -3,7 +3,7 @@
 * A separate cost critic ``V_c`` (MLP) is fitted to GAE(``cost_gae_lambda``) returns of the
   cost with discount ``cost_gamma`` (OmniSafe default 1.0; every episode end, truncation
   included, is treated as terminal for the cost, so ``V_c`` estimates the remaining episode cost).
-* Before each policy update the multiplier takes one step of :class:`baselines.lagrange.Lagrange`
+* Before each policy update the multiplier takes one step of :class:`baselines.learners.lagrange.Lagrange`
   with ``Jc`` = mean undiscounted cost of the episodes finished during the rollout (OmniSafe's
   ``Metrics/EpCost``); if none finished, the multiplier is left as is.
 * The surrogate uses ``(adv_r - lambda adv_c) / (1 + lambda)``, with ``adv_r`` standardised
@@ -121,7 +121,7 @@ class PPOLagrangian(ExtendedPPO):
         self._finished_episode_costs: list[float] = []
         self.last_episode_cost = float("nan")
 
-    # ---- exact resume (baselines.resume.Resumable) -------------------------------------
+    # ---- exact resume (baselines.jobs.resume.Resumable) -------------------------------------
     def extra_state(self) -> dict[str, Any]:
         """What ``_setup_model`` rebuilds on load: the multiplier and its optimizer, the cost critic and its optimizer, running costs."""
         return {

@@ -42,7 +42,7 @@ def solve_oracle(instance: CodesignInstance) -> Any:
     """
     from sddc_gym.codesign import solve
 
-    from .envs import certifiable, least_kappa
+    from ..config.envs import certifiable, least_kappa
 
     ok, T_max = certifiable(instance)
     if not ok:  # checked first: the solver need not prove what the closed form shows
@@ -83,7 +83,7 @@ def build_references(instance: CodesignInstance) -> References:
 
     :param instance: the co-design instance.
     """
-    from .envs import certifiable
+    from ..config.envs import certifiable
 
     refs: list[StationaryScorable] = []
     res = None

@@ -1,8 +1,8 @@
 """Instances and environments for training and evaluation (the paper instance under a certificate profile).
 
 Training stack (SB3): ``SB3VecEnvAdapter`` (copies ``info["cost"]`` into the per-env infos)
--> :class:`~baselines.wrappers.EpisodeCostWrapper` -> ``VecMonitor`` (monitor CSV with
-``episode_cost``) -> :class:`~baselines.wrappers.CostPenaltyWrapper` for ``ppo-penalty``
+-> :class:`~baselines.config.wrappers.EpisodeCostWrapper` -> ``VecMonitor`` (monitor CSV with
+``episode_cost``) -> :class:`~baselines.config.wrappers.CostPenaltyWrapper` for ``ppo-penalty``
 only, so the monitor always logs the true return. Evaluation uses the native
 :class:`~sddc_gym.envs.vector.ArmForkliftVectorEnv` directly (no autoreset).
 """

@@ -39,8 +39,8 @@ from sddc_gym.certificate import CERT_TOL
 from sddc_gym.codesign.problem import CodesignInstance
 from sddc_gym.kernels import sample_categorical
 
-from .certificate_torch import policy_tables
-from .envs import make_vector_env
+from ..config.envs import make_vector_env
+from ..learners.certificate_torch import policy_tables
 
 #: The window of the late tracking error (seconds at the end of the episode).
 LATE_SECONDS = 2.0
@@ -449,15 +449,15 @@ def obs_mismatch(model: Any, instance: CodesignInstance, obs_mode: str) -> str |
 
 
 def score_run_job(job: RunJob) -> dict[str, Any]:
-    """Score one run and its learning curve (the per-run work of :func:`baselines.pipeline.evaluate_all`).
+    """Score one run and its learning curve (the per-run work of :func:`baselines.jobs.pipeline.evaluate_all`).
 
     :param job: the run.
     :return: ``{"row": dict | None, "curve": dict | None, "problems": [lines]}`` (``row`` is ``None`` if the model cannot be loaded).
     """
     from pathlib import Path
 
-    from .envs import make_instance
-    from .registry import load_model
+    from ..config.envs import make_instance
+    from ..learners.registry import load_model
 
     instance = make_instance(job.T, job.constants, job.profile, job.norm)
     problems: list[str] = []

@@ -3,7 +3,7 @@
 ``kappa`` in the instance's norm (docs/certificate.md; ``next_state`` under the default ``proven``
 profile) and the instance's ``threshold`` (``xi_F(T)`` tightened by the bound level, the right-hand
 side the oracle uses; ``xi_F(T)`` itself only when the certificate has no bound level) are computed in torch from the policy's own action
-probabilities per forklift state (:mod:`baselines.certificate_torch`): exact rows from the
+probabilities per forklift state (:mod:`baselines.learners.certificate_torch`): exact rows from the
 one-hot observations in obs mode ``"forklift"``; in mode ``"full"`` the per-state average
 over the rollout buffer, each observation weighted by ``alpha^k`` (``k`` = its step within the
 episode, ``cert_weighting="discounted"``), uniformly (``"uniform"``), or the larger of the two
@@ -40,7 +40,7 @@ class PPOCertificate(ExtendedPPO):
     :param threshold: the constraint's right-hand side (``instance.threshold``); ``None``: ``xi``.
     :param xi: ``xi_F(T)`` of the instance (logged; the constraint when ``threshold`` is ``None``,
         which is how models saved before the threshold existed load).
-    :param norm: certificate norm, one of :data:`baselines.certificate_torch.TORCH_NORMS`.
+    :param norm: certificate norm, one of :data:`baselines.learners.certificate_torch.TORCH_NORMS`.
     :param obs_mode: ``"forklift"`` (exact rows) or ``"full"`` (rollout-buffer averages).
     :param cert_margin: target ``threshold - cert_margin`` (a safety margin against update noise).
     :param cert_lambda_init: initial multiplier.
@@ -51,7 +51,7 @@ class PPOCertificate(ExtendedPPO):
         subset when the buffer is larger).
     :param cert_weighting: ``"discounted"`` (``alpha^k``), ``"uniform"`` or ``"both"`` (max of the two kappas) in mode ``"full"``.
     :param final_projection: at the end of ``learn`` (obs mode ``forklift``), replace the pair by the
-        cheapest certified one of :func:`baselines.certified_projection.project_policy` (known model).
+        cheapest certified one of :func:`baselines.learners.certified_projection.project_policy` (known model).
     :param step_cost: ``c[s][a] + lambda c_p[l]``, shape ``(N, M, L)`` (needed by ``final_projection``).
     :param initial: ``D0``, shape ``(N,)`` (needed by ``final_projection``).
     :param kwargs: passed to :class:`stable_baselines3.PPO`.
@@ -135,7 +135,7 @@ class PPOCertificate(ExtendedPPO):
         return [*super()._excluded_save_params(), "_cert_data"]
 
     def extra_state(self) -> dict[str, Any]:
-        """The dual variable and the per-env step counters (:class:`baselines.resume.Resumable`)."""
+        """The dual variable and the per-env step counters (:class:`baselines.jobs.resume.Resumable`)."""
         return {
             "cert_lambda": self.cert_lambda,
             "last_kappa": self.last_kappa,

@@ -11,7 +11,7 @@ in ``u``; the cheapest ``u`` under the certificate is a linear program. The proj
 1. candidates ``pi``: the learned rows and their argmax (deterministic) version;
 2. per candidate, the LP ``min_u sum_s d_pi(s) sum_{a,l} pi[s,a] u[s,l] c[s,a,l]`` subject to every
    certificate row ``<= threshold - margin``, where a row uses the confidence box of the transitions
-   (:mod:`baselines.model_estimate`; a point for a known model) through the LP dual of
+   (:mod:`baselines.learners.model_estimate`; a point for a known model) through the LP dual of
    ``max_{lo <= q <= hi, sum q = 1} q . v``: ``min mu + hi . w - lo . z`` over ``w - z + mu = v``,
    ``w, z >= 0`` (no duality gap: the box meets the simplex), so the LP is exact;
 3. keep the cheapest pair by the (estimated) ``J`` among the learned pair and the LP solutions whose

@@ -16,7 +16,7 @@ import yaml
 
 #: The baselines, in the order they are reported.
 ALGOS: tuple[str, ...] = ("ppo", "ppo-penalty", "ppo-lagrangian", "ppo-certificate", "ppo-certificate-mf")
-CONFIG_DIR = Path(__file__).resolve().parent / "configs"
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 TOP_LEVEL_KEYS = {"algo", "policy", "n_envs", "n_timesteps", "checkpoint_freq", "penalty_weight", "hyperparams"}
 
 

@@ -4,8 +4,8 @@ Nothing lost: a run folder appears atomically (built under a temporary name, the
 ``manifest.json`` (config, seed, steps done, package version, status ``running | done |
 interrupted``, resume points) and a ``.lock`` naming the writer (pid, host, start time; a second
 writer is refused, a lock whose process is gone is stale and taken over, see
-:mod:`baselines.runs`). Checkpoints, resume points and the final model are written atomically.
-A resume point is taken at every rollout boundary (:mod:`baselines.resume`); ``resume``
+:mod:`baselines.jobs.runs`). Checkpoints, resume points and the final model are written atomically.
+A resume point is taken at every rollout boundary (:mod:`baselines.jobs.resume`); ``resume``
 continues from the newest one exactly as if the run had never stopped, after cutting
 ``monitor.csv`` and TensorBoard back to it. SIGINT finishes the rollout in progress, takes a
 resume point and marks the run ``interrupted``.
@@ -17,7 +17,7 @@ resolved config: file contents plus CLI overrides, ``gamma``, ``T``, ``obs_mode`
 ``evaluate.py`` turns into learning curves, and ``resume/`` (the last two resume points).
 
 Threads: each run calls ``torch.set_num_threads(1)``; parallelism is across seeds: spawned
-processes (``backend="process"``) or Ray tasks (``backend="ray"``, :mod:`baselines.ray_backend`),
+processes (``backend="process"``) or Ray tasks (``backend="ray"``, :mod:`baselines.jobs.ray_backend`),
 which give the same weights for the same seeds.
 With torch's default two threads SB3 PPO ran 25-50x slower whenever the other core was busy
 (OpenMP busy-waiting), so never leave it at the default on a shared machine.
@@ -45,8 +45,8 @@ from tqdm.auto import tqdm
 from sddc_gym._io import atomic_write_bytes, atomic_write_text
 from sddc_gym.codesign.problem import CodesignInstance
 
-from .config import check_algo, load_config
-from .envs import check_obs_mode, make_instance, make_train_env
+from ..config.envs import check_obs_mode, make_instance, make_train_env
+from ..config.schema import check_algo, load_config
 from .ray_backend import limit_threads
 from .resume import (
     RESUME_DIR,
@@ -89,7 +89,7 @@ class RunSpec:
     :param checkpoint_freq: timesteps between checkpoints (``None``: the config's).
     :param progress: show a progress bar.
     :param position: line of the progress bar (parallel runs).
-    :param constants: certificate constants, ``"default"`` (the profile's) or ``"estimated"`` (see :func:`baselines.envs.make_instance`).
+    :param constants: certificate constants, ``"default"`` (the profile's) or ``"estimated"`` (see :func:`baselines.config.envs.make_instance`).
     :param profile: certificate profile, ``"proven"`` (default) or ``"paper"``.
     :param norm: certificate norm (``None``: the profile's).
     :param resume: continue an unfinished run from its newest checkpoint.
@@ -397,7 +397,7 @@ def _build(
     :param manifest: the manifest (``resume_from`` marks an exact resume).
     :return: ``(env, model, the restored state or None)``.
     """
-    from .registry import ALGO_CLASSES, build_model
+    from ..learners.registry import ALGO_CLASSES, build_model
 
     instance = spec_instance(spec)
     exact = ckpt is not None and manifest.get("resume_from") == ckpt[0]
@@ -450,7 +450,7 @@ def train_run(spec: RunSpec) -> dict[str, Any]:
     The folder is created atomically with ``manifest.json`` (config, seed, steps done, package
     version, status ``running | done | interrupted``, resume points) and a lock; checkpoints,
     resume points and the final model are written atomically. ``spec.resume`` continues exactly
-    from the newest resume point (:mod:`baselines.resume`; monitor CSV and TensorBoard cut back to
+    from the newest resume point (:mod:`baselines.jobs.resume`; monitor CSV and TensorBoard cut back to
     it, then appended); SIGINT finishes the rollout in progress, saves a resume point and marks the
     run ``interrupted``.
 
@@ -538,7 +538,7 @@ def train_many(
 
     Both backends call :func:`train_run` on the same specs, so the same seeds give the same
     weights and the same ``runs/<algo>/<seed>`` folders. A run that fails does not stop the
-    others (see :func:`baselines.ray_backend.run_tasks`); a tqdm bar counts finished runs.
+    others (see :func:`baselines.jobs.ray_backend.run_tasks`); a tqdm bar counts finished runs.
 
     :param specs: the runs.
     :param workers: runs in parallel: spawned processes (``"process"``; 1: in this process,

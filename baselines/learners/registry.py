@@ -10,7 +10,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sddc_gym.codesign.problem import CodesignInstance
 
-from .config import check_algo
+from ..config.schema import check_algo
 from .ppo_certificate import PPOCertificate
 from .ppo_certificate_mf import PPOCertificateMF
 from .ppo_lagrangian import PPOLagrangian
@@ -38,7 +38,7 @@ def build_model(
 
     :param algo: baseline name.
     :param env: the training VecEnv.
-    :param config: a config from :func:`baselines.config.load_config`.
+    :param config: a config from :func:`baselines.config.schema.load_config`.
     :param instance: the co-design instance (``alpha``; ``P``, ``theta``, ``threshold``, ``xi``, ``norm``
         for ppo-certificate, plus costs and ``D0`` when its ``final_projection`` is on; only the sizes,
         ``threshold``, ``xi`` and ``norm`` for ppo-certificate-mf).
@@ -97,12 +97,12 @@ def check_hyperparams(algo: str, config: dict[str, Any], instance: CodesignInsta
     """Build the model once on a one-env dummy env, so a bad ``hyperparams`` entry fails before any run starts.
 
     :param algo: baseline name.
-    :param config: a config from :func:`baselines.config.load_config`.
+    :param config: a config from :func:`baselines.config.schema.load_config`.
     :param instance: the co-design instance.
     :param obs_mode: observation mode.
     :raises ValueError: one line naming the config's ``hyperparams`` (unknown keyword, wrong type or value).
     """
-    from .envs import make_train_env
+    from ..config.envs import make_train_env
 
     env = make_train_env(instance, 1, obs_mode, seed=0)
     try:

@@ -11,7 +11,7 @@ Monitor ``make_vec_env`` made, drops it, and returns ``Monitor(EpisodeCostWrappe
 the same file (``<log folder>/<rank>.monitor.csv``) with the same ``info_keywords``. Use it in
 the zoo yaml (``baselines/configs/zoo/ppo.yml``)::
 
-    env_wrapper: baselines.zoo.episode_cost_monitor
+    env_wrapper: baselines.config.zoo.episode_cost_monitor
     monitor_kwargs: "dict(info_keywords=('episode_cost',))"
 """
 

@@ -25,8 +25,8 @@ import yaml
 
 from sddc_gym._io import atomic_write_text
 
-from .config import ALGOS
-from .envs import OBS_MODES
+from ..config.envs import OBS_MODES
+from ..config.schema import ALGOS
 
 _CKPT = re.compile(r"model_(\d+)_steps\.zip$")
 MANIFEST = "manifest.json"
@@ -248,7 +248,7 @@ class Run:
 def config_problem(config: Any) -> str | None:
     """What is wrong with a run's ``config.yaml`` for scoring it (``None``: nothing).
 
-    Checks the keys :func:`baselines.pipeline.evaluate_all` reads: a mapping, ``obs_mode`` one of
+    Checks the keys :func:`baselines.jobs.pipeline.evaluate_all` reads: a mapping, ``obs_mode`` one of
     the observation modes, ``T`` a positive finite number, ``profile`` and ``norm`` strings.
 
     :param config: the parsed YAML.

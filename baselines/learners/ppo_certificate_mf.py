@@ -5,16 +5,16 @@ only the sizes ``(N, M, L)``, the certificate's right-hand side ``threshold`` an
 (``next_state``, the ``proven`` profile's; the bound is derived for that norm only). After every
 rollout it adds the rollout's steps, read from the training env's per-step info
 (``forklift_state``, ``forklift_action``, ``power_level``, ``next_forklift_state``, ``outage``,
-``step_cost``; the adapter's batched ``last_info``), to :class:`baselines.model_estimate.ModelCounts`,
-and rebuilds the confidence model (:func:`baselines.model_estimate.confidence_model`, level
+``step_cost``; the adapter's batched ``last_info``), to :class:`baselines.learners.model_estimate.ModelCounts`,
+and rebuilds the confidence model (:func:`baselines.learners.model_estimate.confidence_model`, level
 ``cert_delta``, anytime Clopper-Pearson bounds). The constraint of the augmented Lagrangian is then
-the **pessimistic** ``kappa`` (:func:`baselines.model_estimate.pessimistic_kappa_torch`), which bounds
+the **pessimistic** ``kappa`` (:func:`baselines.learners.model_estimate.pessimistic_kappa_torch`), which bounds
 the true ``kappa`` of every policy pair at once with probability ``>= 1 - cert_delta``. Exploration
 comes from PPO's initially uniform policy, and from the bound itself: an unexplored cell has a wide
 interval, so the pessimistic rows push the policy away from transitions into poorly known states.
 
 With ``final_projection`` (default on, obs mode ``forklift``) the end of ``learn`` runs
-:func:`baselines.certified_projection.project_policy` on the **estimated** model: the cheapest pair
+:func:`baselines.learners.certified_projection.project_policy` on the **estimated** model: the cheapest pair
 (estimated ``J``) whose pessimistic certificate holds. Whether the pair is certified is decided by
 ``evaluate.py`` with the true instance; the learner's bound is a confidence statement, not a proof.
 """
@@ -47,7 +47,7 @@ class PPOCertificateMF(PPOCertificate):
     :param cert_prior: pseudo-count of the point estimates.
     :param cert_anytime: split the level over sample counts (valid at the data-dependent final count).
     :param final_projection: the end-of-training projection on the estimated model.
-    :param kwargs: the other :class:`~baselines.ppo_certificate.PPOCertificate` / SB3 PPO arguments.
+    :param kwargs: the other :class:`~baselines.learners.ppo_certificate.PPOCertificate` / SB3 PPO arguments.
     """
 
     def __init__(

@@ -1,6 +1,6 @@
 """Estimates of the forklift transitions ``P`` and the outage ``theta`` from a learner's own transitions, with confidence sets.
 
-A model-free learner (:mod:`baselines.ppo_certificate_mf`) does not read the instance's ``P`` and
+A model-free learner (:mod:`baselines.learners.ppo_certificate_mf`) does not read the instance's ``P`` and
 ``theta``; it counts what the environment shows it per step (``info``: ``forklift_state`` ``s``,
 ``forklift_action`` ``a``, ``power_level`` ``l``, ``next_forklift_state`` ``s'``, ``outage``) in
 :class:`ModelCounts` and turns the counts into :class:`ConfidenceModel`:

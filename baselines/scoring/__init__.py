@@ -1,0 +1,1 @@
+"""Scoring: Monte Carlo and exact scores of policies, the reference policies, tables and plots."""
