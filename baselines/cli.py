@@ -1,6 +1,6 @@
 """Command-line helpers of ``train.py`` and ``evaluate.py``: bad input is one line and exit 2.
 
-The parser and the ``type=`` functions are the library's (:mod:`sddc_gym._cli`, shared with the
+The parser and the ``type=`` functions are the library's (:mod:`sddc_gym.cli_support`, shared with the
 library's own CLIs, which cannot import the application); :func:`check_writable` checks an output
 folder before any work.
 """
@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import NoReturn
 
-from sddc_gym._cli import OneLineParser, int_at_least, nonnegative_int, positive_float, positive_int
+from sddc_gym.cli_support import OneLineParser, int_at_least, nonnegative_int, positive_float, positive_int
 
 __all__ = ["OneLineParser", "check_writable", "die", "int_at_least", "nonnegative_int", "one_line", "positive_float", "positive_int"]
 

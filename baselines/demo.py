@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sddc_gym._cli import OneLineParser, int_at_least, nonnegative_int, positive_int
+from sddc_gym.cli_support import OneLineParser, int_at_least, nonnegative_int, positive_int
 
 
 def build_parser() -> argparse.ArgumentParser:

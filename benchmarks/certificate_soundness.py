@@ -27,11 +27,11 @@ from typing import Any
 
 import numpy as np
 
-from sddc_gym._io import atomic_write_text
 from sddc_gym.arm import LoopConfig
 from sddc_gym.certificate import get_profile
 from sddc_gym.codesign import paper_instance, separation, solve
 from sddc_gym.codesign.exact import least_kappa
+from sddc_gym.files import atomic_write_text
 from sddc_gym.policies import optimal_forklift_policy
 from sddc_gym.simulation import simulate_statistics
 
@@ -228,7 +228,7 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
-    from sddc_gym._io import atomic_write_bytes
+    from sddc_gym.files import atomic_write_bytes
 
     atomic_write_bytes(path, buf.getvalue())
 

@@ -110,8 +110,8 @@ def oracle_for(n: int, inst: Any, out: Path, time_limit: float) -> dict[str, Any
     :param out: output folder.
     :param time_limit: seconds.
     """
-    from sddc_gym._io import atomic_write_text
     from sddc_gym.codesign import solve
+    from sddc_gym.files import atomic_write_text
 
     path = out / f"oracle_N{n}.json"
     if path.is_file():
@@ -202,7 +202,7 @@ def write_rows(rows: list[dict[str, Any]], path: Path) -> None:
     :param rows: the rows.
     :param path: the CSV file.
     """
-    from sddc_gym._io import atomic_write_text
+    from sddc_gym.files import atomic_write_text
 
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=COLUMNS)
@@ -259,7 +259,7 @@ def plot(summary: list[dict[str, Any]], path: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sddc_gym._io import atomic_write_bytes
+    from sddc_gym.files import atomic_write_bytes
 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
     for algo in LEARNERS:
@@ -323,7 +323,7 @@ def main(argv: list[str] | None = None) -> int:
                     f"N={n} {algo}/{seed}: J {r['J']:.4f} regret {r['regret_pct']:.2f} % kappa {r['kappa']:.4f} certified {r['certified']}"
                 )
     summary = summarise([r for r in rows if r["instances"] == args.instances])
-    from sddc_gym._io import atomic_write_text
+    from sddc_gym.files import atomic_write_text
 
     table = markdown(summary)
     atomic_write_text(args.out / "ladder.md", table)

@@ -43,7 +43,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.logger import TensorBoardOutputFormat
 
-from sddc_gym._io import atomic_write_bytes
+from sddc_gym.files import atomic_write_bytes
 
 from .runs import write_manifest
 
@@ -393,7 +393,7 @@ def rewind(run_dir: Path, point: dict[str, Any], manifest: dict[str, Any]) -> No
     """
     steps = int(point["steps"])
     for folder in (run_dir, run_dir / "checkpoints", run_dir / RESUME_DIR):
-        for path in folder.glob(".*.tmp"):  # an atomic write the kill cut short (sddc_gym._io's temporary names)
+        for path in folder.glob(".*.tmp"):  # an atomic write the kill cut short (sddc_gym.files's temporary names)
             if path.is_file():
                 path.unlink()
     for n, path in [(int(m.group(1)), p) for p in (run_dir / "checkpoints").glob("model_*_steps.zip") if (m := _STEPS.search(p.name))]:

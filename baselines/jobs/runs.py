@@ -23,7 +23,7 @@ from typing import Any
 
 import yaml
 
-from sddc_gym._io import atomic_write_text
+from sddc_gym.files import atomic_write_text
 
 from ..config.envs import OBS_MODES
 from ..config.schema import ALGOS

@@ -42,8 +42,8 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from tqdm.auto import tqdm
 
-from sddc_gym._io import atomic_write_bytes, atomic_write_text
 from sddc_gym.codesign.problem import CodesignInstance
+from sddc_gym.files import atomic_write_bytes, atomic_write_text
 
 from ..config.envs import check_obs_mode, make_instance, make_train_env
 from ..config.schema import check_algo, load_config

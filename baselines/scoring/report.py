@@ -16,7 +16,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from sddc_gym._io import atomic_write_text
+from sddc_gym.files import atomic_write_text
 
 CSV_KEYS = (
     "name",

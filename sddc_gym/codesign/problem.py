@@ -229,7 +229,7 @@ class CodesignInstance:
 
         :param path: destination file.
         """
-        from .._io import atomic_write_text
+        from ..files import atomic_write_text
 
         atomic_write_text(path, json.dumps(self.to_dict(), indent=2) + "\n")
 

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
-from .._cli import OneLineParser, nonnegative_int, positive_int
+from ..cli_support import OneLineParser, nonnegative_int, positive_int
 from ..simulation import BACKENDS, check_backend
 from . import item1_tracking, item2_mati, item2b_disturbance, item3_bounds, item4_codesign, item5_fading
 from .common import Item, Section, Tables

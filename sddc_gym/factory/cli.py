@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .._io import atomic_write_text
+from ..files import atomic_write_text
 from .floor import FactoryFloor
 from .instance import calibrate, factory_instance
 from .rungs import RUNGS, rung_floor, rung_path

@@ -40,7 +40,7 @@ def draw_floor(floor: FactoryFloor, title: str, path: str | Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .._io import atomic_write_bytes
+    from ..files import atomic_write_bytes
 
     out = cell_outage(floor)
     fig, ax = plt.subplots(figsize=(6.4, 4.4))
