@@ -20,7 +20,6 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from stable_baselines3.common.buffers import RolloutBufferSamples
 
 from sddc_gym.envs import OBS_MODES
 
@@ -237,6 +236,6 @@ class PPOCertificate(ExtendedPPO):
         self.logger.record("cert/threshold", self.constraint_threshold)
         self.logger.record("cert/lambda", self.cert_lambda)
 
-    def _extra_loss(self, rollout_data: RolloutBufferSamples) -> th.Tensor:
+    def _extra_loss(self) -> th.Tensor:
         g = self.certificate_value(*self._cert_obs()) - (self.constraint_threshold - self.cert_margin)
         return self.cert_lambda * g + 0.5 * self.cert_penalty * th.clamp(g, min=0.0) ** 2
