@@ -14,7 +14,8 @@ rollout boundary: --resume continues an interrupted or killed run from the newes
 same final weights as a run never stopped (same seed and --timesteps), monitor.csv and
 TensorBoard cut back to it first. Ctrl-C finishes the rollout in progress, saves a resume point,
 marks the run interrupted and exits 130.
-Hyperparameters: baselines/configs/<algo>.yaml (RL-Zoo style); gamma is forced to alpha = 0.8.
+Config: baselines/configs/<algo>.yaml (SB3 hyperparams: and the learner: options; unknown keys are
+one-line errors; docs/baselines.md lists the defaults); gamma is forced to alpha = 0.8.
 Every process uses one torch thread; --workers runs seeds in parallel: spawned processes
 (--backend process, default) or Ray tasks (--backend ray: a local Ray with --workers CPUs, or the
 cluster at --address; needs the ray extra). Both backends give the same weights for the same
@@ -38,7 +39,7 @@ from typing import NoReturn
 
 from baselines.cli import OneLineParser, check_writable, die, nonnegative_int, positive_float, positive_int
 from baselines.config.envs import OBS_MODES
-from baselines.config.schema import ALGOS
+from baselines.learners.registry import ALGOS
 from sddc_gym.certificate import DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES
 
 
@@ -118,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     from baselines.config.schema import load_config
     from baselines.jobs.ray_backend import check_backend
     from baselines.jobs.training import RunSpec, check_run_dir, train_many
-    from baselines.learners.registry import check_hyperparams
+    from baselines.learners.registry import check_hyperparams, learner
 
     try:
         check_backend(args.backend, args.address)
@@ -131,9 +132,10 @@ def main(argv: list[str] | None = None) -> int:
         instance = make_instance(args.T, args.constants, args.profile, args.norm)
     except ValueError as exc:
         fail(str(exc))
-    if args.algo == "ppo-certificate-mf" and instance.norm != "next_state":
-        fail(f"--norm: ppo-certificate-mf bounds the next_state certificate only, got {instance.norm}")
-    if args.algo in ("ppo-certificate", "ppo-certificate-mf"):
+    entry = learner(args.algo)
+    if entry.norms is not None and instance.norm not in entry.norms:
+        fail(f"--norm: {args.algo} bounds the {' or '.join(entry.norms)} certificate only, got {instance.norm}")
+    if entry.certificate:
         ok, T_max = certifiable(instance)
         if not ok:
             fail(

@@ -144,13 +144,12 @@ def train_and_score(algo: str, seed: int, inst: Any, oracle: dict[str, Any], arg
     base = "ppo-certificate" if algo == "ppo-certificate-proj" else algo
     cfg = load_config(base)
     if algo == "ppo-certificate-proj":
-        cfg["hyperparams"]["final_projection"] = True
+        cfg = cfg.with_learner(final_projection=True)
     if args.n_envs is not None:
-        cfg["n_envs"] = args.n_envs
+        cfg = cfg.replace(n_envs=args.n_envs)
     if args.n_steps is not None:
-        cfg["hyperparams"]["n_steps"] = args.n_steps
-        cfg["hyperparams"]["batch_size"] = min(cfg["hyperparams"].get("batch_size", 64), args.n_steps * cfg["n_envs"])
-    env = make_train_env(inst, cfg["n_envs"], "forklift", seed=seed)
+        cfg = cfg.with_hyperparams(n_steps=args.n_steps, batch_size=min(cfg.hyperparams.get("batch_size", 64), args.n_steps * cfg.n_envs))
+    env = make_train_env(inst, cfg.n_envs, "forklift", seed=seed, **cfg.env_kwargs())
     t0 = time.perf_counter()
     model = build_model(base, env, cfg, inst, "forklift", seed)
     model.learn(total_timesteps=args.timesteps)

@@ -157,11 +157,10 @@ TINY = {"n_steps": 128, "batch_size": 128, "n_epochs": 2}
 def test_each_baseline_trains_saves_and_loads(algo: str, tmp_path) -> None:
     # ppo-lagrangian counts finished 160-step episodes (the paper's T = 0.05); the others train at the default (proven)
     inst = make_instance(0.05, profile="paper") if algo == "ppo-lagrangian" else make_instance()
-    cfg = load_config(algo)
-    cfg["hyperparams"].update(TINY)
+    cfg = load_config(algo).with_hyperparams(**TINY)
     if algo == "ppo-lagrangian":
-        cfg["hyperparams"]["cost_limit"] = 0.0  # any measured cost raises lambda
-    env = make_train_env(inst, 4, "forklift", seed=0, penalty_weight=cfg.get("penalty_weight") if algo == "ppo-penalty" else None)
+        cfg = cfg.with_learner(cost_limit=0.0)  # any measured cost raises lambda
+    env = make_train_env(inst, 4, "forklift", seed=0, **cfg.env_kwargs())
     model = build_model(algo, env, cfg, inst, "forklift", seed=0)
     assert model.gamma == pytest.approx(inst.alpha)
     model.learn(total_timesteps=1024)
@@ -190,8 +189,7 @@ def test_each_baseline_trains_saves_and_loads(algo: str, tmp_path) -> None:
 def test_certificate_term_pushes_kappa_down() -> None:
     """With the PPO learning signal off (zero advantages) the certificate term alone must lower kappa below the threshold."""
     inst = make_instance()
-    cfg = load_config("ppo-certificate")
-    cfg["hyperparams"].update(TINY, cert_lambda_init=5.0, learning_rate=3e-3)
+    cfg = load_config("ppo-certificate").with_hyperparams(**TINY, learning_rate=3e-3).with_learner(cert_lambda_init=5.0)
     env = make_train_env(inst, 4, "forklift", seed=0)
     model = build_model("ppo-certificate", env, cfg, inst, "forklift", seed=0)
     # start from a violating policy: low power everywhere (bias of the power head)
@@ -219,8 +217,7 @@ def test_certificate_term_pushes_kappa_down() -> None:
 
 def test_full_mode_certificate_is_the_larger_of_discounted_and_uniform_buffer_kappas() -> None:
     inst = make_instance(0.05, profile="paper")  # 160-step episodes: the buffer holds episode starts
-    cfg = load_config("ppo-certificate")
-    cfg["hyperparams"].update(TINY)
+    cfg = load_config("ppo-certificate").with_hyperparams(**TINY)
     env = make_train_env(inst, 4, "full", seed=0)
     model = build_model("ppo-certificate", env, cfg, inst, "full", seed=0)
     model.learn(total_timesteps=512)  # two rollouts: the buffer cache holds the last one

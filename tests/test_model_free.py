@@ -145,8 +145,7 @@ def test_projection_lp_recovers_the_oracle_power_policy() -> None:
 
 def test_mf_trains_never_reads_the_model_and_resumes(tmp_path) -> None:
     inst = make_instance()
-    cfg = load_config("ppo-certificate-mf")
-    cfg["hyperparams"].update(n_steps=64, batch_size=128, n_epochs=2)
+    cfg = load_config("ppo-certificate-mf").with_hyperparams(n_steps=64, batch_size=128, n_epochs=2)
     env = make_train_env(inst, 4, "forklift", seed=0)
     model = build_model("ppo-certificate-mf", env, cfg, inst, "forklift", seed=0)
     assert not np.any(model.transitions) and not np.any(model.outage) and model.step_cost is None
@@ -168,8 +167,7 @@ def test_mf_trains_never_reads_the_model_and_resumes(tmp_path) -> None:
 
 def test_mf_training_is_deterministic() -> None:
     inst = make_instance()
-    cfg = load_config("ppo-certificate-mf")
-    cfg["hyperparams"].update(n_steps=64, batch_size=128, n_epochs=1, final_projection=False)
+    cfg = load_config("ppo-certificate-mf").with_hyperparams(n_steps=64, batch_size=128, n_epochs=1).with_learner(final_projection=False)
     outs = []
     for _ in range(2):
         env = make_train_env(inst, 2, "forklift", seed=3)
@@ -187,7 +185,7 @@ def test_mf_rejects_bad_settings() -> None:
     env = make_train_env(inst, 1, "forklift", seed=0)
     cfg = load_config("ppo-certificate-mf")
     for key, bad in (("cert_delta", 1.5), ("cert_prior", 0.0)):
-        c = {**cfg, "hyperparams": {**cfg["hyperparams"], key: bad}}
+        c = cfg.with_learner(**{key: bad})
         with pytest.raises(ValueError, match=key):
             build_model("ppo-certificate-mf", env, c, inst, "forklift", seed=0)
     with pytest.raises(ValueError, match="norm"):

@@ -39,7 +39,7 @@ def _config(tmp: Path, algo: str) -> Path:
     cfg = yaml.safe_load((ROOT / "baselines" / "configs" / f"{algo}.yaml").read_text())
     cfg["hyperparams"].update(n_steps=32, batch_size=32, n_epochs=2, policy_kwargs={"net_arch": [16, 16]})
     if algo == "ppo-lagrangian":
-        cfg["hyperparams"].update(cost_vf_epochs=2, cost_vf_net_arch=[16, 16])
+        cfg["learner"].update(cost_vf_epochs=2, cost_vf_net_arch=[16, 16])
     path = tmp / f"{algo}.yaml"
     path.write_text(yaml.safe_dump(cfg))
     return path

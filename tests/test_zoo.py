@@ -99,3 +99,34 @@ def test_rl_zoo_train_smoke_logs_the_summed_episode_cost(tmp_path) -> None:
     for row in rows:
         cost, length = float(row["episode_cost"]), int(row["l"])
         assert length == 1600 and 1 < cost <= length and cost == int(cost)
+
+
+def test_zoo_file_is_a_valid_config_and_its_paper_entry_is_train_py_s_ppo() -> None:
+    from baselines.config.schema import load_config
+    from baselines.config.zoo import zoo_configs
+
+    entries = zoo_configs(CONF)
+    assert set(entries) == {"SDDC-ArmForklift-v0", "SDDC-ArmForklift-Paper-v0"}
+    shipped, paper = load_config("ppo"), entries["SDDC-ArmForklift-Paper-v0"]
+    # the zoo's paper-profile entry trains what `train.py --algo ppo --profile paper` trains
+    assert (paper.n_envs, paper.n_timesteps, dict(paper.hyperparams)) == (shipped.n_envs, shipped.n_timesteps, dict(shipped.hyperparams))
+
+
+@pytest.mark.parametrize(
+    ("change", "needle"),
+    [
+        ({"n_step": 8}, "[SDDC-ArmForklift-v0]: hyperparams.n_step: not a keyword argument of stable_baselines3 PPO"),
+        ({"gamma": 0.99}, "[SDDC-ArmForklift-v0]: gamma: must be the instance's alpha 0.8"),
+        ({"n_envs": 0}, "[SDDC-ArmForklift-v0]: n_envs: must be a positive integer"),
+    ],
+)
+def test_zoo_file_bad_keys_are_one_line_errors(change, needle, tmp_path) -> None:
+    from baselines.config.zoo import zoo_configs
+
+    conf = yaml.safe_load(CONF.read_text())
+    conf["SDDC-ArmForklift-v0"].update(change)
+    path = tmp_path / "ppo.yml"
+    path.write_text(yaml.safe_dump(conf))
+    with pytest.raises(ValueError) as exc:
+        zoo_configs(path)
+    assert needle in str(exc.value) and "\n" not in str(exc.value)

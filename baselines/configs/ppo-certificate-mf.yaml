@@ -18,6 +18,9 @@ hyperparams:
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
+  policy_kwargs:
+    net_arch: [64, 64]
+learner:                       # ppo-certificate-mf's own options (defaults: baselines.learners.registry.CertificateMFOptions)
   cert_margin: 0.005
   cert_lambda_init: 1.0
   cert_lambda_lr: 20.0
@@ -29,5 +32,3 @@ hyperparams:
   cert_prior: 0.5              # pseudo-count of the point estimates (not of the bounds)
   cert_anytime: true           # time-uniform (beta-binomial mixture) bounds: valid at the data-dependent final count
   final_projection: true
-  policy_kwargs:
-    net_arch: [64, 64]

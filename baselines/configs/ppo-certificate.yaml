@@ -19,6 +19,9 @@ hyperparams:
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
+  policy_kwargs:
+    net_arch: [64, 64]
+learner:                       # ppo-certificate's own options (defaults: baselines.learners.registry.CertificateOptions)
   cert_margin: 0.005
   cert_lambda_init: 1.0
   cert_lambda_lr: 20.0
@@ -26,5 +29,4 @@ hyperparams:
   cert_penalty: 2000.0           # rho: proven profile, 60k steps, seeds 0-2 certified, regret 4-6 %; 100 ended uncertified (saturated low-power head), a faster dual (cert_lambda_lr 200) oscillated
   cert_batch: 512              # obs mode full: buffer observations per minibatch term (the multiplier update uses all)
   cert_weighting: both         # obs mode full: max(kappa of the alpha^k-weighted, kappa of the uniform buffer average), as evaluate.py certifies
-  policy_kwargs:
-    net_arch: [64, 64]
+  final_projection: false      # true: project the power policy onto the certificate at the end (LP on the known model)

@@ -19,6 +19,9 @@ hyperparams:
   ent_coef: 0.0
   vf_coef: 0.5
   max_grad_norm: 0.5
+  policy_kwargs:
+    net_arch: [64, 64]
+learner:                       # ppo-lagrangian's own options (defaults: baselines.learners.registry.LagrangianOptions)
   cost_limit: 1.0
   lagrangian_multiplier_init: 0.001
   lambda_lr: 0.035
@@ -28,5 +31,4 @@ hyperparams:
   cost_gae_lambda: 0.95
   cost_vf_learning_rate: 1.0e-3
   cost_vf_epochs: 10
-  policy_kwargs:
-    net_arch: [64, 64]
+  cost_vf_net_arch: [64, 64]

@@ -4,7 +4,6 @@ policy: MlpPolicy
 n_envs: 8
 n_timesteps: 60000
 checkpoint_freq: 10000
-penalty_weight: 10.0          # fixed weight of the per-step safety cost
 hyperparams:
   n_steps: 256
   batch_size: 256
@@ -17,3 +16,5 @@ hyperparams:
   max_grad_norm: 0.5
   policy_kwargs:
     net_arch: [64, 64]
+learner:                       # ppo-penalty's own options (defaults: baselines.learners.registry.PenaltyOptions)
+  penalty_weight: 10.0          # fixed weight of the per-step safety cost

@@ -46,7 +46,7 @@ from sddc_gym.codesign.problem import CodesignInstance
 from sddc_gym.files import atomic_write_bytes, atomic_write_text
 
 from ..config.envs import check_obs_mode, make_instance, make_train_env
-from ..config.schema import check_algo, load_config
+from ..config.schema import BaselineConfig, check_algo, load_config
 from .ray_backend import limit_threads
 from .resume import (
     RESUME_DIR,
@@ -163,18 +163,21 @@ def spec_instance(spec: RunSpec) -> CodesignInstance:
     return make_instance(spec.T, spec.constants, spec.profile, spec.norm)
 
 
-def resolve_config(spec: RunSpec) -> dict[str, Any]:
-    """The config file with the run's overrides applied and the run's settings recorded.
+def run_config(spec: RunSpec) -> BaselineConfig:
+    """The config file with the run's overrides (``timesteps``, ``n_envs``, ``checkpoint_freq``) applied.
 
     :param spec: the run.
     """
-    cfg = load_config(spec.algo, spec.config_path)
-    if spec.timesteps is not None:
-        cfg["n_timesteps"] = int(spec.timesteps)
-    if spec.n_envs is not None:
-        cfg["n_envs"] = int(spec.n_envs)
-    if spec.checkpoint_freq is not None:
-        cfg["checkpoint_freq"] = int(spec.checkpoint_freq)
+    overrides = {"n_timesteps": spec.timesteps, "n_envs": spec.n_envs, "checkpoint_freq": spec.checkpoint_freq}
+    return load_config(spec.algo, spec.config_path).replace(**{k: int(v) for k, v in overrides.items() if v is not None})
+
+
+def resolve_config(spec: RunSpec) -> dict[str, Any]:
+    """The run's config as recorded in its folder: :func:`run_config` plus the run's settings.
+
+    :param spec: the run.
+    """
+    cfg = run_config(spec).to_dict()
     instance = spec_instance(spec)
     cfg.update(
         seed=int(spec.seed),
@@ -386,38 +389,38 @@ def _prepare_run_dir(spec: RunSpec, cfg: dict[str, Any]) -> tuple[Path, tuple[in
 
 
 def _build(
-    spec: RunSpec, cfg: dict[str, Any], run_dir: Path, ckpt: tuple[int, Path] | None, manifest: dict[str, Any]
+    spec: RunSpec, config: BaselineConfig, run_dir: Path, ckpt: tuple[int, Path] | None, manifest: dict[str, Any]
 ) -> tuple[Any, Any, dict[str, Any] | None]:
     """The env and the model of a run: new, restored exactly from a resume point, or loaded from a bare checkpoint.
 
     :param spec: the run.
-    :param cfg: the resolved config.
+    :param config: the run's config (:func:`run_config`).
     :param run_dir: the run folder.
     :param ckpt: what to resume from (see :func:`_prepare_run_dir`).
     :param manifest: the manifest (``resume_from`` marks an exact resume).
     :return: ``(env, model, the restored state or None)``.
     """
-    from ..learners.registry import ALGO_CLASSES, build_model
+    from ..learners.registry import build_model, learner_class
 
     instance = spec_instance(spec)
     exact = ckpt is not None and manifest.get("resume_from") == ckpt[0]
     monitor = run_dir / "monitor.csv"
     env = make_train_env(
         instance,
-        cfg["n_envs"],
+        config.n_envs,
         spec.obs_mode,
         # exact: the env state is restored below; a bare checkpoint continues on a fresh, deterministic stream
         seed=spec.seed + (0 if exact or ckpt is None else ckpt[0]),
         monitor_path=monitor,
-        penalty_weight=cfg.get("penalty_weight") if spec.algo == "ppo-penalty" else None,
+        **config.env_kwargs(),
         append_monitor=ckpt is not None and monitor.is_file() and monitor.stat().st_size > 0,
     )
     if ckpt is None:
-        model = build_model(spec.algo, env, cfg, instance, spec.obs_mode, spec.seed, tensorboard_log=run_dir / "tb")
+        model = build_model(spec.algo, env, config, instance, spec.obs_mode, spec.seed, tensorboard_log=run_dir / "tb")
         save_model_atomic(model, run_dir / "checkpoints" / "model_0_steps.zip")
         save_resume_point(model, run_dir, manifest)
         return env, model, None
-    model = ALGO_CLASSES[spec.algo].load(str(ckpt[1]), env=env, device="cpu", tensorboard_log=str(run_dir / "tb"))
+    model = learner_class(spec.algo).load(str(ckpt[1]), env=env, device="cpu", tensorboard_log=str(run_dir / "tb"))
     if not exact:
         return env, model, None
     state = load_state(pair_paths(run_dir, ckpt[0])[1])
@@ -463,7 +466,7 @@ def train_run(spec: RunSpec) -> dict[str, Any]:
     cfg = resolve_config(spec)
     run_dir, ckpt, manifest = _prepare_run_dir(spec, cfg)
     try:
-        env, model, state = _build(spec, cfg, run_dir, ckpt, manifest)
+        env, model, state = _build(spec, run_config(spec), run_dir, ckpt, manifest)
         steps_done = int(model.num_timesteps)
         stop = threading.Event()
         points = manifest.get("resume_points") or []

@@ -27,6 +27,9 @@ from .certificate_torch import TORCH_NORMS, kappa_torch, policy_tables_torch
 from .certified_projection import project_policy
 from .extended_ppo import ExtendedPPO
 from .model_estimate import ConfidenceModel
+from .registry import CertificateOptions
+
+_DEFAULT = CertificateOptions()  # the one default of every option (baselines.learners.registry)
 
 
 class PPOCertificate(ExtendedPPO):
@@ -66,14 +69,14 @@ class PPOCertificate(ExtendedPPO):
         xi: float = 0.0,
         norm: str = "next_state",
         obs_mode: str = "forklift",
-        cert_margin: float = 0.005,
-        cert_lambda_init: float = 1.0,
-        cert_lambda_lr: float = 20.0,
-        cert_lambda_max: float = 100.0,
-        cert_penalty: float = 100.0,
-        cert_batch: int = 512,
-        cert_weighting: str = "both",
-        final_projection: bool = False,
+        cert_margin: float = _DEFAULT.cert_margin,
+        cert_lambda_init: float = _DEFAULT.cert_lambda_init,
+        cert_lambda_lr: float = _DEFAULT.cert_lambda_lr,
+        cert_lambda_max: float = _DEFAULT.cert_lambda_max,
+        cert_penalty: float = _DEFAULT.cert_penalty,
+        cert_batch: int = _DEFAULT.cert_batch,
+        cert_weighting: str = _DEFAULT.cert_weighting,
+        final_projection: bool = _DEFAULT.final_projection,
         step_cost: np.ndarray | None = None,
         initial: np.ndarray | None = None,
         **kwargs: Any,

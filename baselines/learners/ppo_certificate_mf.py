@@ -30,6 +30,9 @@ from sddc_gym.envs.sb3 import SB3VecEnvAdapter
 
 from .model_estimate import ConfidenceModel, ModelCounts, confidence_model, pessimistic_kappa_torch
 from .ppo_certificate import PPOCertificate
+from .registry import CertificateMFOptions
+
+_DEFAULT = CertificateMFOptions()  # the one default of every option (baselines.learners.registry)
 
 
 class PPOCertificateMF(PPOCertificate):
@@ -60,10 +63,10 @@ class PPOCertificateMF(PPOCertificate):
         threshold: float | None = None,
         xi: float = 0.0,
         norm: str = "next_state",
-        cert_delta: float = 0.05,
-        cert_prior: float = 0.5,
-        cert_anytime: bool = True,
-        final_projection: bool = True,
+        cert_delta: float = _DEFAULT.cert_delta,
+        cert_prior: float = _DEFAULT.cert_prior,
+        cert_anytime: bool = _DEFAULT.cert_anytime,
+        final_projection: bool = _DEFAULT.final_projection,
         **kwargs: Any,
     ) -> None:
         if norm != "next_state":

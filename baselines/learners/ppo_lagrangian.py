@@ -23,6 +23,9 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from .extended_ppo import ExtendedPPO
 from .lagrange import Lagrange
+from .registry import LagrangianOptions
+
+_DEFAULT = LagrangianOptions()  # the one default of every option (baselines.learners.registry)
 
 
 class _CostTap(BaseCallback):
@@ -57,7 +60,7 @@ class PPOLagrangian(ExtendedPPO):
 
     :param policy: SB3 policy name or class.
     :param env: the training VecEnv; infos must carry ``"cost"``.
-    :param cost_limit: ``Jc <= cost_limit`` per episode (OmniSafe default 25 is per 1000 steps).
+    :param cost_limit: ``Jc <= cost_limit`` per episode (OmniSafe's 25 is per 1000 steps; defaults: the registry's options).
     :param lagrangian_multiplier_init: initial multiplier (OmniSafe 0.001).
     :param lambda_lr: multiplier learning rate (OmniSafe 0.035).
     :param lambda_optimizer: ``torch.optim`` name (OmniSafe ``"Adam"``).
@@ -74,16 +77,16 @@ class PPOLagrangian(ExtendedPPO):
         self,
         policy: Any,
         env: Any,
-        cost_limit: float = 25.0,
-        lagrangian_multiplier_init: float = 0.001,
-        lambda_lr: float = 0.035,
-        lambda_optimizer: str = "Adam",
-        lagrangian_upper_bound: float | None = None,
-        cost_gamma: float = 1.0,
-        cost_gae_lambda: float = 0.95,
-        cost_vf_learning_rate: float = 1e-3,
-        cost_vf_epochs: int = 10,
-        cost_vf_net_arch: tuple[int, ...] = (64, 64),
+        cost_limit: float = _DEFAULT.cost_limit,
+        lagrangian_multiplier_init: float = _DEFAULT.lagrangian_multiplier_init,
+        lambda_lr: float = _DEFAULT.lambda_lr,
+        lambda_optimizer: str = _DEFAULT.lambda_optimizer,
+        lagrangian_upper_bound: float | None = _DEFAULT.lagrangian_upper_bound,
+        cost_gamma: float = _DEFAULT.cost_gamma,
+        cost_gae_lambda: float = _DEFAULT.cost_gae_lambda,
+        cost_vf_learning_rate: float = _DEFAULT.cost_vf_learning_rate,
+        cost_vf_epochs: int = _DEFAULT.cost_vf_epochs,
+        cost_vf_net_arch: tuple[int, ...] = _DEFAULT.cost_vf_net_arch,
         **kwargs: Any,
     ) -> None:
         self.lagrange_kwargs: dict[str, Any] = dict(

@@ -1,33 +1,228 @@
-"""Baseline name -> SB3 algorithm class, model construction and loading."""
+"""The learners' registry: each baseline's name, SB3 class, own options (with their defaults) and what it reads.
+
+Adding a learner is its module in :mod:`baselines.learners`, one :class:`Learner` entry in
+:data:`LEARNERS` (with its options dataclass here, when it has options) and its shipped config
+``baselines/configs/<name>.yaml``; train.py, evaluate.py, the config checks and the run folders
+take everything else from the entry.
+
+The options dataclasses hold the **one** default of every learner option: the learner classes take
+their constructor defaults from them, the shipped YAML files and docs/baselines.md must quote the
+same values (``tests/test_config.py``). This module imports no torch: the CLIs read it at parse time.
+"""
 
 from __future__ import annotations
 
+import importlib
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from stable_baselines3 import PPO
-from stable_baselines3.common.vec_env import VecEnv
+if TYPE_CHECKING:
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecEnv
 
-from sddc_gym.codesign.problem import CodesignInstance
+    from sddc_gym.codesign.problem import CodesignInstance
 
-from ..config.schema import check_algo
-from .ppo_certificate import PPOCertificate
-from .ppo_certificate_mf import PPOCertificateMF
-from .ppo_lagrangian import PPOLagrangian
+    from ..config.schema import BaselineConfig
 
-ALGO_CLASSES: dict[str, type[PPO]] = {
-    "ppo": PPO,
-    "ppo-penalty": PPO,
-    "ppo-lagrangian": PPOLagrangian,
-    "ppo-certificate": PPOCertificate,
-    "ppo-certificate-mf": PPOCertificateMF,
+
+@dataclass(frozen=True)
+class NoOptions:
+    """A learner without options of its own (``ppo``)."""
+
+
+@dataclass(frozen=True)
+class PenaltyOptions:
+    """``ppo-penalty``: the training reward is ``r - penalty_weight * info["cost"]``.
+
+    :param penalty_weight: fixed weight of the per-step safety cost, ``>= 0``.
+    """
+
+    penalty_weight: float = 10.0
+
+
+@dataclass(frozen=True)
+class LagrangianOptions:
+    """``ppo-lagrangian`` (OmniSafe's PPOLag rule; :class:`baselines.learners.ppo_lagrangian.PPOLagrangian`).
+
+    :param cost_limit: ``Jc <= cost_limit`` per episode (OmniSafe's 25 is per 1000-step episode).
+    :param lagrangian_multiplier_init: initial multiplier (OmniSafe 0.001).
+    :param lambda_lr: multiplier learning rate (OmniSafe 0.035).
+    :param lambda_optimizer: ``torch.optim`` name (OmniSafe ``"Adam"``).
+    :param lagrangian_upper_bound: optional clamp of the multiplier (``None``: none).
+    :param cost_gamma: discount of the cost critic (OmniSafe 1.0).
+    :param cost_gae_lambda: GAE lambda of the cost.
+    :param cost_vf_learning_rate: Adam learning rate of the cost critic.
+    :param cost_vf_epochs: epochs of cost-critic regression per update.
+    :param cost_vf_net_arch: hidden layers of the cost critic.
+    """
+
+    cost_limit: float = 1.0
+    lagrangian_multiplier_init: float = 0.001
+    lambda_lr: float = 0.035
+    lambda_optimizer: str = "Adam"
+    lagrangian_upper_bound: float | None = None
+    cost_gamma: float = 1.0
+    cost_gae_lambda: float = 0.95
+    cost_vf_learning_rate: float = 1e-3
+    cost_vf_epochs: int = 10
+    cost_vf_net_arch: tuple[int, ...] = (64, 64)
+
+
+@dataclass(frozen=True)
+class CertificateOptions:
+    """``ppo-certificate`` (:class:`baselines.learners.ppo_certificate.PPOCertificate`).
+
+    :param cert_margin: target ``threshold - cert_margin``.
+    :param cert_lambda_init: initial multiplier.
+    :param cert_lambda_lr: dual-ascent step on ``g``.
+    :param cert_lambda_max: upper clamp of the multiplier.
+    :param cert_penalty: ``rho`` of the quadratic term on ``max(g, 0)`` (2000: seeds 0-2 certified at 60 000 steps
+        under the proven profile; 100 ended uncertified).
+    :param cert_batch: rollout-buffer observations per minibatch term in obs mode ``full``.
+    :param cert_weighting: ``"discounted"``, ``"uniform"`` or ``"both"`` (obs mode ``full``).
+    :param final_projection: project the power policy onto the certificate at the end of training.
+    """
+
+    cert_margin: float = 0.005
+    cert_lambda_init: float = 1.0
+    cert_lambda_lr: float = 20.0
+    cert_lambda_max: float = 100.0
+    cert_penalty: float = 2000.0
+    cert_batch: int = 512
+    cert_weighting: str = "both"
+    final_projection: bool = False
+
+
+@dataclass(frozen=True)
+class CertificateMFOptions(CertificateOptions):
+    """``ppo-certificate-mf``: :class:`CertificateOptions` plus the confidence model's.
+
+    :param cert_delta: level of the confidence statement, in ``(0, 1)``.
+    :param cert_prior: pseudo-count of the point estimates.
+    :param cert_anytime: time-uniform bounds (valid at the data-dependent final count).
+    :param final_projection: the end-of-training projection on the estimated model (on by default).
+    """
+
+    cert_delta: float = 0.05
+    cert_prior: float = 0.5
+    cert_anytime: bool = True
+    final_projection: bool = True
+
+
+def _options_kwargs(instance: CodesignInstance, obs_mode: str, options: Any) -> dict[str, Any]:
+    """The learner's options as its constructor keywords."""
+    return asdict(options)
+
+
+def _no_kwargs(instance: CodesignInstance, obs_mode: str, options: Any) -> dict[str, Any]:
+    return {}
+
+
+def _certificate_kwargs(instance: CodesignInstance, obs_mode: str, options: Any) -> dict[str, Any]:
+    """The known-model certificate learner reads ``P``, ``theta`` and the right-hand side; costs and ``D0`` for its projection."""
+    kwargs: dict[str, Any] = dict(
+        **asdict(options),
+        transitions=instance.P,
+        outage=instance.theta,
+        threshold=instance.threshold,
+        xi=instance.xi,
+        norm=instance.norm,
+        obs_mode=obs_mode,
+    )
+    if options.final_projection:
+        cost = instance.mdp.cost[:, :, None] + float(instance.weight) * instance.channel.power_cost[None, None, :]
+        kwargs.update(step_cost=cost, initial=instance.mdp.initial)
+    return kwargs
+
+
+def _model_free_kwargs(instance: CodesignInstance, obs_mode: str, options: Any) -> dict[str, Any]:
+    """The model-free learner gets the sizes and the certificate's right-hand side, never ``P``, ``theta``, costs or ``D0``."""
+    return dict(
+        **asdict(options),
+        n_states=instance.n_states,
+        n_actions=instance.n_actions,
+        n_levels=instance.n_levels,
+        threshold=instance.threshold,
+        xi=instance.xi,
+        norm=instance.norm,
+        obs_mode=obs_mode,
+    )
+
+
+def _no_env_kwargs(options: Any) -> dict[str, Any]:
+    return {}
+
+
+@dataclass(frozen=True)
+class Learner:
+    """One baseline.
+
+    :param cls: ``"module:Class"`` of its SB3 algorithm (imported when a model is built or loaded).
+    :param options: its options dataclass (:class:`NoOptions` for none).
+    :param model_kwargs: ``(instance, obs_mode, options) ->`` the constructor's arguments besides SB3's (default: the options).
+    :param env_kwargs: ``options ->`` extra :func:`baselines.config.envs.make_train_env` arguments.
+    :param certificate: it constrains the certificate, so a ``T`` that certifies no policy is refused before training.
+    :param norms: the certificate norms it supports (``None``: every norm).
+    """
+
+    cls: str
+    options: type = NoOptions
+    model_kwargs: Callable[[CodesignInstance, str, Any], dict[str, Any]] = field(default=_options_kwargs)
+    env_kwargs: Callable[[Any], dict[str, Any]] = field(default=_no_env_kwargs)
+    certificate: bool = False
+    norms: tuple[str, ...] | None = None
+
+    def option_names(self) -> tuple[str, ...]:
+        """The names of its options."""
+        return tuple(f.name for f in fields(self.options))
+
+
+#: The baselines, in the order they are reported.
+LEARNERS: dict[str, Learner] = {
+    "ppo": Learner("stable_baselines3:PPO"),
+    "ppo-penalty": Learner(
+        "stable_baselines3:PPO", PenaltyOptions, _no_kwargs, env_kwargs=lambda options: {"penalty_weight": options.penalty_weight}
+    ),
+    "ppo-lagrangian": Learner("baselines.learners.ppo_lagrangian:PPOLagrangian", LagrangianOptions),
+    "ppo-certificate": Learner(
+        "baselines.learners.ppo_certificate:PPOCertificate", CertificateOptions, _certificate_kwargs, certificate=True
+    ),
+    "ppo-certificate-mf": Learner(
+        "baselines.learners.ppo_certificate_mf:PPOCertificateMF",
+        CertificateMFOptions,
+        _model_free_kwargs,
+        certificate=True,
+        norms=("next_state",),  # the pessimistic bound is derived for this norm only
+    ),
 }
+ALGOS: tuple[str, ...] = tuple(LEARNERS)
+
+
+def learner(algo: str) -> Learner:
+    """The registry entry of a baseline, or a one-line ``ValueError``.
+
+    :param algo: a baseline name, one of :data:`ALGOS`.
+    """
+    if algo not in LEARNERS:
+        raise ValueError(f"algo: must be one of {', '.join(ALGOS)}, got {algo!r}")
+    return LEARNERS[algo]
+
+
+def learner_class(algo: str) -> type[PPO]:
+    """The SB3 algorithm class of a baseline.
+
+    :param algo: a baseline name.
+    """
+    module, name = learner(algo).cls.split(":")
+    return getattr(importlib.import_module(module), name)
 
 
 def build_model(
     algo: str,
     env: VecEnv,
-    config: dict[str, Any],
+    config: BaselineConfig,
     instance: CodesignInstance,
     obs_mode: str,
     seed: int,
@@ -38,42 +233,17 @@ def build_model(
 
     :param algo: baseline name.
     :param env: the training VecEnv.
-    :param config: a config from :func:`baselines.config.schema.load_config`.
-    :param instance: the co-design instance (``alpha``; ``P``, ``theta``, ``threshold``, ``xi``, ``norm``
-        for ppo-certificate, plus costs and ``D0`` when its ``final_projection`` is on; only the sizes,
-        ``threshold``, ``xi`` and ``norm`` for ppo-certificate-mf).
+    :param config: its config (:func:`baselines.config.schema.load_config`).
+    :param instance: the co-design instance (``alpha``, and what the learner's ``model_kwargs`` read).
     :param obs_mode: observation mode of ``env``.
     :param seed: seed of the algorithm (torch, numpy, action sampling).
     :param tensorboard_log: TensorBoard folder (``None``: off).
     :param verbose: SB3 verbosity.
     """
-    cls = ALGO_CLASSES[check_algo(algo)]
-    kwargs = dict(config["hyperparams"])
-    if algo == "ppo-certificate":
-        kwargs.update(
-            transitions=instance.P,
-            outage=instance.theta,
-            threshold=instance.threshold,
-            xi=instance.xi,
-            norm=instance.norm,
-            obs_mode=obs_mode,
-        )
-        if kwargs.get("final_projection"):
-            cfg = instance.mdp.cost[:, :, None] + float(instance.weight) * instance.channel.power_cost[None, None, :]
-            kwargs.update(step_cost=cfg, initial=instance.mdp.initial)
-    elif algo == "ppo-certificate-mf":
-        # the model-free learner gets the sizes and the certificate's right-hand side, never P, theta, costs or D0
-        kwargs.update(
-            n_states=instance.n_states,
-            n_actions=instance.n_actions,
-            n_levels=instance.n_levels,
-            threshold=instance.threshold,
-            xi=instance.xi,
-            norm=instance.norm,
-            obs_mode=obs_mode,
-        )
-    return cls(
-        config["policy"],
+    entry = learner(algo)
+    kwargs = {**config.hyperparams, **entry.model_kwargs(instance, obs_mode, config.options)}
+    return learner_class(algo)(
+        config.policy,
         env,
         gamma=instance.alpha,
         seed=seed,
@@ -90,17 +260,17 @@ def load_model(algo: str, path: str | Path) -> PPO:
     :param algo: baseline name (selects the class).
     :param path: the ``.zip`` file.
     """
-    return ALGO_CLASSES[check_algo(algo)].load(str(path), device="cpu")
+    return learner_class(algo).load(str(path), device="cpu")
 
 
-def check_hyperparams(algo: str, config: dict[str, Any], instance: CodesignInstance, obs_mode: str) -> None:
-    """Build the model once on a one-env dummy env, so a bad ``hyperparams`` entry fails before any run starts.
+def check_hyperparams(algo: str, config: BaselineConfig, instance: CodesignInstance, obs_mode: str) -> None:
+    """Build the model once on a one-env dummy env, so a bad value fails before any run starts.
 
     :param algo: baseline name.
-    :param config: a config from :func:`baselines.config.schema.load_config`.
+    :param config: its config.
     :param instance: the co-design instance.
     :param obs_mode: observation mode.
-    :raises ValueError: one line naming the config's ``hyperparams`` (unknown keyword, wrong type or value).
+    :raises ValueError: one line naming the config's ``hyperparams`` and ``learner`` (wrong type or value).
     """
     from ..config.envs import make_train_env
 
@@ -110,7 +280,8 @@ def check_hyperparams(algo: str, config: dict[str, Any], instance: CodesignInsta
     except Exception as exc:  # noqa: BLE001 - SB3 raises TypeError/ValueError/AssertionError on bad keywords
         text = str(exc).strip().splitlines()
         raise ValueError(
-            f"config: hyperparams {config['hyperparams']!r} rejected by {algo} ({type(exc).__name__}: {text[0] if text else ''})"
+            f"config: hyperparams {dict(config.hyperparams)!r}, learner {config.to_dict()['learner']!r} rejected by {algo} "
+            f"({type(exc).__name__}: {text[0] if text else ''})"
         ) from None
     finally:
         env.close()
