@@ -1,7 +1,7 @@
 """Instances and environments for training and evaluation (the paper instance under a certificate profile).
 
 Training stack (SB3): ``SB3VecEnvAdapter`` (copies ``info["cost"]`` into the per-env infos)
--> :class:`~baselines.config.wrappers.EpisodeCostWrapper` -> ``VecMonitor`` (monitor CSV with
+-> :class:`~baselines.config.wrappers.VecEpisodeCostWrapper` -> ``VecMonitor`` (monitor CSV with
 ``episode_cost``) -> :class:`~baselines.config.wrappers.CostPenaltyWrapper` for ``ppo-penalty``
 only, so the monitor always logs the true return. Evaluation uses the native
 :class:`~sddc_gym.envs.vector.ArmForkliftVectorEnv` directly (no autoreset).
@@ -24,7 +24,7 @@ from sddc_gym.envs import OBS_MODES
 from sddc_gym.envs.sb3 import SB3VecEnvAdapter
 from sddc_gym.envs.vector import ArmForkliftVectorEnv
 
-from .wrappers import CostPenaltyWrapper, EpisodeCostWrapper
+from .wrappers import CostPenaltyWrapper, VecEpisodeCostWrapper
 
 CONSTANTS: tuple[str, ...] = ("default", "estimated")
 
@@ -133,7 +133,7 @@ def make_train_env(
     """
     adapter = SB3VecEnvAdapter(make_vector_env(instance, n_envs, obs_mode, **env_kwargs), info_keys=("cost",))
     adapter.seed(int(seed))
-    monitor = VecMonitor(EpisodeCostWrapper(adapter), filename=None, info_keywords=("episode_cost",))
+    monitor = VecMonitor(VecEpisodeCostWrapper(adapter), filename=None, info_keywords=("episode_cost",))
     if monitor_path is not None:
         from stable_baselines3.common.monitor import ResultsWriter
 

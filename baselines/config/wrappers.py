@@ -7,11 +7,14 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
 
-class EpisodeCostWrapper(VecEnvWrapper):
+class VecEpisodeCostWrapper(VecEnvWrapper):
     """Keeps the last step's costs (``last_costs``) and writes ``info["episode_cost"]`` at episode ends.
 
-    Place it below ``VecMonitor(info_keywords=("episode_cost",))`` so the monitor CSV records the
-    episode's total safety cost next to its return.
+    The SB3 ``VecEnv`` counterpart of :class:`sddc_gym.wrappers.EpisodeCostWrapper` (a Gymnasium
+    scalar-env wrapper) for the training stack: it writes the total only where an episode ends
+    (what ``VecMonitor`` copies) and keeps its running sums in plain arrays (what an exact resume
+    restores). Place it below ``VecMonitor(info_keywords=("episode_cost",))`` so the monitor CSV
+    records the episode's total safety cost next to its return.
 
     :param venv: the vectorised env; its infos must carry ``"cost"``.
     """

@@ -82,6 +82,10 @@ def pair_paths(run_dir: Path, steps: int) -> tuple[Path, Path]:
 # ---- env stack --------------------------------------------------------------------------------
 
 
+#: Env layers renamed since resume points were first written: old name -> new (same attributes).
+RENAMED_LAYERS = {"EpisodeCostWrapper": "VecEpisodeCostWrapper"}
+
+
 def _layers(env: Any) -> Iterator[Any]:
     """The VecEnv wrappers from the outside in, then the native env at the bottom."""
     while env is not None:
@@ -130,8 +134,9 @@ def set_env_state(env: Any, state: list[dict[str, Any]]) -> None:
     """
     layers = list(_layers(env))
     types = [type(layer).__name__ for layer in layers]
-    if types != [s["type"] for s in state]:
-        raise ValueError(f"resume: env stack {types} differs from the saved {[s['type'] for s in state]}")
+    saved_types = [RENAMED_LAYERS.get(s["type"], s["type"]) for s in state]
+    if types != saved_types:
+        raise ValueError(f"resume: env stack {types} differs from the saved {saved_types}")
     for layer, saved in zip(layers, state, strict=True):
         for key, value in saved["attrs"].items():
             current = getattr(layer, key, None)
