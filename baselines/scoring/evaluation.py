@@ -25,6 +25,13 @@ stationary in the forklift state, ``kappa`` is the larger of the two marginals' 
 a policy that sees the arm can meet the discounted one early in the episode and break it later).
 Policies that are stationary in the forklift state (the references; SB3 models in obs mode
 ``"forklift"``) use their exact tables instead, and get an exact ``J``.
+
+:func:`rollout` is a second Monte Carlo loop beside :mod:`sddc_gym.simulation`'s, kept on purpose:
+that one draws stationary policies only (power level before forklift action, streams spawned from
+one seed) on an env that never terminates, while scoring needs policies of the observation (obs
+mode ``full``), the env's reward and divergence termination, and these seeds (batch ``b`` reset with
+``seed + b``, a separate policy stream), which every published table was measured with. Moving to
+the simulator's loop would change every Monte Carlo figure.
 """
 
 from __future__ import annotations
