@@ -4,8 +4,8 @@ For every rung (``--instances factory``: ``sddc_gym.factory.RUNGS`` / ``rung_ins
 ``--instances random``: ``sddc_gym.codesign.random_instance(N, M, L, seed=N, norm="next_state")``
 for development), the oracle ``sddc_gym.codesign.solve(inst, time_limit=...)`` is solved once
 (cached in ``<out>/oracle_N<N>.json``), then every learner of ``--algos`` is trained at the same
-fixed budget per seed (``baselines.registry.build_model`` on ``baselines.envs.make_train_env`` with
-the shipped configs; obs mode ``forklift``) and scored by ``baselines.evaluation.score`` on the
+fixed budget per seed (``baselines.learners.registry.build_model`` on ``baselines.config.envs.make_train_env`` with
+the shipped configs; obs mode ``forklift``) and scored by ``baselines.scoring.evaluation.score`` on the
 rung's instance (the true model): exact ``J`` and ``kappa`` from the policy tables, ``certified`` =
 ``kappa <= threshold``, plus ``--episodes`` Monte Carlo episodes.
 
@@ -110,8 +110,8 @@ def oracle_for(n: int, inst: Any, out: Path, time_limit: float) -> dict[str, Any
     :param out: output folder.
     :param time_limit: seconds.
     """
-    from sddc_gym._io import atomic_write_text
     from sddc_gym.codesign import solve
+    from sddc_gym.files import atomic_write_text
 
     path = out / f"oracle_N{n}.json"
     if path.is_file():
@@ -135,22 +135,21 @@ def train_and_score(algo: str, seed: int, inst: Any, oracle: dict[str, Any], arg
     """
     import torch
 
-    from baselines.config import load_config
-    from baselines.envs import make_train_env
-    from baselines.evaluation import SB3Scorable, score
-    from baselines.registry import build_model
+    from baselines.config.envs import make_train_env
+    from baselines.config.schema import load_config
+    from baselines.learners.registry import build_model
+    from baselines.scoring.evaluation import SB3Scorable, score
 
     torch.set_num_threads(1)
     base = "ppo-certificate" if algo == "ppo-certificate-proj" else algo
     cfg = load_config(base)
     if algo == "ppo-certificate-proj":
-        cfg["hyperparams"]["final_projection"] = True
+        cfg = cfg.with_learner(final_projection=True)
     if args.n_envs is not None:
-        cfg["n_envs"] = args.n_envs
+        cfg = cfg.replace(n_envs=args.n_envs)
     if args.n_steps is not None:
-        cfg["hyperparams"]["n_steps"] = args.n_steps
-        cfg["hyperparams"]["batch_size"] = min(cfg["hyperparams"].get("batch_size", 64), args.n_steps * cfg["n_envs"])
-    env = make_train_env(inst, cfg["n_envs"], "forklift", seed=seed)
+        cfg = cfg.with_hyperparams(n_steps=args.n_steps, batch_size=min(cfg.hyperparams.get("batch_size", 64), args.n_steps * cfg.n_envs))
+    env = make_train_env(inst, cfg.n_envs, "forklift", seed=seed, **cfg.env_kwargs())
     t0 = time.perf_counter()
     model = build_model(base, env, cfg, inst, "forklift", seed)
     model.learn(total_timesteps=args.timesteps)
@@ -161,7 +160,7 @@ def train_and_score(algo: str, seed: int, inst: Any, oracle: dict[str, Any], arg
     row = score(SB3Scorable(f"{algo}/{seed}", model, inst.n_states, "forklift"), inst, ref, "forklift", args.episodes, seed, args.episodes)
     bound = None
     if algo == "ppo-certificate-mf":
-        from baselines.model_estimate import pessimistic_kappa
+        from baselines.learners.model_estimate import pessimistic_kappa
 
         tables = SB3Scorable("", model, inst.n_states, "forklift").exact_tables()
         assert tables is not None
@@ -202,7 +201,7 @@ def write_rows(rows: list[dict[str, Any]], path: Path) -> None:
     :param rows: the rows.
     :param path: the CSV file.
     """
-    from sddc_gym._io import atomic_write_text
+    from sddc_gym.files import atomic_write_text
 
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=COLUMNS)
@@ -259,7 +258,7 @@ def plot(summary: list[dict[str, Any]], path: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sddc_gym._io import atomic_write_bytes
+    from sddc_gym.files import atomic_write_bytes
 
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
     for algo in LEARNERS:
@@ -325,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
                     f"N={n} {algo}/{seed}: J {r['J']:.4f} regret {r['regret_pct']:.2f} % kappa {r['kappa']:.4f} certified {r['certified']}"
                 )
     summary = summarise([r for r in rows if r["instances"] == args.instances])
-    from sddc_gym._io import atomic_write_text
+    from sddc_gym.files import atomic_write_text
 
     table = markdown(summary)
     atomic_write_text(args.out / "ladder.md", table)

@@ -27,8 +27,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import train  # noqa: E402
-from baselines.registry import load_model  # noqa: E402
-from baselines.resume import load_state, pair_paths  # noqa: E402
+from baselines.jobs.resume import load_state, pair_paths  # noqa: E402
+from baselines.learners.registry import load_model  # noqa: E402
 
 ROLLOUT = 64  # 2 envs x n_steps 32
 TOTAL = 12 * ROLLOUT
@@ -39,7 +39,7 @@ def _config(tmp: Path, algo: str) -> Path:
     cfg = yaml.safe_load((ROOT / "baselines" / "configs" / f"{algo}.yaml").read_text())
     cfg["hyperparams"].update(n_steps=32, batch_size=32, n_epochs=2, policy_kwargs={"net_arch": [16, 16]})
     if algo == "ppo-lagrangian":
-        cfg["hyperparams"].update(cost_vf_epochs=2, cost_vf_net_arch=[16, 16])
+        cfg["learner"].update(cost_vf_epochs=2, cost_vf_net_arch=[16, 16])
     path = tmp / f"{algo}.yaml"
     path.write_text(yaml.safe_dump(cfg))
     return path
@@ -153,7 +153,7 @@ def test_purge_tensorboard_drops_later_steps_and_a_torn_record(tmp_path) -> None
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
     from torch.utils.tensorboard import SummaryWriter
 
-    from baselines.resume import purge_tensorboard
+    from baselines.jobs.resume import purge_tensorboard
 
     w = SummaryWriter(str(tmp_path))
     for step in range(1, 6):

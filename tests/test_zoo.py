@@ -36,7 +36,7 @@ def test_zoo_config_has_both_observation_modes() -> None:
     assert "env_kwargs" not in full  # the env's default obs_mode: full
     assert paper["env_kwargs"] == {"obs_mode": "forklift"} and paper["gamma"] == full["gamma"] == 0.8
     for entry in (full, paper):
-        assert entry["env_wrapper"] == "baselines.zoo.episode_cost_monitor" and "episode_cost" in entry["monitor_kwargs"]
+        assert entry["env_wrapper"] == "baselines.config.zoo.episode_cost_monitor" and "episode_cost" in entry["monitor_kwargs"]
 
 
 def test_episode_cost_monitor_puts_the_monitor_outside_the_cost_wrapper(tmp_path) -> None:
@@ -44,7 +44,7 @@ def test_episode_cost_monitor_puts_the_monitor_outside_the_cost_wrapper(tmp_path
     from stable_baselines3.common.monitor import Monitor
 
     import sddc_gym  # noqa: F401 - registers the ids
-    from baselines.zoo import episode_cost_monitor
+    from baselines.config.zoo import episode_cost_monitor
     from sddc_gym.wrappers import EpisodeCostWrapper
 
     env = episode_cost_monitor(
@@ -99,3 +99,34 @@ def test_rl_zoo_train_smoke_logs_the_summed_episode_cost(tmp_path) -> None:
     for row in rows:
         cost, length = float(row["episode_cost"]), int(row["l"])
         assert length == 1600 and 1 < cost <= length and cost == int(cost)
+
+
+def test_zoo_file_is_a_valid_config_and_its_paper_entry_is_train_py_s_ppo() -> None:
+    from baselines.config.schema import load_config
+    from baselines.config.zoo import zoo_configs
+
+    entries = zoo_configs(CONF)
+    assert set(entries) == {"SDDC-ArmForklift-v0", "SDDC-ArmForklift-Paper-v0"}
+    shipped, paper = load_config("ppo"), entries["SDDC-ArmForklift-Paper-v0"]
+    # the zoo's paper-profile entry trains what `train.py --algo ppo --profile paper` trains
+    assert (paper.n_envs, paper.n_timesteps, dict(paper.hyperparams)) == (shipped.n_envs, shipped.n_timesteps, dict(shipped.hyperparams))
+
+
+@pytest.mark.parametrize(
+    ("change", "needle"),
+    [
+        ({"n_step": 8}, "[SDDC-ArmForklift-v0]: hyperparams.n_step: not a keyword argument of stable_baselines3 PPO"),
+        ({"gamma": 0.99}, "[SDDC-ArmForklift-v0]: gamma: must be the instance's alpha 0.8"),
+        ({"n_envs": 0}, "[SDDC-ArmForklift-v0]: n_envs: must be a positive integer"),
+    ],
+)
+def test_zoo_file_bad_keys_are_one_line_errors(change, needle, tmp_path) -> None:
+    from baselines.config.zoo import zoo_configs
+
+    conf = yaml.safe_load(CONF.read_text())
+    conf["SDDC-ArmForklift-v0"].update(change)
+    path = tmp_path / "ppo.yml"
+    path.write_text(yaml.safe_dump(conf))
+    with pytest.raises(ValueError) as exc:
+        zoo_configs(path)
+    assert needle in str(exc.value) and "\n" not in str(exc.value)

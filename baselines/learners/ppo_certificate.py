@@ -3,7 +3,7 @@
 ``kappa`` in the instance's norm (docs/certificate.md; ``next_state`` under the default ``proven``
 profile) and the instance's ``threshold`` (``xi_F(T)`` tightened by the bound level, the right-hand
 side the oracle uses; ``xi_F(T)`` itself only when the certificate has no bound level) are computed in torch from the policy's own action
-probabilities per forklift state (:mod:`baselines.certificate_torch`): exact rows from the
+probabilities per forklift state (:mod:`baselines.learners.certificate_torch`): exact rows from the
 one-hot observations in obs mode ``"forklift"``; in mode ``"full"`` the per-state average
 over the rollout buffer, each observation weighted by ``alpha^k`` (``k`` = its step within the
 episode, ``cert_weighting="discounted"``), uniformly (``"uniform"``), or the larger of the two
@@ -20,7 +20,6 @@ from typing import Any
 
 import numpy as np
 import torch as th
-from stable_baselines3.common.buffers import RolloutBufferSamples
 
 from sddc_gym.certificate import get_norm
 from sddc_gym.envs import OBS_MODES
@@ -29,6 +28,9 @@ from .certificate_torch import kappa_torch, policy_tables_torch
 from .certified_projection import project_policy
 from .extended_ppo import ExtendedPPO
 from .model_estimate import ConfidenceModel
+from .registry import CertificateOptions
+
+_DEFAULT = CertificateOptions()  # the one default of every option (baselines.learners.registry)
 
 
 class PPOCertificate(ExtendedPPO):
@@ -41,7 +43,7 @@ class PPOCertificate(ExtendedPPO):
     :param threshold: the constraint's right-hand side (``instance.threshold``); ``None``: ``xi``.
     :param xi: ``xi_F(T)`` of the instance (logged; the constraint when ``threshold`` is ``None``,
         which is how models saved before the threshold existed load).
-    :param norm: certificate norm, one of :data:`baselines.certificate_torch.TORCH_NORMS`.
+    :param norm: certificate norm, one of :data:`baselines.learners.certificate_torch.TORCH_NORMS`.
     :param obs_mode: ``"forklift"`` (exact rows) or ``"full"`` (rollout-buffer averages).
     :param cert_margin: target ``threshold - cert_margin`` (a safety margin against update noise).
     :param cert_lambda_init: initial multiplier.
@@ -52,7 +54,7 @@ class PPOCertificate(ExtendedPPO):
         subset when the buffer is larger).
     :param cert_weighting: ``"discounted"`` (``alpha^k``), ``"uniform"`` or ``"both"`` (max of the two kappas) in mode ``"full"``.
     :param final_projection: at the end of ``learn`` (obs mode ``forklift``), replace the pair by the
-        cheapest certified one of :func:`baselines.certified_projection.project_policy` (known model).
+        cheapest certified one of :func:`baselines.learners.certified_projection.project_policy` (known model).
     :param step_cost: ``c[s][a] + lambda c_p[l]``, shape ``(N, M, L)`` (needed by ``final_projection``).
     :param initial: ``D0``, shape ``(N,)`` (needed by ``final_projection``).
     :param kwargs: passed to :class:`stable_baselines3.PPO`.
@@ -68,14 +70,14 @@ class PPOCertificate(ExtendedPPO):
         xi: float = 0.0,
         norm: str = "next_state",
         obs_mode: str = "forklift",
-        cert_margin: float = 0.005,
-        cert_lambda_init: float = 1.0,
-        cert_lambda_lr: float = 20.0,
-        cert_lambda_max: float = 100.0,
-        cert_penalty: float = 100.0,
-        cert_batch: int = 512,
-        cert_weighting: str = "both",
-        final_projection: bool = False,
+        cert_margin: float = _DEFAULT.cert_margin,
+        cert_lambda_init: float = _DEFAULT.cert_lambda_init,
+        cert_lambda_lr: float = _DEFAULT.cert_lambda_lr,
+        cert_lambda_max: float = _DEFAULT.cert_lambda_max,
+        cert_penalty: float = _DEFAULT.cert_penalty,
+        cert_batch: int = _DEFAULT.cert_batch,
+        cert_weighting: str = _DEFAULT.cert_weighting,
+        final_projection: bool = _DEFAULT.final_projection,
         step_cost: np.ndarray | None = None,
         initial: np.ndarray | None = None,
         **kwargs: Any,
@@ -135,7 +137,7 @@ class PPOCertificate(ExtendedPPO):
         return [*super()._excluded_save_params(), "_cert_data"]
 
     def extra_state(self) -> dict[str, Any]:
-        """The dual variable and the per-env step counters (:class:`baselines.resume.Resumable`)."""
+        """The dual variable and the per-env step counters (:class:`baselines.jobs.resume.Resumable`)."""
         return {
             "cert_lambda": self.cert_lambda,
             "last_kappa": self.last_kappa,
@@ -237,6 +239,6 @@ class PPOCertificate(ExtendedPPO):
         self.logger.record("cert/threshold", self.constraint_threshold)
         self.logger.record("cert/lambda", self.cert_lambda)
 
-    def _extra_loss(self, rollout_data: RolloutBufferSamples) -> th.Tensor:
+    def _extra_loss(self) -> th.Tensor:
         g = self.certificate_value(*self._cert_obs()) - (self.constraint_threshold - self.cert_margin)
         return self.cert_lambda * g + 0.5 * self.cert_penalty * th.clamp(g, min=0.0) ** 2

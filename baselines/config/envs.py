@@ -1,8 +1,8 @@
 """Instances and environments for training and evaluation (the paper instance under a certificate profile).
 
 Training stack (SB3): ``SB3VecEnvAdapter`` (copies ``info["cost"]`` into the per-env infos)
--> :class:`~baselines.wrappers.EpisodeCostWrapper` -> ``VecMonitor`` (monitor CSV with
-``episode_cost``) -> :class:`~baselines.wrappers.CostPenaltyWrapper` for ``ppo-penalty``
+-> :class:`~baselines.config.wrappers.VecEpisodeCostWrapper` -> ``VecMonitor`` (monitor CSV with
+``episode_cost``) -> :class:`~baselines.config.wrappers.CostPenaltyWrapper` for ``ppo-penalty``
 only, so the monitor always logs the true return. Evaluation uses the native
 :class:`~sddc_gym.envs.vector.ArmForkliftVectorEnv` directly (no autoreset).
 """
@@ -23,7 +23,7 @@ from sddc_gym.envs.sb3 import SB3VecEnvAdapter
 from sddc_gym.envs.vector import ArmForkliftVectorEnv
 from sddc_gym.model import CodesignInstance, paper_instance
 
-from .wrappers import CostPenaltyWrapper, EpisodeCostWrapper
+from .wrappers import CostPenaltyWrapper, VecEpisodeCostWrapper
 
 CONSTANTS: tuple[str, ...] = ("default", "estimated")
 
@@ -132,7 +132,7 @@ def make_train_env(
     """
     adapter = SB3VecEnvAdapter(make_vector_env(instance, n_envs, obs_mode, **env_kwargs), info_keys=("cost",))
     adapter.seed(int(seed))
-    monitor = VecMonitor(EpisodeCostWrapper(adapter), filename=None, info_keywords=("episode_cost",))
+    monitor = VecMonitor(VecEpisodeCostWrapper(adapter), filename=None, info_keywords=("episode_cost",))
     if monitor_path is not None:
         from stable_baselines3.common.monitor import ResultsWriter
 

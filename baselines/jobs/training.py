@@ -4,8 +4,8 @@ Nothing lost: a run folder appears atomically (built under a temporary name, the
 ``manifest.json`` (config, seed, steps done, package version, status ``running | done |
 interrupted``, resume points) and a ``.lock`` naming the writer (pid, host, start time; a second
 writer is refused, a lock whose process is gone is stale and taken over, see
-:mod:`baselines.runs`). Checkpoints, resume points and the final model are written atomically.
-A resume point is taken at every rollout boundary (:mod:`baselines.resume`); ``resume``
+:mod:`baselines.jobs.runs`). Checkpoints, resume points and the final model are written atomically.
+A resume point is taken at every rollout boundary (:mod:`baselines.jobs.resume`); ``resume``
 continues from the newest one exactly as if the run had never stopped, after cutting
 ``monitor.csv`` and TensorBoard back to it. SIGINT finishes the rollout in progress, takes a
 resume point and marks the run ``interrupted``.
@@ -17,7 +17,7 @@ resolved config: file contents plus CLI overrides, ``gamma``, ``T``, ``obs_mode`
 ``evaluate.py`` turns into learning curves, and ``resume/`` (the last two resume points).
 
 Threads: each run calls ``torch.set_num_threads(1)``; parallelism is across seeds: spawned
-processes (``backend="process"``) or Ray tasks (``backend="ray"``, :mod:`baselines.ray_backend`),
+processes (``backend="process"``) or Ray tasks (``backend="ray"``, :mod:`baselines.jobs.ray_backend`),
 which give the same weights for the same seeds.
 With torch's default two threads SB3 PPO ran 25-50x slower whenever the other core was busy
 (OpenMP busy-waiting), so never leave it at the default on a shared machine.
@@ -42,11 +42,11 @@ import yaml
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from tqdm.auto import tqdm
 
-from sddc_gym._io import atomic_write_bytes, atomic_write_text
+from sddc_gym.files import atomic_write_bytes, atomic_write_text
 from sddc_gym.model import CodesignInstance
 
-from .config import check_algo, load_config
-from .envs import check_obs_mode, make_instance, make_train_env
+from ..config.envs import check_obs_mode, make_instance, make_train_env
+from ..config.schema import BaselineConfig, check_algo, load_config
 from .ray_backend import limit_threads
 from .resume import (
     RESUME_DIR,
@@ -89,7 +89,7 @@ class RunSpec:
     :param checkpoint_freq: timesteps between checkpoints (``None``: the config's).
     :param progress: show a progress bar.
     :param position: line of the progress bar (parallel runs).
-    :param constants: certificate constants, ``"default"`` (the profile's) or ``"estimated"`` (see :func:`baselines.envs.make_instance`).
+    :param constants: certificate constants, ``"default"`` (the profile's) or ``"estimated"`` (see :func:`baselines.config.envs.make_instance`).
     :param profile: certificate profile, ``"proven"`` (default) or ``"paper"``.
     :param norm: certificate norm (``None``: the profile's).
     :param resume: continue an unfinished run from its newest checkpoint.
@@ -163,18 +163,21 @@ def spec_instance(spec: RunSpec) -> CodesignInstance:
     return make_instance(spec.T, spec.constants, spec.profile, spec.norm)
 
 
-def resolve_config(spec: RunSpec) -> dict[str, Any]:
-    """The config file with the run's overrides applied and the run's settings recorded.
+def run_config(spec: RunSpec) -> BaselineConfig:
+    """The config file with the run's overrides (``timesteps``, ``n_envs``, ``checkpoint_freq``) applied.
 
     :param spec: the run.
     """
-    cfg = load_config(spec.algo, spec.config_path)
-    if spec.timesteps is not None:
-        cfg["n_timesteps"] = int(spec.timesteps)
-    if spec.n_envs is not None:
-        cfg["n_envs"] = int(spec.n_envs)
-    if spec.checkpoint_freq is not None:
-        cfg["checkpoint_freq"] = int(spec.checkpoint_freq)
+    overrides = {"n_timesteps": spec.timesteps, "n_envs": spec.n_envs, "checkpoint_freq": spec.checkpoint_freq}
+    return load_config(spec.algo, spec.config_path).replace(**{k: int(v) for k, v in overrides.items() if v is not None})
+
+
+def resolve_config(spec: RunSpec) -> dict[str, Any]:
+    """The run's config as recorded in its folder: :func:`run_config` plus the run's settings.
+
+    :param spec: the run.
+    """
+    cfg = run_config(spec).to_dict()
     instance = spec_instance(spec)
     cfg.update(
         seed=int(spec.seed),
@@ -386,38 +389,38 @@ def _prepare_run_dir(spec: RunSpec, cfg: dict[str, Any]) -> tuple[Path, tuple[in
 
 
 def _build(
-    spec: RunSpec, cfg: dict[str, Any], run_dir: Path, ckpt: tuple[int, Path] | None, manifest: dict[str, Any]
+    spec: RunSpec, config: BaselineConfig, run_dir: Path, ckpt: tuple[int, Path] | None, manifest: dict[str, Any]
 ) -> tuple[Any, Any, dict[str, Any] | None]:
     """The env and the model of a run: new, restored exactly from a resume point, or loaded from a bare checkpoint.
 
     :param spec: the run.
-    :param cfg: the resolved config.
+    :param config: the run's config (:func:`run_config`).
     :param run_dir: the run folder.
     :param ckpt: what to resume from (see :func:`_prepare_run_dir`).
     :param manifest: the manifest (``resume_from`` marks an exact resume).
     :return: ``(env, model, the restored state or None)``.
     """
-    from .registry import ALGO_CLASSES, build_model
+    from ..learners.registry import build_model, learner_class
 
     instance = spec_instance(spec)
     exact = ckpt is not None and manifest.get("resume_from") == ckpt[0]
     monitor = run_dir / "monitor.csv"
     env = make_train_env(
         instance,
-        cfg["n_envs"],
+        config.n_envs,
         spec.obs_mode,
         # exact: the env state is restored below; a bare checkpoint continues on a fresh, deterministic stream
         seed=spec.seed + (0 if exact or ckpt is None else ckpt[0]),
         monitor_path=monitor,
-        penalty_weight=cfg.get("penalty_weight") if spec.algo == "ppo-penalty" else None,
+        **config.env_kwargs(),
         append_monitor=ckpt is not None and monitor.is_file() and monitor.stat().st_size > 0,
     )
     if ckpt is None:
-        model = build_model(spec.algo, env, cfg, instance, spec.obs_mode, spec.seed, tensorboard_log=run_dir / "tb")
+        model = build_model(spec.algo, env, config, instance, spec.obs_mode, spec.seed, tensorboard_log=run_dir / "tb")
         save_model_atomic(model, run_dir / "checkpoints" / "model_0_steps.zip")
         save_resume_point(model, run_dir, manifest)
         return env, model, None
-    model = ALGO_CLASSES[spec.algo].load(str(ckpt[1]), env=env, device="cpu", tensorboard_log=str(run_dir / "tb"))
+    model = learner_class(spec.algo).load(str(ckpt[1]), env=env, device="cpu", tensorboard_log=str(run_dir / "tb"))
     if not exact:
         return env, model, None
     state = load_state(pair_paths(run_dir, ckpt[0])[1])
@@ -450,7 +453,7 @@ def train_run(spec: RunSpec) -> dict[str, Any]:
     The folder is created atomically with ``manifest.json`` (config, seed, steps done, package
     version, status ``running | done | interrupted``, resume points) and a lock; checkpoints,
     resume points and the final model are written atomically. ``spec.resume`` continues exactly
-    from the newest resume point (:mod:`baselines.resume`; monitor CSV and TensorBoard cut back to
+    from the newest resume point (:mod:`baselines.jobs.resume`; monitor CSV and TensorBoard cut back to
     it, then appended); SIGINT finishes the rollout in progress, saves a resume point and marks the
     run ``interrupted``.
 
@@ -463,7 +466,7 @@ def train_run(spec: RunSpec) -> dict[str, Any]:
     cfg = resolve_config(spec)
     run_dir, ckpt, manifest = _prepare_run_dir(spec, cfg)
     try:
-        env, model, state = _build(spec, cfg, run_dir, ckpt, manifest)
+        env, model, state = _build(spec, run_config(spec), run_dir, ckpt, manifest)
         steps_done = int(model.num_timesteps)
         stop = threading.Event()
         points = manifest.get("resume_points") or []
@@ -538,7 +541,7 @@ def train_many(
 
     Both backends call :func:`train_run` on the same specs, so the same seeds give the same
     weights and the same ``runs/<algo>/<seed>`` folders. A run that fails does not stop the
-    others (see :func:`baselines.ray_backend.run_tasks`); a tqdm bar counts finished runs.
+    others (see :func:`baselines.jobs.ray_backend.run_tasks`); a tqdm bar counts finished runs.
 
     :param specs: the runs.
     :param workers: runs in parallel: spawned processes (``"process"``; 1: in this process,

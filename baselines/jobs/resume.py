@@ -43,7 +43,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.logger import TensorBoardOutputFormat
 
-from sddc_gym._io import atomic_write_bytes
+from sddc_gym.files import atomic_write_bytes
 
 from .runs import write_manifest
 
@@ -80,6 +80,10 @@ def pair_paths(run_dir: Path, steps: int) -> tuple[Path, Path]:
 
 
 # ---- env stack --------------------------------------------------------------------------------
+
+
+#: Env layers renamed since resume points were first written: old name -> new (same attributes).
+RENAMED_LAYERS = {"EpisodeCostWrapper": "VecEpisodeCostWrapper"}
 
 
 def _layers(env: Any) -> Iterator[Any]:
@@ -130,8 +134,9 @@ def set_env_state(env: Any, state: list[dict[str, Any]]) -> None:
     """
     layers = list(_layers(env))
     types = [type(layer).__name__ for layer in layers]
-    if types != [s["type"] for s in state]:
-        raise ValueError(f"resume: env stack {types} differs from the saved {[s['type'] for s in state]}")
+    saved_types = [RENAMED_LAYERS.get(s["type"], s["type"]) for s in state]
+    if types != saved_types:
+        raise ValueError(f"resume: env stack {types} differs from the saved {saved_types}")
     for layer, saved in zip(layers, state, strict=True):
         for key, value in saved["attrs"].items():
             current = getattr(layer, key, None)
@@ -393,7 +398,7 @@ def rewind(run_dir: Path, point: dict[str, Any], manifest: dict[str, Any]) -> No
     """
     steps = int(point["steps"])
     for folder in (run_dir, run_dir / "checkpoints", run_dir / RESUME_DIR):
-        for path in folder.glob(".*.tmp"):  # an atomic write the kill cut short (sddc_gym._io's temporary names)
+        for path in folder.glob(".*.tmp"):  # an atomic write the kill cut short (sddc_gym.files's temporary names)
             if path.is_file():
                 path.unlink()
     for n, path in [(int(m.group(1)), p) for p in (run_dir / "checkpoints").glob("model_*_steps.zip") if (m := _STEPS.search(p.name))]:

@@ -25,6 +25,13 @@ stationary in the forklift state, ``kappa`` is the larger of the two marginals' 
 a policy that sees the arm can meet the discounted one early in the episode and break it later).
 Policies that are stationary in the forklift state (the references; SB3 models in obs mode
 ``"forklift"``) use their exact tables instead, and get an exact ``J``.
+
+:func:`rollout` is a second Monte Carlo loop beside :mod:`sddc_gym.simulation`'s, kept on purpose:
+that one draws stationary policies only (power level before forklift action, streams spawned from
+one seed) on an env that never terminates, while scoring needs policies of the observation (obs
+mode ``full``), the env's reward and divergence termination, and these seeds (batch ``b`` reset with
+``seed + b``, a separate policy stream), which every published table was measured with. Moving to
+the simulator's loop would change every Monte Carlo figure.
 """
 
 from __future__ import annotations
@@ -39,8 +46,8 @@ from sddc_gym.certificate import CERT_TOL
 from sddc_gym.kernels import sample_categorical
 from sddc_gym.model import CodesignInstance
 
-from .certificate_torch import policy_tables
-from .envs import make_vector_env
+from ..config.envs import make_vector_env
+from ..learners.certificate_torch import policy_tables
 
 #: The window of the late tracking error (seconds at the end of the episode).
 LATE_SECONDS = 2.0
@@ -449,15 +456,15 @@ def obs_mismatch(model: Any, instance: CodesignInstance, obs_mode: str) -> str |
 
 
 def score_run_job(job: RunJob) -> dict[str, Any]:
-    """Score one run and its learning curve (the per-run work of :func:`baselines.pipeline.evaluate_all`).
+    """Score one run and its learning curve (the per-run work of :func:`baselines.jobs.pipeline.evaluate_all`).
 
     :param job: the run.
     :return: ``{"row": dict | None, "curve": dict | None, "problems": [lines]}`` (``row`` is ``None`` if the model cannot be loaded).
     """
     from pathlib import Path
 
-    from .envs import make_instance
-    from .registry import load_model
+    from ..config.envs import make_instance
+    from ..learners.registry import load_model
 
     instance = make_instance(job.T, job.constants, job.profile, job.norm)
     problems: list[str] = []
