@@ -144,7 +144,7 @@ def test_rows_match_a_hand_loop_and_the_formula_of_their_row_kind(name: str) -> 
 @pytest.mark.parametrize("name", NORM_MODES)
 def test_numpy_and_torch_evaluate_the_same_definition(name: str) -> None:
     torch = pytest.importorskip("torch")
-    from baselines.certificate_torch import certificate_rows_torch, kappa_torch
+    from baselines.learners.certificate_torch import certificate_rows_torch, kappa_torch
 
     norm = get_norm(name)
     rng = np.random.default_rng(19)

@@ -20,7 +20,7 @@ only, not a row norm, so neither instances nor the oracle nor the learners take 
 **One definition, two array libraries.** :meth:`CertificateNorm.rows` is written with operations that
 numpy arrays and torch tensors share (``@``, ``.T``, ``.sum(axis)``, ``*``, ``[:, None]``), so
 :func:`sddc_gym.certificate.certificate_rows` (numpy) and
-``baselines.certificate_torch.certificate_rows_torch`` (torch, differentiable) evaluate this one
+``baselines.learners.certificate_torch.certificate_rows_torch`` (torch, differentiable) evaluate this one
 definition; this module imports neither torch nor any caller.
 
 **Names are the identity.** Instance files, YAML configs, CLI flags and saved models keep the string
