@@ -115,11 +115,12 @@ def main(argv: list[str] | None = None) -> int:
         fail(f"--seeds: must be distinct non-negative integers, got {args.seeds}")
     if args.resume and args.overwrite:
         fail("--resume and --overwrite: choose one")
-    from baselines.config.envs import certifiable, least_kappa, make_instance
+    from baselines.config.envs import certifiable, make_instance
     from baselines.config.schema import load_config
     from baselines.jobs.ray_backend import check_backend
     from baselines.jobs.training import RunSpec, check_run_dir, train_many
     from baselines.learners.registry import check_hyperparams, learner
+    from sddc_gym.codesign import least_kappa
 
     try:
         check_backend(args.backend, args.address)
@@ -140,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
         if not ok:
             fail(
                 f"--T: the {args.profile} certificate ({instance.norm} norm) certifies no policy at T = {instance.T:g} s "
-                f"(threshold {instance.threshold:.4f} < least kappa {least_kappa(instance):.4f}); the largest certifiable T is {T_max:.6g} s"
+                f"(threshold {instance.threshold:.4f} < least kappa {least_kappa(instance)[0]:.4f}); the largest certifiable T is {T_max:.6g} s"
             )
     try:
         check_hyperparams(args.algo, cfg, instance, args.obs_mode)

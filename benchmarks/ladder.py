@@ -4,7 +4,7 @@ For every rung (``--instances factory``: ``sddc_gym.factory.RUNGS`` / ``rung_ins
 ``--instances random``: ``sddc_gym.codesign.random_instance(N, M, L, seed=N, norm="next_state")``
 for development), the oracle ``sddc_gym.codesign.solve(inst, time_limit=...)`` is solved once
 (cached in ``<out>/oracle_N<N>.json``), then every learner of ``--algos`` is trained at the same
-fixed budget per seed (``baselines.learners.registry.build_model`` on ``baselines.config.envs.make_train_env`` with
+fixed budget per seed (``baselines.learners.registry.build_learner`` on ``baselines.config.envs.make_train_env`` with
 the shipped configs; obs mode ``forklift``) and scored by ``baselines.scoring.evaluation.score`` on the
 rung's instance (the true model): exact ``J`` and ``kappa`` from the policy tables, ``certified`` =
 ``kappa <= threshold``, plus ``--episodes`` Monte Carlo episodes.
@@ -137,7 +137,7 @@ def train_and_score(algo: str, seed: int, inst: Any, oracle: dict[str, Any], arg
 
     from baselines.config.envs import make_train_env
     from baselines.config.schema import load_config
-    from baselines.learners.registry import build_model
+    from baselines.learners.registry import build_learner
     from baselines.scoring.evaluation import SB3Scorable, score
 
     torch.set_num_threads(1)
@@ -151,7 +151,7 @@ def train_and_score(algo: str, seed: int, inst: Any, oracle: dict[str, Any], arg
         cfg = cfg.with_hyperparams(n_steps=args.n_steps, batch_size=min(cfg.hyperparams.get("batch_size", 64), args.n_steps * cfg.n_envs))
     env = make_train_env(inst, cfg.n_envs, "forklift", seed=seed, **cfg.env_kwargs())
     t0 = time.perf_counter()
-    model = build_model(base, env, cfg, inst, "forklift", seed)
+    model = build_learner(base, env, cfg, inst, "forklift", seed)
     model.learn(total_timesteps=args.timesteps)
     train_s = time.perf_counter() - t0
     env.close()

@@ -130,7 +130,7 @@ def energy(q: np.ndarray, qd: np.ndarray, params: ArmParameters) -> np.ndarray:
 # --- Pinocchio model --------------------------------------------------------------------------
 
 
-def build_model(params: ArmParameters) -> pin.Model:
+def build_pinocchio_model(params: ArmParameters) -> pin.Model:
     """The arm as a Pinocchio model: two revolute-z joints, point masses at the link tips."""
     model = pin.Model()
     model.name = "two_link_elbow_arm"
@@ -151,7 +151,7 @@ class PinocchioArm:
 
     def __init__(self, params: ArmParameters = ArmParameters()) -> None:
         self.params = params
-        self.model = build_model(params)
+        self.model = build_pinocchio_model(params)
         self.data = self.model.createData()
         self._zero = np.zeros(2)
 

@@ -8,7 +8,7 @@ going as inf/nan): the env draws the initial states, the packet fates, the forkl
 disturbances from its own generator, the policies draw from a second one (both spawned from
 ``seed``), so a path depends only on the seed, not on the backend.
 
-Backends (:data:`BACKENDS`) name the arm integrator: ``"compiled"``, the env's numba kernel
+Backends (:data:`INTEGRATORS`) name the arm integrator: ``"compiled"``, the env's numba kernel
 (:func:`sddc_gym.kernels.arm_interval`), and ``"numpy"``, the closed forms of
 :func:`sddc_gym.arm.batched_step` integrated alongside from the same initial state, deliveries and
 disturbances: the reference the compiled kernel is tested against (equal to round-off).
@@ -31,13 +31,13 @@ from .forklift import FiniteMDP, check_policy
 from .kernels import sample_categorical
 
 #: Arm integrators: the compiled kernel of the vector env, and the numpy closed forms (test oracle).
-BACKENDS: tuple[str, ...] = ("compiled", "numpy")
+INTEGRATORS: tuple[str, ...] = ("compiled", "numpy")
 
 
 def check_backend(backend: str) -> str:
-    """``backend`` if it is one of :data:`BACKENDS`, else one ``ValueError`` naming the field."""
-    if backend not in BACKENDS:
-        raise ValueError(f"backend: must be one of {BACKENDS}, got {backend!r}")
+    """``backend`` if it is one of :data:`INTEGRATORS`, else one ``ValueError`` naming the field."""
+    if backend not in INTEGRATORS:
+        raise ValueError(f"backend: must be one of {INTEGRATORS}, got {backend!r}")
     return backend
 
 
@@ -176,7 +176,7 @@ def simulate_paths(
     :param perturbation: initial ``x(0)`` uniform on ``[-perturbation, perturbation]^4`` around the reference.
     :param seed: seeds the env's and the policies' generators (:class:`numpy.random.SeedSequence` spawn).
     :param progress: show a progress bar.
-    :param backend: arm integrator (:data:`BACKENDS`): ``"compiled"`` (the vector env's numba kernel)
+    :param backend: arm integrator (:data:`INTEGRATORS`): ``"compiled"`` (the vector env's numba kernel)
         or ``"numpy"`` (:func:`sddc_gym.arm.batched_step`, the test oracle); same draws, paths equal to round-off.
     """
     it = _run(mdp, channel, forklift_policy, power_policy, n_paths, seconds, loop, params, perturbation, seed, progress, backend)

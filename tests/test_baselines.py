@@ -10,7 +10,7 @@ from baselines.config.envs import make_instance, make_train_env
 from baselines.config.schema import ALGOS, load_config
 from baselines.learners.certificate_torch import TORCH_NORMS, certificate_rows_torch, kappa_torch, policy_tables
 from baselines.learners.lagrange import Lagrange
-from baselines.learners.registry import build_model, load_model
+from baselines.learners.registry import build_learner, load_model
 from sddc_gym.certificate import NORM_MODES, certificate_rows
 from sddc_gym.certificate import kappa as kappa_np
 
@@ -96,7 +96,7 @@ def test_kappa_torch_gradient_matches_finite_differences(norm: str) -> None:
 def test_ppo_certificate_uses_the_instance_norm_and_threshold() -> None:
     for inst in (make_instance(), make_instance(profile="paper"), make_instance(norm="aggregated_factor")):
         env = make_train_env(inst, 2, "forklift", seed=0)
-        model = build_model("ppo-certificate", env, load_config("ppo-certificate"), inst, "forklift", seed=0)
+        model = build_learner("ppo-certificate", env, load_config("ppo-certificate"), inst, "forklift", seed=0)
         assert model.norm == inst.norm and model.constraint_threshold == pytest.approx(inst.threshold)
         pi, u = policy_tables(model.policy, 2)
         with torch.no_grad():
@@ -136,7 +136,7 @@ def test_penalty_wrapper_subtracts_weight_times_cost() -> None:
 def test_policy_tables_average_per_state() -> None:
     inst = make_instance()
     env = make_train_env(inst, 4, "full", seed=0)
-    model = build_model("ppo", env, load_config("ppo"), inst, "full", seed=0)
+    model = build_learner("ppo", env, load_config("ppo"), inst, "full", seed=0)
     rng = np.random.default_rng(1)
     obs = np.zeros((50, env.observation_space.shape[0]), dtype=np.float32)
     s = rng.integers(0, 2, 50)
@@ -162,7 +162,7 @@ def test_each_baseline_trains_saves_and_loads(algo: str, tmp_path) -> None:
     if algo == "ppo-lagrangian":
         cfg = cfg.with_learner(cost_limit=0.0)  # any measured cost raises lambda
     env = make_train_env(inst, 4, "forklift", seed=0, **cfg.env_kwargs())
-    model = build_model(algo, env, cfg, inst, "forklift", seed=0)
+    model = build_learner(algo, env, cfg, inst, "forklift", seed=0)
     assert model.gamma == pytest.approx(inst.alpha)
     model.learn(total_timesteps=1024)
     path = tmp_path / "m.zip"
@@ -192,7 +192,7 @@ def test_certificate_term_pushes_kappa_down() -> None:
     inst = make_instance()
     cfg = load_config("ppo-certificate").with_hyperparams(**TINY, learning_rate=3e-3).with_learner(cert_lambda_init=5.0)
     env = make_train_env(inst, 4, "forklift", seed=0)
-    model = build_model("ppo-certificate", env, cfg, inst, "forklift", seed=0)
+    model = build_learner("ppo-certificate", env, cfg, inst, "forklift", seed=0)
     # start from a violating policy: low power everywhere (bias of the power head)
     with torch.no_grad():
         model.policy.action_net.bias[2:] = torch.tensor([4.0, -4.0])
@@ -220,7 +220,7 @@ def test_full_mode_certificate_is_the_larger_of_discounted_and_uniform_buffer_ka
     inst = make_instance(0.05, profile="paper")  # 160-step episodes: the buffer holds episode starts
     cfg = load_config("ppo-certificate").with_hyperparams(**TINY)
     env = make_train_env(inst, 4, "full", seed=0)
-    model = build_model("ppo-certificate", env, cfg, inst, "full", seed=0)
+    model = build_learner("ppo-certificate", env, cfg, inst, "full", seed=0)
     model.learn(total_timesteps=512)  # two rollouts: the buffer cache holds the last one
     obs, w = model._cert_data
     # weights are alpha^k with k the step inside the episode: 1 at every episode start

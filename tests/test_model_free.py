@@ -22,7 +22,7 @@ from baselines.learners.model_estimate import (
     pessimistic_kappa,
     pessimistic_kappa_torch,
 )
-from baselines.learners.registry import build_model, load_model
+from baselines.learners.registry import build_learner, load_model
 from sddc_gym.certificate.core import kappa as true_kappa
 from sddc_gym.codesign import random_instance
 
@@ -147,7 +147,7 @@ def test_mf_trains_never_reads_the_model_and_resumes(tmp_path) -> None:
     inst = make_instance()
     cfg = load_config("ppo-certificate-mf").with_hyperparams(n_steps=64, batch_size=128, n_epochs=2)
     env = make_train_env(inst, 4, "forklift", seed=0)
-    model = build_model("ppo-certificate-mf", env, cfg, inst, "forklift", seed=0)
+    model = build_learner("ppo-certificate-mf", env, cfg, inst, "forklift", seed=0)
     assert not np.any(model.transitions) and not np.any(model.outage) and model.step_cost is None
     model.learn(total_timesteps=512)
     counts = model.model_counts
@@ -159,7 +159,7 @@ def test_mf_trains_never_reads_the_model_and_resumes(tmp_path) -> None:
     model.save(path)
     loaded = load_model("ppo-certificate-mf", path)
     np.testing.assert_array_equal(loaded.model_counts.trans, counts.trans)
-    fresh = build_model("ppo-certificate-mf", env, cfg, inst, "forklift", seed=0)
+    fresh = build_learner("ppo-certificate-mf", env, cfg, inst, "forklift", seed=0)
     fresh.set_extra_state(model.extra_state())
     np.testing.assert_array_equal(fresh.model_counts.outage, counts.outage)
     env.close()
@@ -171,7 +171,7 @@ def test_mf_training_is_deterministic() -> None:
     outs = []
     for _ in range(2):
         env = make_train_env(inst, 2, "forklift", seed=3)
-        model = build_model("ppo-certificate-mf", env, cfg, inst, "forklift", seed=3)
+        model = build_learner("ppo-certificate-mf", env, cfg, inst, "forklift", seed=3)
         model.learn(total_timesteps=256)
         outs.append((model.model_counts.trans.copy(), [p.detach().clone() for p in model.policy.parameters()]))
         env.close()
@@ -187,7 +187,7 @@ def test_mf_rejects_bad_settings() -> None:
     for key, bad in (("cert_delta", 1.5), ("cert_prior", 0.0)):
         c = cfg.with_learner(**{key: bad})
         with pytest.raises(ValueError, match=key):
-            build_model("ppo-certificate-mf", env, c, inst, "forklift", seed=0)
+            build_learner("ppo-certificate-mf", env, c, inst, "forklift", seed=0)
     with pytest.raises(ValueError, match="norm"):
-        build_model("ppo-certificate-mf", env, cfg, inst.with_norm("aggregated"), "forklift", seed=0)
+        build_learner("ppo-certificate-mf", env, cfg, inst.with_norm("aggregated"), "forklift", seed=0)
     env.close()

@@ -6,7 +6,7 @@ from sddc_gym.arm import LoopConfig
 from sddc_gym.channel import paper_channel
 from sddc_gym.forklift import paper_two_state, stay_policy
 from sddc_gym.kernels import inverse_cdf, sample_categorical
-from sddc_gym.simulation import BACKENDS, simulate_paths, simulate_statistics
+from sddc_gym.simulation import INTEGRATORS, simulate_paths, simulate_statistics
 
 HIGH = np.array([[0.0, 1.0], [0.0, 1.0]])
 
@@ -74,7 +74,7 @@ def test_backends_agree_path_by_path_with_a_disturbance():
 
 
 def test_one_backend_vocabulary_without_aliases():
-    assert BACKENDS == ("compiled", "numpy")
+    assert INTEGRATORS == ("compiled", "numpy")
     for alias in ("env", "auto"):
         with pytest.raises(ValueError, match="backend"):
             simulate_paths(paper_two_state(), paper_channel(), stay_policy(0.6, 0.4), HIGH, n_paths=2, seconds=0.1, backend=alias)

@@ -66,23 +66,15 @@ def make_instance(
     return paper_instance(T=T, norm=norm, safety=safety, profile=profile)
 
 
-def least_kappa(instance: CodesignInstance) -> float:
-    """The least ``kappa`` over all policy pairs in the instance's norm (``sddc_gym.codesign.least_kappa``).
-
-    :param instance: the co-design instance.
-    """
-    from sddc_gym.codesign.exact import least_kappa as exact_least_kappa
-
-    return float(exact_least_kappa(instance)[0])
-
-
 def certifiable(instance: CodesignInstance) -> tuple[bool, float]:
     """Whether some policy pair is certified at the instance's ``T``, and the largest certifiable ``T``.
 
     :param instance: the co-design instance.
     :return: ``(threshold >= least kappa, largest T whose threshold admits the least kappa)`` (0.0: none).
     """
-    k_min = least_kappa(instance)
+    from sddc_gym.codesign import least_kappa
+
+    k_min = least_kappa(instance)[0]
     return bool(k_min <= instance.threshold + CERT_TOL), float(instance.mati_of(k_min))
 
 

@@ -27,7 +27,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-BACKENDS: tuple[str, ...] = ("process", "ray")
+JOB_BACKENDS: tuple[str, ...] = ("process", "ray")
 
 
 def limit_threads() -> None:
@@ -84,8 +84,8 @@ def check_backend(backend: str, address: str | None = None) -> None:
     :param backend: ``"process"`` or ``"ray"``.
     :param address: a Ray cluster address (only with ``"ray"``).
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"--backend: must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend not in JOB_BACKENDS:
+        raise ValueError(f"--backend: must be one of {', '.join(JOB_BACKENDS)}, got {backend!r}")
     if address is not None and backend != "ray":
         raise ValueError("--address: only with --backend ray")
     if address is not None and not address.strip():
@@ -94,7 +94,7 @@ def check_backend(backend: str, address: str | None = None) -> None:
         raise ValueError('--backend ray: Ray is not installed; install the ray extra: pip install -e ".[ray]"')
 
 
-def _one_line(exc: BaseException) -> str:
+def _error_summary(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
 
@@ -153,7 +153,7 @@ def run_tasks(
                 try:
                     out.result = _call(fn, item)
                 except Exception as exc:  # noqa: BLE001 - reported per task, the others go on
-                    out.error = _one_line(exc)
+                    out.error = _error_summary(exc)
                 finished(i)
         else:
             _run_processes(fn, items, outcomes, int(workers), finished)
@@ -183,7 +183,7 @@ def _run_processes(
                 try:
                     outcomes[i].result = f.result()
                 except Exception as exc:  # noqa: BLE001 - includes BrokenProcessPool: that task's error
-                    outcomes[i].error = _one_line(exc)
+                    outcomes[i].error = _error_summary(exc)
                 finished(i)
 
         try:
@@ -244,9 +244,9 @@ def _run_ray(
                     outcomes[i].result = ray.get(ref)
                 except RayTaskError as exc:  # the task raised: report its own exception
                     cause = exc.cause if isinstance(getattr(exc, "cause", None), BaseException) else exc
-                    outcomes[i].error = _one_line(cause)
+                    outcomes[i].error = _error_summary(cause)
                 except Exception as exc:  # noqa: BLE001 - worker died, task cancelled, ...
-                    outcomes[i].error = _one_line(exc)
+                    outcomes[i].error = _error_summary(exc)
                 finished(i)
 
         try:

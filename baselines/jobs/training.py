@@ -400,7 +400,7 @@ def _build(
     :param manifest: the manifest (``resume_from`` marks an exact resume).
     :return: ``(env, model, the restored state or None)``.
     """
-    from ..learners.registry import build_model, learner_class
+    from ..learners.registry import build_learner, learner_class
 
     instance = spec_instance(spec)
     exact = ckpt is not None and manifest.get("resume_from") == ckpt[0]
@@ -416,7 +416,7 @@ def _build(
         append_monitor=ckpt is not None and monitor.is_file() and monitor.stat().st_size > 0,
     )
     if ckpt is None:
-        model = build_model(spec.algo, env, config, instance, spec.obs_mode, spec.seed, tensorboard_log=run_dir / "tb")
+        model = build_learner(spec.algo, env, config, instance, spec.obs_mode, spec.seed, tensorboard_log=run_dir / "tb")
         save_model_atomic(model, run_dir / "checkpoints" / "model_0_steps.zip")
         save_resume_point(model, run_dir, manifest)
         return env, model, None

@@ -219,7 +219,7 @@ def learner_class(algo: str) -> type[PPO]:
     return getattr(importlib.import_module(module), name)
 
 
-def build_model(
+def build_learner(
     algo: str,
     env: VecEnv,
     config: BaselineConfig,
@@ -276,7 +276,7 @@ def check_hyperparams(algo: str, config: BaselineConfig, instance: CodesignInsta
 
     env = make_train_env(instance, 1, obs_mode, seed=0)
     try:
-        build_model(algo, env, config, instance, obs_mode, seed=0)
+        build_learner(algo, env, config, instance, obs_mode, seed=0)
     except Exception as exc:  # noqa: BLE001 - SB3 raises TypeError/ValueError/AssertionError on bad keywords
         text = str(exc).strip().splitlines()
         raise ValueError(

@@ -40,15 +40,15 @@ def solve_oracle(instance: CodesignInstance) -> Any:
 
     :param instance: the co-design instance.
     """
-    from sddc_gym.codesign import solve
+    from sddc_gym.codesign import least_kappa, solve
 
-    from ..config.envs import certifiable, least_kappa
+    from ..config.envs import certifiable
 
     ok, T_max = certifiable(instance)
     if not ok:  # checked first: the solver need not prove what the closed form shows
         raise ValueError(
             f"oracle: nothing is certifiable at T = {instance.T:g} s (threshold {instance.threshold:.4f} < least kappa "
-            f"{least_kappa(instance):.4f}); the largest certifiable T is {T_max:.6g} s"
+            f"{least_kappa(instance)[0]:.4f}); the largest certifiable T is {T_max:.6g} s"
         )
     result = solve(instance)
     if result.forklift_policy is None:

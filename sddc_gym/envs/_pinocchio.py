@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from ..arm import ArmParameters, build_model
+from ..arm import ArmParameters, build_pinocchio_model
 
 
 class PinocchioIntegrator:
@@ -28,7 +28,7 @@ class PinocchioIntegrator:
 
     def __init__(self, params: ArmParameters, T: float, n_sub: int) -> None:
         self.params = params
-        self.model = build_model(params)
+        self.model = build_pinocchio_model(params)
         self.data = self.model.createData()
         self.T = float(T)
         self.n_sub = int(n_sub)

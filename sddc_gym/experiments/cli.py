@@ -11,7 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..cli_support import OneLineParser, nonnegative_int, positive_int
-from ..simulation import BACKENDS, check_backend
+from ..simulation import INTEGRATORS, check_backend
 from . import item1_tracking, item2_mati, item2b_disturbance, item3_bounds, item4_codesign, item5_fading
 from .common import Item, Section, Tables
 from .report import render_report
@@ -119,7 +119,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--paths", type=positive_int, default=None, help="override the number of Monte Carlo paths")
     p.add_argument(
         "--backend",
-        choices=BACKENDS,
+        choices=INTEGRATORS,
         default="compiled",
         help="arm integrator of the Monte Carlo paths (all run through the native vector env): the compiled "
         "numba kernel (default) or the numpy closed forms (the test oracle; slower, same paths to round-off)",

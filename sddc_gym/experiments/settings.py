@@ -95,7 +95,7 @@ class Settings:
     :param ggp_time_limit: time limit of the paper's GGP B&B in item 3 (s).
     :param constants_samples: samples for :func:`sddc_gym.certificate.estimate.estimate_constants`.
     :param seed: seed of every Monte Carlo run.
-    :param backend: arm integrator of the Monte Carlo paths (:data:`sddc_gym.simulation.BACKENDS`).
+    :param backend: arm integrator of the Monte Carlo paths (:data:`sddc_gym.simulation.INTEGRATORS`).
     :param quick: whether these are the quick settings (recorded in the report).
     """
 
