@@ -8,7 +8,8 @@ import pytest
 
 from sddc_gym.codesign import random_instance, solve
 from sddc_gym.codesign.bnb import best_first, gap_tolerance
-from sddc_gym.codesign.exact import Candidate
+from sddc_gym.codesign.budget import Budget
+from sddc_gym.codesign.candidates import Candidate
 
 CURVATURE = 44.0  # f'' = 12 x^2 - 4 <= 44 on [-2, 2]
 
@@ -26,10 +27,10 @@ class Interval:
 
     def __init__(self, delay: float = 0.0, min_width: float = 0.0):
         self.delay, self.min_width = delay, min_width
-        self.deadlines: list[float] = []
+        self.budgets: list[Budget] = []
 
-    def bound(self, node, deadline):
-        self.deadlines.append(deadline)
+    def bound(self, node, budget):
+        self.budgets.append(budget)
         if self.delay:
             time.sleep(self.delay)
         lo, hi = node
@@ -46,7 +47,7 @@ class Interval:
 
 
 def run(model=None, **kw):
-    args = dict(root_lb=-np.inf, abs_gap=1e-8, rel_gap=0.0, max_nodes=100_000, deadline=time.perf_counter() + 30.0)
+    args = dict(root_lb=-np.inf, abs_gap=1e-8, rel_gap=0.0, max_nodes=100_000, budget=Budget(30.0))
     args.update(kw)
     return best_first(model or Interval(), (-2.0, 2.0), None, **args)
 
@@ -83,15 +84,15 @@ def test_node_limit_returns_incumbent_and_valid_bound():
 def test_time_limit_is_honoured_and_passed_down():
     model = Interval(delay=0.02)
     t0 = time.perf_counter()
-    deadline = t0 + 0.3
-    out = run(model, deadline=deadline)
+    budget = Budget(0.3)
+    out = run(model, budget=budget)
     took = time.perf_counter() - t0
     assert not out.closed
     assert took < 0.3 + 3 * 0.02 + 0.2  # at most one expansion (two nodes) past the deadline, plus slack
-    assert set(model.deadlines) == {deadline}
+    assert all(b is budget for b in model.budgets) and budget.stopped_in == "bnb"
     assert out.best is not None and out.lower_bound <= F_MIN + 1e-12 <= out.best.cost + 1e-12
     # a deadline already passed: no node is solved, the caller's bound comes back
-    late = run(Interval(), root_lb=-7.0, deadline=time.perf_counter() - 1.0)
+    late = run(Interval(), root_lb=-7.0, budget=Budget(0.0, clock=iter(range(10)).__next__))
     assert late.nodes == 0 and late.lower_bound == -7.0 and late.best is None and not late.closed
 
 
@@ -105,7 +106,7 @@ def test_unsplittable_nodes_keep_their_bound():
 
 def test_root_lb_and_incumbent_are_used():
     start = Candidate(cost=float(f(-1.0)), pi=np.array([[-1.0]]), u=np.array([[1.0]]), kappa=0.0)
-    out = best_first(Interval(), (-2.0, 2.0), start, F_MIN - 1e-3, 1e-2, 0.0, 100_000, time.perf_counter() + 30)
+    out = best_first(Interval(), (-2.0, 2.0), start, F_MIN - 1e-3, 1e-2, 0.0, 100_000, Budget(30))
     assert out.closed and out.lower_bound >= F_MIN - 1e-3
     assert out.best.cost <= start.cost
 

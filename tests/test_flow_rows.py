@@ -8,8 +8,6 @@ an independent solver) and be tighter than without them where docs/oracle.md say
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from scipy.optimize import linprog
@@ -17,7 +15,8 @@ from test_mccormick_sparse import _sparse_random
 
 from sddc_gym.codesign import _highs, random_instance, solve
 from sddc_gym.codesign import mccormick as mc
-from sddc_gym.codesign.exact import candidate_from_outage, cheapest_power, improve_by_outage
+from sddc_gym.codesign.budget import Budget
+from sddc_gym.codesign.candidates import candidate_from_outage, cheapest_power, improve_by_outage
 from sddc_gym.codesign.mccormick import McCormickModel
 from sddc_gym.codesign.mccormick_lp import build_relaxation, use_flow_rows
 from sddc_gym.factory import rung_instance
@@ -76,7 +75,7 @@ def test_flow_rows_hold_at_every_policy_pair_and_the_root_box_contains_it(name, 
 def _root(inst, flow_rows):
     rel = build_relaxation(inst, flow_rows=flow_rows)
     model = McCormickModel(inst, rel)
-    out = model.bound(model.root(), time.perf_counter() + 60)
+    out = model.bound(model.root(), Budget(60))
     assert out is not None
     return out[0]
 
@@ -139,7 +138,7 @@ def test_the_outage_lp_is_certified_and_recovers_the_optimum_at_its_outage(name,
     assert best.lower_bound - 1e-9 <= cand.cost <= best.cost + 1e-7 * best.cost
     worst = candidate_from_outage(inst, inst.theta.min(axis=1))  # maximum power: feasible whenever the instance is
     assert worst is not None and inst.kappa(worst.pi, worst.u) <= inst.threshold
-    better = improve_by_outage(inst, worst)
+    better = improve_by_outage(inst, worst, Budget.unlimited())
     assert better.cost <= worst.cost and inst.kappa(better.pi, better.u) <= inst.threshold
 
 
@@ -155,7 +154,7 @@ def test_cold_interior_point_root_matches_the_simplex(monkeypatch):
     rel = build_relaxation(inst, flow_rows=True)
     model = McCormickModel(inst, rel)
     root = model.root()
-    out = model.bound(root, time.perf_counter() + 60)
+    out = model.bound(root, Budget(60))
     assert out is not None and abs(out[0] - simplex) <= 1e-9
     kids = model.branch(root, out[1], np.inf)
     assert kids and all(k.basis is not None for k in kids)  # crossover left a basis for the warm starts
@@ -176,7 +175,7 @@ def _child_bound(model, lo, hi, v, bp, basis):
         if not mc._propagate(model.rel, clo, chi):
             out.append(np.inf)
             continue
-        res = model.bound(mc._Box(clo, chi, basis), time.perf_counter() + 60)
+        res = model.bound(mc._Box(clo, chi, basis), Budget(60))
         out.append(np.inf if res is None else res[0])
     return min(out)
 
@@ -185,7 +184,7 @@ def test_strong_branching_beats_or_matches_the_score_rule_on_its_own_measure():
     inst = rung_instance(8)
     model = McCormickModel(inst, build_relaxation(inst, flow_rows=True))
     root = model.root()
-    lb, sol = model.bound(root, time.perf_counter() + 60)
+    lb, sol = model.bound(root, Budget(60))
     default = mc._choose_branch(model.rel, sol.x, root.lo, root.hi, sol.mc_dual)
     assert default is not None
     v, bp = model._strong_branch(root.lo.copy(), root.hi.copy(), sol, default)
@@ -199,7 +198,7 @@ def test_zero_duals_fall_back_to_the_violations_not_the_widest_variable():
     inst = rung_instance(8)
     model = McCormickModel(inst, build_relaxation(inst, flow_rows=True))
     root = model.root()
-    _, sol = model.bound(root, time.perf_counter() + 60)
+    _, sol = model.bound(root, Budget(60))
     rel = model.rel
     x = sol.x.copy()
     viol = np.abs(x[rel.kp] - x[rel.kx] * x[rel.ky])

@@ -4,12 +4,12 @@ tight root bounds, the same optimum as SCIP."""
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import numpy as np
 import pytest
 
 from sddc_gym.codesign import random_instance, solve
+from sddc_gym.codesign.budget import Budget
 from sddc_gym.codesign.exact import least_kappa, mdp_optimum
 from sddc_gym.codesign.mccormick import McCormickModel
 from sddc_gym.codesign.mccormick_lp import build_relaxation, product_support
@@ -64,7 +64,7 @@ def _root_bound(inst, products: str, flow_rows: bool = False) -> float:
     model = McCormickModel(inst, rel)
     root = model.root()
     assert root is not None
-    out = model.bound(root, time.perf_counter() + 60)
+    out = model.bound(root, Budget(60))
     assert out is not None
     return out[0]
 

@@ -47,6 +47,16 @@ def new_highs() -> highspy.Highs:
     return h
 
 
+def _set_time_limit(h: highspy.Highs, seconds: float) -> None:
+    """Limit ``h``'s next run to ``seconds`` (``inf``: none).
+
+    :param h: a reused Highs object.
+    :param seconds: the run's limit (at least 1 ms, so a spent budget still gets one quick try).
+    """
+    # HiGHS checks time_limit against the object's run time summed over all its runs, not this run's
+    h.setOptionValue("time_limit", h.getRunTime() + float(max(seconds, 1e-3)) if np.isfinite(seconds) else np.inf)
+
+
 @dataclass
 class LPResult:
     """Outcome of :func:`solve_dense`.
@@ -64,7 +74,14 @@ class LPResult:
 
 
 def solve_dense(
-    h: highspy.Highs, c: np.ndarray, A: np.ndarray, row_lo: np.ndarray, row_hi: np.ndarray, col_lo: np.ndarray, col_hi: np.ndarray
+    h: highspy.Highs,
+    c: np.ndarray,
+    A: np.ndarray,
+    row_lo: np.ndarray,
+    row_hi: np.ndarray,
+    col_lo: np.ndarray,
+    col_hi: np.ndarray,
+    time_limit: float = np.inf,
 ) -> LPResult:
     """Solve ``min c.x  s.t.  row_lo <= A x <= row_hi,  col_lo <= x <= col_hi`` (finite column bounds).
 
@@ -75,22 +92,25 @@ def solve_dense(
     :param row_hi: row upper bounds (``+inf`` allowed).
     :param col_lo: finite column lower bounds.
     :param col_hi: finite column upper bounds.
+    :param time_limit: seconds for this solve (status ``"error"`` with the trivial bound if it is hit).
     """
     m, n = A.shape
     lp = highspy.HighsLp()
     lp.num_col_, lp.num_row_ = n, m
     lp.col_cost_, lp.col_lower_, lp.col_upper_ = c, col_lo, col_hi
     lp.row_lower_, lp.row_upper_ = row_lo, row_hi
-    mask = A != 0.0
-    cols, rows = np.nonzero(mask.T)
+    At = np.ascontiguousarray(A.T)  # column-wise order; indexing the transposed view directly is ~10x slower
+    mask = At != 0.0
+    cols, rows = np.nonzero(mask)
     mat = lp.a_matrix_
     mat.format_ = highspy.MatrixFormat.kColwise
-    mat.start_ = np.concatenate([[0], np.cumsum(mask.sum(axis=0))]).astype(np.int32)
+    mat.start_ = np.concatenate([[0], np.cumsum(mask.sum(axis=1))]).astype(np.int32)
     mat.index_ = rows.astype(np.int32)
-    mat.value_ = A.T[mask.T]
+    mat.value_ = At[mask]
     lp.a_matrix_ = mat
     h.clearSolver()
     h.passModel(lp)
+    _set_time_limit(h, time_limit)
     h.run()
     st = h.getModelStatus()
     if st == highspy.HighsModelStatus.kInfeasible:
@@ -196,8 +216,7 @@ class PatternLP:
         h = self.h
         h.clearSolver()
         h.passModel(lp)
-        # HiGHS checks time_limit against the object's run time summed over all its runs, not this run's
-        h.setOptionValue("time_limit", h.getRunTime() + float(max(time_limit, 1e-3)) if np.isfinite(time_limit) else np.inf)
+        _set_time_limit(h, time_limit)
         h.setOptionValue("simplex_iteration_limit", _NO_LIMIT if iteration_limit is None else max(int(iteration_limit), 0))
         cold = basis is None and self.m + self.n >= COLD_IPM_MIN_SIZE
         if basis is not None:

@@ -4,7 +4,7 @@ Layering as in SCIP (the tree search owns nodes, the relaxation owns the LP/cone
 (a solver sees a problem only through a narrow interface): the driver knows nothing of McCormick or
 GGP. A :class:`NodeModel` supplies
 
-* ``bound(node, deadline) -> (lb, solution) | None``: a valid lower bound of the node's subproblem and
+* ``bound(node, budget) -> (lb, solution) | None``: a valid lower bound of the node's subproblem and
   the relaxation's solution (``None``: the node is infeasible and pruned);
 * ``branch(node, solution, ub) -> children | None``: the children boxes, already tightened (an empty list
   when every child is empty; ``None`` when the node cannot be split further, so its bound is final);
@@ -14,8 +14,8 @@ GGP. A :class:`NodeModel` supplies
 
 The driver owns the heap, fathoming with the gap rule ``UB - LB <= max(abs_gap, rel_gap |UB|)``, the
 incumbent (new incumbents go through the ``polish`` callback a few times), the bound history, the node
-and time limits (a ``deadline`` checked between nodes and handed to ``bound`` so a node's solve can be
-cut short) and a tqdm bar showing LB, UB and gap. The lower bound it returns is the least bound over
+and time limits (the solve's :class:`.budget.Budget`, phase ``"bnb"``, checked between nodes and handed to
+``bound`` so a node's solve can be cut short) and a tqdm bar showing LB, UB and gap. The lower bound it returns is the least bound over
 open nodes and nodes closed without proof (fathomed within the tolerance or not splittable), at least
 the caller's ``root_lb`` and at most the incumbent: valid whenever each ``bound`` is.
 """
@@ -24,16 +24,16 @@ from __future__ import annotations
 
 import heapq
 import itertools
-import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Any, Generic, Protocol, TypeVar
 
 import numpy as np
 
-from .exact import Candidate
+from .backend import BackendResult, gap_tolerance
+from .budget import Budget
+from .candidates import Candidate
 
-__all__ = ["BnBOutput", "NodeModel", "best_first", "gap_tolerance"]
+__all__ = ["NodeModel", "best_first", "gap_tolerance"]
 
 NodeT = TypeVar("NodeT")
 SolT = TypeVar("SolT")
@@ -42,12 +42,11 @@ SolT = TypeVar("SolT")
 class NodeModel(Protocol[NodeT, SolT]):
     """What a relaxation must supply to :func:`best_first` (see the module docstring)."""
 
-    def bound(self, node: NodeT, deadline: float) -> tuple[float, SolT] | None:
+    def bound(self, node: NodeT, budget: Budget) -> tuple[float, SolT] | None:
         """Lower bound and relaxed solution of ``node``; ``None`` if infeasible.
 
         :param node: the node.
-        :param deadline: ``time.perf_counter()`` value after which the solve may stop early (the bound
-            must stay valid).
+        :param budget: the solve's budget; once spent the solve may stop early (the bound must stay valid).
         """
         ...
 
@@ -67,36 +66,6 @@ class NodeModel(Protocol[NodeT, SolT]):
         :param ub: the incumbent's cost (``inf`` if none).
         """
         ...
-
-
-@dataclass
-class BnBOutput:
-    """Raw output of a branch-and-bound run.
-
-    :param best: the incumbent (``None`` if none was found or given).
-    :param lower_bound: a valid lower bound on the optimum (at most ``best.cost``).
-    :param nodes: relaxations solved.
-    :param history_lb: the global lower bound after each node selection.
-    :param history_ub: the incumbent's cost alongside.
-    :param closed: the gap rule holds at the end.
-    """
-
-    best: Candidate | None
-    lower_bound: float
-    nodes: int
-    history_lb: list[float]
-    history_ub: list[float]
-    closed: bool
-
-
-def gap_tolerance(ub: float, abs_gap: float, rel_gap: float) -> float:
-    """``max(abs_gap, rel_gap |ub|)`` (0 without a finite incumbent): prune a node whose bound is within it of ``ub``.
-
-    :param ub: the incumbent's cost.
-    :param abs_gap: absolute gap.
-    :param rel_gap: relative gap.
-    """
-    return max(abs_gap, rel_gap * abs(ub)) if np.isfinite(ub) else 0.0
 
 
 class _Search(Generic[NodeT, SolT]):
@@ -135,9 +104,9 @@ class _Search(Generic[NodeT, SolT]):
                 self.n_polish += 1
             self.best, self.ub = cand, cand.cost
 
-    def evaluate(self, node: NodeT, parent_lb: float, deadline: float) -> None:
+    def evaluate(self, node: NodeT, parent_lb: float, budget: Budget) -> None:
         """Bound ``node``, try its repaired point, and open it unless it is fathomed."""
-        out = self.model.bound(node, deadline)
+        out = self.model.bound(node, budget)
         self.nodes += 1
         if self.bar is not None:
             self.bar.update(1)
@@ -163,10 +132,10 @@ class _Search(Generic[NodeT, SolT]):
             self.bar.set_postfix(LB=f"{glb:.6g}", UB=f"{self.ub:.6g}", gap=f"{gap:.2e}", refresh=False)
         return glb
 
-    def run(self, max_nodes: int, deadline: float) -> None:
+    def run(self, max_nodes: int, budget: Budget) -> None:
         while self.heap:
             glb = self.record()
-            if self.ub - glb <= self.tol() or self.nodes >= max_nodes or time.perf_counter() > deadline:
+            if self.ub - glb <= self.tol() or self.nodes >= max_nodes or budget.expired("bnb"):
                 break
             lb, _, node, sol = heapq.heappop(self.heap)
             if lb >= self.ub - self.tol():
@@ -177,7 +146,7 @@ class _Search(Generic[NodeT, SolT]):
                 self.closed_lb = min(self.closed_lb, lb)
                 continue
             for child in children:
-                self.evaluate(child, lb, deadline)
+                self.evaluate(child, lb, budget)
 
 
 def best_first(
@@ -188,11 +157,11 @@ def best_first(
     abs_gap: float,
     rel_gap: float,
     max_nodes: int,
-    deadline: float,
+    budget: Budget,
     polish: Callable[[Candidate], Candidate] | None = None,
     max_polish: int = 8,
     progress: str | None = None,
-) -> BnBOutput:
+) -> BackendResult:
     """Best-first branch and bound of ``model`` from ``root`` until the gap rule holds or a limit is hit.
 
     :param model: the node model.
@@ -202,7 +171,7 @@ def best_first(
     :param abs_gap: absolute stopping gap.
     :param rel_gap: relative stopping gap (times ``|UB|``).
     :param max_nodes: cap on bounded nodes (each ``bound`` call counts).
-    :param deadline: ``time.perf_counter()`` value; checked between nodes and handed to ``bound``.
+    :param budget: the solve's budget (phase ``"bnb"``); checked before the root and between nodes, handed to ``bound``.
     :param polish: ``Candidate -> Candidate`` local improvement applied to new incumbents.
     :param max_polish: at most this many polishing calls.
     :param progress: tqdm bar description (``None``: no bar).
@@ -213,10 +182,10 @@ def best_first(
 
         bar = tqdm(total=max_nodes, desc=progress, unit="node", leave=False)
     search = _Search(model, incumbent, abs_gap, rel_gap, polish, max_polish, bar)
-    started = max_nodes > 0 and time.perf_counter() <= deadline
+    started = max_nodes > 0 and not budget.expired("bnb")
     if started and root is not None:
-        search.evaluate(root, root_lb, deadline)
-        search.run(max_nodes, deadline)
+        search.evaluate(root, root_lb, budget)
+        search.run(max_nodes, budget)
     if bar is not None:
         bar.close()
     ub = search.ub
@@ -225,7 +194,7 @@ def best_first(
     glb = float(min(glb, ub))
     search.hist_lb.append(glb)
     search.hist_ub.append(float(ub))
-    return BnBOutput(
+    return BackendResult(
         best=search.best,
         lower_bound=glb,
         nodes=search.nodes,

@@ -2,27 +2,27 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from ._highs import new_highs, solve_dense
+from .budget import Budget
 from .exact import flow_matrix
 from .problem import CodesignInstance
 
 __all__ = ["occupation_bounds"]
 
 
-def occupation_bounds(inst: CodesignInstance, deadline: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+def occupation_bounds(inst: CodesignInstance, budget: Budget | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Range of each occupation ``d[s]`` over the flow polytope (2N small LPs), valid even when cut short.
 
     Every ``d[s]`` lies in ``[(1-alpha) D0[s], 1]`` (the flow equation with ``P >= 0``, and ``sum d = 1``);
-    the LPs only tighten that box, so when ``deadline`` (a ``time.perf_counter()`` value) passes, the
-    remaining states keep the trivial bounds.
+    the LPs only tighten that box, so when the budget is spent (phase ``"occupation_bounds"``, checked
+    before each LP, each LP getting the remaining time) the remaining states keep the trivial bounds.
 
     :param inst: the instance.
-    :param deadline: stop tightening at this time (``None``: never).
+    :param budget: the solve's budget (``None``: unlimited).
     """
+    budget = Budget.unlimited() if budget is None else budget
     n, m = inst.n_states, inst.n_actions
     A, b = flow_matrix(inst)
     lo, hi = b.copy(), np.ones(n)
@@ -32,12 +32,12 @@ def occupation_bounds(inst: CodesignInstance, deadline: float | None = None) -> 
     col_lo, col_hi = np.zeros(n * m), np.ones(n * m)
     for s in range(n):
         for sign in (1.0, -1.0):
-            if deadline is not None and time.perf_counter() > deadline:
+            if budget.expired("occupation_bounds"):
                 return np.clip(lo - 1e-9, 0.0, 1.0), np.clip(hi + 1e-9, 0.0, 1.0)
             c = np.zeros(n * m)
             c[s * m : (s + 1) * m] = sign
-            res = solve_dense(h, c, A, b, b, col_lo, col_hi)
-            if res.status != "optimal":  # pragma: no cover - keep the trivial bound
+            res = solve_dense(h, c, A, b, b, col_lo, col_hi, budget.remaining())
+            if res.status != "optimal":  # cut short by the budget (or failed): keep the trivial bound
                 continue
             # the safe (dual-recomputed) bound never cuts off a feasible point
             if sign > 0:

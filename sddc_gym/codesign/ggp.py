@@ -63,15 +63,16 @@ capped by ``xi`` minus the other terms' least values; paper mode also ``u[s'][l'
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
-from .bnb import BnBOutput, best_first, gap_tolerance
-from .exact import Candidate, candidate_from_pi
+from .backend import BackendInput, BackendResult
+from .bnb import best_first, gap_tolerance
+from .budget import Budget
+from .candidates import Candidate, candidate_from_pi
 from .flow_bounds import occupation_bounds
 from .ggp_model import GGPModel, GGPPolicyModel, certificate_row_constraints, propagate_box, propagate_policy_box, secant_coefficients
 from .problem import CodesignInstance
@@ -81,7 +82,6 @@ __all__ = [
     "DEFAULT_EPS",
     "GGPModel",
     "GGPNodeModel",
-    "GGPOutput",
     "GGPPolicyModel",
     "certificate_row_constraints",
     "ggp_branch_and_bound",
@@ -117,14 +117,6 @@ def compile_memory_gb(inst: CodesignInstance) -> float:
 
 Box = tuple[np.ndarray, ...]
 SolveBox = Callable[..., tuple[float, np.ndarray | None, np.ndarray | None]]
-
-
-@dataclass
-class GGPOutput(BnBOutput):
-    """:class:`BnBOutput` plus the floor and diagnostics."""
-
-    eps: float = DEFAULT_EPS
-    info: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -255,11 +247,11 @@ class GGPNodeModel:
         self.seen: set[bytes] = set()
         self.calls = 0
 
-    def bound(self, node: Box, deadline: float) -> tuple[float, _GGPSolution] | None:
+    def bound(self, node: Box, budget: Budget) -> tuple[float, _GGPSolution] | None:
         """Solve the relaxed problem on ``node`` (and now and then the restricted one).
 
         :param node: the box.
-        :param deadline: unused (one conic solve is short); the driver checks it between nodes.
+        :param budget: unused (one conic solve is short); the driver checks it between nodes.
         :return: ``(bound, solution)`` (``-inf`` bound if the solve was inconclusive), ``None`` if infeasible.
         """
         val, x, uu = self.form.solve_box(node)
@@ -340,34 +332,21 @@ def _check_ggp_options(branching: str, formulation: str) -> str:
 
 
 def ggp_branch_and_bound(
-    inst: CodesignInstance,
-    incumbent: Candidate | None,
-    root_lb: float,
-    abs_gap: float,
-    rel_gap: float,
-    max_nodes: int,
-    time_limit: float,
-    progress: bool = False,
-    polish_fn=None,
+    job: BackendInput,
     eps: float = DEFAULT_EPS,
     restricted_every: int = 10,
     max_polish: int = 8,
     branching: str = "violation",
     formulation: str = "policy",
-) -> GGPOutput:
+) -> BackendResult:
     """Best-first B&B on the GGP box (bisect one side, prune by bound and by infeasibility).
 
-    :param inst: the instance (known feasible).
-    :param incumbent: feasible starting point.
-    :param root_lb: a valid lower bound known before branching (on the true problem).
-    :param abs_gap: absolute stopping gap.
-    :param rel_gap: relative stopping gap.
-    :param max_nodes: cap on relaxed problems solved.
-    :param time_limit: seconds, counted from this call (cvxpy's import and the model's build included); the
-        deadline is checked between nodes, so the run may exceed it by one node's conic solve (the first one
-        includes cvxpy's compilation of the problem).
-    :param progress: tqdm bar.
-    :param polish_fn: local improvement of new incumbents.
+    The budget's phases here: ``"ggp"`` (before building the formulation: cvxpy's import and the model's
+    build), ``"occupation_bounds"`` and ``"bnb"`` (checked between nodes, so the run may exceed the budget by
+    one node's conic solve; the first one includes cvxpy's compilation of the problem).
+
+    :param job: the instance (known feasible), start pair, bounds (``root_lb`` on the true problem), limits
+        (``max_nodes``: relaxed problems solved), budget and polish callback.
     :param eps: variable floor (``pi``/``delta``, ``u >= eps``).
     :param restricted_every: solve the restricted (tangent) problem every this many nodes (0: never).
     :param max_polish: cap on polishing calls.
@@ -380,25 +359,17 @@ def ggp_branch_and_bound(
         the paper's decision vector).
     """
     branching = _check_ggp_options(branching, formulation)
+    inst, incumbent, root_lb, budget = job.instance, job.start, job.root_lb, job.budget
     predicted = compile_memory_gb(inst)
-    if predicted > MAX_COMPILE_GB:  # refused up front: an OOM kill would lose the start pair too
-        lb0 = min(root_lb, incumbent.cost) if incumbent is not None else root_lb
-        ub0 = incumbent.cost if incumbent is not None else np.inf
-        stopped = f"GGP refused: cvxpy's compilation predicted at {predicted:.1f} GB > MAX_COMPILE_GB = {MAX_COMPILE_GB:g}"
-        closed = bool(ub0 - lb0 <= gap_tolerance(ub0, abs_gap, rel_gap))
-        return GGPOutput(
-            best=incumbent,
-            lower_bound=float(lb0),
-            nodes=0,
-            history_lb=[root_lb],
-            history_ub=[ub0],
-            closed=closed,
-            eps=eps,
-            info={"stopped": stopped},
+    refused = predicted > MAX_COMPILE_GB  # refused up front: an OOM kill would lose the start pair too
+    if refused or budget.expired("ggp"):
+        stopped = (
+            f"GGP refused: cvxpy's compilation predicted at {predicted:.1f} GB > MAX_COMPILE_GB = {MAX_COMPILE_GB:g}"
+            if refused
+            else "time limit reached before building the GGP formulation"
         )
-    t0 = time.perf_counter()
-    deadline = t0 + time_limit
-    form = _formulation(inst, formulation, eps, *occupation_bounds(inst, deadline=deadline))
+        return BackendResult.unstarted(job, {"stopped": stopped}, eps)
+    form = _formulation(inst, formulation, eps, *occupation_bounds(inst, budget))
     info: dict[str, Any] = {
         "restricted_solved": 0,
         "restricted_feasible": 0,
@@ -409,27 +380,27 @@ def ggp_branch_and_bound(
         "branching": branching,
     }
     model = GGPNodeModel(inst, form, branching, restricted_every, info)
-    desc = f"ggp {inst.norm}" if progress else None
-    out = best_first(model, form.box0, incumbent, root_lb, abs_gap, rel_gap, max_nodes, deadline, polish_fn, max_polish, desc)
+    desc = f"ggp {inst.norm}" if job.progress else None
+    out = best_first(model, form.box0, incumbent, root_lb, job.abs_gap, job.rel_gap, job.max_nodes, budget, job.polish, max_polish, desc)
     best, glb = out.best, out.lower_bound
     if not form.certifiable:
         # the eps argument needs d_min >= eps; certify the final bound with the exact method instead
         from .mccormick import branch_and_bound
 
-        exact = branch_and_bound(inst, best, root_lb, abs_gap, rel_gap, max_nodes, max(deadline - time.perf_counter(), 0.0))
+        exact = branch_and_bound(replace(job, start=best, progress=False, polish=None, options={}))
         glb = exact.lower_bound
         if exact.best is not None and (best is None or exact.best.cost < best.cost):
             best = exact.best
         info["certificate"] = "mccormick (d_min < eps)"
     ub = best.cost if best is not None else np.inf
     glb = min(glb, ub)
-    return GGPOutput(
+    return BackendResult(
         best=best,
         lower_bound=float(glb),
         nodes=out.nodes,
         history_lb=out.history_lb[:-1] + [float(glb)],
         history_ub=out.history_ub[:-1] + [float(ub)],
-        closed=ub - glb <= gap_tolerance(ub, abs_gap, rel_gap),
+        closed=ub - glb <= gap_tolerance(ub, job.abs_gap, job.rel_gap),
         eps=eps,
         info=info,
     )

@@ -41,16 +41,17 @@ solver's tolerances (Neumaier-Shcherbina style).
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import highspy
 import numpy as np
 
 from ._highs import PatternLP
-from .bnb import BnBOutput, best_first
-from .exact import Candidate, candidate_from_pi, candidate_towards_least_outage, normalise_rows, policy_from_occupation
+from .backend import BackendInput, BackendResult
+from .bnb import best_first
+from .budget import Budget
+from .candidates import Candidate, candidate_from_pi, candidate_towards_least_outage
+from .exact import normalise_rows, policy_from_occupation
 from .flow_bounds import occupation_bounds
 from .mccormick_lp import (
     FULL_PRODUCTS_MAX,
@@ -66,7 +67,6 @@ __all__ = [
     "FULL_PRODUCTS_MAX",
     "MAX_DENSE_ENTRIES",
     "OBBT_ITERATIONS_PER_ENTRY",
-    "BnBOutput",
     "McCormickModel",
     "branch_and_bound",
     "build_relaxation",
@@ -251,12 +251,12 @@ class McCormickModel:
 
     :param inst: the instance.
     :param rel: its relaxation.
-    :param deadline: ``time.perf_counter()`` value past which strong branching tries no more candidates.
+    :param budget: the solve's budget, which also stops strong branching and the node heuristic (``None``: unlimited).
     """
 
-    def __init__(self, inst: CodesignInstance, rel: Relaxation, deadline: float = np.inf) -> None:
+    def __init__(self, inst: CodesignInstance, rel: Relaxation, budget: Budget | None = None) -> None:
         self.inst, self.rel = inst, rel
-        self.deadline = deadline  # time.perf_counter() value that also stops strong branching
+        self.budget = Budget.unlimited() if budget is None else budget
         static = np.vstack([rel.A_eq, rel.A_ub])
         sr, sc = np.nonzero(static)
         self.static_values = static[sr, sc]
@@ -285,7 +285,7 @@ class McCormickModel:
         values = np.concatenate([self.static_values, mc.reshape(-1)])
         return values, np.concatenate([self.row_hi_static, xl * yl, xh * yh, -xh * yl, -xl * yh])
 
-    def tighten_root(self, root: _Box, ub: float, deadline: float, rounds: int = 2) -> _Box | None:
+    def tighten_root(self, root: _Box, ub: float, budget: Budget, rounds: int = 2) -> _Box | None:
         """Optimality-based bound tightening of the branching variables at the root (``None``: box empty).
 
         For each branching variable, ``min`` and ``max`` of it over the McCormick LP with the cutoff
@@ -296,13 +296,13 @@ class McCormickModel:
 
         :param root: the root box.
         :param ub: the incumbent's cost (``inf``: no cutoff).
-        :param deadline: the solve's ``time.perf_counter()`` safety stop (the box stays valid).
+        :param budget: the solve's budget, a safety stop (phase ``"obbt"``, checked before each LP; the box stays valid).
         :param rounds: passes over the variables (each pass uses the McCormick rows of the tightened box).
         """
         rel = self.rel
         lo, hi = root.lo.copy(), root.hi.copy()
         cut = ub / rel.c_scale + 1e-9 * (1.0 + abs(ub / rel.c_scale)) if np.isfinite(ub) else np.inf
-        budget = OBBT_ITERATIONS_PER_ENTRY * (self.cut_lp.m + self.cut_lp.n)
+        work = OBBT_ITERATIONS_PER_ENTRY * (self.cut_lp.m + self.cut_lp.n)
         for _ in range(rounds):
             values, row_hi = self._rows(lo, hi)
             values = np.concatenate([values, rel.c[self.c_cols]])
@@ -310,12 +310,12 @@ class McCormickModel:
             basis = None
             for v in rel.branch if rel.obbt_index is None else rel.obbt_index:
                 for sign in (1.0, -1.0):
-                    if budget <= 0 or time.perf_counter() > deadline or hi[v] - lo[v] < 1e-9:
+                    if work <= 0 or hi[v] - lo[v] < 1e-9 or budget.expired("obbt"):
                         break
                     obj = np.zeros(rel.c.size)
                     obj[v] = sign
-                    res = self.cut_lp.solve(obj, values, row_lo, row_hi, lo, hi, basis, deadline - time.perf_counter(), budget)
-                    budget -= max(res.iterations, 1)
+                    res = self.cut_lp.solve(obj, values, row_lo, row_hi, lo, hi, basis, budget.remaining(), work)
+                    work -= max(res.iterations, 1)
                     if res.status == "infeasible":
                         return None
                     basis = res.basis
@@ -333,17 +333,17 @@ class McCormickModel:
         lo, hi = self.rel.lo.copy(), self.rel.hi.copy()
         return _Box(lo, hi) if _propagate(self.rel, lo, hi) else None
 
-    def bound(self, node: _Box, deadline: float) -> tuple[float, _LPSolution] | None:
+    def bound(self, node: _Box, budget: Budget) -> tuple[float, _LPSolution] | None:
         """Solve the node's McCormick LP (warm-started); safe bound and solution, ``None`` if infeasible.
 
         :param node: the box.
-        :param deadline: ``time.perf_counter()`` value that cuts the LP short (its bound stays valid).
+        :param budget: the solve's budget; the LP gets its remaining time (cut short, its bound stays valid).
         """
         rel = self.rel
         lo, hi = node.lo, node.hi
         values, row_hi = self._rows(lo, hi)
         col_lo, col_hi = np.minimum(lo, hi), np.maximum(lo, hi)
-        res = self.lp.solve(rel.c, values, self.row_lo, row_hi, col_lo, col_hi, node.basis, deadline - time.perf_counter())
+        res = self.lp.solve(rel.c, values, self.row_lo, row_hi, col_lo, col_hi, node.basis, budget.remaining())
         if res.status == "infeasible":
             return None
         if res.x is None or res.reduced is None:  # solve cut short: a valid bound, nothing to branch on
@@ -416,7 +416,7 @@ class McCormickModel:
         cand = cand[np.argsort(-width, kind="stable")[:STRONG_CANDIDATES]]
         best, best_score = default, -np.inf
         for v in cand:
-            if time.perf_counter() > self.deadline:
+            if self.budget.expired("strong_branching"):
                 break
             mid = 0.5 * (lo[v] + hi[v])
             score = np.inf
@@ -428,7 +428,7 @@ class McCormickModel:
                     clo[v] = mid
                 if not _propagate(rel, clo, chi):
                     continue
-                out = self.bound(_Box(clo, chi, sol.basis), self.deadline)
+                out = self.bound(_Box(clo, chi, sol.basis), self.budget)
                 if out is not None:
                     score = min(score, out[0])
             if score > best_score:
@@ -457,7 +457,7 @@ class McCormickModel:
         least = float(d @ ((pi * inst.mdp.cost).sum(axis=1) + inst.weight * inst.channel.power_cost.min()))
         if least >= ub * (1.0 + 1e-12) + 1e-12:
             return None
-        return candidate_from_pi(inst, pi)
+        return candidate_from_pi(inst, pi, self.budget)
 
     def _flow_candidate(self, sol: _LPSolution, ub: float) -> Candidate | None:
         """With the flow rows: the better of ``delta``'s policy repaired and the exact LP at the node's outage ``t``.
@@ -470,47 +470,33 @@ class McCormickModel:
         n, m = inst.n_states, inst.n_actions
         delta = np.clip(sol.x[rel.delta_index].reshape(n, m), 0.0, None)
         options = [self._repair(policy_from_occupation(delta, normalise_rows(np.clip(sol.x[rel.pi_index].reshape(n, m), 0.0, None))), ub)]
-        options.append(candidate_towards_least_outage(inst, sol.x[rel.t_index], (0.0, 0.5)))
+        options.append(candidate_towards_least_outage(inst, sol.x[rel.t_index], (0.0, 0.5), self.budget, phase="bnb"))
         best = min((c for c in options if c is not None), key=lambda c: c.cost, default=None)
         return best if best is not None and best.cost < ub else None
 
 
 def branch_and_bound(
-    inst: CodesignInstance,
-    incumbent: Candidate | None,
-    root_lb: float,
-    abs_gap: float,
-    rel_gap: float,
-    max_nodes: int,
-    time_limit: float,
-    progress: bool = False,
-    polish_fn: Callable[[Candidate], Candidate] | None = None,
-    max_polish: int = 8,
-    obbt: bool = True,
-    products: str = "auto",
-    flow_rows: bool | None = None,
-) -> BnBOutput:
+    job: BackendInput, max_polish: int = 8, obbt: bool = True, products: str = "auto", flow_rows: bool | None = None
+) -> BackendResult:
     """Best-first spatial B&B on the McCormick relaxation (the driver is :func:`.bnb.best_first`).
 
-    :param inst: the instance (known feasible).
-    :param incumbent: a feasible starting point, if any.
-    :param root_lb: a valid lower bound known before branching.
-    :param abs_gap: absolute stopping gap.
-    :param rel_gap: relative stopping gap (times ``|UB|``).
-    :param max_nodes: node cap (each solved LP counts as a node).
-    :param time_limit: wall-clock cap in seconds.
-    :param progress: show a tqdm bar.
-    :param polish_fn: ``Candidate -> Candidate`` local improvement applied to new incumbents.
+    The budget's phases here: ``"occupation_bounds"``, ``"relaxation"`` (before building the relaxation),
+    ``"obbt"``, ``"bnb"`` and ``"strong_branching"``.
+
+    :param job: the instance (known feasible), start pair, bounds, limits, budget and polish callback.
     :param max_polish: at most this many polishing calls.
     :param obbt: optimality-based bound tightening of the root box (:meth:`McCormickModel.tighten_root`).
     :param products: next_state product form (:func:`.mccormick_lp.product_support`).
     :param flow_rows: next_state: the flow rows (:func:`.mccormick_lp.build_relaxation`; ``None``: the default).
     """
-    deadline = time.perf_counter() + time_limit
-    rel = build_relaxation(inst, occupation_bounds(inst, deadline=deadline), products, flow_rows)
-    model = McCormickModel(inst, rel, deadline)
+    inst, incumbent, budget = job.instance, job.start, job.budget
+    d_bounds = occupation_bounds(inst, budget)
+    if budget.expired("relaxation"):
+        return BackendResult.unstarted(job, {"stopped": "time limit reached before building the relaxation"})
+    rel = build_relaxation(inst, d_bounds, products, flow_rows)
+    model = McCormickModel(inst, rel, budget)
     root = model.root()
     if root is not None and obbt:
-        root = model.tighten_root(root, incumbent.cost if incumbent is not None else np.inf, deadline)
-    desc = f"mccormick {inst.norm}" if progress else None
-    return best_first(model, root, incumbent, root_lb, abs_gap, rel_gap, max_nodes, deadline, polish_fn, max_polish, desc)
+        root = model.tighten_root(root, incumbent.cost if incumbent is not None else np.inf, budget)
+    desc = f"mccormick {inst.norm}" if job.progress else None
+    return best_first(model, root, incumbent, job.root_lb, job.abs_gap, job.rel_gap, job.max_nodes, budget, job.polish, max_polish, desc)

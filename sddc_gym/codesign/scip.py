@@ -19,13 +19,15 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from pyscipopt import SCIP_EVENTTYPE, Eventhdlr, Model, quicksum
 
-from .exact import Candidate, candidate_from_pi, least_kappa, normalise_rows
+from .backend import NOT_STARTED, BackendInput, BackendResult, gap_tolerance
+from .budget import Budget
+from .candidates import Candidate, candidate_from_pi
+from .exact import least_kappa, normalise_rows
 from .problem import CodesignInstance
 
 #: SCIP's primal solutions tried for repair (best first).
@@ -35,20 +37,6 @@ MAX_REPAIR_SOLS = 5
 GAP_SAFETY = 0.5
 #: Steps ``t`` of the repair's line search ``pi_t = (1 - t) pi_scip + t pi_kmin`` (``t = 1`` is always certifiable).
 REPAIR_STEPS = (1e-8, 1e-7, 1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0)
-
-
-@dataclass
-class ScipOutput:
-    """Raw output of a SCIP run (same fields as the project's B&B outputs, plus ``info``)."""
-
-    best: Candidate | None
-    lower_bound: float
-    nodes: int
-    history_lb: list[float]
-    history_ub: list[float]
-    closed: bool
-    info: dict[str, Any] = field(default_factory=dict)
-    eps: float = 0.0
 
 
 class _BoundTracker(Eventhdlr):
@@ -92,7 +80,7 @@ def _add_rows(inst: CodesignInstance, mdl: Model, add: Callable[[Any], None], pi
 
     :param inst: the instance.
     :param mdl: the model.
-    :param add: adds one constraint (and checks the deadline).
+    :param add: adds one constraint (and checks the budget).
     :param pi: ``pi[s, a]`` variables.
     :param u: ``u[s, l]`` variables.
     :return: the auxiliaries, ``{name: (vars dict, value function of (pi, u))}``.
@@ -135,14 +123,15 @@ def _add_rows(inst: CodesignInstance, mdl: Model, add: Callable[[Any], None], pi
 
 
 class _BuildTimeout(Exception):
-    """The deadline passed while the model was being built."""
+    """The budget ran out while the model was being built."""
 
 
-def build_model(inst: CodesignInstance, deadline: float = np.inf) -> tuple[Model, dict[str, Any]]:
+def build_model(inst: CodesignInstance, budget: Budget | None = None) -> tuple[Model, dict[str, Any]]:
     """The SCIP model of the instance (rows ``<= inst.threshold``), output hidden.
 
     :param inst: the instance.
-    :param deadline: a ``time.perf_counter()`` value; past it, building stops with ``_BuildTimeout``.
+    :param budget: the solve's budget (phase ``"scip_build"``, checked before each constraint; once spent,
+        building stops with ``_BuildTimeout``; ``None``: unlimited).
     :return: ``(model, variables)`` with keys ``pi``, ``u``, ``d``, ``delta``, ``y`` and the auxiliaries.
     """
     P, c, cp = inst.P, inst.mdp.cost, inst.channel.power_cost
@@ -151,9 +140,10 @@ def build_model(inst: CodesignInstance, deadline: float = np.inf) -> tuple[Model
     S, A, Lr = range(N), range(M), range(L)
     mdl = Model("codesign")
     mdl.hideOutput()
+    budget = Budget.unlimited() if budget is None else budget
 
     def add(cons: Any) -> None:  # large instances take seconds to build: honour the time limit here too
-        if time.perf_counter() > deadline:
+        if budget.expired("scip_build"):
             raise _BuildTimeout
         mdl.addCons(cons)
 
@@ -226,19 +216,18 @@ def _repair_pi(inst: CodesignInstance, pi: np.ndarray, pi_k: np.ndarray) -> Cand
     return cand
 
 
-def _repair(
-    inst: CodesignInstance, mdl: Model, var: dict[str, Any], start_ub: float = np.inf, deadline: float = np.inf
-) -> tuple[Candidate | None, int]:
+def _repair(inst: CodesignInstance, mdl: Model, var: dict[str, Any], start_ub: float, budget: Budget) -> tuple[Candidate | None, int]:
     """The cheapest exactly certified pair among SCIP's best solutions (as given, or repaired).
 
-    Each repair is a power LP (seconds on hundreds of states), so the time limit covers it too: past the
-    deadline only SCIP's best solution is repaired, and only if SCIP claims it beats the start pair.
+    Each repair is a power LP (seconds on hundreds of states), so the time limit covers it too: once the
+    budget is spent (phase ``"scip_repair"``) only SCIP's best solution is repaired, and only if SCIP claims
+    it beats the start pair.
 
     :param inst: the instance.
     :param mdl: the solved model.
     :param var: its variables.
     :param start_ub: cost of the start pair the caller keeps as its fallback.
-    :param deadline: a ``time.perf_counter()`` value.
+    :param budget: the solve's budget.
     :return: ``(candidate or None, how many of SCIP's pairs violated kappa <= threshold as given)``.
     """
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
@@ -246,7 +235,7 @@ def _repair(
     best: Candidate | None = None
     violated = 0
     for i, sol in enumerate(mdl.getSols()[:MAX_REPAIR_SOLS]):
-        late = time.perf_counter() > deadline
+        late = budget.expired("scip_repair")
         if late and (i > 0 or mdl.getSolObjVal(sol) >= start_ub):
             break
         pi = normalise_rows(np.array([[mdl.getSolVal(sol, var["pi"][s, a]) for a in range(m)] for s in range(n)]))
@@ -263,42 +252,26 @@ def _repair(
     return best, violated
 
 
-def scip_branch_and_bound(
-    inst: CodesignInstance,
-    incumbent: Candidate | None,
-    root_lb: float,
-    abs_gap: float,
-    rel_gap: float,
-    max_nodes: int,
-    time_limit: float,
-    progress: bool = False,
-    polish_fn: Callable[[Candidate], Candidate] | None = None,
-) -> ScipOutput:
+def scip_branch_and_bound(job: BackendInput) -> BackendResult:
     """Solve the instance with SCIP; the returned pair is exactly certified (``inst.kappa <= threshold``).
 
-    :param inst: the instance (known feasible).
-    :param incumbent: a feasible starting point handed to SCIP, if any.
-    :param root_lb: a valid lower bound known before solving.
-    :param abs_gap: absolute stopping gap.
-    :param rel_gap: relative stopping gap (times ``|UB|``).
-    :param max_nodes: SCIP node limit.
-    :param time_limit: wall-clock cap in seconds, model building included.
-    :param progress: show a tqdm bar with SCIP's dual and primal bounds.
-    :param polish_fn: ``Candidate -> Candidate`` local improvement of the repaired pair.
+    The budget's phases here: ``"scip_build"`` (model building included in the limit), ``"scip_solve"``
+    (SCIP gets the remaining time as ``limits/time``) and ``"scip_repair"``.
+
+    :param job: the instance (known feasible), the start pair handed to SCIP, bounds, limits (``max_nodes``:
+        SCIP's node limit), budget, progress bar (SCIP's dual and primal bounds) and the polish of the repaired pair.
     """
-    t0 = time.perf_counter()
+    inst, incumbent, root_lb, budget = job.instance, job.start, job.root_lb, job.budget
+    abs_gap, rel_gap = job.abs_gap, job.rel_gap
     start_ub = incumbent.cost if incumbent is not None else np.inf
     try:
-        mdl, var = build_model(inst, deadline=t0 + time_limit)
+        mdl, var = build_model(inst, budget)
     except _BuildTimeout:
-        lb0 = min(root_lb, start_ub)
-        info0 = {"slack": False, "scip_status": "not started (time limit reached while building the model)"}
-        tol0 = max(abs_gap, rel_gap * abs(start_ub)) if np.isfinite(start_ub) else 0.0
-        return ScipOutput(incumbent, float(lb0), 0, [root_lb, lb0], [start_ub, start_ub], bool(start_ub - lb0 <= tol0), info0)
+        return BackendResult.unstarted(job, {"slack": False, "scip_status": NOT_STARTED})
     if incumbent is not None:
         _add_start(inst, mdl, var, incumbent)
     bar = None
-    if progress:
+    if job.progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(desc=f"scip {inst.norm}", unit="node", leave=False)
@@ -306,30 +279,31 @@ def scip_branch_and_bound(
     mdl.includeEventhdlr(tracker, "codesign_bounds", "records SCIP's bounds for the oracle's history")
     mdl.setParam("limits/gap", GAP_SAFETY * rel_gap)
     mdl.setParam("limits/absgap", GAP_SAFETY * abs_gap)
-    mdl.setParam("limits/nodes", int(max_nodes))
-    remaining = time_limit - (time.perf_counter() - t0)
+    mdl.setParam("limits/nodes", int(job.max_nodes))
+    solved = not budget.expired("scip_solve")  # SCIP's getters crash on a model that never reached solving
     info: dict[str, Any] = {"slack": False, "scip_version": str(mdl.version())}
-    if remaining > 0:
-        mdl.setParam("limits/time", remaining)
+    if solved:
+        remaining = budget.remaining()
+        if np.isfinite(remaining):
+            mdl.setParam("limits/time", remaining)
         mdl.optimize()
         status = str(mdl.getStatus())
     else:
-        status = "not started (time limit reached while building the model)"
+        status = NOT_STARTED
     if bar is not None:
         bar.close()
-    dual = float(mdl.getDualbound()) if remaining > 0 else -np.inf
+    dual = float(mdl.getDualbound()) if solved else -np.inf
     # SCIP "infeasible" on a feasible instance can only be a tolerance artefact: keep the prior bound only
     lb = root_lb if status == "infeasible" or not np.isfinite(dual) else max(root_lb, dual)
-    best, violated = _repair(inst, mdl, var, start_ub, t0 + time_limit) if remaining > 0 else (None, 0)
-    if best is not None and polish_fn is not None:
-        best = polish_fn(best)
+    best, violated = _repair(inst, mdl, var, start_ub, budget) if solved else (None, 0)
+    if best is not None and job.polish is not None:
+        best = job.polish(best)
     if incumbent is not None and (best is None or incumbent.cost < best.cost):
         best = incumbent
     ub = best.cost if best is not None else np.inf
     lb = min(lb, ub)
-    tol = max(abs_gap, rel_gap * abs(ub)) if np.isfinite(ub) else 0.0
-    solved = remaining > 0  # SCIP's getters crash on a model that never reached solving
     primal = float(mdl.getPrimalbound()) if solved else np.inf
     info.update(scip_status=status, scip_dual_bound=dual, scip_primal_bound=primal, scip_violated=violated)
     hl, hu = [root_lb, *tracker.lb, lb], [start_ub, *tracker.ub, ub]
-    return ScipOutput(best, float(lb), int(mdl.getNNodes()) if solved else 0, hl, hu, bool(ub - lb <= tol), info)
+    nodes = int(mdl.getNNodes()) if solved else 0
+    return BackendResult(best, float(lb), nodes, hl, hu, bool(ub - lb <= gap_tolerance(ub, abs_gap, rel_gap)), info)

@@ -3,23 +3,16 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
 from ..certificate.core import CERT_TOL
-from .exact import (
-    Candidate,
-    candidate_from_pi,
-    candidate_towards_least_outage,
-    improve_by_outage,
-    least_kappa,
-    mdp_optimum,
-    polish,
-    row_kind,
-)
+from .backend import NOT_STARTED, Backend, BackendInput, BackendResult
+from .budget import Budget
+from .candidates import Candidate, candidate_from_pi, candidate_towards_least_outage, improve_by_outage, polish
+from .exact import least_kappa, mdp_optimum, row_kind
 from .problem import CodesignInstance
 
 #: The concrete backends (each with a certified lower bound); see :data:`BACKENDS`.
@@ -35,7 +28,8 @@ class CodesignResult:
     """Answer of the oracle.
 
     :param status: ``"optimal"`` (gap closed), ``"infeasible"`` (least kappa > xi), or
-        ``"limit"`` (node/time limit hit; the policy is feasible, the gap is open).
+        ``"limit"`` (node/time limit hit; the policy is feasible, the gap is open; ``stopped_in`` names the phase
+        where the time ran out, if it did).
     :param forklift_policy: ``pi`` (N x M) or ``None`` when infeasible.
     :param power_policy: ``u`` (N x L) or ``None`` when infeasible.
     :param cost: exact ``J(pi, u)`` of the returned pair (``None`` when infeasible).
@@ -53,6 +47,8 @@ class CodesignResult:
     :param info: method-specific diagnostics.
     :param threshold: the constraint's right-hand side ``kappa <= threshold`` (``xi_F(T)`` tightened by the bound level).
     :param bound: the ultimate bound ``B`` of the returned ``kappa`` (``None`` for a printed norm or when infeasible).
+    :param stopped_in: the first phase (:data:`sddc_gym.codesign.budget.PHASES`) that found the time budget spent
+        (``None``: the time limit never bound).
     """
 
     status: str
@@ -73,6 +69,7 @@ class CodesignResult:
     info: dict[str, Any] = field(default_factory=dict)
     threshold: float = float("nan")
     bound: float | None = None
+    stopped_in: str | None = None
 
     def to_json_dict(self) -> dict[str, Any]:
         """The docs/model.md, section 7 ``solve`` object (plus a few extra keys)."""
@@ -97,6 +94,7 @@ class CodesignResult:
             "eps": self.eps,
             "least_kappa": self.least_kappa,
             "largest_feasible_T": self.largest_feasible_T,
+            "stopped_in": self.stopped_in,
         }
 
 
@@ -137,95 +135,150 @@ def _check_solve_args(method: str, abs_gap: float, rel_gap: float, max_nodes: in
         raise ValueError(f"max_nodes: must be an integer >= 0, got {max_nodes!r}")
 
 
-def _infeasible(inst: CodesignInstance, k_min: float, T_max: float, seconds: float, eps: float, method: str) -> CodesignResult:
-    """The result of an instance whose least kappa exceeds its threshold.
+@dataclass(frozen=True)
+class _Presolved:
+    """What every result of one solve shares: the instance, its least kappa, the clock and the method.
 
     :param inst: the instance.
     :param k_min: its least kappa.
     :param T_max: the largest feasible horizon (``inst.mati_of(k_min)``).
-    :param seconds: time spent.
-    :param eps: the method's floor.
-    :param method: the method name.
-    """
-    return CodesignResult(
-        status="infeasible",
-        forklift_policy=None,
-        power_policy=None,
-        cost=None,
-        lower_bound=None,
-        gap=None,
-        kappa=k_min,
-        xi=inst.xi,
-        nodes=0,
-        seconds=seconds,
-        eps=eps,
-        method=method,
-        history={"lower_bound": [], "upper_bound": []},
-        least_kappa=k_min,
-        largest_feasible_T=T_max,
-        threshold=inst.threshold,
-        bound=None,
-    )
-
-
-@dataclass(frozen=True)
-class Backend:
-    """One method of :func:`solve`, run after the shared preprocessing (infeasibility, slack, start pair).
-
-    :param name: the method name.
-    :param run: ``run(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, polish, options)``
-        returning ``(output, info, eps)``; ``output`` has ``best``, ``lower_bound``, ``nodes``,
-        ``history_lb``, ``history_ub``, ``closed``.
-    :param options: the ``method_options`` it accepts (``None``: any, checked by the method itself).
+    :param t0: ``time.perf_counter()`` at the start of the solve (for ``seconds``, always wall-clock).
+    :param method: the backend name.
+    :param budget: the solve's budget (its ``stopped_in`` goes into the result).
+    :param info: diagnostics every result carries (``auto``).
     """
 
-    name: str
-    run: Callable[..., tuple[Any, dict[str, Any], float]]
+    inst: CodesignInstance
+    k_min: float
+    T_max: float
+    t0: float
+    method: str
+    budget: Budget
+    info: dict[str, Any]
+
+    def infeasible(self, eps: float) -> CodesignResult:
+        """The result of an instance whose least kappa exceeds its threshold.
+
+        :param eps: the method's floor.
+        """
+        inst = self.inst
+        return CodesignResult(
+            status="infeasible",
+            forklift_policy=None,
+            power_policy=None,
+            cost=None,
+            lower_bound=None,
+            gap=None,
+            kappa=self.k_min,
+            xi=inst.xi,
+            nodes=0,
+            seconds=time.perf_counter() - self.t0,
+            eps=eps,
+            method=self.method,
+            history={"lower_bound": [], "upper_bound": []},
+            least_kappa=self.k_min,
+            largest_feasible_T=self.T_max,
+            info=dict(self.info),
+            threshold=inst.threshold,
+            bound=None,
+            stopped_in=self.budget.stopped_in,
+        )
+
+    def finish(self, cand: Candidate, out: BackendResult) -> CodesignResult:
+        """The result for the pair ``cand`` (re-certified here) and a backend's bound, counters and diagnostics.
+
+        :param cand: the pair returned (the better of the start pair and ``out.best``).
+        :param out: the backend's result (or the shared preprocessing's, before any backend ran).
+        """
+        inst = self.inst
+        cost = inst.cost(cand.pi, cand.u)  # re-evaluate exactly
+        lb = float(min(out.lower_bound, cost))
+        k = inst.kappa(cand.pi, cand.u)
+        return CodesignResult(
+            status="optimal" if out.closed else "limit",
+            forklift_policy=np.array(cand.pi),
+            power_policy=np.array(cand.u),
+            cost=cost,
+            lower_bound=lb,
+            gap=cost - lb,
+            kappa=k,
+            xi=inst.xi,
+            nodes=out.nodes,
+            seconds=time.perf_counter() - self.t0,
+            eps=out.eps,
+            method=self.method,
+            history={"lower_bound": list(map(float, out.history_lb)), "upper_bound": list(map(float, out.history_ub))},
+            least_kappa=self.k_min,
+            largest_feasible_T=self.T_max,
+            info={**out.info, **self.info},
+            threshold=inst.threshold,
+            bound=_finite_or_none(inst.bound(k)),
+            stopped_in=self.budget.stopped_in,
+        )
+
+
+class McCormickBackend:
+    """McCormick-LP spatial B&B (:func:`sddc_gym.codesign.mccormick.branch_and_bound`)."""
+
+    name = "mccormick"
+    options: tuple[str, ...] | None = ("products", "flow_rows", "obbt")
+
+    def run(self, job: BackendInput) -> BackendResult:
+        """See :meth:`.backend.Backend.run`; ``job.options``: ``products``, ``flow_rows``, ``obbt``.
+
+        :param job: the input.
+        """
+        from .mccormick import branch_and_bound, relaxation_too_large
+
+        opts = dict(job.options)
+        if not (opts.get("flow_rows") is None or isinstance(opts["flow_rows"], bool)):
+            raise ValueError(f"method_options: flow_rows must be True, False or None (the default), got {opts['flow_rows']!r}")
+        if not isinstance(opts.get("obbt", True), bool):
+            raise ValueError(f"method_options: obbt must be True or False, got {opts['obbt']!r}")
+        if relaxation_too_large(job.instance):
+            stopped = "McCormick relaxation too large for the dense LP path; bound is V_mdp + lambda min c_p"
+            ub = job.start.cost if job.start is not None else np.inf
+            return BackendResult(job.start, job.root_lb, 0, [job.root_lb], [ub], False, {"slack": False, "stopped": stopped})
+        out = branch_and_bound(job, **opts)
+        return replace(out, info={**out.info, "slack": False})
+
+
+class GGPBackend:
+    """The paper's GGP B&B (:func:`sddc_gym.codesign.ggp.ggp_branch_and_bound`); its options are that function's keywords."""
+
+    name = "ggp"
+    options: tuple[str, ...] | None = None
+
+    def run(self, job: BackendInput) -> BackendResult:
+        """See :meth:`.backend.Backend.run`.
+
+        :param job: the input.
+        """
+        from .ggp import ggp_branch_and_bound
+
+        return ggp_branch_and_bound(job, **job.options)
+
+
+class ScipBackend:
+    """SCIP's nonconvex QCQP (:func:`sddc_gym.codesign.scip.scip_branch_and_bound`); no options."""
+
+    name = "scip"
     options: tuple[str, ...] | None = ()
 
+    def run(self, job: BackendInput) -> BackendResult:
+        """See :meth:`.backend.Backend.run`.
 
-def _run_mccormick(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol, options):
-    """McCormick-LP spatial B&B (:func:`sddc_gym.codesign.mccormick.branch_and_bound`); arguments as :attr:`Backend.run`."""
-    from .mccormick import BnBOutput, branch_and_bound, relaxation_too_large
+        :param job: the input.
+        """
+        if job.budget.expired("scip_build"):  # before importing pyscipopt (a few tenths of a second)
+            return BackendResult.unstarted(job, {"slack": False, "scip_status": NOT_STARTED})
+        from .scip import scip_branch_and_bound
 
-    if relaxation_too_large(inst):
-        out = BnBOutput(start, root_lb, 0, [root_lb], [start.cost], False)
-        return (
-            out,
-            {"slack": False, "stopped": "McCormick relaxation too large for the dense LP path; bound is V_mdp + lambda min c_p"},
-            0.0,
-        )
-    opts = dict(options or {})
-    if not (opts.get("flow_rows") is None or isinstance(opts["flow_rows"], bool)):
-        raise ValueError(f"method_options: flow_rows must be True, False or None (the default), got {opts['flow_rows']!r}")
-    if not isinstance(opts.get("obbt", True), bool):
-        raise ValueError(f"method_options: obbt must be True or False, got {opts['obbt']!r}")
-    out = branch_and_bound(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol, **opts)
-    return out, {"slack": False}, 0.0
+        return scip_branch_and_bound(job)
 
 
-def _run_ggp(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol, options):
-    """The paper's GGP B&B (:func:`sddc_gym.codesign.ggp.ggp_branch_and_bound`); ``options`` are its keywords."""
-    from .ggp import ggp_branch_and_bound
-
-    out = ggp_branch_and_bound(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol, **options)
-    return out, dict(out.info), out.eps
-
-
-def _run_scip(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol, options):
-    """SCIP's nonconvex QCQP (:func:`sddc_gym.codesign.scip.scip_branch_and_bound`); arguments as :attr:`Backend.run`."""
-    from .scip import scip_branch_and_bound
-
-    out = scip_branch_and_bound(inst, start, root_lb, abs_gap, rel_gap, max_nodes, seconds, progress, pol)
-    return out, dict(out.info), 0.0
-
-
-#: The method registry (cvxpy-style): name -> backend.
-BACKENDS: dict[str, Backend] = {
-    "mccormick": Backend("mccormick", _run_mccormick, ("products", "flow_rows", "obbt")),
-    "ggp": Backend("ggp", _run_ggp, None),
-    "scip": Backend("scip", _run_scip),
-}
+#: The method registry (cvxpy-style): name -> backend (:class:`.backend.Backend`).
+BACKENDS: dict[str, Backend] = {b.name: b for b in (McCormickBackend(), GGPBackend(), ScipBackend())}
 
 #: The rule of ``method="auto"``, the one place to re-tune it: per norm (``"*"``: any other), rungs
 #: ``(largest N, method)`` tried in order. Decided from ``benchmarks/oracle_scaling.py`` (docs/oracle.md, "auto").
@@ -267,16 +320,17 @@ def solve(
     max_nodes: int = 200_000,
     time_limit: float = 600.0,
     progress: bool = False,
+    budget: Budget | None = None,
     **method_options: Any,
 ) -> CodesignResult:
     """Globally solve Problem 2: minimise ``J(pi, u)`` s.t. ``kappa(pi, u) <= threshold`` (``inst.threshold``).
 
     Stops when ``UB - LB <= max(abs_gap, rel_gap * |UB|)``. Never raises on a feasible instance
     (least kappa ``<= threshold``): the least-kappa pair is always a feasible fallback, and the time
-    limit covers every stage (preprocessing, polishing, branching); a run cut short returns the
-    best pair found, a certified lower bound and the gap (status ``"limit"``). Every method shares the
-    preprocessing (infeasibility by the least kappa, the slack check, the start pair) and returns a pair
-    re-certified in the project's arithmetic.
+    limit covers every stage (preprocessing, polishing, branching; one :class:`.budget.Budget` checked by
+    each phase); a run cut short returns the best pair found, a certified lower bound and the gap (status
+    ``"limit"``, ``stopped_in`` naming the phase). Every method shares the preprocessing (infeasibility by
+    the least kappa, the slack check, the start pair) and returns a pair re-certified in the project's arithmetic.
 
     :param instance: the co-design instance.
     :param method: ``"auto"`` (default: the fastest method for the instance's size and norm, :func:`choose_method`),
@@ -284,16 +338,20 @@ def solve(
     :param abs_gap: absolute gap tolerance.
     :param rel_gap: relative gap tolerance.
     :param max_nodes: node limit.
-    :param time_limit: wall-clock limit in seconds.
+    :param time_limit: wall-clock limit in seconds (ignored when ``budget`` is given).
     :param progress: show a tqdm progress bar with the bounds.
+    :param budget: the time budget to use instead of ``time_limit`` (e.g. one with an injected clock); a fresh
+        one per solve, since it records the phase it stopped in.
     :param method_options: passed to the method (ggp: ``eps``, ``branching``, ``formulation``, ``restricted_every``, ...;
         see :func:`sddc_gym.codesign.ggp.ggp_branch_and_bound`; mccormick: ``products``, ``flow_rows``, ``obbt``, see
         :func:`sddc_gym.codesign.mccormick.branch_and_bound`).
     :return: the :class:`CodesignResult`; ``method`` is the backend used, ``info["auto"]`` says why when ``method="auto"``.
     """
     _check_solve_args(method, abs_gap, rel_gap, max_nodes, time_limit)
+    if budget is not None and not isinstance(budget, Budget):
+        raise ValueError(f"budget: must be a sddc_gym.codesign.budget.Budget or None, got {type(budget).__name__}")
     t0 = time.perf_counter()
-    deadline = t0 + float(time_limit)
+    budget = Budget(float(time_limit)) if budget is None else budget
     inst = instance
     auto_info: dict[str, Any] = {}
     if method == "auto":
@@ -303,95 +361,79 @@ def solve(
     if backend.options is not None and set(method_options) - set(backend.options):
         raise ValueError(f"method_options: method {method!r} takes none of {sorted(set(method_options) - set(backend.options))}")
     thr = inst.threshold
+    # presolve, always run whatever the budget: the least kappa decides feasibility and gives the fallback pair,
+    # the unconstrained optimum the root bound (and the answer when the constraint is slack)
     k_min, pi_k, u_k = least_kappa(inst)
-    T_max = inst.mati_of(k_min)
+    ctx = _Presolved(inst, k_min, inst.mati_of(k_min), t0, method, budget, auto_info)
     eps = float(method_options.get("eps", 0.0)) if method == "ggp" else 0.0
     if k_min > thr + CERT_TOL:
-        res = _infeasible(inst, k_min, T_max, time.perf_counter() - t0, eps, method)
-        return replace(res, info={**res.info, **auto_info})
+        return ctx.infeasible(eps)
     root_lb, pi0, u0 = unconstrained_bound(inst)
     if inst.kappa(pi0, u0) <= thr:  # constraint slack: the unconstrained optimum is certified
         cost = inst.cost(pi0, u0)
         cand0 = Candidate(cost, pi0, u0, inst.kappa(pi0, u0))
-        return _finish(
-            inst, cand0, min(root_lb, cost), 0, t0, eps, method, [root_lb], [cost], k_min, T_max, True, {"slack": True, **auto_info}
-        )
-    # any pair certified at least-kappa is feasible: start from the best response of its pi (cheaper
-    # power where the constraint allows), else from the least-kappa pair itself (tolerance-aware)
-    start = candidate_from_pi(inst, pi_k)
-    if start is None:
-        start = Candidate(inst.cost(pi_k, u_k), pi_k, u_k, k_min)
+        return ctx.finish(cand0, BackendResult(cand0, min(root_lb, cost), 0, [root_lb], [cost], True, {"slack": True}, eps))
+    start = Candidate(inst.cost(pi_k, u_k), pi_k, u_k, k_min)  # the least-kappa pair: feasible (tolerance-aware)
+    if budget.expired("presolve"):
+        return ctx.finish(start, _before_branching(start, root_lb, eps, "time limit reached in presolve"))
+    start = _start_pair(inst, start, budget)
     small = inst.n_states * (inst.n_actions + inst.n_levels) <= POLISH_MAX_VARS
     by_outage = row_kind(inst) == "next"
-    if by_outage:
-        start = min([start, *_outage_starts(inst, deadline)], key=lambda c: c.cost)
 
     def pol(c: Candidate) -> Candidate:
         # next_state: alternate the two exact LPs (cheap); SLSQP is dense (cubic in the variables): only for small
-        # instances; both only while time is left
-        if by_outage and time.perf_counter() < deadline:
-            c = improve_by_outage(inst, c)
-        return polish(inst, c, deadline=deadline) if small and time.perf_counter() < deadline else c
+        # instances; both check the budget
+        if by_outage:
+            c = improve_by_outage(inst, c, budget)
+        return polish(inst, c, budget) if small else c
 
     start = pol(start)
-    remaining = deadline - time.perf_counter()
-    if remaining <= 0 or max_nodes == 0:
-        info = {"slack": False, "stopped": "time limit reached before branching" if remaining <= 0 else "max_nodes = 0", **auto_info}
-        return _finish(inst, start, root_lb, 0, t0, eps, method, [root_lb], [start.cost], k_min, T_max, False, info)
-    out, info, eps = backend.run(inst, start, root_lb, abs_gap, rel_gap, max_nodes, remaining, progress, pol, method_options)
+    if max_nodes == 0:
+        return ctx.finish(start, _before_branching(start, root_lb, eps, "max_nodes = 0"))
+    job = BackendInput(inst, start, root_lb, abs_gap, rel_gap, max_nodes, budget, progress, pol, method_options)
+    out = backend.run(job)
     best = out.best if out.best is not None and out.best.cost <= start.cost else start
-    info = {**info, **auto_info}
-    return _finish(inst, best, out.lower_bound, out.nodes, t0, eps, method, out.history_lb, out.history_ub, k_min, T_max, out.closed, info)
+    return ctx.finish(best, out)
+
+
+def _before_branching(start: Candidate, root_lb: float, eps: float, why: str) -> BackendResult:
+    """The shared preprocessing's own result when no backend runs: the start pair and the root bound.
+
+    :param start: the start pair.
+    :param root_lb: the root bound.
+    :param eps: the method's floor.
+    :param why: ``info["stopped"]``.
+    """
+    return BackendResult(start, root_lb, 0, [root_lb], [start.cost], False, {"slack": False, "stopped": why}, eps)
 
 
 #: Outage points of the next_state start heuristic: ``(1 - w) theta_max + w theta_min`` for these ``w``.
 OUTAGE_START_WEIGHTS = (0.25, 0.5, 0.75, 1.0)
 
 
-def _outage_starts(inst: CodesignInstance, deadline: float) -> list[Candidate]:
-    """next_state start pairs: the exact LP at outages between the cheapest and the largest power, improved.
+def _start_pair(inst: CodesignInstance, fallback: Candidate, budget: Budget) -> Candidate:
+    """The start pair: the cheapest of the least-kappa pair, its power best response and (next_state) the outage starts.
 
-    The first ``w`` of :data:`OUTAGE_START_WEIGHTS` whose LP is feasible (:func:`.exact.candidate_towards_least_outage`
-    from the cheapest power's outage) is improved by alternating the two exact LPs (:func:`.exact.improve_by_outage`);
-    on factory rung 64 this gives J = 1.41849 in 0.15 s, where the least-kappa pair costs 1.69.
+    Any pair certified at least kappa is feasible: the best response of its ``pi`` (phase ``"start"``) buys cheaper
+    power where the constraint allows. ``next_state`` adds the exact LP at outages between the cheapest and the largest
+    power: the first ``w`` of :data:`OUTAGE_START_WEIGHTS` whose LP is feasible
+    (:func:`.candidates.candidate_towards_least_outage` from the cheapest power's outage, phase ``"line_search"``),
+    improved by alternating the two exact LPs (:func:`.candidates.improve_by_outage`); on factory rung 64 this gives
+    J = 1.41849 in 0.15 s, where the least-kappa pair costs 1.69.
 
-    :param inst: the instance (``next_state`` norm).
-    :param deadline: a ``time.perf_counter()`` value; nothing starts after it.
+    :param inst: the instance.
+    :param fallback: the least-kappa pair.
+    :param budget: the solve's budget; each step is skipped once it is spent.
     """
-    if time.perf_counter() > deadline:
-        return []
-    cand = candidate_towards_least_outage(inst, inst.theta.max(axis=1), OUTAGE_START_WEIGHTS)
+    start = fallback
+    if not budget.expired("start"):
+        start = candidate_from_pi(inst, fallback.pi, budget) or fallback
+    if row_kind(inst) != "next":
+        return start
+    cand = candidate_towards_least_outage(inst, inst.theta.max(axis=1), OUTAGE_START_WEIGHTS, budget)
     if cand is None:
-        return []
-    return [improve_by_outage(inst, cand) if time.perf_counter() < deadline else cand]
-
-
-def _finish(
-    inst, cand: Candidate, lb: float, nodes: int, t0: float, eps: float, method: str, hl, hu, k_min, T_max, closed, info
-) -> CodesignResult:
-    cost = inst.cost(cand.pi, cand.u)  # re-evaluate exactly
-    lb = float(min(lb, cost))
-    k = inst.kappa(cand.pi, cand.u)
-    return CodesignResult(
-        status="optimal" if closed else "limit",
-        forklift_policy=np.array(cand.pi),
-        power_policy=np.array(cand.u),
-        cost=cost,
-        lower_bound=lb,
-        gap=cost - lb,
-        kappa=k,
-        xi=inst.xi,
-        nodes=nodes,
-        seconds=time.perf_counter() - t0,
-        eps=eps,
-        method=method,
-        history={"lower_bound": list(map(float, hl)), "upper_bound": list(map(float, hu))},
-        least_kappa=k_min,
-        largest_feasible_T=T_max,
-        info=info,
-        threshold=inst.threshold,
-        bound=_finite_or_none(inst.bound(k)),
-    )
+        return start
+    return min([start, improve_by_outage(inst, cand, budget)], key=lambda c: c.cost)
 
 
 def _finite_or_none(x: float | None) -> float | None:
