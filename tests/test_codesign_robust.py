@@ -3,15 +3,16 @@
 import json
 import subprocess
 import sys
-import time
 from dataclasses import replace
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from test_budget import StepClock, interrupted, record, value_iteration_bound
 
 from sddc_gym.codesign import CodesignInstance, least_kappa, paper_instance, random_instance, separation, solve
+from sddc_gym.codesign.budget import PHASES, Budget
 from sddc_gym.forklift import FiniteMDP
 
 
@@ -63,26 +64,41 @@ def test_alpha_at_the_limit_solves():
 def test_solve_never_raises_on_50_states():
     inst = random_instance(50, 5, 3, seed=2)
     assert least_kappa(inst)[0] <= inst.threshold
-    t = time.perf_counter()
-    res = solve(inst, time_limit=5)
-    assert time.perf_counter() - t < 5 + 4
+    budget = Budget(5.0)
+    res = solve(inst, budget=budget, max_nodes=2000)
     assert res.status in ("optimal", "limit")
     assert res.kappa <= res.threshold + 1e-9 and res.lower_bound <= res.cost
+    assert res.stopped_in == budget.stopped_in and res.stopped_in in (None, *PHASES)
 
 
-def test_time_limit_covers_preprocessing():
+@pytest.mark.parametrize("deadline,phase", [(0.5, "presolve"), (1.5, "start")])
+def test_time_limit_covers_preprocessing(deadline, phase):
+    """The formerly slow case (N = 300, next_state): a budget spent in preprocessing stops it there.
+
+    The fake clock advances 1 s per reading: the budget's creation reads 1, presolve's check 2, the start
+    heuristic's 3; every later phase (line searches, polish, SCIP) then sees the budget spent and skips its work.
+    """
     inst = random_instance(300, 10, 5, seed=0, norm="next_state")
-    t = time.perf_counter()
-    res = solve(inst, time_limit=5)
-    assert time.perf_counter() - t < 5 + 3
+    clock = StepClock(1.0)
+    res = solve(inst, budget=Budget(deadline, clock=clock))
+    assert res.stopped_in == phase
+    assert clock.readings <= 12  # one reading per phase that checked, no LP loop ran past the deadline
     assert res.status == "limit" and res.cost is not None
     assert res.lower_bound <= res.cost and res.gap == pytest.approx(res.cost - res.lower_bound, abs=1e-12)
     # the lower bound is certified: below the cost of any feasible pair, e.g. V_mdp + lambda min c_p by hand
-    P_go = inst.P  # independent value iteration for V_mdp
-    V = np.zeros(inst.n_states)
-    for _ in range(400):
-        V = np.min(inst.mdp.cost + inst.alpha * np.einsum("ast,t->sa", P_go, V), axis=1)
-    assert res.lower_bound <= (1 - inst.alpha) * inst.mdp.initial @ V + inst.channel.power_cost.min() + 1e-9
+    assert res.lower_bound <= value_iteration_bound(inst) + 1e-9
+
+
+@pytest.mark.parametrize("phase", ["presolve", "start", "line_search", "improve_by_outage"])
+def test_time_limit_covers_the_line_searches(phase):
+    """next_state's start heuristics (the shared line search and the LP alternation) stop at their first check."""
+    inst = random_instance(40, 5, 3, seed=0, norm="next_state")
+    full, checks = record(inst, max_nodes=0)
+    res, _ = interrupted(inst, phase, checks[phase], max_nodes=0)
+    assert res.stopped_in == phase and res.status == "limit"
+    assert res.kappa <= res.threshold + 1e-12 and res.lower_bound <= res.cost
+    assert res.cost >= full.cost - 1e-12  # cut short, the start pair is at best the uninterrupted one
+    assert res.lower_bound <= value_iteration_bound(inst) + 1e-9
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -221,6 +237,6 @@ def test_shipped_instance_keeps_its_meaning():
 
     inst = CodesignInstance.from_json(files("sddc_gym") / "data" / "paper_instance.json")
     assert inst.norm == "aggregated" and inst.T == 0.05 and inst.bound_level is None and inst.profile is None
-    res = solve(inst)
+    res = solve(inst, time_limit=120, max_nodes=20_000)
     # the paper instance at T = 0.05 in the printed norm (the optimum before the certificate package: 1.5844)
     assert res.status == "optimal" and res.cost == pytest.approx(1.58443, rel=1e-4)
