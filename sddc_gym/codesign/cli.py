@@ -199,6 +199,7 @@ def _run(args: argparse.Namespace) -> int:
                         ("power policy u[s][l]", res.power_policy),
                         ("nodes", res.nodes),
                         ("seconds", res.seconds),
+                        ("stopped in", res.stopped_in),
                         ("method", res.method + (f" ({res.info['auto']})" if "auto" in res.info else "")),
                         ("eps", res.eps),
                     ],
