@@ -8,8 +8,11 @@ Public API::
     res = solve(paper_instance(T=0.05), method="mccormick")  # the project's McCormick-LP spatial branch-and-bound
     res = solve(paper_instance(T=0.05), method="ggp")   # the paper's GGP branch-and-bound
     res = solve(paper_instance(T=0.05), method="scip")  # SCIP's nonconvex QCQP (pyscipopt)
+    res = solve(paper_instance(), budget=Budget(5.0))    # the time limit as a Budget (a clock can be injected)
+    res.stopped_in                                      # the phase the budget ran out in (None: it never did)
 """
 
+from .budget import Budget
 from .exact import least_kappa, mdp_optimum
 from .instances import paper_instance, random_instance
 from .problem import CodesignInstance
@@ -17,6 +20,7 @@ from .separation import DesignResult, SeparationResult, separation
 from .solver import AUTO_RULE, METHODS, SOLVE_METHODS, CodesignResult, choose_method, solve
 
 __all__ = [
+    "Budget",
     "CodesignInstance",
     "CodesignResult",
     "DesignResult",
