@@ -19,7 +19,7 @@ from scipy.optimize import minimize
 
 from ._highs import solve_dense
 from .budget import Budget
-from .exact import FEAS_MARGIN, _exact_highs, best_response_power, flow_matrix, normalise_rows, policy_from_occupation, state_row_matrix
+from .exact import FEAS_MARGIN, best_response_power, exact_highs, flow_matrix, normalise_rows, policy_from_occupation, state_row_matrix
 from .problem import CodesignInstance
 
 __all__ = [
@@ -186,7 +186,7 @@ def candidate_from_outage(inst: CodesignInstance, outage: np.ndarray, budget: Bu
     c = (inst.mdp.cost + inst.weight * g[:, None]).reshape(-1)
     top = float(np.max(np.abs(c)))
     res = solve_dense(
-        _exact_highs(),
+        exact_highs(),
         c / top if top > 0 else c,
         np.vstack([A_flow, A_row]),
         np.concatenate([b_flow, np.full(n, -np.inf)]),

@@ -25,7 +25,7 @@ LP_OPTIONS = {"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance
 FEAS_MARGIN = 1e-11
 
 
-def _exact_highs():
+def exact_highs():
     """The reused HiGHS object of the exact LPs (best response, fixed outage), with :data:`LP_OPTIONS`'s tolerances."""
     global _BR_HIGHS
     if _BR_HIGHS is None:
@@ -230,7 +230,7 @@ def best_response_power(
     b_ub = np.full(n_rows, rhs)
     A_eq = np.kron(np.eye(n), np.ones((1, lv)))
     res = solve_dense(
-        _exact_highs(),
+        exact_highs(),
         c,
         np.vstack([A_ub, A_eq]),
         np.concatenate([np.full(b_ub.size, -np.inf), np.ones(n)]),
