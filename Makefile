@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test lint format type demo bench clean
+.PHONY: install test test-all lint format type demo bench clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -16,9 +16,16 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# The linters and the type checker run first: CI runs them on every submission.
+# The linters and the type checker run first. CI (.ci/run) runs `make test` on every submission: lint, types and
+# the suite without the tests marked slow. `make test-all` adds the slow ones (minutes each).
+# Every test has the per-test limit of pyproject.toml ([tool.pytest.ini_options] timeout).
+PYTEST := OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 -q
+
 test: $(STAMP) lint type
-	OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 -q tests
+	$(PYTEST) -m "not slow" tests
+
+test-all: $(STAMP) lint type
+	$(PYTEST) tests
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

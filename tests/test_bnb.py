@@ -27,9 +27,11 @@ class Interval:
     def __init__(self, delay: float = 0.0, min_width: float = 0.0):
         self.delay, self.min_width = delay, min_width
         self.deadlines: list[float] = []
+        self.late: list[bool] = []  # per bound call: did it start after its deadline?
 
     def bound(self, node, deadline):
         self.deadlines.append(deadline)
+        self.late.append(time.perf_counter() > deadline)
         if self.delay:
             time.sleep(self.delay)
         lo, hi = node
@@ -81,13 +83,13 @@ def test_node_limit_returns_incumbent_and_valid_bound():
 
 
 def test_time_limit_is_honoured_and_passed_down():
+    # counts, not a stopwatch: however loaded the machine, the deadline is checked before each expansion,
+    # so at most one expansion (two children) is bounded after it
     model = Interval(delay=0.02)
-    t0 = time.perf_counter()
-    deadline = t0 + 0.3
+    deadline = time.perf_counter() + 0.3
     out = run(model, deadline=deadline)
-    took = time.perf_counter() - t0
-    assert not out.closed
-    assert took < 0.3 + 3 * 0.02 + 0.2  # at most one expansion (two nodes) past the deadline, plus slack
+    assert not out.closed and out.nodes == len(model.late) < run().nodes  # stopped by the deadline, short of the optimum
+    assert sum(model.late) <= 2
     assert set(model.deadlines) == {deadline}
     assert out.best is not None and out.lower_bound <= F_MIN + 1e-12 <= out.best.cost + 1e-12
     # a deadline already passed: no node is solved, the caller's bound comes back

@@ -9,11 +9,10 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import time
 
 import pytest
 
-from sddc_gym.codesign import random_instance, solve
+from sddc_gym.codesign import ggp, random_instance, solve
 from sddc_gym.codesign.ggp import MAX_COMPILE_GB, compile_memory_gb
 from sddc_gym.factory import rung_instance
 
@@ -45,12 +44,15 @@ def test_predicted_compile_memory_matches_a_measurement_within_2x():
     assert 0.5 * measured_gb <= predicted <= 2.0 * measured_gb, (predicted, measured_gb)
 
 
-def test_too_large_instance_is_refused_with_the_start_pair():
+def test_too_large_instance_is_refused_with_the_start_pair(monkeypatch):
     inst = rung_instance(32)
     assert compile_memory_gb(inst) > MAX_COMPILE_GB
-    t = time.perf_counter()
+
+    def no_compilation(*args, **kwargs):
+        raise AssertionError("the GGP formulation was built for a refused instance")
+
+    monkeypatch.setattr(ggp, "_formulation", no_compilation)  # no compilation is attempted (not a stopwatch)
     res = solve(inst, method="ggp", time_limit=60)
-    assert time.perf_counter() - t < 30  # no compilation was attempted
     assert res.status == "limit" and "MAX_COMPILE_GB" in res.info["stopped"]
     assert res.kappa <= res.threshold and res.lower_bound <= res.cost
 

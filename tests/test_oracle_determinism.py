@@ -10,8 +10,8 @@ import time
 
 import numpy as np
 
+from sddc_gym.codesign import ggp, paper_instance, random_instance, solve
 from sddc_gym.codesign import mccormick as mc
-from sddc_gym.codesign import paper_instance, random_instance, solve
 from sddc_gym.codesign._highs import PatternLP
 
 
@@ -38,7 +38,7 @@ def test_mccormick_result_ignores_a_non_binding_time_limit_and_the_load(monkeypa
         c = solve(inst, rel_gap=1e-4, time_limit=600)
     finally:
         burner.kill()
-        burner.wait()
+        burner.wait(timeout=60)
     assert len(obbt_iterations) == 3  # root OBBT ran in each solve
     assert a.status == "optimal" and a.nodes > 1
     assert _fingerprint(a) == _fingerprint(b) == _fingerprint(c)
@@ -62,9 +62,12 @@ def test_highs_time_limit_is_per_solve():
     model = mc.McCormickModel(inst, rel)
     values, row_hi = model._rows(rel.lo, rel.hi)
     lp: PatternLP = model.lp
-    started = time.perf_counter()
-    while lp.h.getRunTime() < 0.3 and time.perf_counter() - started < 30:
+    started, solves = time.perf_counter(), 0
+    # at least 40 solves, so that half the summed run time is about 20 solves' worth whatever the load; the 30 s
+    # cap only keeps the loop finite (it asserts nothing)
+    while (lp.h.getRunTime() < 0.3 or solves < 40) and time.perf_counter() - started < 30:
         assert lp.solve(rel.c, values, model.row_lo, row_hi, rel.lo, rel.hi).status == "optimal"
+        solves += 1
     limit = 0.5 * lp.h.getRunTime()  # below the summed run time, far above one solve's
     res = lp.solve(rel.c, values, model.row_lo, row_hi, rel.lo, rel.hi, time_limit=limit)
     assert res.status == "optimal" and np.isfinite(res.safe_bound)
@@ -73,14 +76,22 @@ def test_highs_time_limit_is_per_solve():
 def test_ggp_imports_cvxpy_inside_its_clock():
     """``solve`` imports ``ggp`` after computing the time left; cvxpy's import (seconds when cold) must come later."""
     code = "import sys, sddc_gym.codesign.ggp; assert 'cvxpy' not in sys.modules"
-    assert subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=120).returncode == 0
 
 
-def test_ggp_keeps_to_a_short_time_limit():
-    import cvxpy  # noqa: F401  (warm: the cold import is covered by the test above; this one times the search)
+def test_ggp_keeps_to_a_short_time_limit(monkeypatch):
+    """Counts, not a stopwatch: the limit stops the search (the paper instance is still open after 60 s), and
+    at most one expansion (two GGP nodes) is solved after the deadline, however loaded the machine."""
+    import cvxpy  # noqa: F401  (warm: the cold import is covered by the test above)
 
-    start = time.perf_counter()
+    late: list[bool] = []
+    bound = ggp.GGPNodeModel.bound
+
+    def spy(self, node, deadline, *args, **kwargs):
+        late.append(time.perf_counter() > deadline)
+        return bound(self, node, deadline, *args, **kwargs)
+
+    monkeypatch.setattr(ggp.GGPNodeModel, "bound", spy)
     r = solve(paper_instance(), method="ggp", time_limit=2.0)
-    elapsed = time.perf_counter() - start
-    assert elapsed < 4.0, f"time_limit=2 took {elapsed:.1f} s"
-    assert r.lower_bound <= r.cost + 1e-9
+    assert r.status == "limit" and r.nodes == len(late) and sum(late) <= 2
+    assert r.gap > 0 and r.lower_bound <= r.cost + 1e-9

@@ -70,7 +70,7 @@ def test_a_live_lock_refuses_a_second_writer_and_a_stale_one_is_taken_over(tmp_p
         assert len(err.splitlines()) == 1 and "locked" in err and str(sleeper.pid) in err
     finally:
         sleeper.kill()
-        sleeper.wait()
+        sleeper.wait(timeout=60)
     # the holder is gone: its lock is stale; resuming an interrupted run at its target finishes it
     assert _train(out, "--resume") == 0
     assert _manifest(out)["status"] == "done" and not (d / ".lock").exists()
@@ -176,7 +176,7 @@ def test_evaluate_checks_out_is_writable_before_any_work(tmp_path, capsys) -> No
 
 def _dead_pid() -> int:
     p = subprocess.Popen([sys.executable, "-c", "pass"])
-    p.wait()
+    p.wait(timeout=60)
     return p.pid  # exited and reaped: os.kill(pid, 0) finds nothing (unless recycled within the test)
 
 
