@@ -36,17 +36,19 @@ def load_baseline(path: Path) -> ModuleType:
     return mod
 
 
-def run(pkg: ModuleType, n: int, seed: int, time_limit: float) -> tuple[float, int, float, str]:
+def run(pkg: ModuleType, n: int, seed: int, time_limit: float, max_nodes: int | None = None) -> tuple[float, int, float, str]:
     """``(seconds, nodes, relative gap, status)`` of one solve.
 
     :param pkg: a codesign package.
     :param n: forklift states.
     :param seed: instance seed.
     :param time_limit: seconds.
+    :param max_nodes: node limit (None: the solver's default); unlike the time limit, the same on any load.
     """
     inst = pkg.random_instance(n, 3, 3, seed, tightness=0.5, norm="next_state")
+    kw = {} if max_nodes is None else {"max_nodes": max_nodes}
     t = time.perf_counter()
-    r = pkg.solve(inst, rel_gap=1e-4, time_limit=time_limit)
+    r = pkg.solve(inst, rel_gap=1e-4, time_limit=time_limit, **kw)
     return time.perf_counter() - t, r.nodes, r.gap / max(abs(r.cost), 1e-12), r.status
 
 
@@ -56,14 +58,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--sizes", type=int, nargs="+", default=[4, 6])
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--time-limit", type=float, default=120.0)
+    ap.add_argument("--max-nodes", type=int, default=None, help="node limit per solve (default: the solver's)")
     args = ap.parse_args(argv)
     base = load_baseline(args.baseline)
     print("| N | seed | before: s, nodes, rel gap | after: s, nodes, rel gap |")
     print("|---|---|---|---|")
     for n in args.sizes:
         for seed in args.seeds:
-            b = run(base, n, seed, args.time_limit)
-            a = run(current, n, seed, args.time_limit)
+            b = run(base, n, seed, args.time_limit, args.max_nodes)
+            a = run(current, n, seed, args.time_limit, args.max_nodes)
             cells = [f"{t:.1f} s, {k}, {g:.1e}" + ("" if st == "optimal" else f" ({st})") for t, k, g, st in (b, a)]
             print(f"| {n} | {seed} | {cells[0]} | {cells[1]} |", flush=True)
 

@@ -138,7 +138,9 @@ def test_mccormick_ggp_and_a_grid_agree_on_a_tiny_instance(seed):
     inst = random_instance(2, 2, 2, seed, tightness=0.5, norm="next_state")
     grid = _grid_optimum(inst)
     mc = solve(inst, rel_gap=1e-6, abs_gap=1e-9, time_limit=20)
-    gg = solve(inst, method="ggp", time_limit=2)  # its bound is slow on these; its incumbent is not
+    # its bound is slow on these; its incumbent is not (optimal by node 20 on both seeds). A node limit, not a
+    # time limit: the same search whatever the load
+    gg = solve(inst, method="ggp", max_nodes=40)
     assert not mc.info["slack"]  # the constraint binds: the B&B did the work
     assert mc.status == "optimal"
     # every grid point is feasible, so the optimum and every valid lower bound lie below the grid's best
@@ -158,7 +160,10 @@ def test_speed_benchmark_smoke(capsys):
     spec = importlib.util.spec_from_file_location("mccormick_speed", root / "benchmarks" / "mccormick_speed.py")
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
-    bench.main(["--baseline", str(root / "sddc_gym" / "codesign"), "--sizes", "2", "--seeds", "0", "--time-limit", "5"])
+    # a node limit, not a binding time limit: the two runs reach the same node whatever the load
+    bench.main(
+        ["--baseline", str(root / "sddc_gym" / "codesign"), "--sizes", "2", "--seeds", "0", "--max-nodes", "40", "--time-limit", "600"]
+    )
     rows = capsys.readouterr().out.strip().splitlines()
     assert rows[0].startswith("| N | seed |") and len(rows) == 3
     before, after = rows[2].split("|")[3:5]

@@ -93,11 +93,12 @@ def enumerate_paper(inst, n_grid=31):
     [
         ("aggregated", 0.01, "slack"),
         ("aggregated", 0.03, "binding"),
-        ("aggregated", 0.05, "binding"),
+        # the three slowest (minutes under load); aggregated 0.03 / 0.08 and paper 0.005 check the same in `make test`
+        pytest.param("aggregated", 0.05, "binding", marks=pytest.mark.slow),
         ("aggregated", 0.08, "binding"),
         ("paper", 0.005, "binding"),
-        ("paper", 0.02, "binding"),
-        ("paper", 0.05, "binding"),
+        pytest.param("paper", 0.02, "binding", marks=pytest.mark.slow),
+        pytest.param("paper", 0.05, "binding", marks=pytest.mark.slow),
     ],
 )
 def test_paper_instance_against_enumeration(norm, T, kind):
@@ -262,9 +263,10 @@ def test_ggp_closes_gap_and_agrees():
 @pytest.mark.parametrize("norm,T", [("aggregated", 0.05), ("paper", 0.03)])
 def test_ggp_closes_gap_on_paper_instance(norm, T):
     # the paper's method (policy-space GGP, secant/tangent, best-first B&B) closes rel. gap 1e-4 on the
-    # 2-action paper instance (about 2-8 s here) and agrees with the exact McCormick method
+    # 2-action paper instance (about 2-8 s here) and agrees with the exact McCormick method. The limit is only a
+    # backstop below the per-test timeout: 90 s was reached at load 9
     inst = paper_instance(T=T, norm=norm, profile="paper")
-    g = solve(inst, method="ggp", time_limit=90)
+    g = solve(inst, method="ggp", time_limit=110)
     f = solve(inst)
     check_result(inst, g)
     assert g.info["certificate"] == "ggp" and g.info["formulation"] == "policy"

@@ -91,16 +91,32 @@ def test_flow_root_bound_is_below_scip_optimum_and_no_weaker(name, make):
     assert without - tol <= with_flow <= scip.cost + tol
 
 
-def test_flow_rows_tighten_the_rung16_root_and_agree_with_the_policy_form_optimum():
-    # docs/oracle.md: root bound 1.00557 (policy form) -> 1.02592 with the flow rows; optimum 1.029208
-    inst = rung_instance(16)
-    with_flow, without = _root(inst, True), _root(inst, False)
-    assert with_flow - without > 0.015
-    a = solve(inst, method="mccormick", rel_gap=1e-5, flow_rows=True)
-    b = solve(inst, method="mccormick", rel_gap=1e-5, flow_rows=False)
+def _flow_and_policy_form_agree(inst, time_limit: float) -> None:
+    """Both forms solve to the same optimum, above the flow root bound; the flow rows need fewer nodes."""
+    with_flow = _root(inst, True)
+    a = solve(inst, method="mccormick", rel_gap=1e-5, flow_rows=True, time_limit=time_limit)
+    b = solve(inst, method="mccormick", rel_gap=1e-5, flow_rows=False, time_limit=time_limit)
     assert a.status == b.status == "optimal"
     assert abs(a.cost - b.cost) <= 1e-5 * a.cost
     assert with_flow <= a.cost + 1e-9 and a.nodes < b.nodes
+
+
+def test_flow_rows_tighten_the_rung16_root():
+    # docs/oracle.md: root bound 1.00557 (policy form) -> 1.02592 with the flow rows
+    inst = rung_instance(16)
+    assert _root(inst, True) - _root(inst, False) > 0.015
+
+
+def test_flow_rows_agree_with_the_policy_form_optimum_on_rung8():
+    # the fast counterpart of the rung-16 test below (measured: 3 nodes with the flow rows, 415 without)
+    _flow_and_policy_form_agree(rung_instance(8), time_limit=100)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_flow_rows_agree_with_the_policy_form_optimum_on_rung16():
+    # docs/oracle.md: optimum 1.029208; the policy form needs minutes here
+    _flow_and_policy_form_agree(rung_instance(16), time_limit=400)
 
 
 def test_default_flow_rule():
@@ -130,10 +146,16 @@ def test_cheapest_power_matches_a_linear_program_per_state():
     np.testing.assert_allclose(cost, cp[np.argmin(theta, axis=1)])
 
 
-@pytest.mark.parametrize("name,make", CASES[:3])
+# rung 16 to rel_gap 1e-6 takes minutes (it ran into the old 600 s default under load): slow, with its own
+# limits; rung 8 and the sparse random case check the same property in `make test`
+SLOW_RUNG16 = [pytest.mark.slow, pytest.mark.timeout(600)]
+
+
+@pytest.mark.parametrize("name,make", [pytest.param(*c, marks=SLOW_RUNG16) if c[0] == "rung16" else c for c in CASES[:3]])
 def test_the_outage_lp_is_certified_and_recovers_the_optimum_at_its_outage(name, make):
     inst = make()
-    best = solve(inst, rel_gap=1e-6)
+    # bounded: every assertion below holds at a limit too (a valid lower bound, the LP at the incumbent's outage)
+    best = solve(inst, rel_gap=1e-6, time_limit=300)
     cand = candidate_from_outage(inst, (best.power_policy * inst.theta).sum(axis=1))
     assert cand is not None and inst.kappa(cand.pi, cand.u) <= inst.threshold
     assert best.lower_bound - 1e-9 <= cand.cost <= best.cost + 1e-7 * best.cost

@@ -55,6 +55,9 @@ def _files(root: Path) -> list[str]:
     return sorted(str(p.relative_to(root)) for p in root.rglob("*") if "tb" not in p.parts)
 
 
+# slow: two sweeps and two evaluations; the Ray task path stays in `make test` (the failing-task test below)
+@pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_ray_sweep_gives_the_same_runs_weights_and_summary_as_processes(tmp_path, local_ray) -> None:
     proc, ray_out = tmp_path / "proc", tmp_path / "ray"
     assert train.main([*TINY, "--out", str(proc)]) == 0

@@ -14,6 +14,7 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -107,6 +108,8 @@ def _weights(path: Path) -> list[np.ndarray]:
     return [p.detach().numpy().copy() for p in load_model("ppo", path).policy.parameters()]
 
 
+@pytest.mark.slow  # two training processes plus a resumed one; the resume after a kill is also in test_resume_exact.py
+@pytest.mark.timeout(600)
 def test_resume_after_sigkill_reaches_the_target_without_losing_history(tmp_path) -> None:
     """kill + --resume vs an uninterrupted run with the same seed: the same total timesteps, the same
     monitor rows (the killed process's rows after the resume point are cut, not duplicated; only the
