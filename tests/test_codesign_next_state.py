@@ -171,7 +171,9 @@ def test_random_next_state_against_scip(n, m, L, seed):
 
 def test_ggp_agrees_on_next_state():
     inst = paper_instance()
-    g = solve(inst, method="ggp", time_limit=60)
+    # 40 nodes, not 60 s: GGP does not close this instance within 60 s, so the time limit always bound (the test
+    # took 60 s and searched as far as the load allowed); its incumbent is the optimum from node 5 on
+    g = solve(inst, method="ggp", max_nodes=40)
     f = solve(inst)
     assert g.status in ("optimal", "limit")
     assert next_state_kappa(inst, g.forklift_policy, g.power_policy) <= inst.threshold + 1e-9

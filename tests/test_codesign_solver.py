@@ -286,8 +286,9 @@ def test_ggp_options_are_valid(opts):
     # X-space longest side) are slower, but within a short budget their bound stays below, and their
     # incumbent matches, the exact optimum. A coarse floor eps = 1e-3 stresses the clamp argument
     # (without the loosening the eps-restricted bound could exceed J*, whose policy has zeros)
+    # the short budget is 5 nodes, not 1.5 s: the same search at any load (1.5 s gave 1-3 nodes at load 9)
     inst = paper_instance(T=0.05, profile="paper")
-    g = solve(inst, method="ggp", time_limit=1.5, **opts)
+    g = solve(inst, method="ggp", max_nodes=5, **opts)
     f = solve(inst)
     J, k = indep_eval(inst, g.forklift_policy, g.power_policy)
     assert k <= g.xi + 1e-9 and pytest.approx(g.cost, abs=1e-9) == J
