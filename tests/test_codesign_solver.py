@@ -260,13 +260,15 @@ def test_ggp_closes_gap_and_agrees():
     assert f.cost == pytest.approx(J[k <= inst.xi].min(), rel=1e-3)
 
 
+@pytest.mark.slow  # 76-91 s under load; the one-action GGP tests above check the closing in `make test`
+@pytest.mark.timeout(600)
 @pytest.mark.parametrize("norm,T", [("aggregated", 0.05), ("paper", 0.03)])
 def test_ggp_closes_gap_on_paper_instance(norm, T):
     # the paper's method (policy-space GGP, secant/tangent, best-first B&B) closes rel. gap 1e-4 on the
-    # 2-action paper instance (about 2-8 s here) and agrees with the exact McCormick method. The limit is only a
-    # backstop below the per-test timeout: 90 s was reached at load 9
+    # 2-action paper instance (about 2-8 s idle) and agrees with the exact McCormick method. The limit is a
+    # backstop below the test's timeout: 90 s was reached at load 9
     inst = paper_instance(T=T, norm=norm, profile="paper")
-    g = solve(inst, method="ggp", time_limit=110)
+    g = solve(inst, method="ggp", time_limit=300)
     f = solve(inst)
     check_result(inst, g)
     assert g.info["certificate"] == "ggp" and g.info["formulation"] == "policy"

@@ -31,6 +31,10 @@ from sddc_gym.simulation import simulate_paths
 VERDICTS = ("holds", "does not hold", "partly holds", "differs because", "not run")
 
 
+# the module fixture below (the quick run, 135 s at load 9) counts towards whichever of these tests comes first
+QUICK_RUN_LIMIT = pytest.mark.timeout(300)
+
+
 @pytest.fixture(scope="module")
 def quick_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """One ``--quick`` run with ``--docs`` into a temporary folder (the test suite's run)."""
@@ -40,6 +44,7 @@ def quick_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     return out, docs
 
 
+@QUICK_RUN_LIMIT
 def test_quick_run_writes_figures_csvs_and_report(quick_run: tuple[Path, Path]) -> None:
     out, docs = quick_run
     report = (out / "paper-reproduction.md").read_text()
@@ -58,6 +63,7 @@ def test_quick_run_writes_figures_csvs_and_report(quick_run: tuple[Path, Path]) 
         assert (docs.parent / name).is_file()
 
 
+@QUICK_RUN_LIMIT
 def test_quick_run_has_a_verdict_for_every_claim(quick_run: tuple[Path, Path]) -> None:
     report = (quick_run[0] / "paper-reproduction.md").read_text()
     rows = [ln for ln in report.splitlines() if ln.startswith("| ") and " | **" in ln]
@@ -69,6 +75,7 @@ def test_quick_run_has_a_verdict_for_every_claim(quick_run: tuple[Path, Path]) -
     assert "QUICK settings" in report and "Wall time" in report
 
 
+@QUICK_RUN_LIMIT
 def test_quick_run_constant_reference_converges_sinusoid_does_not(quick_run: tuple[Path, Path]) -> None:
     report = (quick_run[0] / "paper-reproduction.md").read_text()
     assert re.search(r"\| 1\. .*\| \*\*does not hold\*\*", report)

@@ -135,6 +135,7 @@ def test_marginal_of_a_stationary_policy_is_its_table_in_full_mode() -> None:
     assert res.weight.sum() == pytest.approx(50 * (1 - inst.alpha**160) / (1 - inst.alpha))
 
 
+@pytest.mark.timeout(300)  # the only check of --workers (two training processes): 170 s at load 9
 def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
     runs = tmp_path / "runs"
     argv = [
