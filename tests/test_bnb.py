@@ -22,16 +22,31 @@ def f(x):
 F_MIN = float(np.min(f(np.linspace(-2.0, 2.0, 2_000_001))))  # brute force (grid step 2e-6, error ~1e-10)
 
 
+class FakeClock:
+    """A clock that moves only when a node model spends time on it (load-independent)."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
 class Interval:
     """Node model: an interval, the bound ``min f(ends) - M w^2 / 8`` (``f >= chord - M (x - lo)(hi - x) / 2``), bisection."""
 
     def __init__(self, delay: float = 0.0, min_width: float = 0.0):
         self.delay, self.min_width = delay, min_width
         self.budgets: list[Budget] = []
+        self.late: list[bool] = []  # per bound call: did it start after the deadline?
+        self.clock: FakeClock | None = None  # when set, a bound spends `delay` on it instead of sleeping
 
     def bound(self, node, budget):
         self.budgets.append(budget)
-        if self.delay:
+        self.late.append(budget.clock() > budget.deadline)
+        if self.delay and self.clock is not None:
+            self.clock.now += self.delay
+        elif self.delay:
             time.sleep(self.delay)
         lo, hi = node
         return min(f(lo), f(hi)) - CURVATURE * (hi - lo) ** 2 / 8.0, 0.5 * (lo + hi)
@@ -82,14 +97,17 @@ def test_node_limit_returns_incumbent_and_valid_bound():
 
 
 def test_time_limit_is_honoured_and_passed_down():
+    # counts, not a stopwatch: however loaded the machine, the deadline is checked before each expansion,
+    # so at most one expansion (two children) is bounded after it
     model = Interval(delay=0.02)
-    t0 = time.perf_counter()
-    budget = Budget(0.3)
+    model.clock = clock = FakeClock()
+    budget = Budget(0.3, clock=clock)
     out = run(model, budget=budget)
-    took = time.perf_counter() - t0
-    assert not out.closed
-    assert took < 0.3 + 3 * 0.02 + 0.2  # at most one expansion (two nodes) past the deadline, plus slack
-    assert all(b is budget for b in model.budgets) and budget.stopped_in == "bnb"
+    # 0.02 per node on the fake clock: the loop checks the budget between expansions, so at most one expansion
+    # (two nodes) starts after the deadline, and the search stops short of the optimum's node count
+    assert not out.closed and out.nodes == len(model.late) < run().nodes
+    assert sum(model.late) <= 2 and budget.stopped_in == "bnb"
+    assert all(b is budget for b in model.budgets)
     assert out.best is not None and out.lower_bound <= F_MIN + 1e-12 <= out.best.cost + 1e-12
     # a deadline already passed: no node is solved, the caller's bound comes back
     late = run(Interval(), root_lb=-7.0, budget=Budget(0.0, clock=iter(range(10)).__next__))
@@ -137,7 +155,9 @@ def test_mccormick_ggp_and_a_grid_agree_on_a_tiny_instance(seed):
     inst = random_instance(2, 2, 2, seed, tightness=0.5, norm="next_state")
     grid = _grid_optimum(inst)
     mc = solve(inst, rel_gap=1e-6, abs_gap=1e-9, time_limit=20)
-    gg = solve(inst, method="ggp", time_limit=2)  # its bound is slow on these; its incumbent is not
+    # its bound is slow on these; its incumbent is not (optimal by node 20 on both seeds). A node limit, not a
+    # time limit: the same search whatever the load
+    gg = solve(inst, method="ggp", max_nodes=40)
     assert not mc.info["slack"]  # the constraint binds: the B&B did the work
     assert mc.status == "optimal"
     # every grid point is feasible, so the optimum and every valid lower bound lie below the grid's best
@@ -157,7 +177,10 @@ def test_speed_benchmark_smoke(capsys):
     spec = importlib.util.spec_from_file_location("mccormick_speed", root / "benchmarks" / "mccormick_speed.py")
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
-    bench.main(["--baseline", str(root / "sddc_gym" / "codesign"), "--sizes", "2", "--seeds", "0", "--time-limit", "5"])
+    # a node limit, not a binding time limit: the two runs reach the same node whatever the load
+    bench.main(
+        ["--baseline", str(root / "sddc_gym" / "codesign"), "--sizes", "2", "--seeds", "0", "--max-nodes", "40", "--time-limit", "600"]
+    )
     rows = capsys.readouterr().out.strip().splitlines()
     assert rows[0].startswith("| N | seed |") and len(rows) == 3
     before, after = rows[2].split("|")[3:5]

@@ -93,11 +93,12 @@ def enumerate_paper(inst, n_grid=31):
     [
         ("aggregated", 0.01, "slack"),
         ("aggregated", 0.03, "binding"),
-        ("aggregated", 0.05, "binding"),
+        # the three slowest (minutes under load); aggregated 0.03 / 0.08 and paper 0.005 check the same in `make test`
+        pytest.param("aggregated", 0.05, "binding", marks=pytest.mark.slow),
         ("aggregated", 0.08, "binding"),
         ("paper", 0.005, "binding"),
-        ("paper", 0.02, "binding"),
-        ("paper", 0.05, "binding"),
+        pytest.param("paper", 0.02, "binding", marks=pytest.mark.slow),
+        pytest.param("paper", 0.05, "binding", marks=pytest.mark.slow),
     ],
 )
 def test_paper_instance_against_enumeration(norm, T, kind):
@@ -259,12 +260,15 @@ def test_ggp_closes_gap_and_agrees():
     assert f.cost == pytest.approx(J[k <= inst.xi].min(), rel=1e-3)
 
 
+@pytest.mark.slow  # 76-91 s under load; the one-action GGP tests above check the closing in `make test`
+@pytest.mark.timeout(600)
 @pytest.mark.parametrize("norm,T", [("aggregated", 0.05), ("paper", 0.03)])
 def test_ggp_closes_gap_on_paper_instance(norm, T):
     # the paper's method (policy-space GGP, secant/tangent, best-first B&B) closes rel. gap 1e-4 on the
-    # 2-action paper instance (about 2-8 s here) and agrees with the exact McCormick method
+    # 2-action paper instance (about 2-8 s idle) and agrees with the exact McCormick method. The limit is a
+    # backstop below the test's timeout: 90 s was reached at load 9
     inst = paper_instance(T=T, norm=norm, profile="paper")
-    g = solve(inst, method="ggp", time_limit=90)
+    g = solve(inst, method="ggp", time_limit=300)
     f = solve(inst)
     check_result(inst, g)
     assert g.info["certificate"] == "ggp" and g.info["formulation"] == "policy"
@@ -284,8 +288,9 @@ def test_ggp_options_are_valid(opts):
     # X-space longest side) are slower, but within a short budget their bound stays below, and their
     # incumbent matches, the exact optimum. A coarse floor eps = 1e-3 stresses the clamp argument
     # (without the loosening the eps-restricted bound could exceed J*, whose policy has zeros)
+    # the short budget is 5 nodes, not 1.5 s: the same search at any load (1.5 s gave 1-3 nodes at load 9)
     inst = paper_instance(T=0.05, profile="paper")
-    g = solve(inst, method="ggp", time_limit=1.5, **opts)
+    g = solve(inst, method="ggp", max_nodes=5, **opts)
     f = solve(inst)
     J, k = indep_eval(inst, g.forklift_policy, g.power_policy)
     assert k <= g.xi + 1e-9 and pytest.approx(g.cost, abs=1e-9) == J
