@@ -161,6 +161,94 @@ class RolloutResult:
         return pi / pi.sum(axis=1, keepdims=True), u / u.sum(axis=1, keepdims=True)
 
 
+@dataclass
+class _StateMass:
+    """Per-forklift-state sums of a step weight and of the action and level probabilities it carries.
+
+    :param weight: ``(N,)`` summed weight.
+    :param action: ``(N, M)`` weighted action probabilities.
+    :param level: ``(N, L)`` weighted level probabilities.
+    """
+
+    weight: np.ndarray
+    action: np.ndarray
+    level: np.ndarray
+
+    @classmethod
+    def zeros(cls, n: int, m: int, lv: int) -> _StateMass:
+        return cls(np.zeros(n), np.zeros((n, m)), np.zeros((n, lv)))
+
+    def add(self, onehot: np.ndarray, s: np.ndarray, w: np.ndarray, pa: np.ndarray, pl: np.ndarray) -> None:
+        # per-state sums by bincount (np.add.at is several times slower at 1000 episodes)
+        self.weight += np.bincount(s, w, self.weight.size)
+        self.action += (onehot * w[:, None]).T @ pa
+        self.level += (onehot * w[:, None]).T @ pl
+
+
+@dataclass
+class _Batch:
+    """What one batch of episodes contributes to a :class:`RolloutResult` (per-episode arrays and step counts)."""
+
+    cost: np.ndarray
+    late_error: np.ndarray
+    violated: np.ndarray
+    diverged: np.ndarray
+    violation_steps: float
+    steps: float
+    horizon: int
+
+
+def _rollout_batch(
+    policy: Scorable, instance: CodesignInstance, venv: Any, rng: np.random.Generator, discounted: _StateMass, uniform: _StateMass
+) -> _Batch:
+    """Run one reset vector env to its horizon, adding the state masses in place.
+
+    :param policy: the policy to score.
+    :param instance: the co-design instance (its ``T``, ``alpha`` and ``N``).
+    :param venv: a reset vector env of ``B`` episodes.
+    :param rng: the action sampler.
+    :param discounted: receives the discounted occupation of states, actions and levels.
+    :param uniform: receives the undiscounted one.
+    """
+    n, alpha = instance.n_states, instance.alpha
+    if venv.max_episode_steps is None:
+        raise ValueError("the vector env has no horizon (max_episode_steps)")
+    horizon = int(venv.max_episode_steps)
+    late_start = max(horizon - int(np.ceil(LATE_SECONDS / float(instance.T) - 1e-9)), 0)
+    bound = float(venv.cfg.divergence_bound)
+    B = venv.num_envs
+    alive = np.ones(B, dtype=bool)
+    J, late = np.zeros(B), np.zeros(B)
+    viol, div = np.zeros(B, dtype=bool), np.zeros(B, dtype=bool)
+    viol_steps = total_steps = 0.0
+    disc = 1.0
+    for k in range(horizon):
+        obs = venv.observations()
+        pa, pl = policy.probabilities(obs)
+        actions = np.stack([sample_categorical(pa, rng), sample_categorical(pl, rng)], axis=1)
+        reward, term, trunc, info = venv.advance(actions)
+        w = disc * alive
+        J += (1.0 - alpha) * w * (-reward)
+        s = info["forklift_state"]
+        onehot = (s[:, None] == np.arange(n)[None, :]).astype(float)
+        discounted.add(onehot, s, w, pa, pl)
+        uniform.add(onehot, s, alive.astype(float), pa, pl)
+        if k >= late_start:
+            err = np.fmin(np.abs(info["tracking_error"]).max(axis=1), bound)  # NaN (diverged) -> bound
+            late += np.where(alive, err, bound)
+        c = info["cost"] > 0
+        viol |= c & alive
+        div |= info["diverged"] & alive
+        viol_steps += float(np.sum(c & alive))
+        total_steps += float(alive.sum())
+        alive &= ~(term | trunc)
+        disc *= alpha
+        if not alive.any():
+            late += bound * max(horizon - max(k + 1, late_start), 0)  # every episode ended: the rest of the window
+            break
+    return _Batch(J, late / max(horizon - late_start, 1), viol, div, viol_steps, total_steps, horizon)
+
+
 def rollout(
     policy: Scorable,
     instance: CodesignInstance,
@@ -183,81 +271,32 @@ def rollout(
     :param env_kwargs: further env arguments.
     """
     n, m, lv = instance.n_states, instance.n_actions, instance.n_levels
-    alpha = instance.alpha
     # A distinct stream: default_rng(k) would replay the env's own stream for reset(seed=k)
     # and correlate actions with initial states and channel draws.
     rng = np.random.default_rng(np.random.SeedSequence([int(policy_seed), int(seed), 0x5DDC]))
-    costs, violated, diverged = [], [], []
-    viol_steps = total_steps = 0.0
-    weight, amass, lmass = np.zeros(n), np.zeros((n, m)), np.zeros((n, lv))
-    uweight, uamass, ulmass = np.zeros(n), np.zeros((n, m)), np.zeros((n, lv))
+    discounted, uniform = _StateMass.zeros(n, m, lv), _StateMass.zeros(n, m, lv)
+    batches: list[_Batch] = []
     done_eps = 0
-    b = 0
-    costs_late: list[np.ndarray] = []
-    horizon = 0
     while done_eps < episodes:
         B = min(batch, episodes - done_eps)
         venv = make_vector_env(instance, B, obs_mode, **env_kwargs)
-        venv.reset(seed=seed + b)
-        if venv.max_episode_steps is None:
-            raise ValueError("the vector env has no horizon (max_episode_steps)")
-        horizon = int(venv.max_episode_steps)
-        late_start = max(horizon - int(np.ceil(LATE_SECONDS / float(instance.T) - 1e-9)), 0)
-        bound = float(venv.cfg.divergence_bound)
-        alive = np.ones(B, dtype=bool)
-        J = np.zeros(B)
-        late = np.zeros(B)
-        viol = np.zeros(B, dtype=bool)
-        div = np.zeros(B, dtype=bool)
-        disc = 1.0
-        for k in range(horizon):
-            obs = venv.observations()
-            pa, pl = policy.probabilities(obs)
-            actions = np.stack([sample_categorical(pa, rng), sample_categorical(pl, rng)], axis=1)
-            reward, term, trunc, info = venv.advance(actions)
-            w = disc * alive
-            J += (1.0 - alpha) * w * (-reward)
-            s = info["forklift_state"]
-            a1 = alive.astype(float)
-            # per-state sums by bincount (np.add.at is several times slower at 1000 episodes)
-            weight += np.bincount(s, w, n)
-            uweight += np.bincount(s, a1, n)
-            onehot = (s[:, None] == np.arange(n)[None, :]).astype(float)
-            amass += (onehot * w[:, None]).T @ pa
-            lmass += (onehot * w[:, None]).T @ pl
-            uamass += (onehot * a1[:, None]).T @ pa
-            ulmass += (onehot * a1[:, None]).T @ pl
-            if k >= late_start:
-                err = np.fmin(np.abs(info["tracking_error"]).max(axis=1), bound)  # NaN (diverged) -> bound
-                late += np.where(alive, err, bound)
-            c = info["cost"] > 0
-            viol |= c & alive
-            div |= info["diverged"] & alive
-            viol_steps += float(np.sum(c & alive))
-            total_steps += float(alive.sum())
-            alive &= ~(term | trunc)
-            disc *= alpha
-            if not alive.any():
-                late += bound * max(horizon - max(k + 1, late_start), 0)  # every episode ended: the rest of the window
-                break
+        venv.reset(seed=seed + len(batches))
+        batches.append(_rollout_batch(policy, instance, venv, rng, discounted, uniform))
         venv.close()
-        costs_late.append(late / max(horizon - late_start, 1))
-        costs.append(J)
-        violated.append(viol)
-        diverged.append(div)
         done_eps += B
-        b += 1
+    # step counts are integers held in floats: summing them per batch first is exact
+    total_steps = sum(b.steps for b in batches)
     return RolloutResult(
-        costs=np.concatenate(costs),
-        violated=np.concatenate(violated),
-        diverged=np.concatenate(diverged),
-        violation_steps=viol_steps / max(total_steps, 1.0),
-        weight=weight,
-        action_mass=amass,
-        level_mass=lmass,
-        uniform=(uweight, uamass, ulmass),
-        late_error=np.concatenate(costs_late),
-        horizon=horizon,
+        costs=np.concatenate([b.cost for b in batches]),
+        violated=np.concatenate([b.violated for b in batches]),
+        diverged=np.concatenate([b.diverged for b in batches]),
+        violation_steps=sum(b.violation_steps for b in batches) / max(total_steps, 1.0),
+        weight=discounted.weight,
+        action_mass=discounted.action,
+        level_mass=discounted.level,
+        uniform=(uniform.weight, uniform.action, uniform.level),
+        late_error=np.concatenate([b.late_error for b in batches]),
+        horizon=batches[-1].horizon if batches else 0,
     )
 
 

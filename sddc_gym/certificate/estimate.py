@@ -30,6 +30,7 @@ reported (:class:`Gamma1Breakdown`).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -389,6 +390,30 @@ def _sup_ratios(
     return sup_raw, sup_raw / k, total
 
 
+def _gamma1_breakdown(lin: dict[str, Any], sector: float, slope: float, used: str) -> Gamma1Breakdown:
+    """Every ``gamma1`` candidate of :func:`estimate_constants` side by side, and which one it used.
+
+    :param lin: :func:`iss_gain`'s output.
+    :param sector: the sector bound ``semigroup_l1 * slope``.
+    :param slope: the sector slope.
+    :param used: the ``gamma1_method`` chosen.
+    """
+    return Gamma1Breakdown(
+        frozen_time=lin["frozen_time"],
+        frozen_time_argmax=lin["frozen_time_argmax"],
+        ltv=lin["ltv"],
+        product_bound=lin["product_bound"],
+        sector=sector,
+        sector_slope=slope,
+        semigroup_l1=lin["semigroup_l1"],
+        used=used,
+        A=lin["A"],
+        horizon=lin["horizon"],
+        step=lin["step"],
+        tail_bound=lin["tail_bound"],
+    )
+
+
 def estimate_constants(
     params: ArmParameters = ArmParameters(),
     r_safe: float = 0.5,
@@ -448,20 +473,7 @@ def estimate_constants(
     constants = SafetyConstants(L1=k * L1_raw, L2=k * L2_raw, gamma1=k * gamma1_raw, w_bar=1.0)
     offset = reference_offset(params)
     sup_raw, sup_margined, total = _sup_ratios(s, L1_raw, L2_raw, k, constants, offset)
-    breakdown = Gamma1Breakdown(
-        frozen_time=lin["frozen_time"],
-        frozen_time_argmax=lin["frozen_time_argmax"],
-        ltv=lin["ltv"],
-        product_bound=lin["product_bound"],
-        sector=sector,
-        sector_slope=slope,
-        semigroup_l1=lin["semigroup_l1"],
-        used=gamma1_method,
-        A=lin["A"],
-        horizon=lin["horizon"],
-        step=lin["step"],
-        tail_bound=lin["tail_bound"],
-    )
+    breakdown = _gamma1_breakdown(lin, sector, slope, gamma1_method)
     return ConstantsEstimate(
         constants=constants,
         L3=k * L3_raw,
