@@ -130,14 +130,14 @@ def test_scip_repair_moves_pi_when_no_power_certifies_it():
 
 def test_scip_time_limit_falls_back_to_a_feasible_pair(monkeypatch):
     models = []  # SCIP's own time limit, read back from the model (not a stopwatch around the solve)
-    build = scip_backend.build_model
+    build = scip_backend.build_scip_model
 
     def spy(*args, **kwargs):
         out = build(*args, **kwargs)
         models.append(out[0])
         return out
 
-    monkeypatch.setattr(scip_backend, "build_model", spy)
+    monkeypatch.setattr(scip_backend, "build_scip_model", spy)
     inst = random_instance(8, 3, 3, 0, norm="next_state")
     # 8 s: the start pairs took 2.1-2.5 s at load 7 (a 2 s limit left SCIP no time under load);
     # SCIP itself needs minutes on this instance (still open after 60 s), so its time limit binds at any load

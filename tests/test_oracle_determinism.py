@@ -87,9 +87,9 @@ def test_ggp_keeps_to_a_short_time_limit(monkeypatch):
     late: list[bool] = []
     bound = ggp.GGPNodeModel.bound
 
-    def spy(self, node, deadline, *args, **kwargs):
-        late.append(time.perf_counter() > deadline)
-        return bound(self, node, deadline, *args, **kwargs)
+    def spy(self, node, budget, *args, **kwargs):
+        late.append(budget.clock() > budget.deadline)
+        return bound(self, node, budget, *args, **kwargs)
 
     monkeypatch.setattr(ggp.GGPNodeModel, "bound", spy)
     r = solve(paper_instance(), method="ggp", time_limit=2.0)
