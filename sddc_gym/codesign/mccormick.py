@@ -451,7 +451,7 @@ class McCormickModel:
         return self._repair(pi, ub)
 
     def _repair(self, pi: np.ndarray, ub: float) -> Candidate | None:
-        """:func:`.exact.candidate_from_pi`, skipped when even the cheapest power would not beat ``ub``."""
+        """:func:`.candidates.candidate_from_pi`, skipped when even the cheapest power would not beat ``ub``."""
         inst = self.inst
         d = inst.occupation(pi)
         least = float(d @ ((pi * inst.mdp.cost).sum(axis=1) + inst.weight * inst.channel.power_cost.min()))
@@ -463,7 +463,7 @@ class McCormickModel:
         """With the flow rows: the better of ``delta``'s policy repaired and the exact LP at the node's outage ``t``.
 
         The flow rows read ``delta``, not ``pi``, so the policy is ``delta / d``. For a fixed outage the problem
-        is an LP (:func:`.exact.candidate_from_outage`); where the LP point's ``t`` admits no certified policy,
+        is an LP (:func:`.candidates.candidate_from_outage`); where the LP point's ``t`` admits no certified policy,
         it is moved half-way to the least outage.
         """
         inst, rel = self.inst, self.rel

@@ -12,7 +12,7 @@ certificate rows are bilinear through linear auxiliaries with few products:
 each ``<= inst.threshold``. SCIP's dual bound is a lower bound on this problem up to its tolerances;
 its solutions satisfy the rows only up to its feasibility tolerance, so every returned pair is
 re-certified here in the project's arithmetic (``inst.kappa``) and repaired by the exact power best
-response of its ``pi`` (:func:`sddc_gym.codesign.exact.candidate_from_pi`).
+response of its ``pi`` (:func:`sddc_gym.codesign.candidates.candidate_from_pi`).
 """
 
 from __future__ import annotations
