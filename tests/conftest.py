@@ -14,3 +14,13 @@ def binomial_halfwidth(p: float, n: int, z: float = 4.0) -> float:
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+@pytest.fixture
+def inst_file(tmp_path):
+    """The paper instance (T = 0.05, paper profile) as a JSON file, for the oracle CLI's tests."""
+    from sddc_gym.codesign import paper_instance
+
+    p = tmp_path / "inst.json"
+    paper_instance(T=0.05, profile="paper").to_json(p)
+    return p

@@ -1,27 +1,15 @@
 """CLI of the oracle via subprocess: JSON keys, exit code 2 and one stderr line on bad input."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
+from _helpers import run_codesign as run
 
 from sddc_gym.codesign import paper_instance
 
 SOLVE_KEYS = {"status", "cost", "lower_bound", "gap", "forklift_policy", "power_policy", "kappa", "xi", "nodes", "seconds"}
 DESIGN_KEYS = {"status", "cost", "forklift_policy", "power_policy", "kappa", "xi"}
-
-
-def run(*args):
-    return subprocess.run([sys.executable, "-m", "sddc_gym.codesign", *map(str, args)], capture_output=True, text=True, timeout=120)
-
-
-@pytest.fixture
-def inst_file(tmp_path):
-    p = tmp_path / "inst.json"
-    paper_instance(T=0.05, profile="paper").to_json(p)
-    return p
 
 
 def test_solve_json(inst_file):

@@ -1,12 +1,13 @@
 """The sound norms (next_state, aggregated_factor) in the oracle, against independent computations.
 
-* SCIP (pyscipopt) on a nonconvex QCQP written here from the definitions (occupation measures),
+* SCIP (pyscipopt) on a nonconvex QCQP written from the definitions (occupation measures, tests/_scip_reference.py),
 * brute force by a fine grid on the 2-state paper instance (proven profile),
 * GGP against the default method, separation against a grid.
 """
 
 import numpy as np
 import pytest
+from _scip_reference import occupation_qcqp, optimum
 
 from sddc_gym.codesign import least_kappa, paper_instance, random_instance, separation, solve
 
@@ -32,41 +33,17 @@ def indep_cost(inst, pi, u):
 
 def scip_next_state(inst, rel_gap=1e-6):
     """Independent QCQP for the next_state norm (rows s: sum_{a,s',l} P[a][s][s'] theta[s'][l] pi[s][a] u[s'][l])."""
-    from pyscipopt import Model, quicksum
+    from pyscipopt import quicksum
 
-    P, c, cp, th, D0 = inst.P, inst.mdp.cost, inst.channel.power_cost, inst.theta, inst.mdp.initial
+    P, th = inst.P, inst.theta
     M, N, _ = P.shape
     L = th.shape[1]
-    m = Model()
-    m.hideOutput()
-    m.setParam("limits/gap", rel_gap)
-    m.setParam("limits/time", 60)
-    pi = {(s, a): m.addVar(lb=0, ub=1) for s in range(N) for a in range(M)}
-    u = {(s, l): m.addVar(lb=0, ub=1) for s in range(N) for l in range(L)}
-    d = {s: m.addVar(lb=0, ub=1) for s in range(N)}
-    de = {(s, a): m.addVar(lb=0, ub=1) for s in range(N) for a in range(M)}
-    y = {(s, l): m.addVar(lb=0, ub=1) for s in range(N) for l in range(L)}
+    m, pi, u, _ = occupation_qcqp(inst, rel_gap, 60)
     for s in range(N):
-        m.addCons(quicksum(pi[s, a] for a in range(M)) == 1)
-        m.addCons(quicksum(u[s, l] for l in range(L)) == 1)
-        m.addCons(quicksum(de[s, a] for a in range(M)) == d[s])
-        m.addCons(quicksum(y[s, l] for l in range(L)) == d[s])
-        for a in range(M):
-            m.addCons(de[s, a] == d[s] * pi[s, a])
-        for l in range(L):
-            m.addCons(y[s, l] == d[s] * u[s, l])
-        m.addCons(d[s] == (1 - inst.alpha) * D0[s] + inst.alpha * quicksum(P[a, r, s] * de[r, a] for r in range(N) for a in range(M)))
         m.addCons(
             quicksum(P[a, s, sp] * th[sp, l] * pi[s, a] * u[sp, l] for a in range(M) for sp in range(N) for l in range(L)) <= inst.threshold
         )
-    m.setObjective(
-        quicksum(c[s, a] * de[s, a] for s in range(N) for a in range(M))
-        + inst.weight * quicksum(cp[l] * y[s, l] for s in range(N) for l in range(L)),
-        "minimize",
-    )
-    m.optimize()
-    assert m.getStatus() in ("optimal", "gaplimit"), m.getStatus()
-    return m.getObjVal(), m.getDualbound()
+    return optimum(m)
 
 
 def check(inst, res):

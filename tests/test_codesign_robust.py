@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from _helpers import run_codesign as run
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_budget import StepClock, interrupted, record, value_iteration_bound
@@ -14,10 +15,6 @@ from test_budget import StepClock, interrupted, record, value_iteration_bound
 from sddc_gym.codesign import CodesignInstance, least_kappa, paper_instance, random_instance, separation, solve
 from sddc_gym.codesign.budget import PHASES, Budget
 from sddc_gym.forklift import FiniteMDP
-
-
-def run(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "sddc_gym.codesign", *map(str, args)], capture_output=True, text=True, timeout=120, **kw)
 
 
 def one_line_exit_2(r):
@@ -123,13 +120,6 @@ def test_solve_never_raises_when_feasible(n, m, lv, seed, lam, cscale, norm):
         assert res.lower_bound <= res.cost + 1e-9 * max(1.0, abs(res.cost))
     else:
         assert res.status == "infeasible"
-
-
-@pytest.fixture
-def inst_file(tmp_path):
-    p = tmp_path / "inst.json"
-    paper_instance(T=0.05, profile="paper").to_json(p)
-    return p
 
 
 def test_cli_deeply_nested_json(tmp_path):

@@ -10,6 +10,7 @@ Every returned policy is re-evaluated here with an independent formula.
 
 import numpy as np
 import pytest
+from _scip_reference import occupation_qcqp, optimum
 from scipy.optimize import minimize
 
 from sddc_gym.channel import paper_channel
@@ -142,31 +143,13 @@ def scip_reference(inst):
     Occupation measures ``delta``, ``y`` on the flow polytope (linear cost), policies ``pi``, ``u``
     linked by the quadratic equalities ``delta = d pi``, ``y = d u``; certificate rows quadratic in (pi, u).
     """
-    from pyscipopt import Model, quicksum
+    from pyscipopt import quicksum
 
-    P, c, cp, th, D0 = inst.P, inst.mdp.cost, inst.channel.power_cost, inst.theta, inst.mdp.initial
+    P, th = inst.P, inst.theta
     M, N, _ = P.shape
     L = th.shape[1]
-    m = Model()
-    m.hideOutput()
-    m.setParam("limits/gap", 1e-6)
-    m.setParam("limits/time", 120)
-    pi = {(s, a): m.addVar(lb=0, ub=1) for s in range(N) for a in range(M)}
-    u = {(s, l): m.addVar(lb=0, ub=1) for s in range(N) for l in range(L)}
-    d = {s: m.addVar(lb=0, ub=1) for s in range(N)}
-    de = {(s, a): m.addVar(lb=0, ub=1) for s in range(N) for a in range(M)}
-    y = {(s, l): m.addVar(lb=0, ub=1) for s in range(N) for l in range(L)}
-    for s in range(N):
-        m.addCons(quicksum(pi[s, a] for a in range(M)) == 1)
-        m.addCons(quicksum(u[s, l] for l in range(L)) == 1)
-        m.addCons(quicksum(de[s, a] for a in range(M)) == d[s])
-        m.addCons(quicksum(y[s, l] for l in range(L)) == d[s])
-        for a in range(M):
-            m.addCons(de[s, a] == d[s] * pi[s, a])
-        for l in range(L):
-            m.addCons(y[s, l] == d[s] * u[s, l])
+    m, pi, u, _ = occupation_qcqp(inst, 1e-6, 120)
     for sp in range(N):
-        m.addCons(d[sp] == (1 - inst.alpha) * D0[sp] + inst.alpha * quicksum(P[a, s, sp] * de[s, a] for s in range(N) for a in range(M)))
         if inst.norm == "aggregated":
             m.addCons(
                 quicksum(P[a, s, sp] * th[s, l] * pi[s, a] * u[s, l] for s in range(N) for a in range(M) for l in range(L)) <= inst.xi
@@ -174,14 +157,7 @@ def scip_reference(inst):
         else:
             for lp in range(L):
                 m.addCons(u[sp, lp] * quicksum(P[a, s, sp] * th[s].sum() * pi[s, a] for s in range(N) for a in range(M)) <= inst.xi)
-    m.setObjective(
-        quicksum(c[s, a] * de[s, a] for s in range(N) for a in range(M))
-        + inst.weight * quicksum(cp[l] * y[s, l] for s in range(N) for l in range(L)),
-        "minimize",
-    )
-    m.optimize()
-    assert m.getStatus() in ("optimal", "gaplimit"), m.getStatus()
-    return m.getObjVal(), m.getDualbound()
+    return optimum(m)
 
 
 @pytest.mark.parametrize(

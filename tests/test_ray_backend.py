@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from _helpers import two_seed_argv
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -19,24 +20,7 @@ from baselines.jobs import ray_backend  # noqa: E402
 from baselines.jobs.training import RunSpec, train_many  # noqa: E402
 from baselines.learners.registry import load_model  # noqa: E402
 
-TINY = [
-    "--algo",
-    "ppo",
-    "--seeds",
-    "0",
-    "1",
-    "--workers",
-    "2",
-    "--timesteps",
-    "2048",
-    "--n-envs",
-    "4",
-    "--checkpoint-freq",
-    "1024",
-    "--no-progress",
-    "--profile",
-    "paper",
-]
+TINY = two_seed_argv("ppo")
 
 
 @pytest.fixture(scope="module")

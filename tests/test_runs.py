@@ -7,11 +7,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 import yaml
+from _helpers import evaluate_argv, wait_for_file
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -20,7 +20,14 @@ import evaluate  # noqa: E402
 import train  # noqa: E402
 from baselines.jobs.runs import find_runs  # noqa: E402
 
-SMALL = ["--algo", "ppo", "--timesteps", "512", "--n-envs", "2", "--checkpoint-freq", "256", "--no-progress", "--profile", "paper"]
+
+def _ppo(timesteps: int, checkpoint_freq: int) -> list[str]:
+    """``train.py`` arguments of a one-seed ppo run on 2 envs under the paper profile."""
+    size = ["--timesteps", str(timesteps), "--n-envs", "2", "--checkpoint-freq", str(checkpoint_freq)]
+    return ["--algo", "ppo", *size, "--no-progress", "--profile", "paper"]
+
+
+SMALL = _ppo(512, 256)
 
 
 def _train(out: Path, *extra: str) -> int:
@@ -78,30 +85,11 @@ def test_a_live_lock_refuses_a_second_writer_and_a_stale_one_is_taken_over(tmp_p
 
 def test_sigint_saves_a_checkpoint_then_resume_appends_history_and_evaluate_scores_both(tmp_path) -> None:
     out = tmp_path / "runs"
-    argv = [
-        sys.executable,
-        str(ROOT / "train.py"),
-        "--algo",
-        "ppo",
-        "--timesteps",
-        "200000",
-        "--n-envs",
-        "2",
-        "--checkpoint-freq",
-        "512",
-        "--no-progress",
-        "--profile",
-        "paper",
-        "--out",
-        str(out),
-    ]
+    argv = [sys.executable, str(ROOT / "train.py"), *_ppo(200000, 512), "--out", str(out)]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     ckpt = out / "ppo" / "0" / "checkpoints" / "model_512_steps.zip"
-    deadline = time.time() + 120
-    while not ckpt.exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.2)
-    assert ckpt.exists()
+    wait_for_file(ckpt, proc, poll=0.2)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=300)  # generous: a loaded 2-core machine ran this 3x slower
     assert proc.returncode == 130 and "Traceback" not in err
@@ -120,12 +108,7 @@ def test_sigint_saves_a_checkpoint_then_resume_appends_history_and_evaluate_scor
     assert [r.name for r in runs] == ["ppo/0"] and runs[0].status == "interrupted" and runs[0].model_path.name == f"model_{steps}_steps.zip"
     assert len(problems) == 1 and problems[0].startswith("ppo/7: skipped")
     ev = tmp_path / "eval"
-    assert (
-        evaluate.main(
-            ["--runs", str(out), "--out", str(ev), "--episodes", "20", "--curve-episodes", "0", "--no-progress", "--profile", "paper"]
-        )
-        == 0
-    )
+    assert evaluate.main(evaluate_argv(out, ev, 20, 0)) == 0
     summary = json.loads((ev / "summary.json").read_text())
     row = {p["name"]: p for p in summary["policies"]}["ppo/0"]
     assert row["status"] == "interrupted" and row["model"] == f"model_{steps}_steps.zip"
@@ -133,27 +116,7 @@ def test_sigint_saves_a_checkpoint_then_resume_appends_history_and_evaluate_scor
 
     # resume to a target just past the checkpoint: monitor rows appended under one header, one TensorBoard run
     target = steps + 1024
-    assert (
-        train.main(
-            [
-                "--algo",
-                "ppo",
-                "--timesteps",
-                str(target),
-                "--n-envs",
-                "2",
-                "--checkpoint-freq",
-                "512",
-                "--no-progress",
-                "--profile",
-                "paper",
-                "--out",
-                str(out),
-                "--resume",
-            ]
-        )
-        == 0
-    )
+    assert train.main([*_ppo(target, 512), "--out", str(out), "--resume"]) == 0
     m = _manifest(out)
     assert m["status"] == "done" and m["steps_done"] >= target and m["resumed"] == 1 and (d / "model.zip").is_file()
     lines = (d / "monitor.csv").read_text().splitlines()

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _helpers import wait_for_file
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -118,10 +119,7 @@ def test_resume_after_sigkill_reaches_the_target_without_losing_history(tmp_path
     p_ref = _start(ref, [0])
     p = _start(out, [0])
     ckpt = out / "ppo" / "0" / "checkpoints" / "model_2048_steps.zip"
-    deadline = time.time() + 120
-    while not ckpt.exists() and time.time() < deadline and p.poll() is None:
-        time.sleep(0.05)
-    assert ckpt.exists()
+    wait_for_file(ckpt, p, poll=0.05)
     p.send_signal(signal.SIGKILL)
     p.communicate(timeout=60)
     d = out / "ppo" / "0"

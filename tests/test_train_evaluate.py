@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from _helpers import evaluate_argv, two_seed_argv
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -138,26 +139,7 @@ def test_marginal_of_a_stationary_policy_is_its_table_in_full_mode() -> None:
 @pytest.mark.timeout(300)  # the only check of --workers (two training processes): 170 s at load 9
 def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
     runs = tmp_path / "runs"
-    argv = [
-        "--algo",
-        "ppo-certificate",
-        "--seeds",
-        "0",
-        "1",
-        "--workers",
-        "2",
-        "--timesteps",
-        "2048",
-        "--n-envs",
-        "4",
-        "--checkpoint-freq",
-        "1024",
-        "--out",
-        str(runs),
-        "--no-progress",
-        "--profile",
-        "paper",
-    ]
+    argv = two_seed_argv("ppo-certificate", "--out", str(runs))
     assert train.main(argv) == 0
     for seed in (0, 1):
         d = runs / "ppo-certificate" / str(seed)
@@ -181,12 +163,7 @@ def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
     assert not np.allclose(t0, t1)
 
     out = tmp_path / "eval"
-    assert (
-        evaluate.main(
-            ["--runs", str(runs), "--out", str(out), "--episodes", "300", "--curve-episodes", "20", "--no-progress", "--profile", "paper"]
-        )
-        == 0
-    )
+    assert evaluate.main(evaluate_argv(runs, out, 300, 20)) == 0
     summary = json.loads((out / "summary.json").read_text())
     by = {p["name"]: p for p in summary["policies"]}
     inst = make_instance(0.05, profile="paper")

@@ -1,0 +1,54 @@
+"""Small helpers several test files share: command lines of the smoke runs, waiting for a file, the oracle CLI."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+
+def run_codesign(*args: object, **kw: Any) -> subprocess.CompletedProcess:
+    """``python -m sddc_gym.codesign ARGS`` in a subprocess (text output captured, 120 s limit).
+
+    :param args: the command's arguments (``str()`` of each).
+    :param kw: more :func:`subprocess.run` keywords (``input=``, ``env=``).
+    """
+    return subprocess.run([sys.executable, "-m", "sddc_gym.codesign", *map(str, args)], capture_output=True, text=True, timeout=120, **kw)
+
+
+def two_seed_argv(algo: str, *extra: str) -> list[str]:
+    """``train.py`` arguments of the two-seed, two-worker smoke run: 2048 steps on 4 envs, checkpoints every 1024, paper profile.
+
+    :param algo: the baseline.
+    :param extra: more arguments (``--out DIR``, ``--backend ray``).
+    """
+    size = ["--timesteps", "2048", "--n-envs", "4", "--checkpoint-freq", "1024"]
+    return ["--algo", algo, "--seeds", "0", "1", "--workers", "2", *size, "--no-progress", "--profile", "paper", *extra]
+
+
+def evaluate_argv(runs: Path, out: Path, episodes: int, curve_episodes: int) -> list[str]:
+    """``evaluate.py`` arguments scoring ``runs`` into ``out`` under the paper profile, without progress bars.
+
+    :param runs: the train.py output root.
+    :param out: the output folder.
+    :param episodes: Monte Carlo episodes per policy.
+    :param curve_episodes: episodes per checkpoint of the learning curves (0: none).
+    """
+    counts = ["--episodes", str(episodes), "--curve-episodes", str(curve_episodes)]
+    return ["--runs", str(runs), "--out", str(out), *counts, "--no-progress", "--profile", "paper"]
+
+
+def wait_for_file(path: Path, proc: subprocess.Popen, poll: float, timeout: float = 120.0) -> None:
+    """Wait until ``path`` exists (a training process's checkpoint), and assert it does.
+
+    :param path: the file.
+    :param proc: the process writing it; waiting stops early if it exits.
+    :param poll: seconds between looks.
+    :param timeout: seconds at the most.
+    """
+    deadline = time.time() + timeout
+    while not path.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(poll)
+    assert path.exists()
