@@ -10,6 +10,7 @@ saved CSVs.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,6 +58,21 @@ class Item:
     plot: Callable[[Tables, Settings, Path], list[str]]
     claims: Callable[[Tables, Settings], list[Claim]]
     body: Callable[[Tables, Settings], str]
+
+    @classmethod
+    def of_module(cls, module: str, key: str, title: str, csvs: dict[str, str]) -> Item:
+        """The item whose four functions are the module's own ``data``, ``plot``, ``claims`` and ``body``.
+
+        Called at the end of an item module (``ITEM = Item.of_module(__name__, ...)``), so every item names
+        its functions the same way and registers only what differs: key, title and CSV files.
+
+        :param module: the item module's ``__name__`` (being imported: its functions are already defined).
+        :param key: CLI id.
+        :param title: section title.
+        :param csvs: ``{table name: CSV file name}``.
+        """
+        m = sys.modules[module]
+        return cls(key, title, csvs, data=m.data, plot=m.plot, claims=m.claims, body=m.body)
 
 
 @dataclass

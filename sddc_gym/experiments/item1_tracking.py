@@ -181,12 +181,6 @@ def body(tables: Tables, settings: Settings) -> str:
     )
 
 
-ITEM = Item(
-    key="1",
-    title="1. Almost-sure safety (Fig. 3a)",
-    csvs={"series": "fig3a_tracking_error.csv", "summary": "fig3a_summary.csv"},
-    data=data,
-    plot=plot,
-    claims=claims,
-    body=body,
+ITEM = Item.of_module(
+    __name__, key="1", title="1. Almost-sure safety (Fig. 3a)", csvs={"series": "fig3a_tracking_error.csv", "summary": "fig3a_summary.csv"}
 )

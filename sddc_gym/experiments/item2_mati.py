@@ -289,12 +289,9 @@ def body(tables: Tables, settings: Settings) -> str:
     )
 
 
-ITEM = Item(
+ITEM = Item.of_module(
+    __name__,
     key="2",
     title="2. Sufficient vs necessary MATI (Fig. 3b)",
     csvs={"mati": "fig3b_mati.csv", "search": "fig3b_search.csv", "constants": "fig3b_estimated_constants.csv"},
-    data=data,
-    plot=plot,
-    claims=claims,
-    body=body,
 )

@@ -175,12 +175,9 @@ def body(tables: Tables, settings: Settings) -> str:
     )
 
 
-ITEM = Item(
+ITEM = Item.of_module(
+    __name__,
     key="2b",
     title="2b. Bounded disturbance (Theorems 3.3 and 3.4)",
     csvs={"series": "disturbance_series.csv", "summary": "disturbance_summary.csv"},
-    data=data,
-    plot=plot,
-    claims=claims,
-    body=body,
 )

@@ -151,12 +151,6 @@ def body(tables: Tables, settings: Settings) -> str:
     )
 
 
-ITEM = Item(
-    key="3",
-    title="3. Branch-and-bound convergence (Fig. 4)",
-    csvs={"bounds": "fig4_bounds.csv", "summary": "fig4_summary.csv"},
-    data=data,
-    plot=plot,
-    claims=claims,
-    body=body,
+ITEM = Item.of_module(
+    __name__, key="3", title="3. Branch-and-bound convergence (Fig. 4)", csvs={"bounds": "fig4_bounds.csv", "summary": "fig4_summary.csv"}
 )

@@ -237,12 +237,9 @@ def body(tables: Tables, settings: Settings) -> str:
     )
 
 
-ITEM = Item(
+ITEM = Item.of_module(
+    __name__,
     key="4",
     title="4. Optimal policies against T (Fig. 5)",
     csvs={"T_sweep": "fig5_fig6a_T_sweep.csv", "violation": "fig5_violation_rate.csv"},
-    data=data,
-    plot=plot,
-    claims=claims,
-    body=body,
 )

@@ -197,12 +197,9 @@ def body(tables: Tables, settings: Settings) -> str:
     )
 
 
-ITEM = Item(
+ITEM = Item.of_module(
+    __name__,
     key="5",
     title="5. Co-design against separation (Fig. 6)",
     csvs={"fading": "fig6b_fading_sweep.csv", "T_sweep": "fig5_fig6a_T_sweep.csv"},
-    data=data,
-    plot=plot,
-    claims=claims,
-    body=body,
 )
