@@ -10,7 +10,9 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
-from typing import NoReturn
+from typing import NoReturn, TypeVar
+
+T = TypeVar("T", int, float)
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -71,6 +73,26 @@ def int_at_least(minimum: int) -> Callable[[str], int]:
         v = _int(text)
         if v < minimum:
             raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {v}")
+        return v
+
+    return parse
+
+
+def checked(convert: Callable[[str], T], ok: Callable[[T], bool], rule: str) -> Callable[[str], T]:
+    """``argparse`` type: ``convert(text)``, refused with ``must be RULE, got 'TEXT'`` if it fails or ``ok`` says no.
+
+    :param convert: ``int`` or ``float``.
+    :param ok: the rule as a test of the converted value.
+    :param rule: the rule in words, e.g. ``"a finite number >= 0"``.
+    """
+
+    def parse(text: str) -> T:
+        try:
+            v = convert(text)
+        except ValueError:
+            v = None
+        if v is None or not ok(v):
+            raise argparse.ArgumentTypeError(f"must be {rule}, got {text!r}")
         return v
 
     return parse

@@ -24,6 +24,8 @@ import numpy as np
 
 from ..certificate import PROFILE_NAMES
 from ..certificate.core import CERT_TOL
+from ..cli_support import checked
+from ..files import read_json
 from ..model import CodesignInstance
 from .separation import separation
 from .solver import SOLVE_METHODS, solve
@@ -35,26 +37,9 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-def _finite_nonneg(text: str) -> float:
-    """argparse type: a finite number >= 0."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}") from None
-    if not (math.isfinite(v) and v >= 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
-    return v
-
-
-def _nonneg_int(text: str) -> int:
-    """argparse type: an integer >= 0."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
-    return v
+#: ``argparse`` types of the limits: the message names the rule and the text given.
+_finite_nonneg = checked(float, lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")
+_nonneg_int = checked(int, lambda v: v >= 0, "an integer >= 0")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -100,20 +85,7 @@ def _clean(obj: Any) -> Any:
 
 
 def _load_policy(path: Path) -> tuple[Any, Any]:
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ValueError(f"policy: file not found: {path}") from None
-    except IsADirectoryError:
-        raise ValueError(f"policy: {path} is a directory, not a policy file") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"policy: {path} is not a UTF-8 text file") from None
-    except OSError as exc:
-        raise ValueError(f"policy: cannot read {path}: {exc.strerror}") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"policy: {path} is not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
-    except RecursionError:
-        raise ValueError(f"policy: {path} is nested too deeply to be a policy file") from None
+    data = read_json(path, "policy", "a policy file")
     if not isinstance(data, dict) or "forklift_policy" not in data or "power_policy" not in data:
         raise ValueError("policy: must be a JSON object with keys forklift_policy and power_policy")
     return data["forklift_policy"], data["power_policy"]

@@ -19,6 +19,7 @@ import numpy as np
 from .._validation import check_nonnegative_scalar, check_not_boolean, check_open_unit, check_positive
 from ..certificate import Certificate, NormMode, SafetyConstants, certificate_rows, check_norm, get_profile, mati
 from ..channel import SDDCChannel
+from ..files import read_json
 from ..forklift import FiniteMDP, check_policy, discounted_cost, occupation_measure
 
 #: Keys an instance file may carry (docs/model.md, section 7); "name"/"description"/"comment" are tolerated as metadata.
@@ -301,23 +302,7 @@ class CodesignInstance:
         """
         if isinstance(source, Mapping):
             return cls.from_dict(source, profile)
-        path = Path(source)
-        try:
-            text = path.read_text()
-        except FileNotFoundError:
-            raise ValueError(f"instance: file not found: {path}") from None
-        except IsADirectoryError:
-            raise ValueError(f"instance: {path} is a directory, not an instance file") from None
-        except UnicodeDecodeError:
-            raise ValueError(f"instance: {path} is not a UTF-8 text file") from None
-        except OSError as exc:
-            raise ValueError(f"instance: cannot read {path}: {exc.strerror}") from None
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"instance: {path} is not valid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
-        except RecursionError:
-            raise ValueError(f"instance: {path} is nested too deeply to be an instance file") from None
+        data = read_json(source, "instance", "an instance file")
         return cls.from_dict(data, profile)
 
 
