@@ -120,17 +120,14 @@ def _no_kwargs(instance: CodesignInstance, obs_mode: str, options: Any) -> dict[
     return {}
 
 
+def _certificate_rhs(instance: CodesignInstance, obs_mode: str) -> dict[str, Any]:
+    """What both certificate learners get, with or without the model: the right-hand side, the norm, the obs mode."""
+    return dict(threshold=instance.threshold, xi=instance.xi, norm=instance.norm, obs_mode=obs_mode)
+
+
 def _certificate_kwargs(instance: CodesignInstance, obs_mode: str, options: Any) -> dict[str, Any]:
     """The known-model certificate learner reads ``P``, ``theta`` and the right-hand side; costs and ``D0`` for its projection."""
-    kwargs: dict[str, Any] = dict(
-        **asdict(options),
-        transitions=instance.P,
-        outage=instance.theta,
-        threshold=instance.threshold,
-        xi=instance.xi,
-        norm=instance.norm,
-        obs_mode=obs_mode,
-    )
+    kwargs: dict[str, Any] = dict(**asdict(options), transitions=instance.P, outage=instance.theta, **_certificate_rhs(instance, obs_mode))
     if options.final_projection:
         cost = instance.mdp.cost[:, :, None] + float(instance.weight) * instance.channel.power_cost[None, None, :]
         kwargs.update(step_cost=cost, initial=instance.mdp.initial)
@@ -139,16 +136,8 @@ def _certificate_kwargs(instance: CodesignInstance, obs_mode: str, options: Any)
 
 def _model_free_kwargs(instance: CodesignInstance, obs_mode: str, options: Any) -> dict[str, Any]:
     """The model-free learner gets the sizes and the certificate's right-hand side, never ``P``, ``theta``, costs or ``D0``."""
-    return dict(
-        **asdict(options),
-        n_states=instance.n_states,
-        n_actions=instance.n_actions,
-        n_levels=instance.n_levels,
-        threshold=instance.threshold,
-        xi=instance.xi,
-        norm=instance.norm,
-        obs_mode=obs_mode,
-    )
+    sizes = dict(n_states=instance.n_states, n_actions=instance.n_actions, n_levels=instance.n_levels)
+    return dict(**asdict(options), **sizes, **_certificate_rhs(instance, obs_mode))
 
 
 def _no_env_kwargs(options: Any) -> dict[str, Any]:
