@@ -29,20 +29,13 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse
 import sys
+from functools import partial
 from pathlib import Path
-from typing import NoReturn
 
-from baselines.cli import OneLineParser, die, nonnegative_int, positive_float, positive_int
-from baselines.config.envs import OBS_MODES
-from sddc_gym.certificate import DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES
+from baselines.cli import OneLineParser, add_certificate_options, die, nonnegative_int, positive_int
 
-
-def fail(message: str) -> NoReturn:
-    """Print one ``evaluate.py: error: ...`` line and exit 2.
-
-    :param message: the error, naming the flag.
-    """
-    die("evaluate.py", message)
+#: ``fail(message)``: print one ``evaluate.py: error: message`` line (the message names the flag) and exit 2.
+fail = partial(die, "evaluate.py")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,27 +45,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--runs", type=Path, default=Path("runs"), help="train.py output root (default runs/; missing or empty: references only)"
     )
     p.add_argument("--episodes", type=positive_int, default=1000, help="Monte Carlo episodes per policy (default 1000, vectorised)")
-    p.add_argument(
-        "--profile",
-        choices=PROFILE_NAMES,
-        default=DEFAULT_PROFILE,
-        help="certificate profile (default proven; paper: the paper's constants and printed norm)",
-    )
-    p.add_argument(
-        "--T", type=positive_float, default=None, help="transmission interval in seconds (default: the profile's, proven 0.005, paper 0.05)"
-    )
-    p.add_argument("--norm", choices=NORM_MODES, default=None, help="certificate norm (default: the profile's)")
-    p.add_argument(
-        "--obs-mode",
-        choices=OBS_MODES,
-        default="forklift",
-        help="observation mode for the reference policies (runs use their own; default forklift)",
-    )
-    p.add_argument(
-        "--constants",
-        choices=("default", "estimated"),
-        default="default",
-        help="certificate constants: the profile's (default), or estimated on the arm (sampling, not a proof)",
+    add_certificate_options(
+        p,
+        norm_help="certificate norm (default: the profile's)",
+        obs_mode_help="observation mode for the reference policies (runs use their own; default forklift)",
     )
     p.add_argument("--out", type=Path, default=Path("results/eval"), help="output folder (default results/eval)")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="base seed of the episodes (default 0)")

@@ -34,21 +34,14 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse
 import sys
+from functools import partial
 from pathlib import Path
-from typing import NoReturn
 
-from baselines.cli import OneLineParser, check_writable, die, nonnegative_int, positive_float, positive_int
-from baselines.config.envs import OBS_MODES
+from baselines.cli import OneLineParser, add_certificate_options, check_writable, die, nonnegative_int, positive_int
 from baselines.learners.registry import ALGOS
-from sddc_gym.certificate import DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES
 
-
-def fail(message: str) -> NoReturn:
-    """Print one ``train.py: error: ...`` line and exit 2.
-
-    :param message: the error, naming the flag.
-    """
-    die("train.py", message)
+#: ``fail(message)``: print one ``train.py: error: message`` line (the message names the flag) and exit 2.
+fail = partial(die, "train.py")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -58,27 +51,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timesteps", type=positive_int, default=None, help="environment steps per run (default: the config's n_timesteps)")
     p.add_argument("--seeds", type=nonnegative_int, nargs="+", default=[0], help="one run per seed (default: 0)")
     p.add_argument("--n-envs", type=positive_int, default=None, help="parallel sub-envs per run (default: the config's n_envs)")
-    p.add_argument(
-        "--profile",
-        choices=PROFILE_NAMES,
-        default=DEFAULT_PROFILE,
-        help="certificate profile (default proven; paper: the paper's constants and printed norm)",
-    )
-    p.add_argument(
-        "--T", type=positive_float, default=None, help="transmission interval in seconds (default: the profile's, proven 0.005, paper 0.05)"
-    )
-    p.add_argument(
-        "--norm",
-        choices=NORM_MODES,
-        default=None,
-        help="certificate norm (default: the profile's; another norm drops the profile's bound level)",
-    )
-    p.add_argument("--obs-mode", choices=OBS_MODES, default="forklift", help="observation mode (default forklift: one-hot forklift state)")
-    p.add_argument(
-        "--constants",
-        choices=("default", "estimated"),
-        default="default",
-        help="certificate constants: the profile's (default), or estimated on the arm (sampling, not a proof)",
+    add_certificate_options(
+        p,
+        norm_help="certificate norm (default: the profile's; another norm drops the profile's bound level)",
+        obs_mode_help="observation mode (default forklift: one-hot forklift state)",
     )
     p.add_argument("--config", type=Path, default=None, help="YAML hyperparameter file (default baselines/configs/<algo>.yaml)")
     p.add_argument("--out", type=Path, default=Path("runs"), help="output root (default runs/)")

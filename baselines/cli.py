@@ -7,14 +7,54 @@ folder before any work.
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
 from pathlib import Path
 from typing import NoReturn
 
+from sddc_gym.certificate import DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES
 from sddc_gym.cli_support import OneLineParser, int_at_least, nonnegative_int, positive_float, positive_int
 
-__all__ = ["OneLineParser", "check_writable", "die", "int_at_least", "nonnegative_int", "one_line", "positive_float", "positive_int"]
+from .config.envs import OBS_MODES
+
+__all__ = [
+    "OneLineParser",
+    "add_certificate_options",
+    "check_writable",
+    "die",
+    "int_at_least",
+    "nonnegative_int",
+    "one_line",
+    "positive_float",
+    "positive_int",
+]
+
+
+def add_certificate_options(p: argparse.ArgumentParser, norm_help: str, obs_mode_help: str) -> None:
+    """``--profile``, ``--T``, ``--norm``, ``--obs-mode`` and ``--constants``, the same in ``train.py`` and ``evaluate.py``.
+
+    :param p: the parser.
+    :param norm_help: ``--norm``'s help (what another norm means differs between training and scoring).
+    :param obs_mode_help: ``--obs-mode``'s help (evaluate.py's applies to the reference policies only).
+    """
+    p.add_argument(
+        "--profile",
+        choices=PROFILE_NAMES,
+        default=DEFAULT_PROFILE,
+        help="certificate profile (default proven; paper: the paper's constants and printed norm)",
+    )
+    p.add_argument(
+        "--T", type=positive_float, default=None, help="transmission interval in seconds (default: the profile's, proven 0.005, paper 0.05)"
+    )
+    p.add_argument("--norm", choices=NORM_MODES, default=None, help=norm_help)
+    p.add_argument("--obs-mode", choices=OBS_MODES, default="forklift", help=obs_mode_help)
+    p.add_argument(
+        "--constants",
+        choices=("default", "estimated"),
+        default="default",
+        help="certificate constants: the profile's (default), or estimated on the arm (sampling, not a proof)",
+    )
 
 
 def check_writable(out: Path, flag: str = "--out") -> None:
