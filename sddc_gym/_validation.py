@@ -6,6 +6,7 @@ so that bad input never surfaces as a traceback from deep inside numpy or cvxpy.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -67,34 +68,49 @@ def check_not_boolean(value: Any, field: str) -> Any:
     return value
 
 
-def check_positive(value: float, field: str) -> float:
+def _checked_float(value: Any, field: str, ok: Callable[[float], bool], number: str, rule: str) -> float:
+    """``float(value)`` if ``ok`` holds for it; else one line naming the field.
+
+    :param value: the value.
+    :param field: its name.
+    :param ok: the range rule as a test (false for NaN).
+    :param number: what a non-number is told it must be, e.g. ``"a positive number"``.
+    :param rule: what an out-of-range number must do, e.g. ``"be a finite number > 0"``.
+    """
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f"{field}: must be a positive number, got {value!r}") from None
-    if not np.isfinite(v) or v <= 0.0:
-        raise ValueError(f"{field}: must be a finite number > 0, got {value!r}")
+        raise ValueError(f"{field}: must be {number}, got {value!r}") from None
+    if not ok(v):
+        raise ValueError(f"{field}: must {rule}, got {value!r}")
     return v
+
+
+def check_positive(value: float, field: str) -> float:
+    """A finite number ``> 0``.
+
+    :param value: the value.
+    :param field: its name, for the message.
+    """
+    return _checked_float(value, field, lambda v: bool(np.isfinite(v)) and v > 0.0, "a positive number", "be a finite number > 0")
 
 
 def check_nonnegative_scalar(value: float, field: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{field}: must be a number >= 0, got {value!r}") from None
-    if not np.isfinite(v) or v < 0.0:
-        raise ValueError(f"{field}: must be a finite number >= 0, got {value!r}")
-    return v
+    """A finite number ``>= 0``.
+
+    :param value: the value.
+    :param field: its name, for the message.
+    """
+    return _checked_float(value, field, lambda v: bool(np.isfinite(v)) and v >= 0.0, "a number >= 0", "be a finite number >= 0")
 
 
 def check_open_unit(value: float, field: str) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{field}: must be a number in (0, 1), got {value!r}") from None
-    if not (0.0 < v < 1.0):
-        raise ValueError(f"{field}: must lie in the open interval (0, 1), got {value!r}")
-    return v
+    """A number in ``(0, 1)``.
+
+    :param value: the value.
+    :param field: its name, for the message.
+    """
+    return _checked_float(value, field, lambda v: 0.0 < v < 1.0, "a number in (0, 1)", "lie in the open interval (0, 1)")
 
 
 def check_positive_int(value: Any, field: str) -> int:
