@@ -33,7 +33,7 @@ from .backend import BackendResult, gap_tolerance
 from .budget import Budget
 from .candidates import Candidate
 
-__all__ = ["NodeModel", "best_first", "gap_tolerance"]
+__all__ = ["NodeModel", "best_first", "bisect", "gap_tolerance"]
 
 NodeT = TypeVar("NodeT")
 SolT = TypeVar("SolT")
@@ -147,6 +147,22 @@ class _Search(Generic[NodeT, SolT]):
                 continue
             for child in children:
                 self.evaluate(child, lb, budget)
+
+
+def bisect(
+    lo: np.ndarray, hi: np.ndarray, index: int | tuple[int, ...], at: float
+) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """The two halves of the box ``[lo, hi]`` split at ``at`` in coordinate ``index`` (lower half first; new arrays).
+
+    :param lo: the box's lower corner.
+    :param hi: its upper corner.
+    :param index: the coordinate split (an entry of a multi-dimensional box: a tuple).
+    :param at: where, in ``[lo[index], hi[index]]``.
+    """
+    lower_hi, upper_lo = hi.copy(), lo.copy()
+    lower_hi[index] = at
+    upper_lo[index] = at
+    return (lo.copy(), lower_hi), (upper_lo, hi.copy())
 
 
 def best_first(

@@ -71,7 +71,7 @@ import numpy as np
 
 from ..model import CodesignInstance
 from .backend import BackendInput, BackendResult
-from .bnb import best_first, gap_tolerance
+from .bnb import best_first, bisect, gap_tolerance
 from .budget import Budget
 from .candidates import Candidate, candidate_from_pi
 from .flow_bounds import occupation_bounds
@@ -303,12 +303,7 @@ class GGPNodeModel:
         kb, idx, zmid = _branch_choice(pairs, (sol.x, sol.u), self.branching)
         lo, hi = pairs[kb]
         children = []
-        for side in (0, 1):
-            nlo, nhi = lo.copy(), hi.copy()
-            if side == 0:
-                nhi[idx] = zmid
-            else:
-                nlo[idx] = zmid
+        for nlo, nhi in bisect(lo, hi, idx, zmid):
             parts = list(node)
             parts[2 * kb], parts[2 * kb + 1] = nlo, nhi
             child = self.form.propagate(tuple(parts))

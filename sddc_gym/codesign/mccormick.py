@@ -49,7 +49,7 @@ import numpy as np
 from ..model import CodesignInstance
 from ._highs import PatternLP
 from .backend import BackendInput, BackendResult
-from .bnb import best_first
+from .bnb import best_first, bisect
 from .budget import Budget
 from .candidates import Candidate, candidate_from_pi, candidate_towards_least_outage
 from .exact import normalise_rows, policy_from_occupation
@@ -384,12 +384,7 @@ class McCormickModel:
         if self.rel.flow and sol.bound <= node.parent_bound + 1e-9 * (1.0 + abs(sol.bound)):
             v, bp = self._strong_branch(lo, hi, sol, (v, bp))
         children = []
-        for side in (0, 1):
-            clo, chi = lo.copy(), hi.copy()
-            if side == 0:
-                chi[v] = bp
-            else:
-                clo[v] = bp
+        for clo, chi in bisect(lo, hi, v, bp):
             if _propagate(self.rel, clo, chi):
                 children.append(_Box(clo, chi, sol.basis, sol.bound))
         return children
@@ -420,12 +415,7 @@ class McCormickModel:
                 break
             mid = 0.5 * (lo[v] + hi[v])
             score = np.inf
-            for side in (0, 1):
-                clo, chi = lo.copy(), hi.copy()
-                if side == 0:
-                    chi[v] = mid
-                else:
-                    clo[v] = mid
+            for clo, chi in bisect(lo, hi, v, mid):
                 if not _propagate(rel, clo, chi):
                     continue
                 out = self.bound(_Box(clo, chi, sol.basis), self.budget)
