@@ -13,6 +13,7 @@ between steps, so a spent budget returns the best pair found so far:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize
@@ -40,6 +41,27 @@ __all__ = [
     "improve_by_outage",
     "polish",
 ]
+
+
+def pair_json(result: Any) -> dict[str, Any]:
+    """The docs/model.md, section 7 keys every oracle result shares: the policy pair and its certificate.
+
+    :param result: a :class:`~.solver.SolveResult` or a :class:`~.separation.DesignResult`.
+    :return: ``forklift_policy`` and ``power_policy`` (nested lists, ``None`` when infeasible), ``kappa``, ``xi``,
+        ``threshold`` and ``bound``, in that order.
+    """
+
+    def arr(a: Any) -> Any:
+        return None if a is None else np.asarray(a).tolist()
+
+    return {
+        "forklift_policy": arr(result.forklift_policy),
+        "power_policy": arr(result.power_policy),
+        "kappa": result.kappa,
+        "xi": result.xi,
+        "threshold": result.threshold,
+        "bound": result.bound,
+    }
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..certificate.core import CERT_TOL
 from ..model import CodesignInstance
+from .candidates import pair_json
 from .exact import best_response_power, mdp_optimum, normalise_rows, row_kind, solve_lp
 
 
@@ -48,17 +49,7 @@ class DesignResult:
 
     def to_json_dict(self) -> dict[str, Any]:
         """JSON object with the docs/model.md, section 7 keys."""
-        arr = lambda a: None if a is None else np.asarray(a).tolist()  # noqa: E731
-        return {
-            "status": self.status,
-            "cost": self.cost,
-            "forklift_policy": arr(self.forklift_policy),
-            "power_policy": arr(self.power_policy),
-            "kappa": self.kappa,
-            "xi": self.xi,
-            "threshold": self.threshold,
-            "bound": self.bound,
-        }
+        return {"status": self.status, "cost": self.cost, **pair_json(self)}
 
 
 @dataclass(frozen=True)

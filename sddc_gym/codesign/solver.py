@@ -12,7 +12,7 @@ from ..certificate.core import CERT_TOL
 from ..model import CodesignInstance
 from .backend import NOT_STARTED, Backend, BackendInput, BackendResult
 from .budget import Budget
-from .candidates import Candidate, candidate_from_pi, candidate_towards_least_outage, improve_by_outage, polish
+from .candidates import Candidate, candidate_from_pi, candidate_towards_least_outage, improve_by_outage, pair_json, polish
 from .exact import least_kappa, mdp_optimum, row_kind
 
 #: The concrete backends (each with a certified lower bound); see :data:`BACKENDS`.
@@ -73,21 +73,12 @@ class CodesignResult:
 
     def to_json_dict(self) -> dict[str, Any]:
         """The docs/model.md, section 7 ``solve`` object (plus a few extra keys)."""
-
-        def arr(a):
-            return None if a is None else np.asarray(a).tolist()
-
         return {
             "status": self.status,
             "cost": self.cost,
             "lower_bound": self.lower_bound,
             "gap": self.gap,
-            "forklift_policy": arr(self.forklift_policy),
-            "power_policy": arr(self.power_policy),
-            "kappa": self.kappa,
-            "xi": self.xi,
-            "threshold": self.threshold,
-            "bound": self.bound,
+            **pair_json(self),
             "nodes": self.nodes,
             "seconds": self.seconds,
             "method": self.method,
