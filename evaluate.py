@@ -32,7 +32,7 @@ import sys
 from functools import partial
 from pathlib import Path
 
-from baselines.cli import OneLineParser, add_certificate_options, die, nonnegative_int, positive_int
+from baselines.cli import OneLineParser, add_certificate_options, certificate_choice, die, nonnegative_int, positive_int
 
 #: ``fail(message)``: print one ``evaluate.py: error: message`` line (the message names the flag) and exit 2.
 fail = partial(die, "evaluate.py")
@@ -96,16 +96,12 @@ def main(argv: list[str] | None = None) -> int:
         summary = evaluate_all(
             args.runs,
             args.out,
-            args.T,
-            args.obs_mode,
-            args.episodes,
-            args.seed,
-            args.curve_episodes,
-            args.batch,
+            episodes=args.episodes,
+            seed=args.seed,
+            curve_episodes=args.curve_episodes,
+            batch=args.batch,
             progress=not args.no_progress,
-            constants=args.constants,
-            profile=args.profile,
-            norm=args.norm,
+            **certificate_choice(args),
             backend=args.backend,
             address=args.address,
             workers=args.workers,

@@ -37,7 +37,7 @@ import sys
 from functools import partial
 from pathlib import Path
 
-from baselines.cli import OneLineParser, add_certificate_options, check_writable, die, nonnegative_int, positive_int
+from baselines.cli import OneLineParser, add_certificate_options, certificate_choice, check_writable, die, nonnegative_int, positive_int
 from baselines.learners.registry import ALGOS
 
 #: ``fail(message)``: print one ``train.py: error: message`` line (the message names the flag) and exit 2.
@@ -130,14 +130,10 @@ def main(argv: list[str] | None = None) -> int:
             out=str(args.out),
             timesteps=args.timesteps,
             n_envs=args.n_envs,
-            T=args.T,
-            obs_mode=args.obs_mode,
             config_path=None if args.config is None else str(args.config),
             checkpoint_freq=args.checkpoint_freq,
             progress=not args.no_progress,
-            constants=args.constants,
-            profile=args.profile,
-            norm=args.norm,
+            **certificate_choice(args),
             resume=args.resume,
             overwrite=args.overwrite,
         )

@@ -11,7 +11,7 @@ import argparse
 import os
 import sys
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from sddc_gym.certificate import DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES
 from sddc_gym.cli_support import OneLineParser, int_at_least, nonnegative_int, positive_float, positive_int
@@ -21,6 +21,7 @@ from .config.envs import OBS_MODES
 __all__ = [
     "OneLineParser",
     "add_certificate_options",
+    "certificate_choice",
     "check_writable",
     "die",
     "int_at_least",
@@ -55,6 +56,15 @@ def add_certificate_options(p: argparse.ArgumentParser, norm_help: str, obs_mode
         default="default",
         help="certificate constants: the profile's (default), or estimated on the arm (sampling, not a proof)",
     )
+
+
+def certificate_choice(args: argparse.Namespace) -> dict[str, Any]:
+    """The values of :func:`add_certificate_options`'s options, as the keywords ``RunSpec`` and ``evaluate_all`` take.
+
+    :param args: the parsed command line.
+    :return: ``T``, ``obs_mode``, ``constants``, ``profile`` and ``norm``.
+    """
+    return dict(T=args.T, obs_mode=args.obs_mode, constants=args.constants, profile=args.profile, norm=args.norm)
 
 
 def check_writable(out: Path, flag: str = "--out") -> None:
