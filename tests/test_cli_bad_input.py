@@ -85,50 +85,47 @@ def test_unwritable_out_is_one_line_exit_2(prog, where, tmp_path, capsys) -> Non
     _one_error_line(capsys, prog, "--out")
 
 
-@pytest.mark.parametrize(
-    "extra,flag",
-    [
-        (["--timesteps", "-5"], "--timesteps"),
-        (["--timesteps", "abc"], "--timesteps"),
-        (["--seeds", "-1"], "--seeds"),
-        (["--seeds", "0", "0"], "--seeds"),
-        (["--workers", "0"], "--workers"),
-        (["--n-envs", "0"], "--n-envs"),
-        (["--checkpoint-freq", "-1"], "--checkpoint-freq"),
-        (["--T", "nan"], "--T"),
-        (["--T", "inf"], "--T"),
-        (["--T", "0"], "--T"),
-        (["--T", "-0.1"], "--T"),
-        (["--algo", "nope"], "--algo"),
-        (["--resume", "--overwrite"], "--resume"),
+#: Bad flags and their values; the one error line names the first word, the flag.
+BAD_FLAGS = {
+    "train.py": [
+        ["--timesteps", "-5"],
+        ["--timesteps", "abc"],
+        ["--seeds", "-1"],
+        ["--seeds", "0", "0"],
+        ["--workers", "0"],
+        ["--n-envs", "0"],
+        ["--checkpoint-freq", "-1"],
+        ["--T", "nan"],
+        ["--T", "inf"],
+        ["--T", "0"],
+        ["--T", "-0.1"],
+        ["--algo", "nope"],
+        ["--resume", "--overwrite"],
     ],
-)
-def test_train_bad_flags_are_one_line_exit_2(extra, flag, tmp_path, capsys) -> None:
-    with pytest.raises(SystemExit) as exc:
-        train.main([*TINY, "--out", str(tmp_path / "runs"), *extra])
-    assert exc.value.code == 2
-    _one_error_line(capsys, "train.py", flag)
+    "evaluate.py": [
+        ["--episodes", "0"],
+        ["--episodes", "1"],
+        ["--episodes", "x"],
+        ["--T", "nan"],
+        ["--T", "0"],
+        ["--workers", "0"],
+        ["--batch", "0"],
+        ["--seed", "-1"],
+        ["--curve-episodes", "-3"],
+    ],
+}
 
 
-@pytest.mark.parametrize(
-    "extra,flag",
-    [
-        (["--episodes", "0"], "--episodes"),
-        (["--episodes", "1"], "--episodes"),
-        (["--episodes", "x"], "--episodes"),
-        (["--T", "nan"], "--T"),
-        (["--T", "0"], "--T"),
-        (["--workers", "0"], "--workers"),
-        (["--batch", "0"], "--batch"),
-        (["--seed", "-1"], "--seed"),
-        (["--curve-episodes", "-3"], "--curve-episodes"),
-    ],
-)
-def test_evaluate_bad_flags_are_one_line_exit_2(extra, flag, tmp_path, capsys) -> None:
+@pytest.mark.parametrize("prog,extra", [(prog, extra) for prog, cases in BAD_FLAGS.items() for extra in cases])
+def test_bad_flags_are_one_line_exit_2(prog, extra, tmp_path, capsys) -> None:
+    if prog == "train.py":
+        main, argv = train.main, [*TINY, "--out", str(tmp_path / "runs")]
+    else:
+        main, argv = evaluate.main, [*EVAL, "--runs", str(tmp_path / "none"), "--out", str(tmp_path / "eval")]
     with pytest.raises(SystemExit) as exc:
-        evaluate.main([*EVAL, "--runs", str(tmp_path / "none"), "--out", str(tmp_path / "eval"), *extra])
+        main([*argv, *extra])
     assert exc.value.code == 2
-    _one_error_line(capsys, "evaluate.py", flag)
+    _one_error_line(capsys, prog, extra[0])
 
 
 def test_evaluate_reports_each_broken_run_in_one_line_and_scores_the_others(tmp_path, capsys) -> None:
