@@ -36,6 +36,8 @@ DPI = 110
 Tables = dict[str, pd.DataFrame]
 #: ``(claim, verdict, evidence)``, one row of the report's claims table.
 Claim = tuple[str, str, str]
+#: A column of :func:`md_table`: ``(key, header)``, or a key of :data:`HEADERS` alone.
+Column = str | tuple[str, str]
 
 
 @dataclass(frozen=True)
@@ -126,19 +128,37 @@ def cell(text: str) -> str:
     return str(text).replace("|", "\\|")
 
 
-def md_table(rows: pd.DataFrame | Sequence[dict[str, Any]], columns: Sequence[tuple[str, str]], digits: int = 4) -> str:
+#: The header of each column several items' tables show (the oracle's result and the reference), written once:
+#: a table names such a column by its key alone.
+HEADERS: dict[str, str] = {
+    "reference": "reference",
+    "norm": "norm",
+    "T": "T",
+    "xi": "xi(T)",
+    "status": "status",
+    "cost": "J*",
+    "kappa": "kappa",
+    "stay_s1": "Pr(stay|s1)",
+    "stay_s2": "Pr(stay|s2)",
+    "pH_s1": "Pr(pH|s1)",
+    "pH_s2": "Pr(pH|s2)",
+}
+
+
+def md_table(rows: pd.DataFrame | Sequence[dict[str, Any]], columns: Sequence[Column], digits: int = 4) -> str:
     """A markdown table.
 
     :param rows: a DataFrame or one dict per row (missing keys and NaN print as ``-``).
-    :param columns: ``(key, header)`` pairs.
+    :param columns: ``(key, header)`` pairs, or a key of :data:`HEADERS` alone (its shared header).
     :param digits: significant digits of numbers.
     """
+    pairs = [(c, HEADERS[c]) if isinstance(c, str) else c for c in columns]
     records = rows.to_dict("records") if isinstance(rows, pd.DataFrame) else rows
-    head = "| " + " | ".join(cell(h) for _, h in columns) + " |"
-    sep = "| " + " | ".join("---" for _ in columns) + " |"
+    head = "| " + " | ".join(cell(h) for _, h in pairs) + " |"
+    sep = "| " + " | ".join("---" for _ in pairs) + " |"
     lines = [head, sep]
     for r in records:
-        lines.append("| " + " | ".join(cell(fmt(r.get(k), digits)) for k, _ in columns) + " |")
+        lines.append("| " + " | ".join(cell(fmt(r.get(k), digits)) for k, _ in pairs) + " |")
     return "\n".join(lines)
 
 

@@ -10,7 +10,7 @@ import pandas as pd
 
 from ..certificate import get_profile, kappa, mati
 from ..simulation import PathBundle
-from .common import Claim, Item, Tables, fmt, kappa_args, md_table, run_paths, save_figure
+from .common import Claim, Column, Item, Tables, fmt, kappa_args, md_table, run_paths, save_figure
 from .montecarlo import bar, window_stats
 from .settings import PROFILE, REFERENCES, Settings
 
@@ -157,8 +157,8 @@ def body(tables: Tables, settings: Settings) -> str:
     :param tables: from :func:`data`.
     :param settings: sizes.
     """
-    cols = [
-        ("reference", "reference"),
+    cols: list[Column] = [
+        "reference",
         ("env0", "envelope at t=0"),
         ("env_last", f"envelope, last {settings.window:g} s"),
         ("mean_last", f"mean abs(x)_inf, last {settings.window:g} s"),

@@ -12,7 +12,7 @@ import pandas as pd
 from ..arm import ArmParameters
 from ..certificate import SafetyConstants, get_profile, kappa, mati
 from ..certificate.estimate import estimate_constants
-from .common import Claim, Item, Tables, fmt, kappa_args, md_table, monotone, run_paths, save_figure
+from .common import Claim, Column, Item, Tables, fmt, kappa_args, md_table, monotone, run_paths, save_figure
 from .montecarlo import TrialOutcome, bar, converge_test, necessary_mati, settle_test
 from .settings import CONSTANT, NORMS, PROFILE, SINUSOID, Settings
 
@@ -251,9 +251,9 @@ def body(tables: Tables, settings: Settings) -> str:
     :param settings: grids.
     """
     est = tables["constants"].iloc[0]
-    cols = [
-        ("stay_s1", "Pr(stay|s1)"),
-        ("stay_s2", "Pr(stay|s2)"),
+    cols: list[Column] = [
+        "stay_s1",
+        "stay_s2",
         ("kappa_aggregated", "kappa (aggr.)"),
         ("kappa_paper", "kappa (paper)"),
         ("Ts_aggregated", "T_s paper const."),

@@ -8,7 +8,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from .common import Claim, Item, Tables, fmt, md_table, run_paths, save_figure
+from .common import Claim, Column, Item, Tables, fmt, md_table, run_paths, save_figure
 from .montecarlo import bar, window_stats
 from .settings import REFERENCES, Settings
 
@@ -154,8 +154,8 @@ def body(tables: Tables, settings: Settings) -> str:
     :param tables: from :func:`data`.
     :param settings: sizes.
     """
-    cols = [
-        ("reference", "reference"),
+    cols: list[Column] = [
+        "reference",
         ("M_w", "M_w"),
         ("mean_prev", "E abs(x)_inf, window before"),
         ("mean_last", f"E abs(x)_inf, last {settings.window:g} s"),

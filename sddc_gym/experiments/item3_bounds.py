@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from ..codesign import METHODS, solve
-from .common import Claim, Item, Tables, fmt, md_table, monotone, oracle_instance, save_figure
+from .common import Claim, Column, Item, Tables, fmt, md_table, monotone, oracle_instance, save_figure
 from .montecarlo import bar
 from .settings import NORMS, PROFILE, Settings
 
@@ -126,11 +126,11 @@ def body(tables: Tables, settings: Settings) -> str:
     :param tables: from :func:`data`.
     :param settings: ``bnb_T``, gap.
     """
-    cols = [
-        ("norm", "norm"),
+    cols: list[Column] = [
+        "norm",
         ("method", "method"),
-        ("status", "status"),
-        ("cost", "J*"),
+        "status",
+        "cost",
         ("lower_bound", "LB"),
         ("gap", "gap"),
         ("iterations", "iterations"),
@@ -138,9 +138,9 @@ def body(tables: Tables, settings: Settings) -> str:
         ("seconds", "seconds"),
         ("eps", "eps floor"),
         ("pi_stay_s2", "Pr(stay|s2)"),
-        ("pH_s2", "Pr(pH|s2)"),
-        ("kappa", "kappa"),
-        ("xi", "xi(T)"),
+        "pH_s2",
+        "kappa",
+        "xi",
     ]
     return (
         f'`solve(paper_instance(T={settings.bnb_T:g}, norm, profile="{PROFILE}"), method=m, rel_gap={settings.rel_gap:g})` '

@@ -11,7 +11,7 @@ import pandas as pd
 from ..arm import LoopConfig
 from ..codesign import solve
 from ..simulation import simulate_statistics
-from .common import Claim, Item, Tables, fmt, md_table, monotone, numeric, oracle_instance, paper_problem, save_figure
+from .common import Claim, Column, Item, Tables, fmt, md_table, monotone, numeric, oracle_instance, paper_problem, save_figure
 from .oracle import shared_T_sweep
 from .settings import NORMS, PROFILE, VIOLATION_T, Settings
 
@@ -193,28 +193,28 @@ def body(tables: Tables, settings: Settings) -> str:
     :param tables: from :func:`data`.
     :param settings: ``T_sweep``, gap.
     """
-    cols = [
-        ("norm", "norm"),
-        ("T", "T"),
-        ("xi", "xi(T)"),
-        ("status", "status"),
-        ("cost", "J*"),
-        ("stay_s1", "Pr(stay|s1)"),
-        ("stay_s2", "Pr(stay|s2)"),
-        ("pH_s1", "Pr(pH|s1)"),
-        ("pH_s2", "Pr(pH|s2)"),
-        ("kappa", "kappa"),
+    cols: list[Column] = [
+        "norm",
+        "T",
+        "xi",
+        "status",
+        "cost",
+        "stay_s1",
+        "stay_s2",
+        "pH_s1",
+        "pH_s2",
+        "kappa",
         ("active", "active"),
         ("d_s2", "d(s2)"),
     ]
-    v_cols = [
-        ("norm", "norm"),
-        ("T", "T"),
-        ("status", "status"),
-        ("kappa", "kappa"),
-        ("xi", "xi(T)"),
-        ("stay_s2", "Pr(stay|s2)"),
-        ("pH_s2", "Pr(pH|s2)"),
+    v_cols: list[Column] = [
+        "norm",
+        "T",
+        "status",
+        "kappa",
+        "xi",
+        "stay_s2",
+        "pH_s2",
         ("violation_rate", "episodes leaving the safe set"),
         ("late_mean", "E abs(x)_inf, late"),
     ]

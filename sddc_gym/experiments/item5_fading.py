@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from ..channel import paper_channel
-from .common import Claim, Item, Tables, fmt, md_table, monotone, numeric, oracle_instance, save_figure
+from .common import Claim, Column, Item, Tables, fmt, md_table, monotone, numeric, oracle_instance, save_figure
 from .montecarlo import bar
 from .oracle import shared_T_sweep, solve_point, with_fading
 from .settings import NORMS, Settings
@@ -162,8 +162,8 @@ def body(tables: Tables, settings: Settings) -> str:
     :param tables: from :func:`data`.
     :param settings: grids.
     """
-    cols = [
-        ("norm", "norm"),
+    cols: list[Column] = [
+        "norm",
         ("sweep", "sweep"),
         ("points", "points"),
         ("both_feasible", "both feasible"),
@@ -174,10 +174,10 @@ def body(tables: Tables, settings: Settings) -> str:
         ("sep_infeasible_from", "separation infeasible from"),
         ("co_infeasible_from", "co-design infeasible from"),
     ]
-    th_cols = [
-        ("norm", "norm"),
+    th_cols: list[Column] = [
+        "norm",
         ("theta_s2_pH", "theta(s2,pH)"),
-        ("T", "T"),
+        "T",
         ("status", "co-design"),
         ("cost", "J co-design"),
         ("sep_status", "separation"),
