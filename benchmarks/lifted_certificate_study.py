@@ -205,11 +205,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--T", type=float, nargs="+", default=[0.005, 0.01, 0.02])
     p.add_argument("--kappa", type=float, nargs="+", default=[0.0, 0.1, 0.3, 0.5])
     p.add_argument("--region", type=float, nargs="+", default=[0.5, 0.25, 0.125], help="region radii for L_rho")
+    p.add_argument("--samples", type=int, default=400_000, help="points sampled per region for L_rho")
     p.add_argument("--out", type=Path, default=Path("results/lifted"))
     args = p.parse_args(argv)
     warnings.filterwarnings("ignore", module="cvxpy")
     decays = np.array([0.97, 0.98, 0.99, 0.995, 0.998])
-    gains = {0.0: 0.0, **{r: sampled_remainder_gain(r) for r in args.region}}
+    gains = {0.0: 0.0, **{r: sampled_remainder_gain(r, args.samples) for r in args.region}}
     rows = []
     for T in args.T:
         for region, gain in gains.items():

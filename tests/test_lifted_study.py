@@ -1,0 +1,58 @@
+"""Smoke test of benchmarks/lifted_certificate_study.py (docs/certificate.md, section 11): its maths and one tiny run."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import scipy.linalg
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _study():
+    spec = importlib.util.spec_from_file_location("lifted_study", ROOT / "benchmarks" / "lifted_certificate_study.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod  # dataclasses look their module up there
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_lifted_interval_map_is_the_matrix_exponential_and_the_drift_its_integral():
+    study = _study()
+    T = 0.02
+    np.testing.assert_allclose(study.phi(T), scipy.linalg.expm(study.A * T), atol=1e-14)
+    # The drift from its definition, integrated by an independent ODE step of the held loop:
+    # eh' = -(qd_d, qdd_d), x' = [x_v; -Kp eh_q - Kd eh_v], from zero, phase 0 -> G(T) @ (1, 0).
+    n = 4000
+    dt = T / n
+    xi = np.zeros(4)
+    for i in range(n):  # midpoint rule on the exact linear ODE with the time-varying input
+        t = (i + 0.5) * dt
+        w = study._drift_rate(t) @ np.array([1.0, 0.0])
+        xi = xi + dt * (study.A @ (xi + 0.5 * dt * (study.A @ xi + study.B_W @ w)) + study.B_W @ w)
+    np.testing.assert_allclose(study.drift(T, n=4000) @ np.array([1.0, 0.0]), xi, rtol=1e-5, atol=1e-10)
+
+
+def test_lifted_study_runs_and_the_linear_bound_covers_the_delivered_steady_state(tmp_path):
+    study = _study()
+    assert study.main(["--T", "0.02", "--kappa", "0.0", "--region", "0.5", "--samples", "20000", "--out", str(tmp_path)]) == 0
+    rows = (tmp_path / "lifted.csv").read_text().splitlines()
+    assert rows[0] == "T,region,L_rho_sampled,kappa,B" and len(rows) == 3
+    linear = float(rows[1].split(",")[-1])
+    # With every packet delivered the linear lifted loop has a periodic steady state; its peak |x|_inf
+    # (simulated here over 20 s, past the transient) must lie under the bound the study reports.
+    T = 0.02
+    G = study.drift(T, n=200)
+    xi = np.zeros(4)
+    peak = 0.0
+    for k in range(1000):
+        xi = study.J_DELIVERED @ xi
+        phase = study.OMEGA * k * T
+        xi = study.phi(T) @ xi + G @ np.array([np.cos(phase), np.sin(phase)])
+        if k > 500:
+            peak = max(peak, float(np.abs(xi[:2]).max()))
+    assert 0.0 < peak <= linear
