@@ -13,6 +13,9 @@ Writes <out>/summary.json, summary.csv, costs.png and learning_curves.png (check
 A missing or empty --runs scores the references alone. An interrupted run is scored from its
 newest checkpoint; one whose writer was killed (manifest still running, lock of a process that is
 gone) is marked "interrupted (stale lock)".
+Nothing in a run folder runs code: each policy is rebuilt from the run's config.yaml and only the
+zip's policy.pth is read (torch weights-only; the zip's pickled data is never read); a zip whose
+weights do not fit is skipped with a problem line. --trust-pickles loads whole SB3 zips instead.
 Per-run work (scoring, learning curve) can run in parallel: --workers N local processes, or
 --backend ray (a local Ray with --workers CPUs, or the cluster at --address; the ray extra);
 same seeds, same numbers as the sequential default.
@@ -72,6 +75,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=1,
         help="runs scored in parallel (processes, or CPUs of the local Ray; default 1: in this process)",
     )
+    p.add_argument(
+        "--trust-pickles",
+        action="store_true",
+        help="load the runs' model zips with SB3's load, which unpickles the objects inside (a pickle can run any "
+        "code: only for run folders you trust); default: rebuild each policy from its config.yaml, read weights only",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     return p
 
@@ -86,6 +95,14 @@ def main(argv: list[str] | None = None) -> int:
         fail(f"--curve-episodes: must be 0 or >= 2, got {args.curve_episodes}")
     if args.runs.exists() and not args.runs.is_dir():
         fail(f"--runs: {args.runs} is not a folder")
+    from baselines.jobs.ray_backend import check_backend, probe_address
+
+    try:
+        check_backend(args.backend, args.address)
+        if args.address is not None:
+            probe_address(args.address)  # before any work: an unreachable cluster is one line within 30 s
+    except ValueError as exc:
+        fail(str(exc))
     import torch
 
     torch.set_num_threads(1)
@@ -105,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
             backend=args.backend,
             address=args.address,
             workers=args.workers,
+            trust_pickles=args.trust_pickles,
         )
     except ValueError as exc:
         fail(str(exc))

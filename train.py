@@ -12,7 +12,9 @@ time; a lock from another host is treated as live); an existing run is never rep
 --overwrite. A resume point (model + RNG, env, monitor and algorithm state) is saved at every
 rollout boundary: --resume continues an interrupted or killed run from the newest one, with the
 same final weights as a run never stopped (same seed and --timesteps), monitor.csv and
-TensorBoard cut back to it first. Ctrl-C finishes the rollout in progress, saves a resume point,
+TensorBoard cut back to it first. Nothing read from a run folder is unpickled: --resume rebuilds the
+model from the run's config and reads only its weights (torch weights-only) and the code-free resume
+state; what only a pickle could restore is refused in one line unless --trust-pickles. Ctrl-C finishes the rollout in progress, saves a resume point,
 marks the run interrupted and exits 130.
 Config: baselines/configs/<algo>.yaml (SB3 hyperparams: and the learner: options; unknown keys are
 one-line errors; docs/baselines.md lists the defaults); gamma is forced to alpha = 0.8.
@@ -79,6 +81,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="continue unfinished runs exactly from their newest resume point (monitor and TensorBoard cut back to it, then appended)",
     )
     p.add_argument("--overwrite", action="store_true", help="replace existing runs (finished, interrupted or stale)")
+    p.add_argument(
+        "--trust-pickles",
+        action="store_true",
+        help="let --resume unpickle what only a pickle can restore (a resume state of an older version, a checkpoint "
+        "without a resume point); a pickle can run any code: only for run folders you trust",
+    )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
     return p
 
@@ -91,17 +99,19 @@ def main(argv: list[str] | None = None) -> int:
         fail(f"--seeds: must be distinct non-negative integers, got {args.seeds}")
     if args.resume and args.overwrite:
         fail("--resume and --overwrite: choose one")
-    from baselines.config.envs import certifiable, make_instance
-    from baselines.config.schema import load_config
-    from baselines.jobs.ray_backend import check_backend
-    from baselines.jobs.training import RunSpec, check_run_dir, train_many
-    from baselines.learners.registry import check_hyperparams, learner
-    from sddc_gym.codesign import least_kappa
+    from baselines.jobs.ray_backend import check_backend, probe_address
 
     try:
         check_backend(args.backend, args.address)
+        if args.address is not None:
+            probe_address(args.address)  # before any folder and the heavy imports: an unreachable cluster is one line within 30 s
     except ValueError as exc:
         fail(str(exc))
+    from baselines.config.envs import certifiable, make_instance
+    from baselines.config.schema import load_config
+    from baselines.jobs.training import RunSpec, check_run_dir, train_many
+    from baselines.learners.registry import check_hyperparams, learner
+    from sddc_gym.codesign import least_kappa
 
     try:
         check_writable(args.out)
@@ -136,6 +146,7 @@ def main(argv: list[str] | None = None) -> int:
             **certificate_choice(args),
             resume=args.resume,
             overwrite=args.overwrite,
+            trust_pickles=args.trust_pickles,
         )
         for s in args.seeds
     ]

@@ -32,7 +32,7 @@ def local_ray():
     except Exception as exc:  # noqa: BLE001 - sandbox without the resources Ray needs
         pytest.skip(f"Ray cannot start in this sandbox: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
     yield ray
-    ray.shutdown()
+    ray_backend.stop_ray()
 
 
 def _files(root: Path) -> list[str]:

@@ -81,6 +81,7 @@ def run_job(run: Run, **scoring: Any) -> RunJob:
         obs_mode=run.obs_mode,
         extra=extra,
         checkpoints=tuple((int(n), str(p.resolve())) for n, p in run.checkpoints()),
+        run_config=dict(run.config),
         **scoring,
     )
 
@@ -234,6 +235,7 @@ def evaluate_all(
     backend: str = "process",
     address: str | None = None,
     workers: int = 1,
+    trust_pickles: bool = False,
 ) -> dict[str, Any]:
     """Evaluate, write ``summary.json``, ``summary.csv``, ``costs.png`` and ``learning_curves.png``.
 
@@ -257,6 +259,8 @@ def evaluate_all(
     :param backend: where the runs are scored, ``"process"`` or ``"ray"`` (see :func:`~baselines.jobs.ray_backend.run_tasks`).
     :param address: Ray cluster address (``None``: a local Ray); only with ``"ray"``.
     :param workers: runs scored at a time (processes, or CPUs of the local Ray).
+    :param trust_pickles: load the runs' zips with SB3's ``load`` (unpickles objects: can run code); by
+        default each policy is rebuilt from its run's ``config.yaml`` and only its weights are read.
     :return: the summary object (``problems``: one line per run that could not be scored; ``complete``:
         false in the incremental ``summary.json`` written after every policy).
     """
@@ -282,6 +286,7 @@ def evaluate_all(
         seed=seed,
         batch=batch,
         curve_episodes=curve_episodes,
+        trust_pickles=trust_pickles,
     )
     header = summary_header(
         instance, refs, profile, constants, certifiable=ok, largest_certifiable_T=T_max, episodes=episodes, seed=seed, obs_mode=obs_mode

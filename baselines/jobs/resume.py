@@ -4,10 +4,17 @@ continued from it is bit-identical to a run that was never stopped.
 A *resume point* is taken at a rollout boundary (after ``train()``, before the next rollout's
 first step) and is a pair under ``<run>/resume/``: ``model_<steps>_steps.zip`` (SB3 save: policy,
 optimizer, ``num_timesteps``, ``_n_updates``, schedules, ...) and ``model_<steps>_steps.state``
-(pickled :func:`capture_state`: the continuation's inputs SB3 does not save or that its
-``load`` overwrites). The manifest lists the complete pairs (``resume_points``, with the
+(:func:`capture_state`: the continuation's inputs SB3 does not save or that its ``load``
+overwrites, in the code-free format of :mod:`baselines.jobs.codefree`: an ``.npz`` with a JSON
+tree, no pickles). The manifest lists the complete pairs (``resume_points``, with the
 monitor CSV's byte size and the TensorBoard step at that moment); a pair missing either file is
 ignored.
+
+Resuming never unpickles: the model is rebuilt from the run's config and seed (as a new run is)
+and the zip's ``policy.pth`` / ``policy.optimizer.pth`` are read with torch's weights-only loader
+(:func:`load_resume_model`); everything else SB3's ``load`` would take from the zip's pickled
+``data`` member is in the state file. A state file of version 1 (a pickle) is read only with
+``trust_pickles``.
 
 What :func:`capture_state` holds:
 
@@ -29,7 +36,6 @@ from __future__ import annotations
 
 import copy
 import io
-import pickle
 import random
 import re
 import struct
@@ -45,9 +51,12 @@ from stable_baselines3.common.logger import TensorBoardOutputFormat
 
 from sddc_gym.files import atomic_write_bytes
 
-from .runs import write_manifest
+from .codefree import dump_tree, load_tree
+from .runs import unvouch, vouch, write_manifest
 
-STATE_VERSION = 1
+STATE_VERSION = 2
+#: State versions :func:`restore_state` reads (1: the pickled format, read only with ``trust_pickles``).
+READABLE_VERSIONS = (1, 2)
 RESUME_DIR = "resume"
 _STEPS = re.compile(r"model_(\d+)_steps\.")
 _MODEL_ATTRS = ("num_timesteps", "_n_updates", "_episode_num", "_last_episode_starts", "_last_original_obs", "_current_progress_remaining")
@@ -200,8 +209,9 @@ def restore_state(model: Any, state: dict[str, Any]) -> None:
     :param state: the saved state.
     :raises ValueError: the state file is of another version.
     """
-    if state.get("version") != STATE_VERSION:
-        raise ValueError(f"resume: state version {state.get('version')!r}, expected {STATE_VERSION}")
+    if not isinstance(state, dict) or state.get("version") not in READABLE_VERSIONS:
+        version = state.get("version") if isinstance(state, dict) else None
+        raise ValueError(f"resume: state version {version!r}, expected {STATE_VERSION}")
     for key, value in state["model"].items():
         setattr(model, key, copy.deepcopy(value))
     model._last_obs = None if state["last_obs"] is None else np.array(state["last_obs"], copy=True)
@@ -233,20 +243,45 @@ def restore_logger(model: Any, state: dict[str, Any]) -> None:
 
 
 def save_state(path: Path, state: dict[str, Any]) -> None:
-    """Pickle ``state`` to ``path`` atomically.
+    """Write ``state`` to ``path`` atomically, in the code-free format (:func:`baselines.jobs.codefree.dump_tree`).
 
     :param path: destination.
     :param state: from :func:`capture_state`.
     """
-    atomic_write_bytes(path, pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL))
+    atomic_write_bytes(path, dump_tree(state))
 
 
-def load_state(path: Path) -> dict[str, Any]:
-    """Read a state file this package wrote (a pickle: only load run folders you trust, as with SB3 zips).
+def load_state(path: Path, trust_pickles: bool = False) -> dict[str, Any]:
+    """Read a state file; nothing in it can run code (a version-1 pickle only with ``trust_pickles``).
 
     :param path: the ``.state`` file.
+    :param trust_pickles: unpickle a state file of the old format.
+    :raises ValueError: unreadable or malformed (:class:`baselines.jobs.codefree.PickleRefused`: a pickle).
     """
-    return pickle.loads(path.read_bytes())
+    state = load_tree(path, trust_pickles)
+    if not isinstance(state, dict):
+        raise ValueError(f"{path}: malformed state (a mapping expected)")
+    return state
+
+
+def load_resume_model(algo: str, path: Path, env: Any, config: Any, instance: Any, obs_mode: str, seed: int, tensorboard_log: Path) -> Any:
+    """The model of a resume pair without unpickling: built as the run built it, weights and optimizer read weights-only.
+
+    :param algo: the baseline.
+    :param path: the pair's ``.zip``.
+    :param env: the training env.
+    :param config: the run's :class:`~baselines.config.schema.BaselineConfig`.
+    :param instance: the run's co-design instance.
+    :param obs_mode: observation mode.
+    :param seed: the run's seed.
+    :param tensorboard_log: the run's ``tb/`` folder.
+    :raises ValueError: one line naming the zip.
+    """
+    from ..learners.registry import build_learner, load_weights
+
+    model = build_learner(algo, env, config, instance, obs_mode, seed, tensorboard_log=tensorboard_log)
+    load_weights(model, path, optimizer=True)
+    return model
 
 
 def flush_tensorboard(model: Any) -> None:
@@ -343,6 +378,35 @@ def newest_resume_point(run_dir: Path, manifest: dict[str, Any] | None) -> dict[
     return None
 
 
+def resume_refusal(run_dir: Path, manifest: dict[str, Any] | None, trust_pickles: bool = False) -> str | None:
+    """Why ``--resume`` must not continue this run (one line), checked before any work: damaged, or only a pickle could.
+
+    :param run_dir: the run folder.
+    :param manifest: its manifest.
+    :param trust_pickles: pickles are allowed.
+    :return: ``None``: it can resume from intact, code-free files (or pickles are trusted).
+    """
+    from .codefree import TRUST_HINT, is_codefree
+    from .runs import damage
+
+    broken = damage(run_dir)
+    if broken is not None:
+        return f"--resume: {run_dir} is damaged ({broken}); only --overwrite replaces it"
+    if trust_pickles:
+        return None
+
+    point = newest_resume_point(run_dir, manifest)
+    if point is None:
+        ckpts = sorted(p for p in (run_dir / "checkpoints").glob("model_*_steps.zip"))
+        if ckpts:
+            return f"--resume: {run_dir} has no resume point, only SB3's pickled checkpoint data could continue it; {TRUST_HINT}"
+        return None
+    state = pair_paths(run_dir, int(point["steps"]))[1]
+    if not is_codefree(state):
+        return f"--resume: {state}: not in the code-free state format (a pickle, from an older version?); {TRUST_HINT}"
+    return None
+
+
 def save_model_atomic(model: Any, path: Path) -> None:
     """``model.save`` through a temporary file and a rename (a reader never sees half a zip).
 
@@ -377,6 +441,9 @@ def save_resume_point(model: Any, run_dir: Path, manifest: dict[str, Any], keep:
     point = {"steps": steps, "monitor_bytes": monitor.stat().st_size if monitor.is_file() else 0, "tb_step": steps}
     points = [p for p in manifest.get("resume_points", []) if int(p["steps"]) != steps] + [point]
     manifest["resume_points"], old = points[-keep:], points[:-keep]
+    vouch(manifest, run_dir, zip_path, state_path)
+    for p in old:
+        unvouch(manifest, run_dir, *pair_paths(run_dir, int(p["steps"])))
     write_manifest(run_dir, manifest)
     for p in old:
         for f in pair_paths(run_dir, int(p["steps"])):
@@ -403,11 +470,14 @@ def rewind(run_dir: Path, point: dict[str, Any], manifest: dict[str, Any]) -> No
                 path.unlink()
     for n, path in [(int(m.group(1)), p) for p in (run_dir / "checkpoints").glob("model_*_steps.zip") if (m := _STEPS.search(p.name))]:
         if n > steps:
+            unvouch(manifest, run_dir, path)
             path.unlink()
     for path in (run_dir / RESUME_DIR).glob("model_*_steps.*"):
         m = _STEPS.search(path.name)
         if m and int(m.group(1)) > steps:
+            unvouch(manifest, run_dir, path)
             path.unlink()
+    unvouch(manifest, run_dir, run_dir / "model.zip")
     manifest["resume_points"] = [p for p in manifest.get("resume_points", []) if int(p["steps"]) <= steps]
     monitor = run_dir / "monitor.csv"
     if monitor.is_file():

@@ -47,6 +47,92 @@ def read_manifest(run_dir: str | Path) -> dict[str, Any] | None:
     return m if isinstance(m, dict) else None
 
 
+def manifest_problem(run_dir: str | Path) -> str | None:
+    """Why the run's ``manifest.json`` cannot be read (``None``: readable, or absent as in runs from before manifests).
+
+    :param run_dir: the run folder.
+    """
+    path = Path(run_dir) / MANIFEST
+    if not path.exists():
+        return None
+    try:
+        m = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        return f"{MANIFEST} unreadable ({type(exc).__name__})"
+    return None if isinstance(m, dict) else f"{MANIFEST} is not a mapping"
+
+
+def vouch(manifest: dict[str, Any], run_dir: Path, *paths: Path) -> None:
+    """Record the SHA-256 of files just written in ``manifest["files"]`` (keyed by their path in the run folder).
+
+    :param manifest: the manifest (written by the caller).
+    :param run_dir: the run folder.
+    :param paths: the files.
+    """
+    from .codefree import sha256_file
+
+    files = manifest.setdefault("files", {})
+    for path in paths:
+        files[Path(path).relative_to(run_dir).as_posix()] = sha256_file(path)
+
+
+def unvouch(manifest: dict[str, Any], run_dir: Path, *paths: Path) -> None:
+    """Drop files about to be deleted from ``manifest["files"]``.
+
+    :param manifest: the manifest.
+    :param run_dir: the run folder.
+    :param paths: the files.
+    """
+    files = manifest.get("files")
+    if isinstance(files, dict):
+        for path in paths:
+            files.pop(Path(path).relative_to(run_dir).as_posix(), None)
+
+
+def vouched(run_dir: Path, manifest: dict[str, Any] | None, path: Path) -> bool:
+    """Whether the manifest vouches for ``path`` (a manifest without checksums, from older runs, vouches for every file).
+
+    :param run_dir: the run folder.
+    :param manifest: its manifest.
+    :param path: a file in it.
+    """
+    files = (manifest or {}).get("files")
+    return not isinstance(files, dict) or Path(path).relative_to(run_dir).as_posix() in files
+
+
+def damage(run_dir: str | Path, manifest: dict[str, Any] | None = None) -> str | None:
+    """Why the run folder is damaged (one line; ``None``: intact): an unreadable manifest, or a file whose
+    SHA-256 differs from the one the manifest recorded. Files the manifest lists but that are gone are not damage
+    (a kill between a deletion and the manifest's update leaves that).
+
+    :param run_dir: the run folder.
+    :param manifest: its manifest (``None``: read it).
+    """
+    from .codefree import sha256_file
+
+    run_dir = Path(run_dir)
+    problem = manifest_problem(run_dir)
+    if problem is not None:
+        return problem
+    if manifest is None:
+        manifest = read_manifest(run_dir)
+    files = (manifest or {}).get("files")
+    if files is None:
+        return None
+    if not isinstance(files, dict):
+        return f"{MANIFEST}: files is not a mapping"
+    root = run_dir.resolve()
+    for rel, digest in sorted(files.items()):
+        path = (run_dir / str(rel)).resolve()
+        if root not in path.parents:
+            return f"{MANIFEST}: files names {rel!r}, outside the run folder"
+        if not path.is_file():
+            continue
+        if not isinstance(digest, str) or sha256_file(path) != digest:
+            return f"{rel} does not match its SHA-256 in {MANIFEST}"
+    return None
+
+
 def write_manifest(run_dir: Path, manifest: dict[str, Any]) -> None:
     """Write ``manifest.json`` atomically.
 
@@ -224,9 +310,9 @@ class Run:
 
     @property
     def model_path(self) -> Path:
-        """``model.zip``, or the newest checkpoint of a run without one (interrupted)."""
+        """``model.zip``, or the newest checkpoint of a run without one (interrupted); only files the manifest vouches for."""
         final = self.path / "model.zip"
-        if final.is_file():
+        if final.is_file() and vouched(self.path, self.manifest, final):
             return final
         ckpts = self.checkpoints()
         return ckpts[-1][1] if ckpts else final
@@ -240,7 +326,7 @@ class Run:
         out = []
         for p in (self.path / "checkpoints").glob("model_*_steps.zip"):
             m = _CKPT.search(p.name)
-            if m:
+            if m and vouched(self.path, self.manifest, p):
                 out.append((int(m.group(1)), p))
         return sorted(out)
 
@@ -300,6 +386,11 @@ def find_runs(root: str | Path | None, problems: list[str] | None = None) -> lis
             if bad is not None:
                 if problems is not None:
                     problems.append(f"{name}: skipped, config.yaml malformed ({bad})")
+                continue
+            broken = damage(sd)
+            if broken is not None:
+                if problems is not None:
+                    problems.append(f"{name}: damaged, {broken}; not scored (train.py --overwrite replaces the run)")
                 continue
             manifest = read_manifest(sd) or {}
             run = Run(algo=algo, seed=int(sd.name), path=sd, config=config, manifest=manifest)

@@ -28,33 +28,32 @@ from __future__ import annotations
 import os
 import re
 import shutil
-import signal
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import yaml
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from tqdm.auto import tqdm
 
 from sddc_gym.files import atomic_write_bytes, atomic_write_text
 from sddc_gym.model import CodesignInstance
 
 from ..config.envs import check_obs_mode, make_instance, make_train_env
 from ..config.schema import BaselineConfig, check_algo, load_config
+from .callbacks import TqdmCallback, sigint_sets
 from .ray_backend import limit_threads
 from .resume import (
     RESUME_DIR,
+    load_resume_model,
     load_state,
     newest_resume_point,
     pair_paths,
     restore_logger,
     restore_state,
+    resume_refusal,
     rewind,
     save_model_atomic,
     save_resume_point,
@@ -70,6 +69,7 @@ from .runs import (
     read_manifest,
     release_lock,
     run_status,
+    vouch,
     write_manifest,
 )
 
@@ -94,6 +94,8 @@ class RunSpec:
     :param norm: certificate norm (``None``: the profile's).
     :param resume: continue an unfinished run from its newest checkpoint.
     :param overwrite: replace an existing run.
+    :param trust_pickles: let ``resume`` unpickle what only a pickle can restore (a state file of the old
+        format, a checkpoint without a resume point); such files can run code.
     """
 
     algo: str
@@ -112,47 +114,12 @@ class RunSpec:
     norm: str | None = None
     resume: bool = False
     overwrite: bool = False
+    trust_pickles: bool = False
 
     @property
     def run_dir(self) -> Path:
         """``out/algo/seed``."""
         return Path(self.out) / self.algo / str(self.seed)
-
-
-class TqdmCallback(BaseCallback):
-    """A tqdm progress bar over timesteps (positionable, so parallel runs do not collide).
-
-    :param total: total timesteps.
-    :param desc: bar label.
-    :param position: bar line.
-    :param disable: hide the bar.
-    """
-
-    def __init__(self, total: int, desc: str, position: int = 0, disable: bool = False) -> None:
-        super().__init__()
-        self.total, self.desc, self.position, self.disable = total, desc, position, disable
-        self.bar: tqdm | None = None
-
-    def _on_training_start(self) -> None:
-        self.bar = tqdm(
-            total=self.total,
-            desc=self.desc,
-            position=self.position,
-            leave=True,
-            disable=self.disable,
-            unit="step",
-            dynamic_ncols=True,
-            mininterval=2.0,
-        )
-
-    def _on_step(self) -> bool:
-        if self.bar is not None:
-            self.bar.update(self.training_env.num_envs)
-        return True
-
-    def _on_training_end(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
 
 
 def spec_instance(spec: RunSpec) -> CodesignInstance:
@@ -218,28 +185,6 @@ def last_checkpoint(run_dir: Path) -> tuple[int, Path] | None:
     return max(out) if out else None
 
 
-@contextmanager
-def sigint_sets(flag: threading.Event) -> Iterator[None]:
-    """While inside, SIGINT sets ``flag`` instead of raising ``KeyboardInterrupt``.
-
-    A ``KeyboardInterrupt`` raised at an arbitrary bytecode can land in a destructor, where Python
-    swallows it and training runs on; a flag checked at step boundaries cannot be lost and never
-    interrupts a checkpoint mid-write. Off the main thread (no handler can be installed there) the
-    default behaviour is kept.
-
-    :param flag: the event to set.
-    """
-    try:
-        previous = signal.signal(signal.SIGINT, lambda signum, frame: flag.set())
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
 class RunSaver(BaseCallback):
     """Learning-curve checkpoints, resume points and the SIGINT stop.
 
@@ -284,7 +229,9 @@ class RunSaver(BaseCallback):
     def checkpoint(self) -> None:
         """Checkpoint now (at ``num_timesteps``)."""
         steps = int(self.model.num_timesteps)
-        save_model_atomic(self.model, self.run_dir / "checkpoints" / f"model_{steps}_steps.zip")
+        path = self.run_dir / "checkpoints" / f"model_{steps}_steps.zip"
+        save_model_atomic(self.model, path)
+        vouch(self.manifest, self.run_dir, path)
         self.manifest["steps_done"] = steps
         write_manifest(self.run_dir, self.manifest)
 
@@ -314,6 +261,9 @@ def check_run_dir(spec: RunSpec) -> None:
     status = run_status(run_dir, old)
     if spec.resume and status == "done":
         raise ValueError(f"--resume: {run_dir} is a finished run; pass --overwrite to train it again")
+    refusal = resume_refusal(run_dir, old, spec.trust_pickles) if spec.resume else None
+    if refusal is not None:
+        raise ValueError(refusal)
     if not spec.resume and status == STALE:
         info = read_lock(run_dir)
         pid = f" {info['pid']}" if info and info["pid"] else ""
@@ -355,6 +305,10 @@ def _prepare_run_dir(spec: RunSpec, cfg: dict[str, Any]) -> tuple[Path, tuple[in
             if status == "done":
                 raise ValueError(f"--resume: {run_dir} is a finished run; pass --overwrite to train it again")
             acquire_lock(run_dir)
+            refusal = resume_refusal(run_dir, old, spec.trust_pickles)
+            if refusal is not None:
+                release_lock(run_dir)
+                raise ValueError(refusal)
             point = newest_resume_point(run_dir, old)
             ckpt = (int(point["steps"]), pair_paths(run_dir, int(point["steps"]))[0]) if point else last_checkpoint(run_dir)
             if old:
@@ -363,6 +317,8 @@ def _prepare_run_dir(spec: RunSpec, cfg: dict[str, Any]) -> tuple[Path, tuple[in
                     resumed=int(old.get("resumed", 0)) + 1,
                     resume_points=list(old.get("resume_points") or []),
                 )
+                if isinstance(old.get("files"), dict):
+                    manifest["files"] = dict(old["files"])
             if point is not None:
                 rewind(run_dir, point, manifest)
                 manifest["resume_from"] = int(point["steps"])
@@ -418,13 +374,19 @@ def _build(
     if ckpt is None:
         model = build_learner(spec.algo, env, config, instance, spec.obs_mode, spec.seed, tensorboard_log=run_dir / "tb")
         save_model_atomic(model, run_dir / "checkpoints" / "model_0_steps.zip")
+        vouch(manifest, run_dir, run_dir / "checkpoints" / "model_0_steps.zip")
         save_resume_point(model, run_dir, manifest)
         return env, model, None
-    model = learner_class(spec.algo).load(str(ckpt[1]), env=env, device="cpu", tensorboard_log=str(run_dir / "tb"))
-    if not exact:
+    if not exact:  # a checkpoint without a resume point (older runs; resume_refusal allowed it: --trust-pickles)
+        model = learner_class(spec.algo).load(str(ckpt[1]), env=env, device="cpu", tensorboard_log=str(run_dir / "tb"))
         return env, model, None
-    state = load_state(pair_paths(run_dir, ckpt[0])[1])
-    restore_state(model, state)
+    try:
+        state = load_state(pair_paths(run_dir, ckpt[0])[1], spec.trust_pickles)
+        model = load_resume_model(spec.algo, ckpt[1], env, config, instance, spec.obs_mode, spec.seed, tensorboard_log=run_dir / "tb")
+        restore_state(model, state)
+    except BaseException:
+        env.close()
+        raise
     return env, model, state
 
 
@@ -444,6 +406,7 @@ def _finish_interrupted(model: Any, saver: RunSaver, run_dir: Path) -> int:
     dest = run_dir / "checkpoints" / f"model_{steps}_steps.zip"
     if not dest.is_file():
         atomic_write_bytes(dest, pair_paths(run_dir, steps)[0].read_bytes())
+        vouch(saver.manifest, run_dir, dest)
     return steps
 
 
@@ -498,6 +461,7 @@ def train_run(spec: RunSpec) -> dict[str, Any]:
         if status == "done":
             save_resume_point(model, run_dir, manifest)
             save_model_atomic(model, run_dir / "model.zip")
+            vouch(manifest, run_dir, run_dir / "model.zip")
             steps = int(model.num_timesteps)
         else:
             steps = _finish_interrupted(model, saver, run_dir)

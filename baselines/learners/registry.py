@@ -244,12 +244,96 @@ def build_learner(
 
 
 def load_model(algo: str, path: str | Path) -> PPO:
-    """Load a saved baseline (without an env; enough for ``predict`` and the policy tables).
+    """Load a saved baseline with SB3's ``load`` (without an env; enough for ``predict`` and the policy tables).
+
+    SB3's ``load`` unpickles the zip's ``data`` member, which can run code: only for files this
+    process wrote or the user trusts (``--trust-pickles``); run folders are read with :func:`load_policy`.
 
     :param algo: baseline name (selects the class).
     :param path: the ``.zip`` file.
     """
     return learner_class(algo).load(str(path), device="cpu")
+
+
+def run_baseline_config(algo: str, run_config: dict[str, Any], where: str = "config.yaml") -> BaselineConfig:
+    """The config part of a run's resolved ``config.yaml``, validated as a config file is.
+
+    :param algo: the run's baseline.
+    :param run_config: the parsed ``config.yaml`` (the config's keys plus the run's settings).
+    :param where: the file, for the errors.
+    :raises ValueError: one line naming the key.
+    """
+    from ..config.schema import TOP_LEVEL_KEYS, parse_config
+
+    return parse_config({k: v for k, v in run_config.items() if k in TOP_LEVEL_KEYS}, algo, where)
+
+
+def _shape_mismatch(module: Any, saved: dict[str, Any]) -> str:
+    """The first parameter whose saved shape differs from the module's, as text (or what is missing/extra)."""
+    have = module.state_dict()
+    for key, value in saved.items():
+        if key in have and tuple(getattr(value, "shape", ())) != tuple(have[key].shape):
+            return f"{key} has shape {tuple(value.shape)}, the policy needs {tuple(have[key].shape)}"
+    missing, extra = sorted(set(have) - set(saved)), sorted(set(saved) - set(have))
+    return f"missing {missing[:3]}, unexpected {extra[:3]}"
+
+
+def load_weights(model: PPO, path: str | Path, optimizer: bool = False, built_from: str = "") -> None:
+    """Put the policy weights (and the optimizer's state) of an SB3 zip into ``model``, never unpickling objects.
+
+    Reads ``policy.pth`` (and ``policy.optimizer.pth``) with torch's weights-only loader; the zip's
+    ``data`` member (cloudpickled objects) is not read.
+
+    :param model: a model built from the run's config (:func:`build_learner`).
+    :param path: the ``.zip`` file.
+    :param optimizer: also load the optimizer state (resume).
+    :param built_from: what the policy was built from, for the message (e.g. ``" (obs_mode full)"``).
+    :raises ValueError: one line naming the file: not a zip, a member missing, or weights of another shape.
+    """
+    from ..jobs.codefree import zip_weights
+
+    members = ("policy.pth", "policy.optimizer.pth") if optimizer else ("policy.pth",)
+    weights = zip_weights(path, members)
+    name, saved = Path(path).name, weights["policy.pth"]
+    if not isinstance(saved, dict):
+        raise ValueError(f"{name}: policy.pth holds a {type(saved).__name__}, not a state dict")
+    try:
+        model.policy.load_state_dict(saved)
+    except (RuntimeError, ValueError, KeyError, TypeError):
+        why = _shape_mismatch(model.policy, saved)
+        raise ValueError(f"{name}: its weights do not fit the policy its config.yaml builds{built_from}: {why}") from None
+    if optimizer:
+        try:
+            model.policy.optimizer.load_state_dict(weights["policy.optimizer.pth"])
+        except (RuntimeError, ValueError, KeyError, TypeError) as exc:
+            text = str(exc).strip().splitlines()
+            raise ValueError(f"{name}: its optimizer state does not fit ({text[0] if text else type(exc).__name__})") from None
+
+
+def load_policy(
+    algo: str, path: str | Path, config: BaselineConfig, instance: CodesignInstance, obs_mode: str, trust_pickles: bool = False
+) -> PPO:
+    """A saved baseline for scoring: rebuilt from the run's config, its weights loaded weights-only (:func:`load_weights`).
+
+    :param algo: baseline name.
+    :param path: the ``.zip`` file.
+    :param config: the run's config (:func:`run_baseline_config`).
+    :param instance: the co-design instance the model is built for.
+    :param obs_mode: the run's observation mode.
+    :param trust_pickles: load the whole zip with SB3's ``load`` instead (unpickles; can run code).
+    :raises ValueError: one line naming the file.
+    """
+    if trust_pickles:
+        return load_model(algo, path)
+    from ..config.envs import make_train_env
+
+    env = make_train_env(instance, 1, obs_mode, seed=0)
+    try:
+        model = build_learner(algo, env, config, instance, obs_mode, seed=0)
+    finally:
+        env.close()
+    load_weights(model, path, built_from=f" (obs_mode {obs_mode})")
+    return model
 
 
 def check_hyperparams(algo: str, config: BaselineConfig, instance: CodesignInstance, obs_mode: str) -> None:

@@ -459,6 +459,8 @@ class RunJob:
     :param seed: base env seed.
     :param batch: episodes per vector env.
     :param curve_episodes: episodes per checkpoint (0: no curve).
+    :param run_config: the run's ``config.yaml`` (the policy is rebuilt from it and only its weights are read).
+    :param trust_pickles: load the zips with SB3's ``load`` instead (it unpickles objects, which can run code).
     """
 
     name: str
@@ -476,6 +478,8 @@ class RunJob:
     seed: int
     batch: int
     curve_episodes: int
+    run_config: dict[str, Any] = field(default_factory=dict)
+    trust_pickles: bool = False
 
 
 def obs_mismatch(model: Any, instance: CodesignInstance, obs_mode: str) -> str | None:
@@ -503,12 +507,22 @@ def score_run_job(job: RunJob) -> dict[str, Any]:
     from pathlib import Path
 
     from ..config.envs import make_instance
-    from ..learners.registry import load_model
+    from ..learners.registry import load_policy, run_baseline_config
 
     instance = make_instance(job.T, job.constants, job.profile, job.norm)
     problems: list[str] = []
+    config = None
+
+    def load(path: str) -> Any:
+        return load_policy(job.algo, path, config, instance, job.obs_mode, job.trust_pickles)  # type: ignore[arg-type]
+
     try:
-        model = load_model(job.algo, job.model_path)
+        if not job.trust_pickles:
+            config = run_baseline_config(job.algo, job.run_config)
+        model = load(job.model_path)
+    except ValueError as exc:  # one line naming the file (or the config key)
+        problems.append(f"{job.name}: skipped, {str(exc).splitlines()[0]}")
+        return {"row": None, "curve": None, "problems": problems}
     except Exception as exc:  # noqa: BLE001 - a corrupt or foreign zip must not stop the others
         problems.append(
             f"{job.name}: skipped, cannot load {Path(job.model_path).name} ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
@@ -533,7 +547,7 @@ def score_run_job(job: RunJob) -> dict[str, Any]:
         ts, means, halves = [], [], []
         for steps, path in job.checkpoints:
             try:
-                ckpt_model = load_model(job.algo, path)
+                ckpt_model = load(path)
             except Exception as exc:  # noqa: BLE001 - one unreadable checkpoint skips only its point
                 problems.append(f"{job.name}: checkpoint {Path(path).name} skipped ({type(exc).__name__})")
                 continue

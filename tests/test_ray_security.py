@@ -1,0 +1,129 @@
+"""Ray on loopback: a local Ray started by the project binds 127.0.0.1 only, starts no dashboard and removes its
+session folder at shutdown; ``--address`` is probed first and an unreachable one is one line, before any run folder."""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import evaluate  # noqa: E402
+import train  # noqa: E402
+from baselines.jobs import ray_backend  # noqa: E402
+
+
+def _closed_port() -> int:
+    """A local TCP port nothing listens on (bound, then released)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_local_ray_arguments_keep_it_on_loopback_without_a_dashboard(tmp_path) -> None:
+    kw = ray_backend.local_ray_kwargs(2, str(tmp_path))
+    assert kw["_node_ip_address"] == "127.0.0.1" and kw["include_dashboard"] is False and kw["_temp_dir"] == str(tmp_path)
+    assert kw["num_cpus"] == 2
+
+
+@pytest.mark.parametrize(
+    ("address", "endpoint"),
+    [("10.0.0.5:6379", ("10.0.0.5", 6379)), ("ray://head:10001", ("head", 10001)), ("[::1]:6379", ("::1", 6379)), ("auto", None)],
+)
+def test_address_endpoint_parses_the_documented_forms(address, endpoint) -> None:
+    assert ray_backend.address_endpoint(address) == endpoint
+
+
+@pytest.mark.parametrize("address", ["nohost", "host:", ":6379", "host:99999", "host:port"])
+def test_a_malformed_address_is_one_line_naming_the_flag(address) -> None:
+    with pytest.raises(ValueError, match=r"^--address: must be host:port"):
+        ray_backend.address_endpoint(address)
+
+
+def test_an_unreachable_address_is_one_line_before_any_run_folder(tmp_path, capsys) -> None:
+    pytest.importorskip("ray")
+    address = f"127.0.0.1:{_closed_port()}"
+    out = tmp_path / "runs"
+    argv = ["--algo", "ppo", "--timesteps", "64", "--no-progress", "--backend", "ray", "--address", address, "--out", str(out)]
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        train.main(argv)
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and len(err.splitlines()) == 1 and "--address" in err and address in err
+    assert not out.exists()
+    with pytest.raises(SystemExit) as exc:
+        evaluate.main(["--runs", str(out), "--out", str(tmp_path / "eval"), "--backend", "ray", "--address", address])
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and len(err.splitlines()) == 1 and address in err and not (tmp_path / "eval").exists()
+
+
+def test_a_port_that_accepts_but_is_no_ray_is_one_line_within_the_timeout() -> None:
+    """A listener that accepts TCP connections and never speaks Ray (as a proxy or a firewall can):
+    the Ray handshake in the child process is killed at the deadline."""
+    pytest.importorskip("ray")
+    with socket.socket() as server:
+        server.bind(("127.0.0.1", 0))
+        server.listen(16)
+        address = f"127.0.0.1:{server.getsockname()[1]}"
+        with pytest.raises(ValueError) as exc:
+            ray_backend.probe_address(address, timeout=3)
+    msg = str(exc.value)
+    assert msg.startswith("--address: ") and address in msg and "\n" not in msg
+
+
+def _descendants(pid: int) -> set[int]:
+    """``pid``'s descendant processes (Linux ``/proc``)."""
+    children: dict[int, list[int]] = {}
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            children.setdefault(ppid, []).append(int(d.name))
+    out, todo = set(), [pid]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            if c not in out:
+                out.add(c)
+                todo.append(c)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_a_local_ray_listens_on_loopback_only_and_leaves_no_session_folder() -> None:
+    ray = pytest.importorskip("ray")
+    if shutil.which("ss") is None:
+        pytest.skip("ss (iproute2) is not installed")
+    if ray.is_initialized():
+        ray.shutdown()
+    system_tmp = Path("/tmp/ray")
+    before = set(system_tmp.iterdir()) if system_tmp.is_dir() else set()
+    assert ray_backend.start_ray(1, None)
+    try:
+        temp_dir = Path(ray_backend._temp_dirs[-1])
+        assert ray.get(ray.remote(lambda: os.getpid()).remote()) > 0  # a worker exists and listens too
+        mine = _descendants(os.getpid()) | {os.getpid()}
+        listening = []
+        for line in subprocess.run(["ss", "-ltnpH"], capture_output=True, text=True, check=True).stdout.splitlines():
+            pids = {int(p) for p in re.findall(r"pid=(\d+)", line)}
+            if pids & mine:
+                listening.append(line.split()[3])
+        assert len(listening) >= 4, listening  # GCS, raylet, agents, worker
+        loopback = re.compile(r"^(127\.0\.0\.1|\[::ffff:127\.0\.0\.1\]|\[::1\]):\d+$")
+        assert all(loopback.match(a) for a in listening), listening
+        assert temp_dir.is_dir()
+    finally:
+        ray_backend.stop_ray()
+    assert not temp_dir.exists()
+    after = set(system_tmp.iterdir()) if system_tmp.is_dir() else set()
+    assert after == before
