@@ -16,6 +16,8 @@ gone) is marked "interrupted (stale lock)".
 Nothing in a run folder runs code: each policy is rebuilt from the run's config.yaml and only the
 zip's policy.pth is read (torch weights-only; the zip's pickled data is never read); a zip whose
 weights do not fit is skipped with a problem line. --trust-pickles loads whole SB3 zips instead.
+A run whose manifest.json is unreadable, or whose files differ from the SHA-256 the manifest
+recorded, is reported "damaged" in a problem line and never scored (train.py --overwrite replaces it).
 Per-run work (scoring, learning curve) can run in parallel: --workers N local processes, or
 --backend ray (a local Ray with --workers CPUs, or the cluster at --address; the ray extra);
 same seeds, same numbers as the sequential default.
@@ -35,7 +37,7 @@ import sys
 from functools import partial
 from pathlib import Path
 
-from baselines.cli import OneLineParser, add_certificate_options, certificate_choice, die, nonnegative_int, positive_int
+from baselines.cli import OneLineParser, add_certificate_options, certificate_choice, die, nonnegative_int, positive_int, seed_int
 
 #: ``fail(message)``: print one ``evaluate.py: error: message`` line (the message names the flag) and exit 2.
 fail = partial(die, "evaluate.py")
@@ -54,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
         obs_mode_help="observation mode for the reference policies (runs use their own; default forklift)",
     )
     p.add_argument("--out", type=Path, default=Path("results/eval"), help="output folder (default results/eval)")
-    p.add_argument("--seed", type=nonnegative_int, default=0, help="base seed of the episodes (default 0)")
+    p.add_argument("--seed", type=seed_int, default=0, help="base seed of the episodes, in 0..2**32-1 (default 0)")
     p.add_argument(
         "--curve-episodes",
         type=nonnegative_int,
@@ -68,7 +70,12 @@ def build_parser() -> argparse.ArgumentParser:
         default="process",
         help="where per-run scoring executes: local processes (default) or Ray (the ray extra)",
     )
-    p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray); only with --backend ray")
+    p.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster address: an opt-in to the network, probed for 30 s before any work, one line on failure; "
+        "default: a local Ray on 127.0.0.1 only, no dashboard (docs/security.md); only with --backend ray",
+    )
     p.add_argument(
         "--workers",
         type=positive_int,

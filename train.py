@@ -14,7 +14,9 @@ rollout boundary: --resume continues an interrupted or killed run from the newes
 same final weights as a run never stopped (same seed and --timesteps), monitor.csv and
 TensorBoard cut back to it first. Nothing read from a run folder is unpickled: --resume rebuilds the
 model from the run's config and reads only its weights (torch weights-only) and the code-free resume
-state; what only a pickle could restore is refused in one line unless --trust-pickles. Ctrl-C finishes the rollout in progress, saves a resume point,
+state; what only a pickle could restore is refused in one line unless --trust-pickles. The manifest
+records the SHA-256 of every model, checkpoint and resume file: --resume refuses a damaged run
+(unreadable manifest, mismatched file) in one line; only --overwrite replaces it. Ctrl-C finishes the rollout in progress, saves a resume point,
 marks the run interrupted and exits 130.
 Config: baselines/configs/<algo>.yaml (SB3 hyperparams: and the learner: options; unknown keys are
 one-line errors; docs/baselines.md lists the defaults); gamma is forced to alpha = 0.8.
@@ -39,7 +41,7 @@ import sys
 from functools import partial
 from pathlib import Path
 
-from baselines.cli import OneLineParser, add_certificate_options, certificate_choice, check_writable, die, nonnegative_int, positive_int
+from baselines.cli import OneLineParser, add_certificate_options, certificate_choice, check_writable, die, positive_int, seed_int
 from baselines.learners.registry import ALGOS
 
 #: ``fail(message)``: print one ``train.py: error: message`` line (the message names the flag) and exit 2.
@@ -51,7 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="train.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--algo", required=True, choices=ALGOS, help="baseline to train")
     p.add_argument("--timesteps", type=positive_int, default=None, help="environment steps per run (default: the config's n_timesteps)")
-    p.add_argument("--seeds", type=nonnegative_int, nargs="+", default=[0], help="one run per seed (default: 0)")
+    p.add_argument("--seeds", type=seed_int, nargs="+", default=[0], help="one run per seed, each in 0..2**32-1 (default: 0)")
     p.add_argument("--n-envs", type=positive_int, default=None, help="parallel sub-envs per run (default: the config's n_envs)")
     add_certificate_options(
         p,
@@ -72,7 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--address",
         default=None,
-        help="Ray cluster address (host:port, ray://host:port or auto; default: start a local Ray); only with --backend ray",
+        help="Ray cluster address (host:port, ray://host:port or auto): an opt-in to the network, probed for 30 s before any "
+        "work, one line on failure; default: a local Ray on 127.0.0.1 only, no dashboard (docs/security.md); only with --backend ray",
     )
     p.add_argument("--checkpoint-freq", type=positive_int, default=None, help="timesteps between checkpoints (default: the config's)")
     p.add_argument(

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from sddc_gym.certificate import DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES
-from sddc_gym.cli_support import OneLineParser, int_at_least, nonnegative_int, positive_float, positive_int
+from sddc_gym.cli_support import OneLineParser, int_at_least, nonnegative_int, positive_float, positive_int, seed_int
 
 from .config.envs import OBS_MODES
 
@@ -29,6 +29,7 @@ __all__ = [
     "one_line",
     "positive_float",
     "positive_int",
+    "seed_int",
 ]
 
 

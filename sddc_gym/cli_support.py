@@ -52,6 +52,18 @@ def nonnegative_int(text: str) -> int:
     return v
 
 
+#: Largest seed: what ``numpy.random.seed`` (and so SB3's ``set_random_seed``) accepts, ``2**32 - 1``.
+SEED_MAX = 2**32 - 1
+
+
+def seed_int(text: str) -> int:
+    """``argparse`` type: a seed, an integer in ``0..2**32 - 1`` (checked at parse time, before any folder exists)."""
+    v = _int(text)
+    if not 0 <= v <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"must be an integer in 0..{SEED_MAX} (2**32 - 1), got {v}")
+    return v
+
+
 def positive_float(text: str) -> float:
     """``argparse`` type: a finite number ``> 0`` (rejects ``nan``, ``inf``, ``0``, negatives)."""
     try:

@@ -189,7 +189,7 @@ def test_cli_infeasible_human_line_and_json(tmp_path):
     p = tmp_path / "i.json"
     paper_instance(T=0.2, profile="paper").to_json(p)
     r = run("solve", p)
-    assert r.returncode == 0
+    assert r.returncode == 3  # infeasible has its own exit code (docs/model.md, section 7)
     lines = r.stdout.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("infeasible") and "largest certifiable T" in lines[0]
     out = json.loads(run("solve", p, "--json").stdout)

@@ -85,9 +85,9 @@ def test_mutated_instance_solves_or_is_refused_in_one_line(doc) -> None:
         out, err = io.StringIO(), io.StringIO()
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
             rc = main(["solve", str(f), "--json"])
-    assert rc in (0, 2), (rc, doc)
-    if rc == 0:
-        json.loads(out.getvalue())
+    assert rc in (0, 2, 3), (rc, doc)
+    if rc != 2:  # 0: a certified pair, 3: infeasible (its own exit code)
+        assert (json.loads(out.getvalue())["status"] == "infeasible") == (rc == 3), (rc, doc)
     else:
         lines = err.getvalue().strip().splitlines()
         assert len(lines) == 1, (err.getvalue(), doc)

@@ -6,7 +6,10 @@
 
 ``--profile proven|paper`` fills in what the instance file leaves out (safety constants, norm, ``T``,
 bound level); a file's own ``"profile"`` key wins; without either the file keeps its old meaning.
-Bad input (and an unwritable stdout) exits with code 2 and one line on stderr.
+Exit codes of ``solve``: 0 a certified pair was found (``optimal``, or ``limit`` with the gap open:
+``stop_reason`` says why), 3 infeasible (no certified pair exists), 4 stopped at a limit without a
+feasible pair, 2 bad input (and an unwritable stdout; one line on stderr). ``separation`` and
+``evaluate`` exit 0 or 2.
 """
 
 from __future__ import annotations
@@ -172,6 +175,7 @@ def _run(args: argparse.Namespace) -> int:
                         ("nodes", res.nodes),
                         ("seconds", res.seconds),
                         ("stopped in", res.stopped_in),
+                        ("stop reason", res.stop_reason),
                         ("method", res.method + (f" ({res.info['auto']})" if "auto" in res.info else "")),
                         ("eps", res.eps),
                     ],
@@ -217,4 +221,21 @@ def _run(args: argparse.Namespace) -> int:
         msg = " ".join(str(exc).split())
         sys.stderr.write(f"error: {msg}\n")
         return 2
+    if args.command == "solve":
+        return solve_exit_code(res.status, res.cost)
     return 0
+
+
+#: ``solve``'s exit codes besides 0 (a certified pair) and 2 (bad input).
+EXIT_INFEASIBLE, EXIT_LIMIT_NO_POINT = 3, 4
+
+
+def solve_exit_code(status: str, cost: float | None) -> int:
+    """``solve``'s exit code (module docstring).
+
+    :param status: the result's status.
+    :param cost: its cost (``None``: no pair).
+    """
+    if status == "infeasible":
+        return EXIT_INFEASIBLE
+    return EXIT_LIMIT_NO_POINT if cost is None else 0

@@ -49,6 +49,8 @@ class CodesignResult:
     :param bound: the ultimate bound ``B`` of the returned ``kappa`` (``None`` for a printed norm or when infeasible).
     :param stopped_in: the first phase (:data:`sddc_gym.codesign.budget.PHASES`) that found the time budget spent
         (``None``: the time limit never bound).
+    :param stop_reason: why the solve ended before closing the gap (``None``: optimal): ``"infeasible: ..."``,
+        ``"memory: ..."`` (a formulation refused as too large), ``"time: ..."`` or ``"nodes: ..."``.
     """
 
     status: str
@@ -70,6 +72,7 @@ class CodesignResult:
     threshold: float = float("nan")
     bound: float | None = None
     stopped_in: str | None = None
+    stop_reason: str | None = None
 
     def to_json_dict(self) -> dict[str, Any]:
         """The docs/model.md, section 7 ``solve`` object (plus a few extra keys)."""
@@ -86,6 +89,7 @@ class CodesignResult:
             "least_kappa": self.least_kappa,
             "largest_feasible_T": self.largest_feasible_T,
             "stopped_in": self.stopped_in,
+            "stop_reason": self.stop_reason,
         }
 
 
@@ -173,6 +177,7 @@ class _Presolved:
             threshold=inst.threshold,
             bound=None,
             stopped_in=self.budget.stopped_in,
+            stop_reason=f"infeasible: least kappa {self.k_min:.6g} > threshold {inst.threshold:.6g}",
         )
 
     def finish(self, cand: Candidate, out: BackendResult) -> CodesignResult:
@@ -205,7 +210,23 @@ class _Presolved:
             threshold=inst.threshold,
             bound=_finite_or_none(inst.bound(k)),
             stopped_in=self.budget.stopped_in,
+            stop_reason=None if out.closed else self.stop_reason(out.info, out.nodes),
         )
+
+    def stop_reason(self, info: dict[str, Any], nodes: int) -> str:
+        """Why a solve stopped with the gap open: a backend's refusal (memory), the time budget, else the node limit.
+
+        :param info: the backend's diagnostics (``"stopped"``: its own reason).
+        :param nodes: nodes solved.
+        """
+        stopped = info.get("stopped")
+        if isinstance(stopped, str) and ("GB" in stopped or "too large" in stopped):
+            return f"memory: {stopped}"
+        if self.budget.stopped_in is not None or (isinstance(stopped, str) and "time" in stopped):
+            return f"time: the time limit ran out in {self.budget.stopped_in or 'the backend'}"
+        if isinstance(stopped, str) and "node" not in stopped:
+            return f"stopped: {stopped}"
+        return f"nodes: the node limit stopped the search after {nodes} nodes" + (f" ({stopped})" if isinstance(stopped, str) else "")
 
 
 class McCormickBackend:

@@ -57,9 +57,28 @@ def check_action_range(a: Any, lvl: Any, n_actions: int, n_levels: int, field: s
     a, lvl = np.asarray(a), np.asarray(lvl)
     if np.any(a < 0) or np.any(a >= n_actions) or np.any(lvl < 0) or np.any(lvl >= n_levels):
         raise ValueError(
-            f"{field}: forklift action must lie in 0..{n_actions - 1} and power level in 0..{n_levels - 1} "
+            f"{field}: out of range: forklift action must lie in 0..{n_actions - 1} and power level in 0..{n_levels - 1} "
             f"(MultiDiscrete([{n_actions}, {n_levels}])), got {np.asarray(action).tolist()!r}"
         )
+
+
+def check_delivered(delivered: Any, shape: tuple[int, ...]) -> np.ndarray | None:
+    """The ``delivered`` testing hook of ``step``, validated like a public argument: ``None`` or booleans of ``shape``
+    (a scalar is broadcast); integers, strings and other objects are refused, as ``bool()`` would take any of them.
+
+    :param delivered: the hook's value.
+    :param shape: ``()`` for the scalar env, ``(num_envs,)`` for the vector env.
+    :raises ValueError: one line naming ``delivered``.
+    """
+    if delivered is None:
+        return None
+    arr = np.asarray(delivered) if not isinstance(delivered, (str, bytes, Mapping, set, frozenset)) else np.asarray(None)
+    if arr.dtype.kind != "b":
+        raise ValueError(f"delivered: must be None or booleans (a testing hook), got {type(delivered).__name__} {delivered!r}")
+    try:
+        return np.array(np.broadcast_to(arr, shape))
+    except ValueError:
+        raise ValueError(f"delivered: must be a boolean or booleans of shape {shape}, got shape {arr.shape}") from None
 
 
 RESET_OPTION_KEYS: tuple[str, ...] = ("forklift_state", "q", "qd")

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 from ..sampling import inverse_cdf_one
-from ._checks import check_action_range, check_reset_options, coerce_actions
+from ._checks import check_action_range, check_delivered, check_reset_options, coerce_actions
 from ._compiled import CompiledIntegrator
 from ._pinocchio import PinocchioIntegrator
 from .core import CoreBacked, EnvCore
@@ -311,11 +311,12 @@ class ArmForkliftEnv(CoreBacked, gym.Env[np.ndarray, np.ndarray]):
                 check_action_range(a, lvl, self._n_actions, self._n_levels, "action", action)
         else:
             a, lvl = coerce_actions(action, (2,), self._n_actions, self._n_levels).tolist()
+        forced = None if delivered is None else bool(check_delivered(delivered, ()))  # before the RNG moves
         cfg = self.cfg
         rng = self.np_random
         u_d, u_s = rng.random(2).tolist()
         s = self._state
-        dl = u_d >= self._outage[s][lvl] if delivered is None else bool(delivered)
+        dl = u_d >= self._outage[s][lvl] if forced is None else forced
         w = rng.uniform(-cfg.disturbance, cfg.disturbance, size=2) if cfg.disturbance > 0.0 else None
         self._arm.step(self._k * self._T, dl, w)
         s_next = inverse_cdf_one(self._cdf[a][s], u_s)

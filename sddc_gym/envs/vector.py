@@ -28,7 +28,7 @@ from gymnasium.vector.utils import batch_space
 
 from .. import kernels
 from ..arm import reference
-from ._checks import check_action_range, check_reset_options, coerce_actions
+from ._checks import check_action_range, check_delivered, check_reset_options, coerce_actions
 from .core import CoreBacked, EnvCore
 from .info import INFO_FIELDS, add_info_masks, make_info, reset_info
 
@@ -175,13 +175,11 @@ class ArmForkliftVectorEnv(CoreBacked, VectorEnv):
         else:
             arr = coerce_actions(actions, (B, 2), cfg.n_actions, cfg.n_levels, "actions")
             a, lvl = arr[:, 0].copy(), arr[:, 1].copy()
+        forced = check_delivered(delivered, (B,))  # before the RNG moves
         rng = self.np_random
         u = rng.random((2, B))
         s = self.state
-        if delivered is None:
-            dl = u[0] >= self._outage[s, lvl]
-        else:
-            dl = np.array(np.broadcast_to(np.asarray(delivered, dtype=bool), (B,)))
+        dl = u[0] >= self._outage[s, lvl] if forced is None else forced
         if cfg.disturbance > 0.0:
             self._w = rng.uniform(-cfg.disturbance, cfg.disturbance, size=(B, 2))
         T = self._T

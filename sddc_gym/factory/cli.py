@@ -19,7 +19,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ..files import atomic_write_text
+from ..files import atomic_write_text, ensure_folder
 from .floor import FactoryFloor
 from .instance import calibrate, factory_instance
 from .rungs import RUNGS, rung_floor, rung_path
@@ -125,12 +125,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         if args.command == "generate":
-            if args.out is not None and not args.out.is_dir():
-                raise ValueError(f"--out: {args.out} is not a folder")
+            if args.out is not None and args.check and not args.out.is_dir():
+                raise ValueError(f"--out: {args.out} is not a folder (--check compares files already there)")
+            if args.out is not None and not args.check:
+                ensure_folder(args.out)  # missing parents are created, as train.py and evaluate.py do
             return _generate(args.out, args.check)
         if args.command == "plot":
-            if not args.out.is_dir():
-                raise ValueError(f"--out: {args.out} is not a folder")
+            ensure_folder(args.out)
             return _plot(args.out)
         if args.solve is not None and not (args.solve > 0 and args.solve < float("inf")):
             raise ValueError(f"--solve: must be a finite number of seconds > 0, got {args.solve}")
