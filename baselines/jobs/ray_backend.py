@@ -316,6 +316,10 @@ def start_ray(workers: int, address: str | None) -> bool:
 
         ray_constants.ENABLE_RAY_CLUSTER = False  # Ray may have been imported before the variable was set
         temp_dir = tempfile.mkdtemp(prefix="sddc-ray-")
+        if not _temp_dirs:
+            import atexit
+
+            atexit.register(stop_ray)  # a caller that never shuts Ray down still leaves no session folder
         _temp_dirs.append(temp_dir)
         ray.init(**local_ray_kwargs(workers, temp_dir))
     else:
