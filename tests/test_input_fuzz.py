@@ -31,7 +31,6 @@ from sddc_gym.codesign.cli import main as codesign_main  # noqa: E402
 from sddc_gym.envs import ArmForkliftEnv  # noqa: E402
 from sddc_gym.files import MAX_JSON_BYTES  # noqa: E402
 
-BASE_TEXT = (ROOT / "sddc_gym/data/paper_instance.json").read_text() if (ROOT / "sddc_gym/data/paper_instance.json").is_file() else None
 SEED_MAX = 2**32 - 1
 FUZZ = settings(
     max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture]
