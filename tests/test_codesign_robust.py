@@ -209,6 +209,11 @@ def test_cli_profile_flag_and_evaluate(tmp_path):
     pol.write_text(json.dumps({"forklift_policy": [[0.6, 0.4], [0.4, 0.6]], "power_policy": [[0, 1], [0, 1]]}))
     old = json.loads(run("evaluate", p, pol, "--json").stdout)  # no profile: aggregated, paper constants
     assert old["kappa"] == pytest.approx(0.3, abs=1e-12) and old["bound"] is None
+    # the file's own T (required without a profile) contradicts the proven profile's: refused, naming T
+    clash_T = run("evaluate", p, pol, "--json", "--profile", "proven")
+    assert clash_T.returncode == 2 and "T (file 0.05, profile 0.005)" in clash_T.stderr
+    d.pop("T")  # the profile supplies T
+    p.write_text(json.dumps(d))
     new = json.loads(run("evaluate", p, pol, "--json", "--profile", "proven").stdout)
     # next_state by hand: theta_eff = (0.1, 0.4); s1 stays w.p. 0.6: 0.6*0.1 + 0.4*0.4 = 0.22;
     # s2 stays w.p. 0.4: 0.4*0.4 + 0.6*0.1 = 0.22
@@ -216,10 +221,14 @@ def test_cli_profile_flag_and_evaluate(tmp_path):
     inst = CodesignInstance.from_dict(d, profile="proven")
     assert new["threshold"] == pytest.approx(inst.threshold, abs=0) and new["xi"] == pytest.approx(inst.xi, abs=0)
     assert {"cost", "kappa", "xi", "threshold", "certified", "bound"} <= set(new)
-    d["profile"] = "paper"  # the file's own key wins over --profile
+    assert new["profile"] == "proven" and new["norm"] == "next_state"
+    d["profile"] = "paper"  # the file's own profile contradicts --profile: refused, one line (no silent winner)
+    d["T"] = 0.05
     p.write_text(json.dumps(d))
-    win = json.loads(run("evaluate", p, pol, "--json", "--profile", "proven").stdout)
-    assert win["kappa"] == pytest.approx(0.3, abs=1e-12)
+    clash = run("evaluate", p, pol, "--json", "--profile", "proven")
+    assert clash.returncode == 2 and clash.stdout == "" and len(clash.stderr.strip().splitlines()) == 1 and "profile" in clash.stderr
+    own = json.loads(run("evaluate", p, pol, "--json").stdout)  # without the flag the file's own profile applies
+    assert own["kappa"] == pytest.approx(0.3, abs=1e-12) and own["profile"] == "paper"
 
 
 def test_shipped_instance_keeps_its_meaning():

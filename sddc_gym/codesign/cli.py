@@ -4,9 +4,13 @@
 ``python -m sddc_gym.codesign separation INSTANCE.json [--profile P] [--json]``
 ``python -m sddc_gym.codesign evaluate INSTANCE.json POLICY.json [--profile P] [--json]``
 
-``--profile proven|paper`` fills in what the instance file leaves out (safety constants, norm, ``T``,
-bound level); a file's own ``"profile"`` key wins; without either the file keeps its old meaning.
-Bad input (and an unwritable stdout) exits with code 2 and one line on stderr.
+``--profile P`` fills in what the instance file leaves out (safety constants, norm, ``T``, bound
+level, safe radius). A file that *sets* one of those keys (or its own ``"profile"``) to a value other
+than the profile's is refused with one line naming the keys (:func:`profile_conflicts`): the two
+inputs disagree on what "certified" means, and solving either one silently answers a question the
+user did not ask. Without ``--profile`` the file keeps its meaning. The JSON output of every command
+carries the ``profile`` and ``norm`` actually used. Bad input (and an unwritable stdout) exits with
+code 2 and one line on stderr.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from ..certificate import PROFILE_NAMES
+from ..certificate import PROFILE_NAMES, get_profile
 from ..certificate.core import CERT_TOL
 from ..cli_support import checked
 from ..files import read_json
@@ -68,7 +72,10 @@ def _parser() -> argparse.ArgumentParser:
     v.add_argument("--json", action="store_true")
     for sp in (s, e, v):
         sp.add_argument(
-            "--profile", choices=PROFILE_NAMES, default=None, help="fill in what the instance file leaves out (its own 'profile' key wins)"
+            "--profile",
+            choices=PROFILE_NAMES,
+            default=None,
+            help="fill in what the instance file leaves out (a file key set to another value is refused)",
         )
     return p
 
@@ -82,6 +89,65 @@ def _clean(obj: Any) -> Any:
     if isinstance(obj, (list, tuple)):
         return [_clean(v) for v in obj]
     return obj
+
+
+#: The instance keys a profile sets, with the instance attribute each resolves to and the profile's field.
+PROFILE_KEYS: tuple[tuple[str, str, str], ...] = (
+    ("profile", "profile", "name"),
+    ("safety", "safety", "constants"),
+    ("norm", "norm", "norm"),
+    ("T", "T", "T"),
+    ("bound_level", "bound_level", "bound_level"),
+    ("r_safe", "r_safe", "r_safe"),
+)
+
+
+def profile_conflicts(data: Any, inst: CodesignInstance, profile: str) -> list[str]:
+    """The keys the instance file sets to a value other than ``profile``'s, each as ``key (file X, profile Y)``.
+
+    Equal values are no conflict (the answer is the same either way); ``safety`` is compared as
+    parsed constants, so a file that spells out the profile's own constants passes.
+
+    :param data: the parsed instance file.
+    :param inst: the instance built from it (its resolved values: a key the file sets is the file's).
+    :param profile: the ``--profile`` name.
+    """
+    prof = get_profile(profile)
+    out = []
+    for key, attr, field in PROFILE_KEYS:
+        if not isinstance(data, dict) or key not in data:
+            continue
+        mine, theirs = getattr(inst, attr), getattr(prof, field)
+        if mine != theirs:
+            if key == "safety":
+                out.append("safety (file's constants differ from the profile's)")
+            else:
+                out.append(f"{key} (file {mine!r}, profile {theirs!r})")
+    return out
+
+
+def _load_instance(path: Path, profile: str | None) -> CodesignInstance:
+    """Read the instance file; with ``profile``, refuse a file whose own keys contradict it.
+
+    :param path: the instance file.
+    :param profile: the ``--profile`` name, or ``None``.
+    :raises ValueError: bad file, or the conflicting keys (one line).
+    """
+    data = read_json(path, "instance", "an instance file")
+    inst = CodesignInstance.from_json(data, profile=profile)
+    if profile is not None:
+        clash = profile_conflicts(data, inst, profile)
+        if clash:
+            raise ValueError(
+                f"--profile {profile}: the instance file sets {', '.join(clash)}; remove those keys from the file to use the "
+                "profile, or drop --profile to solve the file as written"
+            )
+    return inst
+
+
+def _used(inst: CodesignInstance) -> dict[str, Any]:
+    """The ``profile`` and ``norm`` the command actually used (for the JSON output)."""
+    return {"profile": inst.profile, "norm": inst.norm}
 
 
 def _load_policy(path: Path) -> tuple[Any, Any]:
@@ -132,7 +198,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 def _run(args: argparse.Namespace) -> int:
     """The command's work; returns the exit code (ValueError -> 2 with one line)."""
     try:
-        inst = CodesignInstance.from_json(args.instance, profile=args.profile)
+        inst = _load_instance(args.instance, args.profile)
         if args.command == "solve":
             if not (math.isfinite(args.gap) and args.gap >= 0):
                 raise ValueError(f"--gap: must be a finite number >= 0, got {args.gap}")
@@ -145,7 +211,7 @@ def _run(args: argparse.Namespace) -> int:
                 time_limit=args.time_limit,
                 progress=args.progress,
             )
-            out = res.to_json_dict()
+            out = {**res.to_json_dict(), **_used(inst)}
             if args.json:
                 print(json.dumps(_clean(out)))
             elif res.status == "infeasible":
@@ -155,7 +221,7 @@ def _run(args: argparse.Namespace) -> int:
                 )
             else:
                 _table(
-                    f"co-design ({res.method}, norm {inst.norm}, T = {inst.T:g})",
+                    f"co-design ({res.method}, profile {inst.profile or '-'}, norm {inst.norm}, T = {inst.T:g})",
                     [
                         ("status", res.status),
                         ("cost J", res.cost),
@@ -178,7 +244,7 @@ def _run(args: argparse.Namespace) -> int:
                 )
         elif args.command == "separation":
             sep = separation(inst)
-            out = sep.to_json_dict()
+            out = {**sep.to_json_dict(), **_used(inst)}
             if args.json:
                 print(json.dumps(_clean(out)))
             else:
@@ -209,8 +275,9 @@ def _run(args: argparse.Namespace) -> int:
                 "bound": bound if bound is not None and math.isfinite(bound) else None,
                 "mati": inst.mati_of(k),
             }
+            used = _used(inst)
             if args.json:
-                print(json.dumps(_clean(out)))
+                print(json.dumps(_clean({**out, **used})))
             else:
                 _table(f"policy evaluation (norm {inst.norm}, T = {inst.T:g})", list(out.items()))
     except ValueError as exc:
