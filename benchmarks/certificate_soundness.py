@@ -32,7 +32,7 @@ from sddc_gym.certificate import get_profile
 from sddc_gym.codesign import paper_instance, separation, solve
 from sddc_gym.codesign.exact import least_kappa
 from sddc_gym.files import atomic_write_text
-from sddc_gym.policies import optimal_forklift_policy
+from sddc_gym.policies import optimal_forklift_policy, shadow_parked_policy
 from sddc_gym.simulation import simulate_statistics
 
 T_GRID = {"proven": (0.003, 0.005, 0.0075, 0.01, 0.015), "paper": (0.01, 0.02, 0.03, 0.05, 0.07, 0.09)}
@@ -53,7 +53,8 @@ FIELDS = (
 
 
 def reference_policies(inst: Any) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """The oracle (where feasible), the separation designs, always-high-power, uniform and the free optimum at low power."""
+    """The oracle (where feasible), the separation designs, always-high-power, uniform, the free optimum at low power
+    and ``shadow-parked-low-power`` (parked in the shadow state at the lowest power: the worst reference)."""
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     if least_kappa(inst)[0] <= inst.threshold:
@@ -71,6 +72,8 @@ def reference_policies(inst: Any) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     out["always_high_power"] = (pi_free, high)
     out["unconstrained"] = (pi_free, low)
     out["uniform"] = (np.full((n, m), 1.0 / m), np.full((n, lv), 1.0 / lv))
+    parked = shadow_parked_policy(inst)
+    out[parked.name] = (parked.forklift_policy, parked.power_policy)
     return out
 
 

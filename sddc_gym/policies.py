@@ -12,7 +12,9 @@ from its own seeded generator (independent of the env's).
 * :func:`fixed_policy` - a given pair;
 * :func:`always_high_power_policy` - the MDP's optimal forklift policy (ignoring power and safety,
   computed here by policy iteration) with maximum power everywhere;
-* :func:`random_policy` - uniform over actions and power levels.
+* :func:`random_policy` - uniform over actions and power levels;
+* :func:`shadow_parked_policy` - the forklift driven to and parked in the shadow state (the worst
+  outage at the lowest power), lowest power everywhere: the worst reference.
 """
 
 from __future__ import annotations
@@ -204,3 +206,32 @@ def random_policy(n_states: int, n_actions: int, n_levels: int, seed: int | None
     return StationaryPolicy(
         np.full((n_states, n_actions), 1.0 / n_actions), np.full((n_states, n_levels), 1.0 / n_levels), seed, name="random"
     )
+
+
+def shadow_state(instance: Any) -> int:
+    """The shadow state: the largest outage at the cheapest power level (ties: the lowest index).
+
+    :param instance: anything with ``channel`` (``outage``, ``power_cost``).
+    """
+    low = int(np.argmin(instance.channel.power_cost))
+    return int(np.argmax(np.asarray(instance.channel.outage)[:, low]))
+
+
+def shadow_parked_policy(instance: Any, seed: int | None = None) -> StationaryPolicy:
+    """``shadow-parked-low-power``: the forklift heads for the shadow state and stays, at the lowest power everywhere.
+
+    "Parked" is the deterministic policy that maximises the discounted time spent entering the
+    shadow (policy iteration on the cost ``1 - P[a][s][shadow]``, discount 0.99, so a shadow several
+    moves away is reached too); the power is the cheapest level in every state. It is the worst
+    reference: the highest outage the forklift can hold.
+
+    :param instance: anything with ``mdp`` and ``channel`` (e.g. a ``CodesignInstance``).
+    :param seed: the policy's own generator seed.
+    """
+    target = shadow_state(instance)
+    P = np.asarray(instance.mdp.transitions)
+    reach = FiniteMDP(transitions=P, cost=1.0 - P[:, :, target].T, initial=instance.mdp.initial)
+    pi = optimal_forklift_policy(reach, 0.99)
+    u = np.zeros((instance.mdp.n_states, instance.channel.n_levels))
+    u[:, int(np.argmin(instance.channel.power_cost))] = 1.0
+    return StationaryPolicy(pi, u, seed, name="shadow-parked-low-power")
