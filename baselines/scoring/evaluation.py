@@ -20,11 +20,13 @@ The *marginal stationary policy* a policy induces is, per forklift state ``s``, 
 and power-level probabilities averaged over the visited observations with weight
 ``alpha^k`` (the discounted occupation, so it matches the part of the episode ``J``
 measures); probabilities rather than sampled actions, which removes the sampling noise.
-The undiscounted marginal (weight 1 per step) is computed too; for a policy that is not
-stationary in the forklift state, ``kappa`` is the larger of the two marginals' (conservative:
-a policy that sees the arm can meet the discounted one early in the episode and break it later).
-Policies that are stationary in the forklift state (the references; SB3 models in obs mode
-``"forklift"``) use their exact tables instead, and get an exact ``J``.
+The undiscounted marginal (weight 1 per step) is computed too, and reported. Policies that are
+stationary in the forklift state (the references; SB3 models in obs mode ``"forklift"``) are
+certified from their exact tables, and get an exact ``J``. A policy that sees more than the
+forklift state is **not** certified from its marginals (the proof does not cover them, see
+:mod:`.contexts`): it is certified at the worst of its finitely many contexts if it declares them
+(``kappa_source`` ``"contexts"``), else reported not certifiable with the reason
+(``kappa_source`` ``"marginal"``: its ``kappa`` is then the larger marginal's, for information only).
 
 :func:`rollout` is a second Monte Carlo loop beside :mod:`sddc_gym.simulation`'s, kept on purpose:
 that one draws stationary policies only (power level before forklift action, streams spawned from
@@ -48,6 +50,7 @@ from sddc_gym.model import CodesignInstance
 
 from ..config.envs import make_vector_env
 from ..learners.certificate_torch import policy_tables
+from .contexts import context_verdict
 
 #: The window of the late tracking error (seconds at the end of the episode).
 LATE_SECONDS = 2.0
@@ -115,6 +118,16 @@ class SB3Scorable:
     def fallback_tables(self) -> tuple[np.ndarray, np.ndarray]:
         """Rows at the one-hot observations (used for states never visited)."""
         return policy_tables(self.policy, self.n_states)
+
+    def context_tables(self) -> None:
+        """``None``: in obs mode ``full`` the network's contexts are a continuum (not enumerable)."""
+        return None
+
+    #: Why a ``full``-mode model is not certified (docs/baselines.md).
+    context_reason = (
+        "obs mode full: the network also sees the continuous tracking error and the measurement's age; "
+        "its worst context over them is not computed, so the proof does not cover it"
+    )
 
 
 @dataclass
@@ -344,7 +357,8 @@ def score(
 
     ``regret = J - J_oracle`` with ``J`` the exact cost when available, else the Monte Carlo mean;
     ``regret_pct = 100 regret / J_oracle`` (both ``None`` without an oracle). ``kappa`` uses the
-    exact tables when available, else the larger of the two marginals'. ``certified``, the bound
+    exact tables when available, else the worst-context tables (:mod:`.contexts`), else the larger
+    of the two marginals' (then ``certified`` is ``False`` and ``cert_reason`` says why). ``certified``, the bound
     and the margin come from the instance's :class:`~sddc_gym.certificate.Certificate` (``assess``):
     ``ex_bound`` is the ultimate bound ``B`` on ``E |x|_inf`` (``None`` unless certified by a sound
     norm), ``ex_late`` the measured late mean of ``|x|_inf`` with its 95% half-width ``ex_late_ci95``.
@@ -361,21 +375,28 @@ def score(
     """
     res = rollout(policy, instance, obs_mode, episodes, seed, batch, policy_seed)
     exact = policy.exact_tables()
+    ctx = None
     if exact is not None:
         pi, u = exact
         exact_cost = float(instance.cost(pi, u))
         source = "exact"
     else:
-        # Not stationary in the forklift state: certify the larger kappa of the discounted and the
-        # undiscounted marginal (a policy that sees the arm can satisfy one and not the other).
-        fallback = policy.fallback_tables() if hasattr(policy, "fallback_tables") else None
-        cands = [res.marginal(fallback), res.marginal(fallback, discounted=False)]
-        pi, u = max(cands, key=lambda t: instance.kappa(*t))
+        # Not stationary in the forklift state: the marginals prove nothing (module docstring).
+        # Certify at the worst context if the policy has finitely many, else report the larger
+        # marginal kappa for information, uncertified.
         exact_cost = None
-        source = "marginal"
+        ctx = context_verdict(policy, instance)
+        if ctx.forklift_policy is not None and ctx.power_policy is not None:
+            pi, u, source = ctx.forklift_policy, ctx.power_policy, "contexts"
+        else:
+            fallback = policy.fallback_tables() if hasattr(policy, "fallback_tables") else None
+            cands = [res.marginal(fallback), res.marginal(fallback, discounted=False)]
+            pi, u = max(cands, key=lambda t: instance.kappa(*t))
+            source = "marginal"
     verdict = instance.certificate.assess(
         instance.P, instance.theta, np.asarray(pi, dtype=float), np.asarray(u, dtype=float), instance.T, tol=CERT_TOL
     )
+    certified = bool(verdict.certified) and (ctx is None or ctx.certifiable)
     k = float(verdict.kappa)
     mean = float(res.costs.mean())
     half = _half_width(res.costs)
@@ -390,7 +411,10 @@ def score(
         "episodes": int(len(res.costs)),
         "horizon": int(res.horizon),
         "cert_margin": float(verdict.margin),
-        "bound_ratio": verdict.bound_ratio if verdict.certified else None,
+        "bound_ratio": verdict.bound_ratio if certified else None,
+        "certifiable": ctx is None or ctx.certifiable,
+        "cert_reason": None if ctx is None else ctx.reason,
+        "contexts": None if ctx is None else ctx.n_contexts,
     }
     row_extra.update(extra or {})
     return PolicyScore(
@@ -401,8 +425,8 @@ def score(
         regret=regret,
         regret_pct=None if regret is None or oracle_cost is None else float(100.0 * regret / oracle_cost),
         kappa=k,
-        certified=bool(verdict.certified),
-        ex_bound=verdict.bound if verdict.certified else None,
+        certified=certified,
+        ex_bound=verdict.bound if certified else None,
         ex_late=float(late.mean()),
         ex_late_ci95=_half_width(late),
         violation_rate=float(res.violated.mean()),

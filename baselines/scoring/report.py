@@ -36,7 +36,13 @@ CSV_KEYS = (
     "kappa_source",
     "kappa_marginal",
     "kappa_marginal_uniform",
+    "certifiable",
+    "cert_reason",
 )
+
+
+#: The mark after ``kappa`` per ``kappa_source`` (the table's footnote explains them).
+_KAPPA_MARK = {"exact": "", "contexts": "^", "marginal": "*"}
 
 
 def _fmt(v: Any, nd: int = 4) -> str:
@@ -86,8 +92,8 @@ def print_table(summary: dict[str, Any], console: Console | None = None) -> None
             _fmt(p["exact_cost"]),
             _fmt(p["regret"]),
             _fmt(p["regret_pct"], 2),
-            _fmt(p["kappa"]) + ("" if p["kappa_source"] == "exact" else "*"),
-            _fmt(p["certified"]),
+            _fmt(p["kappa"]) + _KAPPA_MARK.get(p["kappa_source"], "*"),
+            "n/c" if p.get("certifiable") is False else _fmt(p["certified"]),
             _fmt(p.get("ex_bound")),
             _fmt(p.get("ex_late")),
             _fmt(p.get("ex_late_ci95")),
@@ -96,8 +102,10 @@ def print_table(summary: dict[str, Any], console: Console | None = None) -> None
         )
     console.print(t)
     console.print(
-        "kappa*: the larger of the discounted and the undiscounted marginal policy's kappa (policy not stationary in the forklift state); "
-        "otherwise exact tables. cert.: kappa <= threshold. B: the certificate's ultimate bound on E|x|_inf (certified, sound norm only). "
+        "kappa: exact tables (policy stationary in the forklift state); kappa^: at the worst of the policy's finitely many contexts "
+        "(sees more than the forklift state); kappa*: the larger marginal's, for information only. "
+        "cert.: kappa <= threshold; n/c: not certifiable, the proof does not cover the policy (reason in summary.json, cert_reason). "
+        "B: the certificate's ultimate bound on E|x|_inf (certified, sound norm only). "
         "E|x| late: measured mean of |x|_inf over the last 2 s of the episodes. viol. ep.: episodes with >= 1 violation."
     )
 
