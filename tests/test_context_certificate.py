@@ -222,3 +222,26 @@ def test_full_mode_network_is_reported_not_certifiable():
     env.close()
     assert row["certified"] is False and row["certifiable"] is False and row["kappa_source"] == "marginal"
     assert "obs mode full" in row["cert_reason"] and row["ex_bound"] is None
+
+
+def test_table_marks_not_certifiable_rows_with_one_reason_line():
+    from rich.console import Console
+
+    from baselines.scoring.report import print_table
+
+    base = dict(
+        cost_mean=1.0, cost_ci95=0.1, exact_cost=None, regret=None, regret_pct=None, kappa=0.3, violation_rate=0.0, diverged_rate=0.0
+    )
+    nc = dict(base, kappa_source="marginal", certified=False, certifiable=False, cert_reason="obs mode full: no contexts")
+    rows = [
+        dict(nc, name="ppo/0"),
+        dict(nc, name="ppo/1"),
+        dict(base, name="flag", kappa_source="contexts", certified=True, certifiable=True),
+    ]
+    console = Console(record=True, width=200)
+    print_table(
+        dict(T=0.005, threshold=0.38, xi=0.5, oracle_cost=None, episodes=8, profile="proven", norm="next_state", policies=rows), console
+    )
+    text = console.export_text()
+    assert text.count("n/c") >= 3 and "0.3000^" in text and "0.3000*" in text
+    assert [line for line in text.splitlines() if line.startswith("n/c (")] == ["n/c (ppo/0, ppo/1): obs mode full: no contexts"]

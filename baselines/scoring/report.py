@@ -108,6 +108,12 @@ def print_table(summary: dict[str, Any], console: Console | None = None) -> None
         "B: the certificate's ultimate bound on E|x|_inf (certified, sound norm only). "
         "E|x| late: measured mean of |x|_inf over the last 2 s of the episodes. viol. ep.: episodes with >= 1 violation."
     )
+    reasons: dict[str, list[str]] = {}
+    for p in summary["policies"]:
+        if p.get("certifiable") is False:
+            reasons.setdefault(str(p.get("cert_reason")), []).append(p["name"])
+    for reason, names in reasons.items():  # one line per reason, not per seed
+        console.print(f"n/c ({', '.join(names)}): {reason}")
 
 
 def write_json(summary: dict[str, Any], path: Path) -> None:
