@@ -1,0 +1,241 @@
+"""Command line of the oracle (docs/model.md, section 7).
+
+``python -m sddc_gym.codesign solve INSTANCE.json [--gap G] [--method auto|mccormick|ggp|scip] [--progress] [--profile P] [--json]``
+``python -m sddc_gym.codesign separation INSTANCE.json [--profile P] [--json]``
+``python -m sddc_gym.codesign evaluate INSTANCE.json POLICY.json [--profile P] [--json]``
+
+``--profile proven|paper`` fills in what the instance file leaves out (safety constants, norm, ``T``,
+bound level); a file's own ``"profile"`` key wins; without either the file keeps its old meaning.
+Exit codes of ``solve``: 0 a certified pair was found (``optimal``, or ``limit`` with the gap open:
+``stop_reason`` says why), 3 infeasible (no certified pair exists), 4 stopped at a limit without a
+feasible pair, 2 bad input (and an unwritable stdout; one line on stderr). ``separation`` and
+``evaluate`` exit 0 or 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+import numpy as np
+
+from ..certificate import PROFILE_NAMES
+from ..certificate.core import CERT_TOL
+from ..cli_support import checked
+from ..files import read_json
+from ..model import CodesignInstance
+from .separation import separation
+from .solver import SOLVE_METHODS, solve
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:  # one line, exit 2 (argparse prints usage + message otherwise)
+        sys.stderr.write(f"error: {message}\n")
+        raise SystemExit(2)
+
+
+#: ``argparse`` types of the limits: the message names the rule and the text given.
+_finite_nonneg = checked(float, lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")
+_nonneg_int = checked(int, lambda v: v >= 0, "an integer >= 0")
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="python -m sddc_gym.codesign", description="Co-design oracle for the SDDC forklift/arm problem.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    s = sub.add_parser("solve", help="globally optimal forklift and power policies")
+    s.add_argument("instance", type=Path)
+    s.add_argument("--gap", type=_finite_nonneg, default=1e-4, help="relative optimality gap (default 1e-4)")
+    s.add_argument("--abs-gap", type=_finite_nonneg, default=1e-6, help="absolute optimality gap (default 1e-6)")
+    s.add_argument(
+        "--method",
+        choices=SOLVE_METHODS,
+        default="auto",
+        help="auto (default: the fastest certified method for the size), mccormick, ggp, scip",
+    )
+    s.add_argument("--time-limit", type=_finite_nonneg, default=600.0, help="seconds (covers every stage)")
+    s.add_argument("--max-nodes", type=_nonneg_int, default=200_000)
+    s.add_argument("--progress", action="store_true", help="progress bar on stderr with the lower and upper bounds as they move")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    e = sub.add_parser("separation", help="separation designs (worst case and sequential)")
+    e.add_argument("instance", type=Path)
+    e.add_argument("--json", action="store_true")
+    v = sub.add_parser("evaluate", help="cost and kappa of a given policy pair")
+    v.add_argument("instance", type=Path)
+    v.add_argument("policy", type=Path)
+    v.add_argument("--json", action="store_true")
+    for sp in (s, e, v):
+        sp.add_argument(
+            "--profile", choices=PROFILE_NAMES, default=None, help="fill in what the instance file leaves out (its own 'profile' key wins)"
+        )
+    return p
+
+
+def _clean(obj: Any) -> Any:
+    """JSON-safe: NaN/inf become null."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+def _load_policy(path: Path) -> tuple[Any, Any]:
+    data = read_json(path, "policy", "a policy file")
+    if not isinstance(data, dict) or "forklift_policy" not in data or "power_policy" not in data:
+        raise ValueError("policy: must be a JSON object with keys forklift_policy and power_policy")
+    return data["forklift_policy"], data["power_policy"]
+
+
+def _table(title: str, rows: list[tuple[str, Any]]) -> None:
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
+
+    t = Table(title=escape(title), show_header=False)
+    t.add_column("field", style="bold")
+    t.add_column("value")
+    for k, v in rows:
+        if isinstance(v, (np.ndarray, list)):
+            v = np.array2string(np.asarray(v, dtype=float), precision=6, suppress_small=True)
+        elif isinstance(v, float):
+            v = f"{v:.10g}"
+        t.add_row(escape(k), "-" if v is None else escape(str(v)))
+    Console().print(t)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit code.
+
+    :param argv: arguments (default ``sys.argv[1:]``).
+    """
+    args = _parser().parse_args(argv)
+    try:
+        code = _run(args)
+        sys.stdout.flush()
+    except OSError as exc:  # stdout unwritable (e.g. /dev/full, closed pipe)
+        try:  # later flushes (at exit) must not print a traceback either
+            fd = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(fd, sys.stdout.fileno())
+            os.close(fd)
+        except (OSError, ValueError):  # pragma: no cover
+            pass
+        sys.stderr.write(f"error: cannot write the output: {exc.strerror or exc}\n")
+        return 2
+    return code
+
+
+def _run(args: argparse.Namespace) -> int:
+    """The command's work; returns the exit code (ValueError -> 2 with one line)."""
+    try:
+        inst = CodesignInstance.from_json(args.instance, profile=args.profile)
+        if args.command == "solve":
+            if not (math.isfinite(args.gap) and args.gap >= 0):
+                raise ValueError(f"--gap: must be a finite number >= 0, got {args.gap}")
+            res = solve(
+                inst,
+                method=args.method,
+                abs_gap=args.abs_gap,
+                rel_gap=args.gap,
+                max_nodes=args.max_nodes,
+                time_limit=args.time_limit,
+                progress=args.progress,
+            )
+            out = res.to_json_dict()
+            if args.json:
+                print(json.dumps(_clean(out)))
+            elif res.status == "infeasible":
+                print(
+                    f"infeasible: no policy pair is certified at T = {inst.T:g} (least kappa {res.least_kappa:.6g} > threshold "
+                    f"{res.threshold:.6g}); the largest certifiable T is {res.largest_feasible_T:.6g}"
+                )
+            else:
+                _table(
+                    f"co-design ({res.method}, norm {inst.norm}, T = {inst.T:g})",
+                    [
+                        ("status", res.status),
+                        ("cost J", res.cost),
+                        ("lower bound", res.lower_bound),
+                        ("gap", res.gap),
+                        ("kappa", res.kappa),
+                        ("xi(T)", res.xi),
+                        ("threshold", res.threshold),
+                        ("bound B", res.bound),
+                        ("least kappa", res.least_kappa),
+                        ("largest feasible T", res.largest_feasible_T),
+                        ("forklift policy pi[s][a]", res.forklift_policy),
+                        ("power policy u[s][l]", res.power_policy),
+                        ("nodes", res.nodes),
+                        ("seconds", res.seconds),
+                        ("stopped in", res.stopped_in),
+                        ("stop reason", res.stop_reason),
+                        ("method", res.method + (f" ({res.info['auto']})" if "auto" in res.info else "")),
+                        ("eps", res.eps),
+                    ],
+                )
+        elif args.command == "separation":
+            sep = separation(inst)
+            out = sep.to_json_dict()
+            if args.json:
+                print(json.dumps(_clean(out)))
+            else:
+                for name, d in (("worst case", sep.worst_case), ("sequential", sep.sequential)):
+                    _table(
+                        f"separation design: {name} (norm {inst.norm}, T = {inst.T:g})",
+                        [
+                            ("status", d.status),
+                            ("cost J", d.cost),
+                            ("kappa", d.kappa),
+                            ("xi(T)", d.xi),
+                            ("threshold", d.threshold),
+                            ("forklift policy", d.forklift_policy),
+                            ("power policy", d.power_policy),
+                        ],
+                    )
+        else:
+            pi_raw, u_raw = _load_policy(args.policy)
+            pi, u = inst.check_policies(pi_raw, u_raw)
+            k = inst.kappa(pi, u)
+            bound = inst.bound(k)
+            out = {
+                "cost": inst.cost(pi, u),
+                "kappa": k,
+                "xi": inst.xi,
+                "threshold": inst.threshold,
+                "certified": inst.is_certified(pi, u, tol=CERT_TOL),
+                "bound": bound if bound is not None and math.isfinite(bound) else None,
+                "mati": inst.mati_of(k),
+            }
+            if args.json:
+                print(json.dumps(_clean(out)))
+            else:
+                _table(f"policy evaluation (norm {inst.norm}, T = {inst.T:g})", list(out.items()))
+    except ValueError as exc:
+        msg = " ".join(str(exc).split())
+        sys.stderr.write(f"error: {msg}\n")
+        return 2
+    if args.command == "solve":
+        return solve_exit_code(res.status, res.cost)
+    return 0
+
+
+#: ``solve``'s exit codes besides 0 (a certified pair) and 2 (bad input).
+EXIT_INFEASIBLE, EXIT_LIMIT_NO_POINT = 3, 4
+
+
+def solve_exit_code(status: str, cost: float | None) -> int:
+    """``solve``'s exit code (module docstring).
+
+    :param status: the result's status.
+    :param cost: its cost (``None``: no pair).
+    """
+    if status == "infeasible":
+        return EXIT_INFEASIBLE
+    return EXIT_LIMIT_NO_POINT if cost is None else 0
