@@ -1,1 +1,0 @@
-"""Run management: training runs and their folders, exact resume, the process and Ray backends, the evaluation pipeline."""

@@ -1,1 +1,0 @@
-"""Scoring: Monte Carlo and exact scores of policies, the reference policies, tables and plots."""

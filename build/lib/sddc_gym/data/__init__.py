@@ -1,1 +1,0 @@
-"""Package data: the paper instance and the shipped proof record of the certificate constants."""

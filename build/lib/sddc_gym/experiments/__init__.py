@@ -1,1 +1,0 @@
-"""Experiments: reproduction of the paper's Section VI (``python -m sddc_gym.experiments.paper``)."""
