@@ -2,15 +2,46 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import subprocess
 import sys
 import time
+import traceback
 from pathlib import Path
 from typing import Any
 
 
-def run_codesign(*args: object, **kw: Any) -> subprocess.CompletedProcess:
-    """``python -m sddc_gym.codesign ARGS`` in a subprocess (text output captured, 120 s limit).
+def run_codesign(*args: object) -> subprocess.CompletedProcess:
+    """``python -m sddc_gym.codesign ARGS`` run in this process: ``main(argv)`` with ``sys.stdout``/``sys.stderr``
+    captured, as a :class:`subprocess.CompletedProcess` (``returncode``, ``stdout``, ``stderr``).
+
+    Saves the 2-3 s interpreter start and imports of a subprocess per call. The CLI keeps no global state (no
+    logging handlers, no cwd or warnings changes), so calls cannot leak into each other. Like the interpreter: a
+    ``SystemExit`` gives its code, any other exception exit code 1 and its traceback on stderr (a test asserting
+    "no traceback" sees it). :func:`run_codesign_subprocess` keeps the real ``python -m`` entry point covered.
+
+    :param args: the command's arguments (``str()`` of each).
+    """
+    from sddc_gym.codesign.cli import main
+
+    argv = [*map(str, args)]
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code: object = main(argv)
+        except SystemExit as exc:  # argparse errors
+            code = exc.code
+        except Exception:  # noqa: BLE001 - what the interpreter prints before exiting with 1
+            traceback.print_exc(file=err)
+            code = 1
+    rc = code if isinstance(code, int) else (0 if code is None else 1)
+    return subprocess.CompletedProcess(["python", "-m", "sddc_gym.codesign", *argv], rc, out.getvalue(), err.getvalue())
+
+
+def run_codesign_subprocess(*args: object, **kw: Any) -> subprocess.CompletedProcess:
+    """``python -m sddc_gym.codesign ARGS`` in a subprocess (text output captured, 120 s limit): the entry point's
+    smoke tests, and what needs a real process (file descriptors, the exit path).
 
     :param args: the command's arguments (``str()`` of each).
     :param kw: more :func:`subprocess.run` keywords (``input=``, ``env=``).

@@ -1,10 +1,15 @@
-"""CLI of the oracle via subprocess: JSON keys, exit code 2 and one stderr line on bad input."""
+"""CLI of the oracle: JSON keys, exit code 2 and one stderr line on bad input.
+
+Most calls run ``main(argv)`` in this process (:func:`_helpers.run_codesign`); ``test_solve_json`` and
+``test_solve_bad_method_exits_2`` run ``python -m sddc_gym.codesign`` as a subprocess, so the entry point, its
+exit code and what reaches the real stdout/stderr stay covered end to end."""
 
 import json
 
 import numpy as np
 import pytest
 from _helpers import run_codesign as run
+from _helpers import run_codesign_subprocess
 
 from sddc_gym.codesign import paper_instance
 
@@ -13,7 +18,7 @@ DESIGN_KEYS = {"status", "cost", "forklift_policy", "power_policy", "kappa", "xi
 
 
 def test_solve_json(inst_file):
-    r = run("solve", inst_file, "--gap", "1e-4", "--json")
+    r = run_codesign_subprocess("solve", inst_file, "--gap", "1e-4", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert set(out) >= SOLVE_KEYS
@@ -109,5 +114,5 @@ def test_solve_methods_scip_and_auto(inst_file):
 
 
 def test_solve_bad_method_exits_2(inst_file):
-    r = run("solve", inst_file, "--method", "baron")
+    r = run_codesign_subprocess("solve", inst_file, "--method", "baron")
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "auto" in r.stderr
