@@ -60,7 +60,13 @@ def _check_run(d: Path) -> str:
     return status
 
 
+@pytest.mark.slow
 def test_sigkill_at_random_moments_leaves_complete_or_resumable_runs(tmp_path, capsys) -> None:
+    """Slow: three training processes killed at random moments, then a resumed one (about 20 s idle). `make test`
+    keeps the same properties with cheaper tests: test_resume_exact.py (SIGKILL mid-rollout of a forked run, then
+    --resume reaches the uninterrupted weights, monitor and TensorBoard) and test_runs.py's
+    test_a_sigkilled_run_is_reported_interrupted_and_scored_from_its_last_checkpoint (what a kill leaves: the run
+    reported in one line, scored from its last checkpoint, resumed to done)."""
     rng = random.Random(20260415)
     out = tmp_path / "runs"
     statuses: dict[str, str] = {}

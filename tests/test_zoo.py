@@ -62,7 +62,12 @@ def test_episode_cost_monitor_puts_the_monitor_outside_the_cost_wrapper(tmp_path
     assert float(row["episode_cost"]) == pytest.approx(total) and total > 1  # the sum over the episode, not the last step
 
 
+@pytest.mark.slow
 def test_rl_zoo_train_smoke_logs_the_summed_episode_cost(tmp_path) -> None:
+    """Slow: a `python -m rl_zoo3.train` process, 4096 steps (about 25 s idle). `make test` keeps its properties with
+    cheaper tests: test_episode_cost_monitor_puts_the_monitor_outside_the_cost_wrapper (the monitor the zoo config
+    names logs the summed episode cost) and test_zoo_file_is_a_valid_config_and_its_paper_entry_is_train_py_s_ppo (the
+    zoo file loads and trains what train.py's ppo trains)."""
     # r_safe = 0.001: nearly every step violates, so an episode's summed cost is well above 1.
     cmd = [
         sys.executable,
