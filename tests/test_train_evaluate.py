@@ -40,6 +40,10 @@ SUMMARY_KEYS = {
 TOP_KEYS = {"profile", "norm", "T", "r_safe", "threshold", "xi", "oracle_cost", "policies"}
 
 
+#: the tests that use the estimated constants (about 20 s, cached per process) run on one xdist worker (loadgroup)
+ESTIMATE_WORKER = pytest.mark.xdist_group("estimated_constants")
+
+
 @pytest.mark.parametrize(
     "argv",
     [
@@ -47,7 +51,10 @@ TOP_KEYS = {"profile", "norm", "T", "r_safe", "threshold", "xi", "oracle_cost", 
         ["--algo", "ppo", "--timesteps", "0"],
         ["--algo", "ppo", "--T", "-1"],
         ["--algo", "ppo-certificate", "--T", "0.5"],  # xi(T) <= 0: nothing can be certified
-        ["--algo", "ppo-certificate", "--T", "0.05", "--profile", "paper", "--constants", "estimated"],  # threshold < least kappa
+        pytest.param(  # threshold < least kappa; on the worker of the test below, to share the cached estimate
+            ["--algo", "ppo-certificate", "--T", "0.05", "--profile", "paper", "--constants", "estimated"],
+            marks=ESTIMATE_WORKER,
+        ),
         ["--algo", "ppo", "--profile", "bogus"],
         ["--algo", "ppo", "--norm", "spectral"],
         ["--algo", "ppo", "--seeds", "1", "1"],
@@ -179,17 +186,28 @@ def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
     assert (out / "learning_curves.png").stat().st_size > 0
 
 
-def test_estimated_constants_option_builds_the_estimated_certificate():
+@ESTIMATE_WORKER
+def test_estimated_constants_option_builds_the_estimated_certificate(monkeypatch):
+    """``constants="estimated"`` takes the constants of ``estimate_constants()`` at its defaults (deterministic,
+    seed 0). The wiring is checked with a stand-in estimate (the call's arguments, its constants in the instance and
+    in xi), so the real estimate (about 20 s) runs once per process, in the cache the last line uses."""
+    from types import SimpleNamespace
+
+    from baselines.config import envs
     from baselines.config.envs import make_instance
-    from sddc_gym.certificate import xi
-    from sddc_gym.certificate.estimate import estimate_constants
+    from sddc_gym.certificate import SafetyConstants, xi
 
     with pytest.raises(ValueError, match="constants"):
         make_instance(0.01, "bogus")
-    inst = make_instance(0.01, "estimated")
-    est = estimate_constants().constants
-    assert inst.safety == est
-    assert inst.xi == pytest.approx(xi(0.01, est), rel=1e-12)
+    stand_in = SafetyConstants(L1=7.0, L2=3.0, gamma1=2.0)
+    calls: list[tuple] = []
+    with monkeypatch.context() as m:
+        m.setattr(envs, "_estimated_constants", envs._estimated_constants.__wrapped__)  # uncached: the process's cache stays
+        m.setattr(envs, "estimate_constants", lambda *a, **kw: calls.append((a, kw)) or SimpleNamespace(constants=stand_in))
+        inst = make_instance(0.01, "estimated")
+    assert calls == [((), {})]
+    assert inst.safety == stand_in
+    assert inst.xi == pytest.approx(xi(0.01, stand_in), rel=1e-12)
     assert make_instance(0.05, "estimated", profile="paper").xi < 0 < make_instance(0.05, profile="paper").xi
 
 
