@@ -19,7 +19,10 @@ install: $(STAMP)
 # The linters and the type checker run first. CI (.ci/run) runs `make test` on every submission: lint, types and
 # the suite without the tests marked slow. `make test-all` adds the slow ones (minutes each).
 # Every test has the per-test limit of pyproject.toml ([tool.pytest.ini_options] timeout).
-PYTEST := OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 -q
+# --dist loadgroup: tests are handed out one by one as workers free up (xdist's default "load"), except that the
+# tests marked @pytest.mark.xdist_group(NAME) run on one worker, so an expensive module fixture (the paper quick
+# run, the coarse proof record, a local Ray, the estimated constants) is built once rather than once per worker.
+PYTEST := OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadgroup -q
 
 test: $(STAMP) lint type
 	$(PYTEST) -m "not slow" tests

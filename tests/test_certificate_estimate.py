@@ -26,6 +26,10 @@ from sddc_gym.certificate.estimate import (
 P = ArmParameters()
 
 
+#: the whole module on one xdist worker (`--dist loadgroup`): the module's estimate is made once, not once per worker
+pytestmark = pytest.mark.xdist_group("certificate_estimate")
+
+
 @pytest.fixture(scope="module")
 def est() -> ConstantsEstimate:
     return estimate_constants(n_samples=3000, seed=0)

@@ -20,6 +20,10 @@ R = 0.5
 L1_RATIO_REACHED = 1.25
 
 
+#: the whole module on one xdist worker (`--dist loadgroup`): the coarse proof record of the module fixture is made once, not once per worker
+pytestmark = pytest.mark.xdist_group("certificate_validated")
+
+
 @pytest.fixture(scope="module")
 def coarse() -> V.ProofRecord:
     return V.prove_constants(tolerance=V.COARSE_TOLERANCE, witness_samples=5000)

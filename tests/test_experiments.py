@@ -33,6 +33,8 @@ VERDICTS = ("holds", "does not hold", "partly holds", "differs because", "not ru
 
 # the module fixture below (the quick run, 135 s at load 9) counts towards whichever of these tests comes first
 QUICK_RUN_LIMIT = pytest.mark.timeout(300)
+# its three tests run on one xdist worker (`--dist loadgroup`), so the quick run is made once, not once per worker
+QUICK_RUN_WORKER = pytest.mark.xdist_group("paper_quick_run")
 
 
 @pytest.fixture(scope="module")
@@ -45,6 +47,7 @@ def quick_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 
 
 @QUICK_RUN_LIMIT
+@QUICK_RUN_WORKER
 def test_quick_run_writes_figures_csvs_and_report(quick_run: tuple[Path, Path]) -> None:
     out, docs = quick_run
     report = (out / "paper-reproduction.md").read_text()
@@ -64,6 +67,7 @@ def test_quick_run_writes_figures_csvs_and_report(quick_run: tuple[Path, Path]) 
 
 
 @QUICK_RUN_LIMIT
+@QUICK_RUN_WORKER
 def test_quick_run_has_a_verdict_for_every_claim(quick_run: tuple[Path, Path]) -> None:
     report = (quick_run[0] / "paper-reproduction.md").read_text()
     rows = [ln for ln in report.splitlines() if ln.startswith("| ") and " | **" in ln]
@@ -76,6 +80,7 @@ def test_quick_run_has_a_verdict_for_every_claim(quick_run: tuple[Path, Path]) -
 
 
 @QUICK_RUN_LIMIT
+@QUICK_RUN_WORKER
 def test_quick_run_constant_reference_converges_sinusoid_does_not(quick_run: tuple[Path, Path]) -> None:
     report = (quick_run[0] / "paper-reproduction.md").read_text()
     assert re.search(r"\| 1\. .*\| \*\*does not hold\*\*", report)

@@ -23,6 +23,10 @@ from baselines.learners.registry import load_model  # noqa: E402
 TINY = two_seed_argv("ppo")
 
 
+#: the whole module on one xdist worker (`--dist loadgroup`): one local Ray starts once, not once per worker
+pytestmark = pytest.mark.xdist_group("ray_backend")
+
+
 @pytest.fixture(scope="module")
 def local_ray():
     """One local Ray for the module (the backends reuse a running Ray and leave it up); skip only if it cannot start here."""
