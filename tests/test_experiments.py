@@ -15,8 +15,9 @@ import pytest
 from sddc_gym.arm import LoopConfig
 from sddc_gym.certificate import SafetyConstants
 from sddc_gym.channel import paper_channel
+from sddc_gym.experiments import cli as experiments_cli
 from sddc_gym.experiments import paper
-from sddc_gym.experiments.common import oracle_instance
+from sddc_gym.experiments.common import Item, oracle_instance
 from sddc_gym.experiments.montecarlo import (
     TrialOutcome,
     WindowStats,
@@ -38,12 +39,31 @@ QUICK_RUN_WORKER = pytest.mark.xdist_group("paper_quick_run")
 
 
 @pytest.fixture(scope="module")
-def quick_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
-    """One ``--quick`` run with ``--docs`` into a temporary folder (the test suite's run)."""
+def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, dict[str, tuple[dict[str, Any], paper.Settings]]]:
+    """One ``--quick`` run with ``--docs`` into a temporary folder (the test suite's run); also what each item's
+    ``data`` returned in it, with the settings it got (``{item key: (tables, settings)}``)."""
     root = tmp_path_factory.mktemp("paper")
     out, docs = root / "out", root / "docs" / "paper-reproduction.md"
-    assert paper.main(["--quick", "--out", str(out), "--docs", str(docs), "--no-progress"]) == 0
-    return out, docs
+    seen: dict[str, tuple[dict[str, Any], paper.Settings]] = {}
+
+    def recording(item: Item) -> Item:
+        def data(settings: paper.Settings, progress: bool, shared: dict[str, Any]) -> dict[str, Any]:
+            tables = item.data(settings, progress, shared)
+            seen[item.key] = (dict(tables), settings)
+            return tables
+
+        return replace(item, data=data)
+
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(experiments_cli, "ITEMS", tuple(recording(item) for item in experiments_cli.ITEMS))
+        assert paper.main(["--quick", "--out", str(out), "--docs", str(docs), "--no-progress"]) == 0
+    return out, docs, seen
+
+
+@pytest.fixture(scope="module")
+def quick_run(quick: tuple[Path, Path, dict[str, Any]]) -> tuple[Path, Path]:
+    """The quick run's output folder and its docs copy."""
+    return quick[0], quick[1]
 
 
 @QUICK_RUN_LIMIT
@@ -194,27 +214,14 @@ EXPECTED_COLUMNS: dict[str, dict[str, set[str]]] = {
 }
 
 
-def tiny_settings() -> paper.Settings:
-    """Smaller than ``--quick``: enough for every item to produce every table."""
-    return replace(
-        paper.quick_settings(),
-        n_paths=20,
-        seconds=2.0,
-        window=1.0,
-        stay_grid=(0.6,),
-        disturbances=(5.0,),
-        theta_grid=(0.3,),
-        T_sweep={"aggregated": (0.05, 0.1), "paper": (0.01, 0.07)},
-        ggp_time_limit=0.5,
-        constants_samples=500,
-        backend="compiled",
-    )
-
-
+@QUICK_RUN_LIMIT
+@QUICK_RUN_WORKER
 @pytest.mark.parametrize("item", paper.ITEMS, ids=lambda it: it.key)
-def test_item_data_returns_the_expected_tables(item: Any, tmp_path: Path) -> None:
-    settings = tiny_settings()
-    tables = item.data(settings, False, {})
+def test_item_data_returns_the_expected_tables(item: Any, quick: tuple[Path, Path, dict[str, Any]], tmp_path: Path) -> None:
+    """Each item's ``data`` returns its tables with the expected columns, and plot, claims and body work on them.
+    The tables are those of the quick run (recorded by the ``quick`` fixture): computing them again at smaller
+    sizes cost as much as the quick run itself."""
+    tables, settings = quick[2][item.key]
     assert set(tables) >= set(item.csvs) and set(item.csvs) == set(EXPECTED_COLUMNS[item.key])
     for name, columns in EXPECTED_COLUMNS[item.key].items():
         assert isinstance(tables[name], pd.DataFrame) and len(tables[name]) > 0, name
