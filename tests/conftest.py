@@ -24,3 +24,37 @@ def inst_file(tmp_path):
     p = tmp_path / "inst.json"
     paper_instance(T=0.05, profile="paper").to_json(p)
     return p
+
+
+#: The longest tests of ``make test`` (by ``--durations``), longest first: they are handed out first. With two
+#: xdist workers the suite ends when its last test does, so a long test handed out near the end would keep one
+#: worker busy while the other has nothing left. Only the order changes; a renamed test merely loses its place.
+LONGEST_FIRST = (
+    "tests/test_experiments.py::test_quick_run",
+    "tests/test_experiments.py::test_item_data",
+    "tests/test_train_evaluate.py::test_train_two_seeds_in_parallel_then_evaluate",
+    "tests/test_certificate_validated.py::",
+    "tests/test_ray_backend.py::",
+    "tests/test_kernels.py::test_interval_matches_pinocchio_networked_arm",
+    "tests/test_ggp_memory.py::test_predicted_compile_memory_matches_a_measurement_within_2x",
+    "tests/test_train_evaluate.py::test_train_cli_rejects_bad_input_with_exit_2[argv4]",
+    "tests/test_train_evaluate.py::test_estimated_constants_option_builds_the_estimated_certificate",
+    "tests/test_codesign_solver.py::test_paper_instance_against_enumeration",
+    "tests/test_codesign_next_state.py::test_paper_instance_proven_against_scip_and_grid",
+    "tests/test_runs.py::test_sigint_saves_a_checkpoint_then_resume_appends_history_and_evaluate_scores_both",
+    "tests/test_oracle_determinism.py::test_mccormick_result_ignores_a_non_binding_time_limit_and_the_load",
+    "tests/test_ladder_smoke.py::",
+)
+
+
+def _rank(item: pytest.Item) -> int:
+    """Place of the item's first :data:`LONGEST_FIRST` prefix; after all of them if none matches."""
+    return next((i for i, prefix in enumerate(LONGEST_FIRST) if item.nodeid.startswith(prefix)), len(LONGEST_FIRST))
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Move the :data:`LONGEST_FIRST` tests to the front in its order (a stable sort: the rest keep theirs).
+
+    :param items: the collected tests, reordered in place.
+    """
+    items.sort(key=_rank)
