@@ -8,10 +8,14 @@ STAMP  := $(VENV)/.installed
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
 	# torch pinned to the CPU wheel that ships on this machine; unpinned pulls a CUDA build.
-	$(PY) -m pip install --quiet "torch==2.13.0"
-	$(PY) -m pip install --quiet -e ".[dev,bench,ray,human]"
+	$(PY) -m pip install --quiet --no-compile "torch==2.13.0"
+	$(PY) -m pip install --quiet --no-compile -e ".[dev,bench,ray,human]"
+	# pip byte-compiles one file at a time; compileall does the same work on every core (test folders
+	# are left to compile on first import). Then the numba kernels compile once, into their cache,
+	# instead of once in each test worker.
+	$(PY) -m compileall -q -j 0 -x '/(tests?|testing)/' $(VENV)/lib > /dev/null
+	OMP_NUM_THREADS=1 $(PY) -c "from sddc_gym import kernels; kernels.warmup()"
 	@touch $(STAMP)
 
 install: $(STAMP)
