@@ -293,14 +293,14 @@ class CodesignInstance:
         )
 
     @classmethod
-    def from_json(cls, source: str | Path | Mapping[str, Any], profile: str | None = None) -> CodesignInstance:
+    def from_json(cls, source: Any, profile: str | None = None) -> CodesignInstance:
         """Read an instance file (or an already parsed mapping).
 
-        :param source: path to a JSON file, or a mapping.
+        :param source: path to a JSON file, or already parsed JSON (anything but an object is refused).
         :param profile: profile filling in what the file leaves out (see :meth:`from_dict`).
         :raises ValueError: missing file, bad JSON or invalid content (one line).
         """
-        if isinstance(source, Mapping):
+        if not isinstance(source, str | Path):  # parsed JSON of any type: from_dict checks it is an object
             return cls.from_dict(source, profile)
         data = read_json(source, "instance", "an instance file")
         return cls.from_dict(data, profile)
