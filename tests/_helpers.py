@@ -49,6 +49,10 @@ def run_codesign_subprocess(*args: object, **kw: Any) -> subprocess.CompletedPro
     return subprocess.run([sys.executable, "-m", "sddc_gym.codesign", *map(str, args)], capture_output=True, text=True, timeout=120, **kw)
 
 
+#: ``train.py`` arguments of the smallest complete run: PPO, 512 steps on 2 envs, checkpoints every 256, paper profile.
+TINY_RUN_ARGV = ["--algo", "ppo", "--timesteps", "512", "--n-envs", "2", "--checkpoint-freq", "256", "--no-progress", "--profile", "paper"]
+
+
 def two_seed_argv(algo: str, *extra: str) -> list[str]:
     """``train.py`` arguments of the two-seed, two-worker smoke run: 2048 steps on 4 envs, checkpoints every 1024, paper profile.
 

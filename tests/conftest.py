@@ -26,6 +26,25 @@ def inst_file(tmp_path):
     return p
 
 
+@pytest.fixture(scope="session")
+def tiny_trained_runs(tmp_path_factory):
+    """A ``train.py`` runs root holding one finished :data:`TINY_RUN_ARGV` run, trained once per worker.
+
+    Shared: copy it (``shutil.copytree``) before changing anything in it.
+    """
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from _helpers import TINY_RUN_ARGV
+
+    import train
+
+    out = tmp_path_factory.mktemp("tiny_trained") / "runs"
+    assert train.main([*TINY_RUN_ARGV, "--out", str(out)]) == 0
+    return out
+
+
 #: The longest tests of ``make test`` (by ``--durations``), longest first: they are handed out first. With two
 #: xdist workers the suite ends when its last test does, so a long test handed out near the end would keep one
 #: worker busy while the other has nothing left. Only the order changes; a renamed test merely loses its place.

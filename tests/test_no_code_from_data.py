@@ -22,12 +22,14 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _helpers import TINY_RUN_ARGV  # noqa: E402
+
 import evaluate  # noqa: E402
 import train  # noqa: E402
 from baselines.jobs.codefree import sha256_file  # noqa: E402
 from baselines.jobs.resume import pair_paths  # noqa: E402
 
-SMALL = ["--algo", "ppo", "--timesteps", "512", "--n-envs", "2", "--checkpoint-freq", "256", "--no-progress", "--profile", "paper"]
+SMALL = TINY_RUN_ARGV
 
 
 class _Opens:
@@ -67,11 +69,10 @@ def _vouch(run: Path, *files: Path) -> None:
     (run / "manifest.json").write_text(json.dumps(m))
 
 
-@pytest.fixture(scope="module")
-def trained(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("trained") / "runs"
-    assert train.main([*SMALL, "--out", str(out)]) == 0
-    return out
+@pytest.fixture
+def trained(tiny_trained_runs) -> Path:
+    """The shared tiny run (tests/conftest.py); never written to."""
+    return tiny_trained_runs
 
 
 @pytest.fixture

@@ -15,19 +15,20 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from _helpers import TINY_RUN_ARGV  # noqa: E402
+
 import evaluate  # noqa: E402
 import train  # noqa: E402
 from baselines.jobs.resume import pair_paths  # noqa: E402
 from baselines.jobs.runs import damage, find_runs  # noqa: E402
 
-SMALL = ["--algo", "ppo", "--timesteps", "512", "--n-envs", "2", "--checkpoint-freq", "256", "--no-progress", "--profile", "paper"]
+SMALL = TINY_RUN_ARGV
 
 
-@pytest.fixture(scope="module")
-def trained(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("trained") / "runs"
-    assert train.main([*SMALL, "--out", str(out)]) == 0
-    return out
+@pytest.fixture
+def trained(tiny_trained_runs) -> Path:
+    """The shared tiny run (tests/conftest.py); never written to."""
+    return tiny_trained_runs
 
 
 @pytest.fixture
