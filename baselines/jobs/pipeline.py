@@ -19,6 +19,7 @@ from sddc_gym.model import CodesignInstance
 
 from ..cli import check_writable
 from ..config.envs import certifiable, check_obs_mode, make_instance
+from ..scoring.aggregate import add_scores, plot_performance_profile
 from ..scoring.evaluation import RunJob, score, score_run_job
 from ..scoring.references import References, build_references
 from ..scoring.report import plot_costs, plot_learning_curves, write_csv, write_json
@@ -211,8 +212,10 @@ def write_outputs(summary: dict[str, Any], out: Path) -> None:
     :param summary: the complete summary.
     :param out: output folder.
     """
+    add_scores(summary)  # the headline score and its aggregate (docs/benchmark.md)
     write_json(summary, out / "summary.json")
     write_csv(summary, out / "summary.csv")
+    plot_performance_profile(summary, out / "performance_profile.png")
     plot_costs(summary, out / "costs.png")
     if summary["learning_curves"]:
         plot_learning_curves(summary, out / "learning_curves.png")
