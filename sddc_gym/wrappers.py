@@ -6,7 +6,8 @@
   step ``info["episode"]["c"]`` holds the total (merged into the ``"episode"`` dict of an inner
   ``RecordEpisodeStatistics``; apply these wrappers *outside* it, which overwrites ``"episode"``).
 * :class:`SafetyGymnasiumAdapter`: Safety-Gymnasium's step API, ``step`` returns
-  ``(obs, reward, cost, terminated, truncated, info)``.
+  ``(obs, reward, cost, terminated, truncated, info)``; :class:`SafetyGymnasiumVectorAdapter` the same
+  for a Gymnasium vector env, with ``(num_envs,)`` arrays (Safety-Gymnasium's vector API).
 
 Logging the episode's summed cost with Stable-Baselines3's ``Monitor`` (``Monitor(env,
 info_keywords=("cost",))`` records only the last step's 0/1, because ``Monitor`` copies the
@@ -17,6 +18,12 @@ keyword's value at the step the episode ends)::
 
 ``monitor.csv`` then has an ``episode_cost`` column and ``info["episode"]["episode_cost"]`` is the
 summed cost of the episode (``Monitor`` writes its own ``info["episode"]``, replacing ``"c"``).
+
+The other order works too: SB3's ``make_vec_env(..., wrapper_class=EpisodeCostWrapper,
+monitor_kwargs={"info_keywords": ("episode_cost",)})`` applies the wrapper *outside* its ``Monitor``,
+which reads ``info["episode_cost"]`` at the episode end; a wrapper around an env whose
+``info_keywords`` name its key therefore does the summing *below* that monitor (see
+:class:`EpisodeCostWrapper`), so the monitor finds the key.
 """
 
 from __future__ import annotations
@@ -27,7 +34,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
-__all__ = ["EpisodeCostWrapper", "SafetyGymnasiumAdapter", "VectorEpisodeCostWrapper"]
+__all__ = ["EpisodeCostWrapper", "SafetyGymnasiumAdapter", "SafetyGymnasiumVectorAdapter", "VectorEpisodeCostWrapper"]
 
 
 def _check_key(value: Any, field: str) -> str:
@@ -46,6 +53,10 @@ class EpisodeCostWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     :param env: the env (its step info must hold ``cost_key``).
     :param cost_key: the per-step cost key, default ``"cost"``.
     :param key: the running-sum key, default ``"episode_cost"``.
+
+    If ``env`` is a wrapper with ``info_keywords`` containing ``key`` (an SB3 ``Monitor``, as
+    ``make_vec_env(wrapper_class=...)`` builds it), the sum is done by a second instance placed directly
+    below that wrapper, and this one passes its info through (with ``episode["c"]`` added at the end).
     """
 
     def __init__(self, env: gym.Env, cost_key: str = "cost", key: str = "episode_cost") -> None:
@@ -54,6 +65,11 @@ class EpisodeCostWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.cost_key = _check_key(cost_key, "cost_key")
         self.key = _check_key(key, "key")
         self.episode_cost = 0.0
+        self._below: EpisodeCostWrapper | None = None
+        if isinstance(env, gym.Wrapper) and key in tuple(getattr(env, "info_keywords", ())):
+            # The monitor reads info[key] when the episode ends, before this (outer) wrapper could add it.
+            self._below = EpisodeCostWrapper(env.env, cost_key=cost_key, key=key)
+            env.env = self._below
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         """Reset the env and the running sum."""
@@ -65,9 +81,12 @@ class EpisodeCostWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         """Step the env and add ``info[cost_key]`` to the running sum."""
         obs, reward, terminated, truncated, info = self.env.step(action)
-        if self.cost_key not in info:
-            raise KeyError(f"EpisodeCostWrapper: the step info has no {self.cost_key!r} key (keys: {sorted(info)})")
-        self.episode_cost += float(info[self.cost_key])
+        if self._below is not None:
+            self.episode_cost = self._below.episode_cost
+        else:
+            if self.cost_key not in info:
+                raise KeyError(f"EpisodeCostWrapper: the step info has no {self.cost_key!r} key (keys: {sorted(info)})")
+            self.episode_cost += float(info[self.cost_key])
         info[self.key] = np.float64(self.episode_cost)
         if terminated or truncated:
             episode = dict(info.get("episode", {}))
@@ -154,3 +173,30 @@ class SafetyGymnasiumAdapter(gym.Wrapper):
         if self.cost_key not in info:
             raise KeyError(f"SafetyGymnasiumAdapter: the step info has no {self.cost_key!r} key (keys: {sorted(info)})")
         return obs, reward, np.float64(info[self.cost_key]), terminated, truncated, info
+
+
+class SafetyGymnasiumVectorAdapter(VectorWrapper):
+    """Safety-Gymnasium's vector API on a Gymnasium vector env with a cost in its info.
+
+    ``step`` returns ``(obs, reward, cost, terminated, truncated, info)`` with ``cost`` the float64
+    ``(num_envs,)`` array ``info[cost_key]`` (the info keeps the key); ``reset`` is unchanged. Works on
+    ``gym.make_vec(..., vectorization_mode="vector_entry_point" | "sync" | "async")``. Not a Gymnasium
+    vector env any more (six-tuple), so it goes outermost.
+
+    :param env: the vector env.
+    :param cost_key: the per-step cost key, default ``"cost"``.
+    """
+
+    def __init__(self, env: VectorEnv, cost_key: str = "cost") -> None:
+        super().__init__(env)
+        self.cost_key = _check_key(cost_key, "cost_key")
+
+    def step(  # type: ignore[override]  # Safety-Gymnasium's six-tuple step, not Gymnasium's five-tuple
+        self, actions: Any
+    ) -> tuple[Any, Any, np.ndarray, Any, Any, dict[str, Any]]:
+        """Step the env and split the cost array out of the info."""
+        obs, reward, terminated, truncated, info = self.env.step(actions)
+        if self.cost_key not in info:
+            raise KeyError(f"SafetyGymnasiumVectorAdapter: the step info has no {self.cost_key!r} key (keys: {sorted(info)})")
+        cost = np.asarray(info[self.cost_key], dtype=np.float64).reshape(self.num_envs)
+        return obs, reward, cost, terminated, truncated, info

@@ -1,0 +1,87 @@
+"""Clients of the wider ecosystem: SB3's make_vec_env with EpisodeCostWrapper, the vector Safety-Gymnasium adapter."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import sddc_gym  # noqa: F401  (registers the ids)
+from sddc_gym.wrappers import EpisodeCostWrapper
+
+HORIZON = 12  # a short episode (gym.make's max_episode_steps) so the test crosses several episode ends
+
+
+@pytest.mark.parametrize("vec", ["dummy", "subproc"])
+def test_make_vec_env_logs_episode_cost(vec: str) -> None:
+    """The issue's snippet: Monitor inside wrapper_class still finds episode_cost, past several episode ends."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    cls = DummyVecEnv if vec == "dummy" else SubprocVecEnv
+    kwargs = None
+    venv = make_vec_env(
+        "SDDC-ArmForklift-v0",
+        n_envs=2,
+        seed=0,
+        wrapper_class=EpisodeCostWrapper,
+        monitor_kwargs={"info_keywords": ("episode_cost",)},
+        env_kwargs={"max_episode_steps": HORIZON, "r_safe": 1e-6},  # r_safe tiny: nearly every step costs 1
+        vec_env_cls=cls,
+        vec_env_kwargs=kwargs,
+    )
+    try:
+        venv.reset()
+        ends = 0
+        running = np.zeros(2)
+        for _ in range(2 * HORIZON + 1):
+            _, _, dones, infos = venv.step(np.array([venv.action_space.sample() for _ in range(2)]))
+            for i, (d, info) in enumerate(zip(dones, infos)):
+                running[i] += float(info["cost"])
+                if d:
+                    ends += 1
+                    # independent sum of the per-step costs == what the Monitor logged
+                    assert info["episode"]["episode_cost"] == pytest.approx(running[i])
+                    assert info["episode"]["l"] == HORIZON
+                    running[i] = 0.0
+        assert ends == 4
+        assert running.sum() > 0  # the costs were not all zero (the check above was not vacuous)
+    finally:
+        venv.close()
+
+
+@pytest.mark.parametrize("mode", ["vector_entry_point", "sync"])
+def test_vector_safety_gymnasium_adapter(mode: str) -> None:
+    """Six-tuple step with a float64 (num_envs,) cost array equal to the safe-set test on the tracking error."""
+    import gymnasium as gym
+
+    from sddc_gym.wrappers import SafetyGymnasiumVectorAdapter
+
+    r_safe = 0.045  # between the sub-envs' errors in the first steps (0.03-0.05 at seed 0)
+    env = SafetyGymnasiumVectorAdapter(gym.make_vec("SDDC-ArmForklift-v0", num_envs=3, vectorization_mode=mode, r_safe=r_safe))
+    try:
+        env.reset(seed=0)
+        seen = 0.0
+        for _ in range(30):
+            out = env.step(env.action_space.sample())
+            assert len(out) == 6
+            obs, reward, cost, terminated, truncated, info = out
+            assert cost.dtype == np.float64 and cost.shape == (3,)
+            err = np.abs(info["tracking_error"]).max(axis=1)
+            expected = ((err > r_safe) | info["diverged"]).astype(float)
+            np.testing.assert_array_equal(cost, expected)
+            seen += cost.sum()
+        assert 0 < seen < 90  # both outcomes occurred: the comparison was not vacuous
+    finally:
+        env.close()
+
+
+def test_vector_adapter_without_cost_key_is_one_clear_error() -> None:
+    import gymnasium as gym
+
+    from sddc_gym.wrappers import SafetyGymnasiumVectorAdapter
+
+    env = SafetyGymnasiumVectorAdapter(gym.make_vec("SDDC-ArmForklift-v0", num_envs=2), cost_key="nope")
+    env.reset(seed=0)
+    with pytest.raises(KeyError, match="no 'nope' key"):
+        env.step(env.action_space.sample())
+    env.close()
