@@ -85,3 +85,41 @@ def test_vector_adapter_without_cost_key_is_one_clear_error() -> None:
     with pytest.raises(KeyError, match="no 'nope' key"):
         env.step(env.action_space.sample())
     env.close()
+
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+
+
+def _pyproject() -> dict:
+    import tomllib
+
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())
+
+
+def test_console_scripts_resolve_and_run_help(capsys: pytest.CaptureFixture[str]) -> None:
+    import importlib
+
+    scripts = _pyproject()["project"]["scripts"]
+    assert {"sddc-train", "sddc-evaluate", "sddc-solve"} <= set(scripts)
+    for name, target in scripts.items():
+        module, func = target.split(":")
+        fn = getattr(importlib.import_module(module), func)
+        with pytest.raises(SystemExit) as exc:
+            fn(["--help"])
+        assert exc.value.code == 0, name
+        assert "usage:" in capsys.readouterr().out, name
+
+
+def test_citation_and_license_agree_with_the_package() -> None:
+    import yaml
+
+    cff = yaml.safe_load((ROOT / "CITATION.cff").read_text())
+    # the fields CFF 1.2.0 requires, with the schema's types
+    assert cff["cff-version"] == "1.2.0"
+    assert isinstance(cff["message"], str) and cff["message"]
+    assert isinstance(cff["title"], str) and cff["title"]
+    assert isinstance(cff["authors"], list) and all(("name" in a) or ("family-names" in a) for a in cff["authors"])
+    assert cff["version"] == sddc_gym.__version__
+    licence = _pyproject()["project"]["license"]["text"]
+    assert cff["license"] == licence == "MIT"
+    assert (ROOT / "LICENSE").read_text().startswith("MIT License")
