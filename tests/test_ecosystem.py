@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import sddc_gym  # noqa: F401  (registers the ids)
+import sddc_gym  # registers the ids (and its __version__ is checked below)
 from sddc_gym.wrappers import EpisodeCostWrapper
 
 HORIZON = 12  # a short episode (gym.make's max_episode_steps) so the test crosses several episode ends
