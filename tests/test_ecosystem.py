@@ -123,3 +123,37 @@ def test_citation_and_license_agree_with_the_package() -> None:
     licence = _pyproject()["project"]["license"]["text"]
     assert cff["license"] == licence == "MIT"
     assert (ROOT / "LICENSE").read_text().startswith("MIT License")
+
+
+def test_zoo_file_is_generated_for_every_registered_id() -> None:
+    import gymnasium as gym
+    import yaml
+
+    from baselines.config.zoo import ZOO_CONFIG, zoo_configs
+    from baselines.config.zoo_gen import render
+
+    text = ZOO_CONFIG.read_text()
+    assert text == render(), "baselines/configs/zoo/ppo.yml is stale: run python -m baselines.config.zoo_gen"
+    ours = {k for k, s in gym.registry.items() if "sddc_gym" in str(s.entry_point) or "sddc_gym" in str(s.vector_entry_point)}
+    assert ours >= {"SDDC-ArmForklift-v0", "SDDC-ArmForklift-Paper-v0"} | {f"SDDC-Factory-N{n}-v0" for n in (2, 4, 8, 16, 32, 64)}
+    assert set(yaml.safe_load(text)) == ours
+    assert set(zoo_configs()) == ours  # every entry passes the baselines' config type, gamma == alpha 0.8 included
+
+
+def test_zoo_gamma_is_each_instances_alpha() -> None:
+    import json
+
+    from baselines.config.zoo_gen import GAMMA
+
+    for f in sorted((ROOT / "sddc_gym/data/factory").glob("N*.json")):
+        assert json.loads(f.read_text())["alpha"] == GAMMA, f.name
+
+
+def test_factory_plot_creates_missing_parents(tmp_path, monkeypatch) -> None:
+    import sddc_gym.factory.cli as cli
+
+    monkeypatch.setattr(cli, "RUNGS", (2, 4))  # two rungs keep it cheap; the folder logic is the same for all
+    out = tmp_path / "new" / "nested"
+    assert cli.main(["plot", "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["factory_N2.png", "factory_N4.png"]
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in out.iterdir())

@@ -106,7 +106,8 @@ def test_zoo_file_is_a_valid_config_and_its_paper_entry_is_train_py_s_ppo() -> N
     from baselines.config.zoo import zoo_configs
 
     entries = zoo_configs(CONF)
-    assert set(entries) == {"SDDC-ArmForklift-v0", "SDDC-ArmForklift-Paper-v0"}
+    # every registered id has an entry (tests/test_ecosystem.py checks the set against gymnasium.registry)
+    assert {"SDDC-ArmForklift-v0", "SDDC-ArmForklift-Paper-v0"} <= set(entries)
     shipped, paper = load_config("ppo"), entries["SDDC-ArmForklift-Paper-v0"]
     # the zoo's paper-profile entry trains what `train.py --algo ppo --profile paper` trains
     assert (paper.n_envs, paper.n_timesteps, dict(paper.hyperparams)) == (shipped.n_envs, shipped.n_timesteps, dict(shipped.hyperparams))
