@@ -157,3 +157,19 @@ def test_factory_plot_creates_missing_parents(tmp_path, monkeypatch) -> None:
     assert cli.main(["plot", "--out", str(out)]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["factory_N2.png", "factory_N4.png"]
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in out.iterdir())
+
+
+@pytest.mark.parametrize("action", [(True, 0), (1, False), [np.True_, 0]])
+def test_bool_actions_are_rejected_like_the_docs_say(action) -> None:
+    """The docs say actions are integers: a bool mixed with ints is refused (it was cast to 1/0 silently)."""
+    import gymnasium as gym
+
+    env = gym.make("SDDC-ArmForklift-v0").unwrapped
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action: must be integers, not booleans"):
+        env.step(action)
+    venv = gym.make_vec("SDDC-ArmForklift-v0", num_envs=2)
+    venv.reset(seed=0)
+    with pytest.raises(ValueError, match="actions: must be integers, not booleans"):
+        venv.step([[0, 0], list(action)])
+    venv.close()

@@ -20,7 +20,10 @@ def _int_array(value: Any, field: str, what: str) -> np.ndarray:
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{field}: must be {what} ({exc})") from None
     kind = arr.dtype.kind
-    if kind == "b":
+    # a bool mixed with ints, (True, 0), gives an int array: the elements show it
+    if kind == "b" or (
+        isinstance(value, (list, tuple)) and any(isinstance(v, (bool, np.bool_)) for v in np.asarray(value, dtype=object).ravel())
+    ):
         raise ValueError(f"{field}: must be integers, not booleans, got {value!r}")
     if kind not in "iuf":
         raise ValueError(f"{field}: must be {what}, got {type(value).__name__} {value!r}")
