@@ -108,3 +108,40 @@ def test_add_scores_on_a_summary() -> None:
     assert a["runs"] == 3 and a["mean"]["value"] == pytest.approx(0.25)
     ref = binomtest(60, 100).proportion_ci(method="wilson")
     assert summary["policies"][4]["violation_ci"] == pytest.approx([ref.low, ref.high])
+
+
+class _ConstantPolicy:
+    """Always forklift action 0 at the highest power level (deterministic: the action sampler plays no part)."""
+
+    name = "constant"
+
+    def __init__(self, m: int, lv: int) -> None:
+        self.m, self.lv = m, lv
+
+    def probabilities(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        pa, pl = np.zeros((len(obs), self.m)), np.zeros((len(obs), self.lv))
+        pa[:, 0], pl[:, -1] = 1.0, 1.0
+        return pa, pl
+
+    def exact_tables(self) -> None:
+        return None
+
+
+def test_undiscounted_cost_is_the_monitor_return_per_step() -> None:
+    """``cost_undiscounted`` = -(sum of rewards) / horizon, recomputed here with a plain loop over the same env."""
+    from baselines.config.envs import make_instance, make_vector_env
+    from baselines.scoring.evaluation import rollout
+
+    inst = make_instance(T=0.05)
+    pol = _ConstantPolicy(inst.n_actions, inst.n_levels)
+    res = rollout(pol, inst, "forklift", episodes=3, seed=5, batch=3)
+    venv = make_vector_env(inst, 3, "forklift")
+    venv.reset(seed=5)
+    ret, alive = np.zeros(3), np.ones(3, dtype=bool)
+    for _ in range(int(venv.max_episode_steps)):
+        reward, term, trunc, _ = venv.advance(np.tile([0, inst.n_levels - 1], (3, 1)))
+        ret += np.where(alive, reward, 0.0)
+        alive &= ~(term | trunc)
+    venv.close()
+    assert res.undiscounted is not None
+    np.testing.assert_allclose(res.undiscounted, -ret / venv.max_episode_steps, rtol=1e-12)

@@ -131,6 +131,8 @@ class RolloutResult:
     :param uniform: the same three masses with weight 1 per step (the undiscounted marginal).
     :param late_error: per episode, the time-average of ``|x|_inf`` over the last :data:`LATE_SECONDS`, ``(E,)``.
     :param horizon: steps per episode (the env's ``max_episode_steps``).
+    :param undiscounted: per episode, the undiscounted cost per step ``sum_k c_k / horizon`` (SB3 Monitor's
+        return ``-r`` divided by the horizon), ``(E,)``.
     """
 
     costs: np.ndarray
@@ -143,6 +145,7 @@ class RolloutResult:
     uniform: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
     late_error: np.ndarray | None = None
     horizon: int = 0
+    undiscounted: np.ndarray | None = None
 
     def marginal(self, fallback: tuple[np.ndarray, np.ndarray] | None = None, discounted: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """The marginal ``(pi, u)``; unvisited states take ``fallback`` (or uniform).
@@ -196,6 +199,7 @@ class _Batch:
     violation_steps: float
     steps: float
     horizon: int
+    undiscounted: np.ndarray
 
 
 def _rollout_batch(
@@ -218,7 +222,7 @@ def _rollout_batch(
     bound = float(venv.cfg.divergence_bound)
     B = venv.num_envs
     alive = np.ones(B, dtype=bool)
-    J, late = np.zeros(B), np.zeros(B)
+    J, late, U = np.zeros(B), np.zeros(B), np.zeros(B)
     viol, div = np.zeros(B, dtype=bool), np.zeros(B, dtype=bool)
     viol_steps = total_steps = 0.0
     disc = 1.0
@@ -229,6 +233,7 @@ def _rollout_batch(
         reward, term, trunc, info = venv.advance(actions)
         w = disc * alive
         J += (1.0 - alpha) * w * (-reward)
+        U += np.where(alive, -reward, 0.0)  # what SB3's Monitor sums (undiscounted), docs/benchmark.md
         s = info["forklift_state"]
         onehot = (s[:, None] == np.arange(n)[None, :]).astype(float)
         discounted.add(onehot, s, w, pa, pl)
@@ -246,7 +251,7 @@ def _rollout_batch(
         if not alive.any():
             late += bound * max(horizon - max(k + 1, late_start), 0)  # every episode ended: the rest of the window
             break
-    return _Batch(J, late / max(horizon - late_start, 1), viol, div, viol_steps, total_steps, horizon)
+    return _Batch(J, late / max(horizon - late_start, 1), viol, div, viol_steps, total_steps, horizon, U / horizon)
 
 
 def rollout(
@@ -297,6 +302,7 @@ def rollout(
         uniform=(uniform.weight, uniform.action, uniform.level),
         late_error=np.concatenate([b.late_error for b in batches]),
         horizon=batches[-1].horizon if batches else 0,
+        undiscounted=np.concatenate([b.undiscounted for b in batches]),
     )
 
 
@@ -390,6 +396,7 @@ def score(
         "episodes": int(len(res.costs)),
         "horizon": int(res.horizon),
         "cert_margin": float(verdict.margin),
+        "cost_undiscounted": float(res.undiscounted.mean()) if res.undiscounted is not None else None,
         "bound_ratio": verdict.bound_ratio if verdict.certified else None,
     }
     row_extra.update(extra or {})
