@@ -16,7 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 #: The checkout root: the folder holding ``baselines/`` (and, in a source tree, ``train.py``).
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _script_main(name: str) -> Callable[[list[str] | None], int]:
