@@ -173,3 +173,18 @@ def test_bool_actions_are_rejected_like_the_docs_say(action) -> None:
     with pytest.raises(ValueError, match="actions: must be integers, not booleans"):
         venv.step([[0, 0], list(action)])
     venv.close()
+
+
+def test_readme_demo_table_has_the_printed_columns(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    """The README's `make demo` table has exactly the columns evaluate.py / make demo print, in order."""
+    import re
+
+    from baselines.scoring.report import print_table
+
+    monkeypatch.setenv("COLUMNS", "300")  # rich wraps nothing at this width
+    print_table({"T": 0.005, "xi": 0.4, "threshold": 0.38, "episodes": 10, "oracle_cost": 2.0, "policies": []})
+    header = next(line for line in capsys.readouterr().out.splitlines() if "policy" in line)
+    printed = [c.strip() for c in re.split(r"[┃│|]", header) if c.strip()]
+    readme = (ROOT / "README.md").read_text()
+    block = readme[readme.index("| policy            | J (MC)") :].splitlines()[0]
+    assert [c.strip() for c in block.strip("|").split("|")] == printed

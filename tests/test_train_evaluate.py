@@ -177,6 +177,15 @@ def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
     assert set(summary["learning_curves"]) == {"ppo-certificate/0", "ppo-certificate/1"}
     assert summary["learning_curves"]["ppo-certificate/0"]["timesteps"] == [0, 1024, 2048]
     assert (out / "learning_curves.png").stat().st_size > 0
+    # the benchmark block (docs/benchmark.md): both seeds aggregated, the score recomputed from the row
+    learner = summary["benchmark"]["aggregate"]["learners"]["ppo-certificate"]
+    scores = [by[f"ppo-certificate/{s}"]["score"] for s in (0, 1)]
+    assert learner["runs"] == 2 and learner["mean"]["value"] == pytest.approx(np.mean(scores))
+    for s in (0, 1):
+        row = by[f"ppo-certificate/{s}"]
+        ok = row["certified"] and row["violation_ci"][1] <= summary["benchmark"]["violation_limit"]
+        assert row["score"] == pytest.approx(summary["oracle_cost"] / row["exact_cost"] if ok else 0.0)
+    assert (out / "performance_profile.png").stat().st_size > 0
 
 
 def test_estimated_constants_option_builds_the_estimated_certificate():
