@@ -186,8 +186,7 @@ def test_shipped_json_equals_the_generator(n):
 
 def test_generate_check_passes_and_bad_cli_input_exits_2(tmp_path, capsys):
     assert main(["generate", "--check"]) == 0
-    (tmp_path / "a_file").write_text("")
-    assert main(["plot", "--out", str(tmp_path / "a_file")]) == 2  # a file, not a folder (a missing folder is created)
+    assert main(["plot", "--out", str(tmp_path / "missing")]) == 2
     assert main(["table", "--solve", "-1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and all(line.startswith("error: --") for line in err)

@@ -2,7 +2,7 @@
 
 * ``generate [--out DIR] [--check]``: write ``N{n}.json`` for every rung (default: the package data
   folder ``sddc_gym/data/factory``); ``--check`` writes nothing and exits 1 if a file differs.
-* ``plot [--out DIR]``: draw ``factory_N{n}.png`` for every rung (default ``docs/figures``; a missing folder is created).
+* ``plot [--out DIR]``: draw ``factory_N{n}.png`` for every rung (default ``docs/figures``).
 * ``table [--solve SECONDS]``: the docs/factory.md table (markdown); ``--solve`` also runs the
   oracle (``sddc_gym.codesign.solve``, default method) with that time limit per rung.
 
@@ -129,12 +129,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ValueError(f"--out: {args.out} is not a folder")
             return _generate(args.out, args.check)
         if args.command == "plot":
-            if args.out.exists() and not args.out.is_dir():
+            if not args.out.is_dir():
                 raise ValueError(f"--out: {args.out} is not a folder")
-            try:
-                args.out.mkdir(parents=True, exist_ok=True)  # a new folder, missing parents included
-            except OSError as exc:
-                raise ValueError(f"--out: cannot create {args.out} ({exc.strerror})") from None
             return _plot(args.out)
         if args.solve is not None and not (args.solve > 0 and args.solve < float("inf")):
             raise ValueError(f"--solve: must be a finite number of seconds > 0, got {args.solve}")
