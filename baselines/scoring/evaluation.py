@@ -393,10 +393,10 @@ def score(
     row_extra = {
         "kappa_marginal": float(instance.kappa(pi_m, u_m)),
         "kappa_marginal_uniform": float(instance.kappa(pi_w, u_w)),
+        "cost_undiscounted": float(res.undiscounted.mean()) if res.undiscounted is not None else None,
         "episodes": int(len(res.costs)),
         "horizon": int(res.horizon),
         "cert_margin": float(verdict.margin),
-        "cost_undiscounted": float(res.undiscounted.mean()) if res.undiscounted is not None else None,
         "bound_ratio": verdict.bound_ratio if verdict.certified else None,
     }
     row_extra.update(extra or {})
