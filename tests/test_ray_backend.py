@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-import math
+import subprocess
 import sys
 from pathlib import Path
 
@@ -17,7 +17,6 @@ sys.path.insert(0, str(ROOT))
 import evaluate  # noqa: E402
 import train  # noqa: E402
 from baselines.jobs import ray_backend  # noqa: E402
-from baselines.jobs.training import RunSpec, train_many  # noqa: E402
 from baselines.learners.registry import load_model  # noqa: E402
 
 TINY = two_seed_argv("ppo")
@@ -70,25 +69,43 @@ def test_ray_sweep_gives_the_same_runs_weights_and_summary_as_processes(tmp_path
     assert s == r and {p["name"] for p in r["policies"]} >= {"ppo/0", "ppo/1"}
 
 
-def test_a_failing_task_reports_its_error_and_keeps_the_others(tmp_path, local_ray) -> None:
-    out = ray_backend.run_tasks(math.sqrt, [4.0, -1.0, 9.0], ["a", "b", "c"], backend="ray", workers=2, progress=False)
-    assert [o.result for o in out] == [2.0, None, 3.0]
-    assert out[1].error == "ValueError: math domain error" and out[0].ok and out[2].ok
-    good = RunSpec(algo="ppo", seed=0, out=str(tmp_path), timesteps=512, n_envs=2, checkpoint_freq=256, progress=False, profile="paper")
-    bad = RunSpec(
-        algo="ppo",
-        seed=1,
-        out=str(tmp_path),
-        timesteps=512,
-        n_envs=2,
-        checkpoint_freq=256,
-        progress=False,
-        profile="paper",
-        config_path=str(tmp_path / "missing.yaml"),
+#: The Ray part of the failing-task test, run in a fresh interpreter: a local Ray that dies with its driver (as
+#: seen under load in an xdist worker after a long run of other tests) then fails this test, not the whole worker.
+_FAILING_TASK_CHILD = """
+import json, math, sys
+sys.path.insert(0, sys.argv[1])
+from baselines.jobs import ray_backend
+from baselines.jobs.training import RunSpec, train_many
+try:
+    ray_backend.start_ray(2, None)
+except Exception as exc:  # a sandbox without the resources Ray needs
+    print(json.dumps({"skip": f"{type(exc).__name__}: {exc}".splitlines()[0]}))
+    raise SystemExit(0)
+out = ray_backend.run_tasks(math.sqrt, [4.0, -1.0, 9.0], ["a", "b", "c"], backend="ray", workers=2, progress=False)
+spec = dict(algo="ppo", out=sys.argv[2], timesteps=512, n_envs=2, checkpoint_freq=256, progress=False, profile="paper")
+bad = RunSpec(seed=1, config_path=sys.argv[2] + "/missing.yaml", **spec)
+res = train_many([RunSpec(seed=0, **spec), bad], workers=2, backend="ray", raise_on_error=False)
+ray_backend.stop_ray()
+print(json.dumps({
+    "results": [o.result for o in out], "errors": [o.error for o in out], "ok": [o.ok for o in out],
+    "status": [r["status"] for r in res], "bad_error": res[1].get("error", ""),
+}))
+"""
+
+
+def test_a_failing_task_reports_its_error_and_keeps_the_others(tmp_path) -> None:
+    pytest.importorskip("ray", reason="the ray extra is not installed (pip install -e '.[ray]')")
+    proc = subprocess.run(
+        [sys.executable, "-c", _FAILING_TASK_CHILD, str(ROOT), str(tmp_path)], capture_output=True, text=True, timeout=110
     )
-    res = train_many([good, bad], workers=2, backend="ray", raise_on_error=False)
-    assert res[0]["status"] == "done" and (tmp_path / "ppo/0/model.zip").is_file()
-    assert res[1]["status"] == "failed" and "missing.yaml" in res[1]["error"]
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    if "skip" in got:
+        pytest.skip(f"Ray cannot start in this sandbox: {got['skip']}")
+    assert got["results"] == [2.0, None, 3.0]
+    assert got["errors"][1] == "ValueError: math domain error" and got["ok"][0] and got["ok"][2]
+    assert got["status"] == ["done", "failed"] and (tmp_path / "ppo/0/model.zip").is_file()
+    assert "missing.yaml" in got["bad_error"]
 
 
 @pytest.mark.parametrize(
