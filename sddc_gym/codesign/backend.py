@@ -17,6 +17,7 @@ import numpy as np
 from ..model import CodesignInstance
 from .budget import Budget
 from .candidates import Candidate
+from .checkpoint import Checkpoint, ProgressCallback, SavedSearch
 
 __all__ = ["NOT_STARTED", "Backend", "BackendInput", "BackendResult", "gap_tolerance"]
 
@@ -48,6 +49,9 @@ class BackendInput:
     :param progress: show a tqdm bar.
     :param polish: ``Candidate -> Candidate`` local improvement of new incumbents (``None``: none).
     :param options: the backend's own keywords (``solve(**method_options)``).
+    :param on_progress: progress callback of the B&B (:class:`.checkpoint.Progress`; ``None``: none).
+    :param checkpoint: where the B&B saves its state (McCormick only; ``None``: no saves).
+    :param resume: a loaded checkpoint to continue from (McCormick only; ``None``: a fresh search).
     """
 
     instance: CodesignInstance
@@ -60,6 +64,9 @@ class BackendInput:
     progress: bool = False
     polish: Callable[[Candidate], Candidate] | None = None
     options: Mapping[str, Any] = field(default_factory=dict)
+    on_progress: ProgressCallback | None = None
+    checkpoint: Checkpoint | None = None
+    resume: SavedSearch | None = None
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,13 @@ and time limits (the solve's :class:`.budget.Budget`, phase ``"bnb"``, checked b
 ``bound`` so a node's solve can be cut short) and a tqdm bar showing LB, UB and gap. The lower bound it returns is the least bound over
 open nodes and nodes closed without proof (fathomed within the tolerance or not splittable), at least
 the caller's ``root_lb`` and at most the incumbent: valid whenever each ``bound`` is.
+
+Budget and progress (docs/oracle.md, "Budget, progress and resuming"): an ``on_progress`` callback gets a
+:class:`.checkpoint.Progress` between nodes; a :class:`.checkpoint.Checkpoint` saves the whole search state
+(the heap, the incumbent, the counters) between nodes and at the end, through the model's ``encode`` and
+``decode`` (:class:`SavableModel`), and ``resume`` continues a saved search where it stopped: the nodes
+already bounded are not bounded again and the search goes on as it would have without the interruption.
+Without these arguments the driver reads no extra clock and behaves exactly as before.
 """
 
 from __future__ import annotations
@@ -32,8 +39,9 @@ import numpy as np
 from .backend import BackendResult, gap_tolerance
 from .budget import Budget
 from .candidates import Candidate
+from .checkpoint import Checkpoint, Progress, ProgressCallback, SavedSearch
 
-__all__ = ["NodeModel", "best_first", "bisect", "gap_tolerance"]
+__all__ = ["NodeModel", "SavableModel", "best_first", "bisect", "gap_tolerance"]
 
 NodeT = TypeVar("NodeT")
 SolT = TypeVar("SolT")
@@ -68,6 +76,29 @@ class NodeModel(Protocol[NodeT, SolT]):
         ...
 
 
+class SavableModel(Protocol[NodeT, SolT]):
+    """What a node model adds to be checkpointed: its open nodes as plain arrays and back, and a key of its relaxation."""
+
+    def encode(self, entries: Sequence[tuple[NodeT, SolT]]) -> dict[str, np.ndarray]:
+        """The open nodes and their relaxed solutions as numeric arrays (no object dtype).
+
+        :param entries: ``(node, solution)`` pairs in heap order.
+        """
+        ...
+
+    def decode(self, arrays: dict[str, np.ndarray], count: int) -> list[tuple[NodeT, SolT]]:
+        """Inverse of :meth:`encode`.
+
+        :param arrays: the arrays :meth:`encode` returned.
+        :param count: how many entries.
+        """
+        ...
+
+    def state_key(self) -> str:
+        """A hash of what the nodes refer to (the relaxation): a checkpoint of another relaxation is refused."""
+        ...
+
+
 class _Search(Generic[NodeT, SolT]):
     """State of one run: incumbent, heap of open nodes, closed-node bound, counters, history."""
 
@@ -91,6 +122,64 @@ class _Search(Generic[NodeT, SolT]):
         self.nodes = self.n_polish = 0
         self.hist_lb: list[float] = []
         self.hist_ub: list[float] = []
+        self.on_progress: ProgressCallback | None = None
+        self.checkpoint: Checkpoint | None = None
+        self.resumed_nodes = 0  # nodes bounded before the checkpoint this search resumed from
+
+    def progress(self, glb: float, budget: Budget) -> None:
+        if self.on_progress is not None:
+            gap = self.ub - glb if np.isfinite(self.ub) else np.inf
+            self.on_progress(Progress(self.nodes, len(self.heap), float(self.ub), float(glb), float(gap), budget.elapsed()))
+
+    def save(self, budget: Budget, pending_record: bool = False) -> None:
+        """Write the state to the checkpoint (``pending_record``: drop the history entry the loop will record again)."""
+        assert self.checkpoint is not None
+        model: Any = self.model
+        cut = len(self.hist_lb) - 1 if pending_record else len(self.hist_lb)
+        tie = next(self.tie)
+        self.tie = itertools.count(tie)  # the tie counter is read, not consumed
+        arrays: dict[str, np.ndarray] = {
+            "heap_lb": np.array([e[0] for e in self.heap], dtype=float),
+            "heap_tie": np.array([e[1] for e in self.heap], dtype=np.int64),
+            "hist_lb": np.array(self.hist_lb[:cut], dtype=float),
+            "hist_ub": np.array(self.hist_ub[:cut], dtype=float),
+            **{f"node_{k}": v for k, v in model.encode([(e[2], e[3]) for e in self.heap]).items()},
+        }
+        if self.best is not None:
+            arrays.update(best_pi=np.asarray(self.best.pi, dtype=float), best_u=np.asarray(self.best.u, dtype=float))
+        meta = {
+            "model_key": model.state_key(),
+            "nodes": self.nodes,
+            "n_polish": self.n_polish,
+            "tie": tie,
+            "open_nodes": len(self.heap),
+            "closed_lb": float(self.closed_lb) if np.isfinite(self.closed_lb) else None,
+            "best": None if self.best is None else {"cost": float(self.best.cost), "kappa": float(self.best.kappa)},
+        }
+        self.checkpoint.save(meta, arrays, self.nodes, budget.elapsed())
+
+    def restore(self, saved: SavedSearch) -> None:
+        """Continue from a checkpoint (the model must be the one it was saved from)."""
+        model: Any = self.model
+        meta, arrays = saved.meta, saved.arrays
+        if meta.get("model_key") != model.state_key():
+            raise ValueError(
+                f"--resume {saved.path}: the checkpoint's relaxation differs from this solve's (e.g. the time limit cut the "
+                "bounds before branching differently); resume with a time limit that lets the preprocessing finish"
+            )
+        count = int(meta["open_nodes"])
+        entries = model.decode({k[5:]: v for k, v in arrays.items() if k.startswith("node_")}, count)
+        self.heap = [(float(lb), int(t), n, s) for lb, t, (n, s) in zip(arrays["heap_lb"], arrays["heap_tie"], entries, strict=True)]
+        self.tie = itertools.count(int(meta["tie"]))
+        self.closed_lb = np.inf if meta["closed_lb"] is None else float(meta["closed_lb"])
+        self.nodes = self.resumed_nodes = int(meta["nodes"])
+        self.n_polish = int(meta["n_polish"])
+        self.hist_lb, self.hist_ub = list(map(float, arrays["hist_lb"])), list(map(float, arrays["hist_ub"]))
+        if meta["best"] is not None:
+            b = meta["best"]
+            saved_best = Candidate(float(b["cost"]), arrays["best_pi"], arrays["best_u"], float(b["kappa"]))
+            if self.best is None or saved_best.cost <= self.best.cost:
+                self.best, self.ub = saved_best, saved_best.cost
 
     def tol(self) -> float:
         return gap_tolerance(self.ub, self.abs_gap, self.rel_gap)
@@ -132,11 +221,15 @@ class _Search(Generic[NodeT, SolT]):
             self.bar.set_postfix(LB=f"{glb:.6g}", UB=f"{self.ub:.6g}", gap=f"{gap:.2e}", refresh=False)
         return glb
 
-    def run(self, max_nodes: int, budget: Budget) -> None:
+    def run(self, max_nodes: int, budget: Budget) -> bool:
+        """The node loop; returns whether it stopped with the last history entry recorded for a state still open."""
         while self.heap:
+            if self.checkpoint is not None and self.checkpoint.due(self.nodes, budget.elapsed()):
+                self.save(budget)
             glb = self.record()
+            self.progress(glb, budget)
             if self.ub - glb <= self.tol() or self.nodes >= max_nodes or budget.expired("bnb"):
-                break
+                return True
             lb, _, node, sol = heapq.heappop(self.heap)
             if lb >= self.ub - self.tol():
                 self.closed_lb = min(self.closed_lb, lb)  # fathomed within tolerance: its bound still limits the certificate
@@ -147,6 +240,7 @@ class _Search(Generic[NodeT, SolT]):
                 continue
             for child in children:
                 self.evaluate(child, lb, budget)
+        return False
 
 
 def bisect(
@@ -177,6 +271,9 @@ def best_first(
     polish: Callable[[Candidate], Candidate] | None = None,
     max_polish: int = 8,
     progress: str | None = None,
+    on_progress: ProgressCallback | None = None,
+    checkpoint: Checkpoint | None = None,
+    resume: SavedSearch | None = None,
 ) -> BackendResult:
     """Best-first branch and bound of ``model`` from ``root`` until the gap rule holds or a limit is hit.
 
@@ -191,6 +288,10 @@ def best_first(
     :param polish: ``Candidate -> Candidate`` local improvement applied to new incumbents.
     :param max_polish: at most this many polishing calls.
     :param progress: tqdm bar description (``None``: no bar).
+    :param on_progress: called with a :class:`.checkpoint.Progress` between nodes (``None``: no reports).
+    :param checkpoint: saves the search state between nodes and at the end (the model must be a :class:`SavableModel`).
+    :param resume: a loaded checkpoint to continue from instead of bounding ``root`` (its incumbent replaces
+        ``incumbent`` unless that one is cheaper); ``info["resumed_nodes"]`` counts the nodes it had bounded.
     """
     bar = None
     if progress is not None:
@@ -198,10 +299,21 @@ def best_first(
 
         bar = tqdm(total=max_nodes, desc=progress, unit="node", leave=False)
     search = _Search(model, incumbent, abs_gap, rel_gap, polish, max_polish, bar)
-    started = max_nodes > 0 and not budget.expired("bnb")
-    if started and root is not None:
-        search.evaluate(root, root_lb, budget)
-        search.run(max_nodes, budget)
+    search.on_progress, search.checkpoint = on_progress, checkpoint
+    pending = False
+    if resume is not None:
+        search.restore(resume)
+        if bar is not None:
+            bar.update(search.nodes)
+        started = True  # the saved search ran: its heap and closed bound cover the domain
+        pending = search.run(max_nodes, budget)
+    else:
+        started = max_nodes > 0 and not budget.expired("bnb")
+        if started and root is not None:
+            search.evaluate(root, root_lb, budget)
+            pending = search.run(max_nodes, budget)
+    if checkpoint is not None and started:
+        search.save(budget, pending_record=pending)
     if bar is not None:
         bar.close()
     ub = search.ub
@@ -217,4 +329,5 @@ def best_first(
         history_lb=search.hist_lb,
         history_ub=search.hist_ub,
         closed=ub - glb <= search.tol(),
+        info={"resumed_nodes": search.resumed_nodes} if resume is not None else {},
     )

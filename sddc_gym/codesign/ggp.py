@@ -376,7 +376,9 @@ def ggp_branch_and_bound(
     }
     model = GGPNodeModel(inst, form, branching, restricted_every, info)
     desc = f"ggp {inst.norm}" if job.progress else None
-    out = best_first(model, form.box0, incumbent, root_lb, job.abs_gap, job.rel_gap, job.max_nodes, budget, job.polish, max_polish, desc)
+    out = best_first(
+        model, form.box0, incumbent, root_lb, job.abs_gap, job.rel_gap, job.max_nodes, budget, job.polish, max_polish, desc, job.on_progress
+    )
     best, glb = out.best, out.lower_bound
     if not form.certifiable:
         # the eps argument needs d_min >= eps; certify the final bound with the exact method instead

@@ -41,6 +41,8 @@ solver's tolerances (Neumaier-Shcherbina style).
 
 from __future__ import annotations
 
+import hashlib
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import highspy
@@ -272,6 +274,7 @@ class McCormickModel:
         self.c_cols = np.flatnonzero(rel.c)
         cut_rows = np.concatenate([rows, np.full(self.c_cols.size, self.n_static + 4 * k)])
         self.cut_lp = PatternLP(self.n_static + 4 * k + 1, rel.c.size, cut_rows, np.concatenate([cols, self.c_cols]))
+        self._key: str | None = None
 
     def _rows(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Coefficients (pattern order) and row upper bounds of the LP on the box ``[lo, hi]``."""
@@ -425,6 +428,74 @@ class McCormickModel:
                 best, best_score = (int(v), float(mid)), score
         return best
 
+    def state_key(self) -> str:
+        """sha256 of the relaxation (objective, rows, box): a checkpoint's boxes refer to this LP (:class:`.bnb.SavableModel`)."""
+        if self._key is None:
+            rel, h = self.rel, hashlib.sha256()
+            for a in (rel.c, rel.A_eq, rel.b_eq, rel.A_ub, rel.b_ub, rel.lo, rel.hi, rel.kp, rel.kx, rel.ky, np.asarray(rel.branch), np.array([rel.c_scale])):
+                a = np.ascontiguousarray(a)
+                h.update(str((a.shape, a.dtype.str)).encode())
+                h.update(a.tobytes())
+            self._key = h.hexdigest()
+        return self._key
+
+    def encode(self, entries: Sequence[tuple[_Box, _LPSolution]]) -> dict[str, np.ndarray]:
+        """The open boxes and their LP solutions as stacked numeric arrays (:class:`.bnb.SavableModel`).
+
+        :param entries: ``(box, solution)`` pairs.
+        """
+        n, m = self.rel.c.size, self.lp.m
+        k = len(entries)
+        out: dict[str, np.ndarray] = {}
+        stacks = {
+            "lo": [b.lo for b, _ in entries],
+            "hi": [b.hi for b, _ in entries],
+            "x": [s.x for _, s in entries],
+            "reduced": [s.reduced for _, s in entries],
+        }
+        for name, rows in stacks.items():
+            out[name] = np.array(rows, dtype=float).reshape(k, n)
+        out["parent_bound"] = np.array([b.parent_bound for b, _ in entries], dtype=float)
+        out["row_part"] = np.array([s.row_part for _, s in entries], dtype=float)
+        out["bound"] = np.array([s.bound for _, s in entries], dtype=float)
+        out["has_mc_dual"] = np.array([s.mc_dual is not None for _, s in entries], dtype=bool)
+        out["mc_dual"] = np.array([s.mc_dual if s.mc_dual is not None else np.zeros(self.k) for _, s in entries], dtype=float).reshape(k, self.k)
+        for tag, bases in (("box", [b.basis for b, _ in entries]), ("sol", [s.basis for _, s in entries])):
+            out[f"{tag}_has_basis"] = np.array([b is not None for b in bases], dtype=bool)
+            out[f"{tag}_col_status"] = np.array(
+                [[int(v) for v in b.col_status] if b is not None else [0] * n for b in bases], dtype=np.int8
+            ).reshape(k, n)
+            out[f"{tag}_row_status"] = np.array(
+                [[int(v) for v in b.row_status] if b is not None else [0] * m for b in bases], dtype=np.int8
+            ).reshape(k, m)
+        return out
+
+    def decode(self, arrays: dict[str, np.ndarray], count: int) -> list[tuple[_Box, _LPSolution]]:
+        """Inverse of :meth:`encode` (bases rebuilt as valid HiGHS bases of the same statuses).
+
+        :param arrays: the arrays :meth:`encode` returned.
+        :param count: how many entries.
+        """
+
+        def basis(tag: str, i: int) -> highspy.HighsBasis | None:
+            if not arrays[f"{tag}_has_basis"][i]:
+                return None
+            b = highspy.HighsBasis()
+            b.col_status = [highspy.HighsBasisStatus(int(v)) for v in arrays[f"{tag}_col_status"][i]]
+            b.row_status = [highspy.HighsBasisStatus(int(v)) for v in arrays[f"{tag}_row_status"][i]]
+            b.valid, b.alien = True, False
+            return b
+
+        out = []
+        for i in range(count):
+            box = _Box(arrays["lo"][i].copy(), arrays["hi"][i].copy(), basis("box", i), float(arrays["parent_bound"][i]))
+            dual = arrays["mc_dual"][i].copy() if arrays["has_mc_dual"][i] else None
+            sol = _LPSolution(
+                arrays["x"][i].copy(), arrays["reduced"][i].copy(), float(arrays["row_part"][i]), basis("sol", i), dual, float(arrays["bound"][i])
+            )
+            out.append((box, sol))
+        return out
+
     def candidate(self, sol: _LPSolution, ub: float) -> Candidate | None:
         """Repair the LP solution's policy (exact power best response); ``None`` if infeasible or no cheaper than ``ub``.
 
@@ -486,7 +557,22 @@ def branch_and_bound(
     rel = build_relaxation(inst, d_bounds, products, flow_rows)
     model = McCormickModel(inst, rel, budget)
     root = model.root()
-    if root is not None and obbt:
+    if root is not None and obbt and job.resume is None:  # a resumed search has its boxes: the root is not used
         root = model.tighten_root(root, incumbent.cost if incumbent is not None else np.inf, budget)
     desc = f"mccormick {inst.norm}" if job.progress else None
-    return best_first(model, root, incumbent, job.root_lb, job.abs_gap, job.rel_gap, job.max_nodes, budget, job.polish, max_polish, desc)
+    return best_first(
+        model,
+        root,
+        incumbent,
+        job.root_lb,
+        job.abs_gap,
+        job.rel_gap,
+        job.max_nodes,
+        budget,
+        job.polish,
+        max_polish,
+        desc,
+        job.on_progress,
+        job.checkpoint,
+        job.resume,
+    )

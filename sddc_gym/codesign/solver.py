@@ -12,6 +12,7 @@ from ..certificate.core import CERT_TOL
 from ..model import CodesignInstance
 from .backend import NOT_STARTED, Backend, BackendInput, BackendResult
 from .budget import Budget
+from .checkpoint import Checkpoint, ProgressCallback, SavedSearch, search_settings
 from .candidates import Candidate, candidate_from_pi, candidate_towards_least_outage, improve_by_outage, pair_json, polish
 from .exact import least_kappa, mdp_optimum, row_kind
 
@@ -333,6 +334,9 @@ def solve(
     time_limit: float = 600.0,
     progress: bool = False,
     budget: Budget | None = None,
+    on_progress: ProgressCallback | None = None,
+    checkpoint: Checkpoint | None = None,
+    resume: SavedSearch | None = None,
     **method_options: Any,
 ) -> CodesignResult:
     """Globally solve Problem 2: minimise ``J(pi, u)`` s.t. ``kappa(pi, u) <= threshold`` (``inst.threshold``).
@@ -354,6 +358,13 @@ def solve(
     :param progress: show a tqdm progress bar with the bounds.
     :param budget: the time budget to use instead of ``time_limit`` (e.g. one with an injected clock); a fresh
         one per solve, since it records the phase it stopped in.
+    :param on_progress: called between B&B nodes with a :class:`.checkpoint.Progress` (nodes, open nodes, incumbent,
+        bound, gap, elapsed; McCormick and GGP); ``None``: no reports.
+    :param checkpoint: save the B&B state (open nodes, incumbent, counters) to its file periodically and at the end
+        (McCormick only; :class:`.checkpoint.Checkpoint`).
+    :param resume: continue the B&B from a checkpoint (:func:`.checkpoint.load_checkpoint`) saved for the same
+        instance, method, gaps and options (else ``ValueError`` naming the field); its nodes are not bounded again,
+        ``nodes`` counts them and ``info["resumed_nodes"]`` says how many there were.
     :param method_options: passed to the method (ggp: ``eps``, ``branching``, ``formulation``, ``restricted_every``, ...;
         see :func:`sddc_gym.codesign.ggp.ggp_branch_and_bound`; mccormick: ``products``, ``flow_rows``, ``obbt``, see
         :func:`sddc_gym.codesign.mccormick.branch_and_bound`).
@@ -372,6 +383,14 @@ def solve(
     backend = BACKENDS[method]
     if backend.options is not None and set(method_options) - set(backend.options):
         raise ValueError(f"method_options: method {method!r} takes none of {sorted(set(method_options) - set(backend.options))}")
+    if checkpoint is not None or resume is not None:
+        if method != "mccormick":
+            raise ValueError(f"checkpoint/resume: only method 'mccormick' saves its node queue, got method {method!r}")
+        settings = search_settings(inst, method, abs_gap, rel_gap, method_options)
+        if resume is not None:
+            resume.check(settings)
+        if checkpoint is not None:
+            checkpoint.settings = settings
     thr = inst.threshold
     # presolve, always run whatever the budget: the least kappa decides feasibility and gives the fallback pair,
     # the unconstrained optimum the root bound (and the answer when the constraint is slack)
@@ -402,7 +421,9 @@ def solve(
     start = pol(start)
     if max_nodes == 0:
         return ctx.finish(start, _before_branching(start, root_lb, eps, "max_nodes = 0"))
-    job = BackendInput(inst, start, root_lb, abs_gap, rel_gap, max_nodes, budget, progress, pol, method_options)
+    job = BackendInput(
+        inst, start, root_lb, abs_gap, rel_gap, max_nodes, budget, progress, pol, method_options, on_progress, checkpoint, resume
+    )
     out = backend.run(job)
     best = out.best if out.best is not None and out.best.cost <= start.cost else start
     return ctx.finish(best, out)
