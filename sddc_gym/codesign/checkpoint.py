@@ -157,6 +157,11 @@ class Checkpoint:
         if every_nodes is not None and (isinstance(every_nodes, bool) or not isinstance(every_nodes, int) or every_nodes < 1):
             raise ValueError(f"every_nodes: must be an integer >= 1 or None, got {every_nodes!r}")
         self.path = Path(path)
+        folder = self.path.parent if str(self.path.parent) else Path(".")
+        if not folder.is_dir():  # found now, not at the first save deep in the search
+            raise ValueError(f"--checkpoint {self.path}: folder {folder} does not exist")
+        if self.path.is_dir():
+            raise ValueError(f"--checkpoint {self.path}: is a folder, not a file")
         self.every_seconds, self.every_nodes = float(every_seconds), every_nodes
         self.settings: dict[str, Any] = {}  # filled in by solve()
         self.last_time = 0.0
@@ -186,7 +191,8 @@ class Checkpoint:
                 raise TypeError(f"checkpoint array {name!r} has dtype object")
         doc = {"format": FORMAT, "settings": self.settings, **meta}
         buf = io.BytesIO()
-        np.savez(buf, meta=np.frombuffer(json.dumps(doc).encode("utf-8"), dtype=np.uint8), **arrays)
+        payload = {"meta": np.frombuffer(json.dumps(doc).encode("utf-8"), dtype=np.uint8), **arrays}
+        np.savez(buf, **payload)  # type: ignore[arg-type]  # numpy stubs type **kwds as allow_pickle
         atomic_write_bytes(self.path, buf.getvalue())
         self.last_time, self.last_nodes = elapsed, nodes
         self.saves += 1

@@ -1,6 +1,7 @@
 """Command line of the oracle (docs/model.md, section 7).
 
-``python -m sddc_gym.codesign solve INSTANCE.json [--gap G] [--method auto|mccormick|ggp|scip] [--progress] [--profile P] [--json]``
+``python -m sddc_gym.codesign solve INSTANCE.json [--gap G] [--method auto|mccormick|ggp|scip] [--progress] [--no-progress]
+[--checkpoint FILE [--checkpoint-every S]] [--resume FILE] [--profile P] [--json]``
 ``python -m sddc_gym.codesign separation INSTANCE.json [--profile P] [--json]``
 ``python -m sddc_gym.codesign evaluate INSTANCE.json POLICY.json [--profile P] [--json]``
 
@@ -14,6 +15,11 @@ Exit codes of ``solve``: 0 a certified pair was found (``optimal``, or ``limit``
 ``stop_reason`` says why), 3 infeasible (no certified pair exists), 4 stopped at a limit without a
 feasible pair, 2 bad input (and an unwritable stdout; one line on stderr). ``separation`` and
 ``evaluate`` exit 0 or 2.
+
+Without ``--json``, ``--no-progress`` or ``--progress`` (the tqdm bar), ``solve`` prints a progress line on
+stderr at most every :data:`PROGRESS_EVERY` seconds of B&B (nodes, open nodes, incumbent, bound, gap,
+elapsed). ``--checkpoint FILE`` saves the node queue every ``--checkpoint-every`` seconds and at the end;
+``--resume FILE`` continues from it (docs/oracle.md, "Budget, progress and resuming").
 """
 
 from __future__ import annotations
@@ -34,6 +40,7 @@ from ..certificate.core import CERT_TOL
 from ..cli_support import checked
 from ..files import read_json
 from ..model import CodesignInstance
+from .checkpoint import Checkpoint, ProgressPrinter, load_checkpoint
 from .separation import separation
 from .solver import SOLVE_METHODS, solve
 
@@ -47,6 +54,10 @@ class _Parser(argparse.ArgumentParser):
 #: ``argparse`` types of the limits: the message names the rule and the text given.
 _finite_nonneg = checked(float, lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")
 _nonneg_int = checked(int, lambda v: v >= 0, "an integer >= 0")
+_positive = checked(float, lambda v: math.isfinite(v) and v > 0, "a finite number > 0")
+
+#: Least seconds between two progress lines of ``solve``.
+PROGRESS_EVERY = 5.0
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -66,6 +77,10 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--max-nodes", type=_nonneg_int, default=200_000)
     s.add_argument("--progress", action="store_true", help="progress bar on stderr with the lower and upper bounds as they move")
     s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.add_argument("--no-progress", action="store_true", help=f"no progress line on stderr (else one every {PROGRESS_EVERY:g} s of B&B)")
+    s.add_argument("--checkpoint", type=Path, default=None, metavar="FILE", help="save the B&B node queue to FILE (.npz) periodically")
+    s.add_argument("--checkpoint-every", type=_positive, default=30.0, metavar="S", help="seconds between checkpoint saves (default 30)")
+    s.add_argument("--resume", type=Path, default=None, metavar="FILE", help="continue the B&B from a checkpoint FILE")
     e = sub.add_parser("separation", help="separation designs (worst case and sequential)")
     e.add_argument("instance", type=Path)
     e.add_argument("--json", action="store_true")
@@ -205,6 +220,9 @@ def _run(args: argparse.Namespace) -> int:
         if args.command == "solve":
             if not (math.isfinite(args.gap) and args.gap >= 0):
                 raise ValueError(f"--gap: must be a finite number >= 0, got {args.gap}")
+            saved = load_checkpoint(args.resume) if args.resume is not None else None
+            ckpt = Checkpoint(args.checkpoint, args.checkpoint_every) if args.checkpoint is not None else None
+            quiet = args.json or args.no_progress or args.progress
             res = solve(
                 inst,
                 method=args.method,
@@ -213,6 +231,9 @@ def _run(args: argparse.Namespace) -> int:
                 max_nodes=args.max_nodes,
                 time_limit=args.time_limit,
                 progress=args.progress,
+                on_progress=None if quiet else ProgressPrinter(sys.stderr, PROGRESS_EVERY),
+                checkpoint=ckpt,
+                resume=saved,
             )
             out = {**res.to_json_dict(), **_used(inst)}
             if args.json:

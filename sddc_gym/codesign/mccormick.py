@@ -432,7 +432,20 @@ class McCormickModel:
         """sha256 of the relaxation (objective, rows, box): a checkpoint's boxes refer to this LP (:class:`.bnb.SavableModel`)."""
         if self._key is None:
             rel, h = self.rel, hashlib.sha256()
-            for a in (rel.c, rel.A_eq, rel.b_eq, rel.A_ub, rel.b_ub, rel.lo, rel.hi, rel.kp, rel.kx, rel.ky, np.asarray(rel.branch), np.array([rel.c_scale])):
+            for a in (
+                rel.c,
+                rel.A_eq,
+                rel.b_eq,
+                rel.A_ub,
+                rel.b_ub,
+                rel.lo,
+                rel.hi,
+                rel.kp,
+                rel.kx,
+                rel.ky,
+                np.asarray(rel.branch),
+                np.array([rel.c_scale]),
+            ):
                 a = np.ascontiguousarray(a)
                 h.update(str((a.shape, a.dtype.str)).encode())
                 h.update(a.tobytes())
@@ -459,7 +472,9 @@ class McCormickModel:
         out["row_part"] = np.array([s.row_part for _, s in entries], dtype=float)
         out["bound"] = np.array([s.bound for _, s in entries], dtype=float)
         out["has_mc_dual"] = np.array([s.mc_dual is not None for _, s in entries], dtype=bool)
-        out["mc_dual"] = np.array([s.mc_dual if s.mc_dual is not None else np.zeros(self.k) for _, s in entries], dtype=float).reshape(k, self.k)
+        out["mc_dual"] = np.array([s.mc_dual if s.mc_dual is not None else np.zeros(self.k) for _, s in entries], dtype=float).reshape(
+            k, self.k
+        )
         for tag, bases in (("box", [b.basis for b, _ in entries]), ("sol", [s.basis for _, s in entries])):
             out[f"{tag}_has_basis"] = np.array([b is not None for b in bases], dtype=bool)
             out[f"{tag}_col_status"] = np.array(
@@ -491,7 +506,12 @@ class McCormickModel:
             box = _Box(arrays["lo"][i].copy(), arrays["hi"][i].copy(), basis("box", i), float(arrays["parent_bound"][i]))
             dual = arrays["mc_dual"][i].copy() if arrays["has_mc_dual"][i] else None
             sol = _LPSolution(
-                arrays["x"][i].copy(), arrays["reduced"][i].copy(), float(arrays["row_part"][i]), basis("sol", i), dual, float(arrays["bound"][i])
+                arrays["x"][i].copy(),
+                arrays["reduced"][i].copy(),
+                float(arrays["row_part"][i]),
+                basis("sol", i),
+                dual,
+                float(arrays["bound"][i]),
             )
             out.append((box, sol))
         return out

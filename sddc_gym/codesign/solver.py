@@ -12,8 +12,8 @@ from ..certificate.core import CERT_TOL
 from ..model import CodesignInstance
 from .backend import NOT_STARTED, Backend, BackendInput, BackendResult
 from .budget import Budget
-from .checkpoint import Checkpoint, ProgressCallback, SavedSearch, search_settings
 from .candidates import Candidate, candidate_from_pi, candidate_towards_least_outage, improve_by_outage, pair_json, polish
+from .checkpoint import Checkpoint, ProgressCallback, SavedSearch, search_settings
 from .exact import least_kappa, mdp_optimum, row_kind
 
 #: The concrete backends (each with a certified lower bound); see :data:`BACKENDS`.
@@ -91,6 +91,8 @@ class CodesignResult:
             "largest_feasible_T": self.largest_feasible_T,
             "stopped_in": self.stopped_in,
             "stop_reason": self.stop_reason,
+            # a resumed B&B: the nodes its checkpoint had bounded (counted in ``nodes``, not bounded again)
+            **({"resumed_nodes": self.info["resumed_nodes"]} if "resumed_nodes" in self.info else {}),
         }
 
 
