@@ -58,7 +58,7 @@ class Progress:
 
     def line(self) -> str:
         """The one-line text form (what the CLI prints on stderr)."""
-        rel = self.gap / abs(self.incumbent) if math.isfinite(self.gap) and self.incumbent not in (0.0,) else math.inf
+        rel = self.gap / abs(self.incumbent) if math.isfinite(self.gap) and self.incumbent != 0.0 else math.inf
         inc = f"{self.incumbent:.8g}" if math.isfinite(self.incumbent) else "none"
         return (
             f"bnb: nodes {self.nodes}  open {self.open_nodes}  incumbent {inc}  bound {self.bound:.8g}  "
