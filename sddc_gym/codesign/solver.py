@@ -327,6 +327,39 @@ def choose_method(inst: CodesignInstance) -> tuple[str, str]:
     return "scip", f"N = {n} beyond every rung of AUTO_RULE -> scip"
 
 
+def _resolve_method(inst: CodesignInstance, method: str, method_options: dict[str, Any]) -> tuple[str, dict[str, Any]]:
+    """The backend's name (``"auto"`` chosen by :func:`choose_method`) and the ``info`` saying why; checks the options."""
+    auto_info: dict[str, Any] = {}
+    if method == "auto":
+        method, why = choose_method(inst)
+        auto_info = {"auto": why}
+    backend = BACKENDS[method]
+    if backend.options is not None and set(method_options) - set(backend.options):
+        raise ValueError(f"method_options: method {method!r} takes none of {sorted(set(method_options) - set(backend.options))}")
+    return method, auto_info
+
+
+def _bind_checkpoints(
+    inst: CodesignInstance,
+    method: str,
+    abs_gap: float,
+    rel_gap: float,
+    method_options: dict[str, Any],
+    checkpoint: Checkpoint | None,
+    resume: SavedSearch | None,
+) -> None:
+    """Check a resume file against this search's settings and stamp them on the checkpoint (McCormick only)."""
+    if checkpoint is None and resume is None:
+        return
+    if method != "mccormick":
+        raise ValueError(f"checkpoint/resume: only method 'mccormick' saves its node queue, got method {method!r}")
+    settings = search_settings(inst, method, abs_gap, rel_gap, method_options)
+    if resume is not None:
+        resume.check(settings)
+    if checkpoint is not None:
+        checkpoint.settings = settings
+
+
 def solve(
     instance: CodesignInstance,
     method: str = "auto",
@@ -378,21 +411,9 @@ def solve(
     t0 = time.perf_counter()
     budget = Budget(float(time_limit)) if budget is None else budget
     inst = instance
-    auto_info: dict[str, Any] = {}
-    if method == "auto":
-        method, why = choose_method(inst)
-        auto_info = {"auto": why}
+    method, auto_info = _resolve_method(inst, method, method_options)
     backend = BACKENDS[method]
-    if backend.options is not None and set(method_options) - set(backend.options):
-        raise ValueError(f"method_options: method {method!r} takes none of {sorted(set(method_options) - set(backend.options))}")
-    if checkpoint is not None or resume is not None:
-        if method != "mccormick":
-            raise ValueError(f"checkpoint/resume: only method 'mccormick' saves its node queue, got method {method!r}")
-        settings = search_settings(inst, method, abs_gap, rel_gap, method_options)
-        if resume is not None:
-            resume.check(settings)
-        if checkpoint is not None:
-            checkpoint.settings = settings
+    _bind_checkpoints(inst, method, abs_gap, rel_gap, method_options, checkpoint, resume)
     thr = inst.threshold
     # presolve, always run whatever the budget: the least kappa decides feasibility and gives the fallback pair,
     # the unconstrained optimum the root bound (and the answer when the constraint is slack)
