@@ -4,13 +4,17 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test test-all lint format type demo bench clean
+.PHONY: install test test-all suite suite-all lint format type demo bench clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	# torch pinned to the CPU wheel that ships on this machine; unpinned pulls a CUDA build.
-	$(PY) -m pip install --quiet --no-compile "torch==2.13.0"
-	$(PY) -m pip install --quiet --no-compile -e ".[dev,bench,ray,human]"
+	# torch pinned to the CPU wheel that ships on this machine (pip finds it there; uv does not look, and an
+	# unpinned torch pulls a CUDA build). uv comes with it: it installs the rest in parallel, about 1 min where pip
+	# took 5 min 18 s on 2 idle cores, and keeps the torch already installed since it satisfies the pin. pip is the
+	# fallback if uv cannot run.
+	$(PY) -m pip install --quiet --no-compile "torch==2.13.0" "uv==0.13.15"
+	$(VENV)/bin/uv pip install --quiet --python $(PY) -e ".[dev,bench,ray,human]" \
+		|| $(PY) -m pip install --quiet --no-compile -e ".[dev,bench,ray,human]"
 	# pip byte-compiles one file at a time; compileall does the same work on every core (test folders
 	# are left to compile on first import). Then the numba kernels compile once, into their cache,
 	# instead of once in each test worker.
@@ -20,18 +24,25 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-# The linters and the type checker run first. CI (.ci/run) runs `make test` on every submission: lint, types and
-# the suite without the tests marked slow. `make test-all` adds the slow ones (minutes each).
+# CI (.ci/run) runs `make test` on every submission: the linters, the type checker and the suite without the tests
+# marked slow, side by side (mypy is single-threaded and would leave a core idle for a minute before pytest starts);
+# any of the three failing fails `make test`. `make test-all` adds the slow tests (minutes each).
 # Every test has the per-test limit of pyproject.toml ([tool.pytest.ini_options] timeout).
 # --dist loadgroup: tests are handed out one by one as workers free up (xdist's default "load"), except that the
 # tests marked @pytest.mark.xdist_group(NAME) run on one worker, so an expensive module fixture (the paper quick
 # run, the coarse proof record, a local Ray, the estimated constants) is built once rather than once per worker.
 PYTEST := OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadgroup -q
 
-test: $(STAMP) lint type
+test: $(STAMP)
+	@$(MAKE) --no-print-directory -j 3 --output-sync=line lint type suite
+
+test-all: $(STAMP)
+	@$(MAKE) --no-print-directory -j 3 --output-sync=line lint type suite-all
+
+suite: $(STAMP)
 	$(PYTEST) -m "not slow" tests
 
-test-all: $(STAMP) lint type
+suite-all: $(STAMP)
 	$(PYTEST) tests
 
 lint: $(STAMP)
