@@ -22,7 +22,16 @@ Per-run work (scoring, learning curve) can run in parallel: --workers N local pr
 --backend ray (a local Ray with --workers CPUs, or the cluster at --address; the ray extra);
 same seeds, same numbers as the sequential default.
 
+Outside policies (docs/benchmark.md, "Bring your own agent"): --policy NAME=SPEC, repeatable, where SPEC
+is an SB3 zip of any algorithm (read from the zip, or --algo), an RL Zoo log folder, a package.module:callable
+(observation -> action, or a zero-argument factory of one), or a train.py run folder; --env ID scores on any
+registered SDDC-* id. Every input is scored or rejected with one line saying why (exit 2 before any work for
+inputs that cannot be resolved, exit 1 if one fails while scored). A policy whose metadata names another env
+id or T is an error unless --force. Loading a zip (--trust-pickles) or a callable runs code (docs/security.md).
+With --policy and no --runs, no runs are scored.
+
 Example: python evaluate.py --runs runs --out results/eval --episodes 1000
+         python evaluate.py --policy mine=models/a2c.zip --trust-pickles --env SDDC-ArmForklift-Paper-v0
 """
 
 from __future__ import annotations
@@ -37,7 +46,16 @@ import sys
 from functools import partial
 from pathlib import Path
 
-from baselines.cli import OneLineParser, add_certificate_options, certificate_choice, die, nonnegative_int, positive_int, seed_int
+from baselines.cli import (
+    OneLineParser,
+    add_certificate_options,
+    certificate_choice,
+    die,
+    nonnegative_int,
+    one_line,
+    positive_int,
+    seed_int,
+)
 
 #: ``fail(message)``: print one ``evaluate.py: error: message`` line (the message names the flag) and exit 2.
 fail = partial(die, "evaluate.py")
@@ -47,8 +65,21 @@ def build_parser() -> argparse.ArgumentParser:
     """The CLI (``--help`` documents every option)."""
     p = OneLineParser(prog="evaluate.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument(
-        "--runs", type=Path, default=Path("runs"), help="train.py output root (default runs/; missing or empty: references only)"
+        "--runs",
+        type=Path,
+        default=None,
+        help="train.py output root (default runs/, none with --policy; missing or empty: references only)",
     )
+    p.add_argument(
+        "--policy",
+        action="append",
+        default=[],
+        metavar="NAME=SPEC",
+        help="an outside policy to score (repeatable): SB3 .zip, RL Zoo folder, package.module:callable, or train.py run folder",
+    )
+    p.add_argument("--env", default=None, metavar="ID", help="registered env id to score on (default: the --profile's arm-forklift id)")
+    p.add_argument("--algo", default=None, help="the SB3 / sb3-contrib algorithm of the --policy zips (default: read from each zip)")
+    p.add_argument("--force", action="store_true", help="score a --policy on an env (id, T) other than the one it was trained on")
     p.add_argument("--episodes", type=positive_int, default=1000, help="Monte Carlo episodes per policy (default 1000, vectorised)")
     add_certificate_options(
         p,
@@ -89,7 +120,43 @@ def build_parser() -> argparse.ArgumentParser:
         "code: only for run folders you trust); default: rebuild each policy from its config.yaml, read weights only",
     )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    p.set_defaults(profile=None)  # --env fixes the profile; --profile given beside it must agree
     return p
+
+
+def resolve_policies(args: argparse.Namespace, env_id: str, profile: str) -> list[tuple[object, str]]:
+    """Resolve every ``--policy`` (before any work): print one line per rejection and exit 2 if there is one.
+
+    :param args: the parsed command line.
+    :param env_id: the evaluation env id.
+    :param profile: its certificate profile.
+    :return: ``(spec, obs mode)`` per input.
+    """
+    from baselines.scoring.envs import env_instance
+    from baselines.scoring.outside import canonical_algo, split_policy_arg
+    from baselines.scoring.resolve import Resolution, resolve_policy
+
+    if args.algo is not None:
+        try:
+            canonical_algo(args.algo)
+        except ValueError as exc:
+            fail(f"--algo: {exc}")
+    if not args.policy:
+        return []
+    instance = env_instance(env_id, args.T, args.constants, profile, args.norm)
+    res = Resolution(env_id, instance, args.obs_mode, args.algo, args.force, args.trust_pickles)
+    out, rejected = [], []
+    for text in args.policy:
+        try:
+            name, spec = split_policy_arg(text)
+            out.append(resolve_policy(name, spec, res))
+        except ValueError as exc:
+            rejected.append(f"evaluate.py: error: --policy {text}: rejected, {one_line(exc)}")
+    for line in rejected:
+        print(line, file=sys.stderr)
+    if rejected:
+        raise SystemExit(2)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -100,8 +167,16 @@ def main(argv: list[str] | None = None) -> int:
         fail(f"--episodes: must be an integer >= 2, got {args.episodes}")
     if args.curve_episodes < 0 or args.curve_episodes == 1:
         fail(f"--curve-episodes: must be 0 or >= 2, got {args.curve_episodes}")
-    if args.runs.exists() and not args.runs.is_dir():
+    if args.runs is None and not args.policy:
+        args.runs = Path("runs")
+    if args.runs is not None and args.runs.exists() and not args.runs.is_dir():
         fail(f"--runs: {args.runs} is not a folder")
+    from baselines.scoring.envs import resolve_env
+
+    try:
+        ev = resolve_env(args.env, args.profile, args.T, args.constants, args.norm)
+    except ValueError as exc:
+        fail(str(exc))
     from baselines.jobs.ray_backend import check_backend, probe_address
 
     try:
@@ -113,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     torch.set_num_threads(1)
+    policies = resolve_policies(args, ev.env_id, ev.profile)
     from baselines.jobs.pipeline import evaluate_all
     from baselines.scoring.report import print_table
 
@@ -125,11 +201,13 @@ def main(argv: list[str] | None = None) -> int:
             curve_episodes=args.curve_episodes,
             batch=args.batch,
             progress=not args.no_progress,
-            **certificate_choice(args),
+            **{**certificate_choice(args), "profile": ev.profile},
             backend=args.backend,
             address=args.address,
             workers=args.workers,
             trust_pickles=args.trust_pickles,
+            env_id=ev.env_id,
+            policies=policies,  # type: ignore[arg-type]
         )
     except ValueError as exc:
         fail(str(exc))
@@ -137,7 +215,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"evaluate.py: {line}", file=sys.stderr)
     print_table(summary)
     print(f"wrote {args.out}/summary.json, summary.csv, costs.png" + (", learning_curves.png" if summary["learning_curves"] else ""))
-    return 0
+    scored = {p["name"] for p in summary["policies"]}
+    return 1 if any(spec.name not in scored for spec, _ in policies) else 0  # type: ignore[attr-defined]
 
 
 if __name__ == "__main__":

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -18,11 +20,15 @@ from tqdm.auto import tqdm
 from sddc_gym.model import CodesignInstance
 
 from ..cli import check_writable
-from ..config.envs import certifiable, check_obs_mode, make_instance
+from ..config.envs import certifiable, check_obs_mode
+from ..scoring.adapters import PolicyJob, score_policy_job
 from ..scoring.aggregate import add_scores, plot_performance_profile
+from ..scoring.envs import env_instance
 from ..scoring.evaluation import RunJob, score, score_run_job
+from ..scoring.outside import PolicySpec
 from ..scoring.references import References, build_references
 from ..scoring.report import plot_costs, plot_learning_curves, write_csv, write_json
+from ..scoring.resolve import find_run
 from .ray_backend import TaskOutcome, check_backend, run_tasks
 from .runs import Run, find_runs
 
@@ -103,17 +109,48 @@ def discover_jobs(runs_dir: str | Path | None, instance: CodesignInstance, probl
     return jobs
 
 
+def score_job(job: RunJob | PolicyJob) -> dict[str, Any]:
+    """The task of one input: a run (:func:`~baselines.scoring.evaluation.score_run_job`) or an outside policy
+    (:func:`~baselines.scoring.adapters.score_policy_job`).
+
+    :param job: the task.
+    """
+    return score_policy_job(job) if isinstance(job, PolicyJob) else score_run_job(job)
+
+
+def policy_jobs(policies: Sequence[tuple[PolicySpec, str]], taken: set[str], **scoring: Any) -> list[RunJob | PolicyJob]:
+    """The tasks of the ``--policy`` inputs: a ``train.py`` run is a run task under its ``NAME``, the rest policy tasks.
+
+    :param policies: ``(spec, obs mode)`` from :func:`~baselines.scoring.resolve.resolve_policy`.
+    :param taken: report names already used (references, runs); a ``NAME`` among them is an error.
+    :param scoring: the :class:`~baselines.scoring.evaluation.RunJob` scoring fields.
+    :raises ValueError: a name used twice (one line).
+    """
+    jobs: list[RunJob | PolicyJob] = []
+    for spec, obs_mode in policies:
+        if spec.name in taken:
+            raise ValueError(f"--policy {spec.name}: the name is used twice (a reference policy, a run or another --policy)")
+        taken.add(spec.name)
+        if spec.kind == "run":
+            job = run_job(find_run(Path(spec.target)), **scoring)
+            jobs.append(replace(job, name=spec.name, extra={**job.extra, "kind": "run", "policy": spec.name}))
+            continue
+        keys = ("env_id", "T", "constants", "profile", "norm", "oracle_cost", "episodes", "seed", "batch")
+        jobs.append(PolicyJob(name=spec.name, spec=spec, obs_mode=obs_mode, extra=dict(spec.extra), **{k: scoring[k] for k in keys}))
+    return jobs
+
+
 class SummaryWriter:
     """The summary table, built from the reference rows and the run outcomes so far.
 
     :param out: output folder (``summary.json`` is rewritten there by :meth:`write`).
     :param header: the summary's fixed fields (instance, settings), in output order.
-    :param jobs: the run tasks, in the runs' order.
+    :param jobs: the run and ``--policy`` tasks, in the runs' order then the inputs'.
     :param problems: problems found before scoring (runs that could not be loaded).
     :param started: ``time.perf_counter()`` at the start of the evaluation (``seconds`` counts from it).
     """
 
-    def __init__(self, out: Path, header: dict[str, Any], jobs: list[RunJob], problems: list[str], started: float) -> None:
+    def __init__(self, out: Path, header: dict[str, Any], jobs: Sequence[RunJob | PolicyJob], problems: list[str], started: float) -> None:
         self.out = out
         self.header = header
         self.jobs = jobs
@@ -185,9 +222,10 @@ def summary_header(instance: CodesignInstance, refs: References, profile: str, c
     :param refs: the reference policies (for the oracle cost).
     :param profile: certificate profile.
     :param constants: certificate constants.
-    :param settings: ``certifiable``, ``largest_certifiable_T``, ``episodes``, ``seed``, ``obs_mode``.
+    :param settings: ``certifiable``, ``largest_certifiable_T``, ``episodes``, ``seed``, ``obs_mode``, ``env_id``.
     """
     return {
+        "env_id": settings.get("env_id"),
         "profile": profile,
         "norm": instance.norm,
         "T": float(instance.T),
@@ -239,6 +277,8 @@ def evaluate_all(
     address: str | None = None,
     workers: int = 1,
     trust_pickles: bool = False,
+    env_id: str | None = None,
+    policies: Sequence[tuple[PolicySpec, str]] = (),
 ) -> dict[str, Any]:
     """Evaluate, write ``summary.json``, ``summary.csv``, ``costs.png`` and ``learning_curves.png``.
 
@@ -264,6 +304,8 @@ def evaluate_all(
     :param workers: runs scored at a time (processes, or CPUs of the local Ray).
     :param trust_pickles: load the runs' zips with SB3's ``load`` (unpickles objects: can run code); by
         default each policy is rebuilt from its run's ``config.yaml`` and only its weights are read.
+    :param env_id: the env scored on (:mod:`baselines.scoring.envs`; ``None``: the paper instance under ``profile``).
+    :param policies: the resolved ``--policy`` inputs, ``(spec, obs mode)`` (:func:`~baselines.scoring.resolve.resolve_policy`).
     :return: the summary object (``problems``: one line per run that could not be scored; ``complete``:
         false in the incremental ``summary.json`` written after every policy).
     """
@@ -272,14 +314,11 @@ def evaluate_all(
     check_backend(backend, address)
     out = Path(out)
     check_writable(out)
-    instance = make_instance(T, constants, profile, norm)
+    instance = env_instance(env_id, T, constants, profile, norm)
     ok, T_max = warn_if_uncertifiable(instance, profile)
     refs = build_references(instance)
     problems: list[str] = []
-    jobs = discover_jobs(
-        runs_dir,
-        instance,
-        problems,
+    scoring = dict(
         profile=profile,
         T=T,
         constants=constants,
@@ -290,15 +329,27 @@ def evaluate_all(
         batch=batch,
         curve_episodes=curve_episodes,
         trust_pickles=trust_pickles,
+        env_id=env_id,
     )
+    jobs: list[RunJob | PolicyJob] = list(discover_jobs(runs_dir, instance, problems, **scoring))
+    jobs += policy_jobs(policies, {p.name for p in refs.policies} | {j.name for j in jobs}, **scoring)
     header = summary_header(
-        instance, refs, profile, constants, certifiable=ok, largest_certifiable_T=T_max, episodes=episodes, seed=seed, obs_mode=obs_mode
+        instance,
+        refs,
+        profile,
+        constants,
+        certifiable=ok,
+        largest_certifiable_T=T_max,
+        episodes=episodes,
+        seed=seed,
+        obs_mode=obs_mode,
+        env_id=env_id,
     )
     writer = SummaryWriter(out, header, jobs, problems, started)
     for pol in tqdm(refs.policies, desc="evaluate", disable=not progress, leave=False):
         writer.add_reference(score(pol, instance, refs.oracle_cost, obs_mode, episodes, seed, batch, extra={"kind": "reference"}).to_dict())
     run_tasks(
-        score_run_job,
+        score_job,
         jobs,
         [j.name for j in jobs],
         backend=backend,

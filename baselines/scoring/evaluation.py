@@ -39,6 +39,7 @@ the simulator's loop would change every Monte Carlo figure.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -239,6 +240,7 @@ def _rollout_batch(
     viol, div = np.zeros(B, dtype=bool), np.zeros(B, dtype=bool)
     viol_steps = total_steps = 0.0
     disc = 1.0
+    getattr(policy, "reset", lambda b: None)(B)  # a policy with memory (outside policies) starts new episodes
     for k in range(horizon):
         obs = venv.observations()
         pa, pl = policy.probabilities(obs)
@@ -492,6 +494,7 @@ class RunJob:
     :param curve_episodes: episodes per checkpoint (0: no curve).
     :param run_config: the run's ``config.yaml`` (the policy is rebuilt from it and only its weights are read).
     :param trust_pickles: load the zips with SB3's ``load`` instead (it unpickles objects, which can run code).
+    :param env_id: the evaluation env id (``None``: the paper instance under ``profile``; see :mod:`.envs`).
     """
 
     name: str
@@ -511,6 +514,7 @@ class RunJob:
     curve_episodes: int
     run_config: dict[str, Any] = field(default_factory=dict)
     trust_pickles: bool = False
+    env_id: str | None = None
 
 
 def obs_mismatch(model: Any, instance: CodesignInstance, obs_mode: str) -> str | None:
@@ -535,12 +539,10 @@ def score_run_job(job: RunJob) -> dict[str, Any]:
     :param job: the run.
     :return: ``{"row": dict | None, "curve": dict | None, "problems": [lines]}`` (``row`` is ``None`` if the model cannot be loaded).
     """
-    from pathlib import Path
-
-    from ..config.envs import make_instance
     from ..learners.registry import load_policy, run_baseline_config
+    from .envs import env_instance
 
-    instance = make_instance(job.T, job.constants, job.profile, job.norm)
+    instance = env_instance(job.env_id, job.T, job.constants, job.profile, job.norm)
     problems: list[str] = []
     config = None
 
