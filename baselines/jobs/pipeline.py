@@ -27,7 +27,7 @@ from ..scoring.envs import env_instance
 from ..scoring.evaluation import RunJob, score, score_run_job
 from ..scoring.outside import PolicySpec
 from ..scoring.references import References, build_references
-from ..scoring.report import plot_costs, plot_learning_curves, write_csv, write_json
+from ..scoring.report import curve_bands, plot_costs, plot_learning_curves, write_csv, write_json
 from ..scoring.resolve import find_run
 from .ray_backend import TaskOutcome, check_backend, run_tasks
 from .runs import Run, find_runs
@@ -246,12 +246,14 @@ def summary_header(instance: CodesignInstance, refs: References, profile: str, c
 
 
 def write_outputs(summary: dict[str, Any], out: Path) -> None:
-    """Write the final ``summary.json``, ``summary.csv``, ``costs.png`` and (with curves) ``learning_curves.png``.
+    """Write the final ``summary.json`` (with the scores and the learning curves' bands), ``summary.csv``, ``costs.png``
+    and (with curves) ``learning_curves.png``.
 
     :param summary: the complete summary.
     :param out: output folder.
     """
     add_scores(summary)  # the headline score and its aggregate (docs/benchmark.md)
+    summary["learning_curve_bands"] = curve_bands(summary)
     write_json(summary, out / "summary.json")
     write_csv(summary, out / "summary.csv")
     plot_performance_profile(summary, out / "performance_profile.png")

@@ -266,11 +266,12 @@ _EXP = re.compile(r"^(?P<env>.+)_(?P<n>\d+)$")
 
 
 def zoo_experiment(folder: Path, env_id: str, algo: str | None) -> Path | None:
-    """The experiment folder of a zoo log folder: ``folder`` itself, or the newest ``<algo>/<env_id>_<n>`` under it.
+    """The experiment folder of a zoo log folder: ``folder`` itself, or the newest ``<algo>/<env>_<n>`` under it, for
+    ``env_id`` (or, if every experiment there is of one other env, that env's: the caller then reports the mismatch).
 
     :param folder: the SPEC folder.
     :param env_id: the evaluation env (picks the experiment in a log root).
-    :param algo: ``--algo`` (``None``: the only algorithm folder holding ``env_id``).
+    :param algo: ``--algo`` (``None``: the only algorithm folder holding the env).
     :raises ValueError: a log root where the choice is ambiguous (one line).
     """
     m = _EXP.match(folder.name)
@@ -278,16 +279,20 @@ def zoo_experiment(folder: Path, env_id: str, algo: str | None) -> Path | None:
         return folder
     found = []
     for algo_dir in sorted(p for p in folder.iterdir() if p.is_dir()):
-        for exp in algo_dir.glob(f"{env_id}_*"):
+        for exp in algo_dir.iterdir():
             me = _EXP.match(exp.name)
-            if me and me.group("env") == env_id and (exp / env_id).is_dir():
-                found.append((algo_dir.name, int(me.group("n")), exp))
+            if me and (exp / me.group("env")).is_dir():
+                found.append((algo_dir.name, me.group("env"), int(me.group("n")), exp))
     if algo is not None:
-        found = [f for f in found if canonical_algo(f[0]) == canonical_algo(algo)] if algo else found
-    algos = sorted({f[0] for f in found})
+        found = [f for f in found if f[0] in ZOO_ALIASES or f[0].lower().replace("_", "") in {a.lower() for a in ALGORITHMS}]
+        found = [f for f in found if canonical_algo(f[0]) == canonical_algo(algo)]
+    mine = [f for f in found if f[1] == env_id]
+    if not mine and len({f[1] for f in found}) == 1:
+        mine = found  # one other env: the caller says it was trained elsewhere (an error unless --force)
+    algos = sorted({f[0] for f in mine})
     if len(algos) > 1:
-        raise ValueError(f"{folder}: RL Zoo experiments of several algorithms ({', '.join(algos)}) for {env_id}; pass --algo")
-    return max(found, key=lambda f: f[1])[2] if found else None
+        raise ValueError(f"{folder}: RL Zoo experiments of several algorithms ({', '.join(algos)}) for {mine[0][1]}; pass --algo")
+    return max(mine, key=lambda f: f[2])[3] if mine else None
 
 
 def zoo_model(exp: Path, env_id: str) -> Path | None:

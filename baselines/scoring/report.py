@@ -38,6 +38,7 @@ CSV_KEYS = (
     "kappa_marginal_uniform",
     "certifiable",
     "cert_reason",
+    "score",
 )
 
 
@@ -82,6 +83,7 @@ def print_table(summary: dict[str, Any], console: Console | None = None) -> None
         "+-95%",
         "viol. ep.",
         "diverged",
+        "score",
     ):
         t.add_column(col, justify="right" if col != "policy" else "left")
     for p in summary["policies"]:
@@ -99,6 +101,7 @@ def print_table(summary: dict[str, Any], console: Console | None = None) -> None
             _fmt(p.get("ex_late_ci95")),
             _fmt(p["violation_rate"], 3),
             _fmt(p["diverged_rate"], 3),
+            _fmt(p.get("score")),
         )
     console.print(t)
     console.print(
@@ -106,7 +109,8 @@ def print_table(summary: dict[str, Any], console: Console | None = None) -> None
         "(sees more than the forklift state); kappa*: the larger marginal's, for information only. "
         "cert.: kappa <= threshold; n/c: not certifiable, the proof does not cover the policy (reason in summary.json, cert_reason). "
         "B: the certificate's ultimate bound on E|x|_inf (certified, sound norm only). "
-        "E|x| late: measured mean of |x|_inf over the last 2 s of the episodes. viol. ep.: episodes with >= 1 violation."
+        "E|x| late: measured mean of |x|_inf over the last 2 s of the episodes. viol. ep.: episodes with >= 1 violation. "
+        "score: J*/J if certified and the violation rate's upper Wilson bound is within the limit, else 0 (docs/benchmark.md)."
     )
     reasons: dict[str, list[str]] = {}
     for p in summary["policies"]:
@@ -165,28 +169,62 @@ def plot_costs(summary: dict[str, Any], path: Path) -> None:
     plt.close(fig)
 
 
-def plot_learning_curves(summary: dict[str, Any], path: Path) -> None:
-    """Monte Carlo J of the checkpoints vs timesteps per baseline (mean over seeds, min-max band), oracle line."""
-    curves = summary.get("learning_curves", {})
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+def curve_bands(summary: dict[str, Any], reps: int = 2000) -> dict[str, dict[str, Any]]:
+    """Per baseline, the learning curve over seeds: mean, IQM and a 95 % interval per checkpoint.
+
+    Seeds are grouped by the run name's ``algo`` part, on the checkpoints every seed has. With two or more seeds
+    the interval is the percentile bootstrap of the mean over seeds (seeds resampled with replacement,
+    :func:`~baselines.scoring.aggregate.stratified_bootstrap_ci` with one task, ``reps`` resamples, seed 0) and
+    the IQM is rliable's ``aggregate_iqm``; with one seed it is that checkpoint's Monte Carlo 95 % interval.
+
+    :param summary: the summary (its ``learning_curves``).
+    :param reps: bootstrap resamples.
+    :return: ``{algo: {"seeds", "timesteps", "mean", "iqm", "low", "high", "band"}}`` (``band``: ``"bootstrap"`` or ``"monte_carlo"``).
+    """
+    from rliable import metrics
+
+    from .aggregate import stratified_bootstrap_ci
+
     by_algo: dict[str, list[dict[str, Any]]] = {}
-    for name, c in curves.items():
+    for name, c in summary.get("learning_curves", {}).items():
         by_algo.setdefault(name.split("/")[0], []).append(c)
+    out: dict[str, dict[str, Any]] = {}
     for algo, cs in by_algo.items():
         steps = sorted(set.intersection(*[set(c["timesteps"]) for c in cs]))
         if not steps:
             continue
-        vals = np.array([[dict(zip(c["timesteps"], c["cost_mean"]))[s] for s in steps] for c in cs])
-        line = ax.plot(steps, vals.mean(axis=0), marker="o", ms=3, label=f"{algo} ({len(cs)} seed{'s' if len(cs) > 1 else ''})")[0]
+        vals = np.array([[dict(zip(c["timesteps"], c["cost_mean"]))[t] for t in steps] for c in cs])  # (seeds, steps)
+        mean = vals.mean(axis=0)
         if len(cs) > 1:
-            ax.fill_between(steps, vals.min(axis=0), vals.max(axis=0), color=line.get_color(), alpha=0.2)
+            cis = [stratified_bootstrap_ci(vals[:, j : j + 1], metrics.aggregate_mean, reps) for j in range(len(steps))]
+            low, high, band = [ci.low for ci in cis], [ci.high for ci in cis], "bootstrap"
+            iqm = [float(metrics.aggregate_iqm(vals[:, j : j + 1])) for j in range(len(steps))]
+        else:
+            half = np.array([dict(zip(cs[0]["timesteps"], cs[0]["cost_ci95"]))[t] for t in steps], dtype=float)
+            low, high, band, iqm = (mean - half).tolist(), (mean + half).tolist(), "monte_carlo", mean.tolist()
+        out[algo] = {"seeds": len(cs), "timesteps": steps, "mean": mean.tolist(), "iqm": iqm, "low": low, "high": high, "band": band}
+    return out
+
+
+def plot_learning_curves(summary: dict[str, Any], path: Path) -> None:
+    """Monte Carlo J of the checkpoints vs timesteps per baseline: mean over seeds with its 95 % band
+    (:func:`curve_bands`: bootstrap over seeds, or the Monte Carlo interval of a single seed), IQM dashed, oracle line."""
+    bands = summary.get("learning_curve_bands") or curve_bands(summary)
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for algo, b in bands.items():
+        n = b["seeds"]
+        what = "bootstrap 95 % band" if b["band"] == "bootstrap" else "Monte Carlo 95 % band"
+        line = ax.plot(b["timesteps"], b["mean"], marker="o", ms=3, label=f"{algo} ({n} seed{'s' if n > 1 else ''}, mean, {what})")[0]
+        ax.fill_between(b["timesteps"], b["low"], b["high"], color=line.get_color(), alpha=0.2)
+        if n > 1:
+            ax.plot(b["timesteps"], b["iqm"], ls="--", lw=1, color=line.get_color(), label=f"{algo} IQM")
     if summary.get("oracle_cost") is not None:
         ax.axhline(summary["oracle_cost"], color="k", ls="--", lw=1.2, label="oracle")
     ax.set_xlabel("timesteps")
     ax.set_ylabel("J (Monte Carlo)")
-    ax.set_title("Learning curves", fontsize=10)
+    ax.set_title("Learning curves (mean over seeds, 95 % interval)", fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
