@@ -335,18 +335,8 @@ def evaluate_all(
     )
     jobs: list[RunJob | PolicyJob] = list(discover_jobs(runs_dir, instance, problems, **scoring))
     jobs += policy_jobs(policies, {p.name for p in refs.policies} | {j.name for j in jobs}, **scoring)
-    header = summary_header(
-        instance,
-        refs,
-        profile,
-        constants,
-        certifiable=ok,
-        largest_certifiable_T=T_max,
-        episodes=episodes,
-        seed=seed,
-        obs_mode=obs_mode,
-        env_id=env_id,
-    )
+    settings = dict(certifiable=ok, largest_certifiable_T=T_max, episodes=episodes, seed=seed, obs_mode=obs_mode, env_id=env_id)
+    header = summary_header(instance, refs, profile, constants, **settings)
     writer = SummaryWriter(out, header, jobs, problems, started)
     for pol in tqdm(refs.policies, desc="evaluate", disable=not progress, leave=False):
         writer.add_reference(score(pol, instance, refs.oracle_cost, obs_mode, episodes, seed, batch, extra={"kind": "reference"}).to_dict())
