@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import os
 import pickle
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -269,12 +271,15 @@ def is_factory(obj: Any) -> bool:
 def load_callable(target: str) -> Any:
     """Import ``package.module:attribute`` and return the policy: the attribute, or what it returns if it is a factory.
 
-    Importing runs the module's code (the user named it on the command line).
+    Importing runs the module's code (the user named it on the command line). The module is looked up on the
+    Python path, then in the current folder.
 
     :param target: ``"module:attribute"`` (dots in the attribute walk into it).
     :raises ValueError: the module does not import, has no such attribute, or the result is not callable (one line).
     """
     module_name, _, attr = target.partition(":")
+    if os.getcwd() not in sys.path:
+        sys.path.append(os.getcwd())  # the current folder last, as `python -m` would look there (also in spawned workers)
     try:
         obj: Any = importlib.import_module(module_name)
     except Exception as exc:  # noqa: BLE001 - any error of the user's module is one line
