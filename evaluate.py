@@ -84,7 +84,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_certificate_options(
         p,
         norm_help="certificate norm (default: the profile's)",
-        obs_mode_help="observation mode for the reference policies (runs use their own; default forklift)",
+        obs_mode_help="observation mode of the reference policies and of --policy callables without an obs_mode attribute "
+        "(runs and zips use their own; default forklift)",
     )
     p.add_argument("--out", type=Path, default=Path("results/eval"), help="output folder (default results/eval)")
     p.add_argument("--seed", type=seed_int, default=0, help="base seed of the episodes, in 0..2**32-1 (default 0)")

@@ -338,3 +338,100 @@ def test_learning_curve_bands_are_a_bootstrap_of_the_seed_mean(tmp_path: Path) -
     assert bands["solo"]["band"] == "monte_carlo" and np.allclose(bands["solo"]["low"], [0.8, 1.4])
     plot_learning_curves({"learning_curves": curves, "learning_curve_bands": bands, "oracle_cost": 1.9}, tmp_path / "lc.png")
     assert (tmp_path / "lc.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _box_env(env: Any) -> Any:
+    """The env with a ``Box`` action of shape (2,) rounded to ``(a, l)`` (how a SAC/TD3 user would train it)."""
+    import gymnasium as gym
+    from gymnasium import spaces
+
+    class Cont(gym.ActionWrapper):
+        def __init__(self, inner: Any) -> None:
+            super().__init__(inner)
+            self.action_space = spaces.Box(0.0, (inner.action_space.nvec - 1).astype(np.float32), dtype=np.float32)
+
+        def action(self, a: Any) -> np.ndarray:
+            return np.rint(a).astype(int)
+
+    return Cont(env)
+
+
+def test_the_algorithm_is_read_from_the_zip_without_unpickling(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every algorithm's untrained zip is named right by detect_algo, which never calls pickle.loads."""
+    import gymnasium as gym
+    import sb3_contrib as contrib
+    import stable_baselines3 as sb3
+
+    from baselines.scoring.outside import detect_algo, zip_data
+
+    env = gym.make(PAPER, obs_mode="forklift")
+    cases = [
+        (sb3.PPO, env, "MlpPolicy"),
+        (sb3.A2C, env, "MlpPolicy"),
+        (contrib.TRPO, env, "MlpPolicy"),
+        (contrib.RecurrentPPO, env, "MlpLstmPolicy"),
+        (contrib.MaskablePPO, env, "MlpPolicy"),
+        (sb3.DQN, _flat_env(env), "MlpPolicy"),
+        (contrib.QRDQN, _flat_env(env), "MlpPolicy"),
+        (sb3.SAC, _box_env(env), "MlpPolicy"),
+        (sb3.TD3, _box_env(env), "MlpPolicy"),
+        (sb3.DDPG, _box_env(env), "MlpPolicy"),
+    ]
+    saved = []
+    for cls, e, policy in cases:
+        kw = {"buffer_size": 10} if cls in (sb3.DQN, contrib.QRDQN, sb3.SAC, sb3.TD3, sb3.DDPG) else {}
+        cls(policy, e, device="cpu", **kw).save(tmp_path / f"{cls.__name__}.zip")
+        saved.append(cls.__name__)
+
+    def refuse(*args: Any, **kwargs: Any) -> None:
+        raise AssertionError("detect_algo unpickled something")
+
+    monkeypatch.setattr(pickle, "loads", refuse)
+    monkeypatch.setattr(pickle, "load", refuse)
+    assert [detect_algo(zip_data(tmp_path / f"{name}.zip"), name) for name in saved] == saved
+
+
+def _job(name: str, spec: Any) -> Any:
+    from baselines.scoring.adapters import PolicyJob
+
+    return PolicyJob(name, spec, "forklift", PAPER, None, "default", "paper", None, None, 4, 0, 4)
+
+
+def test_a_recurrent_zip_is_scored_but_not_certifiable(tmp_path: Path) -> None:
+    import gymnasium as gym
+    from sb3_contrib import RecurrentPPO
+
+    from baselines.scoring.adapters import RECURRENT_REASON, score_policy_job
+    from baselines.scoring.outside import PolicySpec
+
+    RecurrentPPO("MlpLstmPolicy", gym.make(PAPER, obs_mode="forklift"), device="cpu", seed=0).save(tmp_path / "lstm.zip")
+    result = score_policy_job(_job("lstm", PolicySpec("lstm", "zip", str(tmp_path / "lstm.zip"), algo="RecurrentPPO")))
+    row = result["row"]
+    assert result["problems"] == [] and row["exact_cost"] is None and row["certifiable"] is False and row["cert_reason"] == RECURRENT_REASON
+
+
+def test_a_zoo_folder_with_normalize_feeds_normalised_observations(user_files: dict[str, Path], tmp_path: Path) -> None:
+    """The scored tables are the model's probabilities at the VecNormalize-d one-hot observations."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import A2C
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    from baselines.scoring.adapters import score_policy_job
+    from baselines.scoring.resolve import Resolution, resolve_policy
+
+    exp = _zoo_folder(tmp_path / "logs", "a2c", PAPER, user_files["a2c"])
+    (exp / PAPER / "config.yml").write_text(yaml.dump(OrderedDict([("normalize", True)])))
+    vn = VecNormalize(DummyVecEnv([lambda: gym.make(PAPER, obs_mode="forklift")]))
+    vn.obs_rms.mean, vn.obs_rms.var = np.array([0.3, 0.7]), np.array([0.2, 0.5])  # a fixed, visible normalisation
+    vn.save(str(exp / PAPER / "vecnormalize.pkl"))
+    spec, obs_mode = resolve_policy("zn", str(exp), Resolution(PAPER, _paper_instance(), "forklift", trust_pickles=True))
+    assert spec.normalize is not None and obs_mode == "forklift"
+    result = score_policy_job(_job("zn", spec))
+    assert result["problems"] == []
+    row = result["row"]
+    obs = (np.eye(2) - vn.obs_rms.mean) / np.sqrt(vn.obs_rms.var + vn.epsilon)  # VecNormalize's formula, clip 10 not reached
+    with torch.no_grad():
+        dist = A2C.load(user_files["a2c"], device="cpu").policy.get_distribution(torch.as_tensor(obs, dtype=torch.float32))
+    pa = dist.distribution[0].probs.double().numpy()
+    assert np.allclose(row["forklift_policy"], pa / pa.sum(axis=1, keepdims=True), atol=1e-6)

@@ -96,10 +96,12 @@ class DistributionScorable(SB3Scorable):
     def exact_tables(self) -> tuple[np.ndarray, np.ndarray] | None:
         if self.normalize is None or self.obs_mode != "forklift":
             return super().exact_tables()
-        return self.probabilities(one_hot_obs(self.n_states, self.dim))
+        return self.fallback_tables()
 
     def fallback_tables(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.probabilities(one_hot_obs(self.n_states, self.dim))
+        pa, pl = self.probabilities(one_hot_obs(self.n_states, self.dim))
+        # float32 probabilities: rows off 1 by ~1e-7, renormalised in float64 as the certificate's checks need
+        return pa / pa.sum(axis=1, keepdims=True), pl / pl.sum(axis=1, keepdims=True)
 
 
 class PredictScorable:
