@@ -201,6 +201,7 @@ def test_a_train_py_run_via_policy_matches_runs(scored: dict[str, Any]) -> None:
     assert mine["kind"] == "run" and mine["algo"] == "ppo"
     for key in ("cost_mean", "exact_cost", "kappa", "certified", "score"):
         assert mine[key] == via_runs[key]
+    assert scored["summary"]["benchmark"]["aggregate"]["learners"]["ppo"]["runs"] == 1  # the --policy row is not a second seed
 
 
 def test_a_failing_policy_is_one_line_and_exit_1(scored: dict[str, Any]) -> None:

@@ -154,7 +154,8 @@ def aggregate(groups: Mapping[str, np.ndarray], reps: int = BOOTSTRAP_REPS, seed
 def add_scores(summary: dict[str, Any], violation_limit: float | None = None, reps: int = BOOTSTRAP_REPS) -> dict[str, Any]:
     """Add ``score``, ``violation_ci`` and ``score_inputs`` to each policy row and the ``benchmark`` block (in place).
 
-    Runs (``kind == "run"``) are grouped by ``algo``, one seed per run, this evaluation's instance as the one task.
+    Runs (``kind == "run"``, from ``--runs``) are grouped by ``algo``, one seed per run, this evaluation's instance as the
+    one task; ``--policy`` inputs (a run among them) are rows of their own, not aggregated.
 
     :param summary: ``evaluate.py``'s summary object.
     :param violation_limit: largest admissible upper Wilson bound (``None``: the oracle's upper Wilson bound plus
@@ -175,7 +176,7 @@ def add_scores(summary: dict[str, Any], violation_limit: float | None = None, re
         r["score"] = headline_score(float(cost), oracle_cost, bool(r["certified"]), w.high, violation_limit)
     groups: dict[str, list[float]] = {}
     for r in rows:
-        if r.get("kind") == "run":
+        if r.get("kind") == "run" and "policy" not in r:  # a run given as --policy NAME=folder is a row of its own
             groups.setdefault(str(r.get("algo", r["name"])), []).append(r["score"])
     agg = aggregate({k: np.asarray(v)[:, None] for k, v in groups.items()}, reps=reps) if groups else None
     summary["benchmark"] = {
