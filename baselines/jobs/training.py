@@ -96,6 +96,8 @@ class RunSpec:
     :param overwrite: replace an existing run.
     :param trust_pickles: let ``resume`` unpickle what only a pickle can restore (a state file of the old
         format, a checkpoint without a resume point); such files can run code.
+    :param rung: train on the shipped instance of this factory rung (:func:`sddc_gym.factory.rung_instance`) instead
+        of the paper instance; ``T``, ``constants``, ``profile`` and ``norm`` are then the rung's own and ignored.
     """
 
     algo: str
@@ -115,6 +117,7 @@ class RunSpec:
     resume: bool = False
     overwrite: bool = False
     trust_pickles: bool = False
+    rung: int | None = None
 
     @property
     def run_dir(self) -> Path:
@@ -127,6 +130,10 @@ def spec_instance(spec: RunSpec) -> CodesignInstance:
 
     :param spec: the run.
     """
+    if spec.rung is not None:
+        from sddc_gym.factory import rung_instance
+
+        return rung_instance(spec.rung)
     return make_instance(spec.T, spec.constants, spec.profile, spec.norm)
 
 
@@ -159,6 +166,8 @@ def resolve_config(spec: RunSpec) -> dict[str, Any]:
         bound_level=instance.bound_level,
         r_safe=float(instance.r_safe),
     )
+    if spec.rung is not None:  # recorded only when set: the config of a paper-instance run is unchanged
+        cfg["rung"] = int(spec.rung)
     cfg["config_file"] = str(spec.config_path) if spec.config_path else f"baselines/configs/{spec.algo}.yaml"
     return cfg
 

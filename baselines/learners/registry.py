@@ -154,6 +154,8 @@ class Learner:
     :param env_kwargs: ``options ->`` extra :func:`baselines.config.envs.make_train_env` arguments.
     :param certificate: it constrains the certificate, so a ``T`` that certifies no policy is refused before training.
     :param norms: the certificate norms it supports (``None``: every norm).
+    :param family: its family in the leaderboard (``benchmarks/leaderboard.py``; ``None``: its name, as for ``ppo``,
+        ``ppo-penalty`` and ``ppo-lagrangian``).
     """
 
     cls: str
@@ -162,6 +164,7 @@ class Learner:
     env_kwargs: Callable[[Any], dict[str, Any]] = field(default=_no_env_kwargs)
     certificate: bool = False
     norms: tuple[str, ...] | None = None
+    family: str | None = None
 
     def option_names(self) -> tuple[str, ...]:
         """The names of its options."""
@@ -176,7 +179,11 @@ LEARNERS: dict[str, Learner] = {
     ),
     "ppo-lagrangian": Learner("baselines.learners.ppo_lagrangian:PPOLagrangian", LagrangianOptions),
     "ppo-certificate": Learner(
-        "baselines.learners.ppo_certificate:PPOCertificate", CertificateOptions, _certificate_kwargs, certificate=True
+        "baselines.learners.ppo_certificate:PPOCertificate",
+        CertificateOptions,
+        _certificate_kwargs,
+        certificate=True,
+        family="ppo-certificate (white-box)",
     ),
     "ppo-certificate-mf": Learner(
         "baselines.learners.ppo_certificate_mf:PPOCertificateMF",
@@ -184,6 +191,7 @@ LEARNERS: dict[str, Learner] = {
         _model_free_kwargs,
         certificate=True,
         norms=("next_state",),  # the pessimistic bound is derived for this norm only
+        family="model-free certified",
     ),
 }
 ALGOS: tuple[str, ...] = tuple(LEARNERS)
