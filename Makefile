@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test test-all suite suite-all lint format type demo bench clean
+.PHONY: install test test-all suite suite-all lint format type demo bench leaderboard leaderboard-quick clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -62,6 +62,14 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/oracle.py
 	$(PY) benchmarks/env_throughput.py
+
+# The leaderboard (docs/leaderboard.md): every learner x {paper, rungs 2..64} x 5 seeds, about 2 h on 2 cores.
+# Resumable: run it again after a kill and it continues (cells in results/leaderboard/). LEADERBOARD_ARGS: e.g. --ray --address auto.
+leaderboard: $(STAMP)
+	OMP_NUM_THREADS=1 $(PY) benchmarks/leaderboard.py $(LEADERBOARD_ARGS)
+
+leaderboard-quick: $(STAMP)
+	OMP_NUM_THREADS=1 $(PY) benchmarks/leaderboard.py --quick
 
 clean:
 	rm -rf $(VENV) results runs .pytest_cache

@@ -73,7 +73,7 @@ INSTANCES: tuple[str, ...] = (PAPER_ID, *(f"SDDC-Factory-N{n}-v0" for n in RUNGS
 ROW_FIELDS = ("learner", "family", "instance", "seeds", "score_iqm", "score_ci", "regret_iqm", "regret_ci",
               "violation_rate", "violation_ci", "certified_fraction", "env_steps")  # fmt: skip
 #: The smoke run: the first learner, the paper instance and rung 2, 2 seeds, 256 steps, 20 episodes.
-QUICK = {"instances": (PAPER_ID, "SDDC-Factory-N2-v0"), "seeds": (0, 1), "timesteps": 256, "episodes": 20, "reps": 200}
+QUICK: dict[str, Any] = {"instances": (PAPER_ID, "SDDC-Factory-N2-v0"), "seeds": (0, 1), "timesteps": 256, "episodes": 20, "reps": 200}
 #: Bootstrap resamples of the published intervals (``baselines.scoring.aggregate``'s).
 BOOTSTRAP_REPS = 2000
 SUBMITTED = "submitted"
@@ -135,16 +135,16 @@ def oracle_record(env_id: str, out: Path, time_limit: float, episodes: int, seed
     inst = instance_of(env_id)
     t0 = time.process_time()
     res = solve(inst, time_limit=time_limit)
-    if res.forklift_policy is None:
+    if res.forklift_policy is None or res.power_policy is None or res.cost is None:
         raise ValueError(f"{env_id}: the oracle finds no certified policy (least kappa {res.kappa:.4f} > threshold)")
-    closed = res.status == "optimal"
-    ref = float(res.cost if closed else res.lower_bound)
+    lower = float(res.cost if res.lower_bound is None else res.lower_bound)
+    ref = float(res.cost) if res.status == "optimal" else lower
     row = score(StationaryScorable("oracle", res.forklift_policy, res.power_policy), inst, ref, "forklift", episodes, seed, batch)
     violations = round(row.violation_rate * episodes)
     data = {
         "instance": env_id,
         "cost": float(res.cost),
-        "lower_bound": float(res.lower_bound),
+        "lower_bound": lower,
         "status": str(res.status),
         "reference": ref,
         "solve_seconds": float(res.seconds),
