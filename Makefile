@@ -64,7 +64,9 @@ bench: $(STAMP)
 	$(PY) benchmarks/env_throughput.py
 
 # The leaderboard (docs/leaderboard.md): every learner x {paper, rungs 2..64} x 5 seeds, about 2 h on 2 cores.
-# Resumable: run it again after a kill and it continues (cells in results/leaderboard/). LEADERBOARD_ARGS: e.g. --ray --address auto.
+# Resumable: run it again after a kill and it continues (cells in results/leaderboard/). On a Ray cluster:
+# make leaderboard LEADERBOARD_ARGS="--ray --address auto".
+LEADERBOARD_ARGS ?= --workers 2
 leaderboard: $(STAMP)
 	OMP_NUM_THREADS=1 $(PY) benchmarks/leaderboard.py $(LEADERBOARD_ARGS)
 
