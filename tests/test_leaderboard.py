@@ -237,3 +237,43 @@ def test_instances_and_families(lb) -> None:
     assert cfg["rung"] == 2 and cfg["T"] == pytest.approx(float(rung_instance(2).T))
     assert "rung" not in resolve_config(RunSpec(algo="ppo", seed=0, out="."))  # paper runs' config.yaml unchanged
     assert LEARNERS["ppo-certificate-mf"].family == "model-free certified" and LEARNERS["ppo"].family is None
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_a_killed_run_resumes_to_the_same_result(tmp_path) -> None:
+    """SIGKILL mid-training, the same command again: the cell resumes from its resume point and equals an unkilled run."""
+    import os
+    import signal
+    import subprocess
+    import time
+    import zipfile
+
+    def argv(out: Path) -> list[str]:
+        return [sys.executable, str(ROOT / "benchmarks" / "leaderboard.py"), "--quick", "--instances", N2, "--seeds", "0",
+                "--timesteps", "2048", "--out", str(out), "--no-progress"]  # fmt: skip
+
+    killed, whole = tmp_path / "killed", tmp_path / "whole"
+    manifest = killed / "runs" / N2 / "ppo" / "0" / "manifest.json"
+    proc = subprocess.Popen(argv(killed), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 600
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            if len(json.loads(manifest.read_text()).get("resume_points") or []) >= 2:
+                break
+        except (OSError, ValueError):
+            pass
+        time.sleep(0.2)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (killed / "cells" / "ppo" / N2 / "seed0.json").exists()
+    for out in (killed, whole):
+        subprocess.run(argv(out), check=True, stdout=subprocess.DEVNULL, timeout=600)
+    m = json.loads(manifest.read_text())
+    assert m["status"] == "done" and m["resumed"] == 1 and 0 < m["resume_from"] < 2048
+    runs = [out / "runs" / N2 / "ppo" / "0" / "model.zip" for out in (killed, whole)]
+    assert len({zipfile.ZipFile(p).read("policy.pth") for p in runs}) == 1  # the same weights as the run never killed
+    times = ("train_cpu_s", "eval_cpu_s", "wall_s")
+    a, b = (json.loads((out / "cells" / "ppo" / N2 / "seed0.json").read_text()) for out in (killed, whole))
+    assert {k: v for k, v in a.items() if k not in times} == {k: v for k, v in b.items() if k not in times}
