@@ -63,7 +63,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/oracle.py
 	$(PY) benchmarks/env_throughput.py
 
-# The leaderboard (docs/leaderboard.md): every learner x {paper, rungs 2..64} x 5 seeds, about 2 h on 2 cores.
+# The leaderboard (docs/leaderboard.md): every learner x {paper, rungs 2..64} x 5 seeds (estimated 2.3 h on 2 idle cores).
 # Resumable: run it again after a kill and it continues (cells in results/leaderboard/). On a Ray cluster:
 # make leaderboard LEADERBOARD_ARGS="--ray --address auto".
 LEADERBOARD_ARGS ?= --workers 2

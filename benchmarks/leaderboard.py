@@ -34,8 +34,8 @@ the forklift observation (one-hot forklift state), assumed deterministic (so sta
 and certified from its table), or a factory ``f(env_id)`` returning one. Importing SPEC runs its code: only
 submit code you trust. Its rows (family ``submitted``) join the learners' in the outputs.
 
-Examples: python benchmarks/leaderboard.py                       # the published grid (about 2 h on 2 cores)
-          python benchmarks/leaderboard.py --quick               # the smoke run (seconds)
+Examples: python benchmarks/leaderboard.py --workers 2           # the published grid (estimated 2.3 h on 2 idle cores)
+          python benchmarks/leaderboard.py --quick               # the smoke run (about 40 s of CPU)
           python benchmarks/leaderboard.py --ray --address auto  # the grid on a running Ray cluster
           python benchmarks/leaderboard.py --submit mine=my_pkg.agent:policy
 """
