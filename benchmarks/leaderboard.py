@@ -29,10 +29,10 @@ violation_rate, violation_ci, certified_fraction, env_steps; plus the per-learne
 episodes.
 
 ``--submit NAME=SPEC`` (repeatable; the same NAME again adds a seed) scores an outside agent on the instances
-instead of training: SPEC is ``package.module:callable``, a policy ``obs -> (forklift action, power level)`` on
-the forklift observation (one-hot forklift state), assumed deterministic (so stationary in the forklift state
-and certified from its table), or a factory ``f(env_id)`` returning one. Importing SPEC runs its code: only
-submit code you trust. Its rows (family ``submitted``) join the learners' in the outputs.
+instead of training: SPEC is what ``evaluate.py --policy`` takes (an SB3 zip, an RL Zoo folder, a ``train.py``
+run, or ``package.module:callable``; docs/benchmark.md), resolved and wrapped by ``baselines.scoring.resolve`` and
+``baselines.scoring.adapters``; ``--force`` and ``--trust-pickles`` as there. Loading a zip or a callable runs the
+user's code: only submit what you trust. Its rows (family ``submitted``) join the learners' in the outputs.
 
 Examples: python benchmarks/leaderboard.py --workers 2           # the published grid (estimated 2.3 h on 2 idle cores)
           python benchmarks/leaderboard.py --quick               # the smoke run (about 40 s of CPU)
@@ -48,13 +48,11 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import argparse
-import importlib
-import inspect
 import json
 import shlex
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -176,6 +174,8 @@ class Cell:
     :param violation_limit: the instance's largest admissible upper Wilson bound.
     :param progress: show the training bar.
     :param spec: a submission's SPEC (``None``: a learner, trained here).
+    :param force: a submission: score it on an env it was not trained for.
+    :param trust_pickles: a submission: allow what only unpickling loads.
     """
 
     learner: str
@@ -192,6 +192,8 @@ class Cell:
     violation_limit: float
     progress: bool = False
     spec: str | None = None
+    force: bool = False
+    trust_pickles: bool = False
 
     @property
     def path(self) -> Path:
@@ -261,93 +263,36 @@ def load_trained(cell: Cell, run_dir: Path, instance: Any) -> Any:
     return SB3Scorable(f"{cell.learner}/{cell.seed}", model, instance.n_states, "forklift")
 
 
-class CallablePolicy:
-    """A deterministic policy ``obs -> (forklift action, power level)`` as a scorable (a submission).
+def resolve_submission(name: str, spec: str, env_id: str, force: bool = False, trust_pickles: bool = False) -> tuple[Any, str]:
+    """Check a ``--submit`` SPEC against an instance with ``evaluate.py --policy``'s resolver (one-line ``ValueError``).
 
-    On the forklift observation (the one-hot forklift state) a deterministic function of the
-    observation is stationary in the forklift state: its table is read at the ``N`` one-hot
-    observations, and the certificate and the exact ``J`` use it.
-
-    :param name: report label.
-    :param policy: the callable (one observation, shape ``(N,)``, to two integers).
-    :param n_states: ``N``.
-    :param n_actions: ``M``.
-    :param n_levels: ``L``.
-    """
-
-    def __init__(self, name: str, policy: Callable[[np.ndarray], Any], n_states: int, n_actions: int, n_levels: int) -> None:
-        self.name, self.policy = name, policy
-        self.sizes = (n_states, n_actions, n_levels)
-
-    def _one_hot(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        _, m, lv = self.sizes
-        p_a, p_l = np.zeros((len(obs), m)), np.zeros((len(obs), lv))
-        for i, o in enumerate(obs):
-            action = np.asarray(self.policy(o)).ravel()
-            if action.shape != (2,) or not np.issubdtype(action.dtype, np.integer):
-                raise ValueError(f"{self.name}: must return two integers (forklift action, power level), got {action!r}")
-            a, level = int(action[0]), int(action[1])
-            if not (0 <= a < m and 0 <= level < lv):
-                raise ValueError(f"{self.name}: action ({a}, {level}) out of range: forklift action in 0..{m - 1}, level in 0..{lv - 1}")
-            p_a[i, a], p_l[i, level] = 1.0, 1.0
-        return p_a, p_l
-
-    def probabilities(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One-hot probabilities of the policy's actions.
-
-        :param obs: a batch of observations.
-        """
-        return self._one_hot(np.asarray(obs))
-
-    def exact_tables(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(pi, u)`` read at the one-hot observations."""
-        return self._one_hot(np.eye(self.sizes[0], dtype=np.float32))
-
-
-def load_submission(spec: str, env_id: str) -> Callable[[np.ndarray], Any]:
-    """The policy named by ``package.module:callable`` for ``env_id`` (a factory ``f(env_id)`` is called first).
-
-    The seam of ``--submit``: :func:`submission_scorable` takes what this returns, so another loader (SB3 zips,
-    RL Zoo folders) plugs in by returning a callable or a scorable. Importing the module runs its code.
-
-    :param spec: ``package.module:callable``.
+    :param name: the agent's NAME.
+    :param spec: its SPEC (an SB3 zip, an RL Zoo folder, a ``train.py`` run or ``package.module:callable``).
     :param env_id: the instance it is scored on.
-    :raises ValueError: a malformed SPEC, a module or attribute that does not import (one line).
+    :param force: score it on an env it was not trained for.
+    :param trust_pickles: allow what only unpickling loads.
+    :return: ``(baselines.scoring.outside.PolicySpec, the obs mode it is fed)``.
     """
-    module, sep, attr = spec.partition(":")
-    if not sep or not module or not attr:
-        raise ValueError(f"--submit: SPEC must be package.module:callable, got {spec!r}")
-    try:
-        obj: Any = importlib.import_module(module)
-        for part in attr.split("."):
-            obj = getattr(obj, part)
-    except (ImportError, AttributeError) as exc:
-        raise ValueError(f"--submit: cannot load {spec!r} ({type(exc).__name__}: {exc})") from None
-    if not callable(obj):
-        raise ValueError(f"--submit: {spec!r} is a {type(obj).__name__}, not a callable")
-    try:
-        params = list(inspect.signature(obj).parameters)
-    except (TypeError, ValueError):  # builtins without a signature: a policy
-        params = []
-    return obj(env_id) if params == ["env_id"] else obj
+    from baselines.scoring.resolve import Resolution, resolve_policy
+
+    res = Resolution(env_id=env_id, instance=instance_of(env_id), obs_mode="forklift", force=force, trust_pickles=trust_pickles)
+    return resolve_policy(name, spec, res)
 
 
-def submission_scorable(name: str, policy: Any, instance: Any) -> Any:
-    """A scorable of an already-built policy: a scorable as is, an SB3 model, or a callable ``obs -> action``.
+def submission_policy(cell: Cell, instance: Any) -> tuple[Any, str]:
+    """The submitted agent of a cell as a scorable (``baselines.scoring.adapters.build_scorable``) and its obs mode.
 
-    :param name: report label.
-    :param policy: the policy object.
-    :param instance: the instance it is scored on.
+    The seam of ``--submit``: everything after this (scoring, the cell file, the rows) takes any scorable, so
+    another loader plugs in here.
+
+    :param cell: a submission's cell.
+    :param instance: its instance.
     """
-    from baselines.scoring.evaluation import SB3Scorable
+    from baselines.scoring.adapters import build_scorable
 
-    if hasattr(policy, "probabilities") and hasattr(policy, "exact_tables"):
-        return policy
-    if hasattr(policy, "policy") and hasattr(policy.policy, "get_distribution"):
-        return SB3Scorable(name, policy, instance.n_states, "forklift")
-    if callable(policy):
-        return CallablePolicy(name, policy, instance.n_states, instance.n_actions, instance.n_levels)
-    raise ValueError(f"--submit: {name}: a {type(policy).__name__} is neither a policy callable nor a scorable")
+    assert cell.spec is not None
+    pspec, obs_mode = resolve_submission(cell.label, cell.spec, cell.instance, cell.force, cell.trust_pickles)
+    return build_scorable(pspec, instance, obs_mode), obs_mode
 
 
 def run_cell(cell: Cell) -> dict[str, Any]:
@@ -366,12 +311,12 @@ def run_cell(cell: Cell) -> dict[str, Any]:
     instance = instance_of(cell.instance)
     if cell.spec is None:
         run_dir, steps = train_cell(cell)
-        policy, family = load_trained(cell, run_dir, instance), learner(cell.learner).family or cell.learner
+        policy, family, obs_mode = load_trained(cell, run_dir, instance), learner(cell.learner).family or cell.learner, "forklift"
     else:
         steps, family = 0, SUBMITTED  # trained elsewhere: the steps are not known here
-        policy = submission_scorable(cell.label, load_submission(cell.spec, cell.instance), instance)
+        policy, obs_mode = submission_policy(cell, instance)
     cpu1 = time.process_time()
-    row = score(policy, instance, cell.reference, "forklift", cell.episodes, cell.eval_seed, cell.batch).to_dict()
+    row = score(policy, instance, cell.reference, obs_mode, cell.episodes, cell.eval_seed, cell.batch).to_dict()
     times = {"train_cpu_s": cpu1 - cpu0, "eval_cpu_s": time.process_time() - cpu1, "wall_s": time.perf_counter() - started}
     return cell_result(cell, family, steps, row, times)
 
@@ -603,6 +548,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--docs", type=Path, default=None, help="where the leaderboard files go (default docs/; --quick: the --out folder)")
     p.add_argument("--quick", action="store_true", help="the smoke run: ppo, the paper instance and rung 2, 2 seeds, 256 steps")
     p.add_argument("--submit", action="append", default=[], metavar="NAME=SPEC", help="score an outside agent (see above); repeatable")
+    p.add_argument("--force", action="store_true", help="--submit: score an agent on an env it was not trained for")
+    p.add_argument("--trust-pickles", action="store_true", help="--submit: allow loading whole SB3 zips (unpickling runs code)")
     p.add_argument("--workers", type=int, default=1, help="cells at a time (processes, or CPUs of the local Ray; default 1)")
     p.add_argument("--ray", action="store_true", help="run the cells as Ray tasks (a local Ray, or the cluster at --address)")
     p.add_argument("--address", default=None, help="Ray cluster address (implies --ray; an opt-in to the network, docs/security.md)")
@@ -699,9 +646,15 @@ def grid(args: argparse.Namespace, oracles: dict[str, dict[str, Any]]) -> list[C
             specs.setdefault(name, []).append(spec)
         for name, ss in specs.items():
             for inst in args.instances:
+                for s in ss:  # in the driver: a SPEC that cannot be scored is one line before any work
+                    try:
+                        resolve_submission(name, s, inst, args.force, args.trust_pickles)
+                    except ValueError as exc:
+                        fail(f"--submit {name}: {str(exc).splitlines()[0]}")
                 o = oracles[inst]
                 cells += [Cell(name, inst, k, config_path=None, reference=o["reference"], oracle_status=o["status"],
-                               violation_limit=o["violation_limit"], spec=s, **common) for k, s in enumerate(ss)]  # fmt: skip
+                               violation_limit=o["violation_limit"], spec=s, force=args.force, trust_pickles=args.trust_pickles, **common)
+                          for k, s in enumerate(ss)]  # fmt: skip
         return cells
     configs = quick_configs(args.out, args.learners or ALGOS) if args.quick else {}
     for algo in args.learners or ALGOS:

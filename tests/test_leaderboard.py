@@ -142,17 +142,19 @@ def test_bad_input_is_one_line(lb, tmp_path, capsys) -> None:
         lb.pin_settings(out, {"timesteps": 512, "episodes": 20, "eval_seed": 0, "quick": True})
     err = capsys.readouterr().err
     assert "--out" in err and "timesteps 256 -> 512" in err
-    with pytest.raises(ValueError, match="package.module:callable"):
-        lb.load_submission("no_colon", N2)
-    with pytest.raises(ValueError, match="cannot load"):
-        lb.load_submission("no_such_module_xyz:policy", N2)
+    write_oracles(tmp_path / "sub", (N2,))
+    for spec in ("no_colon", "no_such_module_xyz:policy"):  # resolved before any work: one line, exit 2
+        with pytest.raises(SystemExit) as exc:
+            lb.main(["--submit", f"x={spec}", "--instances", N2, "--episodes", "4", "--out", str(tmp_path / "sub")])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert exc.value.code == 2 and len(err) == 1 and err[0].startswith("leaderboard.py: error: --submit x:"), err
 
 
 def test_submit_scores_a_callable(lb, tmp_path, monkeypatch) -> None:
     from sddc_gym.factory import rung_instance
 
     (tmp_path / "my_agent.py").write_text(
-        "def policy(obs):\n    return (int(obs.argmax()) % 2, 2)\n\n\ndef make(env_id):\n    assert env_id.startswith('SDDC-')\n    return policy\n"
+        "def policy(obs):\n    return (int(obs.argmax()) % 2, 2)\n\n\npolicy.stationary = True\n\n\ndef make():\n    return policy\n"
     )
     monkeypatch.syspath_prepend(str(tmp_path))
     out = tmp_path / "lb"
