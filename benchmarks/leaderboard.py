@@ -499,8 +499,8 @@ def markdown(rows: list[dict[str, Any]], agg: dict[str, Any] | None, cells: list
         lines += ["", "Failed cells (retried on the next run):", ""]
         lines += [f"- {c['learner']} {c['instance']} seed{c['seed']}: {c['error']}" for c in failed]
     lines += ["", "The same command continues a killed run (finished cells are kept, an unfinished training resumes). An outside "
-              "agent adds its rows with `python benchmarks/leaderboard.py --submit NAME=package.module:callable` "
-              "(`--help`; it imports and runs that code)."]  # fmt: skip
+              "agent adds its rows with `python benchmarks/leaderboard.py --submit NAME=SPEC` (SPEC as `evaluate.py --policy` "
+              "takes; loading it runs its code)."]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
