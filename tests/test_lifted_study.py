@@ -56,3 +56,33 @@ def test_lifted_study_runs_and_the_linear_bound_covers_the_delivered_steady_stat
         if k > 500:
             peak = max(peak, float(np.abs(xi[:2]).max()))
     assert 0.0 < peak <= linear
+
+
+def test_reference_jacobian_closed_form_matches_central_differences_of_the_closed_loop():
+    study = _study()
+    for phase in np.linspace(0.0, 2.0 * np.pi, 7):
+        np.testing.assert_allclose(study.reference_jacobian(np.asarray(phase)), study.reference_jacobian_fd(float(phase)), atol=1e-6)
+
+
+def test_reference_phase_map_is_the_flow_of_the_time_varying_ode():
+    import scipy.integrate
+
+    study = _study()
+    T, phase0 = 0.02, 1.3
+    (m,) = study.phase_maps(T, np.array([phase0]), n=32)
+
+    def rhs(s, y):
+        A8, b = study._ltv_matrix(np.asarray(phase0 + study.OMEGA * s))
+        Y = y.reshape(8, 9)
+        return np.hstack([A8 @ Y[:, :8], (A8 @ Y[:, 8] + b)[:, None]]).ravel()
+
+    y0 = np.hstack([np.eye(8), np.zeros((8, 1))]).ravel()
+    sol = scipy.integrate.solve_ivp(rhs, (0.0, T), y0, rtol=1e-11, atol=1e-13).y[:, -1].reshape(8, 9)
+    np.testing.assert_allclose(m.Phi, sol[:, :8], atol=1e-9)
+    np.testing.assert_allclose(m.d, sol[:, 8], atol=1e-11)
+
+
+def test_second_order_remainder_is_below_the_sampled_sector_gain_and_shrinks_with_the_region():
+    study = _study()
+    g = [study.sampled_second_order_gain(r, 20_000) for r in (0.25, 0.125)]
+    assert g[1] < g[0] < study.sampled_remainder_gain(0.25, 20_000)

@@ -1,0 +1,126 @@
+"""The validated pieces of the lifted bound (sddc_gym.certificate.lifted, .validated.second_order; docs/certificate.md, section 12)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+import scipy.linalg
+from flint import arb_mat
+
+from sddc_gym.arm import ArmParameters
+from sddc_gym.certificate import lifted as lf
+from sddc_gym.certificate.closed_loop import closed_loop_field
+from sddc_gym.certificate.validated.second_order import prove_second_order_gain, second_order_box
+
+PARAMS = ArmParameters()
+K = np.hstack([PARAMS.kp, PARAMS.kd])
+OMEGA = 2.0 * np.pi * PARAMS.frequency
+
+
+def _remainder(phase, x, e):
+    x_dot, _ = closed_loop_field(phase / OMEGA, x, e, PARAMS)
+    return x_dot[..., 2:] + (x - e) @ K.T
+
+
+def test_proven_second_order_gain_bounds_the_remainder_of_the_closed_loop():
+    # A coarse proof (few boxes) is looser but still a bound; checked against the closed loop's own
+    # remainder rho - J0 e, computed by an independent path (closed_loop_field, J0 by differences).
+    r = 0.125
+    proof = prove_second_order_gain(r, max_boxes=400, tolerance=0.1)
+    assert proof.witness <= proof.proven < np.inf
+    rng = np.random.default_rng(3)
+    n = 3000
+    phase = 2 * np.pi * rng.random(n)
+    x = r * (2 * rng.random((n, 4)) - 1)
+    eh = r * (2 * rng.random((n, 4)) - 1)
+    e = x - eh
+    h = 1e-6
+    J0 = np.stack([(_remainder(phase, 0 * x, h * d + 0 * x) - _remainder(phase, 0 * x, -h * d + 0 * x)) / (2 * h) for d in np.eye(4)], -1)
+    r2 = _remainder(phase, x, e) - np.einsum("nij,nj->ni", J0, e)
+    ratio = np.linalg.norm(r2, axis=1) / np.linalg.norm(e, axis=1)
+    assert ratio.max() <= proof.proven
+    with pytest.raises(ValueError, match="region"):
+        second_order_box(-1.0)
+
+
+def test_positive_definite_check():
+    assert lf.is_positive_definite(arb_mat([[2, 1], [1, 2]]))
+    assert not lf.is_positive_definite(arb_mat([[1, 2], [2, 1]]))
+    assert not lf.is_positive_definite(arb_mat([[1, 0], [0, 0]]))
+
+
+def test_cell_data_encloses_the_matrix_exponential_and_the_gramians():
+    T = 0.02
+    cd = lf.cell_data(T, 0.5, 0.7)
+    J0c = lf.reference_jacobian_mid(0.5 * (0.5 + 0.7 + OMEGA * T))
+    A, Aug = lf._cell_matrices(J0c, PARAMS)
+    E = scipy.linalg.expm(Aug * T)
+    for i in range(8):
+        for j in range(8):
+            assert abs(float(cd.Phi[i, j].mid()) - E[i, j]) <= float(cd.Phi[i, j].rad()) + 1e-12
+    s = np.linspace(0.0, T, 801)
+    Ca = np.hstack([lf.C_E, np.zeros((4, 2))])
+    N = np.array([Ca @ scipy.linalg.expm(Aug * u) for u in s])
+    Q = np.trapezoid(np.einsum("sai,saj->sij", N, N), s, axis=0)
+    D = scipy.linalg.block_diag(lf.J_LOST, np.eye(2))
+    np.testing.assert_allclose(lf._mid(cd.Q["lost"]), D.T @ Q @ D, rtol=1e-4, atol=1e-12)
+    Wx = np.trapezoid(np.array([(scipy.linalg.expm(A * u) @ lf.B_R)[:4] @ (scipy.linalg.expm(A * u) @ lf.B_R)[:4].T for u in s]), s, axis=0)
+    assert np.linalg.eigvalsh(cd.F @ cd.F.T - Wx).min() >= -1e-12
+    assert cd.beta >= 1.0  # C_E B = [0; I] at u = 0
+
+
+def _solved(T=0.02, L2nd=0.5, kappa=0.2):
+    warnings.filterwarnings("ignore", module="cvxpy")
+    cells = lf.phase_cells(T, 4)
+    return cells, lf.solve_lmi(cells, L2nd, T, kappa, float(np.exp(-0.6 * T)))
+
+
+def test_checked_lmi_accepts_the_solution_and_rejects_a_perturbed_one():
+    cells, sol = _solved()
+    assert sol is not None and lf.check_lmi(cells, sol)
+    bad = lf.LmiSolution(sol.P, 0.0, sol.taus, sol.decay, sol.kappa, sol.gain, sol.gron)  # no room for the drift
+    assert not lf.check_lmi(cells, bad)
+    slow = lf.LmiSolution(sol.P, sol.gamma, sol.taus, 0.5, sol.kappa, sol.gain, sol.gron)  # a decay V cannot have
+    assert not lf.check_lmi(cells, slow)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_checked_lmi_and_its_bound_cover_the_nonlinear_arm():
+    T, region, kappa = 0.02, 0.125, 0.2
+    cells, sol = _solved(T, 0.5, kappa)
+    assert sol is not None and lf.check_lmi(cells, sol)
+    bound = lf.lifted_bound(cells, sol, region)
+    # The nonlinear arm under i.i.d. drops at rate kappa, RK4 on the closed loop: its late mean
+    # sup-interval |x|_inf must lie under B (those runs stay far inside the region here).
+    rng = np.random.default_rng(0)
+    runs, steps, sub = 64, 300, 10
+    x = np.zeros((runs, 4))
+    e = np.zeros((runs, 4))
+    late = []
+    for k in range(steps):
+        lost = rng.random(runs) < kappa
+        e[~lost] = 0.0
+        peak = np.zeros(runs)
+        h = T / sub
+        for j in range(sub):
+            t = k * T + j * h
+            y = np.hstack([x, e])
+
+            def f(tt, yy):
+                xd, ed = closed_loop_field(np.full(runs, tt), yy[:, :4], yy[:, 4:], PARAMS)
+                return np.hstack([xd, ed])
+
+            k1 = f(t, y)
+            k2 = f(t + h / 2, y + h / 2 * k1)
+            k3 = f(t + h / 2, y + h / 2 * k2)
+            k4 = f(t + h, y + h * k3)
+            y = y + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            x, e = y[:, :4], y[:, 4:]
+            peak = np.maximum(peak, np.abs(x).max(axis=1))
+        if k >= steps // 2:
+            late.append(peak.mean())
+    assert np.abs(x).max() < region
+    assert 0.0 < max(late) <= bound.B
