@@ -124,3 +124,31 @@ def test_checked_lmi_and_its_bound_cover_the_nonlinear_arm():
             late.append(peak.mean())
     assert np.abs(x).max() < region
     assert 0.0 < max(late) <= bound.B
+
+
+def test_shipped_lifted_proof_record_rechecks():
+    # Re-check the shipped solution: rebuild the cells in arb, check the LMI at 0 and kappa*, and
+    # recompute its certified bound; the second-order gain is held to fresh points of the region.
+    import json
+    from importlib import resources
+
+    record = json.loads(resources.files("sddc_gym.data").joinpath("lifted_proof.json").read_text())
+    gain = record["second_order_gain"]
+    assert gain["witness"] <= gain["proven"]
+    from sddc_gym.certificate.validated.second_order import difference_numpy
+
+    r = record["region"]["radius"]
+    lo, hi = second_order_box(r)
+    pts = lo + (hi - lo) * np.random.default_rng(11).random((50_000, 6))
+    assert difference_numpy(pts).max() <= gain["proven"]
+    (rec,) = [p for p in record["proofs"] if p.get("kappa_star") is not None][:1]
+    sol = lf.solution_from_record(rec)
+    cells = lf.phase_cells(rec["T"], rec["cells"])
+    gains, grons = lf._gains(cells, gain["proven"], rec["T"])
+    assert all(g <= g_rec for g, g_rec in zip(gains, sol.gain))  # the recorded gains cover the recomputed ones
+    assert all(g <= g_rec for g, g_rec in zip(grons, sol.gron))
+    assert lf.check_lmi(cells, sol)
+    bound = lf.lifted_bound(cells, sol, r).B
+    level = rec["level"]
+    assert bound <= level
+    assert bound == pytest.approx(rec["B_at_kappa_star"], rel=1e-9)

@@ -129,17 +129,19 @@ def reference_jacobian_mid(phase: float, params: ArmParameters = ArmParameters()
     return -(np.array([[float(J[i][j].mid()) for j in range(4)] for i in range(2)]) + K)
 
 
-def cell_deviation(lo: float, hi: float, centre: float, params: ArmParameters = ArmParameters(), pieces: int = 4) -> float:
-    """Certified ``sup_{phi in [lo, hi]} ||J0(phi) - J0(centre)||_2`` (Frobenius upper bound, mean-value form per piece).
+def cell_deviation(lo: float, hi: float, J0c: np.ndarray, params: ArmParameters = ArmParameters(), pieces: int = 4) -> float:
+    """Certified ``sup_{phi in [lo, hi]} ||J0(phi) - J0c||_2`` (Frobenius upper bound, mean-value form per piece).
+
+    ``J0c`` is the float matrix the cell's model uses, so the bound covers exactly what the model leaves out.
 
     :param lo: the phase interval's lower end.
     :param hi: its upper end.
-    :param centre: the phase at which ``J0c`` is taken.
+    :param J0c: the cell's ``J0`` (2x4 floats).
     :param params: arm parameters.
     :param pieces: sub-intervals.
     """
     c = _arb_constants(params)
-    Jc = jacobian_arb(_reference_args(arb(centre), c), params, c)
+    K = np.hstack([params.kp, params.kd])
     worst = 0.0
     edges = np.linspace(lo, hi, pieces + 1)
     for a, b in zip(edges[:-1], edges[1:]):
@@ -151,7 +153,8 @@ def cell_deviation(lo: float, hi: float, centre: float, params: ArmParameters = 
         fro = arb(0)
         for i in range(2):
             for j in range(4):
-                v = (Jm[i][j] - Jc[i][j]) + Jd[i][j].d[0] * (ball - m)
+                # J0(phi) - J0c = -(J(phi) + K) - J0c, J(phi) in J(m) + J'(piece) (piece - m)
+                v = -(Jm[i][j] + Jd[i][j].d[0] * (ball - m) + arb(float(K[i, j]))) - arb(float(J0c[i, j]))
                 fro += v * v
         worst = max(worst, _upper(fro))
     return _upper(arb(worst).sqrt())
@@ -216,7 +219,7 @@ def cell_data(T: float, lo: float, hi: float, params: ArmParameters = ArmParamet
     om = 2.0 * np.pi * params.frequency
     centre = 0.5 * (lo + hi + om * T)
     J0c = reference_jacobian_mid(centre, params)
-    delta = cell_deviation(lo, hi + om * T, centre, params)
+    delta = cell_deviation(lo, hi + om * T, J0c, params)
     A, Aug = _cell_matrices(J0c, params)
     Ta = arb(T)
     E = (_am(Aug) * Ta).exp()
@@ -573,5 +576,73 @@ def prove_at(
         exit_probability_bound=exit_probability_bound(float(x0 @ sol.P @ x0), sol.gamma, steps, b.lambda_region),
         episode_steps=steps,
         P=sol.P.tolist(),
+        taus=[[ci, k, mode, v] for (ci, k, mode), v in sol.taus.items()],
+        gain=sol.gain,
+        gron=sol.gron,
     )
     return rec
+
+
+def solution_from_record(rec: dict[str, Any]) -> LmiSolution:
+    """The checked LMI solution stored in a :func:`prove_at` record.
+
+    :param rec: one entry of the proof record's ``"proofs"``.
+    """
+    return LmiSolution(
+        P=np.array(rec["P"], dtype=float),
+        gamma=float(rec["gamma"]),
+        taus={(int(ci), float(k), str(mode)): float(v) for ci, k, mode, v in rec["taus"]},
+        decay=float(rec["decay"]),
+        kappa=float(rec["kappa_star"]),
+        gain=[float(v) for v in rec["gain"]],
+        gron=[float(v) for v in rec["gron"]],
+    )
+
+
+COMMAND = "python -m sddc_gym.certificate.lifted --out sddc_gym/data/lifted_proof.json"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Prove the second-order gain, then ``kappa*`` at each ``T``; write the proof record (JSON)."""
+    import argparse
+    import json
+    import time
+    import warnings
+    from pathlib import Path
+
+    from ..files import atomic_write_text
+    from .validated.second_order import prove_second_order_gain
+
+    p = argparse.ArgumentParser(description="The lifted bound along the reference (docs/certificate.md, section 12).")
+    p.add_argument("--T", type=float, nargs="+", default=[0.02])
+    p.add_argument("--region", type=float, default=0.125)
+    p.add_argument("--level", type=float, default=0.125)
+    p.add_argument("--cells", type=int, default=32)
+    p.add_argument("--boxes", type=int, default=40_000)
+    p.add_argument("--tol", type=float, default=0.05, help="bisection tolerance on kappa*")
+    p.add_argument("--out", type=Path, default=Path("sddc_gym/data/lifted_proof.json"))
+    args = p.parse_args(argv)
+    warnings.filterwarnings("ignore", module="cvxpy")
+    t0 = time.process_time()
+    gain = prove_second_order_gain(args.region, max_boxes=args.boxes, tolerance=0.1)
+    record: dict[str, Any] = {
+        "command": COMMAND,
+        "region": {
+            "radius": args.region,
+            "definition": "|x|_inf <= r and |eh|_inf <= r (eh = held measurement minus the current reference)",
+        },
+        "second_order_gain": {"proven": gain.proven, "witness": gain.witness, "boxes": gain.boxes, "converged": gain.converged},
+        "proofs": [],
+    }
+    for T in args.T:
+        rec = prove_at(T, gain.proven, args.region, args.level, cells=args.cells, tol=args.tol)
+        record["proofs"].append(rec)
+        print({k: v for k, v in rec.items() if k not in ("P", "taus", "gain", "gron")}, flush=True)
+    record["cpu_seconds"] = round(time.process_time() - t0, 1)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(args.out, json.dumps(record, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
