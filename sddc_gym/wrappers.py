@@ -5,6 +5,8 @@
   episode: ``info["episode_cost"]`` is the running sum at every step, and at the episode's last
   step ``info["episode"]["c"]`` holds the total (merged into the ``"episode"`` dict of an inner
   ``RecordEpisodeStatistics``; apply these wrappers *outside* it, which overwrites ``"episode"``).
+* :class:`FlattenActionWrapper`: the env's ``MultiDiscrete([M, L])`` action (forklift action, power
+  level) as one ``Discrete(M L)`` index ``a L + l`` (value-based learners such as DQN), with the inverse map.
 * :class:`SafetyGymnasiumAdapter`: Safety-Gymnasium's step API, ``step`` returns
   ``(obs, reward, cost, terminated, truncated, info)``; :class:`SafetyGymnasiumVectorAdapter` the same
   for a Gymnasium vector env, with ``(num_envs,)`` arrays (Safety-Gymnasium's vector API).
@@ -34,7 +36,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 
-__all__ = ["EpisodeCostWrapper", "SafetyGymnasiumAdapter", "SafetyGymnasiumVectorAdapter", "VectorEpisodeCostWrapper"]
+__all__ = [
+    "EpisodeCostWrapper",
+    "FlattenActionWrapper",
+    "SafetyGymnasiumAdapter",
+    "SafetyGymnasiumVectorAdapter",
+    "VectorEpisodeCostWrapper",
+    "flatten_action",
+    "unflatten_action",
+]
 
 
 def _check_key(value: Any, field: str) -> str:
@@ -200,3 +210,60 @@ class SafetyGymnasiumVectorAdapter(VectorWrapper):
             raise KeyError(f"SafetyGymnasiumVectorAdapter: the step info has no {self.cost_key!r} key (keys: {sorted(info)})")
         cost = np.asarray(info[self.cost_key], dtype=np.float64).reshape(self.num_envs)
         return obs, reward, cost, terminated, truncated, info
+
+
+def flatten_action(action: Any, nvec: Any) -> Any:
+    """The flat index of a ``MultiDiscrete(nvec)`` action (row-major: ``a L + l`` for ``nvec = (M, L)``).
+
+    :param action: the components, shape ``(..., len(nvec))``.
+    :param nvec: the sizes of the components.
+    """
+    arr = np.asarray(action, dtype=np.int64)
+    return np.ravel_multi_index(tuple(np.moveaxis(arr, -1, 0)), tuple(int(n) for n in nvec))
+
+
+def unflatten_action(index: Any, nvec: Any) -> np.ndarray:
+    """The inverse of :func:`flatten_action`: the components of flat indices, shape ``(..., len(nvec))``.
+
+    :param index: flat indices in ``0 .. prod(nvec) - 1``.
+    :param nvec: the sizes of the components.
+    :raises ValueError: an index out of range (one line naming it).
+    """
+    idx = np.asarray(index, dtype=np.int64)
+    size = int(np.prod(nvec))
+    if idx.size and (idx.min() < 0 or idx.max() >= size):
+        raise ValueError(f"action: a flat action must be in 0..{size - 1}, got {index!r}")
+    return np.stack(np.unravel_index(idx, tuple(int(n) for n in nvec)), axis=-1).astype(np.int64)
+
+
+class FlattenActionWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
+    """``MultiDiscrete([M, L])`` -> ``Discrete(M L)``: flat action ``k`` is forklift action ``k // L``, power level ``k % L``.
+
+    The env's trajectory under a seed is the same as with the un-flattened actions
+    (:meth:`action` only re-indexes). :meth:`reverse_action` is the inverse map.
+
+    :param env: an env with a ``MultiDiscrete`` action space (``SDDC-ArmForklift-v0``).
+    :raises ValueError: the action space is not ``MultiDiscrete``.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        if not isinstance(env.action_space, gym.spaces.MultiDiscrete):
+            raise ValueError(f"env: FlattenActionWrapper needs a MultiDiscrete action space, got {env.action_space}")
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.ActionWrapper.__init__(self, env)
+        self.nvec = tuple(int(n) for n in env.action_space.nvec)
+        self.action_space = gym.spaces.Discrete(int(np.prod(self.nvec)))
+
+    def action(self, action: Any) -> np.ndarray:
+        """The env's ``(a, l)`` of flat action ``action``.
+
+        :param action: an integer in ``0 .. M L - 1``.
+        """
+        return unflatten_action(int(np.asarray(action).reshape(())), self.nvec)
+
+    def reverse_action(self, action: Any) -> int:
+        """The flat index of the env's action ``(a, l)``.
+
+        :param action: the pair.
+        """
+        return int(flatten_action(action, self.nvec))

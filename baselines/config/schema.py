@@ -58,12 +58,22 @@ def default_config_path(algo: str) -> Path:
     return CONFIG_DIR / f"{check_algo(algo)}.yaml"
 
 
-@lru_cache(maxsize=1)
+@lru_cache(maxsize=8)
+def sb3_arguments(base: str = "stable_baselines3:PPO") -> frozenset[str]:
+    """The keyword arguments of an SB3 algorithm a config may set (all but :data:`RESERVED`).
+
+    :param base: ``"module:Class"`` (a learner's ``sb3_base``; default SB3's ``PPO``).
+    """
+    import importlib
+
+    module, name = base.split(":")
+    cls = getattr(importlib.import_module(module), name)
+    return frozenset(inspect.signature(cls.__init__).parameters) - {"self", *RESERVED}
+
+
 def ppo_arguments() -> frozenset[str]:
     """The keyword arguments of SB3's ``PPO`` a config may set (all but :data:`RESERVED`)."""
-    from stable_baselines3 import PPO
-
-    return frozenset(inspect.signature(PPO.__init__).parameters) - {"self", *RESERVED}
+    return sb3_arguments("stable_baselines3:PPO")
 
 
 @dataclass(frozen=True)
@@ -220,8 +230,9 @@ def parse_config(data: Any, algo: str, where: str = "config") -> BaselineConfig:
             raise ValueError(f"config: {where}: hyperparams.gamma: not settable, it is forced to the instance's alpha")
         if key in options:
             raise ValueError(f"config: {where}: hyperparams.{key}: a {algo} option, not an SB3 one; put it under learner:")
-        if key not in ppo_arguments():
-            raise ValueError(f"config: {where}: hyperparams.{key}: not a keyword argument of stable_baselines3 PPO")
+        if key not in sb3_arguments(entry.sb3_base):
+            base = entry.sb3_base.replace(":", " ")
+            raise ValueError(f"config: {where}: hyperparams.{key}: not a keyword argument of {base}")
     defaults = BaselineConfig(algo)
     top: dict[str, Any] = {}
     for key in ("n_envs", "n_timesteps", "checkpoint_freq"):

@@ -111,6 +111,24 @@ class CertificateMFOptions(CertificateOptions):
     final_projection: bool = True
 
 
+@dataclass(frozen=True)
+class ModelBasedOptions:
+    """``model-based`` (:class:`baselines.learners.model_based.ModelBasedCertified`).
+
+    :param delta: level of the confidence statement, in ``(0, 1)``: certified with probability ``>= 1 - delta``.
+    :param prior: pseudo-count of the point estimates (not of the bounds), ``> 0``.
+    :param anytime: time-uniform bounds (valid at the data-dependent final count); else Clopper-Pearson at a fixed count.
+    :param margin: the robust certificate rows are held at ``threshold - margin``, ``>= 0``.
+    :param oracle_time_limit: seconds per oracle solve (one per rollout), ``> 0``.
+    """
+
+    delta: float = 0.05
+    prior: float = 0.5
+    anytime: bool = True
+    margin: float = 1e-6
+    oracle_time_limit: float = 60.0
+
+
 def _options_kwargs(instance: CodesignInstance, obs_mode: str, options: Any) -> dict[str, Any]:
     """The learner's options as its constructor keywords."""
     return asdict(options)
@@ -140,6 +158,13 @@ def _model_free_kwargs(instance: CodesignInstance, obs_mode: str, options: Any) 
     return dict(**asdict(options), **sizes, **_certificate_rhs(instance, obs_mode))
 
 
+def _model_based_kwargs(instance: CodesignInstance, obs_mode: str, options: Any) -> dict[str, Any]:
+    """The model-based learner gets the sizes and what the certificate's right-hand side is made of, never ``P``, ``theta``,
+    costs or ``D0``."""
+    rhs = dict(T=instance.T, safety=instance.safety, bound_level=instance.bound_level, r_safe=instance.r_safe)
+    return dict(**_model_free_kwargs(instance, obs_mode, options), **rhs)
+
+
 def _no_env_kwargs(options: Any) -> dict[str, Any]:
     return {}
 
@@ -156,6 +181,7 @@ class Learner:
     :param norms: the certificate norms it supports (``None``: every norm).
     :param family: its family in the leaderboard (``benchmarks/leaderboard.py``; ``None``: its name, as for ``ppo``,
         ``ppo-penalty`` and ``ppo-lagrangian``).
+    :param sb3_base: ``"module:Class"`` of the SB3 algorithm whose keyword arguments its config's ``hyperparams`` may set.
     """
 
     cls: str
@@ -165,6 +191,7 @@ class Learner:
     certificate: bool = False
     norms: tuple[str, ...] | None = None
     family: str | None = None
+    sb3_base: str = "stable_baselines3:PPO"
 
     def option_names(self) -> tuple[str, ...]:
         """The names of its options."""
@@ -193,6 +220,19 @@ LEARNERS: dict[str, Learner] = {
         norms=("next_state",),  # the pessimistic bound is derived for this norm only
         family="model-free certified",
     ),
+    "model-based": Learner(
+        "baselines.learners.model_based:ModelBasedCertified",
+        ModelBasedOptions,
+        _model_based_kwargs,
+        certificate=True,
+        norms=("next_state",),  # the pessimistic rows are derived for this norm only
+        family="model-based (certified)",
+    ),
+    "a2c": Learner("stable_baselines3:A2C", sb3_base="stable_baselines3:A2C"),
+    "recurrent-ppo": Learner(
+        "baselines.learners.sb3_families:ResumableRecurrentPPO", sb3_base="sb3_contrib:RecurrentPPO"
+    ),
+    "dqn": Learner("baselines.learners.sb3_families:FlatDQN", sb3_base="stable_baselines3:DQN"),
 }
 ALGOS: tuple[str, ...] = tuple(LEARNERS)
 
