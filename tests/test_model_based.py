@@ -31,7 +31,7 @@ def _rhs(inst):
 
 def _covered(conf: ConfidenceModel, P: np.ndarray, theta: np.ndarray) -> bool:
     """Every true entry inside its interval (the event the certificate's confidence is about)."""
-    return bool(np.all(conf.P_lo <= P + 1e-12) and np.all(P <= conf.P_hi + 1e-12) and np.all(theta <= conf.theta_hi + 1e-12))
+    return bool(np.all(conf.P_lo <= P + 1e-12) and np.all(conf.P_hi + 1e-12 >= P) and np.all(theta <= conf.theta_hi + 1e-12))
 
 
 def test_learner_through_the_env_covers_the_true_tables_and_is_truly_certified() -> None:
