@@ -1,6 +1,6 @@
 # sb3-contrib's RecurrentPPO (LSTM actor and critic) on the reward only; PPO settings as ppo.yaml.
 algo: recurrent-ppo
-policy: MlpLstmPolicy
+policy: MlpPolicy             # here: sb3-contrib's MlpLstmPolicy (LSTM actor and critic)
 n_envs: 8
 n_timesteps: 60000
 checkpoint_freq: 10000

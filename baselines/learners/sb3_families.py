@@ -18,6 +18,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from sb3_contrib import RecurrentPPO
+from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 from stable_baselines3 import DQN
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.dqn.policies import DQNPolicy
@@ -129,10 +130,14 @@ class FlatDQN(DQN):
 class ResumableRecurrentPPO(RecurrentPPO):
     """sb3-contrib's ``RecurrentPPO``; the LSTM states at the rollout boundary are part of the resume state.
 
-    :param policy: ``"MlpLstmPolicy"``.
+    ``"MlpPolicy"`` (every config's default policy name) means sb3-contrib's ``MlpLstmPolicy`` here.
+
+    :param policy: ``"MlpPolicy"`` or ``"MlpLstmPolicy"`` (the same LSTM actor-critic).
     :param env: the training VecEnv.
     :param kwargs: ``RecurrentPPO`` arguments.
     """
+
+    policy_aliases: ClassVar[dict[str, type[Any]]] = {**RecurrentPPO.policy_aliases, "MlpPolicy": RecurrentActorCriticPolicy}
 
     def extra_state(self) -> dict[str, Any]:
         """The actor's and critic's LSTM states ``(h, c)`` (arrays)."""
