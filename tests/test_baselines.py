@@ -13,6 +13,7 @@ from baselines.learners.lagrange import Lagrange
 from baselines.learners.registry import build_learner, load_model
 from sddc_gym.certificate import NORM_MODES, certificate_rows
 from sddc_gym.certificate import kappa as kappa_np
+from sddc_gym.wrappers import unflatten_action
 
 torch.set_num_threads(1)
 
@@ -152,13 +153,19 @@ def test_policy_tables_average_per_state() -> None:
 
 
 TINY = {"n_steps": 128, "batch_size": 128, "n_epochs": 2}
+#: the same size for the families whose SB3 class takes other arguments
+TINY_OF = {
+    "model-based": {"n_steps": 128},
+    "a2c": {"n_steps": 16},
+    "dqn": {"learning_starts": 128, "train_freq": 64, "gradient_steps": 4},
+}
 
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_each_baseline_trains_saves_and_loads(algo: str, tmp_path) -> None:
     # ppo-lagrangian counts finished 160-step episodes (the paper's T = 0.05); the others train at the default (proven)
     inst = make_instance(0.05, profile="paper") if algo == "ppo-lagrangian" else make_instance()
-    cfg = load_config(algo).with_hyperparams(**TINY)
+    cfg = load_config(algo).with_hyperparams(**TINY_OF.get(algo, TINY))
     if algo == "ppo-lagrangian":
         cfg = cfg.with_learner(cost_limit=0.0)  # any measured cost raises lambda
     env = make_train_env(inst, 4, "forklift", seed=0, **cfg.env_kwargs())
@@ -169,8 +176,16 @@ def test_each_baseline_trains_saves_and_loads(algo: str, tmp_path) -> None:
     model.save(path)
     loaded = load_model(algo, path)
     obs = np.eye(2, dtype=np.float32)
-    np.testing.assert_allclose(policy_tables(loaded.policy, 2)[0], policy_tables(model.policy, 2)[0], atol=1e-7)
+    if algo == "recurrent-ppo":  # no stationary tables: the same actions from the same (initial) LSTM state
+        starts = np.ones(2, dtype=bool)
+        a1, _ = loaded.predict(obs, episode_start=starts, deterministic=True)
+        a2, _ = model.predict(obs, episode_start=starts, deterministic=True)
+        np.testing.assert_array_equal(a1, a2)
+    else:
+        np.testing.assert_allclose(policy_tables(loaded.policy, 2)[0], policy_tables(model.policy, 2)[0], atol=1e-7)
     actions, _ = loaded.predict(obs)
+    if algo == "dqn":  # it acts on the flattened action k = a L + l
+        actions = unflatten_action(actions, (2, 2))
     assert actions.shape == (2, 2) and set(actions[:, 0]) <= {0, 1} and set(actions[:, 1]) <= {0, 1}
     if algo == "ppo-lagrangian":
         # one full 160-step episode per env finished (1024 / 4 = 256 steps): Jc >= 0 = limit, lambda never fell
