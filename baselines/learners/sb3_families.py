@@ -6,8 +6,7 @@
   flat action ``k`` is forklift action ``k // L``, power level ``k % L``). Its policy
   (:class:`FlatQPolicy`) answers ``get_distribution`` with the greedy action's two components, so the
   scoring's policy tables read it like the actor-critic learners. A resume restores its replay buffer.
-* ``recurrent-ppo``: :class:`ResumableRecurrentPPO`, sb3-contrib's ``RecurrentPPO`` (``MlpLstmPolicy``)
-  whose LSTM states at the rollout boundary are part of the resume state.
+* ``recurrent-ppo``: :class:`baselines.learners.recurrent_ppo.ResumableRecurrentPPO` (its own module: it needs sb3-contrib).
 """
 
 from __future__ import annotations
@@ -17,8 +16,6 @@ from typing import Any, ClassVar
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from sb3_contrib import RecurrentPPO
-from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 from stable_baselines3 import DQN
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.dqn.policies import DQNPolicy
@@ -125,36 +122,3 @@ class FlatDQN(DQN):
                 getattr(buf, k)[...] = np.asarray(state["buffer"][k])
             buf.pos, buf.full = int(state["buffer_meta"]["pos"]), bool(state["buffer_meta"]["full"])
         self._n_calls = int(state.get("n_calls", 0))
-
-
-class ResumableRecurrentPPO(RecurrentPPO):
-    """sb3-contrib's ``RecurrentPPO``; the LSTM states at the rollout boundary are part of the resume state.
-
-    ``"MlpPolicy"`` (every config's default policy name) means sb3-contrib's ``MlpLstmPolicy`` here.
-
-    :param policy: ``"MlpPolicy"`` or ``"MlpLstmPolicy"`` (the same LSTM actor-critic).
-    :param env: the training VecEnv.
-    :param kwargs: ``RecurrentPPO`` arguments.
-    """
-
-    policy_aliases: ClassVar[dict[str, type[Any]]] = {**RecurrentPPO.policy_aliases, "MlpPolicy": RecurrentActorCriticPolicy}
-
-    def extra_state(self) -> dict[str, Any]:
-        """The actor's and critic's LSTM states ``(h, c)`` (arrays)."""
-        states = getattr(self, "_last_lstm_states", None)
-        if states is None:
-            return {}
-        return {"pi": [t.detach().cpu().numpy().copy() for t in states.pi], "vf": [t.detach().cpu().numpy().copy() for t in states.vf]}
-
-    def set_extra_state(self, state: dict[str, Any]) -> None:
-        """Inverse of :meth:`extra_state`.
-
-        :param state: a mapping from :meth:`extra_state`.
-        """
-        if not state or getattr(self, "_last_lstm_states", None) is None:
-            return
-        from sb3_contrib.common.recurrent.type_aliases import RNNStates
-
-        pi = tuple(th.as_tensor(np.asarray(x), device=self.device) for x in state["pi"])
-        vf = tuple(th.as_tensor(np.asarray(x), device=self.device) for x in state["vf"])
-        self._last_lstm_states: Any = RNNStates(pi, vf)
