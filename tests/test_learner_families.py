@@ -71,8 +71,8 @@ def test_vec_flat_action_gives_the_same_training_trajectory() -> None:
 
 
 def test_registry_families() -> None:
-    families = {LEARNERS[a].family for a in LEARNERS}
-    assert {"ppo", "ppo-lagrangian", "a2c", "recurrent-ppo", "dqn", "model-based", "model-free-certified"} <= families
+    families = {LEARNERS[a].family or a for a in LEARNERS}  # None: the learner's name
+    assert {"ppo", "ppo-lagrangian", "a2c", "recurrent-ppo", "dqn", "model-based (certified)", "model-free certified"} <= families
 
 
 #: smaller settings than the shipped configs, so each smoke run takes seconds (values only; the keys are the shipped files')

@@ -229,9 +229,7 @@ LEARNERS: dict[str, Learner] = {
         family="model-based (certified)",
     ),
     "a2c": Learner("stable_baselines3:A2C", sb3_base="stable_baselines3:A2C"),
-    "recurrent-ppo": Learner(
-        "baselines.learners.recurrent_ppo:ResumableRecurrentPPO", sb3_base="sb3_contrib:RecurrentPPO"
-    ),
+    "recurrent-ppo": Learner("baselines.learners.recurrent_ppo:ResumableRecurrentPPO", sb3_base="sb3_contrib:RecurrentPPO"),
     "dqn": Learner("baselines.learners.sb3_families:FlatDQN", sb3_base="stable_baselines3:DQN"),
 }
 ALGOS: tuple[str, ...] = tuple(LEARNERS)
