@@ -17,8 +17,8 @@ $(STAMP): pyproject.toml
 		|| $(PY) -m pip install --quiet --no-compile -e ".[dev,bench,ray,human]"
 	# pip byte-compiles one file at a time; compileall does the same work on every core (test folders
 	# are left to compile on first import). Then the numba kernels compile once, into their cache,
-	# instead of once in each test worker.
-	$(PY) -m compileall -q -j 0 -x '/(tests?|testing)/' $(VENV)/lib > /dev/null
+	# instead of once in each test worker. (Third-party sources that warn on compile, e.g. moviepy 1.0.3, are not ours.)
+	PYTHONWARNINGS=ignore::SyntaxWarning $(PY) -m compileall -q -j 0 -x '/(tests?|testing)/' $(VENV)/lib > /dev/null
 	OMP_NUM_THREADS=1 $(PY) -c "from sddc_gym import kernels; kernels.warmup()"
 	@touch $(STAMP)
 
