@@ -2,7 +2,7 @@
 
 Importing the package registers the Gymnasium environments ``SDDC-ArmForklift-v0`` (certificate
 profile ``proven``, ``T = 0.005 s``) and ``SDDC-ArmForklift-Paper-v0`` (profile ``paper``,
-``T = 0.05 s``), and the factory ladder ``SDDC-Factory-N{n}-v0`` for ``n`` in 2, 4, 8, 16, 32, 64
+``T = 0.05 s``), and the factory ladder ``SDDC-Factory-N{n}-v0`` for ``n`` in 2, 4, 8, 16, 32, 64, 128, 256
 (docs/factory.md; the instance of each rung is shipped in ``sddc_gym/data/factory/``).
 """
 
@@ -32,7 +32,7 @@ for _id, _kwargs in _ENVS.items():
 
 # The factory ladder (docs/factory.md); the rungs are sddc_gym.factory.RUNGS, repeated here so that
 # registering does not import the factory package (a test checks the two agree).
-_FACTORY_RUNGS = (2, 4, 8, 16, 32, 64)
+_FACTORY_RUNGS = (2, 4, 8, 16, 32, 64, 128, 256)
 for _n in _FACTORY_RUNGS:
     _id = f"SDDC-Factory-N{_n}-v0"
     if _id not in _registry:

@@ -21,7 +21,14 @@ import sddc_gym
 from sddc_gym.codesign import least_kappa, mdp_optimum, solve
 from sddc_gym.factory import RUNGS, FactoryFloor, env_id, factory_instance, rung_floor, rung_instance, rung_path
 from sddc_gym.factory.cli import instance_document, main
-from sddc_gym.factory.floor import joint_cost, joint_loss_db, joint_transitions, segment_cell_distance, segment_meets_cell
+from sddc_gym.factory.floor import (
+    joint_cost,
+    joint_loss_db,
+    joint_transitions,
+    route_losses,
+    segment_cell_distance,
+    segment_meets_cell,
+)
 
 # A tiny floor: 2 forklifts, routes of 2 and 4 cells, a diagonal line of sight.
 TINY = FactoryFloor(
@@ -65,6 +72,45 @@ def test_joint_transitions_are_the_product_of_independent_forklifts(floor):
                     _single_step(lengths[k], src[k], dst[k], acts[k] == 1, floor.slip) for k in range(floor.n_forklifts)
                 )
     np.testing.assert_allclose(P, brute, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("n", [128, 256])
+def test_large_rungs_are_sparse_kronecker_chains_on_the_same_floor(n):
+    """Rungs 128 and 256: the shipped P has exactly the 2^K successors the per-forklift rule gives, with its values."""
+    floor, inst = rung_floor(n), rung_instance(n)
+    assert (floor.width, floor.height, floor.ap, floor.arm) == (
+        rung_floor(64).width,
+        rung_floor(64).height,
+        rung_floor(64).ap,
+        rung_floor(64).arm,
+    )
+    k, lengths = floor.n_forklifts, floor.route_lengths
+    assert math.prod(lengths) == n == inst.n_states and inst.n_actions == 2**k == 8
+    P = inst.P
+    np.testing.assert_allclose(P.sum(axis=2), 1.0, rtol=0, atol=1e-12)
+    assert np.count_nonzero(P) == inst.n_actions * n * 2**k  # each forklift keeps its cell or advances
+    radix = [math.prod(lengths[j + 1 :]) for j in range(k)]
+    rng = np.random.default_rng(0)
+    for a in range(inst.n_actions):
+        acts = [(a >> (k - 1 - j)) & 1 for j in range(k)]
+        for s in rng.choice(n, size=16, replace=False):
+            src = [(int(s) // radix[j]) % lengths[j] for j in range(k)]
+            expect = {}
+            for moves in itertools.product((0, 1), repeat=k):
+                dst = [(src[j] + moves[j]) % lengths[j] for j in range(k)]
+                p = math.prod(_single_step(lengths[j], src[j], dst[j], acts[j] == 1, floor.slip) for j in range(k))
+                expect[sum(d * r for d, r in zip(dst, radix))] = p
+            got = {int(t): float(P[a, s, t]) for t in np.flatnonzero(P[a, s])}
+            assert got.keys() == expect.keys()
+            np.testing.assert_allclose([got[t] for t in expect], list(expect.values()), rtol=0, atol=1e-15)
+    # every route meets or skirts the line of sight, so every forklift's position changes the outage
+    assert all(np.ptp(losses) > 0 for losses in route_losses(floor))
+    # the McCormick LP is assembled sparse: its entries grow like N M 2^K, not like the dense N^2 M
+    from sddc_gym.codesign.mccormick_lp import build_relaxation, relaxation_too_large
+
+    rel = build_relaxation(inst, d_bounds=(np.zeros(n), np.ones(n)))
+    assert not relaxation_too_large(inst)
+    assert rel.A_eq.nnz + rel.A_ub.nnz < 40 * n * inst.n_actions < rel.c.size * (rel.A_eq.shape[0] + rel.A_ub.shape[0]) / 100
 
 
 def test_joint_cost_sums_per_forklift_idle_and_move_costs():
@@ -159,15 +205,15 @@ def test_bad_floors_raise_one_value_error_naming_the_field(change, field):
 
 
 @pytest.mark.parametrize("fn", [rung_floor, rung_instance, rung_path, env_id])
-@pytest.mark.parametrize("bad", [3, 0, True, "16", 16.0, 128])
+@pytest.mark.parametrize("bad", [3, 0, True, "16", 16.0, 512])
 def test_bad_rung_names_n_and_lists_the_rungs(fn, bad):
-    with pytest.raises(ValueError, match=r"^n: must be one of the rungs \(2, 4, 8, 16, 32, 64\)"):
+    with pytest.raises(ValueError, match=r"^n: must be one of the rungs \(2, 4, 8, 16, 32, 64, 128, 256\)"):
         fn(bad)
 
 
 # ---- the shipped rungs -------------------------------------------------------------------
 def test_rungs_and_env_ids():
-    assert RUNGS == (2, 4, 8, 16, 32, 64)
+    assert RUNGS == (2, 4, 8, 16, 32, 64, 128, 256)
     assert sddc_gym._FACTORY_RUNGS == RUNGS  # registration repeats them without importing the factory
     for n in RUNGS:
         assert env_id(n) == f"SDDC-Factory-N{n}-v0"

@@ -66,7 +66,7 @@ def test_flow_rows_hold_at_every_policy_pair_and_the_root_box_contains_it(name, 
         x, d, t = _point(inst, rel, pi, u)
         np.testing.assert_allclose(rel.A_eq @ x, rel.b_eq, rtol=0, atol=1e-12)
         rows = np.einsum("sa,ast,t->s", pi, inst.P, t)  # the certificate rows, computed independently
-        flow_rows = rel.A_ub[:, rel.d_index].any(axis=1)  # the occupation-form rows carry -threshold d[s]
+        flow_rows = rel.A_ub[:, rel.d_index].getnnz(axis=1) > 0  # the occupation-form rows carry -threshold d[s]
         assert flow_rows.sum() == inst.n_states
         np.testing.assert_allclose(rel.A_ub[flow_rows] @ x, d * rows - inst.threshold * d + rel.b_ub[flow_rows], rtol=0, atol=1e-12)
         assert np.all(root.lo <= x + 1e-9) and np.all(x <= root.hi + 1e-9), "the root box cuts off a policy pair"

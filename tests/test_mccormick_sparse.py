@@ -54,7 +54,7 @@ def test_sparse_rows_and_rlt_are_exact_at_product_points(name, make):
     kappa_rows = np.einsum("sa,ast,t->s", pi, inst.P, t)
     np.testing.assert_allclose(rel.A_ub @ x, kappa_rows, rtol=0, atol=1e-12)
     # RLT rows (those touching a product): sum_a w[s][a][s'] - t[s'] = 0 at an exact product point
-    rlt = np.any(rel.A_eq[:, prod] != 0, axis=1)
+    rlt = rel.A_eq[:, prod].getnnz(axis=1) > 0
     assert rlt.sum() == support.sum()
     np.testing.assert_allclose(rel.A_eq[rlt] @ x, rel.b_eq[rlt], rtol=0, atol=1e-12)
 

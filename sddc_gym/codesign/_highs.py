@@ -73,6 +73,17 @@ class LPResult:
     safe_bound: float
 
 
+def colwise(A: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The nonzeros of a dense ``A`` in HiGHS's column-wise format ``(start, index, value)``.
+
+    :param A: dense matrix ``(m, n)``.
+    """
+    At = np.ascontiguousarray(A.T)  # column-wise order; indexing the transposed view directly is ~10x slower
+    mask = At != 0.0
+    cols, rows = np.nonzero(mask)
+    return np.concatenate([[0], np.cumsum(mask.sum(axis=1))]).astype(np.int32), rows.astype(np.int32), At[mask]
+
+
 def solve_dense(
     h: highspy.Highs,
     c: np.ndarray,
@@ -82,6 +93,7 @@ def solve_dense(
     col_lo: np.ndarray,
     col_hi: np.ndarray,
     time_limit: float = np.inf,
+    pattern: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> LPResult:
     """Solve ``min c.x  s.t.  row_lo <= A x <= row_hi,  col_lo <= x <= col_hi`` (finite column bounds).
 
@@ -93,20 +105,16 @@ def solve_dense(
     :param col_lo: finite column lower bounds.
     :param col_hi: finite column upper bounds.
     :param time_limit: seconds for this solve (status ``"error"`` with the trivial bound if it is hit).
+    :param pattern: :func:`colwise` of ``A``, when many LPs share ``A`` (the conversion is then done once).
     """
     m, n = A.shape
     lp = highspy.HighsLp()
     lp.num_col_, lp.num_row_ = n, m
     lp.col_cost_, lp.col_lower_, lp.col_upper_ = c, col_lo, col_hi
     lp.row_lower_, lp.row_upper_ = row_lo, row_hi
-    At = np.ascontiguousarray(A.T)  # column-wise order; indexing the transposed view directly is ~10x slower
-    mask = At != 0.0
-    cols, rows = np.nonzero(mask)
     mat = lp.a_matrix_
     mat.format_ = highspy.MatrixFormat.kColwise
-    mat.start_ = np.concatenate([[0], np.cumsum(mask.sum(axis=1))]).astype(np.int32)
-    mat.index_ = rows.astype(np.int32)
-    mat.value_ = At[mask]
+    mat.start_, mat.index_, mat.value_ = colwise(A) if pattern is None else pattern
     lp.a_matrix_ = mat
     h.clearSolver()
     h.passModel(lp)

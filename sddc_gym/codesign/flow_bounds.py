@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model import CodesignInstance
-from ._highs import new_highs, solve_dense
+from ._highs import colwise, new_highs, solve_dense
 from .budget import Budget
 from .exact import flow_matrix
 
@@ -30,13 +30,14 @@ def occupation_bounds(inst: CodesignInstance, budget: Budget | None = None) -> t
     h.setOptionValue("primal_feasibility_tolerance", 1e-10)
     h.setOptionValue("dual_feasibility_tolerance", 1e-10)
     col_lo, col_hi = np.zeros(n * m), np.ones(n * m)
+    pattern = colwise(A)  # the 2N LPs share A: converted once (rung 256: 512 conversions of a 256 x 2048 matrix saved)
     for s in range(n):
         for sign in (1.0, -1.0):
             if budget.expired("occupation_bounds"):
                 return np.clip(lo - 1e-9, 0.0, 1.0), np.clip(hi + 1e-9, 0.0, 1.0)
             c = np.zeros(n * m)
             c[s * m : (s + 1) * m] = sign
-            res = solve_dense(h, c, A, b, b, col_lo, col_hi, budget.remaining())
+            res = solve_dense(h, c, A, b, b, col_lo, col_hi, budget.remaining(), pattern)
             if res.status != "optimal":  # cut short by the budget (or failed): keep the trivial bound
                 continue
             # the safe (dual-recomputed) bound never cuts off a feasible point

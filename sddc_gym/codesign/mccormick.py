@@ -47,6 +47,7 @@ from dataclasses import dataclass
 
 import highspy
 import numpy as np
+from scipy import sparse
 
 from ..model import CodesignInstance
 from ._highs import PatternLP
@@ -118,8 +119,12 @@ def _propagate(rel: Relaxation, lo: np.ndarray, hi: np.ndarray) -> bool:
     n, m = rel.n_states, rel.n_actions
     plo, phi = lo[rel.pi_index].reshape(n, m), hi[rel.pi_index].reshape(n, m)
     # FBBT on the flow fixed point d = (1-alpha) D0 + alpha P_pi^T d: P_pi entries range over the pi box
-    # P_pi[s][s'] = sum_a pi[s][a] P[a][s][s'] ranges over the box of pi[s]
-    pmin, pmax = _simplex_range(np.transpose(rel.P, (1, 2, 0)), plo[:, None, :], phi[:, None, :])
+    # P_pi[s][s'] = sum_a pi[s][a] P[a][s][s'] ranges over the box of pi[s]; only the support pairs of P can be
+    # nonzero (the floors: 2^K of N successors), so the ranges are computed there and scattered (identical values)
+    src, dst = rel.pairs
+    vmin, vmax = _simplex_range(rel.pair_P, plo[src], phi[src])
+    pmin, pmax = np.zeros((n, n)), np.zeros((n, n))
+    pmin[src, dst], pmax[src, dst] = vmin, vmax
     dl, dh = lo[rel.d_index], hi[rel.d_index]
     for _ in range(30):
         nl = np.maximum(dl, rel.base_flow + rel.alpha * pmin.T @ dl)
@@ -259,9 +264,12 @@ class McCormickModel:
     def __init__(self, inst: CodesignInstance, rel: Relaxation, budget: Budget | None = None) -> None:
         self.inst, self.rel = inst, rel
         self.budget = Budget.unlimited() if budget is None else budget
-        static = np.vstack([rel.A_eq, rel.A_ub])
-        sr, sc = np.nonzero(static)
-        self.static_values = static[sr, sc]
+        # the static rows stay sparse (row-major, sorted: the entry order np.nonzero gave on the dense form)
+        static = sparse.vstack([rel.A_eq, rel.A_ub], format="csr")
+        static.sort_indices()
+        coo = static.tocoo()
+        sr, sc = coo.row.astype(np.int64), coo.col.astype(np.int64)
+        self.static_values = coo.data
         k = rel.kp.size
         self.n_static, self.k = static.shape[0], k
         mr = self.n_static + np.arange(4 * k)
@@ -432,11 +440,11 @@ class McCormickModel:
         """sha256 of the relaxation (objective, rows, box): a checkpoint's boxes refer to this LP (:class:`.bnb.SavableModel`)."""
         if self._key is None:
             rel, h = self.rel, hashlib.sha256()
+            mats = [x for A in (rel.A_eq, rel.A_ub) for x in (np.array(A.shape), A.indptr, A.indices, A.data)]
             for a in (
                 rel.c,
-                rel.A_eq,
+                *mats,
                 rel.b_eq,
-                rel.A_ub,
                 rel.b_ub,
                 rel.lo,
                 rel.hi,

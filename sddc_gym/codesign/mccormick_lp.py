@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import sparse
 
 from ..model import CodesignInstance
 from .exact import flow_matrix, row_kind
@@ -16,9 +17,9 @@ class Relaxation:
     """Static LP data plus the bilinear triples ``x[kp] = x[kx] * x[ky]``."""
 
     c: np.ndarray
-    A_eq: np.ndarray
+    A_eq: sparse.csr_matrix  # sparse: the floor's P has 2^K successors per (s, a), the LP O(N M 2^K) entries
     b_eq: np.ndarray
-    A_ub: np.ndarray
+    A_ub: sparse.csr_matrix
     b_ub: np.ndarray
     lo: np.ndarray  # root bounds of every variable
     hi: np.ndarray
@@ -48,45 +49,89 @@ class Relaxation:
     obbt_index: np.ndarray | None = None  # variables of root OBBT (``None``: the branching variables)
     f_index: np.ndarray | None = None  # flow rows: F[pair] = d[s] P_pi[s][s'] for the support pairs (s, s')
     f_pairs: tuple[np.ndarray, ...] | None = None
+    pairs: tuple[np.ndarray, np.ndarray] = (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))  # support (s, s') of P
+    pair_P: np.ndarray = field(default_factory=lambda: np.zeros((0, 1)))  # P[a][s][s'] of each support pair, (pairs, M)
 
 
 _VARIABLE_BLOCKS = ("pi", "t", "d", "delta", "y", "aux", "prod", "q", "flow", "xprod")
 
 
 class _LPBuilder:
-    """Rows and variable bounds of the static McCormick LP, accumulated in order.
+    """Rows and variable bounds of the static McCormick LP, accumulated in order as sparse triplets.
+
+    The rows are kept in coordinate form (row, column, value), never as dense ``(rows, nv)`` blocks: on the
+    factory floors ``P`` has ``2^K`` successors per state and action, so the LP has ``O(N M 2^K)`` entries
+    where the dense blocks had ``O(N^2 M)`` (rung 256: 3.4e5 nonzeros against 4.5e8 dense entries).
 
     :param nv: number of variables.
     """
 
     def __init__(self, nv: int) -> None:
         self.nv = nv
-        self.eq_rows: list[np.ndarray] = []
-        self.eq_rhs: list[float] = []
-        self.ub_rows: list[np.ndarray] = []
-        self.ub_rhs: list[float] = []
+        self.parts: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {"eq": [], "ub": []}
+        self.rhs: dict[str, list[np.ndarray]] = {"eq": [], "ub": []}
+        self.count = {"eq": 0, "ub": 0}
         self.lo, self.hi = np.zeros(nv), np.ones(nv)
+
+    def add(self, kind: str, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray, rhs: np.ndarray) -> None:
+        """Append ``len(rhs)`` rows ``sum_j A[i][j] x[j]`` (``= rhs`` for ``"eq"``, ``<= rhs`` for ``"ub"``).
+
+        :param kind: ``"eq"`` or ``"ub"``.
+        :param rows: row of each entry, counted from the first appended row (repeated entries add up).
+        :param cols: variable index of each entry.
+        :param vals: coefficient of each entry (zeros are dropped).
+        :param rhs: right-hand sides, one per appended row.
+        """
+        rhs = np.atleast_1d(np.asarray(rhs, dtype=float))
+        r, c, v = (np.asarray(a).reshape(-1) for a in (rows, cols, vals))
+        self.parts[kind].append((r.astype(np.int64) + self.count[kind], c.astype(np.int64), v.astype(float)))
+        self.rhs[kind].append(rhs)
+        self.count[kind] += rhs.size
 
     def add_eq(self, coefs: dict, rhs: float) -> None:
         """Append one equality ``sum coefs[i] x[i] = rhs``.
 
-        :param coefs: ``{variable index: coefficient}`` (repeated indices add up).
+        :param coefs: ``{variable index: coefficient}``.
         :param rhs: right-hand side.
         """
-        row = np.zeros(self.nv)
-        for idx, val in coefs.items():
-            row[idx] += val
-        self.eq_rows.append(row)
-        self.eq_rhs.append(rhs)
+        cols = np.fromiter(coefs.keys(), dtype=np.int64, count=len(coefs))
+        vals = np.fromiter(coefs.values(), dtype=float, count=len(coefs))
+        self.add("eq", np.zeros(cols.size, dtype=np.int64), cols, vals, np.array([rhs]))
 
-    def add_eq_block(self, rows: np.ndarray, rhs: np.ndarray) -> None:
-        """Append dense equality rows.
+    def add_dense(self, kind: str, rows: np.ndarray, rhs: np.ndarray) -> None:
+        """Append rows given densely (only their nonzeros are kept).
 
+        :param kind: ``"eq"`` or ``"ub"``.
         :param rows: shape ``(k, nv)``.
         :param rhs: shape ``(k,)``.
         """
-        self.eq_rows.extend(rows)
-        self.eq_rhs.extend(rhs)
+        r, c = np.nonzero(rows)
+        self.add(kind, r, c, rows[r, c], rhs)
+
+    def add_block(self, kind: str, block: np.ndarray, cols: np.ndarray, rhs: np.ndarray) -> None:
+        """Append rows whose only nonzero columns are ``cols``, given densely on them.
+
+        :param kind: ``"eq"`` or ``"ub"``.
+        :param block: shape ``(k, cols.size)``: ``A[i][cols[j]] = block[i][j]``.
+        :param cols: the variable index of each column of ``block``.
+        :param rhs: shape ``(k,)``.
+        """
+        r, c = np.nonzero(block)
+        self.add(kind, r, cols[c], block[r, c], rhs)
+
+    def matrix(self, kind: str) -> tuple[sparse.csr_matrix, np.ndarray]:
+        """The accumulated rows of ``kind`` as a CSR matrix (duplicates summed, zeros dropped, indices sorted) and their rhs.
+
+        :param kind: ``"eq"`` or ``"ub"``.
+        """
+        parts = self.parts[kind]
+        r, c, v = (np.concatenate([p[i] for p in parts]) if parts else np.zeros(0) for i in range(3))
+        A = sparse.csr_matrix((v, (r.astype(np.int64), c.astype(np.int64))), shape=(self.count[kind], self.nv))
+        A.sum_duplicates()
+        A.eliminate_zeros()
+        A.sort_indices()
+        rhs = np.concatenate(self.rhs[kind]) if self.rhs[kind] else np.zeros(0)
+        return A, rhs
 
 
 def _variable_layout(
@@ -143,10 +188,7 @@ def _common_rows(inst: CodesignInstance, lp: _LPBuilder, ix: dict[str, np.ndarra
         row = {I_y[s * lv + l]: 1.0 for l in range(lv)}
         row[I_d[s]] = -1.0
         lp.add_eq(row, 0.0)  # sum_l y = d
-    for sp in range(n):
-        dense = np.zeros(lp.nv)
-        dense[I_del] = A_flow[sp]
-        lp.add_eq_block(dense[None], np.array([b_flow[sp]]))
+    lp.add_block("eq", A_flow, I_del, b_flow)  # the flow equalities, one per s'
 
 
 def _aggregated_rows(
@@ -178,34 +220,38 @@ def _aggregated_rows(
             row[I_t[s]] = -1.0
             lp.add_eq(row, 0.0)  # RLT: sum_a w = t
         coef = np.transpose(P, (2, 1, 0)).reshape(n, n * m)  # [s'][(s, a)]
+        r, c = np.nonzero(coef)
+        ub_rows = (r, I_prod[c], coef[r, c])
         ky_prod = np.repeat(I_t, m)
     elif support is not None:
         # w[s][a][s'] = pi[s][a] t[s'] for the (s, s') of the support, every a (order s, a, s'), with the
         # RLT equalities sum_a w[s][a][s'] = t[s'] (exact: sum_a pi[s] = 1 and all M products exist)
         srow, scol, w_of = _support_layout(support, m)
-        blk = np.zeros((srow.size, lp.nv))
-        blk[np.arange(srow.size)[:, None], I_prod[w_of]] = 1.0
-        blk[np.arange(srow.size), I_t[scol]] = -1.0
-        lp.add_eq_block(blk, np.zeros(srow.size))
-        coef = np.zeros((n, I_prod.size))  # row s: sum_{a,s'} P[a][s][s'] w[s][a][s'] (absent w have P = 0)
-        coef[srow[:, None], w_of] = P[:, srow, scol].T
+        k = np.arange(srow.size)
+        lp.add(
+            "eq",
+            np.concatenate([np.repeat(k, m), k]),
+            np.concatenate([I_prod[w_of].reshape(-1), I_t[scol]]),
+            np.concatenate([np.ones(k.size * m), -np.ones(k.size)]),
+            np.zeros(srow.size),
+        )
+        # row s: sum_{a,s'} P[a][s][s'] w[s][a][s'] (absent w have P = 0)
+        ub_rows = (np.repeat(srow, m), I_prod[w_of].reshape(-1), P[:, srow, scol].T.reshape(-1))
         kx_prod = np.empty(I_prod.size, dtype=I_pi.dtype)
         kx_prod[w_of] = I_pi[srow[:, None] * m + np.arange(m)[None, :]]
         ky_prod = np.empty(I_prod.size, dtype=I_t.dtype)
         ky_prod[w_of] = I_t[scol][:, None]
     else:
         q_map = np.transpose(P, (1, 0, 2)).reshape(n * m, n)  # q[(s, a)] = sum_s' P[a][s][s'] t[s']
-        blk = np.zeros((n * m, lp.nv))
-        blk[:, I_q] = np.eye(n * m)
-        blk[:, I_t] = -q_map
-        lp.add_eq_block(blk, np.zeros(n * m))
+        r, c = np.nonzero(q_map)
+        k = np.arange(n * m)
+        lp.add(
+            "eq", np.concatenate([k, r]), np.concatenate([I_q, I_t[c]]), np.concatenate([np.ones(k.size), -q_map[r, c]]), np.zeros(k.size)
+        )
         lp.lo[I_q], lp.hi[I_q] = q_map @ lp.lo[I_t], q_map @ lp.hi[I_t]
-        coef = np.kron(np.eye(n), np.ones((1, m)))  # row s: sum_a w[s][a]
+        ub_rows = (np.repeat(np.arange(n), m), I_prod, np.ones(n * m))  # row s: sum_a w[s][a]
         ky_prod = I_q
-    blk = np.zeros((n, lp.nv))
-    blk[:, I_prod] = coef
-    lp.ub_rows.extend(blk)
-    lp.ub_rhs.extend(np.full(n, inst.threshold))
+    lp.add("ub", *ub_rows, np.full(n, inst.threshold))
     kp = np.concatenate([I_del, I_aux, I_prod])
     kx = np.concatenate([np.repeat(I_d, m), I_d, kx_prod if support is not None else I_pi])
     ky = np.concatenate([I_pi, I_t, ky_prod])
@@ -248,21 +294,28 @@ def _flow_rows(inst: CodesignInstance, lp: _LPBuilder, ix: dict[str, np.ndarray]
     P = inst.P
     I_t, I_d, I_del, I_aux, I_f, I_x = ix["t"], ix["d"], ix["delta"], ix["aux"], ix["flow"], ix["xprod"]
     srow, scol = np.nonzero(np.any(P > 0, axis=0))
-    k = srow.size
-    blk = np.zeros((k, lp.nv))  # F[pair] = sum_a P[a][s][s'] delta[s][a]
-    blk[np.arange(k), I_f] = -1.0
-    blk[np.arange(k)[:, None], I_del[srow[:, None] * m + np.arange(m)[None, :]]] = P[:, srow, scol].T
-    lp.add_eq_block(blk, np.zeros(k))
-    blk = np.zeros((n, lp.nv))  # row s: sum_s' X[s][s'] - threshold d[s] <= 0
-    blk[srow, I_x] = 1.0
-    blk[np.arange(n), I_d] = -inst.threshold
-    lp.ub_rows.extend(blk)
-    lp.ub_rhs.extend(np.zeros(n))
-    blk = np.zeros((n, lp.nv))  # flow-RLT of s': alpha sum_s X[s][s'] - z[s'] + (1 - alpha) D0[s'] t[s'] = 0
-    blk[scol, I_x] = inst.alpha
-    blk[np.arange(n), I_aux] = -1.0
-    blk[np.arange(n), I_t] = (1.0 - inst.alpha) * inst.mdp.initial
-    lp.add_eq_block(blk, np.zeros(n))
+    k, ar = srow.size, np.arange(n)
+    # F[pair] = sum_a P[a][s][s'] delta[s][a]
+    rows, cols = np.repeat(np.arange(k), m), I_del[srow[:, None] * m + np.arange(m)[None, :]].reshape(-1)
+    lp.add(
+        "eq",
+        np.concatenate([np.arange(k), rows]),
+        np.concatenate([I_f, cols]),
+        np.concatenate([-np.ones(k), P[:, srow, scol].T.reshape(-1)]),
+        np.zeros(k),
+    )
+    # row s: sum_s' X[s][s'] - threshold d[s] <= 0
+    lp.add(
+        "ub", np.concatenate([srow, ar]), np.concatenate([I_x, I_d]), np.concatenate([np.ones(k), np.full(n, -inst.threshold)]), np.zeros(n)
+    )
+    # flow-RLT of s': alpha sum_s X[s][s'] - z[s'] + (1 - alpha) D0[s'] t[s'] = 0
+    lp.add(
+        "eq",
+        np.concatenate([scol, ar, ar]),
+        np.concatenate([I_x, I_aux, I_t]),
+        np.concatenate([np.full(k, inst.alpha), -np.ones(n), (1.0 - inst.alpha) * inst.mdp.initial]),
+        np.zeros(n),
+    )
     return I_x, I_f, I_t[scol]
 
 
@@ -280,17 +333,14 @@ def _paper_rows(
     I_pi, I_t, I_d, I_del, I_y, I_aux, I_prod = (ix[k] for k in _VARIABLE_BLOCKS[:7])
     r_coef = np.transpose(inst.P, (2, 1, 0)) * inst.theta.sum(axis=1)[None, :, None]  # [s'][s][a]
     for sp in range(n):
-        dense = np.zeros(lp.nv)
-        dense[I_pi] = -r_coef[sp].reshape(-1)
-        dense[I_aux[sp]] = 1.0
-        lp.add_eq_block(dense[None], np.zeros(1))  # r = sum coef pi
+        lp.add_block("eq", np.append(-r_coef[sp].reshape(-1), 1.0)[None], np.append(I_pi, I_aux[sp]), np.zeros(1))  # r = sum coef pi
         row = {I_prod[sp * lv + l]: 1.0 for l in range(lv)}
         row[I_aux[sp]] = -1.0
         lp.add_eq(row, 0.0)  # RLT: sum_l m = r
         lp.add_eq({I_t[sp * lv + l]: 1.0 for l in range(lv)}, 1.0)  # sum_l u = 1
     lp.hi[I_aux] = r_coef.reshape(n, -1).sum(axis=1)
-    lp.ub_rows.append(np.zeros(lp.nv))  # placeholder keeps shapes uniform; m <= xi goes into the bounds
-    lp.ub_rhs.append(0.0)
+    # placeholder keeps shapes uniform; m <= xi goes into the bounds
+    lp.add("ub", np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros(1))
     kp = np.concatenate([I_del, I_y, I_prod])
     kx = np.concatenate([np.repeat(I_d, m), np.repeat(I_d, lv), I_t])
     ky = np.concatenate([I_pi, I_t, np.repeat(I_aux, lv)])
@@ -358,9 +408,14 @@ def build_relaxation(
     else:
         groups += [I_t[s * lv : (s + 1) * lv] for s in range(n)]
         kp, kx, ky, branch, r_coef = _paper_rows(inst, lp, ix)
+    A_eq, b_eq = lp.matrix("eq")
+    A_ub, b_ub = lp.matrix("ub")
     top = float(np.max(np.abs(c))) if c.size else 0.0
     c_scale = top if top > 0 else 1.0  # a huge lambda would otherwise read as an infinite cost in HiGHS
+    src, dst = np.nonzero(np.any(inst.P > 0, axis=0))
     return Relaxation(
+        pairs=(src, dst),
+        pair_P=np.ascontiguousarray(inst.P[:, src, dst].T),
         flow=flow,
         f_index=ix["flow"] if flow else None,
         f_pairs=np.nonzero(np.any(inst.P > 0, axis=0)) if flow else None,
@@ -369,10 +424,10 @@ def build_relaxation(
         obbt_index=np.concatenate([I_d, I_pi, I_t]) if flow else None,
         c_scale=c_scale,
         c=c / c_scale,
-        A_eq=np.array(lp.eq_rows),
-        b_eq=np.array(lp.eq_rhs),
-        A_ub=np.array(lp.ub_rows),
-        b_ub=np.array(lp.ub_rhs),
+        A_eq=A_eq,
+        b_eq=b_eq,
+        A_ub=A_ub,
+        b_ub=b_ub,
         lo=lp.lo,
         hi=lp.hi,
         kp=kp,
@@ -459,9 +514,22 @@ def relaxation_size(inst: CodesignInstance) -> tuple[int, int]:
 
 
 def relaxation_too_large(inst: CodesignInstance) -> bool:
-    """Whether the dense McCormick LP would exceed :data:`MAX_DENSE_ENTRIES`.
+    """Whether the McCormick LP of ``inst`` is refused as too large (then ``method="auto"`` takes SCIP).
+
+    The LP is assembled sparse, so its rows cost memory by their nonzeros; the open nodes cost ``O(columns)``
+    each. A dense ``P`` keeps the old rule (more than :data:`MAX_DENSE_ENTRIES` dense entries: the random dense
+    instances behave as before); a sparse one (at most :data:`FLOW_ROWS_MAX_DENSITY` of the pairs ``(s, s')`` in
+    its support, the factory floors) is refused only beyond :data:`MAX_SPARSE_COLUMNS` columns.
 
     :param inst: the instance.
     """
     nv, rows = relaxation_size(inst)
-    return nv * rows > MAX_DENSE_ENTRIES
+    if nv * rows <= MAX_DENSE_ENTRIES:
+        return False
+    sparse_p = float(np.any(inst.P > 0, axis=0).mean()) <= FLOW_ROWS_MAX_DENSITY
+    return not (sparse_p and nv <= MAX_SPARSE_COLUMNS)
+
+
+#: A McCormick LP on a sparse ``P`` is built up to this many columns (rung 256: 13 824; an open node stores
+#: four column vectors and two bases).
+MAX_SPARSE_COLUMNS = 40_000

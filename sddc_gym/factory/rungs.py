@@ -1,4 +1,4 @@
-"""The named rungs of the factory ladder: N = 2, 4, 8, 16, 32, 64 joint forklift states (docs/factory.md).
+"""The named rungs of the factory ladder: N = 2, 4, 8, 16, 32, 64, 128, 256 joint forklift states (docs/factory.md).
 
 Every rung lives on the same 8 x 5 floor with the AP at the left wall and the arm at the right: the
 line of sight runs along row 2. Rungs differ in the forklifts and their routes:
@@ -12,6 +12,8 @@ N     K   route lengths               M
 16    2   4, 4                        4
 32    2   8, 4                        4
 64    3   4, 4, 4                     8
+128   3   8, 4, 4                     8
+256   3   8, 8, 4                     8
 ====  ==  ==========================  ==
 
 The instance of each rung is shipped as package data (``sddc_gym/data/factory/N{n}.json``, written by
@@ -29,7 +31,7 @@ import numpy as np
 from ..model import CodesignInstance
 from .floor import Cell, FactoryFloor
 
-RUNGS: tuple[int, ...] = (2, 4, 8, 16, 32, 64)
+RUNGS: tuple[int, ...] = (2, 4, 8, 16, 32, 64, 128, 256)
 WIDTH, HEIGHT = 8, 5
 AP = (0.5, 2.35)
 ARM = (7.5, 2.65)
@@ -40,6 +42,12 @@ _LOOP_C = ((5, 2), (6, 2), (6, 1), (5, 1))
 _RING_A = ((1, 1), (2, 1), (3, 1), (3, 2), (3, 3), (2, 3), (1, 3), (1, 2))
 _RING_B = ((3, 1), (4, 1), (5, 1), (5, 2), (5, 3), (4, 3), (3, 3), (3, 2))
 _LOOP_D = ((5, 2), (6, 2), (6, 3), (5, 3))
+# rungs 128 and 256: a ring round cell (2, 2) and a loop or a 2 x 4 ring in columns 4-5 cross the line of sight;
+# the third route skirts it (rows 0-1 below it, or columns 6-7 above it, off the arm's cell (7, 2))
+_LOOP_E = ((4, 2), (5, 2), (5, 3), (4, 3))
+_LOOP_F = ((4, 1), (5, 1), (5, 0), (4, 0))
+_RING_C = ((4, 0), (5, 0), (5, 1), (5, 2), (5, 3), (4, 3), (4, 2), (4, 1))
+_LOOP_G = ((6, 3), (7, 3), (7, 4), (6, 4))
 
 _ROUTES: dict[int, tuple[tuple[Cell, ...], ...]] = {
     2: (((3, 2), (3, 3)),),
@@ -48,6 +56,8 @@ _ROUTES: dict[int, tuple[tuple[Cell, ...], ...]] = {
     16: (_LOOP_A, _LOOP_D),
     32: (_RING_A, _LOOP_D),
     64: (_LOOP_A, _LOOP_B, _LOOP_C),
+    128: (_RING_A, _LOOP_E, _LOOP_F),
+    256: (_RING_A, _RING_C, _LOOP_G),
 }
 
 
