@@ -200,3 +200,22 @@ def test_oracle_scaling_smoke(tmp_path, capsys):
     before = out.with_suffix(".csv").read_text()
     assert oracle_scaling.main(args) == 0
     assert out.with_suffix(".csv").read_text() == before
+
+
+def test_scip_with_the_flow_rows_keeps_the_optimum():
+    """``flow_rows=True`` hands SCIP the McCormick method's flow rows (exact identities): the same optimum, one
+    ``F`` and one ``X`` per support pair of ``P``, and two rows per state more; a non-bool value is refused."""
+    from sddc_gym.codesign.scip import build_scip_model
+    from sddc_gym.factory import rung_instance
+
+    inst = rung_instance(8)
+    with_rows = solve(inst, method="scip", rel_gap=1e-6, time_limit=60, flow_rows=True)
+    without = solve(inst, method="scip", rel_gap=1e-6, time_limit=60)
+    assert with_rows.status == without.status == "optimal"
+    assert abs(with_rows.cost - without.cost) <= 1e-5 * abs(without.cost)
+    mdl, var = build_scip_model(inst, flow_rows=True)
+    assert {"F", "X"} <= set(var["aux"]) and len(var["aux"]["X"][0]) == int(np.count_nonzero(inst.P.any(axis=0)))
+    base, _ = build_scip_model(inst)
+    assert mdl.getNConss() == base.getNConss() + 2 * len(var["aux"]["X"][0]) + 2 * inst.n_states
+    with pytest.raises(ValueError, match="flow_rows"):
+        solve(inst, method="scip", flow_rows="yes")

@@ -126,12 +126,54 @@ class _BuildTimeout(Exception):
     """The budget ran out while the model was being built."""
 
 
-def build_scip_model(inst: CodesignInstance, budget: Budget | None = None) -> tuple[Model, dict[str, Any]]:
+def _add_flow_rows(inst: CodesignInstance, mdl: Model, add: Callable[[Any], None], var: dict[str, Any]) -> dict:
+    """next_state: the McCormick method's flow rows (docs/oracle.md, "The flow rows"), so SCIP gets the same formulation.
+
+    ``F[s][s'] = sum_a P[a][s][s'] delta[s][a]`` (linear), ``X[s][s'] = F[s][s'] t[s']`` (bilinear) on the support of
+    ``P``; row ``s`` in occupation form ``sum_s' X[s][s'] <= threshold d[s]`` and the flow equality of ``s'`` times
+    ``t[s']``: ``alpha sum_s X[s][s'] = sum_l theta[s'][l] y[s'][l] - (1 - alpha) D0[s'] t[s']``. Both are exact.
+
+    :param inst: the instance (``next_state``).
+    :param mdl: the model.
+    :param add: adds one constraint (and checks the budget).
+    :param var: the model's variables (``delta``, ``d``, ``y`` and the auxiliary ``t``).
+    :return: the auxiliaries ``F`` and ``X`` as ``{name: (vars dict, value function of (pi, u))}``.
+    """
+    P, th, thr, al = inst.P, inst.theta, float(inst.threshold), inst.alpha
+    M, N, _ = P.shape
+    d0 = (1.0 - al) * inst.mdp.initial
+    de, d, y, t = var["delta"], var["d"], var["y"], var["aux"]["t"][0]
+    src, dst = np.nonzero(np.any(P > 0, axis=0))
+    F = {(s, z): mdl.addVar(lb=0.0, ub=1.0, name=f"F_{s}_{z}") for s, z in zip(src, dst)}
+    X = {(s, z): mdl.addVar(lb=0.0, ub=1.0, name=f"X_{s}_{z}") for s, z in zip(src, dst)}
+    for s, z in zip(src, dst):
+        add(F[s, z] == quicksum(float(P[a, s, z]) * de[s, a] for a in range(M) if P[a, s, z] != 0.0))
+        add(X[s, z] == F[s, z] * t[z])
+    for s in range(N):
+        add(quicksum(X[s, z] for z in dst[src == s]) <= thr * d[s])
+    for z in range(N):
+        z_val = quicksum(float(th[z, l]) * y[z, l] for l in range(th.shape[1]))
+        add(al * quicksum(X[s, z] for s in src[dst == z]) == z_val - float(d0[z]) * t[z])
+
+    def f_val(p: np.ndarray, v: np.ndarray) -> np.ndarray:
+        out = np.zeros((N, N))
+        out[src, dst] = np.einsum("ap,pa->p", P[:, src, dst], inst.occupation(p)[src, None] * p[src])
+        return out
+
+    def x_val(p: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return f_val(p, v) * np.einsum("sl,sl->s", th, v)[None, :]
+
+    return {"F": (F, f_val), "X": (X, x_val)}
+
+
+def build_scip_model(inst: CodesignInstance, budget: Budget | None = None, flow_rows: bool = False) -> tuple[Model, dict[str, Any]]:
     """The SCIP model of the instance (rows ``<= inst.threshold``), output hidden.
 
     :param inst: the instance.
     :param budget: the solve's budget (phase ``"scip_build"``, checked before each constraint; once spent,
         building stops with ``_BuildTimeout``; ``None``: unlimited).
+    :param flow_rows: next_state: add the McCormick method's flow rows (:func:`_add_flow_rows`), so that a
+        comparison with ``method="mccormick"`` is one of search, not of modelling.
     :return: ``(model, variables)`` with keys ``pi``, ``u``, ``d``, ``delta``, ``y`` and the auxiliaries.
     """
     P, c, cp = inst.P, inst.mdp.cost, inst.channel.power_cost
@@ -167,6 +209,8 @@ def build_scip_model(inst: CodesignInstance, budget: Budget | None = None) -> tu
         add(d[z] - inst.alpha * inflow == float(d0[z]))
     add(quicksum(d[s] for s in S) == 1)  # implied by the flow rows; helps SCIP's propagation
     aux = _add_rows(inst, mdl, add, pi, u)
+    if flow_rows and row_kind(inst) == "next":
+        aux.update(_add_flow_rows(inst, mdl, add, {"delta": de, "d": d, "y": y, "aux": aux}))
     mdl.setObjective(
         quicksum(float(c[s, a]) * de[s, a] for s in S for a in A)
         + float(inst.weight) * quicksum(float(cp[l]) * y[s, l] for s in S for l in Lr),
@@ -259,13 +303,14 @@ def scip_branch_and_bound(job: BackendInput) -> BackendResult:
     (SCIP gets the remaining time as ``limits/time``) and ``"scip_repair"``.
 
     :param job: the instance (known feasible), the start pair handed to SCIP, bounds, limits (``max_nodes``:
-        SCIP's node limit), budget, progress bar (SCIP's dual and primal bounds) and the polish of the repaired pair.
+        SCIP's node limit), budget, progress bar (SCIP's dual and primal bounds) and the polish of the repaired pair;
+        ``job.options["flow_rows"]`` (default ``False``): the flow rows of :func:`_add_flow_rows` (next_state).
     """
     inst, incumbent, root_lb, budget = job.instance, job.start, job.root_lb, job.budget
     abs_gap, rel_gap = job.abs_gap, job.rel_gap
     start_ub = incumbent.cost if incumbent is not None else np.inf
     try:
-        mdl, var = build_scip_model(inst, budget)
+        mdl, var = build_scip_model(inst, budget, bool(job.options.get("flow_rows", False)))
     except _BuildTimeout:
         return BackendResult.unstarted(job, {"slack": False, "scip_status": NOT_STARTED})
     if incumbent is not None:

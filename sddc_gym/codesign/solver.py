@@ -275,16 +275,18 @@ class GGPBackend:
 
 
 class ScipBackend:
-    """SCIP's nonconvex QCQP (:func:`sddc_gym.codesign.scip.scip_branch_and_bound`); no options."""
+    """SCIP's nonconvex QCQP (:func:`sddc_gym.codesign.scip.scip_branch_and_bound`); option ``flow_rows`` (next_state)."""
 
     name = "scip"
-    options: tuple[str, ...] | None = ()
+    options: tuple[str, ...] | None = ("flow_rows",)
 
     def run(self, job: BackendInput) -> BackendResult:
         """See :meth:`.backend.Backend.run`.
 
         :param job: the input.
         """
+        if not isinstance(job.options.get("flow_rows", False), bool):
+            raise ValueError(f"method_options: flow_rows must be True or False, got {job.options['flow_rows']!r}")
         if job.budget.expired("scip_build"):  # before importing pyscipopt (a few tenths of a second)
             return BackendResult.unstarted(job, {"slack": False, "scip_status": NOT_STARTED})
         from .scip import scip_branch_and_bound
