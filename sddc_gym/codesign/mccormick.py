@@ -86,6 +86,10 @@ DUAL_SCORE_FLOOR = 1e-9
 #: iterations per entry on ``random_instance(N, 3, 3, seed, tightness=0.5, norm="next_state")`` for
 #: (N, seed) = (4, 0), (6, 0), (8, 1), so the cap only binds on larger instances.
 OBBT_ITERATIONS_PER_ENTRY = 50
+#: Root OBBT by the primal simplex (:meth:`McCormickModel.tighten_root`; docs/oracle.md, "Rungs 128 and 256").
+OBBT_PRIMAL = True
+#: HiGHS's ``simplex_strategy`` value of the primal simplex.
+HIGHS_PRIMAL_SIMPLEX = 4
 
 
 def _simplex_range(coef: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -282,6 +286,11 @@ class McCormickModel:
         self.c_cols = np.flatnonzero(rel.c)
         cut_rows = np.concatenate([rows, np.full(self.c_cols.size, self.n_static + 4 * k)])
         self.cut_lp = PatternLP(self.n_static + 4 * k + 1, rel.c.size, cut_rows, np.concatenate([cols, self.c_cols]))
+        if OBBT_PRIMAL:
+            # within a round the OBBT LPs differ only in their objective, so the previous optimal basis stays primal
+            # feasible: the primal simplex starts from a feasible vertex, where the dual simplex has to re-optimise from a
+            # dual-infeasible one (rung 64, d[1..5] by OBBT: 225-576 primal iterations each against 1537-9228 dual)
+            self.cut_lp.h.setOptionValue("simplex_strategy", HIGHS_PRIMAL_SIMPLEX)
         self._key: str | None = None
 
     def _rows(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -144,16 +144,17 @@ def _add_flow_rows(inst: CodesignInstance, mdl: Model, add: Callable[[Any], None
     d0 = (1.0 - al) * inst.mdp.initial
     de, d, y, t = var["delta"], var["d"], var["y"], var["aux"]["t"][0]
     src, dst = np.nonzero(np.any(P > 0, axis=0))
-    F = {(s, z): mdl.addVar(lb=0.0, ub=1.0, name=f"F_{s}_{z}") for s, z in zip(src, dst)}
-    X = {(s, z): mdl.addVar(lb=0.0, ub=1.0, name=f"X_{s}_{z}") for s, z in zip(src, dst)}
-    for s, z in zip(src, dst):
+    pairs = [(int(s), int(z)) for s, z in zip(src, dst)]
+    F: dict[tuple[int, int], Any] = {(s, z): mdl.addVar(lb=0.0, ub=1.0, name=f"F_{s}_{z}") for s, z in pairs}
+    X: dict[tuple[int, int], Any] = {(s, z): mdl.addVar(lb=0.0, ub=1.0, name=f"X_{s}_{z}") for s, z in pairs}
+    for s, z in pairs:
         add(F[s, z] == quicksum(float(P[a, s, z]) * de[s, a] for a in range(M) if P[a, s, z] != 0.0))
         add(X[s, z] == F[s, z] * t[z])
-    for s in range(N):
-        add(quicksum(X[s, z] for z in dst[src == s]) <= thr * d[s])
-    for z in range(N):
-        z_val = quicksum(float(th[z, l]) * y[z, l] for l in range(th.shape[1]))
-        add(al * quicksum(X[s, z] for s in src[dst == z]) == z_val - float(d0[z]) * t[z])
+    for i in range(N):
+        add(quicksum(X[i, int(z)] for z in dst[src == i]) <= thr * d[i])
+    for j in range(N):
+        z_val = quicksum(float(th[j, l]) * y[j, l] for l in range(th.shape[1]))
+        add(al * quicksum(X[int(s), j] for s in src[dst == j]) == z_val - float(d0[j]) * t[j])
 
     def f_val(p: np.ndarray, v: np.ndarray) -> np.ndarray:
         out = np.zeros((N, N))
