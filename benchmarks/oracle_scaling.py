@@ -5,7 +5,11 @@ process: the seconds ``solve`` takes to close the gap (``--rel-gap``, default 1e
 reaches within ``--time-limit`` (default 600 s). Rows are appended to ``OUT.csv`` as they finish
 (atomically: temp file + rename), so an interrupted run resumes where it stopped (rows already in
 the file are skipped); ``OUT.md`` (table) is rewritten after every row and ``OUT.png`` (log-log seconds
-vs N, the relative gap written next to runs that did not close) at the end.
+vs N, one line per method and target gap, the relative gap written next to runs that did not close, the
+fitted growth exponent in the legend) at the end. Each row also records the process (CPU) time of the
+solve, the peak RSS of the process so far, and ``cost_check``: the incumbent's cost re-computed here by an
+exact policy evaluation independent of the oracle (``d = (1 - alpha) (I - alpha P_pi^T)^{-1} D0``, a dense
+linear solve), minus the reported cost. Several ``--rel-gap`` values can share one CSV (the key includes it).
 
 Instances: ``--instances random``: ``random_instance(N, 3, 3, seed, tightness=0.5, norm="next_state")``
 for ``N`` in ``--sizes`` (default 2..15); ``--instances ladder``: the factory rungs
@@ -51,6 +55,9 @@ FIELDS = (
     "rel_gap",
     "target_gap",
     "time_limit",
+    "cpu_seconds",
+    "peak_rss_mb",
+    "cost_check",
 )
 
 
@@ -103,11 +110,31 @@ def write_rows(path: Path, rows: list[dict[str, Any]]) -> None:
     _write_atomic(path, buf.getvalue())
 
 
+def exact_cost(inst: Any, pi: Any, u: Any) -> float:
+    """``J(pi, u)`` by a dense linear solve of the occupation measure, independent of the oracle's evaluation.
+
+    :param inst: the instance.
+    :param pi: forklift policy ``(N, M)``.
+    :param u: power policy ``(N, L)``.
+    """
+    import numpy as np
+
+    P_pi = np.einsum("sa,ast->st", pi, inst.P)
+    d = (1.0 - inst.alpha) * np.linalg.solve(np.eye(inst.n_states) - inst.alpha * P_pi.T, inst.mdp.initial)
+    return float(d @ ((pi * inst.mdp.cost).sum(axis=1) + inst.weight * (u @ inst.channel.power_cost)))
+
+
 def run_one(kind: str, name: str, n: int, inst: Any, method: str, seed: int, rel_gap: float, time_limit: float) -> dict[str, Any]:
     """One ``solve`` run; returns its row."""
+    import resource
+    import time
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # cvxpy "solution may be inaccurate" inside GGP nodes
+        cpu = time.process_time()
         res = solve(inst, method=method, rel_gap=rel_gap, time_limit=time_limit)
+        cpu = time.process_time() - cpu
+    check = "" if res.cost is None else f"{exact_cost(inst, res.forklift_policy, res.power_policy) - res.cost:.2e}"
     gap = (res.gap / abs(res.cost)) if res.cost not in (None, 0.0) and res.gap is not None else float("nan")
     return {
         "instances": kind,
@@ -127,26 +154,75 @@ def run_one(kind: str, name: str, n: int, inst: Any, method: str, seed: int, rel
         "rel_gap": f"{gap:.3g}",
         "target_gap": rel_gap,
         "time_limit": time_limit,
+        "cpu_seconds": f"{cpu:.3f}",
+        "peak_rss_mb": f"{resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f}",
+        "cost_check": check,
     }
 
 
+def _series(rows: list[dict[str, str]], methods: Sequence[str]) -> list[tuple[str, str]]:
+    """The ``(method, target gap)`` pairs present in ``rows``, methods in the given order, gaps descending."""
+    gaps = sorted({r["target_gap"] for r in rows}, key=float, reverse=True)
+    return [(m, g) for m in methods for g in gaps if any(r["method"] == m and r["target_gap"] == g for r in rows)]
+
+
+def _label(method: str, gap: str, several: bool) -> str:
+    return f"{method} {float(gap):.0e}" if several else method
+
+
 def markdown(rows: list[dict[str, str]], methods: Sequence[str]) -> str:
-    """One line per instance, one column per method: seconds, or ``gap G after S s`` when not closed."""
+    """One line per instance, one column per method (and target gap, when several): seconds (CPU seconds,
+    nodes), or ``gap G after S s`` when not closed."""
     names: dict[str, str] = {}
-    cells: dict[tuple[str, str], str] = {}
+    cells: dict[tuple[str, str, str], str] = {}
     for r in rows:
         names.setdefault(r["name"], r["N"])
         used = f" ({r['method_used']})" if r["method"] == "auto" else ""
+        cpu = f", cpu {float(r['cpu_seconds']):.1f} s" if r.get("cpu_seconds") else ""
+        extra = f" ({r['nodes']} nodes{cpu})"
         if r["status"] == "optimal":
-            cells[r["name"], r["method"]] = f"{float(r['seconds']):.2f} s{used}"
+            cells[r["name"], r["method"], r["target_gap"]] = f"{float(r['seconds']):.2f} s{used}{extra}"
         elif r["status"] == "infeasible":
-            cells[r["name"], r["method"]] = "infeasible"
+            cells[r["name"], r["method"], r["target_gap"]] = "infeasible"
         else:
-            cells[r["name"], r["method"]] = f"gap {float(r['rel_gap']):.1e} after {float(r['seconds']):.0f} s{used}"
-    lines = ["| instance | N | " + " | ".join(methods) + " |", "|---|---|" + "---|" * len(methods)]
+            cells[r["name"], r["method"], r["target_gap"]] = f"gap {float(r['rel_gap']):.1e} after {float(r['seconds']):.0f} s{used}{extra}"
+    series = _series(rows, methods)
+    several = len({g for _, g in series}) > 1
+    heads = [_label(m, g, several) for m, g in series]
+    lines = ["| instance | N | " + " | ".join(heads) + " |", "|---|---|" + "---|" * len(heads)]
     for name, n in names.items():
-        lines.append(f"| {name} | {n} | " + " | ".join(cells.get((name, m), "-") for m in methods) + " |")
+        lines.append(f"| {name} | {n} | " + " | ".join(cells.get((name, m, g), "-") for m, g in series) + " |")
+    fits = [
+        f"{_label(m, g, several)}: {e:.2f} (CPU {growth_exponent(rows, m, g, 'cpu_seconds') or float('nan'):.2f})"
+        for m, g in series
+        if (e := growth_exponent(rows, m, g)) is not None
+    ]
+    if fits:
+        lines.append("")
+        lines.append(
+            "Fitted growth exponent b of seconds ~ a N^b (least squares in log-log over the closed runs; wall, and CPU in brackets): "
+            + "; ".join(fits)
+            + "."
+        )
     return "\n".join(lines) + "\n"
+
+
+def growth_exponent(rows: list[dict[str, str]], method: str, gap: str, key: str = "seconds") -> float | None:
+    """Slope of log(seconds) against log(N) over the runs of ``method`` at ``gap`` that closed (``None``: fewer than 2 sizes).
+
+    :param rows: the CSV rows.
+    :param method: the method.
+    :param gap: the target gap, as written in the CSV.
+    :param key: the column of the time: ``"seconds"`` (wall) or ``"cpu_seconds"``.
+    """
+    import numpy as np
+
+    rs = [r for r in rows if r["method"] == method and r["target_gap"] == gap and r["status"] == "optimal" and r.get(key)]
+    ns = np.array([float(r["N"]) for r in rs])
+    if np.unique(ns).size < 2:
+        return None
+    ts = np.array([max(float(r[key]), 1e-3) for r in rs])
+    return float(np.polyfit(np.log(ns), np.log(ts), 1)[0])
 
 
 def plot(rows: list[dict[str, str]], methods: Sequence[str], path: Path) -> None:
@@ -158,12 +234,18 @@ def plot(rows: list[dict[str, str]], methods: Sequence[str], path: Path) -> None
     import matplotlib.ticker
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    for i, m in enumerate(methods):
-        rs = sorted((r for r in rows if r["method"] == m and r["status"] != "infeasible"), key=lambda r: int(r["N"]))
+    series = _series(rows, methods)
+    several = len({g for _, g in series}) > 1
+    for i, (m, g) in enumerate(series):
+        rs = sorted(
+            (r for r in rows if r["method"] == m and r["target_gap"] == g and r["status"] != "infeasible"), key=lambda r: int(r["N"])
+        )
         if not rs:
             continue
         xs, ys = [int(r["N"]) for r in rs], [max(float(r["seconds"]), 1e-3) for r in rs]
-        (line,) = ax.plot(xs, ys, marker="o", label=m)
+        e = growth_exponent(rows, m, g)
+        label = _label(m, g, several) + (f" (N^{e:.1f} fit)" if e is not None else "")
+        (line,) = ax.plot(xs, ys, marker="o", label=label, linestyle="-" if i % 2 == 0 or not several else "--")
         for x, y, r in zip(xs, ys, rs):
             if r["status"] != "optimal":
                 ax.plot([x], [y], marker="o", mfc="white", color=line.get_color())
@@ -177,7 +259,8 @@ def plot(rows: list[dict[str, str]], methods: Sequence[str], path: Path) -> None
     ax.set_xticks(sizes, [str(n) for n in sizes])
     ax.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
     ax.set_xlabel("states N")
-    ax.set_ylabel("seconds to rel. gap 1e-4 (hollow: time limit, gap shown)")
+    gaps = ", ".join(f"{float(g):.0e}" for g in sorted({g for _, g in series}, key=float, reverse=True))
+    ax.set_ylabel(f"seconds to rel. gap {gaps} (hollow: limit, gap shown)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
     fig.tight_layout()

@@ -194,6 +194,8 @@ def test_oracle_scaling_smoke(tmp_path, capsys):
     for r in rows:
         assert r["status"] in ("optimal", "limit") and float(r["seconds"]) >= 0  # time recorded; no bound on it (load)
         assert r["method_used"] in METHODS
+        assert float(r["cpu_seconds"]) >= 0 and float(r["peak_rss_mb"]) > 0
+        assert abs(float(r["cost_check"])) <= 1e-9 * abs(float(r["cost"]))  # the independent exact evaluation agrees
     assert "| random N=2 seed=0 | 2 |" in out.with_suffix(".md").read_text()
     assert out.with_suffix(".png").stat().st_size > 0
     # resumable: a second run redoes nothing
@@ -219,3 +221,13 @@ def test_scip_with_the_flow_rows_keeps_the_optimum():
     assert mdl.getNConss() == base.getNConss() + 2 * len(var["aux"]["X"][0]) + 2 * inst.n_states
     with pytest.raises(ValueError, match="flow_rows"):
         solve(inst, method="scip", flow_rows="yes")
+
+
+def test_oracle_scaling_growth_exponent_is_the_log_log_slope():
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import oracle_scaling
+
+    rows = [{"method": "auto", "target_gap": "0.001", "status": "optimal", "N": str(n), "seconds": str(3.0 * n**2.5)} for n in (4, 8, 32)]
+    rows.append({"method": "auto", "target_gap": "0.001", "status": "limit", "N": "64", "seconds": "1"})  # open runs are not fitted
+    assert oracle_scaling.growth_exponent(rows, "auto", "0.001") == pytest.approx(2.5, abs=1e-12)
+    assert oracle_scaling.growth_exponent(rows[:1], "auto", "0.001") is None

@@ -227,3 +227,20 @@ def test_zero_duals_fall_back_to_the_violations_not_the_widest_variable():
     assert viol.max() > 1e-6  # the root LP point violates some envelope
     v, _ = mc._choose_branch(rel, x, root.lo, root.hi, np.zeros_like(sol.mc_dual))
     assert v == mc._choose_branch(rel, x, root.lo, root.hi, None)[0]
+
+
+def test_warm_started_occupation_bounds_match_the_cold_ones_and_contain_every_policy(monkeypatch):
+    """The warm-started occupation LPs (used above ``WARM_MIN_STATES``) give the cold LPs' ranges to 1e-8, and the
+    occupation of random policies, computed by the exact evaluation, lies inside them."""
+    import sddc_gym.codesign.flow_bounds as fb
+
+    inst = rung_instance(16)
+    cold = fb.occupation_bounds(inst)
+    monkeypatch.setattr(fb, "WARM_MIN_STATES", 0)
+    warm = fb.occupation_bounds(inst)
+    np.testing.assert_allclose(warm[0], cold[0], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(warm[1], cold[1], rtol=0, atol=1e-8)
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        d = inst.occupation(rng.dirichlet(np.full(inst.n_actions, 0.3), size=inst.n_states))
+        assert np.all(warm[0] <= d) and np.all(d <= warm[1])

@@ -47,7 +47,7 @@ def new_highs() -> highspy.Highs:
     return h
 
 
-def _set_time_limit(h: highspy.Highs, seconds: float) -> None:
+def set_time_limit(h: highspy.Highs, seconds: float) -> None:
     """Limit ``h``'s next run to ``seconds`` (``inf``: none).
 
     :param h: a reused Highs object.
@@ -118,7 +118,7 @@ def solve_dense(
     lp.a_matrix_ = mat
     h.clearSolver()
     h.passModel(lp)
-    _set_time_limit(h, time_limit)
+    set_time_limit(h, time_limit)
     h.run()
     st = h.getModelStatus()
     if st == highspy.HighsModelStatus.kInfeasible:
@@ -224,7 +224,7 @@ class PatternLP:
         h = self.h
         h.clearSolver()
         h.passModel(lp)
-        _set_time_limit(h, time_limit)
+        set_time_limit(h, time_limit)
         h.setOptionValue("simplex_iteration_limit", _NO_LIMIT if iteration_limit is None else max(int(iteration_limit), 0))
         cold = basis is None and self.m + self.n >= COLD_IPM_MIN_SIZE
         if basis is not None:

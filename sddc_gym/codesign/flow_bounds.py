@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import highspy
 import numpy as np
 
 from ..model import CodesignInstance
-from ._highs import colwise, new_highs, solve_dense
+from ._highs import LPResult, colwise, new_highs, set_time_limit, solve_dense
 from .budget import Budget
 from .exact import flow_matrix
 
@@ -26,18 +27,24 @@ def occupation_bounds(inst: CodesignInstance, budget: Budget | None = None) -> t
     n, m = inst.n_states, inst.n_actions
     A, b = flow_matrix(inst)
     lo, hi = b.copy(), np.ones(n)
-    h = new_highs()
-    h.setOptionValue("primal_feasibility_tolerance", 1e-10)
-    h.setOptionValue("dual_feasibility_tolerance", 1e-10)
     col_lo, col_hi = np.zeros(n * m), np.ones(n * m)
-    pattern = colwise(A)  # the 2N LPs share A: converted once (rung 256: 512 conversions of a 256 x 2048 matrix saved)
+    if n > WARM_MIN_STATES:
+        lp = _WarmFlowLP(A, b, col_lo, col_hi)
+    else:
+        h = new_highs()
+        h.setOptionValue("primal_feasibility_tolerance", 1e-10)
+        h.setOptionValue("dual_feasibility_tolerance", 1e-10)
+        pattern = colwise(A)  # the 2N LPs share A: converted once
     for s in range(n):
         for sign in (1.0, -1.0):
             if budget.expired("occupation_bounds"):
                 return np.clip(lo - 1e-9, 0.0, 1.0), np.clip(hi + 1e-9, 0.0, 1.0)
             c = np.zeros(n * m)
             c[s * m : (s + 1) * m] = sign
-            res = solve_dense(h, c, A, b, b, col_lo, col_hi, budget.remaining(), pattern)
+            if n > WARM_MIN_STATES:
+                res = lp.solve(c, budget.remaining())
+            else:
+                res = solve_dense(h, c, A, b, b, col_lo, col_hi, budget.remaining(), pattern)
             if res.status != "optimal":  # cut short by the budget (or failed): keep the trivial bound
                 continue
             # the safe (dual-recomputed) bound never cuts off a feasible point
@@ -47,3 +54,56 @@ def occupation_bounds(inst: CodesignInstance, budget: Budget | None = None) -> t
                 hi[s] = min(hi[s], -res.safe_bound)
     # widen by a hair so rounding in the LP never cuts off a feasible point
     return np.clip(lo - 1e-9, 0.0, 1.0), np.clip(hi + 1e-9, 0.0, 1.0)
+
+
+#: Above this many states the 2N occupation LPs share one HiGHS model and warm-start each other by the primal
+#: simplex (only the objective changes, so the last optimal basis stays primal feasible); up to it each LP is
+#: solved cold as before, so the rungs up to 64 and the random instances keep their bounds bit for bit.
+WARM_MIN_STATES = 64
+
+
+class _WarmFlowLP:
+    """The flow polytope ``A delta = b``, ``col_lo <= delta <= col_hi`` loaded once; each solve changes the objective only.
+
+    :param A: the flow matrix ``(N, N M)``.
+    :param b: its right-hand side.
+    :param col_lo: column lower bounds.
+    :param col_hi: column upper bounds.
+    """
+
+    def __init__(self, A: np.ndarray, b: np.ndarray, col_lo: np.ndarray, col_hi: np.ndarray) -> None:
+        self.A, self.b, self.col_lo, self.col_hi = A, b, col_lo, col_hi
+        self.h = h = new_highs()
+        h.setOptionValue("primal_feasibility_tolerance", 1e-10)
+        h.setOptionValue("dual_feasibility_tolerance", 1e-10)
+        h.setOptionValue("simplex_strategy", 4)  # primal: the previous basis stays feasible when only c changes
+        lp = highspy.HighsLp()
+        m_rows, n_cols = A.shape
+        lp.num_col_, lp.num_row_ = n_cols, m_rows
+        lp.col_cost_, lp.col_lower_, lp.col_upper_ = np.zeros(n_cols), col_lo, col_hi
+        lp.row_lower_, lp.row_upper_ = b, b
+        mat = lp.a_matrix_
+        mat.format_ = highspy.MatrixFormat.kColwise
+        mat.start_, mat.index_, mat.value_ = colwise(A)
+        lp.a_matrix_ = mat
+        h.passModel(lp)
+        self.cols = np.arange(n_cols, dtype=np.int32)
+
+    def solve(self, c: np.ndarray, time_limit: float) -> LPResult:
+        """``min c.delta`` over the polytope, warm-started from the previous solve; the bound is safe (weak duality).
+
+        :param c: the objective.
+        :param time_limit: seconds for this solve.
+        """
+        h = self.h
+        h.changeColsCost(self.cols.size, self.cols, c)
+        set_time_limit(h, time_limit)
+        h.run()
+        if h.getModelStatus() != highspy.HighsModelStatus.kOptimal:
+            return LPResult("error", None, np.nan, -np.inf)
+        sol = h.getSolution()
+        y = np.array(sol.row_dual)
+        red = c - self.A.T @ y  # equality rows: every dual is admissible
+        safe = float(y @ self.b + np.sum(np.minimum(red * self.col_lo, red * self.col_hi)))
+        obj = float(h.getInfo().objective_function_value)
+        return LPResult("optimal", np.array(sol.col_value), obj, min(safe, obj))
