@@ -318,3 +318,21 @@ def test_floor_plot_writes_a_png(tmp_path):
     path = tmp_path / "f.png"
     draw_floor(TINY, "tiny", path)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+@pytest.mark.parametrize("n", [128, 256])
+def test_large_rung_solve_returns_a_certified_pair_and_a_valid_bound(n):
+    """Rungs 128 and 256 go to the McCormick method (sparse LP) and return an exactly certified pair and a bound
+    below it; the pair's cost is re-evaluated here by a dense solve of the occupation measure."""
+    inst = rung_instance(n)
+    res = solve(inst, rel_gap=1e-3, time_limit=600)
+    assert res.method == "mccormick" and res.status in ("optimal", "limit")
+    pi, u = res.forklift_policy, res.power_policy
+    assert inst.kappa(pi, u) <= inst.threshold
+    P_pi = np.einsum("sa,ast->st", pi, inst.P)
+    d = (1 - inst.alpha) * np.linalg.solve(np.eye(n) - inst.alpha * P_pi.T, inst.mdp.initial)
+    assert float(d @ ((pi * inst.mdp.cost).sum(1) + inst.weight * (u @ inst.channel.power_cost))) == pytest.approx(res.cost, rel=1e-10)
+    _, v_mdp = mdp_optimum(inst)
+    assert v_mdp + inst.weight * float(inst.channel.power_cost.min()) - 1e-9 <= res.lower_bound <= res.cost
