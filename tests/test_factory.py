@@ -324,10 +324,10 @@ def test_floor_plot_writes_a_png(tmp_path):
 @pytest.mark.timeout(900)
 @pytest.mark.parametrize("n", [128, 256])
 def test_large_rung_solve_returns_a_certified_pair_and_a_valid_bound(n):
-    """Rungs 128 and 256 go to the McCormick method (sparse LP) and return an exactly certified pair and a bound
+    """On rungs 128 and 256 the McCormick method runs (sparse LP) and returns an exactly certified pair and a bound
     below it; the pair's cost is re-evaluated here by a dense solve of the occupation measure."""
     inst = rung_instance(n)
-    res = solve(inst, rel_gap=1e-3, time_limit=600)
+    res = solve(inst, method="mccormick", rel_gap=1e-3, time_limit=600)
     assert res.method == "mccormick" and res.status in ("optimal", "limit")
     pi, u = res.forklift_policy, res.power_policy
     assert inst.kappa(pi, u) <= inst.threshold

@@ -86,8 +86,9 @@ DUAL_SCORE_FLOOR = 1e-9
 #: iterations per entry on ``random_instance(N, 3, 3, seed, tightness=0.5, norm="next_state")`` for
 #: (N, seed) = (4, 0), (6, 0), (8, 1), so the cap only binds on larger instances.
 OBBT_ITERATIONS_PER_ENTRY = 50
-#: Root OBBT by the primal simplex (:meth:`McCormickModel.tighten_root`; docs/oracle.md, "Rungs 128 and 256").
-OBBT_PRIMAL = True
+#: Root OBBT by the primal simplex (:meth:`McCormickModel.tighten_root`; docs/oracle.md, "Rungs 128 and 256"): fewer
+#: iterations per OBBT LP, but no end-to-end gain was measured (rung 64 stopped in OBBT either way), so off by default.
+OBBT_PRIMAL = False
 #: HiGHS's ``simplex_strategy`` value of the primal simplex.
 HIGHS_PRIMAL_SIMPLEX = 4
 

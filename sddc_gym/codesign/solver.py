@@ -321,9 +321,9 @@ def choose_method(inst: CodesignInstance) -> tuple[str, str]:
         if n <= largest:
             reason = f"AUTO_RULE[{inst.norm if inst.norm in AUTO_RULE else '*'!r}]: N = {n} <= {largest:g} -> {name}"
             if name == "mccormick":
-                from .mccormick import relaxation_too_large
+                from .mccormick_lp import dense_relaxation_too_large
 
-                if relaxation_too_large(inst):
+                if dense_relaxation_too_large(inst):  # measured: SCIP's pair was the better one on rungs 128, 256
                     return "scip", reason + "; McCormick relaxation too large for the dense LP path -> scip"
             return name, reason
     return "scip", f"N = {n} beyond every rung of AUTO_RULE -> scip"
