@@ -66,7 +66,7 @@ def test_flow_rows_hold_at_every_policy_pair_and_the_root_box_contains_it(name, 
         x, d, t = _point(inst, rel, pi, u)
         np.testing.assert_allclose(rel.A_eq @ x, rel.b_eq, rtol=0, atol=1e-12)
         rows = np.einsum("sa,ast,t->s", pi, inst.P, t)  # the certificate rows, computed independently
-        flow_rows = rel.A_ub[:, rel.d_index].any(axis=1)  # the occupation-form rows carry -threshold d[s]
+        flow_rows = rel.A_ub[:, rel.d_index].getnnz(axis=1) > 0  # the occupation-form rows carry -threshold d[s]
         assert flow_rows.sum() == inst.n_states
         np.testing.assert_allclose(rel.A_ub[flow_rows] @ x, d * rows - inst.threshold * d + rel.b_ub[flow_rows], rtol=0, atol=1e-12)
         assert np.all(root.lo <= x + 1e-9) and np.all(x <= root.hi + 1e-9), "the root box cuts off a policy pair"
@@ -227,3 +227,20 @@ def test_zero_duals_fall_back_to_the_violations_not_the_widest_variable():
     assert viol.max() > 1e-6  # the root LP point violates some envelope
     v, _ = mc._choose_branch(rel, x, root.lo, root.hi, np.zeros_like(sol.mc_dual))
     assert v == mc._choose_branch(rel, x, root.lo, root.hi, None)[0]
+
+
+def test_warm_started_occupation_bounds_match_the_cold_ones_and_contain_every_policy(monkeypatch):
+    """The warm-started occupation LPs (used above ``WARM_MIN_STATES``) give the cold LPs' ranges to 1e-8, and the
+    occupation of random policies, computed by the exact evaluation, lies inside them."""
+    import sddc_gym.codesign.flow_bounds as fb
+
+    inst = rung_instance(16)
+    cold = fb.occupation_bounds(inst)
+    monkeypatch.setattr(fb, "WARM_MIN_STATES", 0)
+    warm = fb.occupation_bounds(inst)
+    np.testing.assert_allclose(warm[0], cold[0], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(warm[1], cold[1], rtol=0, atol=1e-8)
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        d = inst.occupation(rng.dirichlet(np.full(inst.n_actions, 0.3), size=inst.n_states))
+        assert np.all(warm[0] <= d) and np.all(d <= warm[1])

@@ -47,6 +47,7 @@ from dataclasses import dataclass
 
 import highspy
 import numpy as np
+from scipy import sparse
 
 from ..model import CodesignInstance
 from ._highs import PatternLP
@@ -85,6 +86,11 @@ DUAL_SCORE_FLOOR = 1e-9
 #: iterations per entry on ``random_instance(N, 3, 3, seed, tightness=0.5, norm="next_state")`` for
 #: (N, seed) = (4, 0), (6, 0), (8, 1), so the cap only binds on larger instances.
 OBBT_ITERATIONS_PER_ENTRY = 50
+#: Root OBBT by the primal simplex (:meth:`McCormickModel.tighten_root`; docs/oracle.md, "Rungs 128 and 256"): fewer
+#: iterations per OBBT LP, but no end-to-end gain was measured (rung 64 stopped in OBBT either way), so off by default.
+OBBT_PRIMAL = False
+#: HiGHS's ``simplex_strategy`` value of the primal simplex.
+HIGHS_PRIMAL_SIMPLEX = 4
 
 
 def _simplex_range(coef: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -118,8 +124,12 @@ def _propagate(rel: Relaxation, lo: np.ndarray, hi: np.ndarray) -> bool:
     n, m = rel.n_states, rel.n_actions
     plo, phi = lo[rel.pi_index].reshape(n, m), hi[rel.pi_index].reshape(n, m)
     # FBBT on the flow fixed point d = (1-alpha) D0 + alpha P_pi^T d: P_pi entries range over the pi box
-    # P_pi[s][s'] = sum_a pi[s][a] P[a][s][s'] ranges over the box of pi[s]
-    pmin, pmax = _simplex_range(np.transpose(rel.P, (1, 2, 0)), plo[:, None, :], phi[:, None, :])
+    # P_pi[s][s'] = sum_a pi[s][a] P[a][s][s'] ranges over the box of pi[s]; only the support pairs of P can be
+    # nonzero (the floors: 2^K of N successors), so the ranges are computed there and scattered (identical values)
+    src, dst = rel.pairs
+    vmin, vmax = _simplex_range(rel.pair_P, plo[src], phi[src])
+    pmin, pmax = np.zeros((n, n)), np.zeros((n, n))
+    pmin[src, dst], pmax[src, dst] = vmin, vmax
     dl, dh = lo[rel.d_index], hi[rel.d_index]
     for _ in range(30):
         nl = np.maximum(dl, rel.base_flow + rel.alpha * pmin.T @ dl)
@@ -259,9 +269,12 @@ class McCormickModel:
     def __init__(self, inst: CodesignInstance, rel: Relaxation, budget: Budget | None = None) -> None:
         self.inst, self.rel = inst, rel
         self.budget = Budget.unlimited() if budget is None else budget
-        static = np.vstack([rel.A_eq, rel.A_ub])
-        sr, sc = np.nonzero(static)
-        self.static_values = static[sr, sc]
+        # the static rows stay sparse (row-major, sorted: the entry order np.nonzero gave on the dense form)
+        static = sparse.vstack([rel.A_eq, rel.A_ub], format="csr")
+        static.sort_indices()
+        coo = static.tocoo()
+        sr, sc = coo.row.astype(np.int64), coo.col.astype(np.int64)
+        self.static_values = coo.data
         k = rel.kp.size
         self.n_static, self.k = static.shape[0], k
         mr = self.n_static + np.arange(4 * k)
@@ -274,6 +287,11 @@ class McCormickModel:
         self.c_cols = np.flatnonzero(rel.c)
         cut_rows = np.concatenate([rows, np.full(self.c_cols.size, self.n_static + 4 * k)])
         self.cut_lp = PatternLP(self.n_static + 4 * k + 1, rel.c.size, cut_rows, np.concatenate([cols, self.c_cols]))
+        if OBBT_PRIMAL:
+            # within a round the OBBT LPs differ only in their objective, so the previous optimal basis stays primal
+            # feasible: the primal simplex starts from a feasible vertex, where the dual simplex has to re-optimise from a
+            # dual-infeasible one (rung 64, d[1..5] by OBBT: 225-576 primal iterations each against 1537-9228 dual)
+            self.cut_lp.h.setOptionValue("simplex_strategy", HIGHS_PRIMAL_SIMPLEX)
         self._key: str | None = None
 
     def _rows(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -432,11 +450,11 @@ class McCormickModel:
         """sha256 of the relaxation (objective, rows, box): a checkpoint's boxes refer to this LP (:class:`.bnb.SavableModel`)."""
         if self._key is None:
             rel, h = self.rel, hashlib.sha256()
+            mats = [x for A in (rel.A_eq, rel.A_ub) for x in (np.array(A.shape), A.indptr, A.indices, A.data)]
             for a in (
                 rel.c,
-                rel.A_eq,
+                *mats,
                 rel.b_eq,
-                rel.A_ub,
                 rel.b_ub,
                 rel.lo,
                 rel.hi,

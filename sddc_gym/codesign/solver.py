@@ -275,16 +275,18 @@ class GGPBackend:
 
 
 class ScipBackend:
-    """SCIP's nonconvex QCQP (:func:`sddc_gym.codesign.scip.scip_branch_and_bound`); no options."""
+    """SCIP's nonconvex QCQP (:func:`sddc_gym.codesign.scip.scip_branch_and_bound`); option ``flow_rows`` (next_state)."""
 
     name = "scip"
-    options: tuple[str, ...] | None = ()
+    options: tuple[str, ...] | None = ("flow_rows",)
 
     def run(self, job: BackendInput) -> BackendResult:
         """See :meth:`.backend.Backend.run`.
 
         :param job: the input.
         """
+        if not isinstance(job.options.get("flow_rows", False), bool):
+            raise ValueError(f"method_options: flow_rows must be True or False, got {job.options['flow_rows']!r}")
         if job.budget.expired("scip_build"):  # before importing pyscipopt (a few tenths of a second)
             return BackendResult.unstarted(job, {"slack": False, "scip_status": NOT_STARTED})
         from .scip import scip_branch_and_bound
@@ -319,9 +321,9 @@ def choose_method(inst: CodesignInstance) -> tuple[str, str]:
         if n <= largest:
             reason = f"AUTO_RULE[{inst.norm if inst.norm in AUTO_RULE else '*'!r}]: N = {n} <= {largest:g} -> {name}"
             if name == "mccormick":
-                from .mccormick import relaxation_too_large
+                from .mccormick_lp import dense_relaxation_too_large
 
-                if relaxation_too_large(inst):
+                if dense_relaxation_too_large(inst):  # measured: SCIP's pair was the better one on rungs 128, 256
                     return "scip", reason + "; McCormick relaxation too large for the dense LP path -> scip"
             return name, reason
     return "scip", f"N = {n} beyond every rung of AUTO_RULE -> scip"
