@@ -126,13 +126,14 @@ def test_checked_lmi_and_its_bound_cover_the_nonlinear_arm():
     assert 0.0 < max(late) <= bound.B
 
 
-def test_shipped_lifted_proof_record_rechecks():
+@pytest.mark.parametrize("name", ["lifted_proof.json", "lifted_proof_r0.25.json"])
+def test_shipped_lifted_proof_record_rechecks(name: str):
     # Re-check the shipped solution: rebuild the cells in arb, check the LMI at 0 and kappa*, and
     # recompute its certified bound; the second-order gain is held to fresh points of the region.
     import json
     from importlib import resources
 
-    record = json.loads(resources.files("sddc_gym.data").joinpath("lifted_proof.json").read_text())
+    record = json.loads(resources.files("sddc_gym.data").joinpath(name).read_text())
     gain = record["second_order_gain"]
     assert gain["witness"] <= gain["proven"]
     from sddc_gym.certificate.validated.second_order import difference_numpy
