@@ -126,7 +126,7 @@ def test_checked_lmi_and_its_bound_cover_the_nonlinear_arm():
     assert 0.0 < max(late) <= bound.B
 
 
-@pytest.mark.parametrize("name", ["lifted_proof.json", "lifted_proof_r0.25.json"])
+@pytest.mark.parametrize("name", ["lifted_proof.json", "lifted_proof_r0.25.json", "lifted_proof_T0.01_r0.5.json"])
 def test_shipped_lifted_proof_record_rechecks(name: str):
     # Re-check the shipped solution: rebuild the cells in arb, check the LMI at 0 and kappa*, and
     # recompute its certified bound; the second-order gain is held to fresh points of the region.
