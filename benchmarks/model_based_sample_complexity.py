@@ -27,7 +27,7 @@ def _instance(name: str) -> Any:
     from baselines.config.envs import make_instance
     from sddc_gym.factory.rungs import rung_instance
 
-    return make_instance() if name == "paper" else rung_instance(int(name))
+    return rung_instance(int(name)) if name.isdigit() else make_instance()  # "paper" or a rung size
 
 
 def run_one(name: str, seed: int, max_steps: int, n_envs: int, n_steps: int | None = None) -> dict[str, Any]:

@@ -10,8 +10,8 @@ import scipy.linalg
 from flint import arb_mat
 
 from sddc_gym.arm import ArmParameters
-from sddc_gym.certificate import lifted as lf
 from sddc_gym.certificate.closed_loop import closed_loop_field
+from sddc_gym.certificate.validated import lifted as lf
 from sddc_gym.certificate.validated.second_order import prove_second_order_gain, second_order_box
 
 PARAMS = ArmParameters()
