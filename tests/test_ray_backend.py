@@ -93,10 +93,14 @@ print(json.dumps({
 """
 
 
+# Slow: a local Ray's start-up is most of it (105 s with -n 2 beside mypy on 2 idle cores, the longest test of
+# `make test`). `make test` keeps Ray's argument and address checks (tests/test_ray_security.py).
+@pytest.mark.slow
+@pytest.mark.timeout(600)
 def test_a_failing_task_reports_its_error_and_keeps_the_others(tmp_path) -> None:
     pytest.importorskip("ray", reason="the ray extra is not installed (pip install -e '.[ray]')")
     proc = subprocess.run(
-        [sys.executable, "-c", _FAILING_TASK_CHILD, str(ROOT), str(tmp_path)], capture_output=True, text=True, timeout=110
+        [sys.executable, "-c", _FAILING_TASK_CHILD, str(ROOT), str(tmp_path)], capture_output=True, text=True, timeout=590
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     got = json.loads(proc.stdout.strip().splitlines()[-1])
