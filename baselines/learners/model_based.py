@@ -57,6 +57,7 @@ from sddc_gym.model import CodesignInstance
 from .certified_projection import cheapest_power, estimated_cost
 from .model_estimate import ConfidenceModel, ModelCounts, confidence_model, pessimistic_kappa, pessimistic_rows
 from .registry import ModelBasedOptions
+from .step_counting import StepCounting
 
 _DEFAULT = ModelBasedOptions()  # the one default of every option (baselines.learners.registry)
 #: Oracle re-runs with a lowered threshold when no candidate forklift policy is robustly feasible.
@@ -225,7 +226,7 @@ def pessimistic_design(
     return Design(pi, u, pessimistic_kappa(conf, pi, u), float(best_j), True, runs)
 
 
-class ModelBasedCertified(PPO):
+class ModelBasedCertified(StepCounting, PPO):
     """The model-based certified learner (module docstring): SB3's rollout machinery, no gradient steps.
 
     :param policy: SB3 policy name (``"MlpPolicy"`` means :class:`TablePolicy`).
@@ -248,6 +249,9 @@ class ModelBasedCertified(PPO):
     :param oracle_time_limit: seconds per oracle solve, ``> 0``.
     :param kwargs: SB3 PPO arguments (``n_steps``: env steps per sub-env between two solves).
     """
+
+    learner_name = "model-based"
+    needs_step_cost = True
 
     policy_aliases: ClassVar[dict[str, type[Any]]] = {"MlpPolicy": TablePolicy}
 
@@ -315,32 +319,6 @@ class ModelBasedCertified(PPO):
     def confidence(self) -> ConfidenceModel:
         """The confidence model of the counts so far (raw bounds)."""
         return confidence_model(self.model_counts, self.delta, self.prior, self.anytime)
-
-    def _find_adapter(self) -> SB3VecEnvAdapter:
-        env: Any = self.env
-        while not isinstance(env, SB3VecEnvAdapter):
-            if not hasattr(env, "venv"):
-                raise ValueError("env: model-based needs a training env built on SB3VecEnvAdapter (its per-step info)")
-            env = env.venv
-        return env
-
-    def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
-        """SB3 calls this after every env step of a rollout: count the step (what the env's info shows)."""
-        super()._update_info_buffer(infos, dones)
-        if self._adapter is None:
-            self._adapter = self._find_adapter()
-        info = self._adapter.last_info
-        if not info or "next_forklift_state" not in info:
-            return
-        s = np.asarray(info["forklift_state"])
-        if self._new_episode is None or self._new_episode.shape != s.shape:
-            self._new_episode = np.ones(s.shape, dtype=bool)
-        if self._new_episode.any():
-            self.model_counts.update_initial(s[self._new_episode])
-        self.model_counts.update(
-            s, info["forklift_action"], info["power_level"], info["next_forklift_state"], info["outage"], info["step_cost"]
-        )
-        self._new_episode = np.zeros(s.shape, dtype=bool) if dones is None else np.asarray(dones, dtype=bool).copy()
 
     def train(self) -> None:
         """After each rollout: the pessimistic solve on all counts so far, written into the policy's table."""

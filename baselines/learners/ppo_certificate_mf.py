@@ -32,11 +32,12 @@ from sddc_gym.envs.sb3 import SB3VecEnvAdapter
 from .model_estimate import ConfidenceModel, ModelCounts, confidence_model, pessimistic_kappa_torch
 from .ppo_certificate import PPOCertificate
 from .registry import CertificateMFOptions
+from .step_counting import StepCounting
 
 _DEFAULT = CertificateMFOptions()  # the one default of every option (baselines.learners.registry)
 
 
-class PPOCertificateMF(PPOCertificate):
+class PPOCertificateMF(StepCounting, PPOCertificate):
     """Model-free PPO-certificate (see module docstring).
 
     :param policy: SB3 policy name or class.
@@ -53,6 +54,8 @@ class PPOCertificateMF(PPOCertificate):
     :param final_projection: the end-of-training projection on the estimated model.
     :param kwargs: the other :class:`~baselines.learners.ppo_certificate.PPOCertificate` / SB3 PPO arguments.
     """
+
+    learner_name = "ppo-certificate-mf"
 
     def __init__(
         self,
@@ -145,32 +148,6 @@ class PPOCertificateMF(PPOCertificate):
         self._conf_t = tuple(  # type: ignore[assignment]  # three tensors
             th.as_tensor(x, dtype=th.float32, device=self.device) for x in (self._conf.P_lo, self._conf.P_hi, self._conf.theta_hi)
         )
-
-    def _find_adapter(self) -> SB3VecEnvAdapter:
-        env: Any = self.env
-        while not isinstance(env, SB3VecEnvAdapter):
-            if not hasattr(env, "venv"):
-                raise ValueError("env: ppo-certificate-mf needs a training env built on SB3VecEnvAdapter (its per-step info)")
-            env = env.venv
-        return env
-
-    def _update_info_buffer(self, infos: list[dict[str, Any]], dones: np.ndarray | None = None) -> None:
-        """SB3 calls this after every env step of a rollout: count the step's transitions and outages."""
-        super()._update_info_buffer(infos, dones)
-        if self._adapter is None:
-            self._adapter = self._find_adapter()
-        info = self._adapter.last_info
-        if not info or "next_forklift_state" not in info:
-            return
-        s = np.asarray(info["forklift_state"])
-        if self._new_episode is None or self._new_episode.shape != s.shape:
-            self._new_episode = np.ones(s.shape, dtype=bool)
-        if self._new_episode.any():
-            self.model_counts.update_initial(s[self._new_episode])
-        self.model_counts.update(
-            s, info["forklift_action"], info["power_level"], info["next_forklift_state"], info["outage"], info.get("step_cost")
-        )
-        self._new_episode = np.zeros(s.shape, dtype=bool) if dones is None else np.asarray(dones, dtype=bool).copy()
 
     def collect_rollouts(self, env, callback, rollout_buffer, n_rollout_steps: int) -> bool:
         """The parent's rollout, then rebuild the confidence model from the updated counts."""
