@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sddc_gym.certificate import PROFILE_NAMES
 from sddc_gym.cli_support import OneLineParser, int_at_least, nonnegative_int, positive_int
 
 
@@ -43,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=nonnegative_int, default=0, help="training and evaluation seed (default 0)")
     p.add_argument("--workers", type=positive_int, default=2, help="training processes (default 2)")
     p.add_argument("--paths", type=nonnegative_int, default=200, help="arm paths for the tracking-error plot (default 200; 0 = skip)")
-    p.add_argument("--profile", choices=("proven", "paper"), default="proven", help="certificate profile (default proven)")
+    p.add_argument("--profile", choices=PROFILE_NAMES, default="proven", help="certificate profile (default proven)")
     return p
 
 

@@ -28,14 +28,20 @@ from typing import Any
 import numpy as np
 
 from sddc_gym.arm import LoopConfig
-from sddc_gym.certificate import get_profile
+from sddc_gym.certificate import PROFILE_NAMES, get_profile
 from sddc_gym.codesign import paper_instance, separation, solve
 from sddc_gym.codesign.exact import least_kappa
 from sddc_gym.files import atomic_write_text
 from sddc_gym.policies import optimal_forklift_policy, shadow_parked_policy
 from sddc_gym.simulation import simulate_statistics
 
-T_GRID = {"proven": (0.003, 0.005, 0.0075, 0.01, 0.015), "paper": (0.01, 0.02, 0.03, 0.05, 0.07, 0.09)}
+#: ``T`` grid per profile. ``proven`` (the lifted proof) certifies at its proven intervals only; the
+#: rest of its grid shows where the uncertified policies (and the default oracle's fixed pair) start failing.
+T_GRID = {
+    "proven": (0.005, 0.0075, 0.01, 0.0125, 0.015, 0.02, 0.03, 0.04, 0.05),
+    "proven-emulation": (0.003, 0.005, 0.0075, 0.01, 0.015),
+    "paper": (0.01, 0.02, 0.03, 0.05, 0.07, 0.09),
+}
 FIELDS = (
     "profile",
     "T",
@@ -52,14 +58,21 @@ FIELDS = (
 )
 
 
-def reference_policies(inst: Any) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def reference_policies(inst: Any, profile: str | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The oracle (where feasible), the separation designs, always-high-power, uniform, the free optimum at low power
-    and ``shadow-parked-low-power`` (parked in the shadow state at the lowest power: the worst reference)."""
+    and ``shadow-parked-low-power`` (parked in the shadow state at the lowest power: the worst reference).
+
+    With ``profile``, also ``default_oracle``: the oracle of the profile at its default ``T``, run at
+    ``inst.T`` (where the certified default pair starts failing)."""
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     if least_kappa(inst)[0] <= inst.threshold:
         res = solve(inst)
         out["oracle"] = (res.forklift_policy, res.power_policy)
+    if profile is not None:
+        res = solve(paper_instance(profile=profile))
+        if res.forklift_policy is not None and res.power_policy is not None:
+            out["default_oracle"] = (res.forklift_policy, res.power_policy)
     sep = separation(inst)
     for name, design in (("separation_worst_case", sep.worst_case), ("separation_sequential", sep.sequential)):
         if design.forklift_policy is not None and design.power_policy is not None:
@@ -87,7 +100,7 @@ def measure(profile: str, T: float, n_random: int, paths: int, ref_paths: int, s
     """All rows of one profile and ``T`` (one batched simulation: every policy's paths advance together)."""
     inst = paper_instance(T=T, profile=profile)
     rng = np.random.default_rng([seed, int(round(T * 1e6))])
-    pols = {**reference_policies(inst), **random_policies(inst, n_random, rng)}
+    pols = {**reference_policies(inst, profile), **random_policies(inst, n_random, rng)}
     names = list(pols)
     counts = [ref_paths if not name.startswith("random/") else paths for name in names]
     pi_batch = np.concatenate([np.broadcast_to(pols[k][0], (c, *pols[k][0].shape)) for k, c in zip(names, counts)])
@@ -206,8 +219,20 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
         for cert, color, label in ((False, "0.6", "not certified"), (True, "tab:green", "certified")):
             sel = [r for r in rs if r["certified"] == cert and r["policy"].startswith("random/")]
             ax.scatter([r["T"] for r in sel], [r["violation_rate"] for r in sel], s=9, c=color, alpha=0.5, label=f"random, {label}")
-        orc = sorted((r for r in rs if r["policy"] == "oracle"), key=lambda r: r["T"])
-        ax.plot([r["T"] for r in orc], [r["violation_rate"] for r in orc], "o-", c="tab:red", label="oracle")
+        lines = (
+            ("oracle", "o-", "tab:red", "oracle at T"),
+            ("default_oracle", "s--", "darkred", "default oracle's pair"),
+            ("unconstrained", "^-", "tab:blue", "unconstrained optimum"),
+            ("shadow-parked-low-power", "v-", "black", "shadow-parked-low-power"),
+            ("always_high_power", "d-", "tab:purple", "always high power"),
+        )
+        for name, style, color, label in lines:
+            pts = sorted((r for r in rs if r["policy"] == name), key=lambda r: r["T"])
+            if pts:
+                ax.plot([r["T"] for r in pts], [r["violation_rate"] for r in pts], style, c=color, ms=4, label=label)
+        certified_T = [r["T"] for r in rs if r["certified"]]
+        if certified_T:
+            ax.axvline(max(certified_T), c="tab:green", ls=":", lw=1.5, label=f"largest certified T = {max(certified_T):g} s")
         ax.set(xlabel="T (s)", ylabel="episodes leaving the safe set", title=f"profile {prof}: violation rate")
         ax.legend(fontsize=8)
         ax = axes[1, j]
@@ -238,7 +263,7 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--profiles", nargs="+", default=["proven", "paper"], choices=["proven", "paper"])
+    ap.add_argument("--profiles", nargs="+", default=list(PROFILE_NAMES), choices=list(PROFILE_NAMES))
     ap.add_argument("--T", nargs="+", type=float, default=None, help="T grid (default: per profile, see T_GRID)")
     ap.add_argument("--random", type=int, default=200, help="random policies per profile and T")
     ap.add_argument("--paths", type=int, default=100, help="episodes per random policy")

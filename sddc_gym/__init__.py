@@ -1,7 +1,8 @@
 """sddc-gym: safe co-design of control and communication over a State-Dependent Dropout Channel.
 
 Importing the package registers the Gymnasium environments ``SDDC-ArmForklift-v0`` (certificate
-profile ``proven``, ``T = 0.005 s``) and ``SDDC-ArmForklift-Paper-v0`` (profile ``paper``,
+profile ``proven``, the lifted proof, ``T = 0.015 s``), ``SDDC-ArmForklift-Emulation-v0`` (profile
+``proven-emulation``, ``T = 0.005 s``) and ``SDDC-ArmForklift-Paper-v0`` (profile ``paper``,
 ``T = 0.05 s``), and the factory ladder ``SDDC-Factory-N{n}-v0`` for ``n`` in 2, 4, 8, 16, 32, 64, 128, 256
 (docs/factory.md; the instance of each rung is shipped in ``sddc_gym/data/factory/``).
 """
@@ -19,6 +20,7 @@ from gymnasium.envs.registration import registry as _registry
 
 _ENVS = {
     "SDDC-ArmForklift-v0": {},
+    "SDDC-ArmForklift-Emulation-v0": {"profile": "proven-emulation"},
     "SDDC-ArmForklift-Paper-v0": {"profile": "paper"},
 }
 for _id, _kwargs in _ENVS.items():

@@ -40,7 +40,7 @@ def _rows_by_loops(P: np.ndarray, theta: np.ndarray, pi: np.ndarray, u: np.ndarr
     lv = theta.shape[1]
     P_pi = [[sum(pi[s][a] * P[a][s][t] for a in range(m)) for t in range(n)] for s in range(n)]
     th_eff = [sum(u[s][l] * theta[s][l] for l in range(lv)) for s in range(n)]
-    if norm == "next_state":  # from s: expected outage at the next state
+    if norm in ("next_state", "lifted"):  # from s: expected outage at the next state (the lifted norm's rows too)
         return np.array([sum(P_pi[s][t] * th_eff[t] for t in range(n)) for s in range(n)])
     if norm in ("aggregated", "aggregated_factor"):  # into s': outage-weighted inflow
         return np.array([sum(P_pi[s][t] * th_eff[s] for s in range(n)) for t in range(n)])
@@ -197,9 +197,10 @@ def test_each_baseline_trains_saves_and_loads(algo: str, tmp_path) -> None:
         with torch.no_grad():
             assert float(model.certificate_value()) == pytest.approx(inst.kappa(pi, u), abs=1e-6)
         # the constraint is the instance's: its norm and threshold (not xi)
-        assert model.norm == inst.norm == "next_state"
-        assert model.constraint_threshold == pytest.approx(inst.threshold) and inst.threshold < inst.xi - 0.1
-        assert loaded.constraint_threshold == pytest.approx(inst.threshold) and loaded.norm == "next_state"
+        assert model.norm == inst.norm == "lifted"
+        # the lifted threshold is the proof's kappa* at b = 0.125 (no separate xi): 0.184 at T = 0.015
+        assert model.constraint_threshold == pytest.approx(inst.threshold) and inst.threshold <= inst.xi
+        assert loaded.constraint_threshold == pytest.approx(inst.threshold) and loaded.norm == "lifted"
 
 
 def test_certificate_term_pushes_kappa_down() -> None:

@@ -13,6 +13,7 @@ import math
 import numpy as np
 import pytest
 
+from sddc_gym.certificate import get_norm
 from sddc_gym.codesign import paper_instance, random_instance, solve
 from sddc_gym.codesign.budget import PHASES, Budget
 from sddc_gym.factory import rung_instance
@@ -70,7 +71,7 @@ def assert_valid_answer(inst, res, reference) -> None:
     assert res.cost is not None and res.lower_bound is not None
     pi, u = res.forklift_policy, res.power_policy
     assert np.allclose(pi.sum(axis=1), 1.0) and np.allclose(u.sum(axis=1), 1.0) and pi.min() >= 0 and u.min() >= 0
-    kappa = next_state_kappa(inst, pi, u) if inst.norm == "next_state" else res.kappa
+    kappa = next_state_kappa(inst, pi, u) if get_norm(inst.norm).row_kind == "next" else res.kappa
     assert kappa == pytest.approx(res.kappa, abs=1e-12) and kappa <= res.threshold + 1e-12
     assert res.lower_bound <= res.cost and res.gap == pytest.approx(res.cost - res.lower_bound, abs=1e-12)
     # a valid bound lies below every feasible pair's cost, and a feasible pair costs at least any valid bound
@@ -120,7 +121,7 @@ def test_each_phase_stops_at_its_first_check(phase, make, kw):
 
 @pytest.mark.parametrize("norm", ["aggregated", "aggregated_factor", "paper"])
 def test_other_norms_stop_in_presolve_and_polish(norm):
-    inst = paper_instance(norm=norm)
+    inst = paper_instance(norm=norm, profile="proven-emulation")  # at T = 0.005 every norm has a feasible threshold
     reference, checks = record(inst, max_nodes=300)
     for phase in ("presolve", "polish"):
         res, _ = interrupted(inst, phase, checks[phase], max_nodes=300)

@@ -180,8 +180,8 @@ def test_ultimate_bound_holds_for_the_held_plant_with_offset(seed):
 
 
 def test_bound_level_is_a_threshold_on_kappa():
-    """``B(kappa, T) <= b`` exactly when ``kappa <= threshold``, at the proven profile's numbers."""
-    prof = get_profile("proven")
+    """``B(kappa, T) <= b`` exactly when ``kappa <= threshold``, at the emulation profile's numbers (Theorem 1)."""
+    prof = get_profile("proven-emulation")
     cert = prof.certificate
     thr = cert.threshold(prof.T, 2)
     assert ultimate_bound(thr, prof.T, prof.constants) == pytest.approx(prof.bound_level, rel=1e-12)
@@ -192,7 +192,7 @@ def test_proven_default_binds_and_is_not_vacuous():
     """At the proven default the unconstrained optimum is not certified, the least kappa is, and b / r_safe <= 1/4."""
     prof = get_profile("proven")
     inst = paper_instance()
-    assert inst.T == prof.T and inst.norm == "next_state"
+    assert inst.T == prof.T and inst.norm == "lifted"
     free = np.array([[0.0, 1.0], [0.0, 1.0]])
     low = np.array([[1.0, 0.0], [1.0, 0.0]])
     assert not inst.is_certified(free, low)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from _scip_reference import occupation_qcqp, optimum
 
+from sddc_gym.certificate import get_norm
 from sddc_gym.codesign import least_kappa, paper_instance, random_instance, separation, solve
 
 REL = 1e-4
@@ -112,8 +113,8 @@ def grid_paper(inst, n_grid=1001, zooms=3):
 
 
 def test_least_kappa_next_state_by_grid():
-    inst = paper_instance()  # proven profile: next_state
-    assert inst.norm == "next_state"
+    inst = paper_instance()  # proven profile: the lifted norm, whose rows are the next_state rows
+    assert get_norm(inst.norm).row_kind == get_norm("next_state").row_kind == "next"
     k, pi, u = least_kappa(inst)
     g = np.linspace(0, 1, 201)
     p1, p2 = np.meshgrid(g, g, indexing="ij")
@@ -176,12 +177,13 @@ def test_aggregated_factor_is_aggregated_with_another_rhs():
 def test_separation_next_state_by_grid():
     # go/go is the forklift optimum; d_sep = (0.5, 0.5). Worst case over the forklift: from either state the
     # next state may be either one, so theta_eff[s'] <= threshold for both s'.
-    proven = separation(paper_instance())
-    # theta_eff[s2] >= 0.4 > threshold (0.3775): no power policy certifies every forklift behaviour
-    assert paper_instance().threshold < 0.4
+    emulation = paper_instance(profile="proven-emulation")  # next_state held to Theorem 1's threshold at T = 0.005
+    proven = separation(emulation)
+    # theta_eff[s2] >= 0.4 > threshold (0.3823): no power policy certifies every forklift behaviour
+    assert emulation.threshold < 0.4
     assert proven.worst_case.status == "infeasible" and proven.worst_case.kappa == pytest.approx(0.4, abs=1e-12)
     assert proven.sequential.status == "infeasible"  # go/go: rows s1 = theta_eff[s2], s2 = theta_eff[s1]
-    inst = paper_instance(bound_level=None)  # threshold xi_F(T) ~ 0.613: feasible
+    inst = paper_instance(bound_level=None, profile="proven-emulation")  # threshold xi_F(T) ~ 0.616: feasible
     sep = separation(inst)
     g = np.linspace(0, 1, 2001)
     h1, h2 = np.meshgrid(g, g, indexing="ij")

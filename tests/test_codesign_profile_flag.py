@@ -33,7 +33,7 @@ def test_profile_against_the_files_own_keys_is_refused_naming_them(capsys):
         assert len(lines) == 1 and lines[0].startswith("error: --profile proven")
         for key in ("safety", "norm", "T"):
             assert f"{key} (" in lines[0]
-        assert "bound_level" not in lines[0] and "'aggregated'" in lines[0] and "'next_state'" in lines[0]
+        assert "bound_level" not in lines[0] and "'aggregated'" in lines[0] and "'lifted'" in lines[0]
 
 
 def test_keys_equal_to_the_profile_are_no_conflict(capsys, tmp_path):

@@ -211,17 +211,17 @@ def test_cli_profile_flag_and_evaluate(tmp_path):
     assert old["kappa"] == pytest.approx(0.3, abs=1e-12) and old["bound"] is None
     # the file's own T (required without a profile) contradicts the proven profile's: refused, naming T
     clash_T = run("evaluate", p, pol, "--json", "--profile", "proven")
-    assert clash_T.returncode == 2 and "T (file 0.05, profile 0.005)" in clash_T.stderr
+    assert clash_T.returncode == 2 and "T (file 0.05, profile 0.015)" in clash_T.stderr
     d.pop("T")  # the profile supplies T
     p.write_text(json.dumps(d))
     new = json.loads(run("evaluate", p, pol, "--json", "--profile", "proven").stdout)
-    # next_state by hand: theta_eff = (0.1, 0.4); s1 stays w.p. 0.6: 0.6*0.1 + 0.4*0.4 = 0.22;
+    # the lifted norm has the next_state rows; by hand: theta_eff = (0.1, 0.4); s1 stays w.p. 0.6: 0.6*0.1 + 0.4*0.4 = 0.22;
     # s2 stays w.p. 0.4: 0.4*0.4 + 0.6*0.1 = 0.22
     assert new["kappa"] == pytest.approx(0.22, abs=1e-12)
     inst = CodesignInstance.from_dict(d, profile="proven")
     assert new["threshold"] == pytest.approx(inst.threshold, abs=0) and new["xi"] == pytest.approx(inst.xi, abs=0)
     assert {"cost", "kappa", "xi", "threshold", "certified", "bound"} <= set(new)
-    assert new["profile"] == "proven" and new["norm"] == "next_state"
+    assert new["profile"] == "proven" and new["norm"] == "lifted"
     d["profile"] = "paper"  # the file's own profile contradicts --profile: refused, one line (no silent winner)
     d["T"] = 0.05
     p.write_text(json.dumps(d))

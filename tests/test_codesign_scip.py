@@ -25,7 +25,7 @@ def indep_rows(inst, pi, u):
     P, th = np.asarray(inst.P), np.asarray(inst.theta)
     P_pi = np.einsum("...sa,ast->...st", pi, P)
     te = np.einsum("...sl,sl->...s", u, th)
-    if inst.norm == "next_state":
+    if inst.norm in ("next_state", "lifted"):  # the lifted norm has the next_state rows
         return np.einsum("...st,...t->...s", P_pi, te)
     if inst.norm == "paper":
         return u * np.einsum("...st,s->...t", P_pi, th.sum(axis=1))[..., None]

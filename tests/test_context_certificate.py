@@ -71,8 +71,8 @@ def next_state_kappa_by_hand(P, theta, pi, u) -> float:
 
 
 def test_counterexample_marginals_would_certify_a_growing_mean():
-    """The unsound rule, reproduced: the stationary marginals pass the proven threshold, the held plant's mean grows."""
-    inst = paper_instance()
+    """The unsound rule, reproduced: the stationary marginals pass the emulation threshold, the held plant's mean grows."""
+    inst = paper_instance(profile="proven-emulation")  # Theorem 1's held plant: its constants and T = 0.005
     pi, u = flag_tables(GO, HIGH)
     Q, G = lifted_held_plant(inst.P, inst.theta, pi, u, inst.safety, inst.T)
     mu = stationary(Q).reshape(2, 2)  # mu[s][d]
@@ -90,7 +90,7 @@ def test_counterexample_growth_by_monte_carlo():
 
     Started from the recursion's Perron vector, the exact mean after ``k`` steps is ``growth^k``.
     """
-    inst = paper_instance()
+    inst = paper_instance(profile="proven-emulation")
     pi, u = flag_tables(GO, HIGH)
     c, T = inst.safety, inst.T
     a = np.exp(c.L1 * T)
@@ -116,8 +116,9 @@ def test_counterexample_growth_by_monte_carlo():
 
 
 def test_counterexample_is_not_certified_by_the_evaluation():
-    """Scored on the env in obs mode full: the worst context is charged, not the marginal."""
-    inst = make_instance()
+    """Scored on the env in obs mode full: the worst context is charged, not the marginal (at the emulation
+    threshold 0.382, which both marginals pass; the lifted default's 0.184 refuses them anyway)."""
+    inst = make_instance(profile="proven-emulation")
     pi, u = flag_tables(GO, HIGH)
     row = score(DeliveryFlagScorable("flag", pi, u), inst, None, "full", episodes=8, seed=0, batch=8)
     assert row.kappa_source == "contexts" and row.extra["contexts"] == 2
@@ -149,7 +150,7 @@ class _Inst:
 def test_worst_context_certificate_bounds_the_lifted_held_plant(seed):
     """Whatever the worst-context rule certifies, the lifted held plant's mean decays and its limit is <= B."""
     rng = np.random.default_rng(40 + seed)
-    cert = make_instance().certificate
+    cert = make_instance(profile="proven-emulation").certificate  # Theorem 1's bound, held to the lifted held plant
     c = cert.constants
     checked = 0
     for _ in range(300):
@@ -201,7 +202,7 @@ def test_not_certifiable_without_contexts_or_with_other_rows():
 
     v = context_verdict(Opaque(), inst)
     assert not v.certifiable and "finite set of contexts" in (v.reason or "")
-    agg = paper_instance(T=0.005, norm="aggregated_factor", profile="proven")
+    agg = paper_instance(T=0.005, norm="aggregated_factor", profile="proven-emulation")
     v = worst_context_tables(agg, pi, u)
     assert not v.certifiable and "aggregated_factor" in (v.reason or "")
     with pytest.raises(ValueError, match="forklift_by_context"):

@@ -51,12 +51,12 @@ def test_sb3_check_env(obs_mode: str) -> None:
 def test_registration_and_make() -> None:
     env = gym.make("SDDC-ArmForklift-v0")
     assert isinstance(env.unwrapped, ArmForkliftEnv)
-    assert env.unwrapped.cfg.T == 0.005 and env.unwrapped.profile == "proven"
-    assert env.spec.max_episode_steps == math.ceil(8 / 0.005)
+    assert env.unwrapped.cfg.T == 0.015 and env.unwrapped.profile == "proven"
+    assert env.spec.max_episode_steps == math.ceil(8 / 0.015) == 534
     venv = gym.make_vec("SDDC-ArmForklift-v0", num_envs=3)
     assert isinstance(venv, ArmForkliftVectorEnv)
     assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
-    assert venv.max_episode_steps == 1600
+    assert venv.max_episode_steps == 534
     paper = gym.make("SDDC-ArmForklift-Paper-v0")
     assert paper.unwrapped.cfg.T == 0.05 and paper.spec.max_episode_steps == 160
 

@@ -40,7 +40,10 @@ def _vector_episode_length(venv: gym.vector.VectorEnv, limit: int = 5000) -> int
 # --- profiles ----------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("env_id", "profile", "T"), [(ID, "proven", 0.005), (PAPER_ID, "paper", 0.05)])
+@pytest.mark.parametrize(
+    ("env_id", "profile", "T"),
+    [(ID, "proven", 0.015), ("SDDC-ArmForklift-Emulation-v0", "proven-emulation", 0.005), (PAPER_ID, "paper", 0.05)],
+)
 def test_registered_ids_carry_their_profile(env_id: str, profile: str, T: float) -> None:
     env = gym.make(env_id)
     assert env.unwrapped.profile == profile and env.unwrapped.cfg.T == T
@@ -50,7 +53,8 @@ def test_registered_ids_carry_their_profile(env_id: str, profile: str, T: float)
 
 
 def test_profile_argument() -> None:
-    assert ArmForkliftEnv().cfg.T == 0.005
+    assert ArmForkliftEnv().cfg.T == 0.015 and ArmForkliftEnv().max_episode_steps == 534  # ceil(8 / 0.015)
+    assert ArmForkliftEnv(profile="proven-emulation").cfg.T == 0.005
     assert ArmForkliftEnv(profile="paper").cfg.T == 0.05
     assert ArmForkliftVectorEnv(2, profile="paper").cfg.T == 0.05
     assert ArmForkliftEnv(profile="paper", T=0.01).max_episode_steps == 800
@@ -87,12 +91,12 @@ def test_make_max_episode_steps_is_gymnasium_time_limit() -> None:
     """
     env = gym.make(ID, max_episode_steps=300)
     assert env.spec.max_episode_steps == 300 and _episode_length(env) == 300
-    assert env.unwrapped.max_episode_steps == env.unwrapped.spec.max_episode_steps == math.ceil(8 / 0.005)
+    assert env.unwrapped.max_episode_steps == env.unwrapped.spec.max_episode_steps == 534  # ceil(8 / 0.015)
     longer = gym.make(PAPER_ID, max_episode_steps=300)  # ceil(8 / 0.05) = 160 < 300
     assert _episode_length(longer) == 160
 
 
-@pytest.mark.parametrize(("env_id", "seconds", "steps"), [(ID, 10.0, 2000), (PAPER_ID, 15.0, 300)])
+@pytest.mark.parametrize(("env_id", "seconds", "steps"), [(ID, 10.0, 667), (PAPER_ID, 15.0, 300)])
 def test_make_episode_seconds_sets_the_horizon(env_id: str, seconds: float, steps: int) -> None:
     """``episode_seconds`` reaches the env through ``gym.make`` (also beyond 8 s): horizon, spec and penalty agree."""
     env = gym.make(env_id, episode_seconds=seconds)
@@ -203,7 +207,7 @@ def test_spec_to_json_with_arm_parameters_and_vector() -> None:
     assert data["kwargs"]["arm"]["m2"] == 0.2
     assert gym.make(gym.envs.registration.EnvSpec.from_json(env.spec.to_json())).unwrapped.cfg.arm.m2 == 0.2
     venv = gym.make_vec(ID, num_envs=2, instance=paper_instance())
-    assert json.loads(venv.spec.to_json())["kwargs"]["instance"]["T"] == 0.005
+    assert json.loads(venv.spec.to_json())["kwargs"]["instance"]["T"] == 0.015
 
 
 def test_instance_as_dict() -> None:
@@ -239,7 +243,7 @@ def test_the_env_instance_carries_the_env_T(env_id: str, profile: str) -> None:
     assert ref.threshold != paper_instance(profile=profile).threshold  # the interval matters
     res = solve(inst, time_limit=60)
     assert (res.xi, res.threshold) == (ref.xi, ref.threshold)
-    if least_kappa(ref)[0] > ref.threshold:  # proven at 0.02: no pair meets b = 0.125 (at 0.005 one does)
+    if least_kappa(ref)[0] > ref.threshold:  # proven at 0.02: no proof there, so nothing is certified (at 0.015 it is)
         assert res.status == "infeasible"
         assert least_kappa(paper_instance(profile=profile))[0] <= paper_instance(profile=profile).threshold
     else:

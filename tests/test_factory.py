@@ -252,7 +252,7 @@ def _brute_least_kappa(inst) -> float:
 @pytest.mark.parametrize("n", RUNGS)
 def test_each_rung_is_feasible_and_its_constraint_binds(n):
     inst = rung_instance(n)
-    assert inst.profile == "proven" and inst.norm == "next_state" and inst.n_states == n
+    assert inst.profile == "proven-emulation" and inst.norm == "next_state" and inst.n_states == n
     k_min = least_kappa(inst)[0]
     if n <= 8:
         assert k_min == pytest.approx(_brute_least_kappa(inst), abs=1e-12)

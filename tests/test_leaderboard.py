@@ -234,7 +234,7 @@ def test_instances_and_families(lb) -> None:
     from sddc_gym.factory import rung_instance
 
     assert lb.instance_of(N2) is rung_instance(2)  # the rung's shipped instance, what its env runs on
-    assert float(lb.instance_of(PAPER).T) == 0.005  # the default (proven) profile's paper instance
+    assert float(lb.instance_of(PAPER).T) == 0.015  # the default (proven) profile's paper instance
     cfg = resolve_config(RunSpec(algo="ppo", seed=0, out=".", rung=2))
     assert cfg["rung"] == 2 and cfg["T"] == pytest.approx(float(rung_instance(2).T))
     assert "rung" not in resolve_config(RunSpec(algo="ppo", seed=0, out="."))  # paper runs' config.yaml unchanged

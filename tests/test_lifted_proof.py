@@ -126,7 +126,7 @@ def test_checked_lmi_and_its_bound_cover_the_nonlinear_arm():
     assert 0.0 < max(late) <= bound.B
 
 
-@pytest.mark.parametrize("name", ["lifted_proof.json", "lifted_proof_r0.25.json", "lifted_proof_T0.01_r0.5.json"])
+@pytest.mark.parametrize("name", ["lifted_proof.json", "lifted_proof_r0.25.json", "lifted_proof_T0.01_r0.5.json", "lifted_proof_r0.5.json"])
 def test_shipped_lifted_proof_record_rechecks(name: str):
     # Re-check the shipped solution: rebuild the cells in arb, check the LMI at 0 and kappa*, and
     # recompute its certified bound; the second-order gain is held to fresh points of the region.
@@ -142,14 +142,15 @@ def test_shipped_lifted_proof_record_rechecks(name: str):
     lo, hi = second_order_box(r)
     pts = lo + (hi - lo) * np.random.default_rng(11).random((50_000, 6))
     assert difference_numpy(pts).max() <= gain["proven"]
-    (rec,) = [p for p in record["proofs"] if p.get("kappa_star") is not None][:1]
-    sol = lf.solution_from_record(rec)
-    cells = lf.phase_cells(rec["T"], rec["cells"])
-    gains, grons = lf._gains(cells, gain["proven"], rec["T"])
-    assert all(g <= g_rec for g, g_rec in zip(gains, sol.gain))  # the recorded gains cover the recomputed ones
-    assert all(g <= g_rec for g, g_rec in zip(grons, sol.gron))
-    assert lf.check_lmi(cells, sol)
-    bound = lf.lifted_bound(cells, sol, r).B
-    level = rec["level"]
-    assert bound <= level
-    assert bound == pytest.approx(rec["B_at_kappa_star"], rel=1e-9)
+    proofs = [p for p in record["proofs"] if p.get("kappa_star") is not None]
+    assert proofs
+    for rec in proofs:  # every proof in the record: the norm registry takes each one
+        sol = lf.solution_from_record(rec)
+        cells = lf.phase_cells(rec["T"], rec["cells"])
+        gains, grons = lf._gains(cells, gain["proven"], rec["T"])
+        assert all(g <= g_rec for g, g_rec in zip(gains, sol.gain))  # the recorded gains cover the recomputed ones
+        assert all(g <= g_rec for g, g_rec in zip(grons, sol.gron))
+        assert lf.check_lmi(cells, sol)
+        bound = lf.lifted_bound(cells, sol, r).B
+        assert bound <= rec["level"]
+        assert bound == pytest.approx(rec["B_at_kappa_star"], rel=1e-9)

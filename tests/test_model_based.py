@@ -35,7 +35,9 @@ def _covered(conf: ConfidenceModel, P: np.ndarray, theta: np.ndarray) -> bool:
 
 
 def test_learner_through_the_env_covers_the_true_tables_and_is_truly_certified() -> None:
-    inst = make_instance()  # the paper instance, N = 2
+    # the paper instance at the emulation threshold 0.382: 512 steps certify there; the lifted default's
+    # 0.184 needs more data than a suite test affords (docs/baselines.md, the model-based learner)
+    inst = make_instance(profile="proven-emulation")
     cfg = load_config("model-based").replace(n_envs=4).with_hyperparams(n_steps=128)
     env = make_train_env(inst, 4, "forklift", seed=3)
     model = build_learner("model-based", env, cfg, inst, "forklift", seed=3)
@@ -77,7 +79,7 @@ def test_confidence_sets_hold_with_the_configured_probability() -> None:
 
 
 def test_pessimistic_solve_equals_brute_force_on_a_two_state_toy() -> None:
-    inst = make_instance()  # only its right-hand side (threshold 0.3823) and alpha are used
+    inst = make_instance(profile="proven-emulation")  # only its right-hand side (threshold 0.3823) and alpha are used
     thr, alpha = inst.threshold, inst.alpha
     P_hat = np.array([[[0.95, 0.05], [0.05, 0.95]], [[0.05, 0.95], [0.95, 0.05]]])
     width = 0.03
@@ -157,3 +159,20 @@ def test_obs_mode_full_is_refused() -> None:
     with pytest.raises(ValueError, match="obs_mode: model-based"):
         build_learner("model-based", env, load_config("model-based"), inst, "full", seed=0)
     env.close()
+
+
+@pytest.mark.parametrize("profile", ["proven", "proven-emulation"])
+def test_the_retry_instance_has_the_same_rows_held_to_the_target(profile: str) -> None:
+    """The lifted threshold does not move with T, so the retry holds the same rows to ``target`` another way."""
+    from baselines.learners.model_based import instance_at_threshold
+    from sddc_gym.model import paper_instance
+
+    inst = paper_instance(profile=profile)
+    target = 0.5 * (inst.threshold + 0.1)  # between the least kappa (0.1) and the threshold
+    retry = instance_at_threshold(inst, target)
+    assert retry.threshold == pytest.approx(target, abs=1e-8)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        pi = rng.dirichlet(np.ones(inst.n_actions), size=inst.n_states)
+        u = rng.dirichlet(np.ones(inst.n_levels), size=inst.n_states)
+        assert retry.kappa(pi, u) == pytest.approx(inst.kappa(pi, u), abs=1e-15)

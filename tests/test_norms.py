@@ -18,18 +18,23 @@ import numpy as np
 import pytest
 
 from sddc_gym.certificate import (
+    CERT_TOL,
     FORMS,
+    LIFTED_PROOF_FILES,
     NORM_MODES,
     NORMS,
+    NOT_PROVEN,
     SOUND_NORMS,
     SPECTRAL,
     Certificate,
     CertificateNorm,
+    LiftedNorm,
     NormMode,
     SafetyConstants,
     certificate_rows,
     get_norm,
     kappa,
+    lifted_proofs,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -68,7 +73,10 @@ REFERENCE = {
     "aggregated_factor": (_inflow_loop, lambda n: float(n), True),
     "aggregated": (_inflow_loop, lambda n: 1.0, False),
     "paper": (_paper_loop, lambda n: 1.0, False),
+    "lifted": (_next_state_loop, lambda n: 1.0, True),
 }
+#: The norms held to Theorem 1's threshold; the lifted norm's comes from its proof records (tested below).
+THEOREM_ONE = tuple(name for name in NORM_MODES if not isinstance(get_norm(name), LiftedNorm))
 
 
 def _random_case(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -96,7 +104,7 @@ def test_every_registered_norm_has_a_reference_a_literal_name_and_a_docs_row() -
 
 def test_soundness_flags_are_the_proofs() -> None:
     """docs/certificate.md: Theorem 1 (next_state) and section 4 (factor N, spectral) prove; section 5.1 refutes the printed two."""
-    assert SOUND_NORMS == ("next_state", "aggregated_factor")
+    assert SOUND_NORMS == ("next_state", "aggregated_factor", "lifted")
     assert SPECTRAL.sound and "spectral" not in NORMS
     for norm in NORMS.values():
         assert norm.has_bound == norm.sound and norm.lower_w == norm.sound
@@ -169,7 +177,7 @@ def _xi_by_hand(T: float, c: SafetyConstants, F: float, w: float) -> float:
     return (math.exp(-c.L1 * T) * (a + b) - a) / b
 
 
-@pytest.mark.parametrize("name", NORM_MODES)
+@pytest.mark.parametrize("name", THEOREM_ONE)
 def test_threshold_is_theorem_ones_xi_with_the_norms_factor_and_w(name: str) -> None:
     norm = get_norm(name)
     _, factor, lower = REFERENCE[name]
@@ -183,7 +191,7 @@ def test_threshold_is_theorem_ones_xi_with_the_norms_factor_and_w(name: str) -> 
             assert Certificate(c, name).threshold(T, n) == norm.threshold(T, c, n)
 
 
-@pytest.mark.parametrize("name", NORM_MODES)
+@pytest.mark.parametrize("name", THEOREM_ONE)
 def test_a_bound_level_tightens_the_threshold_to_where_the_bound_equals_it(name: str) -> None:
     norm = get_norm(name)
     c = SafetyConstants(L1=18.26, L2=10.0, gamma1=6.2, w_bar=1.0, w_lower=0.8, offset=0.987)
@@ -255,3 +263,50 @@ def test_the_scan_finds_each_form_of_comparison() -> None:
         'fine = get_norm(norm).row_kind == "pair" or profile in PROFILE_NAMES\n'
     )
     assert sorted(int(hit.split(":")[0]) for hit in norm_name_comparisons(src, names)) == [1, 3, 4, 6]
+
+
+# ---- the lifted norm: its threshold and bound are the proof records' numbers ------------------------------
+def _records() -> list[dict]:
+    """The shipped safe-set records, read here from the files (not through the registry)."""
+    import json
+
+    return [json.loads((ROOT / "sddc_gym" / "data" / name).read_text()) for name in LIFTED_PROOF_FILES]
+
+
+def test_lifted_threshold_and_bound_are_the_records_numbers_at_the_proven_intervals() -> None:
+    norm = get_norm("lifted")
+    c = SafetyConstants()  # the lifted proof does not use Theorem 1's constants
+    proofs = [(p, rec["region"]["radius"]) for rec in _records() for p in rec["proofs"] if p["kappa_star"] is not None]
+    assert proofs and all(region == 0.5 for _, region in proofs), "the norm takes safe-set records only"
+    for p, _ in proofs:
+        T, k_star, B = p["T"], p["kappa_star"], p["B_at_kappa_star"]
+        thr = norm.threshold(T, c, 2, bound_level=0.125)
+        assert thr == pytest.approx(k_star - CERT_TOL, abs=1e-15) and thr + CERT_TOL <= k_star
+        assert norm.bound(thr + CERT_TOL, T, c, 2) == B <= 0.125  # the solver's tolerance stays inside the proof
+        assert norm.bound(k_star + 1e-6, T, c, 2) == math.inf
+        assert norm.bound(0.0, T, c, 5) == B  # the LMI is affine in the outage: kappa* covers [0, kappa*]
+        assert norm.threshold(T, c, 2, bound_level=B * 0.999) == NOT_PROVEN  # a level below the proof's B: not proven
+        assert norm.largest_T(0.5 * k_star, c, 2, 0.125) >= T
+
+
+@pytest.mark.parametrize("T", [0.005, 0.0099, 0.0101, 0.02, 0.05])
+def test_lifted_certifies_nothing_at_an_interval_without_a_proof(T: float) -> None:
+    """A zero-outage pair is refused too: the proof at 0.01 says nothing about 0.005 or 0.02."""
+    norm = get_norm("lifted")
+    assert all(not math.isclose(T, p.T) for p in lifted_proofs())
+    assert norm.threshold(T, SafetyConstants(), 2, 0.125) == NOT_PROVEN < 0.0
+    assert norm.bound(0.0, T, SafetyConstants(), 2) == math.inf
+    P = np.array([[[1.0, 0.0], [0.0, 1.0]]])
+    theta = np.zeros((2, 1))
+    verdict = Certificate(SafetyConstants(), "lifted", bound_level=0.125).assess(P, theta, np.ones((2, 1)), np.ones((2, 1)), T)
+    assert not verdict.certified and verdict.bound is None
+
+
+def test_lifted_largest_T_is_the_largest_proven_interval_admitting_kappa() -> None:
+    norm, c = get_norm("lifted"), SafetyConstants()
+    proofs = sorted(lifted_proofs(), key=lambda p: p.T)
+    top = proofs[-1]
+    assert norm.largest_T(0.0, c, 2, None) == top.T
+    assert norm.largest_T(max(p.kappa_star for p in proofs) + 0.01, c, 2, None) == 0.0
+    assert norm.mati(0.0, c, 2) == top.T
+    assert norm.largest_T(0.0, c, 2, None, T_max=top.T * 0.5) == max((p.T for p in proofs if p.T <= top.T * 0.5), default=0.0)

@@ -213,7 +213,9 @@ def test_estimated_constants_option_builds_the_estimated_certificate(monkeypatch
     with monkeypatch.context() as m:
         m.setattr(envs, "_estimated_constants", envs._estimated_constants.__wrapped__)  # uncached: the process's cache stays
         m.setattr(envs, "estimate_constants", lambda *a, **kw: calls.append((a, kw)) or SimpleNamespace(constants=stand_in))
-        inst = make_instance(0.01, "estimated")
+        inst = make_instance(0.01, "estimated", profile="proven-emulation")
+        with pytest.raises(ValueError, match="constants: 'estimated' replaces Theorem 1's constants, which norm 'lifted'"):
+            make_instance(0.01, "estimated")  # the default (lifted) threshold does not use the constants
     assert calls == [((), {})]
     assert inst.safety == stand_in
     assert inst.xi == pytest.approx(xi(0.01, stand_in), rel=1e-12)
@@ -225,7 +227,7 @@ def test_evaluate_where_nothing_is_certifiable_scores_the_rest_uncertified(tmp_p
     with pytest.warns(UserWarning, match="certifies no policy"):
         assert evaluate.main(["--runs", str(tmp_path / "none"), "--out", str(out), "--episodes", "20", "--T", "0.05", "--no-progress"]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary) >= TOP_KEYS and summary["profile"] == "proven" and summary["norm"] == "next_state" and summary["T"] == 0.05
+    assert set(summary) >= TOP_KEYS and summary["profile"] == "proven" and summary["norm"] == "lifted" and summary["T"] == 0.05
     assert (
         summary["oracle_cost"] is None
         and summary["threshold"] == pytest.approx(make_instance(0.05).threshold)

@@ -15,7 +15,7 @@ from typing import Any, TypeGuard
 
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
-from sddc_gym.certificate import CERT_TOL, DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES, SafetyConstants
+from sddc_gym.certificate import CERT_TOL, DEFAULT_PROFILE, NORM_MODES, PROFILE_NAMES, SafetyConstants, get_norm, get_profile
 from sddc_gym.certificate.core import NormMode
 from sddc_gym.certificate.estimate import estimate_constants
 from sddc_gym.envs import OBS_MODES
@@ -47,12 +47,12 @@ def make_instance(
 ) -> CodesignInstance:
     """The paper's co-design instance under a certificate profile (docs/certificate.md, section 6).
 
-    :param T: transmission interval in seconds, ``> 0``; ``None``: the profile's (``proven``: 0.005 s,
-        ``paper``: 0.05 s).
+    :param T: transmission interval in seconds, ``> 0``; ``None``: the profile's (``proven``: 0.015 s,
+        ``proven-emulation``: 0.005 s, ``paper``: 0.05 s).
     :param constants: ``"default"`` (the profile's constants: proven bounds for ``proven``, the paper's
         L1 = L2 = 5, gamma1 = w_bar = 1 for ``paper``) or ``"estimated"`` (measured on the arm by
         :func:`sddc_gym.certificate.estimate.estimate_constants`; an estimate, not a proof).
-    :param profile: ``"proven"`` (default) or ``"paper"``.
+    :param profile: one of :data:`~sddc_gym.certificate.PROFILE_NAMES` (default ``"proven"``).
     :param norm: certificate norm (``None``: the profile's); another norm than the profile's drops its bound level.
     :raises ValueError: unknown profile, constants or norm, or a bad ``T`` (one line naming it).
     """
@@ -62,6 +62,13 @@ def make_instance(
         raise ValueError(f"profile: must be one of {PROFILE_NAMES}, got {profile!r}")
     if norm is not None and not _is_norm_mode(norm):
         raise ValueError(f"norm: must be one of {NORM_MODES}, got {norm!r}")
+    if constants == "estimated":
+        used = get_norm(norm if norm is not None else get_profile(profile).norm)
+        if not used.uses_constants:
+            raise ValueError(
+                f"constants: 'estimated' replaces Theorem 1's constants, which norm {used.name!r} (profile {profile!r}) does not use; "
+                "take profile 'proven-emulation' or 'paper'"
+            )
     safety = _estimated_constants() if constants == "estimated" else None
     return paper_instance(T=T, norm=norm, safety=safety, profile=profile)
 

@@ -40,6 +40,7 @@ pessimistic rows bound the true ``kappa`` of every pair at once and a pair whose
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import Any, ClassVar
 
@@ -165,6 +166,28 @@ def estimated_instance(conf: ConfidenceModel, alpha: float, rhs: dict[str, Any])
     return CodesignInstance(mdp, SDDCChannel(theta, power), weight=1.0, alpha=alpha, **rhs)
 
 
+def instance_at_threshold(inst: CodesignInstance, target: float) -> CodesignInstance:
+    """An instance with the same rows as ``inst`` whose constraint is ``kappa <= target`` (the retry below the threshold).
+
+    A norm held to Theorem 1's threshold moves ``T``: its threshold falls continuously with it. The
+    ``lifted`` norm's threshold is a proof's number at its proven intervals only; its rows are the
+    ``next_state`` rows, so the retry solves those rows held to ``target`` by Theorem 1's threshold
+    (no bound level) at the ``T`` where it equals ``target``: only the right-hand side matters to the solve.
+
+    :param inst: the estimated instance.
+    :param target: the right-hand side wanted, below ``inst.threshold``.
+    """
+    T = inst.mati_of(target)
+    if T > 0.0 and math.isclose(inst.with_T(T).threshold, target, rel_tol=1e-6, abs_tol=1e-9):
+        return inst.with_T(T)
+    twin = replace(inst, norm="next_state", bound_level=None)
+    if twin.certificate.form.row_kind != inst.certificate.form.row_kind:
+        raise ValueError(
+            f"norm: {inst.norm!r} has {inst.certificate.form.row_kind!r} rows; the retry needs a norm whose threshold moves with T"
+        )
+    return twin.with_T(twin.mati_of(target))
+
+
 def _least_kappa_pair(conf: ConfidenceModel) -> tuple[np.ndarray, np.ndarray]:
     """The fallback: maximum power everywhere and, per state, the action whose pessimistic row is least."""
     n, lv = conf.theta_hi.shape
@@ -202,7 +225,7 @@ def pessimistic_design(
     for _ in range(RETRIES + 1):
         if target <= 0.0:
             break
-        res = solve(inst.with_T(inst.mati_of(target)) if target < threshold else inst, time_limit=time_limit)
+        res = solve(instance_at_threshold(inst, target) if target < threshold else inst, time_limit=time_limit)
         runs += 1
         if res.forklift_policy is None:
             break

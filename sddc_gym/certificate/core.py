@@ -26,11 +26,8 @@ import numpy as np
 
 from .._validation import check_not_boolean, check_positive
 from ..forklift import policy_transition_matrix
-from .norms import BOUND_NORMS, SPECTRAL, CertificateNorm, NormMode, get_norm
+from .norms import BOUND_NORMS, CERT_TOL, SPECTRAL, CertificateNorm, NormMode, get_norm
 from .theorem import SafetyConstants
-
-#: ``kappa <= threshold + CERT_TOL`` counts as certified (solvers land on the boundary up to ~1e-11).
-CERT_TOL = 1e-9
 
 
 def check_norm(norm: str) -> str:
@@ -242,21 +239,13 @@ class Certificate:
         return self.form.bound(kappa_value, T, self.constants, n_states)
 
     def largest_T(self, kappa_value: float, n_states: int, T_max: float = 10.0) -> float:
-        """The largest ``T`` whose threshold admits ``kappa_value`` (0 if none); bisection on the decreasing threshold."""
-        lo, hi = 0.0, float(T_max)
-        if self.threshold(1e-12, n_states) < kappa_value:
-            return 0.0
-        if self.threshold(hi, n_states) >= kappa_value:
-            return hi
-        for _ in range(200):
-            mid = 0.5 * (lo + hi)
-            if mid <= lo or mid >= hi:
-                break
-            if self.threshold(max(mid, 1e-300), n_states) >= kappa_value:
-                lo = mid
-            else:
-                hi = mid
-        return lo
+        """The largest ``T <= T_max`` whose threshold admits ``kappa_value`` (0 if none): :meth:`.norms.CertificateNorm.largest_T`.
+
+        :param kappa_value: a certificate value.
+        :param n_states: ``N``.
+        :param T_max: the largest ``T`` considered.
+        """
+        return self.form.largest_T(kappa_value, self.constants, n_states, self.bound_level, T_max)
 
     def assess(
         self,

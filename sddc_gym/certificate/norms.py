@@ -12,6 +12,7 @@ name                     row                                                    
 ``aggregated_factor``    ``s'``: ``sum_s P_pi[s][s'] theta_eff[s]``                      ``N``     yes    section 4
 ``aggregated``           the same rows (the first release's default)                     1         no     section 5.1
 ``paper``                ``(s', l')``: ``u[s'][l'] sum_s P_pi[s][s'] sum_l theta[s][l]``  1         no     section 5.1
+``lifted``               the ``next_state`` rows, held to the lifted proof's ``kappa*(T)``  --        yes    section 12
 =======================  ==============================================================  ========  =====  ===========
 
 and the spectral form (:data:`SPECTRAL`, section 4), whose factor depends on the policy: evaluation
@@ -27,6 +28,11 @@ definition; this module imports neither torch nor any caller.
 ``name``; code resolves it here, once, with :func:`get_norm`, and asks the object (``sound``,
 ``row_kind``, ``factor``, ``threshold``, ...) instead of comparing names.
 
+**The lifted norm** has the ``next_state`` rows but not Theorem 1's threshold: its ``kappa*(T)`` and
+its bound ``B`` are read from the shipped proof records (:data:`LIFTED_PROOF_FILES`, written by
+``python -m sddc_gym.certificate.lifted``), each a proof at one ``T``; at any other ``T`` it certifies
+nothing (threshold :data:`NOT_PROVEN`).
+
 **Adding a norm** is one subclass of :class:`CertificateNorm` decorated with :func:`register` (its
 name, soundness flag, proof reference, row kind and rows; a threshold only if it is not
 ``xi_F(T)``), its name in :data:`NormMode`, and its tests (``tests/test_norms.py`` asks every
@@ -36,8 +42,12 @@ row shapes it builds; a norm of a new shape needs the oracle taught that shape.
 
 from __future__ import annotations
 
+import json
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
 from types import MappingProxyType
 from typing import Any, Literal, TypeVar
 
@@ -46,7 +56,7 @@ import numpy as np
 from .theorem import SafetyConstants, mati, ultimate_bound, xi
 
 #: The names of the registered row norms (kept equal to :data:`NORMS` by ``tests/test_norms.py``).
-NormMode = Literal["next_state", "aggregated_factor", "aggregated", "paper"]
+NormMode = Literal["next_state", "aggregated_factor", "aggregated", "paper", "lifted"]
 #: How a norm's rows couple ``pi`` and ``u``, the one property the oracle builds its constraints from:
 #: ``"next"`` (row ``s``: ``pi[s]`` meets ``u[s']`` of the successor), ``"source"`` (row ``s'``: ``pi[s]``
 #: meets ``u[s]`` of the same state), ``"pair"`` (rows per ``(s', l')``: ``u[s'][l']`` times a linear
@@ -54,6 +64,8 @@ NormMode = Literal["next_state", "aggregated_factor", "aggregated", "paper"]
 RowKind = Literal["next", "source", "pair"]
 #: A numpy array or a torch tensor: the rows use only operations both support.
 Array = Any
+#: ``kappa <= threshold + CERT_TOL`` counts as certified (solvers land on the boundary up to ~1e-11).
+CERT_TOL = 1e-9
 
 
 def effective_outage(outage: Array, power_policy: Array) -> Array:
@@ -120,6 +132,11 @@ class CertificateNorm(CertificateForm):
         return self.sound
 
     @property
+    def uses_constants(self) -> bool:
+        """Whether the threshold and the bound are Theorem 1's formulas in the safety constants (the lifted norm's are not)."""
+        return True
+
+    @property
     def lower_w(self) -> bool:
         """Whether the threshold uses the lower constant ``w_lower`` of ``W`` (the proof's) or ``w_bar`` (the paper's)."""
         return self.sound
@@ -179,6 +196,34 @@ class CertificateNorm(CertificateForm):
         :param n_states: ``N``.
         """
         return float(mati(kappa_value, constants, self.factor(n_states), lower=self.lower_w))
+
+    def largest_T(
+        self, kappa_value: float, constants: SafetyConstants, n_states: int, bound_level: float | None, T_max: float = 10.0
+    ) -> float:
+        """The largest ``T <= T_max`` whose threshold admits ``kappa_value`` (0 if none).
+
+        Bisection: Theorem 1's threshold decreases in ``T``.
+
+        :param kappa_value: a certificate value.
+        :param constants: the safety constants.
+        :param n_states: ``N``.
+        :param bound_level: ``b`` or ``None``.
+        :param T_max: the largest ``T`` considered.
+        """
+        lo, hi = 0.0, float(T_max)
+        if self.threshold(1e-12, constants, n_states, bound_level) < kappa_value:
+            return 0.0
+        if self.threshold(hi, constants, n_states, bound_level) >= kappa_value:
+            return hi
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            if mid <= lo or mid >= hi:
+                break
+            if self.threshold(max(mid, 1e-300), constants, n_states, bound_level) >= kappa_value:
+                lo = mid
+            else:
+                hi = mid
+        return lo
 
 
 _NORMS: dict[str, CertificateNorm] = {}
@@ -265,6 +310,138 @@ class PaperNorm(CertificateNorm):
 
     def rows(self, chain: Array, outage: Array, power_policy: Array) -> Array:
         return power_policy * (chain.T @ outage.sum(1))[:, None]
+
+
+#: The lifted proof records on the safe set (package data, ``python -m sddc_gym.certificate.lifted``);
+#: the records on smaller regions (``lifted_proof.json``, ``lifted_proof_r0.25.json``) bound
+#: ``|x|`` only while it stays in those regions, so the norm does not take them.
+LIFTED_PROOF_FILES: tuple[str, ...] = ("lifted_proof_T0.01_r0.5.json", "lifted_proof_r0.5.json")
+#: The threshold of the lifted norm at an interval it holds no proof for: below every ``kappa >= 0``.
+NOT_PROVEN = -1.0
+
+
+@dataclass(frozen=True)
+class LiftedProof:
+    """One proof of the lifted bound (docs/certificate.md, section 12): at ``T``, every pair with
+    ``kappa_next <= kappa_star`` has ``E[|x(t)|_inf ; |x| stayed <= region on [0, t]] <= bound``.
+
+    :param T: the interval it was proven at.
+    :param region: the region's radius (the safe set's, 0.5).
+    :param kappa_star: the largest certified next-state outage.
+    :param bound: ``B`` at ``kappa_star`` (it holds for every smaller ``kappa``: the LMI is affine in the outage).
+    :param level: the bound level ``b`` the bisection held ``B`` to.
+    :param source: the record's file name.
+    """
+
+    T: float
+    region: float
+    kappa_star: float
+    bound: float
+    level: float
+    source: str
+
+
+@lru_cache(maxsize=1)
+def lifted_proofs() -> tuple[LiftedProof, ...]:
+    """The proofs of :data:`LIFTED_PROOF_FILES`, ordered by ``T`` (each record re-checked by ``tests/test_lifted_proof.py``)."""
+    out = []
+    for name in LIFTED_PROOF_FILES:
+        rec = json.loads(resources.files("sddc_gym.data").joinpath(name).read_text())
+        region = float(rec["region"]["radius"])
+        for p in rec["proofs"]:
+            if p.get("kappa_star") is not None:
+                out.append(LiftedProof(float(p["T"]), region, float(p["kappa_star"]), float(p["B_at_kappa_star"]), float(p["level"]), name))
+    return tuple(sorted(out, key=lambda p: p.T))
+
+
+@register(
+    name="lifted",
+    sound=True,
+    proof="docs/certificate.md, section 12 (the lifted sampled-data proof; records in sddc_gym/data)",
+    summary="the next_state rows held to the lifted proof's kappa*(T); sound at the proven intervals only",
+    row_kind="next",
+)
+@dataclass(frozen=True)
+class LiftedNorm(NextStateNorm):
+    """The ``next_state`` rows held to the threshold of the lifted proof (docs/certificate.md, section 12).
+
+    Theorem 1's constants play no part: the proof linearises the arm along its reference, lifts one
+    interval exactly and bounds the remainder in arb, so ``kappa*`` and ``B`` are numbers of a proof
+    at one ``T`` (:func:`lifted_proofs`). Every pair with ``kappa <= kappa*`` gets the bound at
+    ``kappa*``; at an interval without a proof nothing is certified.
+    """
+
+    @property
+    def uses_constants(self) -> bool:
+        """``False``: ``kappa*`` and ``B`` are the proof records' numbers."""
+        return False
+
+    def proof_at(self, T: float) -> LiftedProof | None:
+        """The shipped proof at ``T`` (to a relative 1e-9), or ``None``.
+
+        :param T: transmission interval.
+        """
+        for p in lifted_proofs():
+            if math.isclose(float(T), p.T, rel_tol=1e-9, abs_tol=0.0):
+                return p
+        return None
+
+    @property
+    def proven_intervals(self) -> tuple[float, ...]:
+        """The intervals a proof is shipped for."""
+        return tuple(p.T for p in lifted_proofs())
+
+    def xi(self, T: float, constants: SafetyConstants, n_states: int) -> float:
+        """``kappa*(T)`` less :data:`CERT_TOL` (so that a solver's ``+CERT_TOL`` stays inside the proof), or :data:`NOT_PROVEN`."""
+        p = self.proof_at(T)
+        return NOT_PROVEN if p is None else p.kappa_star - CERT_TOL
+
+    def threshold(self, T: float, constants: SafetyConstants, n_states: int, bound_level: float | None = None) -> float:
+        """:meth:`xi` where the proof's ``B`` meets the bound level (``B <= b``), else :data:`NOT_PROVEN`.
+
+        :param T: transmission interval ``> 0``.
+        :param constants: unused (the proof does not go through Theorem 1's constants).
+        :param n_states: ``N`` (unused: the rows need no factor).
+        :param bound_level: ``b``, or ``None``.
+        """
+        p = self.proof_at(T)
+        if p is None or (bound_level is not None and p.bound > bound_level):
+            return NOT_PROVEN
+        return p.kappa_star - CERT_TOL
+
+    def bound(self, kappa_value: float, T: float, constants: SafetyConstants, n_states: int) -> float | None:
+        """The proof's ``B`` when ``kappa_value <= kappa*(T)``, else ``inf``.
+
+        :param kappa_value: a certificate value.
+        :param T: transmission interval.
+        :param constants: unused.
+        :param n_states: unused.
+        """
+        p = self.proof_at(T)
+        return p.bound if p is not None and kappa_value <= p.kappa_star else math.inf
+
+    def mati(self, kappa_value: float, constants: SafetyConstants, n_states: int) -> float:
+        """The largest proven ``T`` whose ``kappa*`` admits ``kappa_value`` (0 if none).
+
+        :param kappa_value: a certificate value.
+        :param constants: unused.
+        :param n_states: unused.
+        """
+        return self.largest_T(kappa_value, constants, n_states, None)
+
+    def largest_T(
+        self, kappa_value: float, constants: SafetyConstants, n_states: int, bound_level: float | None, T_max: float = 10.0
+    ) -> float:
+        """The largest proven ``T <= T_max`` whose threshold admits ``kappa_value`` (0 if none): a finite set, no bisection.
+
+        :param kappa_value: a certificate value.
+        :param constants: unused.
+        :param n_states: unused.
+        :param bound_level: ``b`` or ``None``.
+        :param T_max: the largest ``T`` considered.
+        """
+        ok = [p.T for p in lifted_proofs() if T_max >= p.T and self.threshold(p.T, constants, n_states, bound_level) >= kappa_value]
+        return max(ok, default=0.0)
 
 
 @dataclass(frozen=True)

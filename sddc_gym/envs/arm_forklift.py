@@ -33,10 +33,11 @@ class ArmForkliftEnv(CoreBacked, gym.Env[np.ndarray, np.ndarray]):
     ``docs/model.md`` (sections 1-4); the oracle of ``sddc_gym.codesign`` solves the stationary
     co-design problem exactly.
 
-    Two certificate profiles (``sddc_gym.certificate.get_profile``) fix the default instance and
-    so the interval ``T``: ``SDDC-ArmForklift-v0`` is ``profile="proven"`` (proven constants,
-    ``T = 0.005 s``, 1600 steps per 8 s episode) and ``SDDC-ArmForklift-Paper-v0`` is
-    ``profile="paper"`` (the paper's constants, ``T = 0.05 s``, 160 steps).
+    The certificate profile (``sddc_gym.certificate.get_profile``) fixes the default instance and
+    so the interval ``T``: ``SDDC-ArmForklift-v0`` is ``profile="proven"`` (the lifted proof,
+    ``T = 0.015 s``, 534 steps per 8 s episode), ``SDDC-ArmForklift-Emulation-v0`` is
+    ``profile="proven-emulation"`` (the emulation proof, ``T = 0.005 s``, 1600 steps) and
+    ``SDDC-ArmForklift-Paper-v0`` is ``profile="paper"`` (the paper's constants, ``T = 0.05 s``, 160 steps).
 
     One step is one transmission interval ``T``. At step ``k`` (time ``t_k = k T``), with the
     forklift in state ``s_k`` and the action ``(a_k, l_k)``:
@@ -110,8 +111,8 @@ class ArmForkliftEnv(CoreBacked, gym.Env[np.ndarray, np.ndarray]):
     1. Termination (divergence): ``|x(t_{k+1})|_inf > divergence_bound`` (default ``1e3``) or
        ``x`` non-finite. ``info["diverged"]`` is ``True`` and the observation is finite.
     2. Truncation: an episode is ``episode_seconds`` (default 8 s) of simulated time,
-       ``max_episode_steps = ceil(episode_seconds / T)`` steps (1600 at the default
-       ``T = 0.005``, 160 at ``T = 0.05``, 400 for ``gym.make(id, T=0.02)``). The env truncates
+       ``max_episode_steps = ceil(episode_seconds / T)`` steps (534 at the default
+       ``T = 0.015``, 160 at ``T = 0.05``, 400 for ``gym.make(id, T=0.02)``). The env truncates
        itself at this horizon; the ids are registered without a ``TimeLimit``, so the rule holds
        however the env is made (scalar, ``gym.make_vec`` native, ``"sync"`` or ``"async"``).
        The horizon comes from the constructor's arguments only: ``max_episode_steps=N`` (direct
@@ -146,7 +147,7 @@ class ArmForkliftEnv(CoreBacked, gym.Env[np.ndarray, np.ndarray]):
     | `disturbance`        | float           | 0.0           | `M_w`: torque `U[-M_w, M_w]^2` per interval (E2/P2)      |
     | `arm`                | ArmParameters   | paper's       | arm and controller parameters                            |
     | `render_mode`        | str or None     | None          | `"rgb_array"` (matplotlib Agg) or `"human"` (pygame)     |
-    | `profile`            | str             | `"proven"`    | default instance: `"proven"` (T=0.005) or `"paper"` (T=0.05) |
+    | `profile`            | str             | `"proven"`    | default instance: `"proven"` (T=0.015), `"proven-emulation"` (T=0.005) or `"paper"` (T=0.05) |
     | `dynamics`           | str             | `"pinocchio"` | `"pinocchio"` (RK4 on `pinocchio.aba`) or `"compiled"` (the vector env's kernel, batch of one) |
 
     Numbers must be real numbers (``T=True`` is refused). ``env.spec`` (from ``gym.make``)
@@ -173,6 +174,8 @@ class ArmForkliftEnv(CoreBacked, gym.Env[np.ndarray, np.ndarray]):
       ``T = 0.05 s``; registered without ``max_episode_steps`` (the env's own 8 s horizon).
       The horizon comes from the arguments (``max_episode_steps``, ``episode_seconds``), no longer
       from the ``gym.make`` call's frame; an explicit ``T`` moves the instance to it (one ``T``).
+      The default profile ``proven`` became the lifted proof at ``T = 0.015 s`` (534 steps); the
+      former default is ``SDDC-ArmForklift-Emulation-v0`` (profile ``proven-emulation``).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
@@ -202,7 +205,7 @@ class ArmForkliftEnv(CoreBacked, gym.Env[np.ndarray, np.ndarray]):
             (``episode_seconds`` is an :class:`~sddc_gym.envs.config.EnvConfig` field, default 8 s).
         :param render_mode: ``None``, ``"rgb_array"`` or ``"human"`` (needs the ``human`` extra).
         :param dynamics: ``"pinocchio"`` or ``"compiled"``.
-        :param profile: ``"proven"`` (default) or ``"paper"``: the default instance and so ``T``.
+        :param profile: ``"proven"`` (default), ``"proven-emulation"`` or ``"paper"``: the default instance and so ``T``.
         :param config_kwargs: further :class:`~sddc_gym.envs.config.EnvConfig` fields.
         """
         if render_mode not in (None, "rgb_array", "human"):

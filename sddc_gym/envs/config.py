@@ -14,6 +14,7 @@ import numpy as np
 
 from .._validation import check_nonnegative_scalar, check_open_unit, check_positive, check_positive_int
 from ..arm import ArmParameters
+from ..certificate import PROFILE_NAMES
 from ..channel import SDDCChannel
 from ..forklift import FiniteMDP
 from ..model import CodesignInstance, paper_instance
@@ -26,9 +27,9 @@ OBS_ERROR_CLIP = 10.0
 AGE_CAP = 50
 #: Default episode length in seconds (``episode_seconds``); truncation after ``ceil(episode_seconds / T)`` steps.
 EPISODE_SECONDS = 8.0
-#: Certificate profiles the env can be built from (``sddc_gym.certificate.PROFILE_NAMES``).
-PROFILES: tuple[str, ...] = ("proven", "paper")
-#: Default profile (``T = 0.005 s``, so ``ceil(8 / T) = 1600`` steps per episode).
+#: Certificate profiles the env can be built from.
+PROFILES: tuple[str, ...] = PROFILE_NAMES
+#: Default profile (``T = 0.015 s``, so ``ceil(8 / T) = 534`` steps per episode).
 DEFAULT_PROFILE = "proven"
 #: Largest accepted ``n_sub`` (RK4 substeps per interval): the integrators allocate tables of
 #: ``O(n_sub)`` and every step costs ``4 n_sub`` dynamics calls.
@@ -62,7 +63,7 @@ class InstanceLike(Protocol):
 def paper_env_instance(profile: str = DEFAULT_PROFILE) -> InstanceLike:
     """The env's default: the paper instance ``sddc_gym.model.paper_instance(profile=profile)`` (the oracle's too).
 
-    :param profile: ``"proven"`` (default, ``T = 0.005 s``) or ``"paper"`` (``T = 0.05 s``).
+    :param profile: ``"proven"`` (default, ``T = 0.015 s``), ``"proven-emulation"`` (``T = 0.005 s``) or ``"paper"`` (``T = 0.05 s``).
     """
     return paper_instance(profile=check_profile(profile))
 
@@ -177,7 +178,7 @@ class EnvConfig:
         ``None`` charges the worst per-step cost for every step left until truncation, so that
         diverging is never cheaper than surviving.
     :param arm: arm and controller parameters.
-    :param profile: ``"proven"`` (default: ``T = 0.005 s``) or ``"paper"`` (``T = 0.05 s``), the
+    :param profile: ``"proven"`` (default: ``T = 0.015 s``), ``"proven-emulation"`` (``T = 0.005 s``) or ``"paper"`` (``T = 0.05 s``), the
         certificate profile of the default instance (``sddc_gym.certificate.get_profile``).
     """
 

@@ -19,8 +19,10 @@ from ..forklift import FiniteMDP
 from ..model import CodesignInstance
 from .floor import FactoryFloor, joint_cost, joint_transitions, shadow_factor
 
-#: Certificate profile of every factory instance.
-PROFILE = "proven"
+#: Certificate profile of every factory instance: the emulation proof, whose threshold moves
+#: continuously with ``T``, so each rung's ``T`` can place it at the rung's tightness. The lifted
+#: proof holds at the proven intervals only (docs/factory.md, "Rungs and the lifted default").
+PROFILE = "proven-emulation"
 #: Significant digits kept in the chosen ``T`` (a readable number; binding is re-checked after rounding).
 T_DIGITS = 3
 #: Decimals kept in ``theta``.

@@ -22,12 +22,12 @@ def paper_instance(
     The profile (docs/certificate.md, section 6) fixes the constants, the norm, the bound level and
     the default ``T``; the explicit arguments override it.
 
-    :param T: transmission interval; ``None``: the profile's (``proven``: 0.005 s, ``paper``: 0.05 s).
+    :param T: transmission interval; ``None``: the profile's (``proven``: 0.015 s, ``proven-emulation``: 0.005 s, ``paper``: 0.05 s).
     :param norm: certificate norm; ``None``: the profile's.
     :param slip: forklift slip probability (0 gives the paper's deterministic moves).
     :param weight: ``lambda``.
     :param safety: certificate constants; ``None``: the profile's.
-    :param profile: ``"proven"`` (default) or ``"paper"``.
+    :param profile: ``"proven"`` (default), ``"proven-emulation"`` or ``"paper"``.
     :param bound_level: ``b``; ``"profile"``: the profile's where the norm is the profile's, else none.
     """
     prof = get_profile(profile)
