@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import ast
 import re
-from dataclasses import replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -38,21 +38,55 @@ QUICK_RUN_LIMIT = pytest.mark.timeout(300)
 QUICK_RUN_WORKER = pytest.mark.xdist_group("paper_quick_run")
 
 
+@dataclass
+class Recorded:
+    """What one item's four functions got and returned in the quick run (filled in as the run calls them).
+
+    :param tables: a copy of what ``data`` returned.
+    :param settings: the settings ``data`` got.
+    :param out: the folder ``plot`` got.
+    :param figures: what ``plot`` returned.
+    :param claims: what ``claims`` returned.
+    :param body: what ``body`` returned.
+    """
+
+    tables: dict[str, Any] = field(default_factory=dict)
+    settings: paper.Settings | None = None
+    out: Path | None = None
+    figures: list[str] = field(default_factory=list)
+    claims: list[Any] = field(default_factory=list)
+    body: str = ""
+
+
 @pytest.fixture(scope="module")
-def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, dict[str, tuple[dict[str, Any], paper.Settings]]]:
+def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, dict[str, Recorded]]:
     """One ``--quick`` run with ``--docs`` into a temporary folder (the test suite's run); also what each item's
-    ``data`` returned in it, with the settings it got (``{item key: (tables, settings)}``)."""
+    ``data``, ``plot``, ``claims`` and ``body`` got and returned in it (``{item key: Recorded}``)."""
     root = tmp_path_factory.mktemp("paper")
     out, docs = root / "out", root / "docs" / "paper-reproduction.md"
-    seen: dict[str, tuple[dict[str, Any], paper.Settings]] = {}
+    seen: dict[str, Recorded] = {}
 
     def recording(item: Item) -> Item:
+        rec = seen.setdefault(item.key, Recorded())
+
         def data(settings: paper.Settings, progress: bool, shared: dict[str, Any]) -> dict[str, Any]:
             tables = item.data(settings, progress, shared)
-            seen[item.key] = (dict(tables), settings)
+            rec.tables, rec.settings = dict(tables), settings
             return tables
 
-        return replace(item, data=data)
+        def plot(tables: dict[str, Any], settings: paper.Settings, folder: Path) -> list[str]:
+            rec.out, rec.figures = folder, item.plot(tables, settings, folder)
+            return rec.figures
+
+        def claims(tables: dict[str, Any], settings: paper.Settings) -> list[Any]:
+            rec.claims = item.claims(tables, settings)
+            return rec.claims
+
+        def body(tables: dict[str, Any], settings: paper.Settings) -> str:
+            rec.body = item.body(tables, settings)
+            return rec.body
+
+        return replace(item, data=data, plot=plot, claims=claims, body=body)
 
     with pytest.MonkeyPatch.context() as m:
         m.setattr(experiments_cli, "ITEMS", tuple(recording(item) for item in experiments_cli.ITEMS))
@@ -61,7 +95,7 @@ def quick(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, dict[st
 
 
 @pytest.fixture(scope="module")
-def quick_run(quick: tuple[Path, Path, dict[str, Any]]) -> tuple[Path, Path]:
+def quick_run(quick: tuple[Path, Path, dict[str, Recorded]]) -> tuple[Path, Path]:
     """The quick run's output folder and its docs copy."""
     return quick[0], quick[1]
 
@@ -217,22 +251,21 @@ EXPECTED_COLUMNS: dict[str, dict[str, set[str]]] = {
 @QUICK_RUN_LIMIT
 @QUICK_RUN_WORKER
 @pytest.mark.parametrize("item", paper.ITEMS, ids=lambda it: it.key)
-def test_item_data_returns_the_expected_tables(item: Any, quick: tuple[Path, Path, dict[str, Any]], tmp_path: Path) -> None:
+def test_item_data_returns_the_expected_tables(item: Any, quick: tuple[Path, Path, dict[str, Recorded]]) -> None:
     """Each item's ``data`` returns its tables with the expected columns, and plot, claims and body work on them.
-    The tables are those of the quick run (recorded by the ``quick`` fixture): computing them again at smaller
-    sizes cost as much as the quick run itself."""
-    tables, settings = quick[2][item.key]
+    All four are those of the quick run (recorded by the ``quick`` fixture): computing the tables again at smaller
+    sizes cost as much as the quick run itself, and drawing the figures again about a third of it."""
+    rec = quick[2][item.key]
+    tables = rec.tables
     assert set(tables) >= set(item.csvs) and set(item.csvs) == set(EXPECTED_COLUMNS[item.key])
     for name, columns in EXPECTED_COLUMNS[item.key].items():
         assert isinstance(tables[name], pd.DataFrame) and len(tables[name]) > 0, name
         assert columns <= set(tables[name].columns), (name, columns - set(tables[name].columns))
-    # plot, claims and body are pure functions of the tables
-    figures = item.plot(tables, settings, tmp_path)
-    assert figures and all((tmp_path / f).is_file() for f in figures)
-    claims = item.claims(tables, settings)
-    assert claims and all(v.startswith(VERDICTS) for _, v, _ in claims)
-    body = item.body(tables, settings)
-    assert all("{fig:" + f + "}" in body for f in figures)
+    # plot, claims and body work on the tables (and plot writes into the folder it is given)
+    assert rec.settings is not None and rec.out is not None
+    assert rec.figures and all((rec.out / f).is_file() for f in rec.figures)
+    assert rec.claims and all(v.startswith(VERDICTS) for _, v, _ in rec.claims)
+    assert all("{fig:" + f + "}" in rec.body for f in rec.figures)
 
 
 def test_every_oracle_instance_uses_the_paper_profile() -> None:
