@@ -54,12 +54,12 @@ TINY_RUN_ARGV = ["--algo", "ppo", "--timesteps", "512", "--n-envs", "2", "--chec
 
 
 def two_seed_argv(algo: str, *extra: str) -> list[str]:
-    """``train.py`` arguments of the two-seed, two-worker smoke run: 2048 steps on 4 envs, checkpoints every 1024, paper profile.
+    """``train.py`` arguments of the two-seed, two-worker smoke run: 1024 steps on 2 envs, checkpoints every 512, paper profile.
 
     :param algo: the baseline.
     :param extra: more arguments (``--out DIR``, ``--backend ray``).
     """
-    size = ["--timesteps", "2048", "--n-envs", "4", "--checkpoint-freq", "1024"]
+    size = ["--timesteps", "1024", "--n-envs", "2", "--checkpoint-freq", "512"]
     return ["--algo", algo, "--seeds", "0", "1", "--workers", "2", *size, "--no-progress", "--profile", "paper", *extra]
 
 

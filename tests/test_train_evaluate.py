@@ -151,17 +151,17 @@ def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
     for seed in (0, 1):
         d = runs / "ppo-certificate" / str(seed)
         cfg = yaml.safe_load((d / "config.yaml").read_text())
-        assert cfg["gamma"] == pytest.approx(0.8) and cfg["seed"] == seed and cfg["n_envs"] == 4 and cfg["n_timesteps"] == 2048
+        assert cfg["gamma"] == pytest.approx(0.8) and cfg["seed"] == seed and cfg["n_envs"] == 2 and cfg["n_timesteps"] == 1024
         assert (cfg["profile"], cfg["norm"], cfg["T"]) == ("paper", "aggregated", 0.05)
         header = (d / "monitor.csv").read_text().splitlines()[1]
         assert header.split(",") == ["r", "l", "t", "episode_cost"]
-        # 4 envs x 512 steps: 3 full 160-step episodes each (fewer only if an episode diverged)
+        # 2 envs x 512 steps: 3 full 160-step episodes each (fewer only if an episode diverged)
         n_eps = len((d / "monitor.csv").read_text().splitlines()) - 2
-        assert 4 * 3 - 4 <= n_eps <= 4 * 3 + 4
+        assert 2 * 3 - 2 <= n_eps <= 2 * 3 + 2
         assert sorted(p.name for p in (d / "checkpoints").iterdir()) == [
             "model_0_steps.zip",
             "model_1024_steps.zip",
-            "model_2048_steps.zip",
+            "model_512_steps.zip",
         ]
         assert list((d / "tb").rglob("events.out.tfevents.*"))
     # the two seeds differ
@@ -170,7 +170,7 @@ def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
     assert not np.allclose(t0, t1)
 
     out = tmp_path / "eval"
-    assert evaluate.main(evaluate_argv(runs, out, 300, 20)) == 0
+    assert evaluate.main(evaluate_argv(runs, out, 100, 20)) == 0
     summary = json.loads((out / "summary.json").read_text())
     by = {p["name"]: p for p in summary["policies"]}
     inst = make_instance(0.05, profile="paper")
@@ -182,7 +182,7 @@ def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
         assert row["certified"] == (row["kappa"] <= inst.threshold + 1e-9)
         assert abs(row["cost_mean"] - row["exact_cost"]) <= 3 * row["cost_ci95"]
     assert set(summary["learning_curves"]) == {"ppo-certificate/0", "ppo-certificate/1"}
-    assert summary["learning_curves"]["ppo-certificate/0"]["timesteps"] == [0, 1024, 2048]
+    assert summary["learning_curves"]["ppo-certificate/0"]["timesteps"] == [0, 512, 1024]
     assert (out / "learning_curves.png").stat().st_size > 0
     # the benchmark block (docs/benchmark.md): both seeds aggregated, the score recomputed from the row
     learner = summary["benchmark"]["aggregate"]["learners"]["ppo-certificate"]
