@@ -28,6 +28,10 @@ sys.path.insert(0, str(ROOT))
 
 import evaluate  # noqa: E402
 
+#: on the xdist worker of the other users of the session's ``tiny_trained_runs`` (tests/conftest.py): the tiny run
+#: is trained once, and the module fixtures below are built once, not once per worker (`--dist loadgroup`)
+pytestmark = pytest.mark.xdist_group("tiny_trained_runs")
+
 PAPER = "SDDC-ArmForklift-Paper-v0"
 EVAL = ["--episodes", "4", "--batch", "4", "--curve-episodes", "0", "--no-progress"]
 MODULE = "anypolicy_user_policies"

@@ -29,6 +29,10 @@ import train  # noqa: E402
 from baselines.jobs.codefree import sha256_file  # noqa: E402
 from baselines.jobs.resume import pair_paths  # noqa: E402
 
+#: on the xdist worker of the other users of the session's ``tiny_trained_runs`` (tests/conftest.py): the tiny run
+#: is trained once, not once per worker (`--dist loadgroup`)
+pytestmark = pytest.mark.xdist_group("tiny_trained_runs")
+
 SMALL = TINY_RUN_ARGV
 
 
