@@ -2,11 +2,16 @@
 PYTHON ?= python3.11
 VENV   := .venv
 PY     := $(VENV)/bin/python
-STAMP  := $(VENV)/.installed
+# Two steps: the packages (what ruff and mypy need), then the numba kernels compiled into their cache (what the
+# suite needs). `make test` starts ruff and mypy as soon as the packages are in: mypy (about 90 s of CPU with no
+# cache, as on a fresh clone) then runs beside the single-threaded kernel compilation (about 20 s) instead of
+# taking that share from the suite's two workers later.
+PACKAGES := $(VENV)/.packages
+STAMP    := $(VENV)/.installed
 
 .PHONY: install test test-all suite suite-all lint format type demo bench leaderboard leaderboard-quick clean
 
-$(STAMP): pyproject.toml
+$(PACKAGES): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	# torch pinned to the CPU wheel that ships on this machine (pip finds it there; uv does not look, and an
 	# unpinned torch pulls a CUDA build). uv comes with it: it installs the rest in parallel, about 1 min where pip
@@ -16,11 +21,14 @@ $(STAMP): pyproject.toml
 	$(VENV)/bin/uv pip install --quiet --python $(PY) -e ".[dev,bench,ray,human]" \
 		|| $(PY) -m pip install --quiet --no-compile -e ".[dev,bench,ray,human]"
 	# pip byte-compiles one file at a time; compileall does the same work on every core (test folders
-	# are left to compile on first import). Then the numba kernels compile once, into their cache,
-	# instead of once in each test worker. (Third-party sources that warn on compile, e.g. moviepy 1.0.3, are not ours.)
+	# are left to compile on first import). (Third-party sources that warn on compile, e.g. moviepy 1.0.3, are not ours.)
 	PYTHONWARNINGS=ignore::SyntaxWarning $(PY) -m compileall -q -j 0 -x '/(tests?|testing)/' $(VENV)/lib > /dev/null
+	@touch $@
+
+# The numba kernels compile once, into their cache, instead of once in each test worker.
+$(STAMP): $(PACKAGES)
 	OMP_NUM_THREADS=1 $(PY) -c "from sddc_gym import kernels; kernels.warmup()"
-	@touch $(STAMP)
+	@touch $@
 
 install: $(STAMP)
 
@@ -31,12 +39,15 @@ install: $(STAMP)
 # --dist loadgroup: tests are handed out one by one as workers free up (xdist's default "load"), except that the
 # tests marked @pytest.mark.xdist_group(NAME) run on one worker, so an expensive module fixture (the paper quick
 # run, the coarse proof record, a local Ray, the estimated constants) is built once rather than once per worker.
-PYTEST := OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadgroup -q
+# PYTHONDONTWRITEBYTECODE is cleared for the suite: with it set (some shells and containers set it), every xdist
+# worker rewrote the assertions of every test module and of the hypothesis package again on every run (about 10 s
+# of CPU per worker), and every training or solver subprocess compiled the project's modules again.
+PYTEST := PYTHONDONTWRITEBYTECODE= OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadgroup -q
 
-test: $(STAMP)
+test: $(PACKAGES)
 	@$(MAKE) --no-print-directory -j 3 --output-sync=line lint type suite
 
-test-all: $(STAMP)
+test-all: $(PACKAGES)
 	@$(MAKE) --no-print-directory -j 3 --output-sync=line lint type suite-all
 
 suite: $(STAMP)
@@ -45,15 +56,15 @@ suite: $(STAMP)
 suite-all: $(STAMP)
 	$(PYTEST) tests
 
-lint: $(STAMP)
+lint: $(PACKAGES)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
 
-format: $(STAMP)
+format: $(PACKAGES)
 	$(VENV)/bin/ruff format .
 	$(VENV)/bin/ruff check --fix .
 
-type: $(STAMP)
+type: $(PACKAGES)
 	$(VENV)/bin/mypy
 
 demo: $(STAMP)
