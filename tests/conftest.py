@@ -53,6 +53,10 @@ LONGEST_FIRST = (
     "tests/test_experiments.py::test_item_data",
     "tests/test_train_evaluate.py::test_train_two_seeds_in_parallel_then_evaluate",
     "tests/test_certificate_validated.py::",
+    # one xdist group (the session's tiny trained run and any_policy's evaluation, built once)
+    "tests/test_any_policy.py::",
+    "tests/test_no_code_from_data.py::",
+    "tests/test_run_integrity.py::",
     "tests/test_ray_backend.py::",
     "tests/test_kernels.py::test_interval_matches_pinocchio_networked_arm",
     "tests/test_ggp_memory.py::test_predicted_compile_memory_matches_a_measurement_within_2x",
