@@ -2,7 +2,8 @@
 
 Every ``SDDC-*`` id in Gymnasium's registry is accepted (importing :mod:`sddc_gym` registers them): the
 arm-forklift ids carry a certificate ``profile`` in their registry kwargs (``SDDC-ArmForklift-v0``: the
-default profile, ``SDDC-ArmForklift-Paper-v0``: ``paper``) and are the paper instance under it
+default profile, ``SDDC-ArmForklift-Emulation-v0``: ``proven-emulation``, ``SDDC-ArmForklift-Paper-v0``:
+``paper``) and are the paper instance under it
 (:func:`baselines.config.envs.make_instance`, so ``--T``, ``--norm`` and ``--constants`` apply); the factory
 ids carry a ``rung`` and are the shipped rung instance, whose ``T``, norm and constants are fixed.
 """
