@@ -1,7 +1,8 @@
 """Train the SB3 baselines on SDDC-ArmForklift-v0 (paper instance), one run per seed.
 
-The certificate profile (--profile, default proven: proven constants, next_state norm, bound level
-b = 0.125, T = 0.005 s; paper: the paper's constants, printed aggregated norm, T = 0.05 s) fixes
+The certificate profile (--profile, default proven: the lifted proof, next_state rows held to its
+kappa*(T) = 0.184, bound level b = 0.125, T = 0.015 s; proven-emulation: proven constants, next_state
+norm, b = 0.125, T = 0.005 s; paper: the paper's constants, printed aggregated norm, T = 0.05 s) fixes
 the instance ppo-certificate constrains; --T and --norm override its parts.
 
 Each run writes runs/<algo>/<seed>/: model.zip, config.yaml (resolved), monitor.csv,

@@ -44,10 +44,13 @@ def add_certificate_options(p: argparse.ArgumentParser, norm_help: str, obs_mode
         "--profile",
         choices=PROFILE_NAMES,
         default=DEFAULT_PROFILE,
-        help="certificate profile (default proven; paper: the paper's constants and printed norm)",
+        help="certificate profile (default proven: the lifted proof; proven-emulation: the emulation proof; paper: the paper's constants and printed norm)",
     )
     p.add_argument(
-        "--T", type=positive_float, default=None, help="transmission interval in seconds (default: the profile's, proven 0.005, paper 0.05)"
+        "--T",
+        type=positive_float,
+        default=None,
+        help="transmission interval in seconds (default: the profile's, proven 0.015, proven-emulation 0.005, paper 0.05)",
     )
     p.add_argument("--norm", choices=NORM_MODES, default=None, help=norm_help)
     p.add_argument("--obs-mode", choices=OBS_MODES, default="forklift", help=obs_mode_help)

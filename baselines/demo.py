@@ -1,8 +1,9 @@
 """``make demo``: the main job. Oracle, two PPO baselines, evaluation of everything.
 
-Under the certificate profile ``--profile`` (default ``proven``: proven constants, ``next_state``
-norm, ultimate bound ``E|x|_inf <= 0.125``, ``T = 0.005 s``; ``paper``: the paper's setting at
-``T = 0.05 s``):
+Under the certificate profile ``--profile`` (default ``proven``: the lifted proof, ``next_state`` rows
+held to its ``kappa*(T)``, ultimate bound ``E|x|_inf <= 0.125``, ``T = 0.015 s``; ``proven-emulation``:
+proven constants, ``next_state`` norm, the same bound level, ``T = 0.005 s``; ``paper``: the paper's
+setting at ``T = 0.05 s``):
 
 1. solve the co-design oracle on the paper instance and print it with its ultimate bound ``B``;
 2. train ``ppo`` (reward only) and ``ppo-certificate`` (certificate Lagrangian) briefly,
@@ -55,7 +56,7 @@ def plot_oracle_arm(result, paths: int, seed: int, path: Path, T: float = 0.005,
     :param paths: number of paths.
     :param seed: seed of the paths.
     :param path: PNG file.
-    :param T: transmission interval (s).
+    :param T: transmission interval (s); the caller passes the instance's (the default 0.005 is the former default's).
     :param r_safe: safe-set radius (dotted lines).
     """
     import matplotlib

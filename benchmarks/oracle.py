@@ -5,7 +5,7 @@ Methods, in the same run: our fast McCormick-LP B&B (``mccormick``), our GGP B&B
 nonconvex QCQP, ``solve(method="scip")`` through ``benchmarks/scip_reference.py``).
 
 Cases: the paper instance in the paper profile (printed ``aggregated`` norm, T = 0.02 ... 0.09),
-the paper instance in the proven profile (``next_state``, T = 0.005, bound level), and random
+the paper instance in the proven profile (``lifted``: the ``next_state`` rows, T = 0.015, bound level), and random
 instances with N = 3, 4, 5 in the ``aggregated`` and ``next_state`` norms (``--paper-mode`` adds the
 printed ``paper`` norm).
 

@@ -1,6 +1,7 @@
 # PPO + Lagrangian on the certificate kappa(pi, u) <= threshold (docs/certificate.md): kappa in the
-# instance's norm (next_state under the proven profile), threshold = the instance's right-hand side
-# (xi_F(T) tightened by the bound level), kappa computed in torch from the policy's own action
+# instance's norm (lifted under the default proven profile: the next_state rows; next_state under
+# proven-emulation), threshold = the instance's right-hand side (the lifted proof's kappa*(T), or
+# xi_F(T) tightened by the bound level), kappa computed in torch from the policy's own action
 # probabilities per forklift state.
 # Loss term: lam * g + (rho / 2) * max(g, 0)^2 with g = kappa - (threshold - cert_margin);
 # lam <- clip(lam + cert_lambda_lr * g, 0, cert_lambda_max) after every rollout.

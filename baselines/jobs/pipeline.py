@@ -299,7 +299,7 @@ def evaluate_all(
     :param batch: episodes simulated together.
     :param progress: show progress bars.
     :param constants: certificate constants, ``"default"`` (the profile's) or ``"estimated"``.
-    :param profile: certificate profile, ``"proven"`` (default) or ``"paper"``.
+    :param profile: certificate profile, ``"proven"`` (default), ``"proven-emulation"`` or ``"paper"``.
     :param norm: certificate norm (``None``: the profile's).
     :param backend: where the runs are scored, ``"process"`` or ``"ray"`` (see :func:`~baselines.jobs.ray_backend.run_tasks`).
     :param address: Ray cluster address (``None``: a local Ray); only with ``"ray"``.

@@ -90,7 +90,7 @@ class RunSpec:
     :param progress: show a progress bar.
     :param position: line of the progress bar (parallel runs).
     :param constants: certificate constants, ``"default"`` (the profile's) or ``"estimated"`` (see :func:`baselines.config.envs.make_instance`).
-    :param profile: certificate profile, ``"proven"`` (default) or ``"paper"``.
+    :param profile: certificate profile, ``"proven"`` (default), ``"proven-emulation"`` or ``"paper"``.
     :param norm: certificate norm (``None``: the profile's).
     :param resume: continue an unfinished run from its newest checkpoint.
     :param overwrite: replace an existing run.

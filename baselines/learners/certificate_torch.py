@@ -64,7 +64,7 @@ def kappa_torch(
     :param outage: ``theta[s][l]``, shape ``(N, L)``.
     :param forklift_policy: ``pi[s][a]``, shape ``(N, M)``.
     :param power_policy: ``u[s][l]``, shape ``(N, L)``.
-    :param norm: one of :data:`TORCH_NORMS` (default ``next_state``, the proven profile's).
+    :param norm: one of :data:`TORCH_NORMS` (default ``next_state``, the ``proven-emulation`` profile's; the default ``proven`` profile's ``lifted`` has the same rows).
     """
     return certificate_rows_torch(transitions, outage, forklift_policy, power_policy, norm).max()
 

@@ -1,8 +1,8 @@
 """``model-based``: estimate the forklift MDP and the outage from interaction, then solve the oracle on the pessimistic model.
 
 What it is told: the sizes ``(N, M, L)``, the discount ``alpha`` (SB3's ``gamma``) and the certificate's
-right-hand side (``T``, the safety constants, the norm ``next_state`` and the bound level: what the
-threshold is made of). What it sees: the env's per-step info like any agent (``forklift_state``,
+right-hand side (``T``, the safety constants, a norm with next-state rows, ``next_state`` or ``lifted``,
+and the bound level: what the threshold is made of). What it sees: the env's per-step info like any agent (``forklift_state``,
 ``forklift_action``, ``power_level``, ``next_forklift_state``, ``outage``, ``step_cost``; the training
 adapter's batched ``last_info``). It never reads the instance's ``P``, ``theta``, costs or ``D0``.
 
@@ -259,9 +259,9 @@ class ModelBasedCertified(StepCounting, PPO):
     :param n_levels: ``L``.
     :param threshold: the certificate's right-hand side.
     :param xi: ``xi_F(T)`` (logged).
-    :param norm: must be ``"next_state"``.
+    :param norm: a norm with next-state rows (``"next_state"``, or ``"lifted"``, the default profile's).
     :param obs_mode: must be ``"forklift"`` (the output is a forklift-state table).
-    :param T: transmission interval (part of the right-hand side).
+    :param T: transmission interval (part of the right-hand side; the default 0.005 is the former default's, callers pass the instance's).
     :param safety: the safety constants (part of the right-hand side).
     :param bound_level: the bound level (part of the right-hand side).
     :param r_safe: safe-set radius (carried into the oracle's instance).

@@ -2,7 +2,7 @@
 
 The learner never reads the instance's transitions or outage (nor its costs or ``D0``). It knows
 only the sizes ``(N, M, L)``, the certificate's right-hand side ``threshold`` and its norm
-(``next_state``, the ``proven`` profile's; the bound is derived for that norm only). After every
+(``next_state``, the ``proven-emulation`` profile's; the bound is derived for that norm only). After every
 rollout it adds the rollout's steps, read from the training env's per-step info
 (``forklift_state``, ``forklift_action``, ``power_level``, ``next_forklift_state``, ``outage``,
 ``step_cost``; the adapter's batched ``last_info``), to :class:`baselines.learners.model_estimate.ModelCounts`,
@@ -47,7 +47,7 @@ class PPOCertificateMF(StepCounting, PPOCertificate):
     :param n_levels: ``L``.
     :param threshold: the certificate's right-hand side.
     :param xi: ``xi_F(T)`` (logged).
-    :param norm: must be ``"next_state"``.
+    :param norm: a norm with next-state rows (``"next_state"``, or ``"lifted"``, the default profile's).
     :param cert_delta: level of the confidence statement, in ``(0, 1)``.
     :param cert_prior: pseudo-count of the point estimates.
     :param cert_anytime: split the level over sample counts (valid at the data-dependent final count).

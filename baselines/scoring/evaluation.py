@@ -6,7 +6,7 @@ initial states and the channel/forklift uniforms, drawn in a fixed order). Polic
 their actions from their own generators.
 
 Per episode the Monte Carlo cost is ``(1 - alpha) sum_k alpha^k (-r_k)`` over the episode
-(the env's horizon ``ceil(8 s / T)`` steps: 1600 at T = 0.005, 160 at T = 0.05; ``alpha^160`` is
+(the env's horizon ``ceil(8 s / T)`` steps: 534 at the default T = 0.015, 1600 at T = 0.005, 160 at T = 0.05; ``alpha^160`` is
 already negligible), i.e. the objective ``J`` of docs/model.md, section 5 estimated from ``s_0 ~ D0``.
 ``r_k`` is the env's reward, so an episode that diverges (terminates) includes the env's
 divergence penalty.
