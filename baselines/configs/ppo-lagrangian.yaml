@@ -3,7 +3,8 @@
 # Jc = mean undiscounted episode cost of the episodes finished in the last rollout;
 # surrogate advantage (adv_r - lambda adv_c) / (1 + lambda).
 # OmniSafe defaults: cost_limit 25, lagrangian_multiplier_init 0.001, lambda_lr 0.035, Adam.
-# cost_limit here is per 160-step episode (OmniSafe's 25 is per 1000-step episode).
+# cost_limit here is per episode: 534 steps at the default T = 0.015 s, 160 at the paper profile's
+# T = 0.05 s, where it was chosen (OmniSafe's 25 is per 1000-step episode).
 algo: ppo-lagrangian
 policy: MlpPolicy
 n_envs: 8
