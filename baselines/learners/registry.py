@@ -217,7 +217,7 @@ LEARNERS: dict[str, Learner] = {
         CertificateMFOptions,
         _model_free_kwargs,
         certificate=True,
-        norms=("next_state",),  # the pessimistic bound is derived for this norm only
+        norms=("next_state", "lifted"),  # the pessimistic bound is derived for the next_state rows (lifted's too)
         family="model-free certified",
     ),
     "model-based": Learner(
@@ -225,7 +225,7 @@ LEARNERS: dict[str, Learner] = {
         ModelBasedOptions,
         _model_based_kwargs,
         certificate=True,
-        norms=("next_state",),  # the pessimistic rows are derived for this norm only
+        norms=("next_state", "lifted"),  # the pessimistic rows are the next_state rows (lifted's too)
         family="model-based (certified)",
     ),
     "a2c": Learner("stable_baselines3:A2C", sb3_base="stable_baselines3:A2C"),
