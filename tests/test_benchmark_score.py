@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 from scipy.stats import binomtest
@@ -10,6 +12,8 @@ from baselines.scoring.aggregate import (
     add_scores,
     aggregate,
     headline_score,
+    iqm_of_resamples,
+    mean_of_resamples,
     performance_profile,
     stratified_bootstrap_ci,
     wilson_interval,
@@ -56,6 +60,35 @@ def test_bootstrap_is_stratified_and_covers_the_mean() -> None:
     # constant scores: the interval collapses
     c = stratified_bootstrap_ci(np.full((5, 2), 0.7), lambda m: float(m.mean()), reps=50)
     assert c.low == pytest.approx(0.7) and c.high == pytest.approx(0.7)
+
+
+def _loop_bootstrap_ci(scores: np.ndarray, statistic: Callable[[np.ndarray], float], reps: int, seed: int) -> tuple[float, float, float]:
+    """The per-resample loop :func:`stratified_bootstrap_ci` replaced (the reference: one draw and one call per resample)."""
+    rng = np.random.default_rng(seed)
+    runs, tasks = scores.shape
+    cols = np.arange(tasks)[None, :]
+    stats = np.empty(reps)
+    for b in range(reps):
+        idx = rng.integers(0, runs, size=(runs, tasks))
+        stats[b] = statistic(scores[idx, cols])
+    lo, hi = np.percentile(stats, [50 * (1 - 0.95), 50 * (1 + 0.95)])
+    return float(statistic(scores)), float(lo), float(hi)
+
+
+@pytest.mark.parametrize(("runs", "tasks", "seed"), [(1, 1, 0), (2, 1, 4), (3, 1, 1), (5, 1, 0), (7, 3, 2), (4, 9, 5), (10, 2, 11)])
+def test_vectorised_bootstrap_gives_the_numbers_of_the_per_resample_loop(runs: int, tasks: int, seed: int) -> None:
+    from rliable import metrics
+
+    rng = np.random.default_rng(100 + seed)
+    scores = rng.uniform(0, 1, (runs, tasks))
+    scores[rng.random((runs, tasks)) < 0.3] = 0.0  # ties, as zero scores give
+    for statistic, batched in ((metrics.aggregate_iqm, iqm_of_resamples), (metrics.aggregate_mean, mean_of_resamples)):
+        ref = _loop_bootstrap_ci(scores, statistic, 300, seed)
+        for got in (
+            stratified_bootstrap_ci(scores, statistic, 300, seed=seed, batched=batched),
+            stratified_bootstrap_ci(scores, statistic, 300, seed=seed),
+        ):
+            assert (got.value, got.low, got.high) == ref  # bit for bit, with and without the batched statistic
 
 
 def test_performance_profile_counts() -> None:

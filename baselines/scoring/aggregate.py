@@ -86,27 +86,55 @@ def headline_score(cost: float, oracle_cost: float | None, certified: bool, viol
     return float(oracle_cost / cost)
 
 
+def iqm_of_resamples(stack: np.ndarray) -> np.ndarray:
+    """:func:`rliable.metrics.aggregate_iqm` of each resample of a stack, in one call (the same numbers).
+
+    :param stack: ``(reps, runs, tasks)`` resamples.
+    :return: ``(reps,)`` interquartile means (25 % trimmed mean over all runs and tasks of each resample).
+    """
+    from scipy.stats import trim_mean
+
+    return np.asarray(trim_mean(stack.reshape(stack.shape[0], -1), proportiontocut=0.25, axis=1), dtype=float)
+
+
+def mean_of_resamples(stack: np.ndarray) -> np.ndarray:
+    """:func:`rliable.metrics.aggregate_mean` of each resample of a stack, in one call (the same numbers).
+
+    :param stack: ``(reps, runs, tasks)`` resamples.
+    :return: ``(reps,)`` means over tasks of the per-task means over runs.
+    """
+    return np.asarray(np.mean(np.mean(stack, axis=1), axis=1), dtype=float)
+
+
 def stratified_bootstrap_ci(
-    scores: np.ndarray, statistic: Callable[[np.ndarray], float], reps: int = BOOTSTRAP_REPS, confidence: float = 0.95, seed: int = 0
+    scores: np.ndarray,
+    statistic: Callable[[np.ndarray], float],
+    reps: int = BOOTSTRAP_REPS,
+    confidence: float = 0.95,
+    seed: int = 0,
+    batched: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> Interval:
     """Percentile interval of ``statistic`` under the stratified bootstrap (runs resampled within each task).
+
+    All resamples are drawn in one ``rng.integers`` call: numpy's generator gives the same stream as one call
+    per resample, so the intervals are those of the per-resample loop this replaced.
 
     :param scores: ``(runs, tasks)`` matrix.
     :param statistic: maps a ``(runs, tasks)`` matrix to a number (e.g. :func:`rliable.metrics.aggregate_iqm`).
     :param reps: bootstrap resamples.
     :param confidence: two-sided level.
     :param seed: seed of the resampling.
+    :param batched: ``statistic`` of every resample of a ``(reps, runs, tasks)`` stack at once, giving the same
+        numbers (e.g. :func:`iqm_of_resamples`); ``None``: ``statistic`` is called once per resample.
     """
     scores = np.asarray(scores, dtype=float)
     if scores.ndim != 2 or scores.shape[0] < 1 or scores.shape[1] < 1:
         raise ValueError(f"scores: must be a non-empty (runs, tasks) matrix, got shape {scores.shape}")
     rng = np.random.default_rng(seed)
     runs, tasks = scores.shape
-    cols = np.arange(tasks)[None, :]
-    stats = np.empty(reps)
-    for b in range(reps):
-        idx = rng.integers(0, runs, size=(runs, tasks))  # independent per task column: the strata
-        stats[b] = statistic(scores[idx, cols])
+    idx = rng.integers(0, runs, size=(reps, runs, tasks))  # independent per task column: the strata
+    stack = scores[idx, np.arange(tasks)]
+    stats = batched(stack) if batched is not None else np.array([statistic(m) for m in stack], dtype=float)
     lo, hi = np.percentile(stats, [50 * (1 - confidence), 50 * (1 + confidence)])
     return Interval(float(statistic(scores)), float(lo), float(hi))
 
@@ -138,8 +166,8 @@ def aggregate(groups: Mapping[str, np.ndarray], reps: int = BOOTSTRAP_REPS, seed
         out["learners"][name] = {
             "runs": int(s.shape[0]),
             "tasks": int(s.shape[1]),
-            "iqm": stratified_bootstrap_ci(s, metrics.aggregate_iqm, reps, seed=seed).to_dict(),
-            "mean": stratified_bootstrap_ci(s, metrics.aggregate_mean, reps, seed=seed).to_dict(),
+            "iqm": stratified_bootstrap_ci(s, metrics.aggregate_iqm, reps, seed=seed, batched=iqm_of_resamples).to_dict(),
+            "mean": stratified_bootstrap_ci(s, metrics.aggregate_mean, reps, seed=seed, batched=mean_of_resamples).to_dict(),
             "profile": performance_profile(s).tolist(),
         }
     names = list(groups)

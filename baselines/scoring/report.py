@@ -183,7 +183,7 @@ def curve_bands(summary: dict[str, Any], reps: int = 2000) -> dict[str, dict[str
     """
     from rliable import metrics
 
-    from .aggregate import stratified_bootstrap_ci
+    from .aggregate import mean_of_resamples, stratified_bootstrap_ci
 
     by_algo: dict[str, list[dict[str, Any]]] = {}
     for name, c in summary.get("learning_curves", {}).items():
@@ -196,7 +196,10 @@ def curve_bands(summary: dict[str, Any], reps: int = 2000) -> dict[str, dict[str
         vals = np.array([[dict(zip(c["timesteps"], c["cost_mean"]))[t] for t in steps] for c in cs])  # (seeds, steps)
         mean = vals.mean(axis=0)
         if len(cs) > 1:
-            cis = [stratified_bootstrap_ci(vals[:, j : j + 1], metrics.aggregate_mean, reps) for j in range(len(steps))]
+            cis = [
+                stratified_bootstrap_ci(vals[:, j : j + 1], metrics.aggregate_mean, reps, batched=mean_of_resamples)
+                for j in range(len(steps))
+            ]
             low, high, band = [ci.low for ci in cis], [ci.high for ci in cis], "bootstrap"
             iqm = [float(metrics.aggregate_iqm(vals[:, j : j + 1])) for j in range(len(steps))]
         else:
