@@ -203,8 +203,13 @@ def test_each_baseline_trains_saves_and_loads(algo: str, tmp_path) -> None:
         assert loaded.constraint_threshold == pytest.approx(inst.threshold) and loaded.norm == "lifted"
 
 
-def test_certificate_term_pushes_kappa_down() -> None:
-    """With the PPO learning signal off (zero advantages) the certificate term alone must lower kappa below the threshold."""
+def _certificate_term_only(timesteps: int) -> tuple[float, float, bool, float]:
+    """Train ``ppo-certificate`` from a violating policy with the PPO learning signal off (zero advantages, no value
+    or entropy terms), so the certificate term alone moves the policy.
+
+    :param timesteps: training steps (4 envs x 128 steps per rollout).
+    :return: ``(kappa before, kappa after, certified after, threshold)``.
+    """
     inst = make_instance()
     cfg = load_config("ppo-certificate").with_hyperparams(**TINY, learning_rate=3e-3).with_learner(cert_lambda_init=5.0)
     env = make_train_env(inst, 4, "forklift", seed=0)
@@ -214,7 +219,6 @@ def test_certificate_term_pushes_kappa_down() -> None:
         model.policy.action_net.bias[2:] = torch.tensor([4.0, -4.0])
     with torch.no_grad():
         k0 = float(model.certificate_value())
-    assert k0 > inst.threshold
     model.ent_coef = 0.0
     model.vf_coef = 0.0
     model.normalize_advantage = False
@@ -226,10 +230,24 @@ def test_certificate_term_pushes_kappa_down() -> None:
         return ok
 
     model.collect_rollouts = zero_adv  # type: ignore[method-assign]
-    model.learn(total_timesteps=8192)
+    model.learn(total_timesteps=timesteps)
     with torch.no_grad():
-        assert float(model.certificate_value()) < inst.threshold < k0
-    assert inst.is_certified(*policy_tables(model.policy, 2))
+        k1 = float(model.certificate_value())
+    return k0, k1, inst.is_certified(*policy_tables(model.policy, 2)), float(inst.threshold)
+
+
+@pytest.mark.slow  # 16 rollouts (26 s under load); the fast variant below checks the direction on 2
+def test_certificate_term_pushes_kappa_down() -> None:
+    """With the PPO learning signal off (zero advantages) the certificate term alone must lower kappa below the threshold."""
+    k0, k1, certified, threshold = _certificate_term_only(8192)
+    assert k1 < threshold < k0
+    assert certified
+
+
+def test_certificate_term_lowers_kappa_within_two_rollouts() -> None:
+    """The same, on 2 rollouts: from a violating policy the certificate term alone moves kappa down."""
+    k0, k1, _, threshold = _certificate_term_only(1024)
+    assert k0 > threshold and k1 < k0
 
 
 def test_full_mode_certificate_is_the_larger_of_discounted_and_uniform_buffer_kappas() -> None:

@@ -94,9 +94,9 @@ def enumerate_paper(inst, n_grid=31):
     [
         ("aggregated", 0.01, "slack"),
         ("aggregated", 0.03, "binding"),
-        # the three slowest (minutes under load); aggregated 0.03 / 0.08 and paper 0.005 check the same in `make test`
+        # the four slowest (minutes under load); aggregated 0.03 and paper 0.005 check the same in `make test`
         pytest.param("aggregated", 0.05, "binding", marks=pytest.mark.slow),
-        ("aggregated", 0.08, "binding"),
+        pytest.param("aggregated", 0.08, "binding", marks=pytest.mark.slow),
         ("paper", 0.005, "binding"),
         pytest.param("paper", 0.02, "binding", marks=pytest.mark.slow),
         pytest.param("paper", 0.05, "binding", marks=pytest.mark.slow),

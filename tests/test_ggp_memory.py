@@ -25,7 +25,7 @@ def status_kb(key):
     with open("/proc/self/status") as f:
         return next(int(line.split()[1]) for line in f if line.startswith(key))
 
-inst = random_instance(8, 3, 3, 0, norm="next_state")
+inst = random_instance({n}, 3, 3, 0, norm="next_state")
 import cvxpy  # imported (and any first-run JIT compilation done) before the peak is reset
 with open("/proc/self/clear_refs", "w") as f:
     f.write("5")  # resets VmHWM: the peak below is the compilation's, not the imports'
@@ -37,10 +37,12 @@ print((status_kb("VmHWM:") - base) / 1e6)
 
 
 @pytest.mark.skipif(not os.access("/proc/self/clear_refs", os.W_OK), reason="needs Linux /proc/self/clear_refs to reset the peak RSS")
-def test_predicted_compile_memory_matches_a_measurement_within_2x():
-    out = subprocess.run([sys.executable, "-c", MEASURE], capture_output=True, text=True, timeout=300, check=True)
+# 8 states in `make test-all` (38 s under load); 5 states (0.2 GB measured, about 5 s of CPU) checks the same in `make test`
+@pytest.mark.parametrize("n", [pytest.param(8, marks=pytest.mark.slow), 5])
+def test_predicted_compile_memory_matches_a_measurement_within_2x(n: int) -> None:
+    out = subprocess.run([sys.executable, "-c", MEASURE.format(n=n)], capture_output=True, text=True, timeout=300, check=True)
     measured_gb = float(out.stdout.strip().splitlines()[-1])
-    predicted = compile_memory_gb(random_instance(8, 3, 3, 0, norm="next_state"))
+    predicted = compile_memory_gb(random_instance(n, 3, 3, 0, norm="next_state"))
     assert 0.5 * measured_gb <= predicted <= 2.0 * measured_gb, (predicted, measured_gb)
 
 
