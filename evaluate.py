@@ -9,7 +9,8 @@ the measured late mean of |x|_inf (last 2 s of each 8 s episode), rate of episod
 violation, rate of divergence. The certificate profile (--profile, default proven) fixes the
 constants, norm, bound level and default T; at a T where nothing is certifiable there is no
 oracle and every policy is scored with certified false.
-Writes <out>/summary.json, summary.csv, costs.png and learning_curves.png (checkpoints).
+Writes <out>/summary.json, summary.csv, costs.png and learning_curves.png (checkpoints); --no-plots
+writes the two summaries only.
 A missing or empty --runs scores the references alone. An interrupted run is scored from its
 newest checkpoint; one whose writer was killed (manifest still running, lock of a process that is
 gone) is marked "interrupted (stale lock)".
@@ -121,6 +122,11 @@ def build_parser() -> argparse.ArgumentParser:
         "code: only for run folders you trust); default: rebuild each policy from its config.yaml, read weights only",
     )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bars")
+    p.add_argument(
+        "--no-plots",
+        action="store_true",
+        help="write summary.json and summary.csv only, no PNG figures (the same numbers; the figures take a few seconds)",
+    )
     p.set_defaults(profile=None)  # --env fixes the profile; --profile given beside it must agree
     return p
 
@@ -209,13 +215,15 @@ def main(argv: list[str] | None = None) -> int:
             trust_pickles=args.trust_pickles,
             env_id=ev.env_id,
             policies=policies,  # type: ignore[arg-type]
+            plots=not args.no_plots,
         )
     except ValueError as exc:
         fail(str(exc))
     for line in summary.get("problems", []):
         print(f"evaluate.py: {line}", file=sys.stderr)
     print_table(summary)
-    print(f"wrote {args.out}/summary.json, summary.csv, costs.png" + (", learning_curves.png" if summary["learning_curves"] else ""))
+    figures = "" if args.no_plots else ", costs.png" + (", learning_curves.png" if summary["learning_curves"] else "")
+    print(f"wrote {args.out}/summary.json, summary.csv{figures}")
     scored = {p["name"] for p in summary["policies"]}
     return 1 if any(spec.name not in scored for spec, _ in policies) else 0  # type: ignore[attr-defined]
 

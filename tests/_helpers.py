@@ -63,16 +63,17 @@ def two_seed_argv(algo: str, *extra: str) -> list[str]:
     return ["--algo", algo, "--seeds", "0", "1", "--workers", "2", *size, "--no-progress", "--profile", "paper", *extra]
 
 
-def evaluate_argv(runs: Path, out: Path, episodes: int, curve_episodes: int) -> list[str]:
+def evaluate_argv(runs: Path, out: Path, episodes: int, curve_episodes: int, plots: bool = False) -> list[str]:
     """``evaluate.py`` arguments scoring ``runs`` into ``out`` under the paper profile, without progress bars.
 
     :param runs: the train.py output root.
     :param out: the output folder.
     :param episodes: Monte Carlo episodes per policy.
     :param curve_episodes: episodes per checkpoint of the learning curves (0: none).
+    :param plots: draw the figures (default ``--no-plots``: a few seconds saved where a test reads only the numbers).
     """
     counts = ["--episodes", str(episodes), "--curve-episodes", str(curve_episodes)]
-    return ["--runs", str(runs), "--out", str(out), *counts, "--no-progress", "--profile", "paper"]
+    return ["--runs", str(runs), "--out", str(out), *counts, "--no-progress", *([] if plots else ["--no-plots"]), "--profile", "paper"]
 
 
 def wait_for_file(path: Path, proc: subprocess.Popen, poll: float, timeout: float = 120.0) -> None:

@@ -33,7 +33,7 @@ import evaluate  # noqa: E402
 pytestmark = pytest.mark.xdist_group("tiny_trained_runs")
 
 PAPER = "SDDC-ArmForklift-Paper-v0"
-EVAL = ["--episodes", "4", "--batch", "4", "--curve-episodes", "0", "--no-progress"]
+EVAL = ["--episodes", "4", "--batch", "4", "--curve-episodes", "0", "--no-progress", "--no-plots"]
 MODULE = "anypolicy_user_policies"
 POLICY_SOURCE = '''
 import numpy as np

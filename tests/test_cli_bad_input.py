@@ -17,7 +17,7 @@ import evaluate  # noqa: E402
 import train  # noqa: E402
 
 TINY = ["--algo", "ppo", "--timesteps", "64", "--n-envs", "2", "--no-progress", "--profile", "paper"]
-EVAL = ["--episodes", "4", "--curve-episodes", "0", "--no-progress", "--profile", "paper"]
+EVAL = ["--episodes", "4", "--curve-episodes", "0", "--no-progress", "--no-plots", "--profile", "paper"]
 
 
 def _one_error_line(capsys, prog: str, *needles: str) -> str:

@@ -106,7 +106,7 @@ def test_evaluate_scores_a_crafted_zip_from_its_weights_without_running_its_pick
         _vouch(run, z)
     out = tmp_path / "eval"
     argv = ["--runs", str(runs), "--out", str(out), "--episodes", "20", "--curve-episodes", "4", "--no-progress", "--profile", "paper"]
-    assert evaluate.main(argv) == 0
+    assert evaluate.main([*argv, "--no-plots"]) == 0
     assert not marker.exists()
     summary = json.loads((out / "summary.json").read_text())
     assert "ppo/0" in [p["name"] for p in summary["policies"]] and summary["learning_curves"]
@@ -119,7 +119,7 @@ def test_evaluate_refuses_weights_that_are_a_pickle_in_one_problem_line(runs, tm
     _vouch(run, run / "model.zip")
     out = tmp_path / "eval"
     argv = ["--runs", str(runs), "--out", str(out), "--episodes", "20", "--curve-episodes", "0", "--no-progress", "--profile", "paper"]
-    assert evaluate.main(argv) == 0
+    assert evaluate.main([*argv, "--no-plots"]) == 0
     assert not marker.exists()
     summary = json.loads((out / "summary.json").read_text())
     assert "ppo/0" not in [p["name"] for p in summary["policies"]]

@@ -94,7 +94,7 @@ def test_a_damaged_run_is_refused_by_resume_in_one_line_and_overwrite_replaces_i
 def test_evaluate_reports_a_damaged_run_as_a_problem_line_and_scores_it_not(run, tmp_path) -> None:
     _truncate_manifest(run)
     out = tmp_path / "eval"
-    argv = ["--runs", str(run.parent.parent), "--out", str(out), "--episodes", "20", "--curve-episodes", "0", "--no-progress"]
+    argv = ["--runs", str(run.parent.parent), "--out", str(out), "--episodes", "20", "--curve-episodes", "0", "--no-progress", "--no-plots"]
     assert evaluate.main([*argv, "--profile", "paper"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert "ppo/0" not in [p["name"] for p in summary["policies"]]

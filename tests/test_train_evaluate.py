@@ -170,7 +170,7 @@ def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
     assert not np.allclose(t0, t1)
 
     out = tmp_path / "eval"
-    assert evaluate.main(evaluate_argv(runs, out, 100, 20)) == 0
+    assert evaluate.main(evaluate_argv(runs, out, 100, 20, plots=True)) == 0
     summary = json.loads((out / "summary.json").read_text())
     by = {p["name"]: p for p in summary["policies"]}
     inst = make_instance(0.05, profile="paper")
@@ -183,7 +183,8 @@ def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
         assert abs(row["cost_mean"] - row["exact_cost"]) <= 3 * row["cost_ci95"]
     assert set(summary["learning_curves"]) == {"ppo-certificate/0", "ppo-certificate/1"}
     assert summary["learning_curves"]["ppo-certificate/0"]["timesteps"] == [0, 512, 1024]
-    assert (out / "learning_curves.png").stat().st_size > 0
+    for figure in ("costs.png", "learning_curves.png", "performance_profile.png"):  # every figure, drawn (the other tests pass --no-plots)
+        assert (out / figure).stat().st_size > 0
     # the benchmark block (docs/benchmark.md): both seeds aggregated, the score recomputed from the row
     learner = summary["benchmark"]["aggregate"]["learners"]["ppo-certificate"]
     scores = [by[f"ppo-certificate/{s}"]["score"] for s in (0, 1)]
@@ -224,8 +225,9 @@ def test_estimated_constants_option_builds_the_estimated_certificate(monkeypatch
 
 def test_evaluate_where_nothing_is_certifiable_scores_the_rest_uncertified(tmp_path) -> None:
     out = tmp_path / "eval"
+    argv = ["--runs", str(tmp_path / "none"), "--out", str(out), "--episodes", "20", "--T", "0.05", "--no-progress", "--no-plots"]
     with pytest.warns(UserWarning, match="certifies no policy"):
-        assert evaluate.main(["--runs", str(tmp_path / "none"), "--out", str(out), "--episodes", "20", "--T", "0.05", "--no-progress"]) == 0
+        assert evaluate.main(argv) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary) >= TOP_KEYS and summary["profile"] == "proven" and summary["norm"] == "lifted" and summary["T"] == 0.05
     assert (
@@ -238,6 +240,7 @@ def test_evaluate_where_nothing_is_certifiable_scores_the_rest_uncertified(tmp_p
     for p in summary["policies"]:
         assert set(p) >= SUMMARY_KEYS and p["certified"] is False and p["ex_bound"] is None and p["regret"] is None
         assert p["horizon"] == 160 and np.isfinite(p["ex_late"])
+    assert sorted(p.name for p in out.iterdir()) == ["summary.csv", "summary.json"]  # --no-plots: the two summaries only
 
 
 def test_score_under_the_proven_profile_gives_bound_and_late_error_over_the_last_2_s() -> None:

@@ -245,17 +245,20 @@ def summary_header(instance: CodesignInstance, refs: References, profile: str, c
     }
 
 
-def write_outputs(summary: dict[str, Any], out: Path) -> None:
+def write_outputs(summary: dict[str, Any], out: Path, plots: bool = True) -> None:
     """Write the final ``summary.json`` (with the scores and the learning curves' bands), ``summary.csv``, ``costs.png``
     and (with curves) ``learning_curves.png``.
 
     :param summary: the complete summary.
     :param out: output folder.
+    :param plots: draw the PNG figures (``False``: only ``summary.json`` and ``summary.csv``, the same numbers).
     """
     add_scores(summary)  # the headline score and its aggregate (docs/benchmark.md)
     summary["learning_curve_bands"] = curve_bands(summary)
     write_json(summary, out / "summary.json")
     write_csv(summary, out / "summary.csv")
+    if not plots:
+        return
     plot_performance_profile(summary, out / "performance_profile.png")
     plot_costs(summary, out / "costs.png")
     if summary["learning_curves"]:
@@ -281,6 +284,7 @@ def evaluate_all(
     trust_pickles: bool = False,
     env_id: str | None = None,
     policies: Sequence[tuple[PolicySpec, str]] = (),
+    plots: bool = True,
 ) -> dict[str, Any]:
     """Evaluate, write ``summary.json``, ``summary.csv``, ``costs.png`` and ``learning_curves.png``.
 
@@ -308,6 +312,7 @@ def evaluate_all(
         default each policy is rebuilt from its run's ``config.yaml`` and only its weights are read.
     :param env_id: the env scored on (:mod:`baselines.scoring.envs`; ``None``: the paper instance under ``profile``).
     :param policies: the resolved ``--policy`` inputs, ``(spec, obs mode)`` (:func:`~baselines.scoring.resolve.resolve_policy`).
+    :param plots: draw the PNG figures (``False``: ``summary.json`` and ``summary.csv`` only).
     :return: the summary object (``problems``: one line per run that could not be scored; ``complete``:
         false in the incremental ``summary.json`` written after every policy).
     """
@@ -352,5 +357,5 @@ def evaluate_all(
         on_done=writer.run_done,
     )
     summary = writer.summary(True)
-    write_outputs(summary, out)
+    write_outputs(summary, out, plots)
     return summary
