@@ -83,12 +83,23 @@ def test_a_live_lock_refuses_a_second_writer_and_a_stale_one_is_taken_over(tmp_p
     assert _manifest(out)["status"] == "done" and not (d / ".lock").exists()
 
 
+def _tiny_ppo_config(tmp: Path) -> list[str]:
+    """``--config`` of a ppo with 64-step rollouts per env (2 epochs, a 16x16 net): the real process's work is
+    mostly its start-up, not its training."""
+    cfg = yaml.safe_load((ROOT / "baselines" / "configs" / "ppo.yaml").read_text())
+    cfg["hyperparams"].update(n_steps=64, batch_size=64, n_epochs=2, policy_kwargs={"net_arch": [16, 16]})
+    path = tmp / "ppo_tiny.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return ["--config", str(path)]
+
+
 def test_sigint_saves_a_checkpoint_then_resume_appends_history_and_evaluate_scores_both(tmp_path) -> None:
     out = tmp_path / "runs"
-    argv = [sys.executable, str(ROOT / "train.py"), *_ppo(200000, 512), "--out", str(out)]
+    tiny = _tiny_ppo_config(tmp_path)
+    argv = [sys.executable, str(ROOT / "train.py"), *_ppo(200000, 128), *tiny, "--out", str(out)]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    ckpt = out / "ppo" / "0" / "checkpoints" / "model_512_steps.zip"
+    ckpt = out / "ppo" / "0" / "checkpoints" / "model_128_steps.zip"
     wait_for_file(ckpt, proc, poll=0.2)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=300)  # generous: a loaded 2-core machine ran this 3x slower
@@ -97,7 +108,7 @@ def test_sigint_saves_a_checkpoint_then_resume_appends_history_and_evaluate_scor
     d = out / "ppo" / "0"
     assert m["status"] == "interrupted" and not (d / "model.zip").exists() and not (d / ".lock").exists()
     steps = m["steps_done"]
-    assert steps >= 512 and (d / "checkpoints" / f"model_{steps}_steps.zip").is_file()
+    assert steps >= 128 and (d / "checkpoints" / f"model_{steps}_steps.zip").is_file()
     rows_before = len((d / "monitor.csv").read_text().splitlines())
 
     # evaluate scores the interrupted run from its newest checkpoint; a broken folder is reported in one line
@@ -115,8 +126,8 @@ def test_sigint_saves_a_checkpoint_then_resume_appends_history_and_evaluate_scor
     assert summary["complete"] and summary["problems"] == problems
 
     # resume to a target just past the checkpoint: monitor rows appended under one header, one TensorBoard run
-    target = steps + 1024
-    assert train.main([*_ppo(target, 512), "--out", str(out), "--resume"]) == 0
+    target = steps + 256
+    assert train.main([*_ppo(target, 128), *tiny, "--out", str(out), "--resume"]) == 0
     m = _manifest(out)
     assert m["status"] == "done" and m["steps_done"] >= target and m["resumed"] == 1 and (d / "model.zip").is_file()
     lines = (d / "monitor.csv").read_text().splitlines()
@@ -173,7 +184,7 @@ def test_a_sigkilled_run_is_reported_interrupted_and_scored_from_its_last_checkp
     )
     ev = tmp_path / "eval"
     args = ["--runs", str(out), "--out", str(ev), "--episodes", "4", "--curve-episodes", "0", "--no-progress", "--profile", "paper"]
-    assert evaluate.main(args) == 0
+    assert evaluate.main([*args, "--no-plots"]) == 0
     row = {p["name"]: p for p in json.loads((ev / "summary.json").read_text())["policies"]}["ppo/0"]
     assert row["status"] == "interrupted (stale lock)" and row["model"] == "model_512_steps.zip"
     # a lock written on another machine cannot be checked from here: treated as live (refused, shown running)
