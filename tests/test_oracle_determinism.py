@@ -9,6 +9,7 @@ import sys
 import time
 
 import numpy as np
+import pytest
 
 from sddc_gym.codesign import ggp, paper_instance, random_instance, solve
 from sddc_gym.codesign import mccormick as mc
@@ -20,8 +21,11 @@ def _fingerprint(r) -> tuple:
     return r.status, r.nodes, r.cost, r.lower_bound, digest
 
 
-def test_mccormick_result_ignores_a_non_binding_time_limit_and_the_load(monkeypatch):
-    inst = random_instance(4, 3, 3, 1, tightness=0.5, norm="next_state")
+# (4, 3, 3) seed 1 (185 nodes, about 2.4 s of CPU per solve, three solves and a busy core) in `make test-all`;
+# (3, 3, 3) seed 0 (53 nodes, about 0.5 s per solve) checks the same in `make test`
+@pytest.mark.parametrize("shape", [pytest.param((4, 3, 3, 1), marks=pytest.mark.slow), (3, 3, 3, 0)])
+def test_mccormick_result_ignores_a_non_binding_time_limit_and_the_load(monkeypatch, shape):
+    inst = random_instance(*shape, tightness=0.5, norm="next_state")
     obbt_iterations = []
     tighten = mc.McCormickModel.tighten_root
 
