@@ -80,7 +80,10 @@ def _root(inst, flow_rows):
     return out[0]
 
 
-@pytest.mark.parametrize("name,make", [c for c in CASES if c[0] != "rung16"])
+# rung 8 (8 s under load) in `make test-all`; the sparse and dense random instances check the same in `make test`
+@pytest.mark.parametrize(
+    "name,make", [pytest.param(*c, marks=pytest.mark.slow) if c[0] == "rung8" else c for c in CASES if c[0] != "rung16"]
+)
 def test_flow_root_bound_is_below_scip_optimum_and_no_weaker(name, make):
     inst = make()
     scip = solve(inst, method="scip", rel_gap=1e-6, time_limit=60)

@@ -69,7 +69,8 @@ def _root_bound(inst, products: str, flow_rows: bool = False) -> float:
     return out[0]
 
 
-@pytest.mark.parametrize("name,make", CASES)
+# rung 8 (two solves to optimality, 10 s under load) in `make test-all`; the two sparse random instances check the same in `make test`
+@pytest.mark.parametrize("name,make", [pytest.param(*c, marks=pytest.mark.slow) if c[0] == "rung8" else c for c in CASES])
 def test_sparse_root_bound_is_valid_tight_and_the_optimum_matches_scip(name, make):
     inst = make()
     scip = solve(inst, method="scip", rel_gap=1e-5, time_limit=60)
