@@ -78,7 +78,10 @@ def test_train_refuses_ppo_certificate_where_nothing_is_certifiable_in_one_line(
     err = capsys.readouterr().err.strip()
     T_max = certifiable(make_instance())[1]
     assert len(err.splitlines()) == 1 and "T = 0.05" in err and f"{T_max:.6g}" in err and "--T" in err
-    assert 0.005 < T_max < 0.05 and not certifiable(make_instance(T_max * 1.01))[0] and certifiable(make_instance(T_max * 0.99))[0]
+    # the lifted proof holds at its intervals only (0.01, 0.0125, 0.015 s): the largest is the default's
+    assert "holds at T in {0.01, 0.0125, 0.015} s only" in err
+    assert T_max == 0.015 and certifiable(make_instance(T_max))[0]
+    assert not certifiable(make_instance(T_max * 1.01))[0] and not certifiable(make_instance(T_max * 0.99))[0]
 
 
 @pytest.mark.parametrize("argv", [["--episodes", "1"], ["--T", "0"], ["--curve-episodes", "-3"], ["--obs-mode", "x"], ["--profile", "x"]])
@@ -244,9 +247,9 @@ def test_evaluate_where_nothing_is_certifiable_scores_the_rest_uncertified(tmp_p
 
 
 def test_score_under_the_proven_profile_gives_bound_and_late_error_over_the_last_2_s() -> None:
-    """Certified pair at T = 0.005: B from the certificate, E|x| late from the env stepped by hand."""
+    """Certified pair at the default T = 0.015: B from the certificate, E|x| late from the env stepped by hand."""
     inst = make_instance()
-    assert inst.T == 0.005 and inst.norm == "next_state"
+    assert inst.T == 0.015 and inst.norm == "lifted"
     pi = np.array([[1.0, 0.0], [0.0, 1.0]])  # stay in 0, go from 1: next-state outage 0.1 everywhere
     u = np.array([[0.0, 1.0], [0.0, 1.0]])
     n_eps = 6
@@ -254,18 +257,19 @@ def test_score_under_the_proven_profile_gives_bound_and_late_error_over_the_last
     a = inst.certificate.assess(inst.P, inst.theta, pi, u, inst.T)
     assert row.certified and a.certified and row.kappa == pytest.approx(0.1)
     assert row.ex_bound == pytest.approx(inst.bound(0.1)) and 0 < row.ex_bound <= inst.bound_level
-    assert row.extra["horizon"] == 1600
+    assert row.extra["horizon"] == 534  # ceil(8 / 0.015)
     # independent: the same seeded episodes (deterministic actions), mean |x|_inf over the last 400 steps
     from baselines.config.envs import make_vector_env
 
     venv = make_vector_env(inst, n_eps, "forklift")
     venv.reset(seed=4)
     late = np.zeros(n_eps)
-    for k in range(1600):
+    steps, last = 534, int(np.ceil(2.0 / 0.015))  # the late window: the last 2 s, ceil(133.3) = 134 steps
+    for k in range(steps):
         s = np.argmax(venv.observations()[:, :2], axis=1)
         _, _, _, info = venv.advance(np.stack([np.argmax(pi[s], axis=1), np.argmax(u[s], axis=1)], axis=1))
-        if k >= 1200:
-            late += np.abs(info["tracking_error"]).max(axis=1) / 400
+        if k >= steps - last:
+            late += np.abs(info["tracking_error"]).max(axis=1) / last
     assert row.ex_late == pytest.approx(late.mean(), rel=1e-12)
     assert row.ex_late_ci95 == pytest.approx(1.96 * late.std(ddof=1) / np.sqrt(n_eps), rel=1e-9)
 
@@ -275,7 +279,7 @@ def test_train_under_the_default_proven_profile_records_the_certificate(tmp_path
     assert train.main(["--algo", "ppo-certificate", "--timesteps", "512", "--n-envs", "2", "--out", str(runs), "--no-progress"]) == 0
     cfg = yaml.safe_load((runs / "ppo-certificate/0/config.yaml").read_text())
     inst = make_instance()
-    assert (cfg["profile"], cfg["norm"], cfg["T"], cfg["bound_level"]) == ("proven", "next_state", 0.005, 0.125)
+    assert (cfg["profile"], cfg["norm"], cfg["T"], cfg["bound_level"]) == ("proven", "lifted", 0.015, 0.125)
     assert cfg["threshold"] == pytest.approx(inst.threshold) and cfg["xi"] == pytest.approx(inst.xi)
     model = load_model("ppo-certificate", runs / "ppo-certificate/0/model.zip")
-    assert model.constraint_threshold == pytest.approx(inst.threshold) and model.norm == "next_state"
+    assert model.constraint_threshold == pytest.approx(inst.threshold) and model.norm == "lifted"

@@ -137,6 +137,11 @@ class CertificateNorm(CertificateForm):
         return True
 
     @property
+    def proven_intervals(self) -> tuple[float, ...] | None:
+        """The intervals the norm certifies at, if only finitely many (``None``: its threshold is a formula in ``T``)."""
+        return None
+
+    @property
     def lower_w(self) -> bool:
         """Whether the threshold uses the lower constant ``w_lower`` of ``W`` (the proof's) or ``w_bar`` (the paper's)."""
         return self.sound
@@ -387,7 +392,7 @@ class LiftedNorm(NextStateNorm):
         return None
 
     @property
-    def proven_intervals(self) -> tuple[float, ...]:
+    def proven_intervals(self) -> tuple[float, ...] | None:
         """The intervals a proof is shipped for."""
         return tuple(p.T for p in lifted_proofs())
 
