@@ -81,3 +81,15 @@ def test_solve_json_reports_the_profile_and_norm_used(capsys, tmp_path):
         prof = get_profile(name)
         assert got["profile"] == name and got["norm"] == prof.norm
         assert got["threshold"] == pytest.approx(prof.certificate.threshold(prof.T, 2), abs=1e-12)
+
+
+def test_lifted_file_at_an_interval_without_a_proof_says_which_intervals_are_proven(capsys, tmp_path):
+    """The default's norm certifies at its proof records' intervals only: an instance at T = 0.02 is infeasible, and says why."""
+    data = paper_instance().to_dict()
+    data["T"] = 0.02
+    data.pop("profile", None)  # the file as written: lifted norm, b = 0.125, T = 0.02
+    path = tmp_path / "lifted_T002.json"
+    path.write_text(json.dumps(data))
+    code, out, _ = _run(capsys, "solve", path)
+    assert code == 3 and out.count("\n") == 1
+    assert "T = 0.02" in out and "largest certifiable T is 0.015" in out and "holds at T in {0.01, 0.0125, 0.015} only" in out

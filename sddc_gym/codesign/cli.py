@@ -239,9 +239,11 @@ def _run(args: argparse.Namespace) -> int:
             if args.json:
                 print(json.dumps(_clean(out)))
             elif res.status == "infeasible":
+                proven = inst.certificate.form.proven_intervals  # a norm proven at finitely many T (lifted) says which
+                only = "" if proven is None else f" (the {inst.norm} proof holds at T in {{{', '.join(f'{t:g}' for t in proven)}}} only)"
                 print(
                     f"infeasible: no policy pair is certified at T = {inst.T:g} (least kappa {res.least_kappa:.6g} > threshold "
-                    f"{res.threshold:.6g}); the largest certifiable T is {res.largest_feasible_T:.6g}"
+                    f"{res.threshold:.6g}); the largest certifiable T is {res.largest_feasible_T:.6g}{only}"
                 )
             else:
                 _table(
