@@ -42,7 +42,7 @@ from ..files import read_json
 from ..model import CodesignInstance
 from .checkpoint import Checkpoint, ProgressPrinter, load_checkpoint
 from .separation import separation
-from .solver import SOLVE_METHODS, solve
+from .solver import SOLVE_METHODS, CodesignResult, solve
 
 
 class _Parser(argparse.ArgumentParser):
@@ -213,6 +213,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     return code
 
 
+def _infeasible_line(inst: CodesignInstance, res: CodesignResult) -> str:
+    """The one line of an infeasible solve; a norm proven at finitely many ``T`` (lifted) names them.
+
+    :param inst: the instance solved.
+    :param res: its result.
+    """
+    proven = inst.certificate.form.proven_intervals
+    only = "" if proven is None else f" (the {inst.norm} proof holds at T in {{{', '.join(f'{t:g}' for t in proven)}}} only)"
+    return (
+        f"infeasible: no policy pair is certified at T = {inst.T:g} (least kappa {res.least_kappa:.6g} > threshold "
+        f"{res.threshold:.6g}); the largest certifiable T is {res.largest_feasible_T:.6g}{only}"
+    )
+
+
 def _run(args: argparse.Namespace) -> int:
     """The command's work; returns the exit code (ValueError -> 2 with one line)."""
     try:
@@ -239,12 +253,7 @@ def _run(args: argparse.Namespace) -> int:
             if args.json:
                 print(json.dumps(_clean(out)))
             elif res.status == "infeasible":
-                proven = inst.certificate.form.proven_intervals  # a norm proven at finitely many T (lifted) says which
-                only = "" if proven is None else f" (the {inst.norm} proof holds at T in {{{', '.join(f'{t:g}' for t in proven)}}} only)"
-                print(
-                    f"infeasible: no policy pair is certified at T = {inst.T:g} (least kappa {res.least_kappa:.6g} > threshold "
-                    f"{res.threshold:.6g}); the largest certifiable T is {res.largest_feasible_T:.6g}{only}"
-                )
+                print(_infeasible_line(inst, res))
             else:
                 _table(
                     f"co-design ({res.method}, profile {inst.profile or '-'}, norm {inst.norm}, T = {inst.T:g})",
