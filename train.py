@@ -41,13 +41,9 @@ import argparse
 import sys
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from baselines.cli import OneLineParser, add_certificate_options, certificate_choice, check_writable, die, positive_int, seed_int
 from baselines.learners.registry import ALGOS
-
-if TYPE_CHECKING:
-    from sddc_gym.model import CodesignInstance
 
 #: ``fail(message)``: print one ``train.py: error: message`` line (the message names the flag) and exit 2.
 fail = partial(die, "train.py")
@@ -99,15 +95,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _proven_only(instance: CodesignInstance) -> str:
-    """``" (the ... proof holds at T in {...} s only)"`` for a norm proven at finitely many intervals (lifted), else ``""``.
-
-    :param instance: the co-design instance.
-    """
-    intervals = instance.certificate.form.proven_intervals
-    return "" if intervals is None else f" (the {instance.norm} proof holds at T in {{{', '.join(f'{t:g}' for t in intervals)}}} s only)"
-
-
 def main(argv: list[str] | None = None) -> int:
     """Parse, validate (exit 2 with one line on bad input) and train."""
     parser = build_parser()
@@ -145,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
             fail(
                 f"--T: the {args.profile} certificate ({instance.norm} norm) certifies no policy at T = {instance.T:g} s "
                 f"(threshold {instance.threshold:.4f} < least kappa {least_kappa(instance)[0]:.4f}); the largest certifiable T is {T_max:.6g} s"
-                + _proven_only(instance)
+                + instance.certificate.form.intervals_note()
             )
     try:
         check_hyperparams(args.algo, cfg, instance, args.obs_mode)

@@ -92,4 +92,4 @@ def test_lifted_file_at_an_interval_without_a_proof_says_which_intervals_are_pro
     path.write_text(json.dumps(data))
     code, out, _ = _run(capsys, "solve", path)
     assert code == 3 and out.count("\n") == 1
-    assert "T = 0.02" in out and "largest certifiable T is 0.015" in out and "holds at T in {0.01, 0.0125, 0.015} only" in out
+    assert "T = 0.02" in out and "largest certifiable T is 0.015" in out and "holds at T in {0.01, 0.0125, 0.015} s only" in out

@@ -141,6 +141,14 @@ class CertificateNorm(CertificateForm):
         """The intervals the norm certifies at, if only finitely many (``None``: its threshold is a formula in ``T``)."""
         return None
 
+    def intervals_note(self) -> str:
+        """``" (the <name> proof holds at T in {...} s only)"`` for a norm proven at finitely many intervals, else ``""``.
+
+        For the one-line refusals of the CLIs: "the largest certifiable T" alone would suggest smaller ones work.
+        """
+        proven = self.proven_intervals
+        return "" if proven is None else f" (the {self.name} proof holds at T in {{{', '.join(f'{t:g}' for t in proven)}}} s only)"
+
     @property
     def lower_w(self) -> bool:
         """Whether the threshold uses the lower constant ``w_lower`` of ``W`` (the proof's) or ``w_bar`` (the paper's)."""

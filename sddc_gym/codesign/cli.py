@@ -214,16 +214,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _infeasible_line(inst: CodesignInstance, res: CodesignResult) -> str:
-    """The one line of an infeasible solve; a norm proven at finitely many ``T`` (lifted) names them.
+    """The one line of an infeasible solve (a norm proven at finitely many ``T`` names them).
 
     :param inst: the instance solved.
     :param res: its result.
     """
-    proven = inst.certificate.form.proven_intervals
-    only = "" if proven is None else f" (the {inst.norm} proof holds at T in {{{', '.join(f'{t:g}' for t in proven)}}} only)"
     return (
         f"infeasible: no policy pair is certified at T = {inst.T:g} (least kappa {res.least_kappa:.6g} > threshold "
-        f"{res.threshold:.6g}); the largest certifiable T is {res.largest_feasible_T:.6g}{only}"
+        f"{res.threshold:.6g}); the largest certifiable T is {res.largest_feasible_T:.6g}{inst.certificate.form.intervals_note()}"
     )
 
 
