@@ -4,7 +4,7 @@ Grid: every entry of ``baselines.learners.registry.LEARNERS`` (a new learner is 
 changes) x ``--instances`` (default: ``SDDC-ArmForklift-v0``, the paper instance under the default certificate,
 and ``SDDC-Factory-N{2,4,...,64}-v0``) x ``--seeds`` (default 0..4). A learner whose registry entry excludes an
 instance's certificate norm is left out of that instance, with one line. Each cell trains one run with
-``baselines.jobs.training.train_run`` (the config's ``n_timesteps``, or ``--timesteps``; obs mode forklift) and
+``baselines.jobs.training.train_run`` (``--timesteps``, default :data:`BUDGET`; obs mode forklift) and
 scores it with ``baselines.scoring.evaluation.score`` on ``--episodes`` seeded episodes (the same episodes for
 every learner), against the oracle of the instance (``sddc_gym.codesign.solve``, once per instance, cached in
 ``<out>/oracle/<instance>.json`` with the oracle's own violation rate on the same episodes). Score, regret and
@@ -72,6 +72,10 @@ ROW_FIELDS = ("learner", "family", "instance", "seeds", "score_iqm", "score_ci",
               "violation_rate", "violation_ci", "certified_fraction", "env_steps")  # fmt: skip
 #: The smoke run: the first learner, the paper instance and rung 2, 2 seeds, 256 steps, 20 episodes.
 QUICK: dict[str, Any] = {"instances": (PAPER_ID, "SDDC-Factory-N2-v0"), "seeds": (0, 1), "timesteps": 256, "episodes": 20, "reps": 200}
+#: The published budget: 20 480 training steps per cell (ten 2048-step PPO rollouts, a third of the learner configs'
+#: 60 000) and 500 scored episodes, so the grid of every learner x 7 instances x 5 seeds fits in about 2 h on 2 cores
+#: (docs/leaderboard.md, "Cost"). A fixed sample budget also ranks how fast each family learns, not only where it ends.
+BUDGET: dict[str, int] = {"timesteps": 20480, "episodes": 500}
 #: Bootstrap resamples of the published intervals (``baselines.scoring.aggregate``'s).
 BOOTSTRAP_REPS = 2000
 SUBMITTED = "submitted"
@@ -256,11 +260,11 @@ def load_trained(cell: Cell, run_dir: Path, instance: Any) -> Any:
     import yaml
 
     from baselines.learners.registry import load_policy, run_baseline_config
-    from baselines.scoring.evaluation import SB3Scorable
+    from baselines.scoring.adapters import trained_scorable
 
     run_config = yaml.safe_load((run_dir / "config.yaml").read_text())
     model = load_policy(cell.learner, run_dir / "model.zip", run_baseline_config(cell.learner, run_config), instance, "forklift")
-    return SB3Scorable(f"{cell.learner}/{cell.seed}", model, instance.n_states, "forklift")
+    return trained_scorable(f"{cell.learner}/{cell.seed}", model, instance, "forklift")
 
 
 def resolve_submission(name: str, spec: str, env_id: str, force: bool = False, trust_pickles: bool = False) -> tuple[Any, str]:
@@ -476,7 +480,7 @@ def markdown(rows: list[dict[str, Any]], agg: dict[str, Any] | None, cells: list
     """
     t, s = meta["time"], meta["settings"]
     lines = ["# Leaderboard", "", f"Produced by `{meta['command']}` ({len(cells)} cells on disk). Settings: "
-             f"{s['timesteps'] or 'the config'}'s training steps per cell, {s['episodes']} evaluation episodes (seed {s['eval_seed']}).",
+             f"{s['timesteps'] or 'the config n_timesteps of'} training steps per cell, {s['episodes']} evaluation episodes (seed {s['eval_seed']}).",
              "", f"Measured: this invocation {t['wall_s']:.1f} s wall; the cells' own work {t['cells_wall_s']:.1f} s wall, "
              f"{t['cells_cpu_s']:.1f} s CPU in total (summed over cells, across resumed invocations); oracles {t['oracle_cpu_s']:.1f} s CPU.",
              "", "Score `J*/J_pi` if admissible else 0, regret `(J_pi - J*)/J*` (docs/benchmark.md): IQM over seeds with the stratified "
@@ -538,8 +542,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--learners", nargs="+", choices=ALGOS, default=None, help="learners (default: every registry entry; --quick: ppo)")
     p.add_argument("--instances", nargs="+", default=None, help=f"env ids (default: {' '.join(INSTANCES)})")
     p.add_argument("--seeds", type=int, nargs="+", default=None, help="training seeds (default 0 1 2 3 4; --quick: 0 1)")
-    p.add_argument("--timesteps", type=int, default=None, help="training steps per cell (default: each learner config's n_timesteps)")
-    p.add_argument("--episodes", type=int, default=None, help="evaluation episodes per cell (default 1000; --quick: 20)")
+    p.add_argument("--timesteps", type=int, default=None, help=f"training steps per cell (default {BUDGET['timesteps']}; --quick: 256)")
+    p.add_argument("--episodes", type=int, default=None, help=f"evaluation episodes per cell (default {BUDGET['episodes']}; --quick: 20)")
     p.add_argument("--eval-seed", type=int, default=0, help="base seed of the evaluation episodes (default 0)")
     p.add_argument("--batch", type=int, default=1000, help="episodes simulated together (default 1000)")
     p.add_argument("--reps", type=int, default=None, help="bootstrap resamples of the intervals (default 2000; --quick: 200)")
@@ -565,8 +569,8 @@ def check_args(args: argparse.Namespace) -> dict[str, Any]:
     args.learners = args.learners or (["ppo"] if args.quick else None)
     args.instances = args.instances or list(QUICK["instances"] if args.quick else INSTANCES)
     args.seeds = args.seeds if args.seeds is not None else list(QUICK["seeds"] if args.quick else range(5))
-    args.timesteps = args.timesteps if args.timesteps is not None else (QUICK["timesteps"] if args.quick else None)
-    args.episodes = args.episodes if args.episodes is not None else (QUICK["episodes"] if args.quick else 1000)
+    args.timesteps = args.timesteps if args.timesteps is not None else (QUICK if args.quick else BUDGET)["timesteps"]
+    args.episodes = args.episodes if args.episodes is not None else (QUICK if args.quick else BUDGET)["episodes"]
     args.reps = args.reps if args.reps is not None else (QUICK["reps"] if args.quick else BOOTSTRAP_REPS)
     args.out = args.out or Path("results/leaderboard-quick" if args.quick else "results/leaderboard")
     args.docs = args.docs or (args.out if args.quick else Path("docs"))

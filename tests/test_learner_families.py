@@ -84,6 +84,27 @@ SMALL = {
 }
 
 
+def _check_recurrent_scoring(model: object, inst: object) -> None:
+    """A recurrent run is scored with its LSTM state carried through the episode, and is not certifiable."""
+    from baselines.scoring.adapters import RECURRENT_REASON, PredictScorable, trained_scorable
+    from baselines.scoring.evaluation import score
+
+    scorable = trained_scorable("r", model, inst, "forklift")  # type: ignore[arg-type]
+    assert isinstance(scorable, PredictScorable) and scorable.exact_tables() is None
+    obs = np.eye(2, dtype=np.float32)[[0, 1, 1, 0]]
+    scorable.reset(1)
+    got = [scorable.probabilities(o[None])[0].argmax(axis=1)[0] for o in obs]
+    state, start, want = None, np.ones(1, dtype=bool), []  # the same chain by hand: state in, state out
+    for o in obs:
+        act, state = model.predict(o[None], state=state, episode_start=start, deterministic=True)  # type: ignore[attr-defined]
+        start = np.zeros(1, dtype=bool)
+        want.append(int(np.asarray(act).reshape(-1)[0]))
+    assert got == want
+    row = score(scorable, inst, None, "forklift", 4, 0, 4).to_dict()  # type: ignore[arg-type]
+    assert row["exact_cost"] is None and row["certifiable"] is False and row["cert_reason"] == RECURRENT_REASON
+    assert np.isfinite(row["cost_mean"]) and row["certified"] is False
+
+
 @pytest.mark.parametrize("algo", NEW)
 def test_train_py_smoke(algo: str, tmp_path: Path) -> None:
     raw = yaml.safe_load((ROOT / "baselines" / "configs" / f"{algo}.yaml").read_text())
@@ -95,11 +116,12 @@ def test_train_py_smoke(algo: str, tmp_path: Path) -> None:
     run = tmp_path / "runs" / algo / "0"
     manifest = read_manifest(run)
     assert manifest is not None and manifest["status"] == "done" and manifest["steps_done"] >= 256
-    if algo == "recurrent-ppo":  # its policy needs LSTM states: not a stationary table
-        return
     inst = make_instance()
     config = run_baseline_config(algo, yaml.safe_load((run / "config.yaml").read_text()))
     model = load_policy(algo, run / "model.zip", config, inst, "forklift")
+    if algo == "recurrent-ppo":  # its policy needs LSTM states: scored through predict, never a stationary table
+        _check_recurrent_scoring(model, inst)
+        return
     tables = SB3Scorable(algo, model, inst.n_states, "forklift").exact_tables()
     assert tables is not None
     pi, u = tables

@@ -166,6 +166,25 @@ class PredictScorable:
         return None
 
 
+def trained_scorable(name: str, model: Any, instance: CodesignInstance, obs_mode: str) -> Any:
+    """The scorable of a model loaded from a ``train.py`` run (or a leaderboard cell).
+
+    A memoryless policy is scored on its action probabilities (:class:`SB3Scorable`); a recurrent one
+    (``recurrent-ppo``) acts through ``predict`` with its LSTM state carried along each episode and cleared at
+    every episode start (:class:`PredictScorable`), since its distribution at an observation alone is undefined.
+
+    :param name: report label.
+    :param model: the loaded SB3 model.
+    :param instance: the instance it is scored on.
+    :param obs_mode: the obs mode it was trained in.
+    """
+    from sb3_contrib import RecurrentPPO
+
+    if isinstance(model, RecurrentPPO):
+        return PredictScorable(name, model, instance, obs_mode, recurrent=True)
+    return SB3Scorable(name, model, instance.n_states, obs_mode)
+
+
 def check_action(action: Any, m: int, lv: int) -> tuple[int, int]:
     """``(a, l)`` from a callable's return value, or a one-line ``ValueError``.
 

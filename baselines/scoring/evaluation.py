@@ -1,9 +1,8 @@
 """Score policies on common seeded episodes: Monte Carlo ``J``, exact ``J``, regret, certificate.
 
-Episodes: the native vector env, ``batch`` episodes at a time, batch ``b`` reset with seed
-``seed + b``; every policy sees the same seeds (common random numbers for the env's draws:
-initial states and the channel/forklift uniforms, drawn in a fixed order). Policies sample
-their actions from their own generators.
+Episodes: the native vector env, ``batch`` episodes at a time, batch ``b`` reset with seed ``seed + b``; every policy
+sees the same seeds (common random numbers for the env's draws: initial states and the channel/forklift uniforms,
+drawn in a fixed order). Policies sample their actions from their own generators.
 
 Per episode the Monte Carlo cost is ``(1 - alpha) sum_k alpha^k (-r_k)`` over the episode
 (the env's horizon ``ceil(8 s / T)`` steps: 534 at the default T = 0.015, 1600 at T = 0.005, 160 at T = 0.05; ``alpha^160`` is
@@ -21,7 +20,7 @@ and power-level probabilities averaged over the visited observations with weight
 ``alpha^k`` (the discounted occupation, so it matches the part of the episode ``J``
 measures); probabilities rather than sampled actions, which removes the sampling noise.
 The undiscounted marginal (weight 1 per step) is computed too, and reported. Policies that are
-stationary in the forklift state (the references; SB3 models in obs mode ``"forklift"``) are
+stationary in the forklift state (the references; memoryless SB3 models in obs mode ``"forklift"``) are
 certified from their exact tables, and get an exact ``J``. A policy that sees more than the
 forklift state is **not** certified from its marginals (the proof does not cover them, see
 :mod:`.contexts`): it is certified at the worst of its finitely many contexts if it declares them
@@ -540,6 +539,7 @@ def score_run_job(job: RunJob) -> dict[str, Any]:
     :return: ``{"row": dict | None, "curve": dict | None, "problems": [lines]}`` (``row`` is ``None`` if the model cannot be loaded).
     """
     from ..learners.registry import load_policy, run_baseline_config
+    from .adapters import trained_scorable
     from .envs import env_instance
 
     instance = env_instance(job.env_id, job.T, job.constants, job.profile, job.norm)
@@ -566,7 +566,7 @@ def score_run_job(job: RunJob) -> dict[str, Any]:
         problems.append(f"{job.name}: skipped, {mismatch}")
         return {"row": None, "curve": None, "problems": problems}
     row = score(
-        SB3Scorable(job.name, model, instance.n_states, job.obs_mode),
+        trained_scorable(job.name, model, instance, job.obs_mode),
         instance,
         job.oracle_cost,
         job.obs_mode,
@@ -585,7 +585,7 @@ def score_run_job(job: RunJob) -> dict[str, Any]:
                 problems.append(f"{job.name}: checkpoint {Path(path).name} skipped ({type(exc).__name__})")
                 continue
             m, h = monte_carlo_cost(
-                SB3Scorable(job.name, ckpt_model, instance.n_states, job.obs_mode),
+                trained_scorable(job.name, ckpt_model, instance, job.obs_mode),
                 instance,
                 job.obs_mode,
                 job.curve_episodes,
