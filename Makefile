@@ -7,6 +7,9 @@ PY     := $(VENV)/bin/python
 # cache, as on a fresh clone) then runs beside the single-threaded kernel compilation (about 20 s) instead of
 # taking that share from the suite's two workers later.
 PACKAGES := $(VENV)/.packages
+# Bytecode is written for every command here, even where the shell sets PYTHONDONTWRITEBYTECODE (some shells and
+# containers do): each module then compiles once, on its first import, not again in every process.
+unexport PYTHONDONTWRITEBYTECODE
 STAMP    := $(VENV)/.installed
 
 .PHONY: install test test-all suite suite-all lint format type demo bench leaderboard leaderboard-quick clean
@@ -20,9 +23,9 @@ $(PACKAGES): pyproject.toml
 	$(PY) -m pip install --quiet --no-compile "torch==2.13.0" "uv==0.13.15"
 	$(VENV)/bin/uv pip install --quiet --python $(PY) -e ".[dev,bench,ray,human]" \
 		|| $(PY) -m pip install --quiet --no-compile -e ".[dev,bench,ray,human]"
-	# pip byte-compiles one file at a time; compileall does the same work on every core (test folders
-	# are left to compile on first import). (Third-party sources that warn on compile, e.g. moviepy 1.0.3, are not ours.)
-	PYTHONWARNINGS=ignore::SyntaxWarning $(PY) -m compileall -q -j 0 -x '/(tests?|testing)/' $(VENV)/lib > /dev/null
+	# No byte-compiling of the whole venv: each module compiles on its first import (bytecode is written, see
+	# `unexport` above), so only what runs is compiled. Compiling all of site-packages (torch, ray, ...) took
+	# 130 s of CPU at install; the modules the suite and the demo import cost about 23 s the first time.
 	@touch $@
 
 # The numba kernels compile once, into their cache, instead of once in each test worker.
@@ -39,10 +42,10 @@ install: $(STAMP)
 # --dist loadgroup: tests are handed out one by one as workers free up (xdist's default "load"), except that the
 # tests marked @pytest.mark.xdist_group(NAME) run on one worker, so an expensive module fixture (the paper quick
 # run, the coarse proof record, a local Ray, the estimated constants) is built once rather than once per worker.
-# PYTHONDONTWRITEBYTECODE is cleared for the suite: with it set (some shells and containers set it), every xdist
-# worker rewrote the assertions of every test module and of the hypothesis package again on every run (about 10 s
-# of CPU per worker), and every training or solver subprocess compiled the project's modules again.
-PYTEST := PYTHONDONTWRITEBYTECODE= OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadgroup -q
+# With PYTHONDONTWRITEBYTECODE set (unexported above), every xdist worker rewrote the assertions of every test
+# module and of the hypothesis package again on every run (about 10 s of CPU per worker), and every training or
+# solver subprocess compiled the project's modules again.
+PYTEST := OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadgroup -q
 
 test: $(PACKAGES)
 	@$(MAKE) --no-print-directory -j 3 --output-sync=line lint type suite
