@@ -76,6 +76,9 @@ QUICK: dict[str, Any] = {"instances": (PAPER_ID, "SDDC-Factory-N2-v0"), "seeds":
 #: 60 000) and 500 scored episodes, so the grid of every learner x 7 instances x 5 seeds fits in about 2 h on 2 cores
 #: (docs/leaderboard.md, "Cost"). A fixed sample budget also ranks how fast each family learns, not only where it ends.
 BUDGET: dict[str, int] = {"timesteps": 20480, "episodes": 500}
+#: Training steps between two checkpoints of a cell's run: the learning curves of ``benchmarks/sample_complexity.py``
+#: (steps to within 5 % and 1 % of ``J*``) are read off these, one point per PPO rollout.
+CHECKPOINT_EVERY = 2048
 #: Bootstrap resamples of the published intervals (``baselines.scoring.aggregate``'s).
 BOOTSTRAP_REPS = 2000
 SUBMITTED = "submitted"
@@ -233,7 +236,8 @@ def train_cell(cell: Cell) -> tuple[Path, int]:
     from baselines.jobs.training import RunSpec, check_run_dir, train_run
 
     spec = RunSpec(algo=cell.learner, seed=cell.seed, out=str(Path(cell.out) / "runs" / cell.instance), timesteps=cell.timesteps,
-                   config_path=cell.config_path, progress=cell.progress, **instance_kwargs(cell.instance))  # fmt: skip
+                   checkpoint_freq=CHECKPOINT_EVERY, config_path=cell.config_path, progress=cell.progress,
+                   **instance_kwargs(cell.instance))  # fmt: skip
     run_dir = spec.run_dir
     if run_dir.exists():
         manifest = read_manifest(run_dir)
