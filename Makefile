@@ -12,7 +12,7 @@ PACKAGES := $(VENV)/.packages
 unexport PYTHONDONTWRITEBYTECODE
 STAMP    := $(VENV)/.installed
 
-.PHONY: install test test-all suite suite-all lint format type demo bench leaderboard leaderboard-quick clean
+.PHONY: install test test-all suite suite-all lint format type demo bench leaderboard leaderboard-quick sample-complexity clean
 
 $(PACKAGES): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -86,6 +86,10 @@ leaderboard: $(STAMP)
 
 leaderboard-quick: $(STAMP)
 	OMP_NUM_THREADS=1 $(PY) benchmarks/leaderboard.py --quick
+
+# Steps to within 5 % / 1 % of J* per learner, read off the leaderboard runs' checkpoints (docs/sample_complexity.md).
+sample-complexity: $(STAMP)
+	OMP_NUM_THREADS=1 $(PY) benchmarks/sample_complexity.py
 
 clean:
 	rm -rf $(VENV) results runs .pytest_cache

@@ -390,7 +390,7 @@ def iqm_ci(values: Sequence[float], reps: int, seed: int = 0) -> tuple[float, li
     return float(trim_mean(x, 0.25)), [float(lo), float(hi)]
 
 
-def _order(cells: list[dict[str, Any]]) -> tuple[list[str], list[str]]:
+def ordering(cells: list[dict[str, Any]]) -> tuple[list[str], list[str]]:
     """Learners (registry order, then submissions by name) and instances (default order, then others)."""
     from baselines.learners.registry import ALGOS
 
@@ -409,7 +409,7 @@ def leaderboard_rows(cells: list[dict[str, Any]], reps: int = BOOTSTRAP_REPS) ->
     from baselines.scoring.aggregate import wilson_interval
 
     ok = [c for c in cells if c.get("status") == "ok"]
-    learners, instances = _order(ok)
+    learners, instances = ordering(ok)
     rows = []
     for name in learners:
         for inst in instances:
@@ -439,7 +439,7 @@ def overall(cells: list[dict[str, Any]], reps: int = BOOTSTRAP_REPS) -> dict[str
     from baselines.scoring.aggregate import aggregate
 
     ok = [c for c in cells if c.get("status") == "ok"]
-    learners, instances = _order(ok)
+    learners, instances = ordering(ok)
     common = [i for i in instances if all(any(c["learner"] == n and c["instance"] == i for c in ok) for n in learners)]
     if not common:
         return None
