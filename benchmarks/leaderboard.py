@@ -474,6 +474,24 @@ def _ci(value: float, ci: Sequence[float], pct: bool = False) -> str:
     return f"{f * value:.3f} [{f * ci[0]:.3f}, {f * ci[1]:.3f}]"
 
 
+def coverage(cells: list[dict[str, Any]]) -> tuple[int, int]:
+    """``(finished, total)`` cells of the default grid: registry learners x :data:`INSTANCES` x seeds 0..4, without
+    the instances a learner's registry entry leaves out.
+
+    :param cells: :func:`read_cells`.
+    """
+    from baselines.learners.registry import ALGOS, learner
+    from sddc_gym.certificate import DEFAULT_PROFILE, get_profile
+    from sddc_gym.factory import instance as factory
+
+    # each instance's norm from its profile (instance_kwargs), without building the rungs (seconds for 32 and 64)
+    norms = {i: get_profile(instance_kwargs(i).get("profile", factory.PROFILE if "rung" in instance_kwargs(i) else DEFAULT_PROFILE)).norm
+             for i in INSTANCES}  # fmt: skip
+    grid = {(a, i, k) for a in ALGOS for i in INSTANCES for k in range(5) if learner(a).norms is None or norms[i] in learner(a).norms}
+    done = {(c["learner"], c["instance"], c["seed"]) for c in cells if c.get("status") == "ok"}
+    return len(grid & done), len(grid)
+
+
 def markdown(rows: list[dict[str, Any]], agg: dict[str, Any] | None, cells: list[dict[str, Any]], meta: dict[str, Any]) -> str:
     """``leaderboard.md``: the command, the measured time, the table per learner and instance, the aggregate, failures.
 
@@ -483,7 +501,11 @@ def markdown(rows: list[dict[str, Any]], agg: dict[str, Any] | None, cells: list
     :param meta: ``command``, ``settings``, ``time``.
     """
     t, s = meta["time"], meta["settings"]
-    lines = ["# Leaderboard", "", f"Produced by `{meta['command']}` ({len(cells)} cells on disk). Settings: "
+    done, grid_size = coverage(cells)
+    state = "complete" if done >= grid_size else f"**partial: {done} of the {grid_size} cells** of the default grid are finished"
+    lines = ["# Leaderboard", "", f"The default grid (every registry learner x {len(INSTANCES)} instances x 5 seeds) is {state}; "
+             "how it is run, what it costs and how to enter it: docs/benchmark.md, section \"The leaderboard\".", "",
+             f"Produced by `{meta['command']}` ({len(cells)} cells on disk). Settings: "
              f"{s['timesteps'] or 'the config n_timesteps of'} training steps per cell, {s['episodes']} evaluation episodes (seed {s['eval_seed']}).",
              "", f"Measured: this invocation {t['wall_s']:.1f} s wall; the cells' own work {t['cells_wall_s']:.1f} s wall, "
              f"{t['cells_cpu_s']:.1f} s CPU in total (summed over cells, across resumed invocations); oracles {t['oracle_cpu_s']:.1f} s CPU.",

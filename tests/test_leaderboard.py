@@ -112,6 +112,10 @@ def test_grid_resumes_and_records_failures(lb, tmp_path, monkeypatch) -> None:
     assert {(r["instance"], r["seeds"]) for r in board["rows"]} == {(PAPER, 2), (N2, 1)}
     assert board["failed"] == [{"learner": "ppo", "instance": N2, "seed": 1, "error": "RuntimeError: diverged"}]
     assert "diverged" in (out / "leaderboard.md").read_text() and (out / "leaderboard_profile.png").stat().st_size > 0
+    from baselines.learners.registry import ALGOS
+
+    # 3 finished cells of ppo, a learner every instance takes: the page says how much of the default grid that is
+    assert f"partial: 3 of the {len(ALGOS) * len(lb.INSTANCES) * 5} cells" in (out / "leaderboard.md").read_text()
 
     files = sorted((out / "cells").rglob("*.json"))
     before = {p: p.read_bytes() for p in files}
