@@ -1,7 +1,9 @@
 """Sample complexity of every learner, read off the leaderboard's runs: environment steps to within 5 % and 1 % of J*.
 
 Each leaderboard cell's run keeps a checkpoint every ``CHECKPOINT_EVERY = 2048`` training steps
-(``benchmarks/leaderboard.py``). This script scores every checkpoint on the true instance without sampling: the
+(``benchmarks/leaderboard.py``); the curve of a run is its checkpoints, then at its last step the model it
+delivers (``model.zip``: after the end-of-training projection of the certificate learners, the model the
+leaderboard scores). This script scores every point on the true instance without sampling: the
 policy's exact tables (obs mode ``forklift``), its exact discounted ``J`` and the instance certificate's verdict
 (``Certificate.assess`` with ``CERT_TOL``, as the scoring path does). A checkpoint is **within eps of J*** when it
 is certified and ``(J - J*) / J* <= eps``; an uncertified policy never counts, however cheap (the unconstrained
@@ -68,13 +70,29 @@ def checkpoints(run_dir: Path) -> list[tuple[int, Path]]:
     return sorted(found)
 
 
-def score_checkpoints(learner: str, run_dir: Path, instance: Any, reference: float) -> list[dict[str, Any]]:
-    """Exact ``J``, certificate and score of every checkpoint of one run.
+def curve_models(run_dir: Path, steps: int) -> list[tuple[int, Path]]:
+    """The models of a run's curve: its checkpoints before ``steps``, then the delivered ``model.zip`` at ``steps``.
 
-    The model is built once from the run's ``config.yaml``; each checkpoint's weights are then read into it
+    The checkpoints hold the policy during training; the run's ``model.zip`` is what the learner delivers, after
+    any end-of-training step (the certified projection of ``ppo-certificate`` and ``ppo-certificate-mf``), so it is
+    the curve's last point, the one the leaderboard scores.
+
+    :param run_dir: the run folder.
+    :param steps: its training steps (the cell's ``env_steps``).
+    """
+    found = [(k, p) for k, p in checkpoints(run_dir) if k < steps]
+    final = run_dir / "model.zip"
+    return [*found, (steps, final)] if final.is_file() else found
+
+
+def score_checkpoints(learner: str, models: list[tuple[int, Path]], run_dir: Path, instance: Any, reference: float) -> list[dict[str, Any]]:
+    """Exact ``J``, certificate and score of every model of one run's curve.
+
+    The model is built once from the run's ``config.yaml``; each zip's weights are then read into it
     weights-only (``baselines.learners.registry.load_weights``: no pickles run).
 
     :param learner: the registry name.
+    :param models: :func:`curve_models`.
     :param run_dir: its run folder.
     :param instance: the instance it was trained on.
     :param reference: ``J*`` (the oracle's optimum, or its certified lower bound).
@@ -85,13 +103,12 @@ def score_checkpoints(learner: str, run_dir: Path, instance: Any, reference: flo
     from baselines.scoring.adapters import trained_scorable
     from sddc_gym.certificate import CERT_TOL
 
-    ckpts = checkpoints(run_dir)
-    if not ckpts:
+    if not models:
         return []
     config = run_baseline_config(learner, yaml.safe_load((run_dir / "config.yaml").read_text()))
-    model = load_policy(learner, ckpts[0][1], config, instance, "forklift")
+    model = load_policy(learner, models[0][1], config, instance, "forklift")
     points = []
-    for steps, path in ckpts:
+    for steps, path in models:
         load_weights(model, path)
         tables = trained_scorable(learner, model, instance, "forklift").exact_tables()
         if tables is None:  # a policy with memory: no tables, never certified
@@ -137,16 +154,16 @@ def run_curve(lb: Any, cell: dict[str, Any], out: Path) -> dict[str, Any] | None
     :param out: the leaderboard's work folder.
     """
     run_dir = out / "runs" / cell["instance"] / cell["learner"] / str(cell["seed"])
-    ckpts = checkpoints(run_dir)
+    ckpts = curve_models(run_dir, int(cell["env_steps"]))
     if not ckpts:
         return None
-    key = [[p.name, p.stat().st_size] for _, p in ckpts]
+    key = [[k, p.name, p.stat().st_size] for k, p in ckpts]
     cache = out / "curves" / cell["instance"] / cell["learner"] / f"seed{cell['seed']}.json"
     if cache.is_file():
         cached = json.loads(cache.read_text())
         if cached.get("key") == key and cached.get("reference") == cell["reference"]:
             return dict(cached)
-    points = score_checkpoints(cell["learner"], run_dir, lb.instance_of(cell["instance"]), float(cell["reference"]))
+    points = score_checkpoints(cell["learner"], ckpts, run_dir, lb.instance_of(cell["instance"]), float(cell["reference"]))
     record = {"learner": cell["learner"], "instance": cell["instance"], "seed": cell["seed"], "reference": cell["reference"],
               "key": key, "points": points, "steps_to": {str(lv): steps_to(points, lv) for lv in LEVELS}}  # fmt: skip
     cache.parent.mkdir(parents=True, exist_ok=True)
@@ -203,7 +220,7 @@ def markdown(rows: list[dict[str, Any]], command: str) -> str:
     :param command: the command that produced it.
     """
     lines = ["# Sample complexity", "", f"Produced by `{command}` from the leaderboard's runs (benchmarks/sample_complexity.py "
-             "says how). Steps to eps: the first checkpoint (one every 2048 steps) that is certified with exact regret "
+             "says how). Steps to eps: the first point of a run's curve (a checkpoint every 2048 steps, then the delivered model) that is certified with exact regret "
              "`(J - J*)/J* <= eps`; median over seeds with a bootstrap 95 % interval, `> budget` where not reached.", "",
              "| learner | instance | seeds | steps to 5 % [95 % CI] | reached | steps to 1 % [95 % CI] | reached |", "|---|---|---:|---|---:|---|---:|"]  # fmt: skip
     for r in rows:
@@ -227,6 +244,8 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     instances = list(dict.fromkeys(r["instance"] for r in rows))
+    learners = list(dict.fromkeys(r["learner"] for r in rows))
+    colour = {name: plt.get_cmap("tab10")(k % 10) for k, name in enumerate(learners)}  # one colour per learner on every panel
     cols = min(4, len(instances))
     fig, axes = plt.subplots((len(instances) + cols - 1) // cols, cols, figsize=(4.2 * cols, 3.4 * ((len(instances) + cols - 1) // cols)),
                              squeeze=False, sharey=True)  # fmt: skip
@@ -235,8 +254,8 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
             s = np.array([p["steps"] for p in r["curve"]])
             m = np.array([p["score_iqm"] for p in r["curve"]])
             lo, hi = (np.array([p["score_ci"][k] for p in r["curve"]]) for k in (0, 1))
-            (line,) = ax.plot(s, m, label=r["learner"])
-            ax.fill_between(s, lo, hi, color=line.get_color(), alpha=0.2)
+            ax.plot(s, m, color=colour[r["learner"]], label=r["learner"])
+            ax.fill_between(s, lo, hi, color=colour[r["learner"]], alpha=0.2)
         for lv in LEVELS:
             ax.axhline(1 / (1 + lv), color="grey", lw=0.8, ls=":")
         ax.set_title(inst, fontsize=9)
@@ -245,9 +264,10 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
     for ax in axes.flat[len(instances) :]:
         ax.axis("off")
     axes[0, 0].set_ylabel("score J*/J (0 if not certified), IQM")
-    axes[0, 0].legend(fontsize=7)
+    handles = [plt.Line2D([], [], color=colour[n], label=n) for n in learners]
+    fig.legend(handles=handles, loc="lower center", ncol=min(len(learners), 5), fontsize=7, frameon=False)
     fig.suptitle("Learning curves on the leaderboard's runs (dotted: 5 % and 1 % regret)", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.06 + 0.02 * (len(learners) > 5), 1, 1))
     tmp = path.with_name(f".{path.stem}.tmp.png")
     fig.savefig(tmp, dpi=110)
     plt.close(fig)

@@ -35,8 +35,11 @@ def sc() -> Any:
     return mod
 
 
-def _run_with_checkpoints(out: Path, seed: int, tables: list[tuple[np.ndarray, np.ndarray]]) -> Path:
-    """A real (tiny) model-based run whose checkpoints are then rewritten to hold the given tables, 64 steps apart."""
+def _run_with_checkpoints(
+    out: Path, seed: int, tables: list[tuple[np.ndarray, np.ndarray]], delivered: tuple[np.ndarray, np.ndarray]
+) -> Path:
+    """A real (tiny) model-based run whose checkpoints are rewritten to hold the given tables, 64 steps apart, and whose
+    ``model.zip`` holds ``delivered``: the run's curve is the tables, then ``delivered`` at ``64 * len(tables)``."""
     raw = yaml.safe_load((ROOT / "baselines" / "configs" / "model-based.yaml").read_text())
     raw["hyperparams"] = {**raw["hyperparams"], "n_steps": 32}
     cfg = out / "mb.yaml"
@@ -54,17 +57,18 @@ def _run_with_checkpoints(out: Path, seed: int, tables: list[tuple[np.ndarray, n
     )
     for old in (run / "checkpoints").glob("*.zip"):
         old.unlink()
-    for k, (pi, u) in enumerate(tables):
+    for k, (pi, u) in enumerate([*tables, delivered]):
         model.policy.set_tables(pi, u)  # type: ignore[attr-defined]
-        model.save(run / "checkpoints" / f"model_{64 * k}_steps.zip")
+        model.save(run / "checkpoints" / f"model_{64 * k}_steps.zip")  # the last one: at the final step, not on the curve
+    model.save(run / "model.zip")
     return run
 
 
-def _cell(out: Path, seed: int, reference: float) -> None:
+def _cell(out: Path, seed: int, reference: float, steps: int) -> None:
     path = out / "cells" / "model-based" / PAPER / f"seed{seed}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps({"learner": "model-based", "instance": PAPER, "seed": seed, "status": "ok", "family": "model-based (certified)",
-                                "reference": reference}))  # fmt: skip
+                                "reference": reference, "env_steps": steps}))  # fmt: skip
 
 
 def test_steps_to_level_are_the_first_certified_checkpoint_within_it(sc: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -77,10 +81,11 @@ def test_steps_to_level_are_the_first_certified_checkpoint_within_it(sc: Any, tm
     oracle = (np.asarray(near.forklift_policy, dtype=float), np.asarray(near.power_policy, dtype=float))
     uniform = (np.full((inst.n_states, inst.n_actions), 1 / inst.n_actions), np.full((inst.n_states, inst.n_levels), 1 / inst.n_levels))
     mixed = tuple(0.5 * a + 0.5 * b for a, b in zip(oracle, uniform, strict=True))
-    runs = {0: [uniform, mixed, oracle, uniform], 1: [uniform, uniform]}
-    for seed, tables in runs.items():
-        _run_with_checkpoints(tmp_path, seed, tables)
-        _cell(tmp_path, seed, float(res.cost))
+    # seed 0 gets there during training; seed 1 only in its delivered model (as after a final projection); seed 2 never
+    runs = {0: [uniform, mixed, oracle, uniform], 1: [uniform, uniform, oracle], 2: [uniform, uniform]}
+    for seed, curve in runs.items():
+        _run_with_checkpoints(tmp_path, seed, curve[:-1], curve[-1])
+        _cell(tmp_path, seed, float(res.cost), 64 * (len(curve) - 1))
     docs = tmp_path / "docs"
     assert sc.main(["--out", str(tmp_path), "--docs", str(docs), "--reps", "200"]) == 0
 
@@ -91,7 +96,7 @@ def test_steps_to_level_are_the_first_certified_checkpoint_within_it(sc: Any, tm
                 return 64 * k
         return None
 
-    assert expected(runs[0], 0.01) == 128  # the near-oracle's checkpoint; the test would be vacuous otherwise
+    assert (expected(runs[0], 0.01), expected(runs[1], 0.01)) == (128, 128)  # the near-oracle's points: else the test is vacuous
     for seed, tables in runs.items():
         curve = json.loads((tmp_path / "curves" / PAPER / "model-based" / f"seed{seed}.json").read_text())
         for lv in (0.05, 0.01):
@@ -102,8 +107,8 @@ def test_steps_to_level_are_the_first_certified_checkpoint_within_it(sc: Any, tm
     board = json.loads((docs / "sample_complexity.json").read_text())
     (row,) = board["rows"]
     s1 = row["steps_to_0.01"]
-    assert s1["per_seed"] == [128, None] and s1["reached"] == 1
-    assert s1["median"] == 128 and s1["ci"] == [128, None]  # "lower" median of {128, never}; resamples of 2 seeds span both
+    assert s1["per_seed"] == [128, 128, None] and s1["reached"] == 2
+    assert s1["median"] == 128 and s1["ci"] == [128, None]  # median of {128, 128, never}; some resamples draw 2 "never"s
     assert (docs / "sample_complexity.png").stat().st_size > 0 and "| model-based |" in (docs / "sample_complexity.md").read_text()
 
     def refuse(*args: Any, **kwargs: Any) -> None:
