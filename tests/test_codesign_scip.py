@@ -15,6 +15,7 @@ import pytest
 
 from sddc_gym.codesign import AUTO_RULE, METHODS, SOLVE_METHODS, choose_method, paper_instance, random_instance, solve
 from sddc_gym.codesign import scip as scip_backend
+from sddc_gym.codesign.budget import Budget
 
 NORMS = ("next_state", "aggregated", "aggregated_factor", "paper")
 REL = 1e-4
@@ -128,6 +129,18 @@ def test_scip_repair_moves_pi_when_no_power_certifies_it():
     assert s.lower_bound <= m.cost and m.lower_bound <= s.cost
 
 
+class StepClock:
+    """A clock that advances by ``step`` seconds at every reading (the budget's time, independent of the load)."""
+
+    def __init__(self, step: float) -> None:
+        self.now, self.step, self.readings = 0.0, step, 0
+
+    def __call__(self) -> float:
+        self.now += self.step
+        self.readings += 1
+        return self.now
+
+
 def test_scip_time_limit_falls_back_to_a_feasible_pair(monkeypatch):
     models = []  # SCIP's own time limit, read back from the model (not a stopwatch around the solve)
     build = scip_backend.build_scip_model
@@ -139,12 +152,16 @@ def test_scip_time_limit_falls_back_to_a_feasible_pair(monkeypatch):
 
     monkeypatch.setattr(scip_backend, "build_scip_model", spy)
     inst = random_instance(8, 3, 3, 0, norm="next_state")
-    # 8 s: the start pairs took 2.1-2.5 s at load 7 (a 2 s limit left SCIP no time under load);
-    # SCIP itself needs minutes on this instance (still open after 60 s), so its time limit binds at any load
-    res = solve(inst, method="scip", time_limit=8)
+    # A budget of 1 s on a clock that moves 1e-6 s per reading: the start pairs spend a few readings of it whatever
+    # the load (on the wall clock they took 2.1-2.5 s at load 7, which left a short real limit no time for SCIP),
+    # and SCIP gets the rest as its own (wall-clock) limit. SCIP needs minutes on this instance (still open after
+    # 60 s), so that limit binds at any load; 1 s of SCIP, where a wall-clock budget needed 8 s to leave it any.
+    clock = StepClock(1e-6)
+    res = solve(inst, method="scip", budget=Budget(1.0, clock=clock))
     check_exact(inst, res)
     assert res.status == "limit" and res.gap > 0 and res.info["scip_status"] == "timelimit"
-    assert len(models) == 1 and 0 < models[0].getParam("limits/time") <= 8  # SCIP got what the start pairs left
+    # SCIP got what the start pairs left: the budget less the readings taken before SCIP's solve
+    assert len(models) == 1 and 1.0 - 1e-6 * clock.readings <= models[0].getParam("limits/time") < 1.0
     res = solve(inst, method="scip", max_nodes=1)
     check_exact(inst, res)
     assert res.nodes <= 1 and res.info["scip_status"] == "nodelimit"
