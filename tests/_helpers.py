@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import os
 import subprocess
 import sys
 import time
@@ -61,6 +62,20 @@ def two_seed_argv(algo: str, *extra: str) -> list[str]:
     """
     size = ["--timesteps", "1024", "--n-envs", "2", "--checkpoint-freq", "512"]
     return ["--algo", algo, "--seeds", "0", "1", "--workers", "2", *size, "--no-progress", "--profile", "paper", *extra]
+
+
+def pool_task_facts(item: int) -> tuple[int, int, int, str]:
+    """A trivial task for the spawned process pool (module-level, so a spawned child can import it): the item, the
+    child's pid, its torch threads and ``OMP_NUM_THREADS`` (what the pool's initializer set); a negative item raises.
+
+    :param item: the task's argument.
+    :raises ValueError: ``item < 0`` (a failing task).
+    """
+    if item < 0:
+        raise ValueError(f"item {item} is negative")
+    import torch  # the pool's initializer imported it already
+
+    return item, os.getpid(), torch.get_num_threads(), os.environ.get("OMP_NUM_THREADS", "")
 
 
 def evaluate_argv(runs: Path, out: Path, episodes: int, curve_episodes: int, plots: bool = False) -> list[str]:

@@ -51,7 +51,7 @@ def tiny_trained_runs(tmp_path_factory):
 LONGEST_FIRST = (
     "tests/test_experiments.py::test_quick_run",
     "tests/test_experiments.py::test_item_data",
-    "tests/test_train_evaluate.py::test_train_two_seeds_in_parallel_then_evaluate",
+    "tests/test_train_evaluate.py::test_train_two_seeds_with_workers_then_evaluate",
     "tests/test_certificate_validated.py::",
     # one xdist group (the session's tiny trained run and any_policy's evaluation, built once)
     "tests/test_any_policy.py::",

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from _helpers import evaluate_argv, two_seed_argv
+from _helpers import evaluate_argv, pool_task_facts, two_seed_argv
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -146,11 +146,54 @@ def test_marginal_of_a_stationary_policy_is_its_table_in_full_mode() -> None:
     assert res.weight.sum() == pytest.approx(50 * (1 - inst.alpha**160) / (1 - inst.alpha))
 
 
-@pytest.mark.timeout(300)  # the only check of --workers (two training processes): 170 s at load 9
+@pytest.mark.slow  # two spawned training processes (about 35 CPU-s of imports); fast counterpart: the two tests below
+@pytest.mark.timeout(300)  # 170 s at load 9
 def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
     runs = tmp_path / "runs"
-    argv = two_seed_argv("ppo-certificate", "--out", str(runs))
-    assert train.main(argv) == 0
+    assert train.main(two_seed_argv("ppo-certificate", "--out", str(runs))) == 0
+    check_two_seed_runs_and_their_evaluation(runs, tmp_path / "eval")
+
+
+def test_the_process_pool_runs_tasks_in_spawned_one_thread_processes_in_order() -> None:
+    """The pool behind ``train.py --workers`` (fast counterpart of the two-process test above, with a trivial task):
+    each task in a spawned process other than this one, one torch thread there, outcomes in the items' order, a
+    failing task reported as its own one-line error while the others return."""
+    import os
+
+    from baselines.jobs.ray_backend import run_tasks
+
+    outcomes = run_tasks(pool_task_facts, [0, 1, -2], ["a", "b", "c"], backend="process", workers=2, progress=False)
+    assert [o.label for o in outcomes] == ["a", "b", "c"]
+    (i0, pid0, threads0, omp0), (i1, pid1, threads1, omp1) = outcomes[0].result, outcomes[1].result
+    assert (i0, i1) == (0, 1) and os.getpid() not in (pid0, pid1)
+    assert threads0 == threads1 == 1 and omp0 == omp1 == "1"
+    assert outcomes[2].result is None and outcomes[2].error == "ValueError: item -2 is negative"
+
+
+def test_train_two_seeds_with_workers_then_evaluate(tmp_path, monkeypatch) -> None:
+    """``train.py --workers 2`` hands both seeds, picklable, to the process pool with 2 workers; the pool runs them
+    here (its spawned path is the test above), and the runs and their evaluation pass every check of the slow
+    two-process test."""
+    import pickle
+
+    from baselines.jobs import ray_backend
+
+    real, calls = ray_backend.run_tasks, []
+
+    def in_process(fn, items, labels, **kw):
+        calls.append((labels, kw["backend"], kw["workers"]))
+        fn, items = pickle.loads(pickle.dumps((fn, items)))  # what the spawned children would receive
+        return real(fn, items, labels, **{**kw, "workers": 1})
+
+    monkeypatch.setattr(ray_backend, "run_tasks", in_process)
+    runs = tmp_path / "runs"
+    assert train.main(two_seed_argv("ppo-certificate", "--out", str(runs))) == 0
+    assert calls == [(["ppo-certificate/0", "ppo-certificate/1"], "process", 2)]
+    check_two_seed_runs_and_their_evaluation(runs, tmp_path / "eval")
+
+
+def check_two_seed_runs_and_their_evaluation(runs: Path, out: Path) -> None:
+    """The checks of a :func:`two_seed_argv` ppo-certificate run in ``runs``, then of its evaluation into ``out``."""
     for seed in (0, 1):
         d = runs / "ppo-certificate" / str(seed)
         cfg = yaml.safe_load((d / "config.yaml").read_text())
@@ -172,7 +215,6 @@ def test_train_two_seeds_in_parallel_then_evaluate(tmp_path) -> None:
     t1 = policy_tables(load_model("ppo-certificate", runs / "ppo-certificate/1/model.zip").policy, 2)[1]
     assert not np.allclose(t0, t1)
 
-    out = tmp_path / "eval"
     assert evaluate.main(evaluate_argv(runs, out, 100, 20, plots=True)) == 0
     summary = json.loads((out / "summary.json").read_text())
     by = {p["name"]: p for p in summary["policies"]}
