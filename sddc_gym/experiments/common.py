@@ -32,6 +32,8 @@ from ..simulation import PathBundle, simulate_paths
 from .settings import HIGH_POWER, PROFILE, Settings
 
 DPI = 110
+#: Resolution of the ``--quick`` run's figures (the test suite's run; never published): a third of the pixels.
+QUICK_DPI = 60
 #: Named tables of one item (each is written as one CSV).
 Tables = dict[str, pd.DataFrame]
 #: ``(claim, verdict, evidence)``, one row of the report's claims table.
@@ -162,15 +164,20 @@ def md_table(rows: pd.DataFrame | Sequence[dict[str, Any]], columns: Sequence[Co
     return "\n".join(lines)
 
 
-def save_figure(fig: plt.Figure, out: Path, name: str) -> str:
-    """Save a figure into ``out`` and close it.
+def save_figure(fig: plt.Figure, out: Path, name: str, quick: bool = False) -> str:
+    """Lay out a figure (``tight_layout``), save it into ``out`` and close it.
 
     :param fig: the figure.
     :param out: output folder.
     :param name: PNG file name.
+    :param quick: the ``--quick`` run's figure (the test suite's, never published): no ``tight_layout`` (it draws
+        the figure once more to measure its text, about a third of the drawing time) and :data:`QUICK_DPI`. The
+        full run's figures are laid out and saved as before.
     :return: ``name``.
     """
-    fig.savefig(out / name, dpi=DPI)
+    if not quick:
+        fig.tight_layout()
+    fig.savefig(out / name, dpi=QUICK_DPI if quick else DPI)
     plt.close(fig)
     return name
 

@@ -106,8 +106,7 @@ def plot(tables: Tables, settings: Settings, out: Path) -> list[str]:
             f"Pr(stay|s1) = {settings.mc_stay[0]:g}, Pr(stay|s2) = {settings.mc_stay[1]:g}, high power\n{ref}",
             fontsize=10,
         )
-        fig.tight_layout()
-        names.append(save_figure(fig, out, f"fig3a_{name}.png"))
+        names.append(save_figure(fig, out, f"fig3a_{name}.png", settings.quick))
 
     fig, ax = plt.subplots(figsize=(8, 4))
     for (name, _), color in zip(REFERENCES, ("tab:blue", "tab:green")):
@@ -119,8 +118,7 @@ def plot(tables: Tables, settings: Settings, out: Path) -> list[str]:
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     ax.set_title(f"|x|_inf over {settings.n_paths} paths (T = {settings.T_mc:g} s): sinusoidal vs constant reference", fontsize=10)
-    fig.tight_layout()
-    names.append(save_figure(fig, out, "fig3a_envelope.png"))
+    names.append(save_figure(fig, out, "fig3a_envelope.png", settings.quick))
     return names
 
 

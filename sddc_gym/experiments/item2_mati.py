@@ -133,8 +133,7 @@ def plot(tables: Tables, settings: Settings, out: Path) -> list[str]:
     ax2.grid(alpha=0.3)
     ax2.legend(fontsize=8)
     ax2.set_title("conservatism of the certificate", fontsize=10)
-    fig.tight_layout()
-    names = [save_figure(fig, out, "fig3b_mati.png")]
+    names = [save_figure(fig, out, "fig3b_mati.png", settings.quick)]
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for ax, (test_name, thr, title) in zip(
@@ -154,8 +153,7 @@ def plot(tables: Tables, settings: Settings, out: Path) -> list[str]:
         ax.set_title(title, fontsize=10)
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    names.append(save_figure(fig, out, "fig3b_search.png"))
+    names.append(save_figure(fig, out, "fig3b_search.png", settings.quick))
     return names
 
 

@@ -104,8 +104,7 @@ def plot(tables: Tables, settings: Settings, out: Path) -> list[str]:
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     fig.suptitle(f"Bounded disturbance w ~ U[-M_w, M_w]^2 per interval, T = {settings.T_mc:g} s, {settings.n_paths} paths", fontsize=10)
-    fig.tight_layout()
-    return [save_figure(fig, out, "disturbance.png")]
+    return [save_figure(fig, out, "disturbance.png", settings.quick)]
 
 
 def claims(tables: Tables, settings: Settings) -> list[Claim]:

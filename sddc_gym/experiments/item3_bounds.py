@@ -88,8 +88,7 @@ def plot(tables: Tables, settings: Settings, out: Path) -> list[str]:
         ax.set_title(f"Fig. 4: B&B bounds, norm = {norm}, T = {settings.bnb_T:g}", fontsize=10)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    return [save_figure(fig, out, "fig4_bounds.png")]
+    return [save_figure(fig, out, "fig4_bounds.png", settings.quick)]
 
 
 def claims(tables: Tables, settings: Settings) -> list[Claim]:

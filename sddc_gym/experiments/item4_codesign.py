@@ -109,8 +109,7 @@ def plot(tables: Tables, settings: Settings, out: Path) -> list[str]:
             ax.legend(fontsize=8, loc="best")
         axes[0, j].set_title(f"Fig. 5: optimal policy at s2, norm = {norm}", fontsize=10)
         axes[1, j].set_xlabel("T [s]")
-    fig.tight_layout()
-    return [save_figure(fig, out, "fig5_policies.png")]
+    return [save_figure(fig, out, "fig5_policies.png", settings.quick)]
 
 
 def monotone_pieces(act: pd.DataFrame) -> str:

@@ -63,8 +63,7 @@ def plot(tables: Tables, settings: Settings, out: Path) -> list[str]:
             ax.set_title(f"Fig. 6{'ab'[i]}: norm = {norm}, {where}", fontsize=10)
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
-    fig.tight_layout()
-    return [save_figure(fig, out, "fig6_codesign_vs_separation.png")]
+    return [save_figure(fig, out, "fig6_codesign_vs_separation.png", settings.quick)]
 
 
 def _first(d: pd.DataFrame, key: str) -> float:
