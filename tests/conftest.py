@@ -60,8 +60,6 @@ LONGEST_FIRST = (
     "tests/test_ray_backend.py::",
     "tests/test_kernels.py::test_interval_matches_pinocchio_networked_arm",
     "tests/test_ggp_memory.py::test_predicted_compile_memory_matches_a_measurement_within_2x",
-    "tests/test_train_evaluate.py::test_train_cli_rejects_bad_input_with_exit_2[argv4]",
-    "tests/test_train_evaluate.py::test_estimated_constants_option_builds_the_estimated_certificate",
     "tests/test_codesign_solver.py::test_paper_instance_against_enumeration",
     "tests/test_codesign_next_state.py::test_paper_instance_proven_against_scip_and_grid",
     "tests/test_runs.py::test_sigint_saves_a_checkpoint_then_resume_appends_history_and_evaluate_scores_both",

@@ -42,6 +42,10 @@ TOP_KEYS = {"profile", "norm", "T", "r_safe", "threshold", "xi", "oracle_cost", 
 
 #: the tests that use the estimated constants (about 20 s, cached per process) run on one xdist worker (loadgroup)
 ESTIMATE_WORKER = pytest.mark.xdist_group("estimated_constants")
+#: ppo-certificate at T = 0.05 under the paper profile with the estimated constants: nothing is certifiable there
+ESTIMATED_ARGV = ["--algo", "ppo-certificate", "--T", "0.05", "--profile", "paper", "--constants", "estimated"]
+#: Constants as large as an estimate's, for the CLI's wiring: xi(0.05) = -0.26 < 0 < xi(0.01) = 0.64 (paper form).
+STAND_IN = {"L1": 20.0, "L2": 5.0, "gamma1": 4.0}
 
 
 @pytest.mark.parametrize(
@@ -51,9 +55,10 @@ ESTIMATE_WORKER = pytest.mark.xdist_group("estimated_constants")
         ["--algo", "ppo", "--timesteps", "0"],
         ["--algo", "ppo", "--T", "-1"],
         ["--algo", "ppo-certificate", "--T", "0.5"],  # xi(T) <= 0: nothing can be certified
-        pytest.param(  # threshold < least kappa; on the worker of the test below, to share the cached estimate
-            ["--algo", "ppo-certificate", "--T", "0.05", "--profile", "paper", "--constants", "estimated"],
-            marks=ESTIMATE_WORKER,
+        pytest.param(  # threshold < least kappa under the real estimate (about 10 s); fast counterpart with a stand-in:
+            # test_train_refuses_ppo_certificate_where_the_estimated_constants_certify_nothing
+            ESTIMATED_ARGV,
+            marks=[ESTIMATE_WORKER, pytest.mark.slow],
         ),
         ["--algo", "ppo", "--profile", "bogus"],
         ["--algo", "ppo", "--norm", "spectral"],
@@ -245,7 +250,7 @@ def check_two_seed_runs_and_their_evaluation(runs: Path, out: Path) -> None:
 def test_estimated_constants_option_builds_the_estimated_certificate(monkeypatch):
     """``constants="estimated"`` takes the constants of ``estimate_constants()`` at its defaults (deterministic,
     seed 0). The wiring is checked with a stand-in estimate (the call's arguments, its constants in the instance and
-    in xi), so the real estimate (about 20 s) runs once per process, in the cache the last line uses."""
+    in xi); the real estimate (about 10 s) runs in the slow tests only, once per process (cached)."""
     from types import SimpleNamespace
 
     from baselines.config import envs
@@ -265,7 +270,29 @@ def test_estimated_constants_option_builds_the_estimated_certificate(monkeypatch
     assert calls == [((), {})]
     assert inst.safety == stand_in
     assert inst.xi == pytest.approx(xi(0.01, stand_in), rel=1e-12)
+
+
+@pytest.mark.slow  # the real estimate (about 10 s); fast counterpart: the stand-in test below
+@ESTIMATE_WORKER
+def test_the_estimated_constants_certify_nothing_at_T_0_05_under_the_paper_profile() -> None:
     assert make_instance(0.05, "estimated", profile="paper").xi < 0 < make_instance(0.05, profile="paper").xi
+
+
+def test_train_refuses_ppo_certificate_where_the_estimated_constants_certify_nothing(monkeypatch, capsys) -> None:
+    """``--constants estimated`` reaches the certificate: with estimated constants as large as :data:`STAND_IN`
+    (``xi(0.05) < 0``), ppo-certificate at T = 0.05 is refused (exit 2), as under the real estimate (slow tests)."""
+    from baselines.config import envs
+    from sddc_gym.certificate import SafetyConstants, xi
+
+    stand_in = SafetyConstants(**STAND_IN)
+    monkeypatch.setattr(envs, "_estimated_constants", lambda: stand_in)
+    assert make_instance(0.05, "estimated", profile="paper").xi == pytest.approx(xi(0.05, stand_in), rel=1e-12)
+    assert make_instance(0.05, "estimated", profile="paper").xi < 0 < make_instance(0.05, profile="paper").xi
+    with pytest.raises(SystemExit) as exc:
+        train.main(ESTIMATED_ARGV)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "error" in err and "certifies no policy at T = 0.05" in err  # without --constants estimated it trains
 
 
 def test_evaluate_where_nothing_is_certifiable_scores_the_rest_uncertified(tmp_path) -> None:
