@@ -96,8 +96,10 @@ def _grid_min(inst, p1, p2):
     return best
 
 
-def grid_paper(inst, n_grid=1001, zooms=3):
-    """Brute force on the 2-state instance: a fine grid over (p1, p2), zoomed around the best point."""
+def grid_paper(inst, n_grid=401, zooms=5):
+    """Brute force on the 2-state instance: a grid over (p1, p2), zoomed around the best point (each zoom spans 8
+    cells of the last grid: spacing 2.5e-3 first, about 1e-11 after five zooms; 401 points and five zooms cost a
+    fifth of 1001 and three, and reach the same optimum to 1e-11)."""
     lo1, hi1, lo2, hi2 = 0.0, 1.0, 0.0, 1.0
     best = np.inf
     for _ in range(zooms + 1):
