@@ -24,9 +24,15 @@ L1_RATIO_REACHED = 1.25
 pytestmark = pytest.mark.xdist_group("certificate_validated")
 
 
-@pytest.fixture(scope="module")
-def coarse() -> V.ProofRecord:
-    return V.prove_constants(tolerance=V.COARSE_TOLERANCE, witness_samples=5000)
+#: Tolerances of the L1 branch and bound of the coarse proof: the package's COARSE_TOLERANCE (0.25, about 10 CPU-s)
+#: in the slow tests; 0.5 (about 5 CPU-s; the other constants' proofs and the witness search are the same) in `make test`.
+COARSE_TOLERANCES = [pytest.param(V.COARSE_TOLERANCE, marks=pytest.mark.slow, id="coarse"), pytest.param(0.5, id="half")]
+
+
+@pytest.fixture(scope="module", params=COARSE_TOLERANCES)
+def coarse(request: pytest.FixtureRequest) -> tuple[float, V.ProofRecord]:
+    """``(tolerance, the proof record at it)``."""
+    return request.param, V.prove_constants(tolerance=request.param, witness_samples=5000)
 
 
 @pytest.fixture(scope="module")
@@ -58,15 +64,16 @@ def _fresh_ratios(n: int, seed: int) -> np.ndarray:
     return np.abs(f - x @ A.T).max(-1)[keep] / ex[keep]
 
 
-def test_coarse_proof_reproves_an_upper_bound(coarse: V.ProofRecord, shipped: dict) -> None:
-    assert coarse.converged
-    assert coarse.L1.proven >= shipped["L1"]["witness"]
-    assert coarse.L1.proven >= coarse.L1.extra["jacobian_witness"] >= coarse.L1.witness
-    assert coarse.L1.proven <= (1.0 + V.COARSE_TOLERANCE) * coarse.L1.extra["jacobian_witness"] + 1e-9
-    assert coarse.L1.proven >= _fresh_ratios(20000, 7).max()
-    assert coarse.L3.proven >= shipped["L3"]["witness"]
-    assert coarse.gamma1.proven >= coarse.L1.proven * coarse.Gamma.witness - 1e-9
-    d = coarse.to_dict()
+def test_coarse_proof_reproves_an_upper_bound(coarse: tuple[float, V.ProofRecord], shipped: dict) -> None:
+    tolerance, rec = coarse
+    assert rec.converged
+    assert rec.L1.proven >= shipped["L1"]["witness"]
+    assert rec.L1.proven >= rec.L1.extra["jacobian_witness"] >= rec.L1.witness
+    assert rec.L1.proven <= (1.0 + tolerance) * rec.L1.extra["jacobian_witness"] + 1e-9
+    assert rec.L1.proven >= _fresh_ratios(20000, 7).max()
+    assert rec.L3.proven >= shipped["L3"]["witness"]
+    assert rec.gamma1.proven >= rec.L1.proven * rec.Gamma.witness - 1e-9
+    d = rec.to_dict()
     assert set(d["constants"]) == {"L1", "L2", "L3", "gamma1", "c0", "w_bar", "w_lower"}
     json.dumps(d)
 
