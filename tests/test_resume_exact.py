@@ -31,8 +31,8 @@ from baselines.jobs.resume import load_state, pair_paths  # noqa: E402
 from baselines.learners.registry import load_model  # noqa: E402
 
 ROLLOUT = 64  # 2 envs x n_steps 32
-TOTAL = 12 * ROLLOUT
-KILL_AFTER = 2 * ROLLOUT  # kill shortly after this resume point exists (10 rollouts remain)
+TOTAL = 8 * ROLLOUT  # one 160-step episode per env (rollout 5), crossed by the resumed part
+KILL_AFTER = 2 * ROLLOUT  # kill shortly after this resume point exists (6 rollouts, about 0.6 s, remain)
 
 
 def _config(tmp: Path, algo: str) -> Path:
