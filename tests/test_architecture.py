@@ -4,6 +4,7 @@ its modules import each other without cycles, and none reaches into another's pr
 from __future__ import annotations
 
 import ast
+import os
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -224,13 +225,28 @@ def test_layer_violations_are_found(tmp_path):
     assert found == ["sddc_gym.envs.a -> sddc_gym.codesign.problem.X (line 2)", "sddc_gym.envs.b -> sddc_gym.codesign (line 1)"]
 
 
+#: Folders that are not the repository's content (a fresh clone's `make test` has its .venv inside the root).
+NOT_CONTENT = {".venv", ".git", "results", "runs", "logs", "__pycache__"}
+
+
+def repository_files(root: Path) -> list[Path]:
+    """Every file under ``root`` outside :data:`NOT_CONTENT` folders, which are pruned, not walked: ``rglob`` went
+    through the whole ``.venv`` (tens of thousands of files, about 6 s of a fresh clone's suite) before filtering.
+
+    :param root: the repository root.
+    """
+    files = []
+    for folder, subfolders, names in os.walk(root):
+        subfolders[:] = [d for d in subfolders if d not in NOT_CONTENT]
+        files += [Path(folder) / name for name in names if (Path(folder) / name).is_file()]
+    return files
+
+
 def test_the_repository_stands_alone():
     """Nothing in code, docs or configs points outside the repository (the model is docs/model.md)."""
     outside = ("MODEL.md", "shared/spec", "../shared")
     hits = []
-    for path in sorted(ROOT.rglob("*")):
-        if not path.is_file() or any(part in {".venv", ".git", "results", "runs", "logs", "__pycache__"} for part in path.parts):
-            continue
+    for path in sorted(repository_files(ROOT)):
         if path.suffix not in {".py", ".md", ".yaml", ".yml", ".toml", ".cfg", ".txt"} and path.name not in {"Makefile", "run"}:
             continue
         text = path.read_text(errors="replace")
