@@ -1,5 +1,7 @@
 """Robustness of the oracle (issue 13, part 2): huge lambda, extreme alpha, time limits, bad CLI input."""
 
+import contextlib
+import io
 import json
 import subprocess
 import sys
@@ -177,12 +179,24 @@ def test_cli_dev_full(inst_file):
 
     if not os.path.exists("/dev/full"):
         pytest.skip("no /dev/full")
-    for args in (("solve", inst_file, "--json"), ("solve", inst_file), ("separation", inst_file, "--json")):
-        with open("/dev/full", "w") as full:
-            r = subprocess.run(
-                [sys.executable, "-m", "sddc_gym.codesign", *map(str, args)], stdout=full, stderr=subprocess.PIPE, text=True, timeout=120
-            )
-        one_line_exit_2(r)
+    # one real process (its exit-time flush must not print a traceback either); the other printers in this process,
+    # with sys.stdout a /dev/full file (the same OSError at main's flush, without a 2 s interpreter start each)
+    with open("/dev/full", "w") as full:
+        r = subprocess.run(
+            [sys.executable, "-m", "sddc_gym.codesign", "solve", str(inst_file), "--json"],
+            stdout=full,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=120,
+        )
+    one_line_exit_2(r)
+    from sddc_gym.codesign.cli import main
+
+    for args in (("solve", inst_file), ("separation", inst_file, "--json")):
+        err = io.StringIO()
+        with open("/dev/full", "w") as full, contextlib.redirect_stdout(full), contextlib.redirect_stderr(err):
+            code = main([*map(str, args)])
+        one_line_exit_2(subprocess.CompletedProcess(list(args), code, "", err.getvalue()))
 
 
 def test_cli_infeasible_human_line_and_json(tmp_path):
