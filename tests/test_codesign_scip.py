@@ -221,13 +221,15 @@ def test_oracle_scaling_smoke(tmp_path, capsys):
     assert out.with_suffix(".csv").read_text() == before
 
 
-def test_scip_with_the_flow_rows_keeps_the_optimum():
+# rung 8 (3.1 CPU-s, 1203 nodes without the rows) in the slow tests; rung 4 (0.7 CPU-s, the same checks) in `make test`
+@pytest.mark.parametrize("rung", [pytest.param(8, marks=pytest.mark.slow), 4])
+def test_scip_with_the_flow_rows_keeps_the_optimum(rung):
     """``flow_rows=True`` hands SCIP the McCormick method's flow rows (exact identities): the same optimum, one
     ``F`` and one ``X`` per support pair of ``P``, and two rows per state more; a non-bool value is refused."""
     from sddc_gym.codesign.scip import build_scip_model
     from sddc_gym.factory import rung_instance
 
-    inst = rung_instance(8)
+    inst = rung_instance(rung)
     with_rows = solve(inst, method="scip", rel_gap=1e-6, time_limit=60, flow_rows=True)
     without = solve(inst, method="scip", rel_gap=1e-6, time_limit=60)
     assert with_rows.status == without.status == "optimal"
