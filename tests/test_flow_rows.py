@@ -109,9 +109,15 @@ def test_flow_rows_tighten_the_rung16_root():
     assert _root(inst, True) - _root(inst, False) > 0.015
 
 
+@pytest.mark.slow  # 3.6 CPU-s; fast counterpart: rung 4 below
 def test_flow_rows_agree_with_the_policy_form_optimum_on_rung8():
-    # the fast counterpart of the rung-16 test below (measured: 3 nodes with the flow rows, 415 without)
+    # measured: 3 nodes with the flow rows, 415 without
     _flow_and_policy_form_agree(rung_instance(8), time_limit=100)
+
+
+def test_flow_rows_agree_with_the_policy_form_optimum_on_rung4():
+    # the fast counterpart of the rung-8 and rung-16 tests (measured: 1 node with the flow rows, 59 without; 0.6 CPU-s)
+    _flow_and_policy_form_agree(rung_instance(4), time_limit=100)
 
 
 @pytest.mark.slow
