@@ -3,7 +3,7 @@ PYTHON ?= python3.11
 VENV   := .venv
 PY     := $(VENV)/bin/python
 # Two steps: the packages (what ruff and mypy need), then the numba kernels compiled into their cache (what the
-# suite needs). `make test` starts ruff and mypy as soon as the packages are in: mypy (about 90 s of CPU with no
+# suite needs). `make test` starts ruff and mypy as soon as the packages are in: mypy (about 40 s of CPU with no
 # cache, as on a fresh clone) then runs beside the single-threaded kernel compilation (about 20 s) instead of
 # taking that share from the suite's two workers later.
 PACKAGES := $(VENV)/.packages
