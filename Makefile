@@ -33,6 +33,14 @@ $(STAMP): $(PACKAGES)
 	OMP_NUM_THREADS=1 $(PY) -c "from sddc_gym import kernels; kernels.warmup()"
 	@touch $@
 
+# Once per venv, beside the kernels: collecting the suite imports the whole stack (torch, SB3, cvxpy, ...) and
+# rewrites the test modules' assertions, writing their bytecode once; without it both xdist workers (and the
+# first subprocesses) did that work at the same time in the suite.
+WARM := $(VENV)/.warm
+$(WARM): $(PACKAGES)
+	OMP_NUM_THREADS=1 $(PY) -m pytest --collect-only -q -n 0 tests > /dev/null
+	@touch $@
+
 install: $(STAMP)
 
 # CI (.ci/run) runs `make test` on every submission: the linters, the type checker and the suite without the tests
@@ -53,10 +61,10 @@ test: $(PACKAGES)
 test-all: $(PACKAGES)
 	@$(MAKE) --no-print-directory -j 3 --output-sync=line lint type suite-all
 
-suite: $(STAMP)
+suite: $(STAMP) $(WARM)
 	$(PYTEST) -m "not slow" tests
 
-suite-all: $(STAMP)
+suite-all: $(STAMP) $(WARM)
 	$(PYTEST) tests
 
 lint: $(PACKAGES)
