@@ -1,8 +1,10 @@
-"""Small helpers several test files share: command lines of the smoke runs, waiting for a file, the oracle CLI."""
+"""Small helpers several test files share: command lines of the smoke runs, waiting for a file, the oracle CLI, the
+benchmark scripts as modules."""
 
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import io
 import os
 import subprocess
@@ -11,6 +13,8 @@ import time
 import traceback
 from pathlib import Path
 from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def run_codesign(*args: object) -> subprocess.CompletedProcess:
@@ -103,3 +107,18 @@ def wait_for_file(path: Path, proc: subprocess.Popen, poll: float, timeout: floa
     while not path.exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(poll)
     assert path.exists()
+
+
+def load_benchmark(stem: str, module_name: str | None = None) -> Any:
+    """``benchmarks/<stem>.py`` as a module (the benchmarks are scripts, not a package), registered in
+    ``sys.modules`` before it runs so that its dataclasses and pickles resolve their module.
+
+    :param stem: the script's file name without ``.py``.
+    :param module_name: the name it is registered under (default ``<stem>_bench``).
+    """
+    spec = importlib.util.spec_from_file_location(module_name or f"{stem}_bench", ROOT / "benchmarks" / f"{stem}.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod

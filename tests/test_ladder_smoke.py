@@ -3,20 +3,16 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
 from pathlib import Path
 
 import pytest
+from _helpers import load_benchmark
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def load_ladder():
-    spec = importlib.util.spec_from_file_location("ladder_bench", ROOT / "benchmarks" / "ladder.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("ladder", "ladder_bench")
 
 
 def test_ladder_smoke(tmp_path) -> None:

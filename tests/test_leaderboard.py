@@ -7,7 +7,6 @@ and are marked slow (tens of seconds of CPU: torch, one oracle solve and rollout
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -15,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from _helpers import load_benchmark
 from scipy.stats import norm, trim_mean
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,12 +25,7 @@ PAPER = "SDDC-ArmForklift-v0"
 @pytest.fixture(scope="module")
 def lb() -> Any:
     """The script as a module (registered, so its dataclasses and pickling resolve it)."""
-    spec = importlib.util.spec_from_file_location("leaderboard_bench", ROOT / "benchmarks" / "leaderboard.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["leaderboard_bench"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("leaderboard")
 
 
 def wilson(k: int, n: int) -> tuple[float, float]:

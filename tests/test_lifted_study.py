@@ -2,23 +2,17 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np
 import scipy.linalg
+from _helpers import load_benchmark
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def _study():
-    spec = importlib.util.spec_from_file_location("lifted_study", ROOT / "benchmarks" / "lifted_certificate_study.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod  # dataclasses look their module up there
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("lifted_certificate_study", "lifted_study")
 
 
 def test_lifted_interval_map_is_the_matrix_exponential_and_the_drift_its_integral():

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
 from pathlib import Path
@@ -11,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
+from _helpers import load_benchmark
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -27,12 +27,7 @@ PAPER = "SDDC-ArmForklift-v0"
 
 @pytest.fixture(scope="module")
 def sc() -> Any:
-    spec = importlib.util.spec_from_file_location("sample_complexity_bench", ROOT / "benchmarks" / "sample_complexity.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["sample_complexity_bench"] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("sample_complexity")
 
 
 def _run_with_checkpoints(

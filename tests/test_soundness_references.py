@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _helpers import load_benchmark
 
 from sddc_gym.codesign import paper_instance
 from sddc_gym.factory import rung_instance
@@ -17,11 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def load_soundness():
-    spec = importlib.util.spec_from_file_location("soundness_bench", ROOT / "benchmarks" / "certificate_soundness.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("certificate_soundness", "soundness_bench")
 
 
 def test_shadow_parked_on_the_paper_instance_by_hand():
