@@ -440,3 +440,31 @@ def test_a_zoo_folder_with_normalize_feeds_normalised_observations(user_files: d
         dist = A2C.load(user_files["a2c"], device="cpu").policy.get_distribution(torch.as_tensor(obs, dtype=torch.float32))
     pa = dist.distribution[0].probs.double().numpy()
     assert np.allclose(row["forklift_policy"], pa / pa.sum(axis=1, keepdims=True), atol=1e-6)
+
+
+def test_a_zoo_folder_with_checkpoints_gets_a_learning_curve(user_files: dict[str, Path], tmp_path: Path) -> None:
+    """One point per readable ``rl_model_<steps>_steps.zip``, in step order; the last checkpoint is the final model, so its
+    point is the Monte Carlo mean of the row's own rollout on the same episodes; an unreadable one is one problem line."""
+    from dataclasses import replace
+
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import A2C
+
+    from baselines.scoring.adapters import score_policy_job
+    from baselines.scoring.resolve import Resolution, resolve_policy
+
+    exp = _zoo_folder(tmp_path / "logs", "a2c", PAPER, user_files["a2c"])
+    early = A2C("MlpPolicy", gym.make(PAPER, obs_mode="forklift"), seed=7, device="cpu")
+    with torch.no_grad():  # an early model that always picks (0, 0): a cost unlike the near-uniform final model's
+        early.policy.action_net.bias.copy_(torch.tensor([20.0, 0.0, 20.0, 0.0]))
+    early.save(exp / "rl_model_32_steps.zip")
+    shutil.copy(user_files["a2c"], exp / "rl_model_64_steps.zip")  # the final model
+    (exp / "rl_model_48_steps.zip").write_bytes(b"not a zip")
+    spec, _ = resolve_policy("zc", str(exp), Resolution(PAPER, _paper_instance(), "forklift", trust_pickles=True))
+    result = score_policy_job(replace(_job("zc", spec), curve_episodes=4))
+    curve, row = result["curve"], result["row"]
+    assert curve is not None and curve["timesteps"] == [32, 64]
+    assert len(result["problems"]) == 1 and result["problems"][0].startswith("zc: checkpoint rl_model_48_steps.zip skipped (")
+    assert curve["cost_mean"][-1] == pytest.approx(row["cost_mean"], rel=1e-12)  # _job scores 4 episodes, seed 0, batch 4
+    assert curve["cost_mean"][0] != pytest.approx(curve["cost_mean"][1])  # another model, another cost: the points are not copies

@@ -136,7 +136,8 @@ def policy_jobs(policies: Sequence[tuple[PolicySpec, str]], taken: set[str], **s
             jobs.append(replace(job, name=spec.name, extra={**job.extra, "kind": "run", "policy": spec.name}))
             continue
         keys = ("env_id", "T", "constants", "profile", "norm", "oracle_cost", "episodes", "seed", "batch")
-        jobs.append(PolicyJob(name=spec.name, spec=spec, obs_mode=obs_mode, extra=dict(spec.extra), **{k: scoring[k] for k in keys}))
+        jobs.append(PolicyJob(name=spec.name, spec=spec, obs_mode=obs_mode, extra=dict(spec.extra),
+                              curve_episodes=scoring.get("curve_episodes", 0), **{k: scoring[k] for k in keys}))  # fmt: skip
     return jobs
 
 

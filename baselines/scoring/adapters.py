@@ -21,6 +21,7 @@ import importlib
 import inspect
 import os
 import pickle
+import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -376,6 +377,7 @@ class PolicyJob:
     :param episodes: Monte Carlo episodes.
     :param seed: base env seed.
     :param batch: episodes per vector env.
+    :param curve_episodes: episodes per checkpoint of an RL Zoo folder's learning curve (0: no curve).
     :param extra: further keys of the report row.
     """
 
@@ -391,14 +393,47 @@ class PolicyJob:
     episodes: int
     seed: int
     batch: int
+    curve_episodes: int = 0
     extra: dict[str, Any] = field(default_factory=dict)
+
+
+#: RL Zoo's checkpoint names in an experiment folder (its ``CheckpointCallback``, ``name_prefix="rl_model"``).
+ZOO_CHECKPOINT = re.compile(r"^rl_model_(\d+)_steps\.zip$")
+
+
+def zoo_curve(job: PolicyJob, instance: CodesignInstance) -> tuple[dict[str, Any] | None, list[str]]:
+    """The learning curve of an RL Zoo folder from its checkpoints (``rl_model_<steps>_steps.zip``, RL Zoo's
+    ``--save-freq``): the Monte Carlo ``J`` of each on ``job.curve_episodes`` episodes, as for a ``train.py`` run.
+
+    :param job: a ``zoo`` input with ``curve_episodes > 0``.
+    :param instance: the evaluation instance.
+    :return: ``(curve or None without checkpoints, problem lines)``.
+    """
+    from dataclasses import replace
+
+    from .evaluation import monte_carlo_cost
+
+    found = sorted((int(m.group(1)), p) for p in Path(job.spec.target).parent.iterdir() if (m := ZOO_CHECKPOINT.match(p.name)))
+    ts, means, halves, problems = [], [], [], []
+    for steps, path in found:
+        try:
+            policy = build_scorable(replace(job.spec, target=str(path)), instance, job.obs_mode)
+        except Exception as exc:  # noqa: BLE001 - one unreadable checkpoint skips only its point
+            problems.append(f"{job.name}: checkpoint {path.name} skipped ({type(exc).__name__})")
+            continue
+        mean, half = monte_carlo_cost(policy, instance, job.obs_mode, job.curve_episodes, job.seed, job.batch)
+        ts.append(steps)
+        means.append(mean)
+        halves.append(half)
+    return ({"timesteps": ts, "cost_mean": means, "cost_ci95": halves} if ts else None), problems
 
 
 def score_policy_job(job: PolicyJob) -> dict[str, Any]:
     """Score one ``--policy`` input (same return shape as :func:`~baselines.scoring.evaluation.score_run_job`).
 
     :param job: the input.
-    :return: ``{"row": dict | None, "curve": None, "problems": [lines]}``.
+    :return: ``{"row": dict | None, "curve": dict | None, "problems": [lines]}`` (a curve for an RL Zoo folder with
+        checkpoints, :func:`zoo_curve`).
     """
     from .envs import env_instance
 
@@ -411,4 +446,7 @@ def score_policy_job(job: PolicyJob) -> dict[str, Any]:
         why = text[0] if text and isinstance(exc, ValueError) else f"{type(exc).__name__}: {text[0] if text else ''}"
         label = Path(job.spec.target).name if job.spec.kind != "callable" else job.spec.target
         return {"row": None, "curve": None, "problems": [f"{job.name}: rejected, {label}: {why}"]}
+    if job.spec.kind == "zoo" and job.curve_episodes > 0:
+        curve, problems = zoo_curve(job, instance)
+        return {"row": row, "curve": curve, "problems": problems}
     return {"row": row, "curve": None, "problems": []}
