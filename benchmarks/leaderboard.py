@@ -502,7 +502,7 @@ def markdown(rows: list[dict[str, Any]], agg: dict[str, Any] | None, cells: list
     """
     t, s = meta["time"], meta["settings"]
     done, grid_size = coverage(cells)
-    state = "complete" if done >= grid_size else f"**partial: {done} of the {grid_size} cells** of the default grid are finished"
+    state = "complete" if done >= grid_size else f"**partial: {done} of the {grid_size} cells are finished**"
     lines = ["# Leaderboard", "", f"The default grid (every registry learner x {len(INSTANCES)} instances x 5 seeds) is {state}; "
              "how it is run, what it costs and how to enter it: docs/benchmark.md, section \"The leaderboard\".", "",
              f"Produced by `{meta['command']}` ({len(cells)} cells on disk). Settings: "
