@@ -14,15 +14,25 @@ STAMP    := $(VENV)/.installed
 
 .PHONY: install test test-all suite suite-all lint format type demo bench leaderboard leaderboard-quick sample-complexity clean
 
+# Where pip finds the torch CPU wheel on this machine (its find-links setting); uv reads no pip configuration, so it
+# is handed over. Empty where pip has none: then pip installs everything (the fallback below).
+FIND_LINKS ?= $(shell $(PYTHON) -m pip config get global.find-links 2>/dev/null)
+TORCH      := torch==2.13.0
+UV         := uv==0.13.15
+EXTRAS     := .[dev,bench,ray,human]
+
 $(PACKAGES): pyproject.toml
-	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	# torch pinned to the CPU wheel that ships on this machine (pip finds it there; uv does not look, and an
-	# unpinned torch pulls a CUDA build). uv comes with it: it installs the rest in parallel, about 1 min where pip
-	# took 5 min 18 s on 2 idle cores, and keeps the torch already installed since it satisfies the pin. pip is the
-	# fallback if uv cannot run.
-	$(PY) -m pip install --quiet --no-compile "torch==2.13.0" "uv==0.13.15"
-	$(VENV)/bin/uv pip install --quiet --python $(PY) -e ".[dev,bench,ray,human]" \
-		|| $(PY) -m pip install --quiet --no-compile -e ".[dev,bench,ray,human]"
+	# The venv has no pip of its own (ensurepip took 9 s of the 10 s `venv` took); the machine's pip puts uv in it,
+	# and uv installs the project, torch included. torch is pinned to the CPU wheel in pip's find-links folder: an
+	# unpinned torch, or one from the index, is a CUDA build of several GB. uv installs in parallel (pip alone took
+	# 5 min 18 s on 2 idle cores; pip for torch and uv for the rest, 49 s; uv for all, 40 s). If uv cannot run, or
+	# the machine has no find-links folder, pip does it all, in the venv (ensurepip first).
+	@test -x $(PY) || $(PYTHON) -m venv --without-pip $(VENV)
+	$(PYTHON) -m pip --python $(PY) install --quiet --no-compile "$(UV)" 2>/dev/null \
+		|| { $(PY) -m ensurepip --upgrade > /dev/null && $(PY) -m pip install --quiet --no-compile "$(UV)"; }
+	$(if $(FIND_LINKS),$(VENV)/bin/uv pip install --quiet --python $(PY) $(foreach d,$(FIND_LINKS),--find-links $(d)) "$(TORCH)" -e "$(EXTRAS)",false) \
+		|| { $(PY) -m pip --version > /dev/null 2>&1 || $(PY) -m ensurepip --upgrade > /dev/null; \
+		     $(PY) -m pip install --quiet --no-compile "$(TORCH)" && $(PY) -m pip install --quiet --no-compile -e "$(EXTRAS)"; }
 	# No byte-compiling of the whole venv: each module compiles on its first import (bytecode is written, see
 	# `unexport` above), so only what runs is compiled. Compiling all of site-packages (torch, ray, ...) took
 	# 130 s of CPU at install; the modules the suite and the demo import cost about 23 s the first time.

@@ -138,7 +138,11 @@ def test_paper_instance_proven_against_scip_and_grid():
     assert res.cost == pytest.approx(ref, rel=REL)  # and the fine grid gets within 1e-4 of it
 
 
-@pytest.mark.parametrize("n,m,L,seed", [(3, 3, 2, 1), (4, 3, 2, 1), (5, 3, 2, 1), (3, 3, 2, 2), (4, 3, 2, 2), (4, 3, 2, 3), (3, 2, 3, 4)])
+# The five-state case is the slowest of the seven (`make test-all` runs it); the other six cover three and four states.
+@pytest.mark.parametrize(
+    "n,m,L,seed",
+    [(3, 3, 2, 1), (4, 3, 2, 1), pytest.param(5, 3, 2, 1, marks=pytest.mark.slow), (3, 3, 2, 2), (4, 3, 2, 2), (4, 3, 2, 3), (3, 2, 3, 4)],
+)
 def test_random_next_state_against_scip(n, m, L, seed):
     inst = random_instance(n, m, L, seed, norm="next_state")
     res = solve(inst, time_limit=30)

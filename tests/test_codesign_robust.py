@@ -63,7 +63,7 @@ def test_alpha_at_the_limit_solves():
 def test_solve_never_raises_on_50_states():
     inst = random_instance(50, 5, 3, seed=2)
     assert least_kappa(inst)[0] <= inst.threshold
-    budget = Budget(5.0)
+    budget = Budget(2.0)  # wall clock: wherever the budget runs out (any phase, any load) the result must stand
     res = solve(inst, budget=budget, max_nodes=2000)
     assert res.status in ("optimal", "limit")
     assert res.kappa <= res.threshold + 1e-9 and res.lower_bound <= res.cost

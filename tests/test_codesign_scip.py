@@ -54,7 +54,8 @@ def check_exact(inst, res):
 
 
 @pytest.mark.parametrize("norm", NORMS)
-@pytest.mark.parametrize("n,seed", [(3, 11), (4, 12)])
+# n = 4 repeats n = 3 on a larger instance (5 s for the four norms): `make test-all` runs it.
+@pytest.mark.parametrize("n,seed", [(3, 11), pytest.param(4, 12, marks=pytest.mark.slow)])
 def test_scip_agrees_with_mccormick(norm, n, seed):
     inst = random_instance(n, 3, 2, seed, norm=norm)
     s = solve(inst, method="scip", time_limit=60)

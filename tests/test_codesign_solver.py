@@ -166,7 +166,7 @@ def scip_reference(inst):
         (3, 2, 2, 1, "aggregated"),
         (3, 3, 3, 3, "aggregated"),
         (4, 2, 3, 4, "aggregated"),
-        (5, 3, 2, 5, "aggregated"),
+        pytest.param(5, 3, 2, 5, "aggregated", marks=pytest.mark.slow),  # 7 s for both methods: `make test-all`
         (3, 2, 3, 7, "paper"),
         (4, 3, 2, 8, "paper"),
         (5, 2, 2, 9, "paper"),

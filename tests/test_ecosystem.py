@@ -18,7 +18,9 @@ def test_make_vec_env_logs_episode_cost(vec: str) -> None:
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     cls = DummyVecEnv if vec == "dummy" else SubprocVecEnv
-    kwargs = None
+    # fork, not SB3's default forkserver: the infos still cross a process boundary (what this case checks), and the
+    # two workers start from this process instead of importing the stack again (6.6 s -> about 1 s of the suite)
+    kwargs = None if vec == "dummy" else {"start_method": "fork"}
     venv = make_vec_env(
         "SDDC-ArmForklift-v0",
         n_envs=2,

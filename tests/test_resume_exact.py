@@ -113,7 +113,15 @@ def _tb_scalars(run: Path) -> dict[str, list[tuple[int, float]]]:
     }
 
 
-CASES = [("ppo", signal.SIGKILL), ("ppo-penalty", signal.SIGKILL), ("ppo-certificate", signal.SIGKILL), ("ppo-lagrangian", signal.SIGINT)]
+# ppo-certificate carries PPO's whole resume state and more (its extended training loop), and ppo-lagrangian its
+# multiplier and the SIGINT path; plain ppo and ppo-penalty (a reward wrapper around PPO) add nothing to resume, so
+# `make test-all` runs them (8 s of the fast suite).
+CASES = [
+    pytest.param("ppo", signal.SIGKILL, marks=pytest.mark.slow),
+    pytest.param("ppo-penalty", signal.SIGKILL, marks=pytest.mark.slow),
+    ("ppo-certificate", signal.SIGKILL),
+    ("ppo-lagrangian", signal.SIGINT),
+]
 
 
 @pytest.mark.parametrize(("algo", "sig"), CASES)
