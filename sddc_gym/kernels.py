@@ -247,6 +247,9 @@ def arm_interval(
     """
     if parallel is None:
         parallel = q.shape[0] >= PARALLEL_MIN_BATCH
+    # numba types a read-only array (broadcast_to's view, say) apart from a writable one: passing one compiled a
+    # second build of the kernel, several seconds in each fresh process (seen in a fresh clone's cache)
+    t, w, delivered = (a if a.flags.writeable else a.copy() for a in (t, w, delivered))
     fn = _interval_parallel if parallel else _interval_serial
     fn(p, t, q, qd, qh, vh, w, delivered, float(T), int(n_sub))
 

@@ -80,3 +80,22 @@ def test_scalar_integrator_matches_networked_arm(params: ArmParameters) -> None:
         rq, rqd, _, _ = ref.step(t, q, qd, qh, vh, dl)
         np.testing.assert_allclose(integ.q, rq, rtol=0, atol=1e-12)
         np.testing.assert_allclose(integ.qd, rqd, rtol=0, atol=1e-12)
+
+
+def test_read_only_inputs_reuse_the_warmed_build(params: ArmParameters) -> None:
+    """numba types a read-only array apart from a writable one; the kernel must not compile again for one.
+
+    The warm-up compiles one build per kernel; ``arm_interval_numpy`` hands a scalar ``t`` on as a (read-only)
+    broadcast view, and a caller may pass read-only ``w`` or ``delivered``. A second build cost seconds in each
+    fresh process of the suite before the dispatcher copied such inputs.
+    """
+    kernels.warmup()
+    before = len(kernels._interval_serial.signatures)  # the numba dispatcher records its builds
+    z = np.zeros((3, 2))
+    locked = [np.zeros(3), np.zeros((3, 2)), np.ones(3, dtype=np.bool_)]
+    for a in locked:
+        a.flags.writeable = False
+    t, w, delivered = locked
+    kernels.arm_interval(kernels.pack_params(params), t, z.copy(), z.copy(), z.copy(), z.copy(), w, delivered, 0.05, 2, parallel=False)
+    kernels.arm_interval_numpy(params, LoopConfig(T=0.05, n_sub=2), 0.0, z, z, z, z, np.ones(3, dtype=np.bool_))
+    assert len(kernels._interval_serial.signatures) == before
