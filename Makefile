@@ -65,11 +65,16 @@ install: $(STAMP)
 # solver subprocess compiled the project's modules again.
 PYTEST := OMP_NUM_THREADS=1 $(PY) -m pytest -n 2 --dist loadgroup -q
 
+# Without a mypy cache (a fresh clone, as in CI) writing one is pure cost: a cold run took 46.7 s of CPU
+# incremental and 36.0 s with --no-incremental (load 2). So `make test` writes none unless one is there already
+# (`make type` writes it; later runs then take a few seconds).
+TEST_MYPY = $(if $(wildcard .mypy_cache),,--no-incremental)
+
 test: $(PACKAGES)
-	@$(MAKE) --no-print-directory -j 3 --output-sync=line lint type suite
+	@$(MAKE) --no-print-directory -j 3 --output-sync=line lint type suite MYPY_FLAGS="$(TEST_MYPY)"
 
 test-all: $(PACKAGES)
-	@$(MAKE) --no-print-directory -j 3 --output-sync=line lint type suite-all
+	@$(MAKE) --no-print-directory -j 3 --output-sync=line lint type suite-all MYPY_FLAGS="$(TEST_MYPY)"
 
 suite: $(STAMP) $(WARM)
 	$(PYTEST) -m "not slow" tests
@@ -86,7 +91,7 @@ format: $(PACKAGES)
 	$(VENV)/bin/ruff check --fix .
 
 type: $(PACKAGES)
-	$(VENV)/bin/mypy
+	$(VENV)/bin/mypy $(MYPY_FLAGS)
 
 demo: $(STAMP)
 	OMP_NUM_THREADS=1 $(PY) -m baselines.demo

@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import json
+import multiprocessing as mp
 import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 import yaml
-from _helpers import evaluate_argv, wait_for_file
+from _helpers import evaluate_argv
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -93,17 +95,30 @@ def _tiny_ppo_config(tmp: Path) -> list[str]:
     return ["--config", str(path)]
 
 
+def _train_child(argv: list[str], stderr: Path) -> None:
+    """The forked child: ``train.main(argv)`` as its exit code, its standard error into ``stderr``."""
+    fd = os.open(stderr, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+    os.dup2(fd, 2)
+    sys.stderr = open(2, "w", closefd=False)  # noqa: SIM115 - the child's stderr until it exits
+    sys.exit(train.main(argv))
+
+
 def test_sigint_saves_a_checkpoint_then_resume_appends_history_and_evaluate_scores_both(tmp_path) -> None:
     out = tmp_path / "runs"
     tiny = _tiny_ppo_config(tmp_path)
-    argv = [sys.executable, str(ROOT / "train.py"), *_ppo(200000, 128), *tiny, "--out", str(out)]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    proc = subprocess.Popen(argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    stderr = tmp_path / "stderr.txt"
+    # train.py in a forked child: its own process and signal handling, without a new interpreter's start-up and
+    # imports (5 s; `python train.py` itself runs in test_runs_kill.py and the learner smoke tests)
+    child = mp.get_context("fork").Process(target=_train_child, args=([*_ppo(200000, 128), *tiny, "--out", str(out)], stderr))
+    child.start()
     ckpt = out / "ppo" / "0" / "checkpoints" / "model_128_steps.zip"
-    wait_for_file(ckpt, proc, poll=0.2)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=300)  # generous: a loaded 2-core machine ran this 3x slower
-    assert proc.returncode == 130 and "Traceback" not in err
+    deadline = time.time() + 120
+    while not ckpt.exists() and child.is_alive() and time.time() < deadline:
+        time.sleep(0.05)
+    assert ckpt.exists() and child.pid is not None
+    os.kill(child.pid, signal.SIGINT)
+    child.join(timeout=300)  # generous: a loaded 2-core machine ran this 3x slower
+    assert child.exitcode == 130 and "Traceback" not in stderr.read_text()
     m = _manifest(out)
     d = out / "ppo" / "0"
     assert m["status"] == "interrupted" and not (d / "model.zip").exists() and not (d / ".lock").exists()
