@@ -6,8 +6,17 @@ pessimistic solve every 2048 env steps); after every solve the design is scored 
 the regret is ``<= 5 %`` and ``<= 1 %`` (and whether every later design stays there), whether every
 design was certified, and the CPU seconds.
 
+With ``--synthetic-steps N1 N2 ...`` nothing is trained: for each ``N`` the counts are drawn as ``N`` steps of
+uniform exploration would give them in expectation (states from the stationary law of the uniform policy's
+chain, then actions, levels, next states and outages from the true instance; no temporal correlation, each cost
+seen once), and the learner's own pessimistic solve (:func:`baselines.learners.model_based.pessimistic_design`,
+its default ``delta``, ``prior``, ``margin`` and oracle time limit) is scored on the true instance. This is the
+limit of the confidence sets alone: what any learner planning on them reaches after ``N`` well-spread steps.
+
 Example: python benchmarks/model_based_sample_complexity.py --instances paper 2 --seeds 0 1 2 \
              --max-steps 100000 --n-steps 1024 --out results/model_based_sample_complexity.json
+         python benchmarks/model_based_sample_complexity.py --instances paper 2 4 8 \
+             --synthetic-steps 20480 61440 204800 1000000 --out results/pessimism_by_steps.json
 """
 
 from __future__ import annotations
@@ -104,6 +113,72 @@ def run_one(name: str, seed: int, max_steps: int, n_envs: int, n_steps: int | No
     )
 
 
+def uniform_counts(inst: Any, steps: int, rng: Any) -> Any:
+    """Counts of ``steps`` steps of uniform exploration, drawn from its stationary visitation (module docstring).
+
+    :param inst: the true instance.
+    :param steps: steps, ``>= 1``.
+    :param rng: a numpy ``Generator``.
+    """
+    import numpy as np
+
+    from baselines.learners.model_estimate import ModelCounts
+
+    P = inst.mdp.transitions  # (M, N, N)
+    m, n, _ = P.shape
+    levels = inst.n_levels
+    chain = P.mean(axis=0)  # the uniform policy's chain
+    w, vecs = np.linalg.eig(chain.T)
+    d = np.abs(np.real(vecs[:, np.argmin(np.abs(w - 1.0))]))
+    counts = ModelCounts(n, m, levels)
+    per_state = rng.multinomial(steps, d / d.sum())
+    for s in range(n):
+        for a, k in enumerate(rng.multinomial(per_state[s], np.full(m, 1.0 / m))):
+            counts.trans[a, s] = rng.multinomial(k, P[a, s])
+        tries = rng.multinomial(per_state[s], np.full(levels, 1.0 / levels))
+        counts.tries[s], counts.outage[s] = tries, rng.binomial(tries, inst.theta[s])
+    counts.initial[:] = rng.multinomial(max(1, steps // 1000), inst.mdp.initial)
+    counts.cost_sum[:] = inst.mdp.cost[:, :, None] + inst.weight * inst.channel.power_cost[None, None, :]
+    counts.cost_n[:] = 1.0
+    return counts
+
+
+def synthetic_one(name: str, seed: int, steps_grid: list[int]) -> list[dict[str, Any]]:
+    """The learner's pessimistic design from :func:`uniform_counts`, scored on the true instance, per step count.
+
+    :param name: ``"paper"`` or a rung size.
+    :param seed: seed of the counts.
+    :param steps_grid: step counts, each ``>= 1``.
+    """
+    import numpy as np
+
+    from baselines.learners.model_based import pessimistic_design
+    from baselines.learners.model_estimate import confidence_model
+    from baselines.learners.registry import ModelBasedOptions
+    from sddc_gym.certificate import CERT_TOL
+    from sddc_gym.codesign import solve
+
+    opt = ModelBasedOptions()
+    inst = _instance(name)
+    j_star = float(solve(inst).cost)
+    rhs = dict(T=inst.T, safety=inst.safety, norm=inst.norm, bound_level=inst.bound_level, r_safe=inst.r_safe)
+    rng = np.random.default_rng(seed)
+    rows = []
+    for steps in steps_grid:
+        cpu = time.process_time()
+        conf = confidence_model(uniform_counts(inst, steps, rng), opt.delta, opt.prior, opt.anytime)
+        d = pessimistic_design(conf, inst.threshold, inst.alpha, rhs, opt.margin, opt.oracle_time_limit)
+        j, k = float(inst.cost(d.forklift_policy, d.power_policy)), float(inst.kappa(d.forklift_policy, d.power_policy))
+        rows.append(
+            dict(
+                instance=name, seed=seed, steps=steps, J_star=j_star, J=j, regret=(j - j_star) / abs(j_star), kappa=k,
+                kappa_bound=d.kappa_bound, threshold=inst.threshold, certified=bool(k <= inst.threshold + CERT_TOL),
+                cpu_seconds=time.process_time() - cpu,
+            )
+        )  # fmt: skip
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
     """Parse, run, print the table and write the JSON."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -113,7 +188,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n-envs", type=int, default=8)
     p.add_argument("--n-steps", type=int, default=None, help="steps per sub-env between two solves (default: the config's)")
     p.add_argument("--out", type=Path, default=None, help="JSON file (default: none)")
+    p.add_argument("--synthetic-steps", type=int, nargs="+", default=None, help="no training: counts of N uniform steps")
     args = p.parse_args(argv)
+    if args.synthetic_steps is not None:
+        return synthetic_main(args)
     rows = []
     for name in args.instances:
         for seed in args.seeds:
@@ -129,6 +207,29 @@ def main(argv: list[str] | None = None) -> int:
             if args.out is not None:
                 args.out.parent.mkdir(parents=True, exist_ok=True)
                 args.out.write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+def synthetic_main(args: argparse.Namespace) -> int:
+    """``--synthetic-steps``: one table row per instance, seed and step count; the JSON rewritten after each row.
+
+    :param args: the parsed arguments.
+    """
+    from sddc_gym.files import atomic_write_text
+
+    if min(args.synthetic_steps) < 1:
+        raise SystemExit(f"--synthetic-steps: each must be >= 1, got {args.synthetic_steps}")
+    rows: list[dict[str, Any]] = []
+    print("| instance | seed | steps | regret | certified (true kappa <= threshold) | CPU s |\n|---|---|---:|---:|---|---:|")
+    for name in args.instances:
+        for seed in args.seeds:
+            for r in synthetic_one(name, seed, args.synthetic_steps):
+                rows.append(r)
+                cert = f"{'yes' if r['certified'] else 'NO'} ({r['kappa']:.4f} <= {r['threshold']:.4f})"
+                print(f"| {name} | {seed} | {r['steps']} | {100 * r['regret']:.2f} % | {cert} | {r['cpu_seconds']:.1f} |", flush=True)
+                if args.out is not None:
+                    args.out.parent.mkdir(parents=True, exist_ok=True)
+                    atomic_write_text(args.out, json.dumps(rows, indent=1))
     return 0
 
 
