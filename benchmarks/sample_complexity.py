@@ -286,6 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--docs", type=Path, default=Path("docs"), help="where the outputs go (default docs/)")
     p.add_argument("--reps", type=int, default=2000, help="bootstrap resamples (default 2000)")
+    p.add_argument("--instances", nargs="+", default=None, help="only these env ids (default: every instance with a finished cell)")
     args = p.parse_args(argv)
     if args.reps < 1:
         p.error(f"--reps: must be an integer >= 1, got {args.reps}")
@@ -293,6 +294,12 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--out: {args.out} has no cells/ folder (run benchmarks/leaderboard.py first)")
     lb = _leaderboard()
     cells = [c for c in lb.read_cells(args.out) if c.get("status") == "ok" and c.get("family") != lb.SUBMITTED]
+    if args.instances is not None:
+        # the published page names the instances it covers, as the leaderboard's --instances does (a part of the grid)
+        missing = sorted(set(args.instances) - {c["instance"] for c in cells})
+        if missing:
+            p.error(f"--instances: no finished cell under {args.out} for {', '.join(missing)}")
+        cells = [c for c in cells if c["instance"] in args.instances]
     from tqdm.auto import tqdm
 
     curves = [c for c in (run_curve(lb, cell, args.out) for cell in tqdm(cells, desc="runs")) if c is not None]

@@ -66,7 +66,9 @@ def _cell(out: Path, seed: int, reference: float, steps: int) -> None:
                                 "reference": reference, "env_steps": steps}))  # fmt: skip
 
 
-def test_steps_to_level_are_the_first_certified_checkpoint_within_it(sc: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_steps_to_level_are_the_first_certified_checkpoint_within_it(
+    sc: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
     inst = make_instance()
     res = solve(inst)
     # The oracle's own design sits on the threshold, and float32 weights move its kappa by ~1e-8 either way; a
@@ -110,8 +112,13 @@ def test_steps_to_level_are_the_first_certified_checkpoint_within_it(sc: Any, tm
         raise AssertionError("a cached curve was scored again")
 
     monkeypatch.setattr(sc, "score_checkpoints", refuse)  # a rerun reads the cached curves and writes the same rows
-    assert sc.main(["--out", str(tmp_path), "--docs", str(tmp_path / "again"), "--reps", "200"]) == 0
+    assert sc.main(["--out", str(tmp_path), "--docs", str(tmp_path / "again"), "--reps", "200", "--instances", PAPER]) == 0
     assert json.loads((tmp_path / "again" / "sample_complexity.json").read_text())["rows"] == board["rows"]
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:  # an instance with no finished cell: one line, nothing written
+        sc.main(["--out", str(tmp_path), "--docs", str(tmp_path / "none"), "--instances", PAPER, "SDDC-Factory-N2-v0"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exc.value.code == 2 and "--instances" in err[-1] and "SDDC-Factory-N2-v0" in err[-1] and not (tmp_path / "none").exists()
 
 
 @pytest.mark.parametrize("argv, field", [(["--reps", "0"], "--reps"), ([], "--out")])
