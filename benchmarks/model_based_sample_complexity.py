@@ -190,6 +190,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=None, help="JSON file (default: none)")
     p.add_argument("--synthetic-steps", type=int, nargs="+", default=None, help="no training: counts of N uniform steps")
     args = p.parse_args(argv)
+    from sddc_gym.files import atomic_write_text
+
     if args.synthetic_steps is not None:
         return synthetic_main(args)
     rows = []
@@ -206,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
             )
             if args.out is not None:
                 args.out.parent.mkdir(parents=True, exist_ok=True)
-                args.out.write_text(json.dumps(rows, indent=1))
+                atomic_write_text(args.out, json.dumps(rows, indent=1))
     return 0
 
 
