@@ -143,12 +143,13 @@ def uniform_counts(inst: Any, steps: int, rng: Any) -> Any:
     return counts
 
 
-def synthetic_one(name: str, seed: int, steps_grid: list[int]) -> list[dict[str, Any]]:
+def synthetic_one(name: str, seed: int, steps_grid: list[int], limits: list[float] | None = None) -> list[dict[str, Any]]:
     """The learner's pessimistic design from :func:`uniform_counts`, scored on the true instance, per step count.
 
     :param name: ``"paper"`` or a rung size.
     :param seed: seed of the counts.
     :param steps_grid: step counts, each ``>= 1``.
+    :param limits: seconds per oracle solve, one row each on the same counts (``None``: the learner's default).
     """
     import numpy as np
 
@@ -165,17 +166,18 @@ def synthetic_one(name: str, seed: int, steps_grid: list[int]) -> list[dict[str,
     rng = np.random.default_rng(seed)
     rows = []
     for steps in steps_grid:
-        cpu = time.process_time()
         conf = confidence_model(uniform_counts(inst, steps, rng), opt.delta, opt.prior, opt.anytime)
-        d = pessimistic_design(conf, inst.threshold, inst.alpha, rhs, opt.margin, opt.oracle_time_limit)
-        j, k = float(inst.cost(d.forklift_policy, d.power_policy)), float(inst.kappa(d.forklift_policy, d.power_policy))
-        rows.append(
-            dict(
-                instance=name, seed=seed, steps=steps, J_star=j_star, J=j, regret=(j - j_star) / abs(j_star), kappa=k,
-                kappa_bound=d.kappa_bound, threshold=inst.threshold, certified=bool(k <= inst.threshold + CERT_TOL),
-                cpu_seconds=time.process_time() - cpu,
-            )
-        )  # fmt: skip
+        for limit in limits or [opt.oracle_time_limit]:  # the same counts for every limit
+            cpu = time.process_time()
+            d = pessimistic_design(conf, inst.threshold, inst.alpha, rhs, opt.margin, limit)
+            j, k = float(inst.cost(d.forklift_policy, d.power_policy)), float(inst.kappa(d.forklift_policy, d.power_policy))
+            rows.append(
+                dict(
+                    instance=name, seed=seed, steps=steps, oracle_time_limit=limit, J_star=j_star, J=j, J_est=d.J_est,
+                    regret=(j - j_star) / abs(j_star), kappa=k, kappa_bound=d.kappa_bound, threshold=inst.threshold,
+                    certified=bool(k <= inst.threshold + CERT_TOL), cpu_seconds=time.process_time() - cpu,
+                )
+            )  # fmt: skip
     return rows
 
 
@@ -189,6 +191,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n-steps", type=int, default=None, help="steps per sub-env between two solves (default: the config's)")
     p.add_argument("--out", type=Path, default=None, help="JSON file (default: none)")
     p.add_argument("--synthetic-steps", type=int, nargs="+", default=None, help="no training: counts of N uniform steps")
+    p.add_argument(
+        "--oracle-time-limit",
+        type=float,
+        nargs="+",
+        default=None,
+        help="with --synthetic-steps: seconds per solve, a row each (default: the learner's)",
+    )
     args = p.parse_args(argv)
     from sddc_gym.files import atomic_write_text
 
@@ -221,14 +230,23 @@ def synthetic_main(args: argparse.Namespace) -> int:
 
     if min(args.synthetic_steps) < 1:
         raise SystemExit(f"--synthetic-steps: each must be >= 1, got {args.synthetic_steps}")
+    limits = args.oracle_time_limit
+    if limits is not None and not all(t > 0 and t < float("inf") for t in limits):
+        raise SystemExit(f"--oracle-time-limit: each must be a finite number of seconds > 0, got {limits}")
     rows: list[dict[str, Any]] = []
-    print("| instance | seed | steps | regret | certified (true kappa <= threshold) | CPU s |\n|---|---|---:|---:|---|---:|")
+    print(
+        "| instance | seed | steps | limit s | J_est | regret | certified (true kappa <= threshold) | CPU s |\n|---|---|---:|---:|---:|---:|---|---:|"
+    )
     for name in args.instances:
         for seed in args.seeds:
-            for r in synthetic_one(name, seed, args.synthetic_steps):
+            for r in synthetic_one(name, seed, args.synthetic_steps, limits):
                 rows.append(r)
                 cert = f"{'yes' if r['certified'] else 'NO'} ({r['kappa']:.4f} <= {r['threshold']:.4f})"
-                print(f"| {name} | {seed} | {r['steps']} | {100 * r['regret']:.2f} % | {cert} | {r['cpu_seconds']:.1f} |", flush=True)
+                print(
+                    f"| {name} | {seed} | {r['steps']} | {r['oracle_time_limit']:g} | {r['J_est']:.6f} | {100 * r['regret']:.2f} % | {cert} "
+                    f"| {r['cpu_seconds']:.1f} |",
+                    flush=True,
+                )
                 if args.out is not None:
                     args.out.parent.mkdir(parents=True, exist_ok=True)
                     atomic_write_text(args.out, json.dumps(rows, indent=1))

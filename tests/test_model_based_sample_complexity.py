@@ -46,3 +46,19 @@ def test_bad_step_counts_are_one_line() -> None:
     with pytest.raises(SystemExit) as exc:
         bench.main(["--instances", "paper", "--synthetic-steps", "0"])
     assert "--synthetic-steps" in str(exc.value.code) and len(str(exc.value.code).splitlines()) == 1
+
+
+def test_time_limits_share_the_counts(tmp_path) -> None:
+    """Each limit is solved on the same counts: where every solve closes (the paper instance), the designs coincide."""
+    out = tmp_path / "rows.json"
+    argv = ["--instances", "paper", "--seeds", "0", "--synthetic-steps", "20480", "--oracle-time-limit", "30", "60", "--out", str(out)]
+    assert bench.main(argv) == 0
+    rows = json.loads(out.read_text())
+    assert [r["oracle_time_limit"] for r in rows] == [30.0, 60.0]
+    assert rows[0]["J"] == rows[1]["J"] and rows[0]["J_est"] == rows[1]["J_est"]
+
+
+def test_bad_time_limits_are_one_line() -> None:
+    with pytest.raises(SystemExit) as exc:
+        bench.main(["--instances", "paper", "--synthetic-steps", "10", "--oracle-time-limit", "0"])
+    assert "--oracle-time-limit" in str(exc.value.code) and len(str(exc.value.code).splitlines()) == 1

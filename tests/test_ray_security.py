@@ -19,6 +19,7 @@ sys.path.insert(0, str(ROOT))
 import evaluate  # noqa: E402
 import train  # noqa: E402
 from baselines.jobs import ray_backend  # noqa: E402
+from sddc_gym import ray_cluster  # noqa: E402
 
 
 def _closed_port() -> int:
@@ -110,7 +111,7 @@ def test_a_local_ray_listens_on_loopback_only_and_leaves_no_session_folder() -> 
     before = set(system_tmp.iterdir()) if system_tmp.is_dir() else set()
     assert ray_backend.start_ray(1, None)
     try:
-        temp_dir = Path(ray_backend._temp_dirs[-1])
+        temp_dir = Path(ray_cluster.session_dirs()[-1])
         assert ray.get(ray.remote(lambda: os.getpid()).remote()) > 0  # a worker exists and listens too
         mine = _descendants(os.getpid()) | {os.getpid()}
         listening = []

@@ -5,17 +5,9 @@
 
 * ``"process"``: ``workers`` spawned processes (``ProcessPoolExecutor``), or this process when
   ``workers <= 1``;
-* ``"ray"``: a LOCAL Ray started here (:func:`local_ray_kwargs`: no dashboard, every process
-  on the loopback address 127.0.0.1, session files in a fresh temporary folder removed at
-  shutdown), or the cluster at ``address`` (an explicit opt-in to the network: reachability is
-  probed with a :data:`CONNECT_TIMEOUT` s TCP connect first, failure is one line); one CPU per
-  task, no retries (a retried training run would find its own half-written folder).
-
-Loopback: Ray resolves a node address of 127.0.0.1 to the machine's network address unless its
-clusters are switched off (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``, Ray's own switch for
-single-machine use, read from the environment at import and from ``ray_constants`` at
-``ray.init``); a local Ray sets both, so its GCS, raylets, agents, driver and workers bind
-127.0.0.1 only (docs/security.md, measured with ``ss -ltnp``).
+* ``"ray"``: a LOCAL Ray started here, or the cluster at ``address`` (the connection, its loopback
+  settings and the address probe are :mod:`sddc_gym.ray_cluster`'s); one CPU per task, no retries (a
+  retried training run would find its own half-written folder).
 
 Every task runs with one torch/OpenMP thread (:func:`limit_threads`), so a task computes the same
 numbers on either backend. A task that raises does not stop the others: its outcome carries the
@@ -25,7 +17,6 @@ finished tasks. Ray needs the ``ray`` extra (``pip install -e ".[ray]"``).
 
 from __future__ import annotations
 
-import logging
 import multiprocessing as mp
 import os
 from collections.abc import Callable, Sequence
@@ -34,6 +25,37 @@ from dataclasses import dataclass
 from typing import Any
 
 from tqdm.auto import tqdm
+
+from sddc_gym.ray_cluster import (
+    CONNECT_TIMEOUT,
+    LOOPBACK_ENV,
+    WORKER_ENV,
+    address_endpoint,
+    local_ray_kwargs,
+    probe_address,
+    ray_available,
+    start_ray,
+    stop_ray,
+)
+
+# re-exported: the CLIs and tests reach the connection helpers through this module
+__all__ = [
+    "CONNECT_TIMEOUT",
+    "JOB_BACKENDS",
+    "LOOPBACK_ENV",
+    "WORKER_ENV",
+    "TaskOutcome",
+    "TasksInterrupted",
+    "address_endpoint",
+    "check_backend",
+    "limit_threads",
+    "local_ray_kwargs",
+    "probe_address",
+    "ray_available",
+    "run_tasks",
+    "start_ray",
+    "stop_ray",
+]
 
 JOB_BACKENDS: tuple[str, ...] = ("process", "ray")
 
@@ -75,15 +97,6 @@ class TasksInterrupted(KeyboardInterrupt):
     def __init__(self, outcomes: list[TaskOutcome]) -> None:
         super().__init__("interrupted")
         self.outcomes = outcomes
-
-
-def ray_available() -> bool:
-    """Whether ``import ray`` works."""
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        return False
-    return True
 
 
 def check_backend(backend: str, address: str | None = None) -> None:
@@ -206,136 +219,6 @@ def _run_processes(
             done, _ = wait(pending)
             collect(done)
             raise
-
-
-#: Seconds to wait for a TCP connection to ``--address`` before giving up (one line).
-CONNECT_TIMEOUT = 30.0
-#: Ray's switch for single-machine use: with ``0`` its node address stays the loopback one.
-LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
-#: Workers inherit one thread; the driver's own env is not changed.
-WORKER_ENV = {"OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE", "MKL_NUM_THREADS": "1"}
-_temp_dirs: list[str] = []
-
-
-def local_ray_kwargs(workers: int, temp_dir: str) -> dict[str, Any]:
-    """The ``ray.init`` arguments of a local Ray: loopback only, no dashboard, session files under ``temp_dir``.
-
-    :param workers: CPUs.
-    :param temp_dir: an absolute, fresh folder (removed at shutdown by :func:`stop_ray`).
-    """
-    return dict(
-        num_cpus=int(workers),
-        include_dashboard=False,
-        _node_ip_address="127.0.0.1",
-        _temp_dir=temp_dir,
-        log_to_driver=False,
-        runtime_env={"env_vars": dict(WORKER_ENV)},
-        logging_level=logging.ERROR,
-    )
-
-
-def address_endpoint(address: str) -> tuple[str, int] | None:
-    """``(host, port)`` to probe for a Ray address (``None``: ``auto``, a local address file, nothing to probe).
-
-    :param address: ``host:port``, ``ray://host:port`` or ``auto``.
-    :raises ValueError: neither (one line naming ``--address``).
-    """
-    if address == "auto":
-        return None
-    rest = address[len("ray://") :] if address.startswith("ray://") else address
-    host, sep, port = rest.rpartition(":")
-    host = host.strip("[]")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"--address: must be host:port, ray://host:port or auto, got {address!r}")
-    return host, int(port)
-
-
-_PROBE = "import logging, sys, ray; ray.init(address=sys.argv[1], log_to_driver=False, logging_level=logging.ERROR); ray.shutdown()"
-
-
-def probe_address(address: str, timeout: float = CONNECT_TIMEOUT, handshake: bool = True) -> None:
-    """Refuse in one line a Ray address that does not answer within ``timeout`` seconds (``ray.init`` itself would
-    hang for minutes): a TCP connect first, then (``handshake``) a ``ray.init`` in a child process that is killed
-    at the deadline (a proxy or firewall may accept the TCP connection of an address no Ray serves).
-
-    :param address: the ``--address`` value.
-    :param timeout: seconds for the whole probe.
-    :param handshake: also connect with Ray itself (costs a Ray import in the child, a few seconds).
-    :raises ValueError: unreachable, refused, unresolvable, or no Ray there.
-    """
-    import socket
-    import subprocess
-    import sys
-    import time
-
-    endpoint = address_endpoint(address)
-    if endpoint is None:
-        return
-    deadline = time.monotonic() + timeout
-    try:
-        socket.create_connection(endpoint, timeout=timeout).close()
-    except TimeoutError:
-        raise ValueError(f"--address: no answer from {address} within {timeout:g} s") from None
-    except OSError as exc:
-        raise ValueError(f"--address: cannot connect to {address} ({exc.strerror or type(exc).__name__})") from None
-    if not handshake:
-        return
-    child = subprocess.Popen(
-        [sys.executable, "-c", _PROBE, address], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True
-    )
-    try:
-        _, err = child.communicate(timeout=max(deadline - time.monotonic(), 1.0))
-    except subprocess.TimeoutExpired:
-        os.killpg(child.pid, 9)
-        child.wait()
-        raise ValueError(f"--address: no Ray answered at {address} within {timeout:g} s") from None
-    if child.returncode != 0:
-        lines = [line for line in err.strip().splitlines() if line.strip()]
-        raise ValueError(f"--address: Ray at {address} refused the connection ({lines[-1].strip() if lines else child.returncode})")
-
-
-def start_ray(workers: int, address: str | None) -> bool:
-    """Connect to Ray if not yet connected; returns whether this call started it (so it should shut it down).
-
-    :param workers: CPUs of a local Ray.
-    :param address: cluster address (``None``: a local Ray with ``workers`` CPUs, loopback only).
-    :raises ValueError: ``address`` unreachable (one line).
-    """
-    if address is not None:
-        probe_address(address, handshake=False)  # the CLIs ran the full probe before any work
-    if address is None:
-        os.environ[LOOPBACK_ENV] = "0"  # before Ray's import, for the processes it starts
-    import ray
-
-    if ray.is_initialized():
-        return False
-    if address is None:
-        import tempfile
-
-        from ray._private import ray_constants
-
-        ray_constants.ENABLE_RAY_CLUSTER = False  # Ray may have been imported before the variable was set
-        temp_dir = tempfile.mkdtemp(prefix="sddc-ray-")
-        if not _temp_dirs:
-            import atexit
-
-            atexit.register(stop_ray)  # a caller that never shuts Ray down still leaves no session folder
-        _temp_dirs.append(temp_dir)
-        ray.init(**local_ray_kwargs(workers, temp_dir))
-    else:
-        ray.init(address=address, log_to_driver=False, runtime_env={"env_vars": dict(WORKER_ENV)}, logging_level=logging.ERROR)
-    return True
-
-
-def stop_ray() -> None:
-    """Shut Ray down and remove the session folders of the local Rays this process started."""
-    import shutil
-
-    import ray
-
-    ray.shutdown()
-    while _temp_dirs:
-        shutil.rmtree(_temp_dirs.pop(), ignore_errors=True)
 
 
 def _run_ray(

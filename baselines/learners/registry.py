@@ -126,7 +126,7 @@ class ModelBasedOptions:
     prior: float = 0.5
     anytime: bool = True
     margin: float = 1e-6
-    oracle_time_limit: float = 60.0
+    oracle_time_limit: float = 10.0
 
 
 def _options_kwargs(instance: CodesignInstance, obs_mode: str, options: Any) -> dict[str, Any]:

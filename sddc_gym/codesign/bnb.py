@@ -32,7 +32,7 @@ from __future__ import annotations
 import heapq
 import itertools
 from collections.abc import Callable, Sequence
-from typing import Any, Generic, Protocol, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
 
 import numpy as np
 
@@ -40,6 +40,9 @@ from .backend import BackendResult, gap_tolerance
 from .budget import Budget
 from .candidates import Candidate
 from .checkpoint import Checkpoint, Progress, ProgressCallback, SavedSearch
+
+if TYPE_CHECKING:
+    from .parallel import NodePool
 
 __all__ = ["NodeModel", "SavableModel", "best_first", "bisect", "gap_tolerance"]
 
@@ -125,6 +128,7 @@ class _Search(Generic[NodeT, SolT]):
         self.on_progress: ProgressCallback | None = None
         self.checkpoint: Checkpoint | None = None
         self.resumed_nodes = 0  # nodes bounded before the checkpoint this search resumed from
+        self.pool: NodePool | None = None  # None: the sequential loop; else rounds of nodes on the pool
 
     def progress(self, glb: float, budget: Budget) -> None:
         if self.on_progress is not None:
@@ -187,11 +191,15 @@ class _Search(Generic[NodeT, SolT]):
     def consider(self, solution: SolT) -> None:
         cand = self.model.candidate(solution, self.ub)
         if cand is not None and cand.cost < self.ub - 1e-15:
-            # polishing (SLSQP) is the expensive part of a node: only the first few improvements
-            if self.polish is not None and self.n_polish < self.max_polish:
-                cand = self.polish(cand)
-                self.n_polish += 1
-            self.best, self.ub = cand, cand.cost
+            self.accept(cand)
+
+    def accept(self, cand: Candidate) -> None:
+        """A cheaper pair becomes the incumbent (polished first, for the first few)."""
+        # polishing (SLSQP) is the expensive part of a node: only the first few improvements
+        if self.polish is not None and self.n_polish < self.max_polish:
+            cand = self.polish(cand)
+            self.n_polish += 1
+        self.best, self.ub = cand, cand.cost
 
     def evaluate(self, node: NodeT, parent_lb: float, budget: Budget) -> None:
         """Bound ``node``, try its repaired point, and open it unless it is fathomed."""
@@ -230,6 +238,9 @@ class _Search(Generic[NodeT, SolT]):
             self.progress(glb, budget)
             if self.ub - glb <= self.tol() or self.nodes >= max_nodes or budget.expired("bnb"):
                 return True
+            if self.pool is not None:
+                self.round(self.pool, budget)
+                continue
             lb, _, node, sol = heapq.heappop(self.heap)
             if lb >= self.ub - self.tol():
                 self.closed_lb = min(self.closed_lb, lb)  # fathomed within tolerance: its bound still limits the certificate
@@ -241,6 +252,32 @@ class _Search(Generic[NodeT, SolT]):
             for child in children:
                 self.evaluate(child, lb, budget)
         return False
+
+    def round(self, pool: NodePool, budget: Budget) -> None:
+        """Pop up to ``pool.batch`` open nodes, expand them on the pool, apply the answers in the order sent."""
+        batch: list[tuple[NodeT, SolT, float]] = []
+        while self.heap and len(batch) < pool.batch:
+            lb, _, node, sol = heapq.heappop(self.heap)
+            if lb >= self.ub - self.tol():
+                self.closed_lb = min(self.closed_lb, lb)
+            else:
+                batch.append((node, sol, lb))
+        if not batch:
+            return
+        for (_, _, lb), res in zip(batch, pool.expand(batch, self.ub, self.abs_gap, self.rel_gap, budget), strict=True):
+            if res is None:  # cannot be split: its bound is final
+                self.closed_lb = min(self.closed_lb, lb)
+                continue
+            self.nodes += res.bounded
+            if self.bar is not None:
+                self.bar.update(res.bounded)
+            for child, clb, sol, cand in res.children:
+                if clb < self.ub - self.tol() and cand is not None and cand.cost < self.ub - 1e-15:
+                    self.accept(cand)
+                if clb < self.ub - self.tol():
+                    heapq.heappush(self.heap, (clb, next(self.tie), child, sol))
+                else:
+                    self.closed_lb = min(self.closed_lb, clb)
 
 
 def bisect(
@@ -274,6 +311,7 @@ def best_first(
     on_progress: ProgressCallback | None = None,
     checkpoint: Checkpoint | None = None,
     resume: SavedSearch | None = None,
+    pool: NodePool | None = None,
 ) -> BackendResult:
     """Best-first branch and bound of ``model`` from ``root`` until the gap rule holds or a limit is hit.
 
@@ -292,6 +330,8 @@ def best_first(
     :param checkpoint: saves the search state between nodes and at the end (the model must be a :class:`SavableModel`).
     :param resume: a loaded checkpoint to continue from instead of bounding ``root`` (its incumbent replaces
         ``incumbent`` unless that one is cheaper); ``info["resumed_nodes"]`` counts the nodes it had bounded.
+    :param pool: expand rounds of ``pool.batch`` open nodes on it (:mod:`.parallel`; the root is bounded here);
+        ``None``: the sequential loop.
     """
     bar = None
     if progress is not None:
@@ -299,7 +339,7 @@ def best_first(
 
         bar = tqdm(total=max_nodes, desc=progress, unit="node", leave=False)
     search = _Search(model, incumbent, abs_gap, rel_gap, polish, max_polish, bar)
-    search.on_progress, search.checkpoint = on_progress, checkpoint
+    search.on_progress, search.checkpoint, search.pool = on_progress, checkpoint, pool
     pending = False
     if resume is not None:
         search.restore(resume)

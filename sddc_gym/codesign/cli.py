@@ -1,7 +1,7 @@
 """Command line of the oracle (docs/model.md, section 7).
 
 ``python -m sddc_gym.codesign solve INSTANCE.json [--gap G] [--method auto|mccormick|ggp|scip] [--progress] [--no-progress]
-[--checkpoint FILE [--checkpoint-every S]] [--resume FILE] [--profile P] [--json]``
+[--checkpoint FILE [--checkpoint-every S]] [--resume FILE] [--workers K [--address A]] [--profile P] [--json]``
 ``python -m sddc_gym.codesign separation INSTANCE.json [--profile P] [--json]``
 ``python -m sddc_gym.codesign evaluate INSTANCE.json POLICY.json [--profile P] [--json]``
 
@@ -19,7 +19,9 @@ feasible pair, 2 bad input (and an unwritable stdout; one line on stderr). ``sep
 Without ``--json``, ``--no-progress`` or ``--progress`` (the tqdm bar), ``solve`` prints a progress line on
 stderr at most every :data:`PROGRESS_EVERY` seconds of B&B (nodes, open nodes, incumbent, bound, gap,
 elapsed). ``--checkpoint FILE`` saves the node queue every ``--checkpoint-every`` seconds and at the end;
-``--resume FILE`` continues from it (docs/oracle.md, "Budget, progress and resuming").
+``--resume FILE`` continues from it (docs/oracle.md, "Budget, progress and resuming"). ``--workers K`` (K >= 2)
+expands K open nodes at a time on Ray actors (a local Ray, or the cluster at ``--address``; McCormick only,
+:mod:`sddc_gym.codesign.parallel`).
 """
 
 from __future__ import annotations
@@ -55,6 +57,7 @@ class _Parser(argparse.ArgumentParser):
 _finite_nonneg = checked(float, lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0")
 _nonneg_int = checked(int, lambda v: v >= 0, "an integer >= 0")
 _positive = checked(float, lambda v: math.isfinite(v) and v > 0, "a finite number > 0")
+_positive_int = checked(int, lambda v: v >= 1, "an integer >= 1")
 
 #: Least seconds between two progress lines of ``solve``.
 PROGRESS_EVERY = 5.0
@@ -81,6 +84,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--checkpoint", type=Path, default=None, metavar="FILE", help="save the B&B node queue to FILE (.npz) periodically")
     s.add_argument("--checkpoint-every", type=_positive, default=30.0, metavar="S", help="seconds between checkpoint saves (default 30)")
     s.add_argument("--resume", type=Path, default=None, metavar="FILE", help="continue the B&B from a checkpoint FILE")
+    s.add_argument("--workers", type=_positive_int, default=1, help="B&B workers on Ray (McCormick; default 1: sequential, no Ray)")
+    s.add_argument("--address", default=None, help="the Ray cluster of --workers (default: a local Ray; an opt-in to the network)")
     e = sub.add_parser("separation", help="separation designs (worst case and sequential)")
     e.add_argument("instance", type=Path)
     e.add_argument("--json", action="store_true")
@@ -225,6 +230,15 @@ def _infeasible_line(inst: CodesignInstance, res: CodesignResult) -> str:
     )
 
 
+def _parallel_options(args: argparse.Namespace) -> tuple[str, dict[str, Any]]:
+    """The method and the ``workers`` / ``address`` options: McCormick's, so only passed when asked for."""
+    if args.workers == 1 and args.address is None:
+        return args.method, {}
+    if args.method not in ("auto", "mccormick"):
+        raise ValueError(f"--workers/--address: only method mccormick runs on several workers, got --method {args.method}")
+    return "mccormick", {"workers": args.workers, "address": args.address}
+
+
 def _run(args: argparse.Namespace) -> int:
     """The command's work; returns the exit code (ValueError -> 2 with one line)."""
     try:
@@ -235,9 +249,10 @@ def _run(args: argparse.Namespace) -> int:
             saved = load_checkpoint(args.resume) if args.resume is not None else None
             ckpt = Checkpoint(args.checkpoint, args.checkpoint_every) if args.checkpoint is not None else None
             quiet = args.json or args.no_progress or args.progress
+            method, parallel = _parallel_options(args)
             res = solve(
                 inst,
-                method=args.method,
+                method=method,
                 abs_gap=args.abs_gap,
                 rel_gap=args.gap,
                 max_nodes=args.max_nodes,
@@ -246,6 +261,7 @@ def _run(args: argparse.Namespace) -> int:
                 on_progress=None if quiet else ProgressPrinter(sys.stderr, PROGRESS_EVERY),
                 checkpoint=ckpt,
                 resume=saved,
+                **parallel,
             )
             out = {**res.to_json_dict(), **_used(inst)}
             if args.json:

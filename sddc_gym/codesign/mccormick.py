@@ -44,6 +44,8 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import partial
+from typing import Any
 
 import highspy
 import numpy as np
@@ -65,15 +67,18 @@ from .mccormick_lp import (
     relaxation_size,
     relaxation_too_large,
 )
+from .parallel import make_pool
 from .propagation import propagate as _propagate
 
 __all__ = [
     "FULL_PRODUCTS_MAX",
     "MAX_DENSE_ENTRIES",
     "OBBT_ITERATIONS_PER_ENTRY",
+    "OBBT_MAX_WORK",
     "McCormickModel",
     "branch_and_bound",
     "build_relaxation",
+    "obbt_iterations",
     "relaxation_size",
     "relaxation_too_large",
 ]
@@ -87,6 +92,12 @@ DUAL_SCORE_FLOOR = 1e-9
 #: iterations per entry on ``random_instance(N, 3, 3, seed, tightness=0.5, norm="next_state")`` for
 #: (N, seed) = (4, 0), (6, 0), (8, 1), so the cap only binds on larger instances.
 OBBT_ITERATIONS_PER_ENTRY = 50
+#: ... and at most this many iterations times entries (rows + columns) in all: a simplex iteration's cost grows with
+#: the LP, so the per-entry cap alone let OBBT's time grow with its square (rung 32: 0.27 ms per iteration, 157 k
+#: iterations; rung 64: about 1 ms, 570 k, more than 380 s of CPU before the first node, where the search without
+#: OBBT closed to 1e-3 in 90 s). 5e8 is rung 32's per-entry budget (2177 + 960 entries x 157 k), so rungs up to 32
+#: keep their search and larger LPs get about as much OBBT time as rung 32 (docs/oracle.md, "Root OBBT's work cap").
+OBBT_MAX_WORK = 5e8
 #: Root OBBT by the primal simplex (:meth:`McCormickModel.tighten_root`; docs/oracle.md, "Rungs 128 and 256"): fewer
 #: iterations per OBBT LP, but no end-to-end gain was measured (rung 64 stopped in OBBT either way), so off by default.
 OBBT_PRIMAL = False
@@ -163,6 +174,14 @@ class _LPSolution:
     bound: float = -np.inf  # this LP's safe bound
 
 
+def obbt_iterations(entries: int) -> int:
+    """Root OBBT's simplex iteration budget for an LP of ``entries`` rows and columns (the two caps above).
+
+    :param entries: rows plus columns of the OBBT LP, ``>= 1``.
+    """
+    return int(min(OBBT_ITERATIONS_PER_ENTRY * entries, OBBT_MAX_WORK // entries))
+
+
 class McCormickModel:
     """The McCormick node model of :func:`.bnb.best_first`: one warm-started HiGHS LP per search.
 
@@ -217,48 +236,74 @@ class McCormickModel:
         values = np.concatenate([self.static_values, mc.reshape(-1)])
         return values, np.concatenate([self.row_hi_static, xl * yl, xh * yh, -xh * yl, -xl * yh])
 
-    def tighten_root(self, root: _Box, ub: float, budget: Budget, rounds: int = 2) -> _Box | None:
+    def tighten_root(self, root: _Box, ub: float, budget: Budget, rounds: int = 2, pool: Any = None) -> _Box | None:
         """Optimality-based bound tightening of the branching variables at the root (``None``: box empty).
 
         For each branching variable, ``min`` and ``max`` of it over the McCormick LP with the cutoff
         ``c.x <= UB``; every point of the box that costs at most ``UB`` keeps its value within the
         (safe, dual-recomputed) range, so no improving point is lost. The work is capped by a number of
-        simplex iterations (:data:`OBBT_ITERATIONS_PER_ENTRY` per row and column), not by time, so the
-        tightened box, hence the whole search, does not depend on the machine's load.
+        simplex iterations (:func:`obbt_iterations`: :data:`OBBT_ITERATIONS_PER_ENTRY` per row and column, at most
+        :data:`OBBT_MAX_WORK` iterations times entries), not by time, so the tightened box, hence the whole search,
+        does not depend on the machine's load.
 
         :param root: the root box.
         :param ub: the incumbent's cost (``inf``: no cutoff).
         :param budget: the solve's budget, a safety stop (phase ``"obbt"``, checked before each LP; the box stays valid).
         :param rounds: passes over the variables (each pass uses the McCormick rows of the tightened box).
+        :param pool: a :class:`.parallel.NodePool`: each pass is split over its workers (:meth:`.parallel.RayPool.tighten`;
+            ``None``: this process runs it).
         """
         rel = self.rel
         lo, hi = root.lo.copy(), root.hi.copy()
         cut = ub / rel.c_scale + 1e-9 * (1.0 + abs(ub / rel.c_scale)) if np.isfinite(ub) else np.inf
-        work = OBBT_ITERATIONS_PER_ENTRY * (self.cut_lp.m + self.cut_lp.n)
+        work = obbt_iterations(self.cut_lp.m + self.cut_lp.n)
+        variables = np.asarray(rel.branch if rel.obbt_index is None else rel.obbt_index, dtype=np.int64)
         for _ in range(rounds):
-            values, row_hi = self._rows(lo, hi)
-            values = np.concatenate([values, rel.c[self.c_cols]])
-            row_lo, row_hi = np.append(self.row_lo, -np.inf), np.append(row_hi, cut)
-            basis = None
-            for v in rel.branch if rel.obbt_index is None else rel.obbt_index:
-                for sign in (1.0, -1.0):
-                    if work <= 0 or hi[v] - lo[v] < 1e-9 or budget.expired("obbt"):
-                        break
-                    obj = np.zeros(rel.c.size)
-                    obj[v] = sign
-                    res = self.cut_lp.solve(obj, values, row_lo, row_hi, lo, hi, basis, budget.remaining(), work)
-                    work -= max(res.iterations, 1)
-                    if res.status == "infeasible":
-                        return None
-                    basis = res.basis
-                    if res.status == "optimal":
-                        if sign > 0:
-                            lo[v] = max(lo[v], min(res.safe_bound, hi[v]))
-                        else:
-                            hi[v] = min(hi[v], max(-res.safe_bound, lo[v]))
+            out = (
+                (lo, hi, self.obbt_pass(lo, hi, variables, cut, work, budget))
+                if pool is None
+                else pool.tighten(lo, hi, variables, cut, work, budget)
+            )
+            if out is None or out[2] is None:
+                return None
+            lo, hi, work = out[0], out[1], out[2]
             if not _propagate(rel, lo, hi):
                 return None
         return _Box(lo, hi)
+
+    def obbt_pass(self, lo: np.ndarray, hi: np.ndarray, variables: np.ndarray, cut: float, work: int, budget: Budget) -> int | None:
+        """One OBBT pass over ``variables`` on the McCormick rows of ``[lo, hi]``, tightening it in place.
+
+        :param lo: the box's lower corner (tightened in place).
+        :param hi: its upper corner (tightened in place).
+        :param variables: the columns to bound, in order (each LP warm-starts from the previous one).
+        :param cut: the objective cutoff in the LP's scale (``inf``: none).
+        :param work: simplex iterations allowed.
+        :param budget: checked before each LP (phase ``"obbt"``).
+        :return: the iterations left, ``None`` if the box holds no point costing at most the cutoff.
+        """
+        rel = self.rel
+        values, row_hi = self._rows(lo, hi)
+        values = np.concatenate([values, rel.c[self.c_cols]])
+        row_lo, row_hi = np.append(self.row_lo, -np.inf), np.append(row_hi, cut)
+        basis = None
+        for v in variables:
+            for sign in (1.0, -1.0):
+                if work <= 0 or hi[v] - lo[v] < 1e-9 or budget.expired("obbt"):
+                    break
+                obj = np.zeros(rel.c.size)
+                obj[v] = sign
+                res = self.cut_lp.solve(obj, values, row_lo, row_hi, lo, hi, basis, budget.remaining(), work)
+                work -= max(res.iterations, 1)
+                if res.status == "infeasible":
+                    return None
+                basis = res.basis
+                if res.status == "optimal":
+                    if sign > 0:
+                        lo[v] = max(lo[v], min(res.safe_bound, hi[v]))
+                    else:
+                        hi[v] = min(hi[v], max(-res.safe_bound, lo[v]))
+        return work
 
     def root(self) -> _Box | None:
         """The root box tightened by :func:`_propagate` (``None`` if empty)."""
@@ -485,8 +530,23 @@ class McCormickModel:
         return best if best is not None and best.cost < ub else None
 
 
+def worker_model(inst: CodesignInstance, rel: Relaxation) -> McCormickModel:
+    """A worker's copy of the node model (:mod:`.parallel`; its budget is set per round).
+
+    :param inst: the instance.
+    :param rel: the driver's relaxation (the root box of every worker is the driver's).
+    """
+    return McCormickModel(inst, rel)
+
+
 def branch_and_bound(
-    job: BackendInput, max_polish: int = 8, obbt: bool = True, products: str = "auto", flow_rows: bool | None = None
+    job: BackendInput,
+    max_polish: int = 8,
+    obbt: bool = True,
+    products: str = "auto",
+    flow_rows: bool | None = None,
+    workers: int = 1,
+    address: str | None = None,
 ) -> BackendResult:
     """Best-first spatial B&B on the McCormick relaxation (the driver is :func:`.bnb.best_first`).
 
@@ -498,6 +558,8 @@ def branch_and_bound(
     :param obbt: optimality-based bound tightening of the root box (:meth:`McCormickModel.tighten_root`).
     :param products: next_state product form (:func:`.mccormick_lp.product_support`).
     :param flow_rows: next_state: the flow rows (:func:`.mccormick_lp.build_relaxation`; ``None``: the default).
+    :param workers: B&B workers (``1``: the sequential driver; ``>= 2``: rounds of nodes on Ray actors, :mod:`.parallel`).
+    :param address: the Ray cluster of the workers (``None``: a local Ray).
     """
     inst, incumbent, budget = job.instance, job.start, job.budget
     d_bounds = occupation_bounds(inst, budget)
@@ -506,22 +568,33 @@ def branch_and_bound(
     rel = build_relaxation(inst, d_bounds, products, flow_rows)
     model = McCormickModel(inst, rel, budget)
     root = model.root()
-    if root is not None and obbt and job.resume is None:  # a resumed search has its boxes: the root is not used
-        root = model.tighten_root(root, incumbent.cost if incumbent is not None else np.inf, budget)
-    desc = f"mccormick {inst.norm}" if job.progress else None
+    pool = make_pool(model, partial(worker_model, inst, rel), workers, address) if root is not None else None
+    try:
+        if root is not None and obbt and job.resume is None:  # a resumed search has its boxes: the root is not used
+            root = model.tighten_root(root, incumbent.cost if incumbent is not None else np.inf, budget, pool=pool)
+        desc = f"mccormick {inst.norm}" if job.progress else None
+        return _search(job, model, root, max_polish, desc, pool)
+    finally:
+        if pool is not None:
+            pool.close()
+
+
+def _search(job: BackendInput, model: McCormickModel, root: _Box | None, max_polish: int, desc: str | None, pool: Any) -> BackendResult:
+    """:func:`.bnb.best_first` with the job's settings."""
     return best_first(
         model,
         root,
-        incumbent,
+        job.start,
         job.root_lb,
         job.abs_gap,
         job.rel_gap,
         job.max_nodes,
-        budget,
+        job.budget,
         job.polish,
         max_polish,
         desc,
         job.on_progress,
         job.checkpoint,
         job.resume,
+        pool,
     )

@@ -236,20 +236,22 @@ class McCormickBackend:
     """McCormick-LP spatial B&B (:func:`sddc_gym.codesign.mccormick.branch_and_bound`)."""
 
     name = "mccormick"
-    options: tuple[str, ...] | None = ("products", "flow_rows", "obbt")
+    options: tuple[str, ...] | None = ("products", "flow_rows", "obbt", "workers", "address")
 
     def run(self, job: BackendInput) -> BackendResult:
-        """See :meth:`.backend.Backend.run`; ``job.options``: ``products``, ``flow_rows``, ``obbt``.
+        """See :meth:`.backend.Backend.run`; ``job.options``: ``products``, ``flow_rows``, ``obbt``, ``workers``, ``address``.
 
         :param job: the input.
         """
         from .mccormick import branch_and_bound, relaxation_too_large
+        from .parallel import check_workers
 
         opts = dict(job.options)
         if not (opts.get("flow_rows") is None or isinstance(opts["flow_rows"], bool)):
             raise ValueError(f"method_options: flow_rows must be True, False or None (the default), got {opts['flow_rows']!r}")
         if not isinstance(opts.get("obbt", True), bool):
             raise ValueError(f"method_options: obbt must be True or False, got {opts['obbt']!r}")
+        check_workers(opts.get("workers", 1), opts.get("address"))
         if relaxation_too_large(job.instance):
             stopped = "McCormick relaxation too large for the dense LP path; bound is V_mdp + lambda min c_p"
             ub = job.start.cost if job.start is not None else np.inf

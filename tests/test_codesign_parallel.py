@@ -1,0 +1,129 @@
+"""The oracle's parallel branch and bound (sddc_gym.codesign.parallel): rounds of nodes give the certified optimum
+of the sequential driver, the Ray pool gives the in-process pool's search node for node, bad options are one line."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _helpers import run_codesign
+from test_bnb import F_MIN, Interval, run
+
+from sddc_gym.codesign import mccormick as mc
+from sddc_gym.codesign import random_instance, solve
+from sddc_gym.codesign.parallel import SerialPool, check_workers
+from sddc_gym.factory.rungs import rung_instance
+
+
+@pytest.mark.parametrize("batch", [1, 2, 3, 8])
+def test_rounds_find_the_known_optimum(batch: int) -> None:
+    """The toy of test_bnb (brute-force optimum): any round size closes on it with a valid bound."""
+    model = Interval()
+    out = run(model, pool=SerialPool(model, batch))
+    assert out.closed and out.best is not None
+    assert out.best.cost == pytest.approx(F_MIN, abs=1e-7)
+    assert out.lower_bound <= F_MIN + 1e-12 and out.best.cost - out.lower_bound <= 1e-8
+    assert np.all(np.diff(out.history_lb) >= -1e-12)  # still best-first between rounds: the bound never falls
+
+
+def test_round_of_one_is_the_sequential_search() -> None:
+    """With one node per round and no incumbent found by polishing, a round is one sequential expansion."""
+    model = Interval()
+    seq, one = run(), run(model, pool=SerialPool(model, 1))
+    assert one.nodes == seq.nodes and one.best.cost == seq.best.cost and one.history_lb == seq.history_lb
+
+
+def test_node_limit_is_passed_by_less_than_two_rounds_of_children() -> None:
+    model = Interval()
+    out = run(model, max_nodes=7, pool=SerialPool(model, 4))
+    assert not out.closed and 7 <= out.nodes < 7 + 2 * 4
+    assert out.lower_bound <= F_MIN + 1e-12 <= out.best.cost + 1e-12
+
+
+def _serial(monkeypatch: pytest.MonkeyPatch, batch: int) -> None:
+    """``workers >= 2`` runs on the in-process pool instead of Ray."""
+    monkeypatch.setattr(mc, "make_pool", lambda model, make, workers, address: SerialPool(model, batch))
+
+
+@pytest.mark.parametrize("name", ["rung2", "rung8", "random4", "random5"])
+def test_mccormick_rounds_agree_with_the_sequential_solve(monkeypatch: pytest.MonkeyPatch, name: str) -> None:
+    """Both closed at 1e-6: each one's cost is within the gap of the other's bound, whatever the order of nodes."""
+    make = {
+        "rung2": lambda: rung_instance(2),
+        "rung8": lambda: rung_instance(8),
+        "random4": lambda: random_instance(4, 3, 2, 2, norm="next_state"),
+        "random5": lambda: random_instance(5, 2, 2, 0, norm="next_state"),
+    }
+    inst = make[name]()
+    seq = solve(inst, method="mccormick", rel_gap=1e-6, time_limit=120)
+    _serial(monkeypatch, 3)
+    par = solve(inst, method="mccormick", rel_gap=1e-6, time_limit=120, workers=3)
+    assert seq.status == par.status == "optimal"
+    tol = 1e-6 * abs(seq.cost) + 1e-6
+    assert par.lower_bound <= seq.cost + tol and seq.lower_bound <= par.cost + tol
+    assert inst.kappa(par.forklift_policy, par.power_policy) <= inst.threshold + 1e-9
+    assert inst.cost(par.forklift_policy, par.power_policy) == pytest.approx(par.cost, rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    "workers,address,rule",
+    [
+        (0, None, "workers must be an integer >= 1"),
+        (True, None, "workers must be an integer >= 1"),
+        (1.5, None, "workers must be an integer >= 1"),
+        (2, "", "address must be a Ray address"),
+        (1, "10.0.0.1:6379", "address needs workers >= 2"),
+        (2, "nohost", "address must be host:port"),
+    ],
+)
+def test_bad_worker_options_are_one_line(workers: object, address: object, rule: str) -> None:
+    with pytest.raises(ValueError) as exc:
+        check_workers(workers, address)
+    assert rule in str(exc.value) and len(str(exc.value).splitlines()) == 1
+    # through solve too, before any Ray starts
+    with pytest.raises(ValueError, match="method_options: "):
+        solve(random_instance(3, 2, 2, 0, norm="next_state"), method="mccormick", workers=workers, address=address)
+
+
+def test_cli_refuses_workers_for_other_methods(inst_file) -> None:
+    r = run_codesign("solve", inst_file, "--workers", "2", "--method", "scip", "--json")
+    assert r.returncode == 2 and "--workers/--address: only method mccormick" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    r = run_codesign("solve", inst_file, "--workers", "0")
+    assert r.returncode == 2 and "--workers" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.slow
+def test_ray_pool_is_the_serial_pool_node_for_node(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Two Ray actors run the rounds of the in-process pool with batch 2: the same nodes, bound and pair."""
+    pytest.importorskip("ray")
+    inst = random_instance(6, 3, 3, 0, tightness=0.5, norm="next_state")
+    ray_res = solve(inst, method="mccormick", rel_gap=1e-4, time_limit=300, workers=2)
+    _serial(monkeypatch, 2)
+    serial = solve(inst, method="mccormick", rel_gap=1e-4, time_limit=300, workers=2)
+    assert ray_res.status == serial.status == "optimal"
+    assert ray_res.nodes == serial.nodes and ray_res.cost == serial.cost and ray_res.lower_bound == serial.lower_bound
+    assert np.array_equal(ray_res.forklift_policy, serial.forklift_policy) and np.array_equal(ray_res.power_policy, serial.power_policy)
+
+
+def _rung_model(n: int) -> tuple[mc.McCormickModel, object, float]:
+    from sddc_gym.codesign.budget import Budget
+    from sddc_gym.codesign.flow_bounds import occupation_bounds
+
+    inst = rung_instance(n)
+    model = mc.McCormickModel(inst, mc.build_relaxation(inst, occupation_bounds(inst, Budget()), "auto", None))
+    return model, model.root(), solve(inst, method="mccormick", rel_gap=1e-6).cost
+
+
+def test_split_obbt_keeps_the_optimum() -> None:
+    """One chunk is the sequential pass (the same box); with two chunks the box stays inside the root and its relaxation
+    still bounds the optimum from below (a necessary condition of not cutting it off)."""
+    from sddc_gym.codesign.budget import Budget
+
+    model, root, best = _rung_model(4)
+    seq = model.tighten_root(root, best, Budget())
+    one = model.tighten_root(root, best, Budget(), pool=SerialPool(model, 1))
+    two = model.tighten_root(root, best, Budget(), pool=SerialPool(model, 2))
+    assert np.array_equal(seq.lo, one.lo) and np.array_equal(seq.hi, one.hi)
+    for box in (seq, two):
+        assert np.all(box.lo >= root.lo - 1e-12) and np.all(box.hi <= root.hi + 1e-12)
+        out = model.bound(box, Budget())
+        assert out is not None and out[0] <= best * (1 + 1e-9)
