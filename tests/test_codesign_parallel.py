@@ -10,7 +10,7 @@ from test_bnb import F_MIN, Interval, run
 
 from sddc_gym.codesign import mccormick as mc
 from sddc_gym.codesign import random_instance, solve
-from sddc_gym.codesign.parallel import SerialPool, check_workers
+from sddc_gym.codesign.parallel import PER_WORKER, SerialPool, check_workers
 from sddc_gym.factory.rungs import rung_instance
 
 
@@ -93,14 +93,16 @@ def test_cli_refuses_workers_for_other_methods(inst_file) -> None:
 
 @pytest.mark.slow
 def test_ray_pool_is_the_serial_pool_node_for_node(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Two Ray actors run the rounds of the in-process pool with batch 2: the same nodes, bound and pair."""
+    """Two Ray actors run the rounds of the in-process pool (``2 PER_WORKER`` nodes a round): the same nodes and pair."""
     pytest.importorskip("ray")
     inst = random_instance(6, 3, 3, 0, tightness=0.5, norm="next_state")
     ray_res = solve(inst, method="mccormick", rel_gap=1e-4, time_limit=300, workers=2)
-    _serial(monkeypatch, 2)
+    _serial(monkeypatch, 2 * PER_WORKER)
     serial = solve(inst, method="mccormick", rel_gap=1e-4, time_limit=300, workers=2)
     assert ray_res.status == serial.status == "optimal"
-    assert ray_res.nodes == serial.nodes and ray_res.cost == serial.cost and ray_res.lower_bound == serial.lower_bound
+    assert ray_res.nodes == serial.nodes and ray_res.cost == serial.cost
+    # the LPs run in other processes (fresh HiGHS instances): the bound may differ in its last bits
+    assert ray_res.lower_bound == pytest.approx(serial.lower_bound, rel=1e-12)
     assert np.array_equal(ray_res.forklift_policy, serial.forklift_policy) and np.array_equal(ray_res.power_policy, serial.power_policy)
 
 

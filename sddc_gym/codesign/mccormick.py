@@ -52,7 +52,7 @@ import numpy as np
 from scipy import sparse
 
 from ..model import CodesignInstance
-from ._highs import PatternLP
+from ._highs import BASIS_STATUS, PatternLP
 from .backend import BackendInput, BackendResult
 from .bnb import best_first, bisect
 from .budget import Budget
@@ -452,10 +452,10 @@ class McCormickModel:
         for tag, bases in (("box", [b.basis for b, _ in entries]), ("sol", [s.basis for _, s in entries])):
             out[f"{tag}_has_basis"] = np.array([b is not None for b in bases], dtype=bool)
             out[f"{tag}_col_status"] = np.array(
-                [[int(v) for v in b.col_status] if b is not None else [0] * n for b in bases], dtype=np.int8
+                [[v.value for v in b.col_status] if b is not None else [0] * n for b in bases], dtype=np.int8
             ).reshape(k, n)
             out[f"{tag}_row_status"] = np.array(
-                [[int(v) for v in b.row_status] if b is not None else [0] * m for b in bases], dtype=np.int8
+                [[v.value for v in b.row_status] if b is not None else [0] * m for b in bases], dtype=np.int8
             ).reshape(k, m)
         return out
 
@@ -470,8 +470,8 @@ class McCormickModel:
             if not arrays[f"{tag}_has_basis"][i]:
                 return None
             b = highspy.HighsBasis()
-            b.col_status = [highspy.HighsBasisStatus(int(v)) for v in arrays[f"{tag}_col_status"][i]]
-            b.row_status = [highspy.HighsBasisStatus(int(v)) for v in arrays[f"{tag}_row_status"][i]]
+            b.col_status = [BASIS_STATUS[v] for v in arrays[f"{tag}_col_status"][i].tolist()]
+            b.row_status = [BASIS_STATUS[v] for v in arrays[f"{tag}_row_status"][i].tolist()]
             b.valid, b.alien = True, False
             return b
 

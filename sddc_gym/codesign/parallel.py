@@ -28,7 +28,6 @@ model per task or need hand-written worker state.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -39,7 +38,23 @@ from .backend import gap_tolerance
 from .budget import Budget
 from .candidates import Candidate
 
-__all__ = ["Expansion", "NodePool", "RayPool", "SerialPool", "check_workers", "expand", "make_pool", "merge_boxes", "split_pass"]
+__all__ = [
+    "PER_WORKER",
+    "Expansion",
+    "NodePool",
+    "RayPool",
+    "SerialPool",
+    "check_workers",
+    "expand",
+    "make_pool",
+    "merge_boxes",
+    "split_pass",
+]
+
+
+#: Nodes each Ray actor expands per round: two balance the actors better than one (rung 64 to 1e-3 on 2 idle cores,
+#: 2 workers: 69.7 s wall against 74.7 and 77.8 s with one, the same 127 nodes; docs/oracle.md, "Parallel B&B").
+PER_WORKER = 2
 
 
 @dataclass(frozen=True)
@@ -132,7 +147,7 @@ def make_pool(model: Any, make_model: Callable[[], Any], workers: int, address: 
 
         if not ray_available():
             raise ValueError('method_options: workers >= 2 needs Ray; install the ray extra: pip install -e ".[ray]"')
-    return RayPool(model, make_model, int(workers), address)
+    return RayPool(model, make_model, int(workers), address, per_worker=PER_WORKER)
 
 
 def split_pass(
@@ -261,40 +276,43 @@ class _Worker:
 
 
 class RayPool:
-    """Rounds of ``workers`` nodes, one per Ray actor (see the module docstring).
+    """Rounds of ``workers x per_worker`` nodes on ``workers`` Ray actors (see the module docstring).
 
     :param model: the driver's node model (encodes the nodes it sends and decodes the children).
     :param make_model: a picklable ``() -> model`` building the same model in a worker.
     :param workers: actors, ``>= 1`` (one CPU each).
     :param address: a Ray cluster (``None``: a local Ray with ``workers`` CPUs, loopback only).
+    :param per_worker: nodes each actor expands per round, ``>= 1``.
     """
 
-    def __init__(self, model: Any, make_model: Callable[[], Any], workers: int, address: str | None = None) -> None:
+    def __init__(self, model: Any, make_model: Callable[[], Any], workers: int, address: str | None = None, per_worker: int = 1) -> None:
         from ..ray_cluster import start_ray
 
-        self.model, self.batch = model, int(workers)
-        self._started = start_ray(self.batch, address)
+        self.model, self.batch = model, int(workers) * int(per_worker)
+        self._started = start_ray(int(workers), address)
         import ray
 
         actor = ray.remote(num_cpus=1, max_restarts=0)(_Worker)
         factory = ray.put(make_model)
-        self.actors = [actor.remote(factory) for _ in range(self.batch)]
+        self.actors = [actor.remote(factory) for _ in range(int(workers))]
 
     def expand(
         self, tasks: Sequence[tuple[Any, Any, float]], ub: float, abs_gap: float, rel_gap: float, budget: Budget
     ) -> list[Expansion | None]:
-        """See :meth:`NodePool.expand`: task ``i`` goes to actor ``i``."""
+        """See :meth:`NodePool.expand`: task ``i`` goes to actor ``i mod workers``."""
         import ray
 
-        seconds = budget.remaining()
-        seconds = seconds if math.isfinite(seconds) else math.inf
+        seconds, k = budget.remaining(), len(self.actors)
+        groups = [list(tasks[i::k]) for i in range(k)]
         refs = [
-            self.actors[i].expand.remote(self.model.encode([(node, sol)]), [lb], ub, abs_gap, rel_gap, seconds)
-            for i, (node, sol, lb) in enumerate(tasks)
+            a.expand.remote(self.model.encode([(n, s) for n, s, _ in g]), [lb for _, _, lb in g], ub, abs_gap, rel_gap, seconds)
+            for a, g in zip(self.actors, groups, strict=True)
+            if g
         ]
+        answers = ray.get(refs)
         out: list[Expansion | None] = []
-        for answer in ray.get(refs):
-            res = answer[0]
+        for i in range(len(tasks)):
+            res = answers[i % k][i // k]
             if res is None:
                 out.append(None)
                 continue
@@ -309,7 +327,7 @@ class RayPool:
         """See :meth:`NodePool.tighten`: chunk ``i`` on actor ``i``, all at once (:func:`split_pass`'s chunks)."""
         import ray
 
-        seconds, k = budget.remaining(), self.batch
+        seconds, k = budget.remaining(), len(self.actors)
         refs = [a.obbt_pass.remote(lo, hi, variables[i::k], cut, work // k, seconds) for i, a in enumerate(self.actors)]
         return merge_boxes(ray.get(refs))
 
