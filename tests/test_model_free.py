@@ -141,6 +141,9 @@ def test_projection_lp_recovers_the_oracle_power_policy() -> None:
     np.testing.assert_allclose(u, res.power_policy, atol=1e-5)
     assert estimated_cost(conf, pi, u, inst.alpha) == pytest.approx(inst.cost(pi, u), abs=1e-12)
     assert inst.cost(pi, u) == pytest.approx(res.cost, abs=1e-5)
+    # the same LP with no time to solve it: no policy (the caller falls back), not an exception
+    assert cheapest_power(conf, pi, inst.threshold, inst.alpha, margin=1e-9, time_limit=0.0) is None
+    assert cheapest_power(conf, pi, inst.threshold, inst.alpha, margin=1e-9, time_limit=60.0) is not None
 
 
 def test_mf_trains_never_reads_the_model_and_resumes(tmp_path) -> None:

@@ -15,4 +15,4 @@ learner:                      # model-based's own options (defaults: baselines.l
   prior: 0.5                  # pseudo-count of the point estimates (not of the bounds)
   anytime: true               # time-uniform (beta-binomial mixture) bounds: valid at the data-dependent final count
   margin: 1.0e-6              # robust rows held at threshold - margin
-  oracle_time_limit: 10.0     # seconds per oracle solve (docs/baselines.md: the design never changed past 5 s)
+  oracle_time_limit: 10.0     # seconds per oracle solve (docs/baselines.md: 10 s gave the 60 s design in every case measured)

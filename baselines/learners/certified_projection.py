@@ -61,15 +61,22 @@ def estimated_cost(conf: ConfidenceModel, forklift_policy: np.ndarray, power_pol
 
 
 def cheapest_power(
-    conf: ConfidenceModel, forklift_policy: np.ndarray, threshold: float, alpha: float, margin: float = 1e-6
+    conf: ConfidenceModel,
+    forklift_policy: np.ndarray,
+    threshold: float,
+    alpha: float,
+    margin: float = 1e-6,
+    time_limit: float | None = None,
 ) -> np.ndarray | None:
-    """The LP of the module docstring for a fixed ``pi``; ``None`` when infeasible.
+    """The LP of the module docstring for a fixed ``pi``; ``None`` when infeasible (or not solved within ``time_limit``).
 
     :param conf: the confidence model (a point: ``P_lo = P_hi``, ``theta_hi = theta``).
     :param forklift_policy: ``pi``, ``(N, M)``.
     :param threshold: the certificate's right-hand side.
     :param alpha: discount.
     :param margin: the rows are held at ``threshold - margin``.
+    :param time_limit: seconds for HiGHS (``None``: none); on the dense estimate of rung 64 one such LP ran for over
+        10 minutes inside HiGHS (``model-based``, 8192 steps), so the learner passes its own solve limit.
     """
     m, n, _ = conf.P_lo.shape
     lv = conf.theta_hi.shape[1]
@@ -97,7 +104,10 @@ def cheapest_power(
         A_ub[s, o_w + i * n : o_w + (i + 1) * n] = p * conf.P_hi[a, s]
         A_ub[s, o_z + i * n : o_z + (i + 1) * n] = -p * conf.P_lo[a, s]
     bounds = [(0.0, 1.0)] * nu + [(None, None)] * r + [(0.0, None)] * (2 * r * n)
-    res = linprog(c, A_ub=A_ub.tocsr(), b_ub=np.full(n, threshold - margin), A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs")
+    options = {} if time_limit is None else {"time_limit": float(time_limit)}
+    res = linprog(
+        c, A_ub=A_ub.tocsr(), b_ub=np.full(n, threshold - margin), A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs", options=options
+    )
     if res.status != 0:
         return None
     u = np.clip(res.x[:nu].reshape(n, lv), 0.0, 1.0)

@@ -232,7 +232,7 @@ def pessimistic_design(
         pi0 = np.asarray(res.forklift_policy, dtype=float)
         greedy = np.eye(pi0.shape[1])[np.argmax(pi0, axis=1)]
         for pi in (pi0, greedy):
-            u = cheapest_power(conf, pi, threshold, alpha, margin)
+            u = cheapest_power(conf, pi, threshold, alpha, margin, time_limit)
             if u is not None and pessimistic_kappa(conf, pi, u) <= threshold:
                 j = estimated_cost(conf, pi, u, alpha)
                 if j < best_j:
