@@ -129,3 +129,22 @@ def test_split_obbt_keeps_the_optimum() -> None:
         assert np.all(box.lo >= root.lo - 1e-12) and np.all(box.hi <= root.hi + 1e-12)
         out = model.bound(box, Budget())
         assert out is not None and out[0] <= best * (1 + 1e-9)
+
+
+def test_a_search_in_rounds_resumes_from_its_checkpoint_to_the_same_answer(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    """Saved between rounds (the heap is whole then), a node-limited search in rounds resumes to the uninterrupted one."""
+    import math
+
+    from sddc_gym.codesign.checkpoint import Checkpoint, load_checkpoint
+
+    _serial(monkeypatch, 3)
+    inst = random_instance(4, 3, 2, 2, norm="next_state")
+    full = solve(inst, method="mccormick", rel_gap=1e-6, workers=3)
+    path = tmp_path / "ck.npz"
+    part = solve(inst, method="mccormick", rel_gap=1e-6, workers=3, max_nodes=full.nodes // 2, checkpoint=Checkpoint(path, math.inf))
+    assert part.status == "limit" and 0 < part.nodes < full.nodes
+    res = solve(inst, method="mccormick", rel_gap=1e-6, workers=3, resume=load_checkpoint(path))
+    assert res.info["resumed_nodes"] == part.nodes
+    assert res.status == full.status == "optimal" and res.nodes == full.nodes
+    assert res.cost == full.cost and res.lower_bound == full.lower_bound
+    assert np.array_equal(res.forklift_policy, full.forklift_policy) and np.array_equal(res.power_policy, full.power_policy)
