@@ -181,6 +181,19 @@ def synthetic_one(name: str, seed: int, steps_grid: list[int], limits: list[floa
     return rows
 
 
+def save_rows(out: Path | None, rows: list[dict[str, Any]]) -> None:
+    """Rewrite the JSON of the rows so far, atomically (``out`` ``None``: nothing).
+
+    :param out: the ``--out`` file.
+    :param rows: the rows.
+    """
+    from sddc_gym.files import atomic_write_text
+
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(out, json.dumps(rows, indent=1))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Parse, run, print the table and write the JSON."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -199,7 +212,6 @@ def main(argv: list[str] | None = None) -> int:
         help="with --synthetic-steps: seconds per solve, a row each (default: the learner's)",
     )
     args = p.parse_args(argv)
-    from sddc_gym.files import atomic_write_text
 
     if args.synthetic_steps is not None:
         return synthetic_main(args)
@@ -215,9 +227,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"cpu {r['cpu_seconds']:.0f} s",
                 flush=True,
             )
-            if args.out is not None:
-                args.out.parent.mkdir(parents=True, exist_ok=True)
-                atomic_write_text(args.out, json.dumps(rows, indent=1))
+            save_rows(args.out, rows)
     return 0
 
 
@@ -226,7 +236,6 @@ def synthetic_main(args: argparse.Namespace) -> int:
 
     :param args: the parsed arguments.
     """
-    from sddc_gym.files import atomic_write_text
 
     if min(args.synthetic_steps) < 1:
         raise SystemExit(f"--synthetic-steps: each must be >= 1, got {args.synthetic_steps}")
@@ -247,9 +256,7 @@ def synthetic_main(args: argparse.Namespace) -> int:
                     f"| {r['cpu_seconds']:.1f} |",
                     flush=True,
                 )
-                if args.out is not None:
-                    args.out.parent.mkdir(parents=True, exist_ok=True)
-                    atomic_write_text(args.out, json.dumps(rows, indent=1))
+                save_rows(args.out, rows)
     return 0
 
 
