@@ -72,9 +72,12 @@ def _train_child(argv: list[str]) -> None:
 
 
 def _kill_once_resumable(argv: list[str], run: Path, sig: int) -> None:
-    """Run ``train.py`` in a forked child (the test process has done the imports: no start-up cost) and
-    signal it shortly after the resume point at ``KILL_AFTER`` steps exists."""
-    child = mp.get_context("fork").Process(target=_train_child, args=(argv,))
+    """Run ``train.py`` in a spawned child and signal it shortly after the resume point at ``KILL_AFTER`` steps exists.
+
+    Spawned, not forked: a forked child of a test process whose torch thread pools run can deadlock inside torch
+    (seen once in test_runs.py's SIGINT test, which then hung the suite); spawning costs the child's imports.
+    """
+    child = mp.get_context("spawn").Process(target=_train_child, args=(argv,))
     child.start()
     marker = pair_paths(run, KILL_AFTER)[1]
     deadline = time.time() + 120

@@ -96,7 +96,7 @@ def _tiny_ppo_config(tmp: Path) -> list[str]:
 
 
 def _train_child(argv: list[str], stderr: Path) -> None:
-    """The forked child: ``train.main(argv)`` as its exit code, its standard error into ``stderr``."""
+    """The child: ``train.main(argv)`` as its exit code, its standard error into ``stderr``."""
     fd = os.open(stderr, os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
     os.dup2(fd, 2)
     sys.stderr = open(2, "w", closefd=False)  # noqa: SIM115 - the child's stderr until it exits
@@ -107,9 +107,11 @@ def test_sigint_saves_a_checkpoint_then_resume_appends_history_and_evaluate_scor
     out = tmp_path / "runs"
     tiny = _tiny_ppo_config(tmp_path)
     stderr = tmp_path / "stderr.txt"
-    # train.py in a forked child: its own process and signal handling, without a new interpreter's start-up and
-    # imports (5 s; `python train.py` itself runs in test_runs_kill.py and the learner smoke tests)
-    child = mp.get_context("fork").Process(target=_train_child, args=([*_ppo(200000, 128), *tiny, "--out", str(out)], stderr))
+    # train.py in a child process with its own signal handling. Spawned, not forked: a forked child of the xdist
+    # worker (torch's thread pools already running) deadlocked once inside torch's weight init, with no CPU used,
+    # and the suite hung; spawning costs the child's imports (about 5 s). `python train.py` itself runs in
+    # test_runs_kill.py and the learner smoke tests.
+    child = mp.get_context("spawn").Process(target=_train_child, args=([*_ppo(200000, 128), *tiny, "--out", str(out)], stderr))
     child.start()
     ckpt = out / "ppo" / "0" / "checkpoints" / "model_128_steps.zip"
     deadline = time.time() + 120
