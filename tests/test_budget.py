@@ -88,6 +88,7 @@ CASES = [
     ("start", paper_instance, {}),
     ("line_search", paper_instance, {}),
     ("improve_by_outage", paper_instance, {}),
+    ("local_search", paper_instance, {}),
     ("polish", paper_instance, {}),
     ("occupation_bounds", paper_instance, {}),
     ("relaxation", paper_instance, {}),

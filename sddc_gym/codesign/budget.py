@@ -24,6 +24,7 @@ PHASES: tuple[str, ...] = (
     "start",  # the power best response of the least-kappa forklift policy (the first start pair)
     "line_search",  # next_state: the exact LP at outages towards the least one (between LPs)
     "improve_by_outage",  # next_state: alternating the two exact LPs (between LPs)
+    "local_search",  # next_state: the linearised trust-region steps (between steps)
     "polish",  # SLSQP on (pi, u) (between iterations)
     "occupation_bounds",  # the 2N LPs bounding d[s] (between LPs)
     "relaxation",  # mccormick: building the relaxation and its LP

@@ -15,6 +15,7 @@ from .budget import Budget
 from .candidates import Candidate, candidate_from_pi, candidate_towards_least_outage, improve_by_outage, pair_json, polish
 from .checkpoint import Checkpoint, ProgressCallback, SavedSearch, search_settings
 from .exact import least_kappa, mdp_optimum, row_kind
+from .local_search import improve_by_linearisation
 
 #: The concrete backends (each with a certified lower bound); see :data:`BACKENDS`.
 METHODS = ("mccormick", "ggp", "scip")
@@ -439,10 +440,10 @@ def solve(
     by_outage = row_kind(inst) == "next"
 
     def pol(c: Candidate) -> Candidate:
-        # next_state: alternate the two exact LPs (cheap); SLSQP is dense (cubic in the variables): only for small
-        # instances; both check the budget
+        # next_state: alternate the two exact LPs, then the linearised steps (:mod:`.local_search`); SLSQP is dense
+        # (cubic in the variables): only for small instances; all check the budget
         if by_outage:
-            c = improve_by_outage(inst, c, budget)
+            c = improve_by_linearisation(inst, improve_by_outage(inst, c, budget), budget)
         return polish(inst, c, budget) if small else c
 
     start = pol(start)
