@@ -192,6 +192,19 @@ def test_auto_picks_by_the_rule_and_reports_it():
         check_exact(inst, res)
 
 
+def test_auto_takes_mccormick_wherever_its_lp_is_built():
+    from sddc_gym.codesign.mccormick_lp import relaxation_size
+    from sddc_gym.factory import rung_instance
+
+    for inst in (rung_instance(128), rung_instance(256)):  # sparse floors: their LP is built, the B&B certifies them
+        assert choose_method(inst)[0] == "mccormick"
+    dense = random_instance(40, 3, 3, 0, norm="next_state")
+    columns, rows = relaxation_size(dense)
+    assert columns * rows > 30_000_000  # a dense LP of this size is refused by the McCormick backend
+    name, why = choose_method(dense)
+    assert name == "scip" and "relaxation_too_large" in why
+
+
 def test_bad_method_lists_the_methods():
     with pytest.raises(ValueError, match="method: must be one of") as exc:
         solve(random_instance(2, 2, 2, 0), method="baron")

@@ -20,6 +20,11 @@ _BANNER_DONE = False
 #: method with crossover instead of the dual simplex: on factory rung 64's occupation-form root LP (5504
 #: columns, 19072 rows) 1.3 s against 5.0 s, and crossover leaves the basis that warm-starts the children.
 COLD_IPM_MIN_SIZE = 10_000
+#: A node LP's warm start is abandoned after this many dual simplex iterations and the LP solved cold
+#: (:class:`PatternLP` ``warm_cap``): on rung 64 the warm starts took a median 37 iterations (99th percentile
+#: 1690), but one infeasible child took 11 458 (8.5-9.7 s of CPU), where a cold solve (presolve) proved it
+#: infeasible in 0.4 s. A count, not a time, so the search does not depend on the load.
+WARM_ITERATION_CAP = 2000
 #: HiGHS's own default for ``simplex_iteration_limit`` (the largest ``int``).
 _NO_LIMIT = 2**31 - 1
 #: ``HighsBasisStatus`` by its integer value: a table lookup builds a basis from saved integers 40x faster than the
@@ -176,10 +181,12 @@ class PatternLP:
     :param n_cols: number of columns.
     :param rows: COO row indices.
     :param cols: COO column indices.
+    :param warm_cap: a warm start that takes more than this many simplex iterations is abandoned and the LP
+        solved cold (``None``: never).
     """
 
-    def __init__(self, n_rows: int, n_cols: int, rows: np.ndarray, cols: np.ndarray) -> None:
-        self.m, self.n = n_rows, n_cols
+    def __init__(self, n_rows: int, n_cols: int, rows: np.ndarray, cols: np.ndarray, warm_cap: int | None = None) -> None:
+        self.m, self.n, self.warm_cap = n_rows, n_cols, warm_cap
         self.order = np.lexsort((rows, cols))
         self.index = rows[self.order].astype(np.int32)
         self.cols = cols[self.order]
@@ -189,6 +196,23 @@ class PatternLP:
     def _at_y(self, values: np.ndarray, y: np.ndarray) -> np.ndarray:
         """``A^T y`` for column-ordered ``values``."""
         return np.bincount(self.cols, weights=values * y[self.index], minlength=self.n)
+
+    def _run(self, basis: highspy.HighsBasis | None, iteration_limit: int | None) -> tuple[highspy.HighsModelStatus, int]:
+        """Run the passed model from ``basis`` (``None``: cold); its status and simplex iterations."""
+        h = self.h
+        h.setOptionValue("simplex_iteration_limit", _NO_LIMIT if iteration_limit is None else max(int(iteration_limit), 0))
+        cold = basis is None and self.m + self.n >= COLD_IPM_MIN_SIZE
+        if basis is not None:
+            h.setBasis(basis)
+        elif cold:  # interior point with crossover: a basis for the children's warm starts, 4x faster cold
+            h.setOptionValue("solver", "ipm")
+            h.setOptionValue("presolve", "on")
+            h.setOptionValue("run_crossover", "on")
+        h.run()
+        if cold:
+            h.setOptionValue("solver", "choose")
+            h.setOptionValue("presolve", "off")
+        return h.getModelStatus(), int(h.getInfo().simplex_iteration_count)
 
     def solve(
         self,
@@ -228,20 +252,13 @@ class PatternLP:
         h.clearSolver()
         h.passModel(lp)
         set_time_limit(h, time_limit)
-        h.setOptionValue("simplex_iteration_limit", _NO_LIMIT if iteration_limit is None else max(int(iteration_limit), 0))
-        cold = basis is None and self.m + self.n >= COLD_IPM_MIN_SIZE
-        if basis is not None:
-            h.setBasis(basis)
-        elif cold:  # interior point with crossover: a basis for the children's warm starts, 4x faster cold
-            h.setOptionValue("solver", "ipm")
-            h.setOptionValue("presolve", "on")
-            h.setOptionValue("run_crossover", "on")
-        h.run()
-        if cold:
-            h.setOptionValue("solver", "choose")
-            h.setOptionValue("presolve", "off")
-        st = h.getModelStatus()
-        iterations = int(h.getInfo().simplex_iteration_count)
+        cap = self.warm_cap if basis is not None and self.warm_cap is not None else None
+        limit = iteration_limit if cap is None or (iteration_limit is not None and iteration_limit <= cap) else cap
+        st, iterations = self._run(basis, limit)
+        if limit is not iteration_limit and st == highspy.HighsModelStatus.kIterationLimit:
+            h.clearSolver()  # the warm start stalled: cold, from the same model
+            st, more = self._run(None, None if iteration_limit is None else iteration_limit - iterations)
+            iterations += more
         trivial = float(np.sum(np.minimum(c * col_lo, c * col_hi)))
         if st == highspy.HighsModelStatus.kInfeasible:
             return WarmResult("infeasible", None, np.inf, iterations=iterations)

@@ -52,7 +52,7 @@ import numpy as np
 from scipy import sparse
 
 from ..model import CodesignInstance
-from ._highs import BASIS_STATUS, PatternLP
+from ._highs import BASIS_STATUS, WARM_ITERATION_CAP, PatternLP
 from .backend import BackendInput, BackendResult
 from .bnb import best_first, bisect
 from .budget import Budget
@@ -210,7 +210,7 @@ class McCormickModel:
         mr = self.n_static + np.arange(4 * k)
         rows = np.concatenate([sr, np.repeat(mr, 3)])
         cols = np.concatenate([sc, np.stack([np.tile(rel.kp, 4), np.tile(rel.kx, 4), np.tile(rel.ky, 4)], axis=1).reshape(-1)])
-        self.lp = PatternLP(self.n_static + 4 * k, rel.c.size, rows, cols)
+        self.lp = PatternLP(self.n_static + 4 * k, rel.c.size, rows, cols, WARM_ITERATION_CAP)
         self.row_lo = np.concatenate([rel.b_eq, np.full(rel.b_ub.size + 4 * k, -np.inf)])
         self.row_hi_static = np.concatenate([rel.b_eq, rel.b_ub])
         # the same LP with the objective cutoff c.x <= UB as a last row (optimality-based bound tightening)

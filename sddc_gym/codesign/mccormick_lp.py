@@ -530,18 +530,6 @@ def relaxation_too_large(inst: CodesignInstance) -> bool:
     return not (sparse_p and nv <= MAX_SPARSE_COLUMNS)
 
 
-def dense_relaxation_too_large(inst: CodesignInstance) -> bool:
-    """Whether the McCormick LP would exceed :data:`MAX_DENSE_ENTRIES` dense entries (the rule before the sparse assembly).
-
-    ``method="auto"`` still reads this one: on rungs 128 and 256 the McCormick B&B did not leave the root within the
-    measured budgets, where SCIP's pair was better (docs/oracle.md, "Rungs 128 and 256"); ``method="mccormick"`` runs.
-
-    :param inst: the instance.
-    """
-    nv, rows = relaxation_size(inst)
-    return nv * rows > MAX_DENSE_ENTRIES
-
-
 #: A McCormick LP on a sparse ``P`` is built up to this many columns (rung 256: 13 824; an open node stores
 #: four column vectors and two bases).
 MAX_SPARSE_COLUMNS = 40_000

@@ -53,7 +53,8 @@ __all__ = [
 
 
 #: Nodes each Ray actor expands per round: two balance the actors better than one (rung 64 to 1e-3 on 2 idle cores,
-#: 2 workers: 69.7 s wall against 74.7 and 77.8 s with one, the same 127 nodes; docs/oracle.md, "Parallel B&B").
+#: 2 workers: 69.7 s wall against 74.7 and 77.8 s with one, the same 127 nodes; with the local search's start pair
+#: 2, 4 and 8 expand the same 91 nodes in 70.1, 71.8 and 67.3 s; docs/oracle.md, "A local search ...").
 PER_WORKER = 2
 
 

@@ -304,8 +304,9 @@ BACKENDS: dict[str, Backend] = {b.name: b for b in (McCormickBackend(), GGPBacke
 #: ``(largest N, method)`` tried in order. Decided from ``benchmarks/oracle_scaling.py`` (docs/oracle.md, "auto").
 AUTO_RULE: dict[str, tuple[tuple[float, str], ...]] = {
     # benchmarks/oracle_scaling.py (docs/oracle.md, "auto"): McCormick beats SCIP on random N = 2..10 and, with the
-    # flow rows, on every factory rung (rung 64: gap 6.7e-4 after 300 s against SCIP's 8.0e-3 after 600 s); beyond
-    # MAX_DENSE_ENTRIES its LP is not built and SCIP takes over (choose_method)
+    # flow rows, on every factory rung (rung 64: gap 6.7e-4 after 300 s against SCIP's 8.0e-3 after 600 s; rung 128:
+    # 1.3e-3 after 600 s against 1.1e-2 after 150 s; rung 256 closes at the root); where its LP is too large to be
+    # built (relaxation_too_large) SCIP takes over (choose_method)
     "*": ((float("inf"), "mccormick"),),
     # the printed norm: SCIP was 2.2x faster at N = 6; at N = 2..4 the two were within 0.1 s (one seed each)
     "paper": ((4, "mccormick"), (float("inf"), "scip")),
@@ -324,10 +325,10 @@ def choose_method(inst: CodesignInstance) -> tuple[str, str]:
         if n <= largest:
             reason = f"AUTO_RULE[{inst.norm if inst.norm in AUTO_RULE else '*'!r}]: N = {n} <= {largest:g} -> {name}"
             if name == "mccormick":
-                from .mccormick_lp import dense_relaxation_too_large
+                from .mccormick_lp import relaxation_too_large
 
-                if dense_relaxation_too_large(inst):  # measured: SCIP's pair was the better one on rungs 128, 256
-                    return "scip", reason + "; McCormick relaxation too large for the dense LP path -> scip"
+                if relaxation_too_large(inst):  # the McCormick backend refuses it
+                    return "scip", reason + "; McCormick relaxation too large (relaxation_too_large) -> scip"
             return name, reason
     return "scip", f"N = {n} beyond every rung of AUTO_RULE -> scip"
 
