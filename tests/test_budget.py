@@ -88,7 +88,7 @@ CASES = [
     ("start", paper_instance, {}),
     ("line_search", paper_instance, {}),
     ("improve_by_outage", paper_instance, {}),
-    ("local_search", paper_instance, {}),
+    ("local_search", lambda: rung_instance(64), {"max_nodes": 0}),  # beyond POLISH_MAX_VARS; the start pair only
     ("polish", paper_instance, {}),
     ("occupation_bounds", paper_instance, {}),
     ("relaxation", paper_instance, {}),

@@ -86,9 +86,7 @@ def _root(inst, flow_rows):
 )
 def test_flow_root_bound_is_below_scip_optimum_and_no_weaker(name, make):
     inst = make()
-    # 1e-5: handed the start pair, SCIP may end on its own (slightly infeasible) optimum, whose dual bound is then
-    # about 2e-6 below the best certified pair (random_dense4)
-    scip = solve(inst, method="scip", rel_gap=1e-5, time_limit=60)
+    scip = solve(inst, method="scip", rel_gap=1e-6, time_limit=60)
     assert scip.status == "optimal"
     tol = 1e-7 * max(1.0, abs(scip.cost))
     with_flow, without = _root(inst, True), _root(inst, False)
