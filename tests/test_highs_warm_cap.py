@@ -60,27 +60,28 @@ def test_a_capped_warm_start_falls_back_to_a_cold_solve_with_the_same_optimum(se
     assert float(c @ warm.x) == pytest.approx(ref.fun, abs=1e-8)
 
 
-def test_an_infeasible_child_is_still_reported_infeasible():
-    A, rows, cols, c, row_lo, row_hi = _lp(3)
-    n = A.shape[1]
-    capped = PatternLP(*A.shape, rows, cols, warm_cap=0)
-    values = A[rows, cols]
-    root = capped.solve(c, values, row_lo, row_hi, np.zeros(n), np.ones(n))
+def _root(seed, warm_cap):
+    """The LP of ``seed`` on the box [0, 1]^n, its pattern LP with ``warm_cap`` and the root's optimal solve."""
+    A, rows, cols, c, row_lo, row_hi = _lp(seed)
+    lp = PatternLP(*A.shape, rows, cols, warm_cap=warm_cap)
+    box = np.zeros(A.shape[1]), np.ones(A.shape[1])
+    root = lp.solve(c, A[rows, cols], row_lo, row_hi, *box)
     assert root.status == "optimal"
+    return A, A[rows, cols], c, row_lo, row_hi, box, lp, root
+
+
+def test_an_infeasible_child_is_still_reported_infeasible():
+    A, values, c, row_lo, row_hi, box, capped, root = _root(3, warm_cap=0)
     # row 0 asked for more than it reaches on the box [0, 1]^n (the sum of its positive entries)
     lo0 = float(np.clip(A[0], 0.0, None).sum()) + 1.0
     row_lo2, row_hi2 = row_lo.copy(), row_hi.copy()
     row_lo2[0], row_hi2[0] = lo0, lo0 + 1.0
-    assert _reference(A, c, row_lo2, row_hi2, np.zeros(n), np.ones(n)).status == 2
-    assert capped.solve(c, values, row_lo2, row_hi2, np.zeros(n), np.ones(n), root.basis).status == "infeasible"
+    assert _reference(A, c, row_lo2, row_hi2, *box).status == 2
+    assert capped.solve(c, values, row_lo2, row_hi2, *box, root.basis).status == "infeasible"
 
 
 def test_an_explicit_iteration_limit_below_the_cap_is_kept():
-    A, rows, cols, c, row_lo, row_hi = _lp(4)
-    n = A.shape[1]
-    lp = PatternLP(*A.shape, rows, cols, warm_cap=1000)
-    values = A[rows, cols]
-    root = lp.solve(c, values, row_lo, row_hi, np.zeros(n), np.ones(n))
+    _, values, c, row_lo, row_hi, box, lp, root = _root(4, warm_cap=1000)
     calls = _counting(lp)
-    lp.solve(-c, values, row_lo, row_hi, np.zeros(n), np.ones(n), root.basis, iteration_limit=0)
+    lp.solve(-c, values, row_lo, row_hi, *box, root.basis, iteration_limit=0)
     assert calls == [False]  # the caller's own work cap is not a stalled warm start: no cold re-solve
