@@ -252,10 +252,10 @@ class PatternLP:
         h.clearSolver()
         h.passModel(lp)
         set_time_limit(h, time_limit)
-        cap = self.warm_cap if basis is not None and self.warm_cap is not None else None
-        limit = iteration_limit if cap is None or (iteration_limit is not None and iteration_limit <= cap) else cap
-        st, iterations = self._run(basis, limit)
-        if limit is not iteration_limit and st == highspy.HighsModelStatus.kIterationLimit:
+        cap = self.warm_cap if basis is not None else None
+        capped = cap is not None and (iteration_limit is None or iteration_limit > cap)
+        st, iterations = self._run(basis, cap if capped else iteration_limit)
+        if capped and st == highspy.HighsModelStatus.kIterationLimit:
             h.clearSolver()  # the warm start stalled: cold, from the same model
             st, more = self._run(None, None if iteration_limit is None else iteration_limit - iterations)
             iterations += more

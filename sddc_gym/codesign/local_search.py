@@ -15,7 +15,7 @@ HiGHS, within the trust region ``|t - t0| <= radius``.
 outages and the exact power best response (:func:`.candidates.candidate_from_outage`, then
 :func:`.candidates.improve_by_outage`), which re-certify it (``inst.kappa <= threshold``). A step is accepted
 only when that certified pair is cheaper; then the radius doubles, otherwise it halves (the standard trust-region
-rule), until it falls below ``min_radius``, the step cap is reached or the budget is spent.
+rule), until it falls below :data:`MIN_RADIUS`, the step cap is reached or the budget is spent.
 
 **Why by hand.** SciPy's SLSQP (:func:`.candidates.polish`) is dense, cubic in the ``N (M + L)`` variables, and
 is used only on small instances; an interior-point NLP solver would add a compiled dependency for a local
@@ -153,15 +153,16 @@ def improve_by_linearisation(
     if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 0:
         raise ValueError(f"max_steps: must be an integer >= 0, got {max_steps!r}")
     step = _StepLP(inst)
-    best, steps = cand, 0
+    best, steps, point = cand, 0, None
     while radius >= MIN_RADIUS and steps < max_steps and not budget.expired("local_search"):
         steps += 1
-        t0 = np.clip((best.u * inst.theta).sum(axis=1), step.t_lo, step.t_hi)
-        delta0 = inst.occupation(best.pi)[:, None] * best.pi
-        t = step.propose(delta0, t0, cheapest_power(inst, t0)[1], radius, budget)
+        if point is None:  # the linearisation point moves only with an accepted step
+            t0 = np.clip((best.u * inst.theta).sum(axis=1), step.t_lo, step.t_hi)
+            point = (inst.occupation(best.pi)[:, None] * best.pi, t0, cheapest_power(inst, t0)[1])
+        t = step.propose(*point, radius, budget)
         new = candidate_from_outage(inst, t, budget) if t is not None else None
         if new is not None and new.cost < best.cost * (1.0 - 1e-12):
-            best = improve_by_outage(inst, new, budget)
+            best, point = improve_by_outage(inst, new, budget), None
             radius = min(2.0 * radius, MAX_RADIUS)
         else:
             radius *= 0.5
