@@ -20,8 +20,10 @@ them at nice +15, behind any other work; ``RAY_worker_niceness`` set by the user
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+from collections.abc import Iterator
 from typing import Any
 
 __all__ = [
@@ -71,7 +73,6 @@ def local_ray_kwargs(workers: int, temp_dir: str) -> dict[str, Any]:
         _node_ip_address="127.0.0.1",
         _temp_dir=temp_dir,
         log_to_driver=False,
-        runtime_env={"env_vars": dict(WORKER_ENV)},
         logging_level=logging.ERROR,
     )
 
@@ -136,6 +137,26 @@ def probe_address(address: str, timeout: float = CONNECT_TIMEOUT, handshake: boo
         raise ValueError(f"--address: Ray at {address} refused the connection ({lines[-1].strip() if lines else child.returncode})")
 
 
+@contextlib.contextmanager
+def _worker_environ() -> Iterator[None]:
+    """:data:`WORKER_ENV` in this process's environment while a local Ray starts, then the caller's values back.
+
+    A local Ray's raylet is this process's child and its workers inherit the raylet's environment, so the workers
+    get :data:`WORKER_ENV` without a ``runtime_env``; with one, Ray starts a fresh worker for it instead of taking
+    one it started with the raylet (measured: the first actor ready 2.2 s after ``ray.init`` against 0.06 s).
+    """
+    saved = {k: os.environ.get(k) for k in WORKER_ENV}
+    os.environ.update(WORKER_ENV)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def start_ray(workers: int, address: str | None) -> bool:
     """Connect to Ray if not yet connected; returns whether this call started it (so it should shut it down).
 
@@ -167,7 +188,8 @@ def start_ray(workers: int, address: str | None) -> bool:
 
             atexit.register(stop_ray)  # a caller that never shuts Ray down still leaves no session folder
         _temp_dirs.append(temp_dir)
-        ray.init(**local_ray_kwargs(workers, temp_dir))
+        with _worker_environ():
+            ray.init(**local_ray_kwargs(workers, temp_dir))
     else:
         ray.init(address=address, log_to_driver=False, runtime_env={"env_vars": dict(WORKER_ENV)}, logging_level=logging.ERROR)
     return True

@@ -39,9 +39,15 @@ def test_node_limit_is_passed_by_less_than_two_rounds_of_children() -> None:
     assert out.lower_bound <= F_MIN + 1e-12 <= out.best.cost + 1e-12
 
 
+@pytest.mark.parametrize(("kwargs", "field"), [({"batch": 0}, "batch"), ({"batch": 2, "chunks": 0}, "chunks"), ({"batch": True}, "batch")])
+def test_serial_pool_refuses_a_bad_size_in_one_line(kwargs: dict, field: str) -> None:
+    with pytest.raises(ValueError, match=f"^{field}: must be an integer >= 1"):
+        SerialPool(Interval(), **kwargs)
+
+
 def _serial(monkeypatch: pytest.MonkeyPatch, batch: int) -> None:
-    """``workers >= 2`` runs on the in-process pool instead of Ray."""
-    monkeypatch.setattr(mc, "make_pool", lambda model, make, workers, address: SerialPool(model, batch))
+    """``workers >= 2`` runs on the in-process pool instead of Ray (OBBT split in ``workers`` chunks, as on Ray)."""
+    monkeypatch.setattr(mc, "make_pool", lambda model, make, workers, address: SerialPool(model, batch, chunks=workers))
 
 
 @pytest.mark.parametrize("name", ["rung2", "rung8", "random4", "random5"])

@@ -3,6 +3,7 @@ session folder at shutdown; ``--address`` is probed first and an unreachable one
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -128,3 +129,31 @@ def test_a_local_ray_listens_on_loopback_only_and_leaves_no_session_folder() -> 
     assert not temp_dir.exists()
     after = set(system_tmp.iterdir()) if system_tmp.is_dir() else set()
     assert after == before
+
+
+#: A fresh interpreter (its own environment): a local Ray's worker sees WORKER_ENV, the driver keeps its own values.
+_ENV_CHILD = """
+import json, os, sys
+sys.path.insert(0, sys.argv[1])
+import ray
+from sddc_gym import ray_cluster
+ray_cluster.start_ray(1, None)
+keys = sorted(ray_cluster.WORKER_ENV)
+worker = ray.get(ray.remote(lambda: {k: os.environ.get(k) for k in keys}).remote())
+driver = {k: os.environ.get(k) for k in keys}
+ray_cluster.stop_ray()
+print(json.dumps({"worker": worker, "driver": driver}))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+def test_a_local_rays_workers_get_one_thread_and_the_driver_keeps_its_environment() -> None:
+    pytest.importorskip("ray")
+    env = {k: v for k, v in os.environ.items() if k not in ray_cluster.WORKER_ENV}
+    env["OMP_NUM_THREADS"] = "3"  # the caller's own value: restored; MKL_NUM_THREADS, OMP_WAIT_POLICY: unset
+    proc = subprocess.run([sys.executable, "-c", _ENV_CHILD, str(ROOT)], capture_output=True, text=True, timeout=280, env=env)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert got["worker"] == ray_cluster.WORKER_ENV
+    assert got["driver"] == {"MKL_NUM_THREADS": None, "OMP_NUM_THREADS": "3", "OMP_WAIT_POLICY": None}

@@ -1,7 +1,8 @@
 """The oracle's branch and bound on several workers: rounds of open nodes expanded at once, on Ray.
 
 **The search** (synchronous parallel best-first). Each round the driver (:func:`.bnb.best_first`) pops the
-``batch`` best open nodes (fathoming as always), sends each to a worker, and the worker does all of that node's
+``batch`` best open nodes (fathoming as always), sends each to a worker (the driver's own process is worker 0,
+Ray actors the others), and the worker does all of that node's
 work but polishing: it branches the node (reduced-cost and FBBT tightening, strong branching), bounds every child
 (the node LPs) and repairs each child's relaxed point into a certified pair (:func:`expand`). The driver then
 applies the answers **in the order it sent the nodes**: it counts the children as nodes, polishes a child's pair
@@ -18,7 +19,7 @@ before. What differs from the sequential search is the order of the nodes, hence
 gap, the incumbent.
 
 **Why Ray** (no home-made scheduler): the project already ships it (:mod:`sddc_gym.ray_cluster`: a local Ray on
-the loopback address, or a cluster at ``address``); an *actor* per worker keeps its HiGHS model and its copy of
+the loopback address, or a cluster at ``address``); an *actor* per worker beyond the driver keeps its HiGHS model and its copy of
 the relaxation between rounds, so a round ships only the nodes (their boxes, relaxed points and warm-start bases,
 as the checkpoint encodes them: :meth:`.bnb.SavableModel.encode`), not the LP. A process pool would rebuild the
 model per task or need hand-written worker state.
@@ -29,6 +30,7 @@ model per task or need hand-written worker state.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -52,7 +54,7 @@ __all__ = [
 ]
 
 
-#: Nodes each Ray actor expands per round: two balance the actors better than one (rung 64 to 1e-3 on 2 idle cores,
+#: Nodes each worker expands per round: two balance the actors better than one (rung 64 to 1e-3 on 2 idle cores,
 #: 2 workers: 69.7 s wall against 74.7 and 77.8 s with one, the same 127 nodes; with the local search's start pair
 #: 2, 4 and 8 expand the same 91 nodes in 70.1, 71.8 and 67.3 s; docs/oracle.md, "A local search ...").
 PER_WORKER = 2
@@ -219,12 +221,15 @@ class SerialPool:
 
     :param model: the node model.
     :param batch: nodes per round, ``>= 1``.
+    :param chunks: chunks of each OBBT pass, ``>= 1`` (``None``: ``batch``; :class:`RayPool` uses its workers).
     """
 
-    def __init__(self, model: Any, batch: int) -> None:
-        if isinstance(batch, bool) or not isinstance(batch, int) or batch < 1:
-            raise ValueError(f"batch: must be an integer >= 1, got {batch!r}")
+    def __init__(self, model: Any, batch: int, chunks: int | None = None) -> None:
+        for name, value in (("batch", batch), ("chunks", batch if chunks is None else chunks)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}: must be an integer >= 1, got {value!r}")
         self.model, self.batch = model, batch
+        self.chunks = batch if chunks is None else chunks
 
     def expand(
         self, tasks: Sequence[tuple[Any, Any, float]], ub: float, abs_gap: float, rel_gap: float, budget: Budget
@@ -241,7 +246,7 @@ class SerialPool:
             a, b = lo.copy(), hi.copy()
             return a, b, self.model.obbt_pass(a, b, chunk, cut, iterations, budget)
 
-        return split_pass(run_pass, variables, work, self.batch)
+        return split_pass(run_pass, variables, work, self.chunks)
 
     def close(self) -> None:
         """Nothing to release."""
@@ -277,69 +282,100 @@ class _Worker:
 
 
 class RayPool:
-    """Rounds of ``workers x per_worker`` nodes on ``workers`` Ray actors (see the module docstring).
+    """Rounds of ``workers x per_worker`` nodes on ``workers`` workers: this process and ``workers - 1`` Ray actors.
+
+    This process is worker 0: it runs its own share of a round (the tasks ``i`` with ``i mod workers == 0``, OBBT
+    chunk 0) while the actors run theirs, so no core waits on the others idle, and Ray starts in a background thread
+    (``ray.init`` and the actors' imports, about 9 s on 2 cores) while this process runs its first share. The shares
+    are fixed by the task's index, not by who is free first, so the search does not depend on timing.
 
     :param model: the driver's node model (encodes the nodes it sends and decodes the children).
     :param make_model: a picklable ``() -> model`` building the same model in a worker.
-    :param workers: actors, ``>= 1`` (one CPU each).
-    :param address: a Ray cluster (``None``: a local Ray with ``workers`` CPUs, loopback only).
-    :param per_worker: nodes each actor expands per round, ``>= 1``.
+    :param workers: workers, ``>= 2`` (this process and ``workers - 1`` actors of one CPU each).
+    :param address: a Ray cluster (``None``: a local Ray with ``workers - 1`` CPUs, loopback only).
+    :param per_worker: nodes each worker expands per round, ``>= 1``.
     """
 
     def __init__(self, model: Any, make_model: Callable[[], Any], workers: int, address: str | None = None, per_worker: int = 1) -> None:
+        self.model, self.workers, self.batch = model, int(workers), int(workers) * int(per_worker)
+        self._started = False
+        # one thread: calls submitted to it run after the start, in order, while this process works on its share
+        self._thread = ThreadPoolExecutor(1, thread_name_prefix="sddc-ray-start")
+        self._actors = self._thread.submit(self._start, make_model, address)
+
+    def _start(self, make_model: Callable[[], Any], address: str | None) -> list[Any]:
+        """Connect to Ray (start a local one) and create the actors."""
         from ..ray_cluster import start_ray
 
-        self.model, self.batch = model, int(workers) * int(per_worker)
-        self._started = start_ray(int(workers), address)
+        self._started = start_ray(self.workers - 1, address)
         import ray
 
         actor = ray.remote(num_cpus=1, max_restarts=0)(_Worker)
         factory = ray.put(make_model)
-        self.actors = [actor.remote(factory) for _ in range(int(workers))]
+        return [actor.remote(factory) for _ in range(self.workers - 1)]
+
+    def _on_actors(self, call: Callable[[list[Any]], list[Any]]) -> Future[list[Any]]:
+        """Run ``call(actors)`` (it submits tasks) once the actors exist, in the start thread; its object refs.
+
+        Submitting from the start thread lets this process run its own share at once, Ray ready or not; the
+        results are awaited only after that share.
+        """
+        return self._thread.submit(lambda: call(self._actors.result()))
 
     def expand(
         self, tasks: Sequence[tuple[Any, Any, float]], ub: float, abs_gap: float, rel_gap: float, budget: Budget
     ) -> list[Expansion | None]:
-        """See :meth:`NodePool.expand`: task ``i`` goes to actor ``i mod workers``."""
+        """See :meth:`NodePool.expand`: task ``i`` goes to worker ``i mod workers`` (worker 0: this process)."""
         import ray
 
-        seconds, k = budget.remaining(), len(self.actors)
+        seconds, k = budget.remaining(), self.workers
         groups = [list(tasks[i::k]) for i in range(k)]
-        refs = [
-            a.expand.remote(self.model.encode([(n, s) for n, s, _ in g]), [lb for _, _, lb in g], ub, abs_gap, rel_gap, seconds)
-            for a, g in zip(self.actors, groups, strict=True)
-            if g
-        ]
-        answers = ray.get(refs)
-        out: list[Expansion | None] = []
-        for i in range(len(tasks)):
-            res = answers[i % k][i // k]
-            if res is None:
-                out.append(None)
-                continue
-            bounded, arrays, bounds, cands = res
-            kids = self.model.decode(arrays, len(bounds))
-            out.append(Expansion(bounded, [(child, lb, sol, c) for (child, sol), lb, c in zip(kids, bounds, cands, strict=True)]))
-        return out
+        sent = [(self.model.encode([(n, s) for n, s, _ in g]), [lb for _, _, lb in g]) for g in groups[1:]]
+        pending = self._on_actors(
+            lambda actors: [
+                a.expand.remote(arrays, bounds, ub, abs_gap, rel_gap, seconds) for a, (arrays, bounds) in zip(actors, sent, strict=True)
+            ]
+        )
+        mine = [expand(self.model, node, sol, lb, ub, abs_gap, rel_gap, budget) for node, sol, lb in groups[0]]
+        answers = [mine, *([self._decode(res) for res in group] for group in ray.get(pending.result()))]
+        return [answers[i % k][i // k] for i in range(len(tasks))]
+
+    def _decode(self, res: Any) -> Expansion | None:
+        """An actor's answer for one node as an :class:`Expansion`."""
+        if res is None:
+            return None
+        bounded, arrays, bounds, cands = res
+        kids = self.model.decode(arrays, len(bounds))
+        return Expansion(bounded, [(child, lb, sol, c) for (child, sol), lb, c in zip(kids, bounds, cands, strict=True)])
 
     def tighten(
         self, lo: np.ndarray, hi: np.ndarray, variables: np.ndarray, cut: float, work: int, budget: Budget
     ) -> tuple[np.ndarray, np.ndarray, int | None] | None:
-        """See :meth:`NodePool.tighten`: chunk ``i`` on actor ``i``, all at once (:func:`split_pass`'s chunks)."""
+        """See :meth:`NodePool.tighten`: chunk ``i`` on worker ``i`` (:func:`split_pass`'s chunks; chunk 0 here)."""
         import ray
 
-        seconds, k = budget.remaining(), len(self.actors)
-        refs = [a.obbt_pass.remote(lo, hi, variables[i::k], cut, work // k, seconds) for i, a in enumerate(self.actors)]
-        return merge_boxes(ray.get(refs))
+        seconds, k = budget.remaining(), self.workers
+        chunks = [variables[i::k] for i in range(k)]
+        pending = self._on_actors(
+            lambda actors: [a.obbt_pass.remote(lo, hi, c, cut, work // k, seconds) for a, c in zip(actors, chunks[1:], strict=True)]
+        )
+        a, b = lo.copy(), hi.copy()
+        mine = (a, b, self.model.obbt_pass(a, b, chunks[0], cut, work // k, budget))
+        return merge_boxes([mine, *ray.get(pending.result())])
 
     def close(self) -> None:
-        """Stop the actors (and the local Ray this pool started)."""
-        import ray
+        """Stop the actors (and the local Ray this pool started); waits for a start still under way.
 
-        for a in self.actors:
-            ray.kill(a)
-        self.actors = []
+        The local Ray is shut down in the thread that started it: from another thread ``ray.shutdown`` takes 5 s
+        longer (measured: 5.1 s against 1.4 s).
+        """
+        if self._actors.exception() is None:
+            import ray
+
+            for a in self._actors.result():
+                ray.kill(a)
         if self._started:
             from ..ray_cluster import stop_ray
 
-            stop_ray()
+            self._thread.submit(stop_ray).result()
+        self._thread.shutdown()
