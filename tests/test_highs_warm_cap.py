@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from sddc_gym.codesign._highs import PatternLP
+from sddc_gym.codesign._highs import WARM_EDGE_WEIGHTS, PatternLP
 
 
 def _lp(seed):
@@ -85,3 +85,28 @@ def test_an_explicit_iteration_limit_below_the_cap_is_kept():
     calls = _counting(lp)
     lp.solve(-c, values, row_lo, row_hi, *box, root.basis, iteration_limit=0)
     assert calls == [False]  # the caller's own work cap is not a stalled warm start: no cold re-solve
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 4])
+def test_warm_starts_price_by_devex_and_keep_the_optimum(seed):
+    """A warm start prices by Devex (``WARM_EDGE_WEIGHTS``), a cold solve by HiGHS's own choice; every child of the
+    root, warm-started from it, has SciPy's optimum of the child LP."""
+    A, values, c, row_lo, row_hi, (lo, hi), lp, root = _root(seed, warm_cap=None)
+    assert lp.h.getOptionValue("simplex_dual_edge_weight_strategy")[1] == -1
+    for j in range(A.shape[1]):
+        for side in ("down", "up"):
+            child_lo, child_hi = lo.copy(), hi.copy()
+            mid = 0.5 * (lo[j] + hi[j])
+            if side == "down":
+                child_hi[j] = mid
+            else:
+                child_lo[j] = mid
+            ref = _reference(A, c, row_lo, row_hi, child_lo, child_hi)
+            got = lp.solve(c, values, row_lo, row_hi, child_lo, child_hi, root.basis)
+            assert lp.h.getOptionValue("simplex_dual_edge_weight_strategy")[1] == WARM_EDGE_WEIGHTS == 1
+            if ref.status == 2:
+                assert got.status == "infeasible"
+                continue
+            assert ref.status == 0 and got.status == "optimal"
+            assert float(c @ got.x) == pytest.approx(ref.fun, abs=1e-8)
+            assert got.safe_bound <= ref.fun + 1e-8

@@ -25,6 +25,11 @@ COLD_IPM_MIN_SIZE = 10_000
 #: 1690), but one infeasible child took 11 458 (8.5-9.7 s of CPU), where a cold solve (presolve) proved it
 #: infeasible in 0.4 s. A count, not a time, so the search does not depend on the load.
 WARM_ITERATION_CAP = 2000
+#: HiGHS's ``simplex_dual_edge_weight_strategy`` for a warm start: Devex (1). Its default (dual steepest edge)
+#: computes the edge weights of a basis it is handed afresh, one BTRAN per row; on rung 64's node LP (7936 rows)
+#: that was most of each warm solve: 12 iterations in 0.36 s with it, 14 iterations in 0.03 s with Devex (six node
+#: LPs: 0.35-0.48 s against 0.03-0.12 s, the same bounds to 1e-12). Cold solves keep HiGHS's choice.
+WARM_EDGE_WEIGHTS = 1
 #: HiGHS's own default for ``simplex_iteration_limit`` (the largest ``int``).
 _NO_LIMIT = 2**31 - 1
 #: ``HighsBasisStatus`` by its integer value: a table lookup builds a basis from saved integers 40x faster than the
@@ -202,6 +207,7 @@ class PatternLP:
         h = self.h
         h.setOptionValue("simplex_iteration_limit", _NO_LIMIT if iteration_limit is None else max(int(iteration_limit), 0))
         cold = basis is None and self.m + self.n >= COLD_IPM_MIN_SIZE
+        h.setOptionValue("simplex_dual_edge_weight_strategy", WARM_EDGE_WEIGHTS if basis is not None else -1)
         if basis is not None:
             h.setBasis(basis)
         elif cold:  # interior point with crossover: a basis for the children's warm starts, 4x faster cold
