@@ -90,6 +90,13 @@ def test_bad_worker_options_are_one_line(workers: object, address: object, rule:
         solve(random_instance(3, 2, 2, 0, norm="next_state"), method="mccormick", workers=workers, address=address)
 
 
+@pytest.mark.parametrize("restarts", [-1, 2.5, True, "4"])
+def test_bad_restarts_are_one_line(restarts: object) -> None:
+    with pytest.raises(ValueError, match="^method_options: restarts must be an integer >= 0 or None") as exc:
+        solve(random_instance(3, 2, 2, 0, norm="next_state"), method="mccormick", restarts=restarts)
+    assert len(str(exc.value).splitlines()) == 1
+
+
 def test_cli_refuses_workers_for_other_methods(inst_file) -> None:
     r = run_codesign("solve", inst_file, "--workers", "2", "--method", "scip", "--json")
     assert r.returncode == 2 and "--workers/--address: only method mccormick" in r.stderr and len(r.stderr.strip().splitlines()) == 1
@@ -99,12 +106,13 @@ def test_cli_refuses_workers_for_other_methods(inst_file) -> None:
 
 @pytest.mark.slow
 def test_ray_pool_is_the_serial_pool_node_for_node(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Two Ray actors run the rounds of the in-process pool (``2 PER_WORKER`` nodes a round): the same nodes and pair."""
+    """Two workers (this process and a Ray actor) run the rounds of the in-process pool (``2 PER_WORKER`` nodes a round)
+    and share the start pair's restarts: the same nodes and pair."""
     pytest.importorskip("ray")
     inst = random_instance(6, 3, 3, 0, tightness=0.5, norm="next_state")
-    ray_res = solve(inst, method="mccormick", rel_gap=1e-4, time_limit=300, workers=2)
+    ray_res = solve(inst, method="mccormick", rel_gap=1e-4, time_limit=300, workers=2, restarts=5)
     _serial(monkeypatch, 2 * PER_WORKER)
-    serial = solve(inst, method="mccormick", rel_gap=1e-4, time_limit=300, workers=2)
+    serial = solve(inst, method="mccormick", rel_gap=1e-4, time_limit=300, workers=2, restarts=5)
     assert ray_res.status == serial.status == "optimal"
     assert ray_res.nodes == serial.nodes and ray_res.cost == serial.cost
     # the LPs run in other processes (fresh HiGHS instances): the bound may differ in its last bits

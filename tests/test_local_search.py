@@ -2,7 +2,8 @@
 
 * its power-cost lines against the cheapest power mix solved as an LP by SciPy, from its definition;
 * its pairs re-certified from scratch (next_state rows and cost by a dense solve of the occupation measure);
-* its cost against the certified lower bound of the oracle (nothing may beat it) on factory rung 8.
+* its cost against the certified lower bound of the oracle (nothing may beat it) on factory rung 8;
+* its restarts on a random instance where the steps stop 1.3 % above the optimum and the restarts reach it.
 """
 
 import numpy as np
@@ -12,7 +13,7 @@ from scipy.optimize import linprog
 from sddc_gym.codesign import random_instance, solve
 from sddc_gym.codesign.budget import Budget
 from sddc_gym.codesign.candidates import candidate_towards_least_outage, improve_by_outage
-from sddc_gym.codesign.local_search import improve_by_linearisation, power_cost_lines
+from sddc_gym.codesign.local_search import improve_by_linearisation, power_cost_lines, restart, restart_from_perturbations
 from sddc_gym.codesign.solver import OUTAGE_START_WEIGHTS
 from sddc_gym.factory import rung_instance
 
@@ -89,3 +90,47 @@ def test_bad_options_name_the_field(kw, field):
     inst = rung_instance(4)
     with pytest.raises(ValueError, match=f"^{field}: "):
         improve_by_linearisation(inst, _fixed_point(inst), Budget.unlimited(), **kw)
+
+
+def _stuck():
+    """A random instance where the steps stop above the optimum (measured: 1.49237 against 1.47327), and that point."""
+    inst = random_instance(5, 3, 3, 1, tightness=0.5, norm="next_state")
+    return inst, improve_by_linearisation(inst, _fixed_point(inst), Budget.unlimited())
+
+
+def test_restarts_leave_the_steps_local_optimum_for_the_certified_optimum():
+    inst, stuck = _stuck()
+    oracle = solve(inst, rel_gap=1e-6)
+    assert oracle.status == "optimal"
+    assert stuck.cost > oracle.lower_bound * (1 + 1e-2)  # the steps alone stop 1 % or more above the optimum
+    best = restart_from_perturbations(inst, stuck, Budget.unlimited())
+    rows, cost = _rows_and_cost(inst, best.pi, best.u)
+    assert rows.max() <= inst.threshold + 1e-9
+    assert cost == pytest.approx(best.cost, rel=1e-10)
+    assert cost >= oracle.lower_bound - 1e-9
+    assert cost == pytest.approx(oracle.lower_bound, rel=1e-5)
+
+    # the same seed, the same search, however the restarts are shared out (here run in reverse order); no restarts: the input
+    def backwards(ix):
+        return [restart(inst, stuck, i, Budget.unlimited()) for i in ix[::-1]][::-1]
+
+    again = restart_from_perturbations(inst, stuck, Budget.unlimited(), run=backwards)
+    assert np.array_equal(again.pi, best.pi) and np.array_equal(again.u, best.u)
+    assert restart_from_perturbations(inst, stuck, Budget.unlimited(), restarts=0) is stuck
+
+
+def test_restarts_on_a_spent_budget_return_the_input():
+    inst, stuck = _stuck()
+    budget = Budget(0.0)
+    assert restart_from_perturbations(inst, stuck, budget) is stuck
+    assert budget.stopped_in == "local_search"
+
+
+@pytest.mark.parametrize(
+    "kw,field",
+    [({"restarts": -1}, "restarts"), ({"restarts": 2.0}, "restarts"), ({"seed": -1}, "seed"), ({"seed": True}, "seed")],
+)
+def test_bad_restart_options_name_the_field(kw, field):
+    inst = rung_instance(4)
+    with pytest.raises(ValueError, match=f"^{field}: "):
+        restart_from_perturbations(inst, _fixed_point(inst), Budget.unlimited(), **kw)

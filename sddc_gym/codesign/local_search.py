@@ -17,6 +17,13 @@ outages and the exact power best response (:func:`.candidates.candidate_from_out
 only when that certified pair is cheaper; then the radius doubles, otherwise it halves (the standard trust-region
 rule), until it falls below :data:`MIN_RADIUS`, the step cap is reached or the budget is spent.
 
+**Restarts** (:func:`restart_from_perturbations`, a multi-start local search). The trust-region steps stop at a local
+optimum of the linearised problem; on rung 128 every node LP point of the first 600 B&B nodes led back to the
+same one (1.4184371). A restart perturbs the start pair's outage by seeded Gaussian noise, takes the first
+certified exact-LP pair towards the least outage (:func:`.candidates.candidate_towards_least_outage`), alternates
+and steps from there; the cheapest pair of all restarts wins. Each restart has its own seed and their number is a
+count, not a time, so the result does not depend on the machine's load or on how many workers share them.
+
 **Why by hand.** SciPy's SLSQP (:func:`.candidates.polish`) is dense, cubic in the ``N (M + L)`` variables, and
 is used only on small instances; an interior-point NLP solver would add a compiled dependency for a local
 method whose points must be re-certified by these same LPs anyway. The step LP has the structure of the LPs
@@ -25,16 +32,18 @@ the oracle already solves (the flow rows, one certificate row per state) and reu
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+
 import numpy as np
 from scipy import sparse
 
 from ..model import CodesignInstance
 from ._highs import new_highs, solve_dense
 from .budget import Budget
-from .candidates import Candidate, candidate_from_outage, cheapest_power, improve_by_outage
+from .candidates import Candidate, candidate_from_outage, candidate_towards_least_outage, cheapest_power, improve_by_outage
 from .exact import FEAS_MARGIN, LP_OPTIONS, flow_matrix
 
-__all__ = ["improve_by_linearisation", "power_cost_lines"]
+__all__ = ["default_restarts", "improve_by_linearisation", "power_cost_lines", "restart", "restart_from_perturbations"]
 
 #: The first step's trust-region radius on ``t`` (outage probabilities, so an absolute radius).
 START_RADIUS = 0.05
@@ -44,6 +53,15 @@ MAX_RADIUS = 0.5
 MIN_RADIUS = 1e-5
 #: At most this many steps (step LPs) per call.
 MAX_STEPS = 60
+#: SLSQP polishing (dense, cubic in the variables) only up to this many policy entries ``N (M + L)``; beyond it the
+#: steps here and the restarts do the local search.
+POLISH_MAX_VARS = 200
+#: Restarts of the start pair (:func:`restart_from_perturbations`) on instances beyond :data:`POLISH_MAX_VARS`.
+RESTARTS = 8
+#: The perturbations' standard deviations on the outage, used in turn (small moves and jumps to other basins).
+RESTART_SCALES = (0.02, 0.05, 0.1, 0.2)
+#: Where a perturbed outage admits no certified policy: the weights towards the least outage tried in turn.
+RESTART_STEPS = (0.0, 0.25, 0.5, 1.0)
 
 
 def power_cost_lines(inst: CodesignInstance) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -166,4 +184,69 @@ def improve_by_linearisation(
             radius = min(2.0 * radius, MAX_RADIUS)
         else:
             radius *= 0.5
+    return best
+
+
+def default_restarts(inst: CodesignInstance) -> int:
+    """Restarts of the start pair by default: :data:`RESTARTS` where SLSQP does not polish (next_state rows and
+    ``N (M + L) > POLISH_MAX_VARS``), else 0 (SLSQP's polish already searches there).
+
+    :param inst: the instance.
+    """
+    large = inst.n_states * (inst.n_actions + inst.n_levels) > POLISH_MAX_VARS
+    return RESTARTS if large and inst.norm == "next_state" else 0
+
+
+def restart(inst: CodesignInstance, cand: Candidate, index: int, budget: Budget, seed: int = 0) -> Candidate | None:
+    """Restart ``index``: ``cand``'s outage perturbed (seed ``(seed, index)``), re-certified, alternated and stepped.
+
+    :param inst: the instance (``next_state`` norm).
+    :param cand: the pair whose outage is perturbed.
+    :param index: the restart's number, ``>= 0`` (its noise and its scale, :data:`RESTART_SCALES` in turn).
+    :param budget: the solve's budget (phase ``"local_search"``).
+    :param seed: the restarts' seed.
+    :return: the certified pair it ends at (``None``: no certified pair near the perturbed outage, or no time).
+    """
+    if budget.expired("local_search"):
+        return None
+    rng = np.random.default_rng([seed, index])
+    low, high = inst.theta.min(axis=1), inst.theta.max(axis=1)
+    t = (cand.u * inst.theta).sum(axis=1)
+    t = np.clip(t + RESTART_SCALES[index % len(RESTART_SCALES)] * rng.normal(size=t.size), low, high)
+    new = candidate_towards_least_outage(inst, t, RESTART_STEPS, budget, phase="local_search")
+    return None if new is None else improve_by_linearisation(inst, improve_by_outage(inst, new, budget), budget)
+
+
+def restart_from_perturbations(
+    inst: CodesignInstance,
+    cand: Candidate,
+    budget: Budget,
+    restarts: int = RESTARTS,
+    seed: int = 0,
+    run: Callable[[Sequence[int]], Sequence[Candidate | None]] | None = None,
+) -> Candidate:
+    """Multi-start local search: :func:`restart` ``0 .. restarts - 1`` from ``cand``; the cheapest certified pair.
+
+    The restarts are independent of each other (each perturbs ``cand``, with its own seed), so ``run`` may spread
+    them over workers (:meth:`.parallel.RayPool.restarts`) and the answer is the same for any number of workers:
+    the cheapest, the lowest index among equals.
+
+    :param inst: the instance (``next_state`` norm).
+    :param cand: a certified candidate (the best pair so far).
+    :param budget: the solve's budget (phase ``"local_search"``).
+    :param restarts: how many, ``>= 0``.
+    :param seed: the restarts' seed (the same seed, the same search).
+    :param run: ``indices -> their pairs`` (``None``: :func:`restart` here, one after the other).
+    :return: the cheapest certified pair found (``cand`` if none was cheaper).
+    :raises ValueError: ``restarts`` or ``seed`` out of range (one line naming it).
+    """
+    for name, value in (("restarts", restarts), ("seed", seed)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+            raise ValueError(f"{name}: must be an integer >= 0, got {value!r}")
+    indices = list(range(int(restarts)))
+    found = [restart(inst, cand, i, budget, int(seed)) for i in indices] if run is None else list(run(indices))
+    best = cand
+    for new in found:
+        if new is not None and new.cost < best.cost * (1.0 - 1e-12):
+            best = new
     return best

@@ -30,20 +30,18 @@ instance's ``threshold`` (``xi_F(T)`` tightened by the bound level) as its right
 
     delta[s][a] = d[s] pi[s][a],   y[s][l] = d[s] u[s][l],   m[s'][l'] = u[s'][l'] r[s'] <= xi
 
-Every bilinear term has a branching variable as one factor, so the McCormick
-envelopes become exact as the branching boxes shrink. Valid RLT equalities
-(``sum_a w[s][a] = t[s]``, ``sum_l m[s'][l] = r[s']``) tighten the relaxation.
+Every bilinear term has a branching variable as one factor, so the McCormick envelopes become exact as the branching
+boxes shrink. Valid RLT equalities (``sum_a w[s][a] = t[s]``, ``sum_l m[s'][l] = r[s']``) tighten the relaxation.
 
-Node lower bounds are *safe*: they are recomputed from the LP duals by weak
-duality over the (finite) variable box, so they are valid whatever the LP
-solver's tolerances (Neumaier-Shcherbina style).
+Node lower bounds are *safe*: recomputed from the LP duals by weak duality over the (finite) variable box, so
+valid whatever the LP solver's tolerances (Neumaier-Shcherbina style).
 """
 
 from __future__ import annotations
 
 import hashlib
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 from typing import Any
 
@@ -59,6 +57,7 @@ from .budget import Budget
 from .candidates import Candidate, candidate_from_pi, candidate_towards_least_outage
 from .exact import normalise_rows, policy_from_occupation
 from .flow_bounds import occupation_bounds
+from .local_search import default_restarts, restart_from_perturbations
 from .mccormick_lp import (
     FULL_PRODUCTS_MAX,
     MAX_DENSE_ENTRIES,
@@ -87,19 +86,15 @@ __all__ = [
 STRONG_CANDIDATES = 16
 #: Below this best dual-weighted violation score the branching rule scores the plain violations (:func:`_choose_branch`).
 DUAL_SCORE_FLOOR = 1e-9
-#: Root OBBT's work cap: simplex iterations per row and column of its LP, a deterministic budget (a time
-#: cap made the search depend on the load). Full OBBT with the incumbent's cutoff took 10, 16 and 22
-#: iterations per entry on ``random_instance(N, 3, 3, seed, tightness=0.5, norm="next_state")`` for
-#: (N, seed) = (4, 0), (6, 0), (8, 1), so the cap only binds on larger instances.
+#: Root OBBT's work cap: simplex iterations per row and column of its LP, a deterministic budget (a time cap made the
+#: search depend on the load). Full OBBT with the incumbent's cutoff took 10, 16 and 22 iterations per entry on
+#: ``random_instance(N, 3, 3, seed, tightness=0.5, norm="next_state")``, (N, seed) = (4, 0), (6, 0), (8, 1).
 OBBT_ITERATIONS_PER_ENTRY = 50
-#: ... and at most this many iterations times entries (rows + columns) in all: a simplex iteration's cost grows with
-#: the LP, so the per-entry cap alone let OBBT's time grow with its square (rung 32: 0.27 ms per iteration, 157 k
-#: iterations; rung 64: about 1 ms, 570 k, more than 380 s of CPU before the first node, where the search without
-#: OBBT closed to 1e-3 in 90 s). 5e8 is rung 32's per-entry budget (2177 + 960 entries x 157 k), so rungs up to 32
-#: keep their search and larger LPs get about as much OBBT time as rung 32 (docs/oracle.md, "Root OBBT's work cap").
+#: ... and at most this many iterations times entries (rows + columns) in all: an iteration's cost grows with the LP,
+#: so the per-entry cap alone let OBBT's time grow with its square (rung 64: 570 k iterations, more than 380 s of CPU).
+#: 5e8 is rung 32's per-entry budget (3137 entries x 157 k): docs/oracle.md, "Root OBBT's work cap".
 OBBT_MAX_WORK = 5e8
-#: Root OBBT by the primal simplex (:meth:`McCormickModel.tighten_root`; docs/oracle.md, "Rungs 128 and 256"): fewer
-#: iterations per OBBT LP, but no end-to-end gain was measured (rung 64 stopped in OBBT either way), so off by default.
+#: Root OBBT by the primal simplex (docs/oracle.md, "Rungs 128 and 256"): no end-to-end gain measured, so off.
 OBBT_PRIMAL = False
 #: HiGHS's ``simplex_strategy`` value of the primal simplex.
 HIGHS_PRIMAL_SIMPLEX = 4
@@ -545,6 +540,7 @@ def branch_and_bound(
     obbt: bool = True,
     products: str = "auto",
     flow_rows: bool | None = None,
+    restarts: int | None = None,
     workers: int = 1,
     address: str | None = None,
 ) -> BackendResult:
@@ -558,6 +554,8 @@ def branch_and_bound(
     :param obbt: optimality-based bound tightening of the root box (:meth:`McCormickModel.tighten_root`).
     :param products: next_state product form (:func:`.mccormick_lp.product_support`).
     :param flow_rows: next_state: the flow rows (:func:`.mccormick_lp.build_relaxation`; ``None``: the default).
+    :param restarts: restarts of the start pair before OBBT (:func:`.local_search.restart_from_perturbations`, spread over
+        the workers; ``None``: :func:`.local_search.default_restarts`).
     :param workers: B&B workers (``1``: the sequential driver; ``>= 2``: rounds of nodes on Ray actors, :mod:`.parallel`).
     :param address: the Ray cluster of the workers (``None``: a local Ray).
     """
@@ -570,6 +568,11 @@ def branch_and_bound(
     root = model.root()
     pool = make_pool(model, partial(worker_model, inst, rel), workers, address) if root is not None else None
     try:
+        if incumbent is not None and job.resume is None:  # a resumed search has its incumbent
+            k = default_restarts(inst) if restarts is None else restarts
+            run = None if pool is None else partial(pool.restarts, incumbent, budget=budget)
+            incumbent = restart_from_perturbations(inst, incumbent, budget, k, run=run)
+            job = replace(job, start=incumbent)
         if root is not None and obbt and job.resume is None:  # a resumed search has its boxes: the root is not used
             root = model.tighten_root(root, incumbent.cost if incumbent is not None else np.inf, budget, pool=pool)
         desc = f"mccormick {inst.norm}" if job.progress else None
@@ -581,20 +584,6 @@ def branch_and_bound(
 
 def _search(job: BackendInput, model: McCormickModel, root: _Box | None, max_polish: int, desc: str | None, pool: Any) -> BackendResult:
     """:func:`.bnb.best_first` with the job's settings."""
-    return best_first(
-        model,
-        root,
-        job.start,
-        job.root_lb,
-        job.abs_gap,
-        job.rel_gap,
-        job.max_nodes,
-        job.budget,
-        job.polish,
-        max_polish,
-        desc,
-        job.on_progress,
-        job.checkpoint,
-        job.resume,
-        pool,
-    )
+    j = job
+    settings = (j.start, j.root_lb, j.abs_gap, j.rel_gap, j.max_nodes, j.budget, j.polish, max_polish, desc, j.on_progress)
+    return best_first(model, root, *settings, j.checkpoint, j.resume, pool)

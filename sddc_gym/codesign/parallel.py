@@ -29,6 +29,7 @@ model per task or need hand-written worker state.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
@@ -39,6 +40,7 @@ import numpy as np
 from .backend import gap_tolerance
 from .budget import Budget
 from .candidates import Candidate
+from .local_search import restart
 
 __all__ = [
     "PER_WORKER",
@@ -103,6 +105,15 @@ class NodePool(Protocol):
         :param cut: the objective cutoff (the LP's scale).
         :param work: simplex iterations allowed in all.
         :param budget: the solve's budget.
+        """
+        ...
+
+    def restarts(self, cand: Candidate, indices: Sequence[int], budget: Budget) -> list[Candidate | None]:
+        """:func:`.local_search.restart` of ``cand`` for each index, spread over the workers, in the indices' order.
+
+        :param cand: the start pair.
+        :param indices: the restarts to run.
+        :param budget: the solve's budget (each worker gets its remaining time).
         """
         ...
 
@@ -248,6 +259,10 @@ class SerialPool:
 
         return split_pass(run_pass, variables, work, self.chunks)
 
+    def restarts(self, cand: Candidate, indices: Sequence[int], budget: Budget) -> list[Candidate | None]:
+        """See :meth:`NodePool.restarts` (one after the other)."""
+        return [restart(self.model.inst, cand, i, budget) for i in indices]
+
     def close(self) -> None:
         """Nothing to release."""
 
@@ -263,6 +278,10 @@ class _Worker:
     ) -> tuple[np.ndarray, np.ndarray, int | None]:
         lo, hi = lo.copy(), hi.copy()  # Ray hands over read-only arrays
         return lo, hi, self.model.obbt_pass(lo, hi, chunk, cut, work, Budget(seconds))
+
+    def restarts(self, cand: Candidate, indices: list[int], seconds: float) -> list[Candidate | None]:
+        budget = Budget(seconds)
+        return [restart(self.model.inst, cand, i, budget) for i in indices]
 
     def expand(
         self, arrays: dict[str, np.ndarray], bounds: list[float], ub: float, abs_gap: float, rel_gap: float, seconds: float
@@ -362,6 +381,45 @@ class RayPool:
         a, b = lo.copy(), hi.copy()
         mine = (a, b, self.model.obbt_pass(a, b, chunks[0], cut, work // k, budget))
         return merge_boxes([mine, *ray.get(pending.result())])
+
+    def restarts(self, cand: Candidate, indices: Sequence[int], budget: Budget) -> list[Candidate | None]:
+        """See :meth:`NodePool.restarts`: this process takes indices from the front, the actors from the back.
+
+        Restarts vary much in length (rung 128: 1.6-40 s) and the actors may still be starting, so they are handed
+        out one at a time to whoever is free; each restart's pair depends only on its index, so the answer does not
+        depend on who ran which.
+        """
+        import ray
+
+        todo, lock = list(indices), threading.Lock()
+        found: dict[int, Candidate | None] = {}
+
+        def take(front: bool) -> int | None:
+            with lock:
+                return (todo.pop(0) if front else todo.pop()) if todo else None
+
+        def feed(actors: list[Any]) -> list[Any]:  # in the start thread: one restart in flight per actor
+            running: dict[Any, tuple[Any, int]] = {}
+
+            def submit(actor: Any) -> None:
+                i = take(False)
+                if i is not None:
+                    running[actor.restarts.remote(cand, [i], budget.remaining())] = (actor, i)
+
+            for actor in actors:
+                submit(actor)
+            while running:
+                done, _ = ray.wait(list(running), num_returns=1)
+                actor, i = running.pop(done[0])
+                found[i] = ray.get(done[0])[0]
+                submit(actor)
+            return []
+
+        pending = self._on_actors(feed)
+        while (i := take(True)) is not None:
+            found[i] = restart(self.model.inst, cand, i, budget)
+        pending.result()
+        return [found[i] for i in indices]
 
     def close(self) -> None:
         """Stop the actors (and the local Ray this pool started); waits for a start still under way.

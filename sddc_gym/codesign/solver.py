@@ -15,14 +15,12 @@ from .budget import Budget
 from .candidates import Candidate, candidate_from_pi, candidate_towards_least_outage, improve_by_outage, pair_json, polish
 from .checkpoint import Checkpoint, ProgressCallback, SavedSearch, search_settings
 from .exact import least_kappa, mdp_optimum, row_kind
-from .local_search import improve_by_linearisation
+from .local_search import POLISH_MAX_VARS, improve_by_linearisation
 
 #: The concrete backends (each with a certified lower bound); see :data:`BACKENDS`.
 METHODS = ("mccormick", "ggp", "scip")
 #: What ``solve(method=...)`` and the CLI accept: ``"auto"`` (the default) picks one of :data:`METHODS`.
 SOLVE_METHODS = ("auto", *METHODS)
-#: SLSQP polishing (dense, cubic in the variables) only below this many policy entries ``N (M + L)``.
-POLISH_MAX_VARS = 200
 
 
 @dataclass(frozen=True)
@@ -237,10 +235,11 @@ class McCormickBackend:
     """McCormick-LP spatial B&B (:func:`sddc_gym.codesign.mccormick.branch_and_bound`)."""
 
     name = "mccormick"
-    options: tuple[str, ...] | None = ("products", "flow_rows", "obbt", "workers", "address")
+    options: tuple[str, ...] | None = ("products", "flow_rows", "obbt", "restarts", "workers", "address")
 
     def run(self, job: BackendInput) -> BackendResult:
-        """See :meth:`.backend.Backend.run`; ``job.options``: ``products``, ``flow_rows``, ``obbt``, ``workers``, ``address``.
+        """See :meth:`.backend.Backend.run`; ``job.options``: ``products``, ``flow_rows``, ``obbt``, ``restarts``,
+        ``workers``, ``address``.
 
         :param job: the input.
         """
@@ -252,6 +251,9 @@ class McCormickBackend:
             raise ValueError(f"method_options: flow_rows must be True, False or None (the default), got {opts['flow_rows']!r}")
         if not isinstance(opts.get("obbt", True), bool):
             raise ValueError(f"method_options: obbt must be True or False, got {opts['obbt']!r}")
+        r = opts.get("restarts")
+        if not (r is None or (isinstance(r, (int, np.integer)) and not isinstance(r, bool) and r >= 0)):
+            raise ValueError(f"method_options: restarts must be an integer >= 0 or None (the default), got {r!r}")
         check_workers(opts.get("workers", 1), opts.get("address"))
         if relaxation_too_large(job.instance):
             stopped = "McCormick relaxation too large for the dense LP path; bound is V_mdp + lambda min c_p"
