@@ -97,6 +97,14 @@ def test_bad_restarts_are_one_line(restarts: object) -> None:
     assert len(str(exc.value).splitlines()) == 1
 
 
+def test_restarts_need_next_state_rows() -> None:
+    inst = random_instance(4, 2, 2, 0, tightness=0.5, norm="aggregated")
+    with pytest.raises(ValueError, match="^method_options: restarts perturb per-state outages: next-state rows only") as exc:
+        solve(inst, method="mccormick", restarts=2)
+    assert len(str(exc.value).splitlines()) == 1
+    assert solve(inst, method="mccormick", restarts=0).status in ("optimal", "infeasible")  # none asked: no refusal
+
+
 def test_cli_refuses_workers_for_other_methods(inst_file) -> None:
     r = run_codesign("solve", inst_file, "--workers", "2", "--method", "scip", "--json")
     assert r.returncode == 2 and "--workers/--address: only method mccormick" in r.stderr and len(r.stderr.strip().splitlines()) == 1
@@ -115,6 +123,8 @@ def test_ray_pool_is_the_serial_pool_node_for_node(monkeypatch: pytest.MonkeyPat
     serial = solve(inst, method="mccormick", rel_gap=1e-4, time_limit=300, workers=2, restarts=5)
     assert ray_res.status == serial.status == "optimal"
     assert ray_res.nodes == serial.nodes and ray_res.cost == serial.cost
+    assert ray_res.info["restarts"] == serial.info["restarts"] == 5
+    assert ray_res.info["cost_before_restarts"] == serial.info["cost_before_restarts"] >= ray_res.cost
     # the LPs run in other processes (fresh HiGHS instances): the bound may differ in its last bits
     assert ray_res.lower_bound == pytest.approx(serial.lower_bound, rel=1e-12)
     assert np.array_equal(ray_res.forklift_policy, serial.forklift_policy) and np.array_equal(ray_res.power_policy, serial.power_policy)

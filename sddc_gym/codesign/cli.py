@@ -20,8 +20,8 @@ Without ``--json``, ``--no-progress`` or ``--progress`` (the tqdm bar), ``solve`
 stderr at most every :data:`PROGRESS_EVERY` seconds of B&B (nodes, open nodes, incumbent, bound, gap,
 elapsed). ``--checkpoint FILE`` saves the node queue every ``--checkpoint-every`` seconds and at the end;
 ``--resume FILE`` continues from it (docs/oracle.md, "Budget, progress and resuming"). ``--workers K`` (K >= 2)
-expands K open nodes at a time on Ray actors (a local Ray, or the cluster at ``--address``; McCormick only,
-:mod:`sddc_gym.codesign.parallel`).
+expands open nodes on K workers, this process and K - 1 Ray actors (a local Ray, or the cluster at ``--address``;
+McCormick only, :mod:`sddc_gym.codesign.parallel`).
 """
 
 from __future__ import annotations
@@ -84,7 +84,12 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--checkpoint", type=Path, default=None, metavar="FILE", help="save the B&B node queue to FILE (.npz) periodically")
     s.add_argument("--checkpoint-every", type=_positive, default=30.0, metavar="S", help="seconds between checkpoint saves (default 30)")
     s.add_argument("--resume", type=Path, default=None, metavar="FILE", help="continue the B&B from a checkpoint FILE")
-    s.add_argument("--workers", type=_positive_int, default=1, help="B&B workers on Ray (McCormick; default 1: sequential, no Ray)")
+    s.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=1,
+        help="B&B workers: this process and K - 1 Ray actors (McCormick; default 1: sequential, no Ray)",
+    )
     s.add_argument("--address", default=None, help="the Ray cluster of --workers (default: a local Ray; an opt-in to the network)")
     e = sub.add_parser("separation", help="separation designs (worst case and sequential)")
     e.add_argument("instance", type=Path)

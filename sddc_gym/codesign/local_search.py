@@ -41,7 +41,7 @@ from ..model import CodesignInstance
 from ._highs import new_highs, solve_dense
 from .budget import Budget
 from .candidates import Candidate, candidate_from_outage, candidate_towards_least_outage, cheapest_power, improve_by_outage
-from .exact import FEAS_MARGIN, LP_OPTIONS, flow_matrix
+from .exact import FEAS_MARGIN, LP_OPTIONS, flow_matrix, row_kind
 
 __all__ = ["default_restarts", "improve_by_linearisation", "power_cost_lines", "restart", "restart_from_perturbations"]
 
@@ -188,13 +188,13 @@ def improve_by_linearisation(
 
 
 def default_restarts(inst: CodesignInstance) -> int:
-    """Restarts of the start pair by default: :data:`RESTARTS` where SLSQP does not polish (next_state rows and
+    """Restarts of the start pair by default: :data:`RESTARTS` where SLSQP does not polish (next-state rows and
     ``N (M + L) > POLISH_MAX_VARS``), else 0 (SLSQP's polish already searches there).
 
     :param inst: the instance.
     """
     large = inst.n_states * (inst.n_actions + inst.n_levels) > POLISH_MAX_VARS
-    return RESTARTS if large and inst.norm == "next_state" else 0
+    return RESTARTS if large and row_kind(inst) == "next" else 0
 
 
 def restart(inst: CodesignInstance, cand: Candidate, index: int, budget: Budget, seed: int = 0) -> Candidate | None:

@@ -567,16 +567,19 @@ def branch_and_bound(
     model = McCormickModel(inst, rel, budget)
     root = model.root()
     pool = make_pool(model, partial(worker_model, inst, rel), workers, address) if root is not None else None
+    info: dict[str, Any] = {}
     try:
         if incumbent is not None and job.resume is None:  # a resumed search has its incumbent
             k = default_restarts(inst) if restarts is None else restarts
             run = None if pool is None else partial(pool.restarts, incumbent, budget=budget)
+            info = {"restarts": k, "cost_before_restarts": incumbent.cost}
             incumbent = restart_from_perturbations(inst, incumbent, budget, k, run=run)
             job = replace(job, start=incumbent)
         if root is not None and obbt and job.resume is None:  # a resumed search has its boxes: the root is not used
             root = model.tighten_root(root, incumbent.cost if incumbent is not None else np.inf, budget, pool=pool)
         desc = f"mccormick {inst.norm}" if job.progress else None
-        return _search(job, model, root, max_polish, desc, pool)
+        out = _search(job, model, root, max_polish, desc, pool)
+        return replace(out, info={**out.info, **info})
     finally:
         if pool is not None:
             pool.close()

@@ -254,6 +254,8 @@ class McCormickBackend:
         r = opts.get("restarts")
         if not (r is None or (isinstance(r, (int, np.integer)) and not isinstance(r, bool) and r >= 0)):
             raise ValueError(f"method_options: restarts must be an integer >= 0 or None (the default), got {r!r}")
+        if r and row_kind(job.instance) != "next":
+            raise ValueError(f"method_options: restarts perturb per-state outages: next-state rows only, not norm {job.instance.norm!r}")
         check_workers(opts.get("workers", 1), opts.get("address"))
         if relaxation_too_large(job.instance):
             stopped = "McCormick relaxation too large for the dense LP path; bound is V_mdp + lambda min c_p"
@@ -409,8 +411,8 @@ def solve(
         instance, method, gaps and options (else ``ValueError`` naming the field); its nodes are not bounded again,
         ``nodes`` counts them and ``info["resumed_nodes"]`` says how many there were.
     :param method_options: passed to the method (ggp: ``eps``, ``branching``, ``formulation``, ``restricted_every``, ...;
-        see :func:`sddc_gym.codesign.ggp.ggp_branch_and_bound`; mccormick: ``products``, ``flow_rows``, ``obbt``, see
-        :func:`sddc_gym.codesign.mccormick.branch_and_bound`).
+        see :func:`sddc_gym.codesign.ggp.ggp_branch_and_bound`; mccormick: ``products``, ``flow_rows``, ``obbt``, ``restarts``,
+        ``workers``, ``address``, see :func:`sddc_gym.codesign.mccormick.branch_and_bound`).
     :return: the :class:`CodesignResult`; ``method`` is the backend used, ``info["auto"]`` says why when ``method="auto"``.
     """
     _check_solve_args(method, abs_gap, rel_gap, max_nodes, time_limit)
