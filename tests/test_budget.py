@@ -79,7 +79,9 @@ def assert_valid_answer(inst, res, reference) -> None:
 
 
 def small_next_state():
-    return random_instance(3, 3, 3, seed=2, norm="next_state")  # its flow-row search strong-branches in 40 nodes
+    # its flow-row search strong-branches before 40 nodes and is still open at 40 (seed 2 closed in 13 nodes once warm
+    # starts priced by Devex, strong-branching only at the last node, so cutting it there left nothing open)
+    return random_instance(3, 3, 3, seed=1, norm="next_state")
 
 
 #: ``(phase, instance, solve keywords)``: every phase of :data:`PHASES`, each on a small instance that reaches it.
