@@ -244,6 +244,8 @@ def restart_from_perturbations(
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
             raise ValueError(f"{name}: must be an integer >= 0, got {value!r}")
     indices = list(range(int(restarts)))
+    if not indices:  # nothing to hand out: no wait for the workers
+        return cand
     found = [restart(inst, cand, i, budget, int(seed)) for i in indices] if run is None else list(run(indices))
     best = cand
     for new in found:
