@@ -305,8 +305,10 @@ class RayPool:
 
     This process is worker 0: it runs its own share of a round (the tasks ``i`` with ``i mod workers == 0``, OBBT
     chunk 0) while the actors run theirs, so no core waits on the others idle, and Ray starts in a background thread
-    (``ray.init`` and the actors' imports, about 9 s on 2 cores) while this process runs its first share. The shares
-    are fixed by the task's index, not by who is free first, so the search does not depend on timing.
+    (``ray.init`` and the actors' imports, about 9 s on 2 cores) while this process runs its first share. A round's
+    and an OBBT pass's shares are fixed by the task's index, not by who is free first, so the search does not depend
+    on timing; the start pair's restarts go to whoever is free (:meth:`restarts`), since each one's pair depends only
+    on its index.
 
     :param model: the driver's node model (encodes the nodes it sends and decodes the children).
     :param make_model: a picklable ``() -> model`` building the same model in a worker.
