@@ -5,7 +5,8 @@ oracle's parallel branch and bound, :mod:`sddc_gym.codesign.parallel`):
 
 * a LOCAL Ray (:func:`start_ray` without an address, :func:`local_ray_kwargs`): no dashboard, every
   process on the loopback address 127.0.0.1, session files in a fresh temporary folder removed at
-  shutdown (:func:`stop_ray`, and at exit);
+  shutdown (:func:`stop_ray`, and at exit; :func:`stop_ray_in` shuts down in the background, and the next
+  start or stop waits for it);
 * the cluster at ``address`` (an explicit opt-in to the network): reachability is probed first
   (:func:`probe_address`: a TCP connect, then a Ray handshake in a child process killed at the
   deadline), so a wrong address is one line, not a ``ray.init`` that hangs for minutes.
@@ -24,6 +25,7 @@ import contextlib
 import logging
 import os
 from collections.abc import Iterator
+from concurrent.futures import Executor, Future
 from typing import Any
 
 __all__ = [
@@ -38,6 +40,7 @@ __all__ = [
     "session_dirs",
     "start_ray",
     "stop_ray",
+    "stop_ray_in",
 ]
 
 
@@ -59,6 +62,7 @@ NICENESS_ENV = "RAY_worker_niceness"
 #: Workers inherit one thread; the driver's own env is not changed.
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OMP_WAIT_POLICY": "PASSIVE", "MKL_NUM_THREADS": "1"}
 _temp_dirs: list[str] = []
+_stopping: list[Future[None]] = []
 
 
 def local_ray_kwargs(workers: int, temp_dir: str) -> dict[str, Any]:
@@ -172,6 +176,7 @@ def start_ray(workers: int, address: str | None) -> bool:
         # waits on them (measured: an oracle worker got 0.05 s of CPU in 0.7-1.4 s of wall time at load 5); at 0 they
         # run at this process's own priority, as the process backend's children do
         os.environ.setdefault(NICENESS_ENV, "0")
+    _wait_stopping()
     import ray
 
     if ray.is_initialized():
@@ -202,6 +207,28 @@ def session_dirs() -> tuple[str, ...]:
 
 def stop_ray() -> None:
     """Shut Ray down and remove the session folders of the local Rays this process started."""
+    _wait_stopping()
+    _stop()
+
+
+def stop_ray_in(executor: Executor) -> None:
+    """:func:`stop_ray` in ``executor``'s thread, without waiting: the caller has its answer a shutdown sooner.
+
+    The next :func:`start_ray` or :func:`stop_ray` waits for it, and an executor's thread is joined at exit, so no
+    Ray outlives the process and no folder is left. The executor should be the thread that started Ray: from another
+    thread ``ray.shutdown`` takes 5 s longer (measured: 5.1 s against 1.4 s).
+
+    :param executor: the executor to shut down in.
+    """
+    _stopping.append(executor.submit(_stop))
+
+
+def _wait_stopping() -> None:
+    while _stopping:
+        _stopping.pop().result()
+
+
+def _stop() -> None:
     import shutil
 
     import ray

@@ -47,7 +47,7 @@ def test_serial_pool_refuses_a_bad_size_in_one_line(kwargs: dict, field: str) ->
 
 def _serial(monkeypatch: pytest.MonkeyPatch, batch: int) -> None:
     """``workers >= 2`` runs on the in-process pool instead of Ray (OBBT split in ``workers`` chunks, as on Ray)."""
-    monkeypatch.setattr(mc, "make_pool", lambda model, make, workers, address: SerialPool(model, batch, chunks=workers))
+    monkeypatch.setattr(mc, "make_pool", lambda workers, address: SerialPool(None, batch, chunks=workers))
 
 
 @pytest.mark.parametrize("name", ["rung2", "rung8", "random4", "random5"])

@@ -106,8 +106,7 @@ def test_a_local_ray_listens_on_loopback_only_and_leaves_no_session_folder() -> 
     ray = pytest.importorskip("ray")
     if shutil.which("ss") is None:
         pytest.skip("ss (iproute2) is not installed")
-    if ray.is_initialized():
-        ray.shutdown()
+    ray_cluster.stop_ray()  # waits for a shutdown still under way in the background (a pool's close)
     system_tmp = Path("/tmp/ray")
     before = set(system_tmp.iterdir()) if system_tmp.is_dir() else set()
     assert ray_backend.start_ray(1, None)
@@ -157,3 +156,43 @@ def test_a_local_rays_workers_get_one_thread_and_the_driver_keeps_its_environmen
     got = json.loads(proc.stdout.strip().splitlines()[-1])
     assert got["worker"] == ray_cluster.WORKER_ENV
     assert got["driver"] == {"MKL_NUM_THREADS": None, "OMP_NUM_THREADS": "3", "OMP_WAIT_POLICY": None}
+
+
+#: A fresh interpreter: Ray started in a thread and shut down there in the background (as a pool's close does), then
+#: either started again at once ("restart") or left to the exit ("exit").
+_BACKGROUND_STOP_CHILD = """
+import json, os, sys
+from concurrent.futures import ThreadPoolExecutor
+sys.path.insert(0, sys.argv[1])
+import ray
+from sddc_gym import ray_cluster
+ex = ThreadPoolExecutor(1)
+assert ex.submit(ray_cluster.start_ray, 1, None).result()
+first = ray_cluster.session_dirs()[-1]
+ray_cluster.stop_ray_in(ex)
+ex.shutdown(wait=False)
+out = {"first": first}
+if sys.argv[2] == "restart":
+    out["started_anew"] = ray_cluster.start_ray(1, None)
+    out["first_left"] = os.path.exists(first)
+    out["task"] = ray.get(ray.remote(lambda: 7).remote())
+    second = ray_cluster.session_dirs()[-1]
+    ray_cluster.stop_ray()
+    out["second_left"] = os.path.exists(second)
+print(json.dumps(out), flush=True)
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("mode", ["restart", "exit"])
+def test_a_background_shutdown_is_waited_for_by_the_next_start_and_by_the_exit(mode: str) -> None:
+    """Without the wait, the next start would find Ray still initialised (and not start), or the exit would leave
+    the session folder behind."""
+    pytest.importorskip("ray")
+    proc = subprocess.run([sys.executable, "-c", _BACKGROUND_STOP_CHILD, str(ROOT), mode], capture_output=True, text=True, timeout=280)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert not Path(got["first"]).exists()
+    if mode == "restart":
+        assert got == {"first": got["first"], "started_anew": True, "first_left": False, "task": 7, "second_left": False}

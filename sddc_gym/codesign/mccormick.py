@@ -560,15 +560,17 @@ def branch_and_bound(
     :param address: the Ray cluster of the workers (``None``: a local Ray).
     """
     inst, incumbent, budget = job.instance, job.start, job.budget
-    d_bounds = occupation_bounds(inst, budget)
-    if budget.expired("relaxation"):
-        return BackendResult.unstarted(job, {"stopped": "time limit reached before building the relaxation"})
-    rel = build_relaxation(inst, d_bounds, products, flow_rows)
-    model = McCormickModel(inst, rel, budget)
-    root = model.root()
-    pool = make_pool(model, partial(worker_model, inst, rel), workers, address) if root is not None else None
+    pool = make_pool(workers, address)  # Ray and its actors start now, beside the presolve below
     info: dict[str, Any] = {}
     try:
+        d_bounds = occupation_bounds(inst, budget)
+        if budget.expired("relaxation"):
+            return BackendResult.unstarted(job, {"stopped": "time limit reached before building the relaxation"})
+        rel = build_relaxation(inst, d_bounds, products, flow_rows)
+        model = McCormickModel(inst, rel, budget)
+        root = model.root()
+        if pool is not None:
+            pool.attach(model, partial(worker_model, inst, rel))
         if incumbent is not None and job.resume is None:  # a resumed search has its incumbent
             k = default_restarts(inst) if restarts is None else restarts
             run = None if pool is None else partial(pool.restarts, incumbent, budget=budget)
@@ -578,7 +580,7 @@ def branch_and_bound(
         if root is not None and obbt and job.resume is None:  # a resumed search has its boxes: the root is not used
             root = model.tighten_root(root, incumbent.cost if incumbent is not None else np.inf, budget, pool=pool)
         desc = f"mccormick {inst.norm}" if job.progress else None
-        out = _search(job, model, root, max_polish, desc, pool)
+        out = _search(job, model, root, max_polish, desc, pool if root is not None else None)
         return replace(out, info={**out.info, **info})
     finally:
         if pool is not None:

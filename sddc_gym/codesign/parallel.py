@@ -81,6 +81,14 @@ class NodePool(Protocol):
     #: nodes per round
     batch: int
 
+    def attach(self, model: Any, make_model: Callable[[], Any]) -> None:
+        """Hand the node model over, before any other call (the pool may be created before there is one).
+
+        :param model: the driver's node model.
+        :param make_model: a picklable ``() -> model`` for workers in other processes.
+        """
+        ...
+
     def expand(
         self, tasks: Sequence[tuple[Any, Any, float]], ub: float, abs_gap: float, rel_gap: float, budget: Budget
     ) -> list[Expansion | None]:
@@ -146,11 +154,12 @@ def check_workers(workers: Any, address: Any) -> None:
         raise ValueError('method_options: workers >= 2 needs Ray; install the ray extra: pip install -e ".[ray]"')
 
 
-def make_pool(model: Any, make_model: Callable[[], Any], workers: int, address: str | None) -> NodePool | None:
-    """The pool of ``workers`` (``None`` for one worker: the sequential driver).
+def make_pool(workers: int, address: str | None) -> NodePool | None:
+    """The pool of ``workers`` (``None`` for one worker: the sequential driver), starting at once.
 
-    :param model: the driver's node model.
-    :param make_model: a picklable ``() -> model`` for the workers.
+    Ray and the actors start in the background as soon as the pool exists, so the caller creates it before its own
+    presolve and hands the node model over with :meth:`NodePool.attach` once it has one.
+
     :param workers: ``>= 1``.
     :param address: a Ray cluster, or ``None`` (a local Ray).
     """
@@ -161,7 +170,7 @@ def make_pool(model: Any, make_model: Callable[[], Any], workers: int, address: 
 
         if not ray_available():
             raise ValueError('method_options: workers >= 2 needs Ray; install the ray extra: pip install -e ".[ray]"')
-    return RayPool(model, make_model, int(workers), address, per_worker=PER_WORKER)
+    return RayPool(int(workers), address, per_worker=PER_WORKER)
 
 
 def split_pass(
@@ -230,7 +239,7 @@ def expand(
 class SerialPool:
     """The rounds of :class:`RayPool` run in this process, one node after the other (tests, and ``batch`` studies).
 
-    :param model: the node model.
+    :param model: the node model (``None``: given later by :meth:`attach`, as :func:`make_pool`'s pools are).
     :param batch: nodes per round, ``>= 1``.
     :param chunks: chunks of each OBBT pass, ``>= 1`` (``None``: ``batch``; :class:`RayPool` uses its workers).
     """
@@ -241,6 +250,10 @@ class SerialPool:
                 raise ValueError(f"{name}: must be an integer >= 1, got {value!r}")
         self.model, self.batch = model, batch
         self.chunks = batch if chunks is None else chunks
+
+    def attach(self, model: Any, make_model: Callable[[], Any]) -> None:
+        """See :meth:`NodePool.attach` (this process's model serves every round)."""
+        self.model = model
 
     def expand(
         self, tasks: Sequence[tuple[Any, Any, float]], ub: float, abs_gap: float, rel_gap: float, budget: Budget
@@ -268,9 +281,12 @@ class SerialPool:
 
 
 class _Worker:
-    """A Ray actor: one copy of the node model (its HiGHS LP kept between rounds)."""
+    """A Ray actor: one copy of the node model (its HiGHS LP kept between rounds), built by :meth:`load`."""
 
-    def __init__(self, make_model: Callable[[], Any]) -> None:
+    def __init__(self) -> None:
+        self.model: Any = None
+
+    def load(self, make_model: Callable[[], Any]) -> None:
         self.model = make_model()
 
     def obbt_pass(
@@ -304,36 +320,55 @@ class RayPool:
     """Rounds of ``workers x per_worker`` nodes on ``workers`` workers: this process and ``workers - 1`` Ray actors.
 
     This process is worker 0: it runs its own share of a round (the tasks ``i`` with ``i mod workers == 0``, OBBT
-    chunk 0) while the actors run theirs, so no core waits on the others idle, and Ray starts in a background thread
-    (``ray.init`` and the actors' imports, about 9 s on 2 cores) while this process runs its first share. A round's
+    chunk 0) while the actors run theirs, so no core waits on the others idle. Ray starts in a background thread
+    (``ray.init`` and the actors' imports, 5 s on 2 idle cores) as soon as the pool exists, before there is a node
+    model, so the caller's presolve runs beside it; :meth:`attach` then hands the model over (the actors build
+    their copies in the background) and every other call needs it. A round's
     and an OBBT pass's shares are fixed by the task's index, not by who is free first, so the search does not depend
     on timing; the start pair's restarts go to whoever is free (:meth:`restarts`), since each one's pair depends only
     on its index.
 
-    :param model: the driver's node model (encodes the nodes it sends and decodes the children).
-    :param make_model: a picklable ``() -> model`` building the same model in a worker.
     :param workers: workers, ``>= 2`` (this process and ``workers - 1`` actors of one CPU each).
     :param address: a Ray cluster (``None``: a local Ray with ``workers - 1`` CPUs, loopback only).
     :param per_worker: nodes each worker expands per round, ``>= 1``.
     """
 
-    def __init__(self, model: Any, make_model: Callable[[], Any], workers: int, address: str | None = None, per_worker: int = 1) -> None:
-        self.model, self.workers, self.batch = model, int(workers), int(workers) * int(per_worker)
+    def __init__(self, workers: int, address: str | None = None, per_worker: int = 1) -> None:
+        self.model: Any = None
+        self.workers, self.batch = int(workers), int(workers) * int(per_worker)
         self._started = False
         # one thread: calls submitted to it run after the start, in order, while this process works on its share
         self._thread = ThreadPoolExecutor(1, thread_name_prefix="sddc-ray-start")
-        self._actors = self._thread.submit(self._start, make_model, address)
+        self._actors = self._thread.submit(self._start, address)
 
-    def _start(self, make_model: Callable[[], Any], address: str | None) -> list[Any]:
-        """Connect to Ray (start a local one) and create the actors."""
+    def _start(self, address: str | None) -> list[Any]:
+        """Connect to Ray (start a local one) and create the actors (no model yet: :meth:`attach`)."""
         from ..ray_cluster import start_ray
 
         self._started = start_ray(self.workers - 1, address)
         import ray
 
         actor = ray.remote(num_cpus=1, max_restarts=0)(_Worker)
-        factory = ray.put(make_model)
-        return [actor.remote(factory) for _ in range(self.workers - 1)]
+        return [actor.remote() for _ in range(self.workers - 1)]
+
+    def attach(self, model: Any, make_model: Callable[[], Any]) -> None:
+        """Hand the node model over: this process's ``model``, and ``make_model`` for the actors to build theirs.
+
+        The actors run their calls in the order the start thread submits them, so each builds its model before the
+        first node, OBBT chunk or restart it is sent; nothing here waits for them.
+
+        :param model: the driver's node model (encodes the nodes it sends and decodes the children).
+        :param make_model: a picklable ``() -> model`` building the same model in a worker.
+        """
+        import ray
+
+        self.model = model
+
+        def load(actors: list[Any]) -> list[Any]:
+            factory = ray.put(make_model)
+            return [a.load.remote(factory) for a in actors]
+
+        self._on_actors(load)
 
     def _on_actors(self, call: Callable[[list[Any]], list[Any]]) -> Future[list[Any]]:
         """Run ``call(actors)`` (it submits tasks) once the actors exist, in the start thread; its object refs.
@@ -424,10 +459,11 @@ class RayPool:
         return [found[i] for i in indices]
 
     def close(self) -> None:
-        """Stop the actors (and the local Ray this pool started); waits for a start still under way.
+        """Stop the actors and let the local Ray this pool started shut down in the background; waits for a start
+        still under way.
 
-        The local Ray is shut down in the thread that started it: from another thread ``ray.shutdown`` takes 5 s
-        longer (measured: 5.1 s against 1.4 s).
+        The shutdown (1.4 s on 2 cores) runs in the thread that started Ray (:func:`.ray_cluster.stop_ray_in`): the
+        solve returns its answer meanwhile, and the next start of Ray, or the process's exit, waits for it.
         """
         if self._actors.exception() is None:
             import ray
@@ -435,7 +471,7 @@ class RayPool:
             for a in self._actors.result():
                 ray.kill(a)
         if self._started:
-            from ..ray_cluster import stop_ray
+            from ..ray_cluster import stop_ray_in
 
-            self._thread.submit(stop_ray).result()
-        self._thread.shutdown()
+            stop_ray_in(self._thread)
+        self._thread.shutdown(wait=False)
