@@ -112,9 +112,11 @@ def arm_step_rates(seconds: float) -> tuple[float, float]:
 
 def ppo_fps(make_env: Callable[[], object], total: int) -> float:
     from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
 
     env = make_env()
     model = PPO("MlpPolicy", env, n_steps=256, batch_size=256, n_epochs=4, seed=0, device="cpu", verbose=0)
+    model.set_logger(Logger(folder=None, output_formats=[]))  # no empty /tmp/SB3-<time> folder
     model.learn(total_timesteps=2048)  # warm-up (torch, kernels)
     t0 = time.perf_counter()
     model.learn(total_timesteps=total, reset_num_timesteps=False)

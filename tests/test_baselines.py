@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import tempfile
+
 import numpy as np
 import pytest
 import torch
@@ -162,7 +164,7 @@ TINY_OF = {
 
 
 @pytest.mark.parametrize("algo", ALGOS)
-def test_each_baseline_trains_saves_and_loads(algo: str, tmp_path) -> None:
+def test_each_baseline_trains_saves_and_loads(algo: str, tmp_path, monkeypatch: pytest.MonkeyPatch) -> None:
     # ppo-lagrangian counts finished 160-step episodes (the paper's T = 0.05); the others train at the default (proven)
     inst = make_instance(0.05, profile="paper") if algo == "ppo-lagrangian" else make_instance()
     cfg = load_config(algo).with_hyperparams(**TINY_OF.get(algo, TINY))
@@ -171,7 +173,11 @@ def test_each_baseline_trains_saves_and_loads(algo: str, tmp_path) -> None:
     env = make_train_env(inst, 4, "forklift", seed=0, **cfg.env_kwargs())
     model = build_learner(algo, env, cfg, inst, "forklift", seed=0)
     assert model.gamma == pytest.approx(inst.alpha)
+    scratch = tmp_path / "system_tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))  # where SB3's default logger would make its folder
     model.learn(total_timesteps=1024)
+    assert list(scratch.iterdir()) == []  # no empty SB3-<time> folder (build_learner's folderless logger)
     path = tmp_path / "m.zip"
     model.save(path)
     loaded = load_model(algo, path)

@@ -151,9 +151,11 @@ def test_sb3_adapter_semantics() -> None:
 
 def test_ppo_trains_through_adapter() -> None:
     from stable_baselines3 import PPO
+    from stable_baselines3.common.logger import Logger
 
     ad = make_sb3_vec_env(8, seed=0)
     model = PPO("MlpPolicy", ad, n_steps=32, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    model.set_logger(Logger(folder=None, output_formats=[]))  # no empty /tmp/SB3-<time> folder
     model.learn(total_timesteps=512)
     acts, _ = model.predict(ad.reset(), deterministic=True)
     assert acts.shape == (8, 2)

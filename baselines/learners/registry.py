@@ -272,12 +272,12 @@ def build_learner(
     :param instance: the co-design instance (``alpha``, and what the learner's ``model_kwargs`` read).
     :param obs_mode: observation mode of ``env``.
     :param seed: seed of the algorithm (torch, numpy, action sampling).
-    :param tensorboard_log: TensorBoard folder (``None``: off).
+    :param tensorboard_log: TensorBoard folder (``None``: off, and no log folder at all).
     :param verbose: SB3 verbosity.
     """
     entry = learner(algo)
     kwargs = {**config.hyperparams, **entry.model_kwargs(instance, obs_mode, config.options)}
-    return learner_class(algo)(
+    model = learner_class(algo)(
         config.policy,
         env,
         gamma=instance.alpha,
@@ -287,6 +287,24 @@ def build_learner(
         device="cpu",
         **kwargs,
     )
+    if tensorboard_log is None:
+        model.set_logger(folderless_logger(verbose))
+    return model
+
+
+def folderless_logger(verbose: int = 0) -> Any:
+    """An SB3 ``Logger`` writing no files (standard output at ``verbose >= 1``).
+
+    Without TensorBoard, SB3's own logger (``logger.configure(None, ...)``) makes an empty ``/tmp/SB3-<time>``
+    folder per ``learn``; a logger set with ``set_logger`` replaces it (SB3's hook for a custom logger).
+
+    :param verbose: SB3 verbosity.
+    """
+    import sys
+
+    from stable_baselines3.common.logger import HumanOutputFormat, Logger
+
+    return Logger(folder=None, output_formats=[HumanOutputFormat(sys.stdout)] if verbose >= 1 else [])
 
 
 def load_model(algo: str, path: str | Path) -> PPO:
