@@ -8,6 +8,7 @@ Files whose blocks take minutes (the four oracle backends, the 30 000-sample con
 from __future__ import annotations
 
 import re
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -40,6 +41,7 @@ def test_cheap_substitutions_still_match_the_docs() -> None:
 )
 def test_snippets_run(name: str, monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     monkeypatch.chdir(tmp_path)  # snippets that write files write them here
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # and SB3's default logger its /tmp/SB3-<time> folder
     namespace: dict = {"__name__": "__snippet__"}
     for i, block in enumerate(_blocks(name)):
         for old, new in CHEAP.items():

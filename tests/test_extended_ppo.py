@@ -11,6 +11,7 @@ from stable_baselines3 import PPO
 
 from baselines.config.envs import make_instance, make_train_env
 from baselines.learners.extended_ppo import ExtendedPPO
+from baselines.learners.registry import folderless_logger
 
 # one epoch, one minibatch (the whole rollout), plain SGD: one optimizer step per update
 KW = dict(n_steps=16, batch_size=32, n_epochs=1, learning_rate=0.1, gamma=0.8, seed=0, device="cpu", max_grad_norm=1e9)
@@ -29,6 +30,7 @@ class _Weighted(ExtendedPPO):
 def _trained(cls: type[PPO]) -> tuple[PPO, th.Tensor]:
     inst = make_instance(T=0.05, profile="paper")
     model = cls("MlpPolicy", make_train_env(inst, 2, "forklift", seed=0), **KW)
+    model.set_logger(folderless_logger())  # no empty /tmp/SB3-<time> folder
     before = model.policy.action_net.weight.detach().clone()
     model.learn(32)  # one rollout of 2 x 16 steps, one update
     return model, before
