@@ -94,16 +94,22 @@ def test_rl_zoo_train_smoke_logs_the_summed_episode_cost(tmp_path) -> None:
         "--env-kwargs",
         "r_safe:0.001",
     ]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "TMPDIR": str(tmp_path)}  # the zoo's SB3 logger folder lands here
     proc = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stderr[-2000:]
     run = tmp_path / "ppo" / "SDDC-ArmForklift-v0_1"
     assert (run / "SDDC-ArmForklift-v0.zip").is_file()
     rows = _rows(run)
-    assert len(rows) == 2  # 2 envs x 2048 steps: one 1600-step episode each
+    import gymnasium as gym
+
+    import sddc_gym  # noqa: F401  (registers the id)
+
+    horizon = getattr(gym.make("SDDC-ArmForklift-v0").unwrapped, "max_episode_steps", None)  # 8 s at the default T
+    assert isinstance(horizon, int) and horizon <= 2048
+    assert len(rows) == 2 * (2048 // horizon)  # 2 envs x 2048 steps: every finished episode, one row each
     for row in rows:
         cost, length = float(row["episode_cost"]), int(row["l"])
-        assert length == 1600 and 1 < cost <= length and cost == int(cost)
+        assert length == horizon and 1 < cost <= length and cost == int(cost)
 
 
 def test_zoo_file_is_a_valid_config_and_its_paper_entry_is_train_py_s_ppo() -> None:
