@@ -50,6 +50,56 @@ def _serial(monkeypatch: pytest.MonkeyPatch, batch: int) -> None:
     monkeypatch.setattr(mc, "make_pool", lambda workers, address: SerialPool(None, batch, chunks=workers))
 
 
+class _RecordingPool(SerialPool):
+    """The in-process pool, noting when it is made, handed its model and closed."""
+
+    def __init__(self, events: list[str], workers: int) -> None:
+        events.append("pool")
+        super().__init__(None, 2, chunks=workers)
+        self.events = events
+
+    def attach(self, model, make_model) -> None:
+        self.events.append("attach")
+        super().attach(model, make_model)
+
+    def restarts(self, cand, indices, budget):
+        assert self.model is not None  # the model came first
+        return super().restarts(cand, indices, budget)
+
+    def close(self) -> None:
+        self.events.append("close")
+
+
+def _record(monkeypatch: pytest.MonkeyPatch, fail: bool = False) -> list[str]:
+    events: list[str] = []
+    monkeypatch.setattr(mc, "make_pool", lambda workers, address: _RecordingPool(events, workers))
+    presolve = mc.occupation_bounds
+
+    def occupation_bounds(*args, **kwargs):
+        events.append("presolve")
+        if fail:
+            raise RuntimeError("presolve failed")
+        return presolve(*args, **kwargs)
+
+    monkeypatch.setattr(mc, "occupation_bounds", occupation_bounds)
+    return events
+
+
+def test_the_pool_starts_before_the_presolve_and_gets_the_model_after_it(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ray's start (the pool's creation) runs beside the presolve; the model is handed over before any work."""
+    events = _record(monkeypatch)
+    r = solve(rung_instance(2), method="mccormick", rel_gap=1e-6, workers=2, restarts=2, time_limit=120)
+    assert r.status == "optimal"
+    assert events == ["pool", "presolve", "attach", "close"]
+
+
+def test_a_pool_made_before_a_failing_presolve_is_closed(monkeypatch: pytest.MonkeyPatch) -> None:
+    events = _record(monkeypatch, fail=True)
+    with pytest.raises(RuntimeError, match="presolve failed"):
+        solve(rung_instance(2), method="mccormick", rel_gap=1e-6, workers=2, time_limit=120)
+    assert events == ["pool", "presolve", "close"]
+
+
 @pytest.mark.parametrize("name", ["rung2", "rung8", "random4", "random5"])
 def test_mccormick_rounds_agree_with_the_sequential_solve(monkeypatch: pytest.MonkeyPatch, name: str) -> None:
     """Both closed at 1e-6: each one's cost is within the gap of the other's bound, whatever the order of nodes."""
