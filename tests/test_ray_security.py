@@ -187,8 +187,8 @@ print(json.dumps(out), flush=True)
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("mode", ["restart", "exit"])
 def test_a_background_shutdown_is_waited_for_by_the_next_start_and_by_the_exit(mode: str) -> None:
-    """Without the wait, the next start would find Ray still initialised (and not start), or the exit would leave
-    the session folder behind."""
+    """Without the wait the next start would find Ray still initialised and not start; at the exit the shutdown in
+    flight is finished (the executor's thread is joined) and the session folder removed."""
     pytest.importorskip("ray")
     proc = subprocess.run([sys.executable, "-c", _BACKGROUND_STOP_CHILD, str(ROOT), mode], capture_output=True, text=True, timeout=280)
     assert proc.returncode == 0, proc.stderr[-2000:]
