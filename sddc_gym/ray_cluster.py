@@ -6,7 +6,8 @@ oracle's parallel branch and bound, :mod:`sddc_gym.codesign.parallel`):
 * a LOCAL Ray (:func:`start_ray` without an address, :func:`local_ray_kwargs`): no dashboard, every
   process on the loopback address 127.0.0.1, session files in a fresh temporary folder removed at
   shutdown (:func:`stop_ray`, and at exit; :func:`stop_ray_in` shuts down in the background, and the next
-  start or stop waits for it);
+  start or stop waits for it); a folder left by a process killed with SIGKILL is removed by the next start
+  (:mod:`sddc_gym.ray_sessions`);
 * the cluster at ``address`` (an explicit opt-in to the network): reachability is probed first
   (:func:`probe_address`: a TCP connect, then a Ray handshake in a child process killed at the
   deadline), so a wrong address is one line, not a ``ray.init`` that hangs for minutes.
@@ -182,12 +183,13 @@ def start_ray(workers: int, address: str | None) -> bool:
     if ray.is_initialized():
         return False
     if address is None:
-        import tempfile
-
         from ray._private import ray_constants
 
+        from .ray_sessions import new_session_folder, remove_stale_sessions
+
         ray_constants.ENABLE_RAY_CLUSTER = False  # Ray may have been imported before the variable was set
-        temp_dir = tempfile.mkdtemp(prefix="sddc-ray-")
+        remove_stale_sessions()  # the folders of local Rays whose process was killed before it could remove them
+        temp_dir = new_session_folder()
         if not _temp_dirs:
             import atexit
 
