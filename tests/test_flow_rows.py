@@ -86,7 +86,9 @@ def _root(inst, flow_rows):
 )
 def test_flow_root_bound_is_below_scip_optimum_and_no_weaker(name, make):
     inst = make()
-    scip = solve(inst, method="scip", rel_gap=1e-6, time_limit=60)
+    # 1e-5, not 1e-6: SCIP's pair meets its rows within its feasibility tolerance, and the repaired pair can sit
+    # 2e-6 above SCIP's own dual bound (random_dense4: 1.0312503 against 1.0312485), a certified gap above 1e-6
+    scip = solve(inst, method="scip", rel_gap=1e-5, time_limit=60)
     assert scip.status == "optimal"
     tol = 1e-7 * max(1.0, abs(scip.cost))
     with_flow, without = _root(inst, True), _root(inst, False)

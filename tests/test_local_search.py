@@ -134,3 +134,25 @@ def test_bad_restart_options_name_the_field(kw, field):
     inst = rung_instance(4)
     with pytest.raises(ValueError, match=f"^{field}: "):
         restart_from_perturbations(inst, _fixed_point(inst), Budget.unlimited(), **kw)
+
+
+
+def test_small_instances_polish_with_the_steps_too():
+    """``solve``'s polish runs the linearised steps on instances SLSQP also polishes (``N (M + L) <= 200``).
+
+    Here the alternation of the two exact LPs stops 15 % above SCIP's certified optimum and the steps reach it, so the
+    polished start pair (no branching) is the optimum. SLSQP alone sometimes gets there too, but its point depends on
+    the BLAS threads' rounding (with one thread it stays at the alternation's 0.8672), so the test does not lean on
+    it. Before, random dense N = 24 ended its 600 s search 2.5e-4 above SCIP's pair, which the steps reach from the
+    search's incumbent (docs/oracle.md).
+    """
+    inst = random_instance(4, 3, 3, 5, tightness=0.5, norm="next_state")
+    scip = solve(inst, method="scip", rel_gap=1e-5, time_limit=60)
+    assert scip.status == "optimal"
+    stuck = _fixed_point(inst)
+    assert stuck.cost > 1.1 * scip.cost
+    assert improve_by_linearisation(inst, stuck, Budget.unlimited()).cost <= scip.cost * (1 + 1e-6)
+    started = solve(inst, method="mccormick", max_nodes=0)  # the start pair and its polish only
+    assert started.nodes == 0 and started.cost <= scip.cost * (1 + 1e-6)
+    rows, cost = _rows_and_cost(inst, started.forklift_policy, started.power_policy)
+    assert rows.max() <= inst.threshold + 1e-9 and abs(cost - started.cost) <= 1e-9

@@ -445,12 +445,10 @@ def solve(
     by_outage = row_kind(inst) == "next"
 
     def pol(c: Candidate) -> Candidate:
-        # next_state: alternate the two exact LPs; then SLSQP on small instances (dense, cubic in the variables), the
-        # linearised steps of :mod:`.local_search` on the others; all check the budget
+        # next_state: alternate the two exact LPs, then the linearised steps of :mod:`.local_search`; then SLSQP on
+        # small instances (dense, cubic in the variables); all check the budget
         if by_outage:
-            c = improve_by_outage(inst, c, budget)
-            if not small:
-                c = improve_by_linearisation(inst, c, budget)
+            c = improve_by_linearisation(inst, improve_by_outage(inst, c, budget), budget)
         return polish(inst, c, budget) if small else c
 
     start = pol(start)
