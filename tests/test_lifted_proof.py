@@ -154,3 +154,31 @@ def test_shipped_lifted_proof_record_rechecks(name: str):
         bound = lf.lifted_bound(cells, sol, r).B
         assert bound <= rec["level"]
         assert bound == pytest.approx(rec["B_at_kappa_star"], rel=1e-9)
+
+
+def test_a_faster_decay_in_the_grid_lowers_the_default_bound():
+    """The shipped grid's fastest rate (0.9 1/s) is where the default's bound was found; at 1.5 1/s the checked bound
+    at the same ``T`` and ``kappa*`` is lower (docs/certificate.md, section 12: 0.1044 against 0.1224)."""
+    import json
+    from importlib import resources
+
+    record = json.loads(resources.files("sddc_gym.data").joinpath("lifted_proof_r0.5.json").read_text())
+    rec = next(p for p in record["proofs"] if p["T"] == 0.015)
+    cells = lf.phase_cells(rec["T"], rec["cells"])
+    L2nd, kappa = record["second_order_gain"]["proven"], rec["kappa_star"]
+    shipped = lf.certified_bound(cells, L2nd, rec["T"], kappa, 0.5, rates=(0.9,))  # the record's own decay
+    faster = lf.certified_bound(cells, L2nd, rec["T"], kappa, 0.5, rates=(1.5,))
+    assert shipped is not None and faster is not None  # both solved and checked in arb
+    assert rec["decay"] == pytest.approx(np.exp(-0.9 * rec["T"]))
+    assert abs(shipped[0].B - rec["B_at_kappa_star"]) <= 1e-6 * rec["B_at_kappa_star"]
+    assert faster[0].B < 0.9 * shipped[0].B
+
+
+def test_bad_decay_rates_are_one_line(capsys: pytest.CaptureFixture[str]):
+    from sddc_gym.certificate import lifted
+
+    with pytest.raises(SystemExit) as exc:
+        lifted.main(["--decay-rates", "0.9", "0", "--out", "unused.json"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "--decay-rates: every rate must be a finite number > 0" in err[-1]

@@ -136,7 +136,6 @@ def test_bad_restart_options_name_the_field(kw, field):
         restart_from_perturbations(inst, _fixed_point(inst), Budget.unlimited(), **kw)
 
 
-
 def test_small_instances_polish_with_the_steps_too():
     """``solve``'s polish runs the linearised steps on instances SLSQP also polishes (``N (M + L) <= 200``).
 

@@ -14,12 +14,19 @@ from typing import Any
 
 import numpy as np
 
-from .validated.lifted import certified_bound, exit_probability_bound, phase_cells
+from .validated.lifted import DECAY_RATES, certified_bound, exit_probability_bound, phase_cells
 from .validated.second_order import prove_second_order_gain
 
 
 def prove_at(
-    T: float, L2nd: float, region: float, level: float, cells: int = 32, tol: float = 0.02, episode: float = 8.0
+    T: float,
+    L2nd: float,
+    region: float,
+    level: float,
+    cells: int = 32,
+    tol: float = 0.02,
+    episode: float = 8.0,
+    rates: tuple[float, ...] = DECAY_RATES,
 ) -> dict[str, Any]:
     """Bisect the certified threshold ``kappa*`` (``B <= level``) at one ``T`` and record the proof's numbers.
 
@@ -30,6 +37,7 @@ def prove_at(
     :param cells: phase cells.
     :param tol: bisection tolerance on ``kappa``.
     :param episode: episode length (s) for the exit-probability bound.
+    :param rates: the decay grid's rates (1/s; :data:`.validated.lifted.DECAY_RATES` for the shipped records).
     """
     cds = phase_cells(T, cells)
     rec: dict[str, Any] = {
@@ -40,8 +48,9 @@ def prove_at(
         "level": level,
         "delta_max": max(c.delta for c in cds),
         "beta_max": max(c.beta for c in cds),
+        "decay_rates": list(rates),
     }
-    at = {k: certified_bound(cds, L2nd, T, k, region) for k in (0.0, 0.1)}
+    at = {k: certified_bound(cds, L2nd, T, k, region, rates) for k in (0.0, 0.1)}
     rec["B_kappa_0"] = at[0.0][0].B if at[0.0] else math.inf
     rec["B_kappa_0.1"] = at[0.1][0].B if at[0.1] else math.inf
     lo, hi, best = 0.1, 1.0, at[0.1]
@@ -50,7 +59,7 @@ def prove_at(
         return rec
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
-        r = certified_bound(cds, L2nd, T, mid, region)
+        r = certified_bound(cds, L2nd, T, mid, region, rates)
         if r is not None and level >= r[0].B:
             lo, best = mid, r
         else:
@@ -97,8 +106,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cells", type=int, default=32)
     p.add_argument("--boxes", type=int, default=40_000)
     p.add_argument("--tol", type=float, default=0.05, help="bisection tolerance on kappa*")
+    p.add_argument(
+        "--decay-rates",
+        type=float,
+        nargs="+",
+        default=list(DECAY_RATES),
+        metavar="SIGMA",
+        help="the decay grid's rates in 1/s, decay exp(-sigma T) (default: the shipped records' 0.3 0.6 0.9)",
+    )
     p.add_argument("--out", type=Path, default=Path("sddc_gym/data/lifted_proof.json"))
     args = p.parse_args(argv)
+    if not all(math.isfinite(r) and r > 0 for r in args.decay_rates):
+        p.error(f"--decay-rates: every rate must be a finite number > 0 (1/s), got {args.decay_rates}")
     given = sys.argv[1:] if argv is None else argv
     warnings.filterwarnings("ignore", module="cvxpy")
     t0 = time.process_time()
@@ -113,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
         "proofs": [],
     }
     for T in args.T:
-        rec = prove_at(T, gain.proven, args.region, args.level, cells=args.cells, tol=args.tol)
+        rec = prove_at(T, gain.proven, args.region, args.level, cells=args.cells, tol=args.tol, rates=tuple(args.decay_rates))
         record["proofs"].append(rec)
         print({k: v for k, v in rec.items() if k not in ("P", "taus", "gain", "gron")}, flush=True)
     record["cpu_seconds"] = round(time.process_time() - t0, 1)

@@ -489,21 +489,26 @@ def _lower_sq(region: float, zeta: float, omega: float) -> float:
 # --- the proof at one T: threshold kappa*, bound, exit probability -----------------------------
 
 
-def _decays(T: float) -> list[float]:
-    return [float(np.exp(-s * T)) for s in (0.3, 0.6, 0.9)]
+#: The decay grid's rates ``sigma`` (1/s; the decay per interval is ``exp(-sigma T)``) of the shipped records.
+DECAY_RATES: tuple[float, ...] = (0.3, 0.6, 0.9)
 
 
-def certified_bound(cells: list[CellData], L2nd: float, T: float, kappa: float, region: float) -> tuple[LiftedBound, LmiSolution] | None:
+def certified_bound(
+    cells: list[CellData], L2nd: float, T: float, kappa: float, region: float, rates: tuple[float, ...] = DECAY_RATES
+) -> tuple[LiftedBound, LmiSolution] | None:
     """The least certified ``B`` over the decay grid at outage bound ``kappa`` (solved, then checked), or ``None``.
+
+    Every decay of the grid gives a valid bound once checked, so the grid only decides how good the least one is.
 
     :param cells: the phase cells.
     :param L2nd: the proven second-order gain.
     :param T: the interval.
     :param kappa: the outage bound.
     :param region: the region's radius.
+    :param rates: the decay grid's rates ``sigma`` (1/s), each ``> 0``.
     """
     best: tuple[LiftedBound, LmiSolution] | None = None
-    for d in _decays(T):
+    for d in (float(np.exp(-s * T)) for s in rates):
         sol = solve_lmi(cells, L2nd, T, kappa, d)
         if sol is None or not check_lmi(cells, sol):
             continue
