@@ -4,9 +4,10 @@ A local Ray (:func:`sddc_gym.ray_cluster.start_ray`) keeps its logs, sockets and
 folder ``$TMPDIR/sddc-ray-XXXXXXXX`` that its shutdown removes. A process killed with SIGKILL cannot remove it, so
 each folder holds a small owner record (:data:`OWNER_FILE`: host, pid and the pid's start time) and every later
 start removes the folders whose owner is gone (:func:`remove_stale_sessions`). The pid's start time tells a dead
-owner from a new process that reuses its pid; the host name keeps a folder of another machine or container that
-shares ``$TMPDIR`` (whose pids mean nothing here) out of reach. A folder without a readable record (another
-program's, an older release's) is never touched.
+owner from a new process that reuses its pid; the host name keeps a folder written on another machine that shares
+``$TMPDIR`` (whose pids mean nothing here) out of reach, and so a container with a host name of its own. Containers
+that share both the host name and ``$TMPDIR`` but not the pid namespace are outside what this can tell apart. A
+folder without a readable record (another program's, an older release's) is never touched.
 """
 
 from __future__ import annotations
