@@ -140,9 +140,8 @@ def test_small_instances_polish_with_the_steps_too():
     """``solve``'s polish runs the linearised steps on instances SLSQP also polishes (``N (M + L) <= 200``).
 
     Here the alternation of the two exact LPs stops 15 % above SCIP's certified optimum and the steps reach it, so the
-    polished start pair (no branching) is the optimum. SLSQP alone sometimes gets there too, but its point depends on
-    the BLAS threads' rounding (with one thread it stays at the alternation's 0.8672), so the test does not lean on
-    it. Before, random dense N = 24 ended its 600 s search 2.5e-4 above SCIP's pair, which the steps reach from the
+    polished start pair (no branching) is the optimum. SLSQP alone (one BLAS thread) stays at the alternation's 0.8672.
+    Before, random dense N = 24 ended its 600 s search 2.5e-4 above SCIP's pair, which the steps reach from the
     search's incumbent (docs/oracle.md).
     """
     inst = random_instance(4, 3, 3, 5, tightness=0.5, norm="next_state")

@@ -99,3 +99,34 @@ def test_ggp_keeps_to_a_short_time_limit(monkeypatch):
     r = solve(paper_instance(), method="ggp", time_limit=2.0)
     assert r.status == "limit" and r.nodes == len(late) and sum(late) <= 2
     assert r.gap > 0 and r.lower_bound <= r.cost + 1e-9
+
+
+#: A fresh interpreter (BLAS reads its thread count at load): SLSQP's polish from where the alternation stops.
+_POLISH_CHILD = """
+import hashlib, warnings
+warnings.filterwarnings("ignore")
+from sddc_gym.codesign import random_instance
+from sddc_gym.codesign.budget import Budget
+from sddc_gym.codesign.candidates import candidate_towards_least_outage, improve_by_outage, polish
+from sddc_gym.codesign.solver import OUTAGE_START_WEIGHTS
+inst = random_instance(4, 3, 3, 5, tightness=0.5, norm="next_state")
+b = Budget.unlimited()
+start = improve_by_outage(inst, candidate_towards_least_outage(inst, inst.theta.max(axis=1), OUTAGE_START_WEIGHTS, b), b)
+c = polish(inst, start, b)
+print(repr(c.cost), hashlib.sha256(c.pi.tobytes() + c.u.tobytes()).hexdigest())
+"""
+
+
+def test_the_slsqp_polish_does_not_depend_on_the_blas_threads():
+    """Without the one-thread limit this instance's polish ends at 0.8672 with one OpenBLAS thread and at 0.7538 with
+    two (docs/oracle.md, "Small instances polish with the steps too")."""
+    import os
+
+    outs = []
+    for threads in ("1", "2"):
+        env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
+        env["OPENBLAS_NUM_THREADS"] = threads
+        proc = subprocess.run([sys.executable, "-c", _POLISH_CHILD], capture_output=True, text=True, timeout=100, env=env)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        outs.append(proc.stdout.strip().splitlines()[-1])
+    assert outs[0] == outs[1]

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize
+from threadpoolctl import threadpool_limits
 
 from ..model import CodesignInstance
 from ._highs import solve_dense
@@ -148,15 +149,18 @@ def polish(inst: CodesignInstance, cand: Candidate, budget: Budget, maxiter: int
             raise _Deadline
 
     try:
-        res = minimize(
-            J,
-            x0,
-            method="SLSQP",
-            bounds=[(0.0, 1.0)] * x0.size,
-            constraints=cons,
-            callback=stop,
-            options={"maxiter": maxiter, "ftol": 1e-12},
-        )
+        # SLSQP's path follows the last bits of its finite differences, and OpenBLAS rounds differently with more
+        # threads: one thread, so the polished pair does not depend on the machine's core count
+        with threadpool_limits(limits=1, user_api="blas"):
+            res = minimize(
+                J,
+                x0,
+                method="SLSQP",
+                bounds=[(0.0, 1.0)] * x0.size,
+                constraints=cons,
+                callback=stop,
+                options={"maxiter": maxiter, "ftol": 1e-12},
+            )
         x = res.x
     except (ValueError, np.linalg.LinAlgError, _Deadline):  # time up, or defensive
         return cand
