@@ -126,7 +126,9 @@ def test_the_slsqp_polish_does_not_depend_on_the_blas_threads():
     for threads in ("1", "2"):
         env = {k: v for k, v in os.environ.items() if not k.endswith("_NUM_THREADS")}
         env["OPENBLAS_NUM_THREADS"] = threads
-        proc = subprocess.run([sys.executable, "-c", _POLISH_CHILD], capture_output=True, text=True, timeout=100, env=env)
+        proc = subprocess.run(
+            [sys.executable, "-c", _POLISH_CHILD], capture_output=True, text=True, timeout=50, env=env
+        )  # two under the 120 s limit
         assert proc.returncode == 0, proc.stderr[-2000:]
         outs.append(proc.stdout.strip().splitlines()[-1])
     assert outs[0] == outs[1]

@@ -108,26 +108,25 @@ print(json.dumps({"mine": mine}), flush=True)
 @pytest.mark.timeout(300)
 def test_the_folder_of_a_driver_killed_with_sigkill_is_removed_by_the_next_start(short_tmp: Path) -> None:
     pytest.importorskip("ray")
-    tmp_path = short_tmp
-    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    env = {**os.environ, "TMPDIR": str(short_tmp)}
     killed = subprocess.Popen([sys.executable, "-c", _KILLED_CHILD, str(ROOT)], stdout=subprocess.PIPE, text=True, env=env)
     try:
         assert killed.stdout is not None
         left = Path(killed.stdout.readline().strip())
-        assert left.parent == tmp_path and left.is_dir()
+        assert left.parent == short_tmp and left.is_dir()
     finally:
         os.kill(killed.pid, signal.SIGKILL)
         killed.wait()
     assert left.is_dir()  # what SIGKILL leaves behind
-    deadline = time.monotonic() + 120  # Ray's own processes of the killed driver notice and exit
+    deadline = time.monotonic() + 60  # Ray's own processes of the killed driver notice and exit (a few s when idle)
     while time.monotonic() < deadline and _users_of(left):
         time.sleep(1)
-    proc = subprocess.run([sys.executable, "-c", _NEXT_CHILD, str(ROOT)], capture_output=True, text=True, timeout=200, env=env)
+    proc = subprocess.run([sys.executable, "-c", _NEXT_CHILD, str(ROOT)], capture_output=True, text=True, timeout=150, env=env)
     assert proc.returncode == 0, proc.stderr[-2000:]
     got = json.loads(proc.stdout.strip().splitlines()[-1])
     assert not left.exists()
     assert not Path(got["mine"]).exists()  # and the next driver removed its own at its stop
-    assert list(tmp_path.glob(SESSION_PREFIX + "*")) == []
+    assert list(short_tmp.glob(SESSION_PREFIX + "*")) == []
 
 
 def _users_of(folder: Path) -> list[int]:
