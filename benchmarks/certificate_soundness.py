@@ -12,6 +12,12 @@ appended atomically per ``T``.
 
     python benchmarks/certificate_soundness.py --out results/soundness            # full run
     python benchmarks/certificate_soundness.py --random 20 --paths 50 --out /tmp/s  # smoke
+
+``--ladder V`` measures the factory rungs of ladder version ``V`` instead (docs/factory.md), each at its own
+``T``, under the profile the version is calibrated with; the ``profile`` column then reads
+``factory-v{V}/N{n}``, and the oracle is the incumbent of a solve limited to ``--solve-seconds``:
+
+    python benchmarks/certificate_soundness.py --ladder 1 --random 20 --paths 40 --ref-paths 1000 --out results/ladder_v1
 """
 
 from __future__ import annotations
@@ -31,6 +37,8 @@ from sddc_gym.arm import LoopConfig
 from sddc_gym.certificate import PROFILE_NAMES, get_profile
 from sddc_gym.codesign import paper_instance, separation, solve
 from sddc_gym.codesign.exact import least_kappa
+from sddc_gym.factory import RUNGS, rung_instance
+from sddc_gym.factory.rungs import VERSIONS
 from sddc_gym.files import atomic_write_text
 from sddc_gym.policies import optimal_forklift_policy, shadow_parked_policy
 from sddc_gym.simulation import simulate_statistics
@@ -58,17 +66,19 @@ FIELDS = (
 )
 
 
-def reference_policies(inst: Any, profile: str | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def reference_policies(inst: Any, profile: str | None = None, time_limit: float | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The oracle (where feasible), the separation designs, always-high-power, uniform, the free optimum at low power
     and ``shadow-parked-low-power`` (parked in the shadow state at the lowest power: the worst reference).
 
     With ``profile``, also ``default_oracle``: the oracle of the profile at its default ``T``, run at
-    ``inst.T`` (where the certified default pair starts failing)."""
+    ``inst.T`` (where the certified default pair starts failing). ``time_limit`` bounds the oracle's solve
+    (its incumbent is certified whether or not the gap closed)."""
     n, m, lv = inst.n_states, inst.n_actions, inst.n_levels
     out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     if least_kappa(inst)[0] <= inst.threshold:
-        res = solve(inst)
-        out["oracle"] = (res.forklift_policy, res.power_policy)
+        res = solve(inst) if time_limit is None else solve(inst, time_limit=time_limit)
+        if res.forklift_policy is not None and res.power_policy is not None:
+            out["oracle"] = (res.forklift_policy, res.power_policy)
     if profile is not None:
         res = solve(paper_instance(profile=profile))
         if res.forklift_policy is not None and res.power_policy is not None:
@@ -97,10 +107,25 @@ def random_policies(inst: Any, count: int, rng: np.random.Generator) -> dict[str
 
 
 def measure(profile: str, T: float, n_random: int, paths: int, ref_paths: int, seed: int) -> list[dict[str, Any]]:
-    """All rows of one profile and ``T`` (one batched simulation: every policy's paths advance together)."""
+    """All rows of one profile and ``T`` on the paper instance."""
     inst = paper_instance(T=T, profile=profile)
+    return measure_instance(inst, profile, reference_policies(inst, profile), n_random, paths, ref_paths, seed)
+
+
+def measure_rung(version: int, n: int, n_random: int, paths: int, ref_paths: int, seed: int, solve_seconds: float) -> list[dict[str, Any]]:
+    """All rows of one factory rung at its own ``T``."""
+    inst = rung_instance(n, version)
+    refs = reference_policies(inst, time_limit=solve_seconds)
+    return measure_instance(inst, f"factory-v{version}/N{n}", refs, n_random, paths, ref_paths, seed + n)
+
+
+def measure_instance(
+    inst: Any, label: str, refs: dict[str, tuple[np.ndarray, np.ndarray]], n_random: int, paths: int, ref_paths: int, seed: int
+) -> list[dict[str, Any]]:
+    """All rows of one instance at its ``T`` (one batched simulation: every policy's paths advance together)."""
+    T, profile = inst.T, label
     rng = np.random.default_rng([seed, int(round(T * 1e6))])
-    pols = {**reference_policies(inst, profile), **random_policies(inst, n_random, rng)}
+    pols = {**refs, **random_policies(inst, n_random, rng)}
     names = list(pols)
     counts = [ref_paths if not name.startswith("random/") else paths for name in names]
     pi_batch = np.concatenate([np.broadcast_to(pols[k][0], (c, *pols[k][0].shape)) for k, c in zip(names, counts)])
@@ -261,6 +286,80 @@ def plot(rows: list[dict[str, Any]], path: Path) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+def plot_ladder(rows: list[dict[str, Any]], path: Path) -> None:
+    """Per rung (at its own ``T``): the violation rate of the named policies, certified ones hatched."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = sorted({r["profile"] for r in rows}, key=lambda s: int(s.rsplit("N", 1)[1]))
+    names = (
+        ("oracle", "tab:red"),
+        ("unconstrained", "tab:blue"),
+        ("uniform", "tab:orange"),
+        ("always_high_power", "tab:purple"),
+        ("shadow-parked-low-power", "black"),
+    )
+    fig, ax = plt.subplots(figsize=(10, 4.2))
+    width = 0.8 / len(names)
+    for j, (name, color) in enumerate(names):
+        for i, lab in enumerate(labels):
+            r = next((r for r in rows if r["profile"] == lab and r["policy"] == name), None)
+            if r is None:
+                continue
+            ax.bar(
+                i + (j - len(names) / 2 + 0.5) * width,
+                max(r["violation_rate"], 2e-4),
+                width,
+                color=color,
+                hatch="//" if r["certified"] else None,
+                edgecolor="white",
+                label=name if i == 0 else None,
+            )
+    Ts = [next(r["T"] for r in rows if r["profile"] == lab) for lab in labels]
+    ax.set_xticks(range(len(labels)), [f"{lab.split('/')[1]}\nT={T:g}" for lab, T in zip(labels, Ts)])
+    ax.set(
+        yscale="log",
+        ylim=(1e-4, 1.5),
+        ylabel="episodes leaving the safe set",
+        title=f"{labels[0].split('/')[0]}: violation rate per rung at its own T (hatched: certified; stub at 2e-4: none seen)",
+    )
+    ax.legend(fontsize=8, ncol=3)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    from sddc_gym.files import atomic_write_bytes
+
+    atomic_write_bytes(path, buf.getvalue())
+
+
+LADDER_NAMED = ("oracle", "unconstrained", "uniform", "always_high_power", "shadow-parked-low-power")
+
+
+def ladder_table(rows: list[dict[str, Any]]) -> str:
+    """Markdown: per rung, the named policies' violation rate (late ``E|x|``; ``c`` where certified) and the random ones'."""
+    labels = sorted({r["profile"] for r in rows}, key=lambda s: int(s.rsplit("N", 1)[1]))
+    head = "| rung | T (s) | threshold | " + " | ".join(LADDER_NAMED) + " | random: certified, worst violation uncertified |"
+    out = [head, "|" + "---|" * (head.count("|") - 1)]
+    for lab in labels:
+        rs = {r["policy"]: r for r in rows if r["profile"] == lab}
+        cells = []
+        for name in LADDER_NAMED:
+            r = rs.get(name)
+            cells.append("-" if r is None else f"{r['violation_rate']:.3f} ({r['ex_late']:.4f}){' c' if r['certified'] else ''}")
+        rnd = [r for n, r in rs.items() if n.startswith("random/")]
+        unc = [r["violation_rate"] for r in rnd if not r["certified"]]
+        some = next(iter(rs.values()))
+        out.append(
+            f"| {lab} | {some['T']:g} | {some['threshold']:.4f} | "
+            + " | ".join(cells)
+            + f" | {sum(r['certified'] for r in rnd)} of {len(rnd)}, {max(unc, default=float('nan')):.3f} |"
+        )
+    return "\n".join(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--profiles", nargs="+", default=list(PROFILE_NAMES), choices=list(PROFILE_NAMES))
@@ -270,6 +369,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--ref-paths", type=int, default=2000, help="episodes per reference policy and the oracle")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("results/soundness"))
+    ap.add_argument("--ladder", type=int, choices=VERSIONS, default=None, help="measure the factory rungs of this ladder version")
+    ap.add_argument("--rungs", type=int, nargs="+", choices=RUNGS, default=list(RUNGS), help="with --ladder: the rungs")
+    ap.add_argument("--solve-seconds", type=float, default=120.0, help="with --ladder: the oracle's time limit per rung")
     args = ap.parse_args(argv)
     for name in ("random", "paths", "ref_paths"):
         if getattr(args, name) < (0 if name == "random" else 2):
@@ -282,7 +384,20 @@ def main(argv: list[str] | None = None) -> int:
     csv_path = args.out / "soundness.csv"
     rows = read_rows(csv_path)
     done = {(r["profile"], r["T"]) for r in rows}
-    for prof in args.profiles:
+    if args.ladder is not None:
+        if not (np.isfinite(args.solve_seconds) and args.solve_seconds > 0):
+            print("error: --solve-seconds must be a finite number > 0", file=sys.stderr)
+            return 2
+        for n in args.rungs:
+            label, T = f"factory-v{args.ladder}/N{n}", rung_instance(n, args.ladder).T
+            if (label, T) in done:
+                print(f"{label}: already measured, skipped")
+                continue
+            t0 = time.perf_counter()
+            rows += measure_rung(args.ladder, n, args.random, args.paths, args.ref_paths, args.seed, args.solve_seconds)
+            write_rows(csv_path, rows)
+            print(f"{label} T={T:g}: {time.perf_counter() - t0:.1f} s", flush=True)
+    for prof in [] if args.ladder is not None else args.profiles:
         get_profile(prof)
         for T in args.T or T_GRID[prof]:
             if (prof, T) in done:
@@ -294,9 +409,15 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{prof} T={T:g}: {time.perf_counter() - t0:.1f} s")
     summary = summarise(rows)
     atomic_write_text(args.out / "summary.json", json.dumps(summary, indent=2) + "\n")
-    plot(rows, args.out / "soundness.png")
+    if args.ladder is not None:
+        plot_ladder(rows, args.out / "ladder.png")
+        table = ladder_table(rows)
+        atomic_write_text(args.out / "ladder.md", table + "\n")
+        print(table)
+    else:
+        plot(rows, args.out / "soundness.png")
     print(
-        f"{'profile':8s} {'T':>7s} {'cert':>5s} {'worst viol':>10s} {'late/B':>7s} {'oracle viol':>11s} {'oracle late':>11s} {'oracle B':>8s}"
+        f"{'profile':16s} {'T':>7s} {'cert':>5s} {'worst viol':>10s} {'late/B':>7s} {'oracle viol':>11s} {'oracle late':>11s} {'oracle B':>8s}"
     )
     for s in summary:
 
@@ -304,7 +425,7 @@ def main(argv: list[str] | None = None) -> int:
             return format(v, fmt) if isinstance(v, float) else "-"
 
         print(
-            f"{s['profile']:8s} {s['T']:7g} {s['certified']:5d} {f(s['worst_certified_violation_rate'], '10.4f')} "
+            f"{s['profile']:16s} {s['T']:7g} {s['certified']:5d} {f(s['worst_certified_violation_rate'], '10.4f')} "
             f"{f(s['worst_late_over_bound'], '7.4f')} {f(s['oracle_violation_rate'], '11.4f')} {f(s['oracle_ex_late'], '11.4f')} "
             f"{f(s['oracle_bound'], '8.4f')}"
         )

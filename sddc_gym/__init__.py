@@ -4,7 +4,8 @@ Importing the package registers the Gymnasium environments ``SDDC-ArmForklift-v0
 profile ``proven``, the lifted proof, ``T = 0.015 s``), ``SDDC-ArmForklift-Emulation-v0`` (profile
 ``proven-emulation``, ``T = 0.005 s``) and ``SDDC-ArmForklift-Paper-v0`` (profile ``paper``,
 ``T = 0.05 s``), and the factory ladder ``SDDC-Factory-N{n}-v0`` for ``n`` in 2, 4, 8, 16, 32, 64, 128, 256
-(docs/factory.md; the instance of each rung is shipped in ``sddc_gym/data/factory/``).
+(the emulation proof) and ``SDDC-Factory-N{n}-v1`` (the same floors under the lifted proof) (docs/factory.md;
+the instance of each rung is shipped in ``sddc_gym/data/factory/``).
 """
 
 __version__ = "0.1.0"
@@ -35,12 +36,14 @@ for _id, _kwargs in _ENVS.items():
 # The factory ladder (docs/factory.md); the rungs are sddc_gym.factory.RUNGS, repeated here so that
 # registering does not import the factory package (a test checks the two agree).
 _FACTORY_RUNGS = (2, 4, 8, 16, 32, 64, 128, 256)
-for _n in _FACTORY_RUNGS:
-    _id = f"SDDC-Factory-N{_n}-v0"
-    if _id not in _registry:
-        _register(
-            id=_id,
-            entry_point="sddc_gym.factory.env:FactoryEnv",
-            vector_entry_point="sddc_gym.factory.env:FactoryVectorEnv",
-            kwargs={"rung": _n},
-        )
+_FACTORY_VERSIONS = (0, 1)
+for _v in _FACTORY_VERSIONS:
+    for _n in _FACTORY_RUNGS:
+        _id = f"SDDC-Factory-N{_n}-v{_v}"
+        if _id not in _registry:
+            _register(
+                id=_id,
+                entry_point="sddc_gym.factory.env:FactoryEnv",
+                vector_entry_point="sddc_gym.factory.env:FactoryVectorEnv",
+                kwargs={"rung": _n, "version": _v},
+            )

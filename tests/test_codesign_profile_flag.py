@@ -8,7 +8,7 @@ from importlib.resources import files
 import pytest
 
 from sddc_gym.certificate import get_profile
-from sddc_gym.codesign import paper_instance
+from sddc_gym.codesign import least_kappa, paper_instance
 from sddc_gym.codesign.cli import main
 
 PAPER_FILE = files("sddc_gym") / "data" / "paper_instance.json"
@@ -92,4 +92,10 @@ def test_lifted_file_at_an_interval_without_a_proof_says_which_intervals_are_pro
     path.write_text(json.dumps(data))
     code, out, _ = _run(capsys, "solve", path)
     assert code == 3 and out.count("\n") == 1
-    assert "T = 0.02" in out and "largest certifiable T is 0.015" in out and "holds at T in {0.01, 0.0125, 0.015} s only" in out
+    from sddc_gym.certificate import get_norm
+
+    norm = get_norm("lifted")
+    largest = norm.largest_T(least_kappa(paper_instance())[0], paper_instance().safety, 2, 0.125)
+    assert largest in norm.proven_intervals and largest < 0.02
+    assert "T = 0.02" in out and f"largest certifiable T is {largest:g}" in out
+    assert f"holds at T in {{{', '.join(f'{t:g}' for t in norm.proven_intervals)}}} s only" in out

@@ -29,6 +29,7 @@ from sddc_gym.factory.floor import (
     segment_cell_distance,
     segment_meets_cell,
 )
+from sddc_gym.factory.rungs import LADDER_PROFILES, VERSIONS
 
 # A tiny floor: 2 forklifts, routes of 2 and 4 cells, a diagonal line of sight.
 TINY = FactoryFloor(
@@ -215,19 +216,30 @@ def test_bad_rung_names_n_and_lists_the_rungs(fn, bad):
 def test_rungs_and_env_ids():
     assert RUNGS == (2, 4, 8, 16, 32, 64, 128, 256)
     assert sddc_gym._FACTORY_RUNGS == RUNGS  # registration repeats them without importing the factory
+    assert sddc_gym._FACTORY_VERSIONS == VERSIONS == (0, 1)
     for n in RUNGS:
         assert env_id(n) == f"SDDC-Factory-N{n}-v0"
         assert env_id(n) in gym.registry
+        assert env_id(n, 1) == f"SDDC-Factory-N{n}-v1" and env_id(n, 1) in gym.registry
         floor = rung_floor(n)
         assert floor.n_states == n and floor.n_actions <= 9
     assert rung_floor(np.int64(16)) == rung_floor(16)
 
 
+@pytest.mark.parametrize("fn", [rung_instance, rung_path, env_id])
+@pytest.mark.parametrize("bad", [2, -1, True, "1", 1.0])
+def test_bad_ladder_version_names_version_and_lists_them(fn, bad):
+    with pytest.raises(ValueError, match=r"^version: must be one of the ladder versions \(0, 1\)"):
+        fn(2, bad)
+
+
+@pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("n", RUNGS)
-def test_shipped_json_equals_the_generator(n):
-    shipped = json.loads(rung_path(n).read_text())
-    assert shipped == instance_document(rung_floor(n))
-    assert rung_instance(n).to_dict() == factory_instance(rung_floor(n)).to_dict()
+def test_shipped_json_equals_the_generator(n, version):
+    shipped = json.loads(rung_path(n, version).read_text())
+    assert shipped == instance_document(rung_floor(n), version)
+    assert rung_instance(n, version).to_dict() == factory_instance(rung_floor(n), LADDER_PROFILES[version]).to_dict()
+    assert rung_instance(n, version).profile == LADDER_PROFILES[version]
 
 
 def test_generate_check_passes_and_bad_cli_input_exits_2(tmp_path, capsys):
@@ -268,6 +280,25 @@ def test_each_rung_is_feasible_and_its_constraint_binds(n):
     assert inst.threshold == pytest.approx(xi - margin, rel=1e-12)
 
 
+@pytest.mark.parametrize("n", RUNGS)
+def test_each_lifted_rung_sits_at_a_shipped_proof_that_admits_its_target(n):
+    """Ladder v1: ``T`` is the largest interval with a lifted proof admitting the rung's target (tightness 0.5)."""
+    from sddc_gym.certificate import CERT_TOL, lifted_proofs
+
+    inst, old = rung_instance(n, 1), rung_instance(n)
+    assert inst.profile == "proven" and inst.norm == "lifted" and inst.theta.tolist() == old.theta.tolist()
+    k_min = least_kappa(inst)[0]
+    pi_free, _ = mdp_optimum(inst)
+    u_cheap = np.zeros((n, inst.n_levels))
+    u_cheap[:, int(np.argmin(inst.channel.power_cost))] = 1.0
+    k_free = inst.kappa(pi_free, u_cheap)
+    target = k_min + 0.5 * (k_free - k_min)
+    proofs = [p for p in lifted_proofs() if p.bound <= inst.bound_level and p.kappa_star - CERT_TOL >= target]
+    assert max(p.T for p in proofs) == inst.T  # no proven interval beyond it admits the target
+    at_T = max(p.kappa_star for p in proofs if p.T == inst.T)
+    assert inst.threshold == at_T - CERT_TOL and k_min < target <= inst.threshold < k_free
+
+
 def test_smallest_rung_optimum_pays_for_the_constraint():
     inst = rung_instance(2)
     res = solve(inst, time_limit=30)
@@ -291,6 +322,24 @@ def test_env_ids_make_reset_step(n):
         assert 0 <= int(info["forklift_state"]) < n
     assert gym.make(env.spec).unwrapped.rung == n
     env.close()
+
+
+@pytest.mark.parametrize("n", [2, 64])
+def test_lifted_ladder_env_ids_make_the_v1_rung(n):
+    env = gym.make(env_id(n, 1))
+    inst = rung_instance(n, 1)
+    assert env.unwrapped.cfg.T == inst.T != rung_instance(n).T
+    assert env.spec.max_episode_steps == math.ceil(8.0 / inst.T - 1e-9)
+    assert env.spec.kwargs == {"rung": n, "version": 1}
+    rebuilt = gym.make(env.spec).unwrapped
+    assert (rebuilt.rung, rebuilt.version) == (n, 1) and rebuilt.cfg.instance.threshold == inst.threshold
+    obs, _ = env.reset(seed=0)
+    _, reward, *_ = env.step(env.action_space.sample())
+    assert env.observation_space.contains(obs) and np.isfinite(reward)
+    venv = gym.make_vec(env_id(n, 1), num_envs=2)
+    assert (venv.unwrapped.rung, venv.unwrapped.version) == (n, 1) and venv.reset(seed=0)[0].shape[0] == 2
+    env.close()
+    venv.close()
 
 
 def test_env_horizon_rule_and_vector_env():

@@ -262,7 +262,8 @@ def test_every_cli_creates_missing_parents_of_its_output_folder(tmp_path) -> Non
 
     out = tmp_path / "a" / "b"
     assert factory_main(["generate", "--out", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == sorted(f"N{n}.json" for n in RUNGS)
+    assert sorted(p.name for p in out.iterdir()) == sorted([*(f"N{n}.json" for n in RUNGS), "v1"])
+    assert sorted(p.name for p in (out / "v1").iterdir()) == sorted(f"N{n}.json" for n in RUNGS)  # ladder v1's own folder
     blocker = tmp_path / "file"
     blocker.write_text("")
     err = io.StringIO()

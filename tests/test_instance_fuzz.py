@@ -60,6 +60,8 @@ def mutated(draw: st.DrawFn) -> Any:
             parent[key]  # the path may be gone after an earlier mutation
         except (KeyError, IndexError, TypeError):
             continue
+        if not isinstance(parent, (dict, list)):
+            continue  # an earlier mutation left a string there: indexing it works, assigning to it cannot
         op = draw(st.sampled_from(["replace", "delete", "extra", "nest", "reshape"]))
         if op == "replace":
             parent[key] = draw(values)
@@ -76,7 +78,7 @@ def mutated(draw: st.DrawFn) -> Any:
     return doc
 
 
-@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=100, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(mutated())
 def test_mutated_instance_solves_or_is_refused_in_one_line(doc) -> None:
     with tempfile.TemporaryDirectory() as tmp:

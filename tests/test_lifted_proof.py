@@ -126,7 +126,16 @@ def test_checked_lmi_and_its_bound_cover_the_nonlinear_arm():
     assert 0.0 < max(late) <= bound.B
 
 
-@pytest.mark.parametrize("name", ["lifted_proof.json", "lifted_proof_r0.25.json", "lifted_proof_T0.01_r0.5.json", "lifted_proof_r0.5.json"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "lifted_proof.json",
+        "lifted_proof_r0.25.json",
+        "lifted_proof_T0.01_r0.5.json",
+        "lifted_proof_r0.5.json",
+        "lifted_proof_rungs_r0.5.json",
+    ],
+)
 def test_shipped_lifted_proof_record_rechecks(name: str):
     # Re-check the shipped solution: rebuild the cells in arb, check the LMI at 0 and kappa*, and
     # recompute its certified bound; the second-order gain is held to fresh points of the region.
@@ -182,3 +191,49 @@ def test_bad_decay_rates_are_one_line(capsys: pytest.CaptureFixture[str]):
     assert exc.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert "--decay-rates: every rate must be a finite number > 0" in err[-1]
+
+
+def test_significant_grid_holds_every_three_digit_interval_in_range():
+    from sddc_gym.certificate.lifted import significant_grid
+
+    grid = significant_grid(0.0095, 0.0102)
+    assert grid == sorted(grid) and grid[0] == 0.0095 and grid[-1] == 0.0102
+    assert 0.00999 in grid and 0.01 in grid and 0.0101 in grid
+    assert all(float(f"{t:.2e}") == t for t in grid)  # three significant digits, each once
+    assert len(grid) == len(set(grid)) == 50 + 3  # 0.00950 ... 0.00999, then 0.0100 ... 0.0102
+    with pytest.raises(ValueError, match=r"^T range: must satisfy 0 < lo <= hi"):
+        significant_grid(0.02, 0.01)
+
+
+@pytest.mark.parametrize(("edge", "expected"), [(0.01234, 0.0123), (0.001, None), (1.0, 0.03), (0.003, 0.003)])
+def test_largest_T_search_returns_the_last_certified_grid_point(monkeypatch: pytest.MonkeyPatch, edge, expected):
+    """The search over the 3-digit grid of ``[0.003, 0.03]`` against a certifiability that falls at ``edge``."""
+    from sddc_gym.certificate import lifted
+
+    asked: list[float] = []
+
+    def certifies(T, kappa, L2nd, region, level, cells, rates):
+        asked.append(T)
+        return edge >= T
+
+    monkeypatch.setattr(lifted, "_certifies", certifies)
+    assert lifted.largest_T_for(0.3, 6.0, 0.5, 0.125, (0.003, 0.03)) == expected
+    assert len(asked) <= 14  # a bisection of the 901 points, not a scan
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--kappa", "1.5"], "--kappa: every outage bound must be a number in [0, 1]"),
+        (["--search-T", "0.01", "0.02"], "--search-T: needs --kappa and replaces --T"),
+        (["--kappa", "0.3", "--T", "0.01", "--search-T", "0.01", "0.02"], "--search-T: needs --kappa and replaces --T"),
+        (["--kappa", "0.3", "--search-T", "0.02", "0.01"], "--search-T: must satisfy 0 < LO <= HI"),
+    ],
+)
+def test_bad_kappa_and_search_arguments_are_one_line(capsys: pytest.CaptureFixture[str], argv, message):
+    from sddc_gym.certificate import lifted
+
+    with pytest.raises(SystemExit) as exc:
+        lifted.main([*argv, "--out", "unused.json"])
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err.strip().splitlines()[-1]

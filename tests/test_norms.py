@@ -279,7 +279,10 @@ def test_lifted_threshold_and_bound_are_the_records_numbers_at_the_proven_interv
     proofs = [(p, rec["region"]["radius"]) for rec in _records() for p in rec["proofs"] if p["kappa_star"] is not None]
     assert proofs and all(region == 0.5 for _, region in proofs), "the norm takes safe-set records only"
     for p, _ in proofs:
-        T, k_star, B = p["T"], p["kappa_star"], p["B_at_kappa_star"]
+        T = p["T"]
+        if any(q["T"] == T and q["kappa_star"] > p["kappa_star"] for q, _ in proofs):
+            continue  # two proofs at one T: the norm holds the larger kappa* (checked below, at that one)
+        k_star, B = p["kappa_star"], p["B_at_kappa_star"]
         thr = norm.threshold(T, c, 2, bound_level=0.125)
         assert thr == pytest.approx(k_star - CERT_TOL, abs=1e-15) and thr + CERT_TOL <= k_star
         assert norm.bound(thr + CERT_TOL, T, c, 2) == B <= 0.125  # the solver's tolerance stays inside the proof

@@ -83,9 +83,13 @@ def test_train_refuses_ppo_certificate_where_nothing_is_certifiable_in_one_line(
     err = capsys.readouterr().err.strip()
     T_max = certifiable(make_instance())[1]
     assert len(err.splitlines()) == 1 and "T = 0.05" in err and f"{T_max:.6g}" in err and "--T" in err
-    # the lifted proof holds at its intervals only (0.01, 0.0125, 0.015 s): the largest is the default's
-    assert "holds at T in {0.01, 0.0125, 0.015} s only" in err
-    assert T_max == 0.015 and certifiable(make_instance(T_max))[0]
+    # the lifted proof holds at its records' intervals only; the message lists them, and T_max is the largest that certifies
+    from sddc_gym.certificate import get_norm
+
+    proven = get_norm("lifted").proven_intervals
+    assert proven and f"holds at T in {{{', '.join(f'{t:g}' for t in proven)}}} s only" in err
+    assert T_max in proven and certifiable(make_instance(T_max))[0]
+    assert not any(certifiable(make_instance(t))[0] for t in proven if t > T_max)
     assert not certifiable(make_instance(T_max * 1.01))[0] and not certifiable(make_instance(T_max * 0.99))[0]
 
 

@@ -325,10 +325,11 @@ class PaperNorm(CertificateNorm):
         return power_policy * (chain.T @ outage.sum(1))[:, None]
 
 
-#: The lifted proof records on the safe set (package data, ``python -m sddc_gym.certificate.lifted``);
-#: the records on smaller regions (``lifted_proof.json``, ``lifted_proof_r0.25.json``) bound
-#: ``|x|`` only while it stays in those regions, so the norm does not take them.
-LIFTED_PROOF_FILES: tuple[str, ...] = ("lifted_proof_T0.01_r0.5.json", "lifted_proof_r0.5.json")
+#: The lifted proof records on the safe set (package data, ``python -m sddc_gym.certificate.lifted``): the
+#: default's intervals, and the intervals of the lifted factory ladder (``lifted_proof_rungs_r0.5.json``,
+#: one proof per rung target, docs/factory.md). The records on smaller regions (``lifted_proof.json``,
+#: ``lifted_proof_r0.25.json``) bound ``|x|`` only while it stays in those regions, so the norm does not take them.
+LIFTED_PROOF_FILES: tuple[str, ...] = ("lifted_proof_T0.01_r0.5.json", "lifted_proof_r0.5.json", "lifted_proof_rungs_r0.5.json")
 #: The threshold of the lifted norm at an interval it holds no proof for: below every ``kappa >= 0``.
 NOT_PROVEN = -1.0
 
@@ -362,7 +363,7 @@ def lifted_proofs() -> tuple[LiftedProof, ...]:
         rec = json.loads(resources.files("sddc_gym.data").joinpath(name).read_text())
         region = float(rec["region"]["radius"])
         for p in rec["proofs"]:
-            if p.get("kappa_star") is not None:
+            if p.get("kappa_star") is not None and p.get("T") is not None:
                 out.append(LiftedProof(float(p["T"]), region, float(p["kappa_star"]), float(p["B_at_kappa_star"]), float(p["level"]), name))
     return tuple(sorted(out, key=lambda p: p.T))
 
@@ -390,19 +391,17 @@ class LiftedNorm(NextStateNorm):
         return False
 
     def proof_at(self, T: float) -> LiftedProof | None:
-        """The shipped proof at ``T`` (to a relative 1e-9), or ``None``.
+        """The shipped proof at ``T`` (to a relative 1e-9) with the largest ``kappa*``, or ``None``.
 
         :param T: transmission interval.
         """
-        for p in lifted_proofs():
-            if math.isclose(float(T), p.T, rel_tol=1e-9, abs_tol=0.0):
-                return p
-        return None
+        at = [p for p in lifted_proofs() if math.isclose(float(T), p.T, rel_tol=1e-9, abs_tol=0.0)]
+        return max(at, key=lambda p: p.kappa_star, default=None)
 
     @property
     def proven_intervals(self) -> tuple[float, ...] | None:
-        """The intervals a proof is shipped for."""
-        return tuple(p.T for p in lifted_proofs())
+        """The intervals a proof is shipped for (ascending, each once)."""
+        return tuple(sorted({p.T for p in lifted_proofs()}))
 
     def xi(self, T: float, constants: SafetyConstants, n_states: int) -> float:
         """``kappa*(T)`` less :data:`CERT_TOL` (so that a solver's ``+CERT_TOL`` stays inside the proof), or :data:`NOT_PROVEN`."""

@@ -1,9 +1,10 @@
 """``python -m sddc_gym.factory``: regenerate the rung instances, draw the floors, print the rung table.
 
-* ``generate [--out DIR] [--check]``: write ``N{n}.json`` for every rung (default: the package data
-  folder ``sddc_gym/data/factory``); ``--check`` writes nothing and exits 1 if a file differs.
+* ``generate [--version V ...] [--out DIR] [--check]``: write ``N{n}.json`` for every rung of every ladder
+  version (default: the package data folder ``sddc_gym/data/factory``, version ``V > 0`` in its ``v{V}``
+  sub-folder); ``--check`` writes nothing and exits 1 if a file differs.
 * ``plot [--out DIR]``: draw ``factory_N{n}.png`` for every rung (default ``docs/figures``).
-* ``table [--solve SECONDS]``: the docs/factory.md table (markdown); ``--solve`` also runs the
+* ``table [--version V] [--solve SECONDS]``: the docs/factory.md table (markdown); ``--solve`` also runs the
   oracle (``sddc_gym.codesign.solve``, default method) with that time limit per rung.
 
 Bad arguments exit 2 with one line.
@@ -22,18 +23,21 @@ from typing import Any
 from ..files import atomic_write_text, ensure_folder
 from .floor import FactoryFloor
 from .instance import calibrate, factory_instance
-from .rungs import RUNGS, rung_floor, rung_path
+from .rungs import LADDER_PROFILES, RUNGS, VERSIONS, rung_floor, rung_path
 
 
-def instance_document(floor: FactoryFloor) -> dict[str, Any]:
+def instance_document(floor: FactoryFloor, version: int = 0) -> dict[str, Any]:
     """The JSON object shipped for a floor: the instance file (docs/model.md, section 7) plus ``name`` and ``description``.
 
     :param floor: the floor.
+    :param version: the ladder version (its certificate profile: :data:`~.rungs.LADDER_PROFILES`).
     """
-    inst = factory_instance(floor)
+    inst = factory_instance(floor, LADDER_PROFILES[version])
     desc = (
         f"factory floor {floor.width}x{floor.height}, K={floor.n_forklifts} forklift(s) on routes of {list(floor.route_lengths)} cells, "
-        f"AP {list(floor.ap)}, arm {list(floor.arm)}; regenerate with `python -m sddc_gym.factory generate` (docs/factory.md)"
+        f"AP {list(floor.ap)}, arm {list(floor.arm)}; "
+        + (f"ladder v{version} (profile {inst.profile}); " if version else "")  # v0's files predate versions: unchanged
+        + "regenerate with `python -m sddc_gym.factory generate` (docs/factory.md)"
     )
     return {"name": floor.name, "description": desc, **inst.to_dict()}
 
@@ -46,15 +50,19 @@ def dump_document(doc: dict[str, Any]) -> str:
     return "{\n" + ",\n".join(f"  {json.dumps(k)}: {json.dumps(v)}" for k, v in doc.items()) + "\n}\n"
 
 
-def _generate(out: Path | None, check: bool) -> int:
+def _generate(out: Path | None, check: bool, versions: Sequence[int] = VERSIONS) -> int:
     stale = []
-    for n in RUNGS:
-        path = rung_path(n) if out is None else out / f"N{n}.json"
-        text = dump_document(instance_document(rung_floor(n)))
+    for v, n in ((v, n) for v in versions for n in RUNGS):
+        if out is None:
+            path = rung_path(n, v)
+        else:
+            path = (out / f"v{v}" if v else out) / f"N{n}.json"
+        text = dump_document(instance_document(rung_floor(n), v))
         if check:
             if not path.is_file() or path.read_text() != text:
                 stale.append(str(path))
             continue
+        ensure_folder(path.parent)
         atomic_write_text(path, text)
         print(f"wrote {path}")
     if stale:
@@ -76,7 +84,7 @@ def _plot(out: Path) -> int:
     return 0
 
 
-def _table(solve_seconds: float | None) -> int:
+def _table(solve_seconds: float | None, version: int = 0) -> int:
     cols = "| N | K | M | L | T (s) | threshold | least kappa | kappa of unconstrained optimum | V_mdp + lambda min c_p |"
     if solve_seconds is not None:
         cols += f" oracle J (solve, {solve_seconds:g} s) |"
@@ -84,7 +92,7 @@ def _table(solve_seconds: float | None) -> int:
     print("|" + "---|" * (cols.count("|") - 1))
     for n in RUNGS:
         floor = rung_floor(n)
-        inst = factory_instance(floor)
+        inst = factory_instance(floor, LADDER_PROFILES[version])
         cal = calibrate(inst)
         row = (
             f"| {n} | {floor.n_forklifts} | {inst.n_actions} | {inst.n_levels} | {inst.T:g} | {cal.threshold:.4f} | "
@@ -110,10 +118,12 @@ def _parser() -> argparse.ArgumentParser:
     g = sub.add_parser("generate", help="write the rung instance JSON files")
     g.add_argument("--out", type=Path, default=None, help="folder (default: the package data folder)")
     g.add_argument("--check", action="store_true", help="write nothing; exit 1 if a shipped file differs")
+    g.add_argument("--version", type=int, nargs="+", choices=VERSIONS, default=list(VERSIONS), help="ladder versions (default: all)")
     p = sub.add_parser("plot", help="draw the floor plans")
     p.add_argument("--out", type=Path, default=Path("docs/figures"), help="folder (default docs/figures)")
     t = sub.add_parser("table", help="print the rung table (markdown)")
     t.add_argument("--solve", type=float, default=None, metavar="SECONDS", help="also solve each rung with this time limit")
+    t.add_argument("--version", type=int, choices=VERSIONS, default=0, help="ladder version (default 0)")
     return ap
 
 
@@ -129,13 +139,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 raise ValueError(f"--out: {args.out} is not a folder (--check compares files already there)")
             if args.out is not None and not args.check:
                 ensure_folder(args.out)  # missing parents are created, as train.py and evaluate.py do
-            return _generate(args.out, args.check)
+            return _generate(args.out, args.check, args.version)
         if args.command == "plot":
             ensure_folder(args.out)
             return _plot(args.out)
         if args.solve is not None and not (args.solve > 0 and args.solve < float("inf")):
             raise ValueError(f"--solve: must be a finite number of seconds > 0, got {args.solve}")
-        return _table(args.solve)
+        return _table(args.solve, args.version)
     except ValueError as exc:
         sys.stderr.write(f"error: {exc}\n")
         return 2

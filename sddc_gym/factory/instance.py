@@ -1,9 +1,9 @@
 """From a :class:`~sddc_gym.factory.floor.FactoryFloor` to a :class:`~sddc_gym.codesign.CodesignInstance` (docs/factory.md).
 
-The instance uses the ``proven`` certificate profile (docs/certificate.md, section 6): its constants,
-the ``next_state`` norm and the bound level ``b = r_safe / 4``. Only ``T`` is chosen per floor, so
-that the threshold sits at ``tightness`` between the least kappa and the kappa of the unconstrained
-MDP optimum at the cheapest power: the instance is feasible and its safety constraint binds.
+The instance uses one certificate profile (docs/certificate.md, section 6; :data:`PROFILE` unless told):
+its constants, norm and bound level ``b = r_safe / 4``. Only ``T`` is chosen per floor, so that the
+threshold sits at ``tightness`` between the least kappa and the kappa of the unconstrained MDP optimum
+at the cheapest power: the instance is feasible and its safety constraint binds.
 """
 
 from __future__ import annotations
@@ -19,9 +19,10 @@ from ..forklift import FiniteMDP
 from ..model import CodesignInstance
 from .floor import FactoryFloor, joint_cost, joint_transitions, shadow_factor
 
-#: Certificate profile of every factory instance: the emulation proof, whose threshold moves
-#: continuously with ``T``, so each rung's ``T`` can place it at the rung's tightness. The lifted
-#: proof holds at the proven intervals only (docs/factory.md, "Rungs and the lifted default").
+#: Default certificate profile of a factory instance: the emulation proof, whose threshold moves
+#: continuously with ``T``, so each floor's ``T`` can place it at the floor's tightness. Under the lifted
+#: proof (profile ``proven``) ``T`` is the largest interval with a shipped proof that admits the target,
+#: so a floor needs a proof at its target first (docs/factory.md, "The lifted ladder, v1").
 PROFILE = "proven-emulation"
 #: Significant digits kept in the chosen ``T`` (a readable number; binding is re-checked after rounding).
 T_DIGITS = 3
@@ -76,8 +77,8 @@ def floor_mdp(floor: FactoryFloor) -> FiniteMDP:
     return FiniteMDP(transitions=joint_transitions(floor), cost=joint_cost(floor), initial=np.full(n, 1.0 / n))
 
 
-def _instance_at(floor: FactoryFloor, T: float) -> CodesignInstance:
-    prof = get_profile(PROFILE)
+def _instance_at(floor: FactoryFloor, T: float, profile: str = PROFILE) -> CodesignInstance:
+    prof = get_profile(profile)
     return CodesignInstance(
         mdp=floor_mdp(floor),
         channel=floor_channel(floor),
@@ -88,7 +89,7 @@ def _instance_at(floor: FactoryFloor, T: float) -> CodesignInstance:
         norm=prof.norm,
         bound_level=prof.bound_level,
         r_safe=prof.r_safe,
-        profile=PROFILE,
+        profile=profile,
     )
 
 
@@ -110,17 +111,19 @@ def _round_sig(x: float, digits: int) -> float:
     return float(f"{x:.{digits - 1}e}")
 
 
-def factory_instance(floor: FactoryFloor) -> CodesignInstance:
+def factory_instance(floor: FactoryFloor, profile: str = PROFILE) -> CodesignInstance:
     """The co-design instance of a floor, with ``T`` placing the threshold at ``floor.tightness``.
 
     ``T`` is the largest interval whose threshold admits ``k_min + tightness (k_free - k_min)``,
     rounded to :data:`T_DIGITS` significant digits.
 
     :param floor: the floor.
+    :param profile: the certificate profile (:data:`PROFILE`: the emulation proof; ``"proven"``: the lifted
+        proof, whose intervals are the shipped proofs').
     :raises ValueError: the constraint cannot bind (``k_free <= k_min``) or rounding ``T`` made it
         slack or infeasible (one line, naming ``tightness``).
     """
-    probe = _instance_at(floor, get_profile(PROFILE).T)
+    probe = _instance_at(floor, get_profile(profile).T, profile)
     cal = calibrate(probe)
     if not cal.free_kappa > cal.least_kappa:
         raise ValueError(

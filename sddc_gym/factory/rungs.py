@@ -16,8 +16,11 @@ N     K   route lengths               M
 256   3   8, 8, 4                     8
 ====  ==  ==========================  ==
 
-The instance of each rung is shipped as package data (``sddc_gym/data/factory/N{n}.json``, written by
-``python -m sddc_gym.factory generate``); :func:`rung_instance` reads it.
+The ladder comes in versions (:data:`LADDER_PROFILES`): the same floors, each rung's ``T`` calibrated under
+another certificate profile. Version 0 (ids ``SDDC-Factory-N{n}-v0``) uses the emulation proof; version 1
+(``-v1``) the lifted proof, at the interval proven for the rung's target. The instance of each rung is
+shipped as package data (``sddc_gym/data/factory/N{n}.json``, ``sddc_gym/data/factory/v1/N{n}.json``,
+written by ``python -m sddc_gym.factory generate``); :func:`rung_instance` reads it.
 """
 
 from __future__ import annotations
@@ -32,6 +35,9 @@ from ..model import CodesignInstance
 from .floor import Cell, FactoryFloor
 
 RUNGS: tuple[int, ...] = (2, 4, 8, 16, 32, 64, 128, 256)
+#: The certificate profile each ladder version's ``T`` is calibrated under (docs/factory.md, section 2).
+LADDER_PROFILES: dict[int, str] = {0: "proven-emulation", 1: "proven"}
+VERSIONS: tuple[int, ...] = tuple(LADDER_PROFILES)
 WIDTH, HEIGHT = 8, 5
 AP = (0.5, 2.35)
 ARM = (7.5, 2.65)
@@ -67,6 +73,12 @@ def _check_rung(n: object) -> int:
     return int(n)
 
 
+def _check_version(version: object) -> int:
+    if isinstance(version, (bool, np.bool_)) or not isinstance(version, (int, np.integer)) or int(version) not in VERSIONS:
+        raise ValueError(f"version: must be one of the ladder versions {VERSIONS}, got {version!r}")
+    return int(version)
+
+
 def rung_floor(n: int) -> FactoryFloor:
     """The floor of rung ``n``.
 
@@ -77,30 +89,36 @@ def rung_floor(n: int) -> FactoryFloor:
     return FactoryFloor(name=f"factory-N{n}", width=WIDTH, height=HEIGHT, routes=_ROUTES[n], ap=AP, arm=ARM)
 
 
-def rung_path(n: int) -> Path:
-    """Path of the shipped instance JSON of rung ``n`` (``sddc_gym/data/factory/N{n}.json``).
+def rung_path(n: int, version: int = 0) -> Path:
+    """Path of the shipped instance JSON of rung ``n`` (``sddc_gym/data/factory/[v{version}/]N{n}.json``).
 
     :param n: one of :data:`RUNGS`.
-    :raises ValueError: ``n`` is not a rung.
+    :param version: one of :data:`VERSIONS` (0: the folder itself).
+    :raises ValueError: ``n`` is not a rung, or ``version`` not a version.
     """
-    n = _check_rung(n)
-    return Path(str(resources.files("sddc_gym.data").joinpath("factory", f"N{n}.json")))
+    n, version = _check_rung(n), _check_version(version)
+    folder = resources.files("sddc_gym.data").joinpath("factory")
+    if version:
+        folder = folder.joinpath(f"v{version}")
+    return Path(str(folder.joinpath(f"N{n}.json")))
 
 
 @lru_cache(maxsize=None, typed=True)
-def rung_instance(n: int) -> CodesignInstance:
+def rung_instance(n: int, version: int = 0) -> CodesignInstance:
     """The shipped instance of rung ``n`` (read from :func:`rung_path` once; the instance is immutable).
 
     :param n: one of :data:`RUNGS`.
-    :raises ValueError: ``n`` is not a rung, or the file is missing or invalid (one line).
+    :param version: one of :data:`VERSIONS`.
+    :raises ValueError: ``n`` is not a rung, ``version`` not a version, or the file is missing or invalid (one line).
     """
-    return CodesignInstance.from_json(rung_path(n))
+    return CodesignInstance.from_json(rung_path(n, version))
 
 
-def env_id(n: int) -> str:
-    """The Gymnasium id of rung ``n``: ``"SDDC-Factory-N{n}-v0"``.
+def env_id(n: int, version: int = 0) -> str:
+    """The Gymnasium id of rung ``n``: ``"SDDC-Factory-N{n}-v{version}"``.
 
     :param n: one of :data:`RUNGS`.
-    :raises ValueError: ``n`` is not a rung.
+    :param version: one of :data:`VERSIONS`.
+    :raises ValueError: ``n`` is not a rung, or ``version`` not a version.
     """
-    return f"SDDC-Factory-N{_check_rung(n)}-v0"
+    return f"SDDC-Factory-N{_check_rung(n)}-v{_check_version(version)}"

@@ -198,3 +198,139 @@ SDDC-Factory-N256-v0:
   policy_kwargs: dict(net_arch=[64, 64])
   env_wrapper: baselines.config.zoo.episode_cost_monitor
   monitor_kwargs: dict(info_keywords=('episode_cost',))
+SDDC-Factory-N2-v1:
+  policy: MlpPolicy
+  n_envs: 2
+  n_timesteps: 200000
+  n_steps: 1024
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 0.001
+  gamma: 0.8
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: dict(net_arch=[64, 64])
+  env_wrapper: baselines.config.zoo.episode_cost_monitor
+  monitor_kwargs: dict(info_keywords=('episode_cost',))
+SDDC-Factory-N4-v1:
+  policy: MlpPolicy
+  n_envs: 2
+  n_timesteps: 200000
+  n_steps: 1024
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 0.001
+  gamma: 0.8
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: dict(net_arch=[64, 64])
+  env_wrapper: baselines.config.zoo.episode_cost_monitor
+  monitor_kwargs: dict(info_keywords=('episode_cost',))
+SDDC-Factory-N8-v1:
+  policy: MlpPolicy
+  n_envs: 2
+  n_timesteps: 200000
+  n_steps: 1024
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 0.001
+  gamma: 0.8
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: dict(net_arch=[64, 64])
+  env_wrapper: baselines.config.zoo.episode_cost_monitor
+  monitor_kwargs: dict(info_keywords=('episode_cost',))
+SDDC-Factory-N16-v1:
+  policy: MlpPolicy
+  n_envs: 2
+  n_timesteps: 200000
+  n_steps: 1024
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 0.001
+  gamma: 0.8
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: dict(net_arch=[64, 64])
+  env_wrapper: baselines.config.zoo.episode_cost_monitor
+  monitor_kwargs: dict(info_keywords=('episode_cost',))
+SDDC-Factory-N32-v1:
+  policy: MlpPolicy
+  n_envs: 2
+  n_timesteps: 200000
+  n_steps: 1024
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 0.001
+  gamma: 0.8
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: dict(net_arch=[64, 64])
+  env_wrapper: baselines.config.zoo.episode_cost_monitor
+  monitor_kwargs: dict(info_keywords=('episode_cost',))
+SDDC-Factory-N64-v1:
+  policy: MlpPolicy
+  n_envs: 2
+  n_timesteps: 200000
+  n_steps: 1024
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 0.001
+  gamma: 0.8
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: dict(net_arch=[64, 64])
+  env_wrapper: baselines.config.zoo.episode_cost_monitor
+  monitor_kwargs: dict(info_keywords=('episode_cost',))
+SDDC-Factory-N128-v1:
+  policy: MlpPolicy
+  n_envs: 2
+  n_timesteps: 200000
+  n_steps: 1024
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 0.001
+  gamma: 0.8
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: dict(net_arch=[64, 64])
+  env_wrapper: baselines.config.zoo.episode_cost_monitor
+  monitor_kwargs: dict(info_keywords=('episode_cost',))
+SDDC-Factory-N256-v1:
+  policy: MlpPolicy
+  n_envs: 2
+  n_timesteps: 200000
+  n_steps: 1024
+  batch_size: 256
+  n_epochs: 10
+  learning_rate: 0.001
+  gamma: 0.8
+  gae_lambda: 0.95
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: dict(net_arch=[64, 64])
+  env_wrapper: baselines.config.zoo.episode_cost_monitor
+  monitor_kwargs: dict(info_keywords=('episode_cost',))

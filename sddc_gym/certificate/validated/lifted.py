@@ -325,7 +325,9 @@ def _s_matrix(Q: np.ndarray, c: float, sel: slice) -> np.ndarray:
 _SEL = {"delivered": slice(8, 12), "lost": slice(12, 16)}
 
 
-def solve_lmi(cells: list[CellData], L2nd: float, T: float, kappa: float, decay: float, margin: float = 1e-7) -> LmiSolution | None:
+def solve_lmi(
+    cells: list[CellData], L2nd: float, T: float, kappa: float, decay: float, margin: float = 1e-7, P_fixed: np.ndarray | None = None
+) -> LmiSolution | None:
     """Solve the lifted LMI in floating point with ``-L >= margin I`` (``None`` if infeasible).
 
     :param cells: the phase cells.
@@ -334,11 +336,17 @@ def solve_lmi(cells: list[CellData], L2nd: float, T: float, kappa: float, decay:
     :param kappa: the outage bound.
     :param decay: the decay rate.
     :param margin: the definiteness margin kept for the check.
+    :param P_fixed: a Lyapunov matrix to keep (only ``gamma`` and the multipliers are solved for), or ``None``.
     """
     gains, grons = _gains(cells, L2nd, T)
-    P = cp.Variable((8, 8), symmetric=True)
+    cons: list[Any] = []
+    P: Any
+    if P_fixed is None:
+        P = cp.Variable((8, 8), symmetric=True)
+        cons += [P - np.outer(e, e) >> 0 for e in np.eye(8)[:4]]
+    else:
+        P = np.asarray(P_fixed, dtype=float)
     gamma = cp.Variable(nonneg=True)
-    cons = [P - np.outer(e, e) >> 0 for e in np.eye(8)[:4]]
     Pbig = cp.bmat([[P, np.zeros((8, NZ - 8))], [np.zeros((NZ - 8, 8)), np.zeros((NZ - 8, NZ - 8))]])
     Wbig = np.zeros((NZ, NZ))
     Wbig[16:, 16:] = np.eye(2)
@@ -357,9 +365,10 @@ def solve_lmi(cells: list[CellData], L2nd: float, T: float, kappa: float, decay:
         prob.solve(solver="CLARABEL")
     except cp.SolverError:
         return None
-    if prob.status not in ("optimal", "optimal_inaccurate") or P.value is None:
+    Pv = P if P_fixed is not None else P.value
+    if prob.status not in ("optimal", "optimal_inaccurate") or Pv is None:
         return None
-    Pv = 0.5 * (P.value + P.value.T)
+    Pv = 0.5 * (Pv + Pv.T)
     return LmiSolution(
         P=Pv,
         gamma=float(gamma.value or 0.0) * (1.0 + 1e-9) + 1e-12,
