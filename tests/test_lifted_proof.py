@@ -237,3 +237,13 @@ def test_bad_kappa_and_search_arguments_are_one_line(capsys: pytest.CaptureFixtu
         lifted.main([*argv, "--out", "unused.json"])
     assert exc.value.code == 2
     assert message in capsys.readouterr().err.strip().splitlines()[-1]
+
+
+def test_a_range_without_a_three_digit_interval_is_refused_in_one_line():
+    from sddc_gym.certificate.lifted import largest_T_for, significant_grid
+
+    assert significant_grid(0.012341, 0.012349) == []
+    with pytest.raises(ValueError, match=r"^T range: \(0.012341, 0.012349\) holds no number with 3 significant digits"):
+        largest_T_for(0.3, 6.0, 0.5, 0.125, (0.012341, 0.012349))
+    with pytest.raises(ValueError, match=r"^digits: must be an integer >= 1"):
+        significant_grid(0.01, 0.02, digits=0)

@@ -4,6 +4,11 @@ The mathematics, every number checked in ``arb``, is :mod:`sddc_gym.certificate.
 this module bisects the certified threshold ``kappa*`` at each ``T`` and records what the proof used:
 
     python -m sddc_gym.certificate.lifted --T 0.01 --region 0.5 --out sddc_gym/data/lifted_proof_T0.01_r0.5.json
+
+or proves given outage bounds, each at the largest 3-significant-digit ``T`` of a range that certifies it (the
+factory ladder v1's record, docs/factory.md, section 2.1):
+
+    python -m sddc_gym.certificate.lifted --region 0.5 --kappa 0.1752 0.6777 --search-T 0.003 0.03 --out rungs.json
 """
 
 from __future__ import annotations
@@ -136,6 +141,8 @@ def significant_grid(lo: float, hi: float, digits: int = 3) -> list[float]:
     """
     if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
         raise ValueError(f"T range: must satisfy 0 < lo <= hi, got ({lo}, {hi})")
+    if isinstance(digits, bool) or not isinstance(digits, int) or digits < 1:
+        raise ValueError(f"digits: must be an integer >= 1, got {digits!r}")
     out: set[float] = set()
     for e in range(math.floor(math.log10(lo)), math.floor(math.log10(hi)) + 1):
         for m in range(10 ** (digits - 1), 10**digits):
@@ -177,13 +184,17 @@ def largest_T_for(
     :param rates: the decay grid's rates (1/s).
     """
     grid = significant_grid(*T_range, digits=digits)
-    ok = lambda T: _certifies(T, kappa, L2nd, region, level, cells, rates)  # noqa: E731
+    if not grid:
+        raise ValueError(f"T range: {T_range} holds no number with {digits} significant digits")
+
+    def ok(T: float) -> bool:
+        return _certifies(T, kappa, L2nd, region, level, cells, rates)
+
     if not ok(grid[0]):
         return None
-    lo, hi = 0, len(grid)  # grid[lo] certifies; grid[hi:] is not known to
     if ok(grid[-1]):
         return grid[-1]
-    hi = len(grid) - 1  # grid[hi] does not certify
+    lo, hi = 0, len(grid) - 1  # grid[lo] certifies, grid[hi] does not
     while hi - lo > 1:
         mid = (lo + hi) // 2
         lo, hi = (mid, hi) if ok(grid[mid]) else (lo, mid)
@@ -194,7 +205,7 @@ COMMAND = "python -m sddc_gym.certificate.lifted"
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Prove the second-order gain, then ``kappa*`` at each ``T``; write the proof record (JSON)."""
+    """Prove the second-order gain, then ``kappa*`` at each ``T`` (or each ``--kappa``); write the proof record (JSON)."""
     import argparse
     import json
     import time
