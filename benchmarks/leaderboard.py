@@ -96,17 +96,24 @@ def fail(message: str) -> None:
 def instance_kwargs(env_id: str) -> dict[str, Any]:
     """The :class:`~baselines.jobs.training.RunSpec` fields that select the instance of ``env_id``.
 
-    :param env_id: ``SDDC-ArmForklift-v0``, ``SDDC-ArmForklift-Paper-v0`` or ``SDDC-Factory-N<n>-v0``.
+    :param env_id: ``SDDC-ArmForklift-v0``, ``SDDC-ArmForklift-Paper-v0`` or ``SDDC-Factory-N<n>-v<version>`` (the
+        lifted ladder ``-v1`` too, docs/factory.md, section 2.1).
     :raises ValueError: another id (one line).
     """
+    from sddc_gym.factory.rungs import VERSIONS
+
     if env_id == PAPER_ID:
         return {}
     if env_id == "SDDC-ArmForklift-Paper-v0":
         return {"profile": "paper"}
-    rungs = {f"SDDC-Factory-N{n}-v0": n for n in RUNGS}
+    rungs = {f"SDDC-Factory-N{n}-v{v}": (n, v) for n in RUNGS for v in VERSIONS}
     if env_id in rungs:
-        return {"rung": rungs[env_id]}
-    raise ValueError(f"--instances: {env_id!r} is not a registered id of this package ({', '.join(INSTANCES)}, SDDC-ArmForklift-Paper-v0)")
+        n, v = rungs[env_id]
+        return {"rung": n, "ladder": v} if v else {"rung": n}
+    raise ValueError(
+        f"--instances: {env_id!r} is not an instance of the leaderboard ({', '.join(INSTANCES)}, their -v1 rungs, "
+        "SDDC-ArmForklift-Paper-v0)"
+    )
 
 
 def instance_of(env_id: str) -> Any:
@@ -482,11 +489,13 @@ def coverage(cells: list[dict[str, Any]]) -> tuple[int, int]:
     """
     from baselines.learners.registry import ALGOS, learner
     from sddc_gym.certificate import DEFAULT_PROFILE, get_profile
-    from sddc_gym.factory import instance as factory
+    from sddc_gym.factory.rungs import LADDER_PROFILES
+
+    def profile_of(kwargs: dict[str, Any]) -> str:
+        return LADDER_PROFILES[kwargs.get("ladder", 0)] if "rung" in kwargs else kwargs.get("profile", DEFAULT_PROFILE)
 
     # each instance's norm from its profile (instance_kwargs), without building the rungs (seconds for 32 and 64)
-    norms = {i: get_profile(instance_kwargs(i).get("profile", factory.PROFILE if "rung" in instance_kwargs(i) else DEFAULT_PROFILE)).norm
-             for i in INSTANCES}  # fmt: skip
+    norms = {i: get_profile(profile_of(instance_kwargs(i))).norm for i in INSTANCES}
     grid = {(a, i, k) for a in ALGOS for i in INSTANCES for k in range(5) if learner(a).norms is None or norms[i] in learner(a).norms}
     done = {(c["learner"], c["instance"], c["seed"]) for c in cells if c.get("status") == "ok"}
     return len(grid & done), len(grid)

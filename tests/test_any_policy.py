@@ -290,16 +290,19 @@ def test_force_scores_a_policy_on_another_env(user_files: dict[str, Path]) -> No
     assert spec.trained_env == "SDDC-ArmForklift-v0" and spec.algo == "A2C" and obs_mode == "forklift"
 
 
-def test_a_factory_env_id_is_its_rung_instance(user_files: dict[str, Path]) -> None:
-    """Fast: the policy task on SDDC-Factory-N2-v0 (2 episodes of its 1178 steps) scores on the rung's instance."""
+@pytest.mark.parametrize("version", [0, 1])
+def test_a_factory_env_id_is_its_rung_instance(user_files: dict[str, Path], version: int) -> None:
+    """Fast: the policy task on SDDC-Factory-N2-v0 and -v1 (2 episodes of 1179 or 468 steps) scores on that
+    ladder's instance (v1's T is not v0's)."""
     from baselines.scoring.adapters import PolicyJob, score_policy_job
     from baselines.scoring.envs import env_instance, resolve_env
     from baselines.scoring.outside import PolicySpec
     from sddc_gym.factory.rungs import rung_instance
 
-    ev = resolve_env("SDDC-Factory-N2-v0", None, None, "default", None)
-    inst = rung_instance(2)
-    assert ev.rung == 2 and ev.profile == inst.profile and env_instance(ev.env_id, None, "default", ev.profile, None) is inst
+    ev = resolve_env(f"SDDC-Factory-N2-v{version}", None, None, "default", None)
+    inst = rung_instance(2, version)
+    assert (ev.rung, ev.version) == (2, version) and ev.profile == inst.profile
+    assert env_instance(ev.env_id, None, "default", ev.profile, None) is inst
     spec = PolicySpec("c", "callable", f"{MODULE}:always_low")
     job = PolicyJob("c", spec, "forklift", ev.env_id, None, "default", ev.profile, None, None, 2, 0, 2)
     with pytest.MonkeyPatch.context() as mp:

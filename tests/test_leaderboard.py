@@ -237,7 +237,21 @@ def test_instances_and_families(lb) -> None:
     cfg = resolve_config(RunSpec(algo="ppo", seed=0, out=".", rung=2))
     assert cfg["rung"] == 2 and cfg["T"] == pytest.approx(float(rung_instance(2).T))
     assert "rung" not in resolve_config(RunSpec(algo="ppo", seed=0, out="."))  # paper runs' config.yaml unchanged
+    assert "ladder" not in cfg  # nor a v0 rung's
     assert LEARNERS["ppo-certificate-mf"].family == "model-free certified" and LEARNERS["ppo"].family is None
+
+
+def test_the_lifted_ladder_ids_are_instances_of_the_leaderboard(lb) -> None:
+    from baselines.jobs.training import RunSpec, resolve_config
+    from sddc_gym.factory import rung_instance
+
+    assert lb.instance_kwargs("SDDC-Factory-N16-v1") == {"rung": 16, "ladder": 1}
+    assert lb.instance_kwargs("SDDC-Factory-N16-v0") == {"rung": 16}
+    assert lb.instance_of("SDDC-Factory-N2-v1") is rung_instance(2, 1) is not rung_instance(2)
+    cfg = resolve_config(RunSpec(algo="ppo", seed=0, out=".", rung=2, ladder=1))
+    assert (cfg["rung"], cfg["ladder"], cfg["T"], cfg["profile"]) == (2, 1, float(rung_instance(2, 1).T), "proven")
+    with pytest.raises(ValueError, match=r"^--instances: 'SDDC-Factory-N3-v1' is not an instance of the leaderboard"):
+        lb.instance_kwargs("SDDC-Factory-N3-v1")
 
 
 @pytest.mark.slow

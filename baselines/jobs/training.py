@@ -98,6 +98,7 @@ class RunSpec:
         format, a checkpoint without a resume point); such files can run code.
     :param rung: train on the shipped instance of this factory rung (:func:`sddc_gym.factory.rung_instance`) instead
         of the paper instance; ``T``, ``constants``, ``profile`` and ``norm`` are then the rung's own and ignored.
+    :param ladder: the factory ladder version of ``rung`` (:data:`sddc_gym.factory.rungs.VERSIONS`; 0: ``-v0``).
     """
 
     algo: str
@@ -118,6 +119,7 @@ class RunSpec:
     overwrite: bool = False
     trust_pickles: bool = False
     rung: int | None = None
+    ladder: int = 0
 
     @property
     def run_dir(self) -> Path:
@@ -133,7 +135,7 @@ def spec_instance(spec: RunSpec) -> CodesignInstance:
     if spec.rung is not None:
         from sddc_gym.factory import rung_instance
 
-        return rung_instance(spec.rung)
+        return rung_instance(spec.rung, spec.ladder)
     return make_instance(spec.T, spec.constants, spec.profile, spec.norm)
 
 
@@ -168,6 +170,8 @@ def resolve_config(spec: RunSpec) -> dict[str, Any]:
     )
     if spec.rung is not None:  # recorded only when set: the config of a paper-instance run is unchanged
         cfg["rung"] = int(spec.rung)
+        if spec.ladder:  # likewise: a v0 rung's config is unchanged
+            cfg["ladder"] = int(spec.ladder)
     cfg["config_file"] = str(spec.config_path) if spec.config_path else f"baselines/configs/{spec.algo}.yaml"
     return cfg
 

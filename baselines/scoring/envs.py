@@ -56,11 +56,13 @@ class EvalEnv:
     :param env_id: the registered id.
     :param profile: the certificate profile of its instance.
     :param rung: the factory rung (``None`` for the arm-forklift ids).
+    :param version: the factory ladder version of the rung (0 for the arm-forklift ids).
     """
 
     env_id: str
     profile: str
     rung: int | None = None
+    version: int = 0
 
 
 def resolve_env(env_id: str | None, profile: str | None, T: float | None, constants: str, norm: str | None) -> EvalEnv:
@@ -83,23 +85,26 @@ def resolve_env(env_id: str | None, profile: str | None, T: float | None, consta
         ]
         if given:
             raise ValueError(f"{given[0]}: {env_id} is a factory rung whose instance fixes T, norm and constants; drop {given[0]}")
-        inst = rung_instance(int(kwargs["rung"]))
+        inst = rung_instance(int(kwargs["rung"]), int(kwargs.get("version", 0)))
         env_profile = inst.profile or DEFAULT_PROFILE
     else:
         env_profile = str(kwargs.get("profile", DEFAULT_PROFILE))
     if profile is not None and profile != env_profile:
         raise ValueError(f"--profile: {env_id} is registered with profile {env_profile}, got --profile {profile} (drop one)")
-    return EvalEnv(env_id, env_profile, int(kwargs["rung"]) if "rung" in kwargs else None)
+    if "rung" not in kwargs:
+        return EvalEnv(env_id, env_profile)
+    return EvalEnv(env_id, env_profile, int(kwargs["rung"]), int(kwargs.get("version", 0)))
 
 
-def rung_instance(n: int) -> CodesignInstance:
-    """The shipped instance of factory rung ``n``.
+def rung_instance(n: int, version: int = 0) -> CodesignInstance:
+    """The shipped instance of factory rung ``n`` of ladder ``version``.
 
     :param n: the rung.
+    :param version: the ladder version (the id's ``version`` kwarg).
     """
     from sddc_gym.factory.rungs import rung_instance as load
 
-    return load(n)
+    return load(n, version)
 
 
 def env_instance(env_id: str | None, T: float | None, constants: str, profile: str, norm: str | None) -> CodesignInstance:
@@ -116,5 +121,5 @@ def env_instance(env_id: str | None, T: float | None, constants: str, profile: s
     if env_id is not None:
         kwargs = _registry_kwargs(env_id)
         if "rung" in kwargs:
-            return rung_instance(int(kwargs["rung"]))
+            return rung_instance(int(kwargs["rung"]), int(kwargs.get("version", 0)))
     return make_instance(T, constants, profile, norm)

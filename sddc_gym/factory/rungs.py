@@ -25,7 +25,7 @@ written by ``python -m sddc_gym.factory generate``); :func:`rung_instance` reads
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 from importlib import resources
 from pathlib import Path
 
@@ -103,7 +103,6 @@ def rung_path(n: int, version: int = 0) -> Path:
     return Path(str(folder.joinpath(f"N{n}.json")))
 
 
-@lru_cache(maxsize=None, typed=True)
 def rung_instance(n: int, version: int = 0) -> CodesignInstance:
     """The shipped instance of rung ``n`` (read from :func:`rung_path` once; the instance is immutable).
 
@@ -111,6 +110,11 @@ def rung_instance(n: int, version: int = 0) -> CodesignInstance:
     :param version: one of :data:`VERSIONS`.
     :raises ValueError: ``n`` is not a rung, ``version`` not a version, or the file is missing or invalid (one line).
     """
+    return _read_rung(_check_rung(n), _check_version(version))  # checked first: one cache entry per rung and version
+
+
+@cache
+def _read_rung(n: int, version: int) -> CodesignInstance:
     return CodesignInstance.from_json(rung_path(n, version))
 
 
