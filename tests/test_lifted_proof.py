@@ -228,6 +228,7 @@ def test_largest_T_search_returns_the_last_certified_grid_point(monkeypatch: pyt
         (["--search-T", "0.01", "0.02"], "--search-T: needs --kappa and replaces --T"),
         (["--kappa", "0.3", "--T", "0.01", "--search-T", "0.01", "0.02"], "--search-T: needs --kappa and replaces --T"),
         (["--kappa", "0.3", "--search-T", "0.02", "0.01"], "--search-T: must satisfy 0 < LO <= HI"),
+        (["--kappa", "0.3", "--search-T", "0.012341", "0.012349"], "--search-T: [0.012341, 0.012349] holds no interval"),
     ],
 )
 def test_bad_kappa_and_search_arguments_are_one_line(capsys: pytest.CaptureFixture[str], argv, message):

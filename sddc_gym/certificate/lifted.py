@@ -257,6 +257,8 @@ def main(argv: list[str] | None = None) -> int:
         lo, hi = args.search_T
         if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
             p.error(f"--search-T: must satisfy 0 < LO <= HI, got {args.search_T}")
+        if not significant_grid(lo, hi):  # refused here, not after minutes of the gain proof
+            p.error(f"--search-T: [{lo:g}, {hi:g}] holds no interval with 3 significant digits")
     Ts = args.T if args.T is not None else [0.02]
     rates = tuple(args.decay_rates)
     given = sys.argv[1:] if argv is None else argv
