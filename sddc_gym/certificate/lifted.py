@@ -204,6 +204,22 @@ def largest_T_for(
 COMMAND = "python -m sddc_gym.certificate.lifted"
 
 
+def _check_args(p: Any, args: Any) -> None:
+    """Refuse bad options in one line (``p.error``), before the gain proof's minutes."""
+    if not all(math.isfinite(r) and r > 0 for r in args.decay_rates):
+        p.error(f"--decay-rates: every rate must be a finite number > 0 (1/s), got {args.decay_rates}")
+    if args.kappa is not None and not all(math.isfinite(k) and 0 <= k <= 1 for k in args.kappa):
+        p.error(f"--kappa: every outage bound must be a number in [0, 1], got {args.kappa}")
+    if args.search_T is not None:
+        if args.kappa is None or args.T is not None:
+            p.error("--search-T: needs --kappa and replaces --T (give one of --T and --search-T)")
+        lo, hi = args.search_T
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+            p.error(f"--search-T: must satisfy 0 < LO <= HI, got {args.search_T}")
+        if not significant_grid(lo, hi):  # refused here, not after minutes of the gain proof
+            p.error(f"--search-T: [{lo:g}, {hi:g}] holds no interval with 3 significant digits")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Prove the second-order gain, then ``kappa*`` at each ``T`` (or each ``--kappa``); write the proof record (JSON)."""
     import argparse
@@ -247,18 +263,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--out", type=Path, default=Path("sddc_gym/data/lifted_proof.json"))
     args = p.parse_args(argv)
-    if not all(math.isfinite(r) and r > 0 for r in args.decay_rates):
-        p.error(f"--decay-rates: every rate must be a finite number > 0 (1/s), got {args.decay_rates}")
-    if args.kappa is not None and not all(math.isfinite(k) and 0 <= k <= 1 for k in args.kappa):
-        p.error(f"--kappa: every outage bound must be a number in [0, 1], got {args.kappa}")
-    if args.search_T is not None:
-        if args.kappa is None or args.T is not None:
-            p.error("--search-T: needs --kappa and replaces --T (give one of --T and --search-T)")
-        lo, hi = args.search_T
-        if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
-            p.error(f"--search-T: must satisfy 0 < LO <= HI, got {args.search_T}")
-        if not significant_grid(lo, hi):  # refused here, not after minutes of the gain proof
-            p.error(f"--search-T: [{lo:g}, {hi:g}] holds no interval with 3 significant digits")
+    _check_args(p, args)
     Ts = args.T if args.T is not None else [0.02]
     rates = tuple(args.decay_rates)
     given = sys.argv[1:] if argv is None else argv
