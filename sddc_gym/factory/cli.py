@@ -23,7 +23,7 @@ from typing import Any
 from ..files import atomic_write_text, ensure_folder
 from .floor import FactoryFloor
 from .instance import calibrate, factory_instance
-from .rungs import LADDER_PROFILES, RUNGS, VERSIONS, rung_floor, rung_path
+from .rungs import LADDER_PROFILES, RUNGS, VERSIONS, rung_file, rung_floor, rung_path
 
 
 def instance_document(floor: FactoryFloor, version: int = 0) -> dict[str, Any]:
@@ -53,10 +53,7 @@ def dump_document(doc: dict[str, Any]) -> str:
 def _generate(out: Path | None, check: bool, versions: Sequence[int] = VERSIONS) -> int:
     stale = []
     for v, n in ((v, n) for v in versions for n in RUNGS):
-        if out is None:
-            path = rung_path(n, v)
-        else:
-            path = (out / f"v{v}" if v else out) / f"N{n}.json"
+        path = rung_path(n, v) if out is None else out / rung_file(n, v)
         text = dump_document(instance_document(rung_floor(n), v))
         if check:
             if not path.is_file() or path.read_text() != text:

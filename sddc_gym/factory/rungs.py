@@ -89,18 +89,25 @@ def rung_floor(n: int) -> FactoryFloor:
     return FactoryFloor(name=f"factory-N{n}", width=WIDTH, height=HEIGHT, routes=_ROUTES[n], ap=AP, arm=ARM)
 
 
+def rung_file(n: int, version: int = 0) -> str:
+    """The file of rung ``n`` inside the ladder's folder: ``N{n}.json`` (v0) or ``v{version}/N{n}.json``.
+
+    :param n: one of :data:`RUNGS`.
+    :param version: one of :data:`VERSIONS`.
+    :raises ValueError: ``n`` is not a rung, or ``version`` not a version.
+    """
+    n, version = _check_rung(n), _check_version(version)
+    return f"v{version}/N{n}.json" if version else f"N{n}.json"
+
+
 def rung_path(n: int, version: int = 0) -> Path:
-    """Path of the shipped instance JSON of rung ``n`` (``sddc_gym/data/factory/[v{version}/]N{n}.json``).
+    """Path of the shipped instance JSON of rung ``n`` (``sddc_gym/data/factory/`` + :func:`rung_file`).
 
     :param n: one of :data:`RUNGS`.
     :param version: one of :data:`VERSIONS` (0: the folder itself).
     :raises ValueError: ``n`` is not a rung, or ``version`` not a version.
     """
-    n, version = _check_rung(n), _check_version(version)
-    folder = resources.files("sddc_gym.data").joinpath("factory")
-    if version:
-        folder = folder.joinpath(f"v{version}")
-    return Path(str(folder.joinpath(f"N{n}.json")))
+    return Path(str(resources.files("sddc_gym.data").joinpath("factory"))) / rung_file(n, version)
 
 
 def rung_instance(n: int, version: int = 0) -> CodesignInstance:
