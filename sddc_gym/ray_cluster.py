@@ -42,6 +42,7 @@ __all__ = [
     "start_ray",
     "stop_ray",
     "stop_ray_in",
+    "worker_environ",
 ]
 
 
@@ -143,8 +144,9 @@ def probe_address(address: str, timeout: float = CONNECT_TIMEOUT, handshake: boo
 
 
 @contextlib.contextmanager
-def _worker_environ() -> Iterator[None]:
-    """:data:`WORKER_ENV` in this process's environment while a local Ray starts, then the caller's values back.
+def worker_environ() -> Iterator[None]:
+    """:data:`WORKER_ENV` in this process's environment while a local Ray (or a process pool) starts, then the caller's
+    values back.
 
     A local Ray's raylet is this process's child and its workers inherit the raylet's environment, so the workers
     get :data:`WORKER_ENV` without a ``runtime_env``; with one, Ray starts a fresh worker for it instead of taking
@@ -195,7 +197,7 @@ def start_ray(workers: int, address: str | None) -> bool:
 
             atexit.register(stop_ray)  # a caller that never shuts Ray down still leaves no session folder
         _temp_dirs.append(temp_dir)
-        with _worker_environ():
+        with worker_environ():
             ray.init(**local_ray_kwargs(workers, temp_dir))
     else:
         ray.init(address=address, log_to_driver=False, runtime_env={"env_vars": dict(WORKER_ENV)}, logging_level=logging.ERROR)

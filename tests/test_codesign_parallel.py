@@ -1,5 +1,6 @@
 """The oracle's parallel branch and bound (sddc_gym.codesign.parallel): rounds of nodes give the certified optimum
-of the sequential driver, the Ray pool gives the in-process pool's search node for node, bad options are one line."""
+of the sequential driver, the process and Ray pools give the in-process pool's search node for node, bad options
+are one line (the process pool's own faults: tests/test_codesign_pools.py)."""
 
 from __future__ import annotations
 
@@ -46,7 +47,7 @@ def test_serial_pool_refuses_a_bad_size_in_one_line(kwargs: dict, field: str) ->
 
 
 def _serial(monkeypatch: pytest.MonkeyPatch, batch: int) -> None:
-    """``workers >= 2`` runs on the in-process pool instead of Ray (OBBT split in ``workers`` chunks, as on Ray)."""
+    """``workers >= 2`` runs on the in-process pool (OBBT split in ``workers`` chunks, as on the remote pools)."""
     monkeypatch.setattr(mc, "make_pool", lambda workers, address: SerialPool(None, batch, chunks=workers))
 
 
@@ -162,22 +163,31 @@ def test_cli_refuses_workers_for_other_methods(inst_file) -> None:
     assert r.returncode == 2 and "--workers" in r.stderr and "Traceback" not in r.stderr
 
 
-@pytest.mark.slow
-def test_ray_pool_is_the_serial_pool_node_for_node(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Two workers (this process and a Ray actor) run the rounds of the in-process pool (``2 PER_WORKER`` nodes a round)
-    and share the start pair's restarts: the same nodes and pair."""
+def _ray_pool(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``workers >= 2`` on a local Ray (:class:`RayPool`, what ``address`` gives on a cluster) instead of processes."""
     pytest.importorskip("ray")
+    from sddc_gym.codesign.pools import RayPool
+
+    monkeypatch.setattr(mc, "make_pool", lambda workers, address: RayPool(workers, None, per_worker=PER_WORKER))
+
+
+@pytest.mark.parametrize("pool", ["process", pytest.param("ray", marks=pytest.mark.slow)])
+def test_remote_pools_are_the_serial_pool_node_for_node(monkeypatch: pytest.MonkeyPatch, pool: str) -> None:
+    """Two workers (this process and a spawned process, or a Ray actor) run the rounds of the in-process pool
+    (``2 PER_WORKER`` nodes a round) and share the start pair's restarts: the same nodes and pair."""
     inst = random_instance(6, 3, 3, 0, tightness=0.5, norm="next_state")
-    ray_res = solve(inst, method="mccormick", rel_gap=1e-4, time_limit=300, workers=2, restarts=5)
+    if pool == "ray":
+        _ray_pool(monkeypatch)
+    remote = solve(inst, method="mccormick", rel_gap=1e-4, time_limit=300, workers=2, restarts=5)
     _serial(monkeypatch, 2 * PER_WORKER)
     serial = solve(inst, method="mccormick", rel_gap=1e-4, time_limit=300, workers=2, restarts=5)
-    assert ray_res.status == serial.status == "optimal"
-    assert ray_res.nodes == serial.nodes and ray_res.cost == serial.cost
-    assert ray_res.info["restarts"] == serial.info["restarts"] == 5
-    assert ray_res.info["cost_before_restarts"] == serial.info["cost_before_restarts"] >= ray_res.cost
+    assert remote.status == serial.status == "optimal"
+    assert remote.nodes == serial.nodes and remote.cost == serial.cost
+    assert remote.info["restarts"] == serial.info["restarts"] == 5
+    assert remote.info["cost_before_restarts"] == serial.info["cost_before_restarts"] >= remote.cost
     # the LPs run in other processes (fresh HiGHS instances): the bound may differ in its last bits
-    assert ray_res.lower_bound == pytest.approx(serial.lower_bound, rel=1e-12)
-    assert np.array_equal(ray_res.forklift_policy, serial.forklift_policy) and np.array_equal(ray_res.power_policy, serial.power_policy)
+    assert remote.lower_bound == pytest.approx(serial.lower_bound, rel=1e-12)
+    assert np.array_equal(remote.forklift_policy, serial.forklift_policy) and np.array_equal(remote.power_policy, serial.power_policy)
 
 
 def _rung_model(n: int) -> tuple[mc.McCormickModel, object, float]:

@@ -13,15 +13,16 @@ user did not ask. Without ``--profile`` the file keeps its meaning. The JSON out
 carries the ``profile`` and ``norm`` actually used.
 Exit codes of ``solve``: 0 a certified pair was found (``optimal``, or ``limit`` with the gap open:
 ``stop_reason`` says why), 3 infeasible (no certified pair exists), 4 stopped at a limit without a
-feasible pair, 2 bad input (and an unwritable stdout; one line on stderr). ``separation`` and
+feasible pair, 2 bad input (and an unwritable stdout; one line on stderr), 1 a worker of ``--workers`` ended
+during the solve (one line; the last checkpoint is kept). ``separation`` and
 ``evaluate`` exit 0 or 2.
 
 Without ``--json``, ``--no-progress`` or ``--progress`` (the tqdm bar), ``solve`` prints a progress line on
 stderr at most every :data:`PROGRESS_EVERY` seconds of B&B (nodes, open nodes, incumbent, bound, gap,
 elapsed). ``--checkpoint FILE`` saves the node queue every ``--checkpoint-every`` seconds and at the end;
 ``--resume FILE`` continues from it (docs/oracle.md, "Budget, progress and resuming"). ``--workers K`` (K >= 2)
-expands open nodes on K workers, this process and K - 1 Ray actors (a local Ray, or the cluster at ``--address``;
-McCormick only, :mod:`sddc_gym.codesign.parallel`).
+expands open nodes on K workers: this process and K - 1 spawned processes of this machine, or K - 1 actors of the
+Ray cluster at ``--address`` (McCormick only, :mod:`sddc_gym.codesign.parallel`).
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ from ..cli_support import checked
 from ..files import read_json
 from ..model import CodesignInstance
 from .checkpoint import Checkpoint, ProgressPrinter, load_checkpoint
+from .pools import WorkerLost
 from .separation import separation
 from .solver import SOLVE_METHODS, CodesignResult, solve
 
@@ -88,9 +90,11 @@ def _parser() -> argparse.ArgumentParser:
         "--workers",
         type=_positive_int,
         default=1,
-        help="B&B workers: this process and K - 1 Ray actors (McCormick; default 1: sequential, no Ray)",
+        help="B&B workers: this process and K - 1 processes, or Ray actors with --address (McCormick; default 1: sequential)",
     )
-    s.add_argument("--address", default=None, help="the Ray cluster of --workers (default: a local Ray; an opt-in to the network)")
+    s.add_argument(
+        "--address", default=None, help="the Ray cluster of --workers (default: processes of this machine; an opt-in to the network)"
+    )
     e = sub.add_parser("separation", help="separation designs (worst case and sequential)")
     e.add_argument("instance", type=Path)
     e.add_argument("--json", action="store_true")
@@ -335,10 +339,10 @@ def _run(args: argparse.Namespace) -> int:
                 print(json.dumps(_clean({**out, **used})))
             else:
                 _table(f"policy evaluation (norm {inst.norm}, T = {inst.T:g})", list(out.items()))
-    except ValueError as exc:
+    except (ValueError, WorkerLost) as exc:  # one line: bad input (exit 2), or a worker of --workers lost (exit 1)
         msg = " ".join(str(exc).split())
         sys.stderr.write(f"error: {msg}\n")
-        return 2
+        return 1 if isinstance(exc, WorkerLost) else 2
     if args.command == "solve":
         return solve_exit_code(res.status, res.cost)
     return 0

@@ -228,7 +228,7 @@ def restart_from_perturbations(
     """Multi-start local search: :func:`restart` ``0 .. restarts - 1`` from ``cand``; the cheapest certified pair.
 
     The restarts are independent of each other (each perturbs ``cand``, with its own seed), so ``run`` may spread
-    them over workers (:meth:`.parallel.RayPool.restarts`) and the answer is the same for any number of workers:
+    them over workers (:meth:`.pools.ProcessPool.restarts`) and the answer is the same for any number of workers:
     the cheapest, the lowest index among equals.
 
     :param inst: the instance (``next_state`` norm).

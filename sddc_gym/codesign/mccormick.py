@@ -66,7 +66,7 @@ from .mccormick_lp import (
     relaxation_size,
     relaxation_too_large,
 )
-from .parallel import make_pool
+from .pools import make_pool
 from .propagation import propagate as _propagate
 
 __all__ = [
@@ -245,7 +245,7 @@ class McCormickModel:
         :param ub: the incumbent's cost (``inf``: no cutoff).
         :param budget: the solve's budget, a safety stop (phase ``"obbt"``, checked before each LP; the box stays valid).
         :param rounds: passes over the variables (each pass uses the McCormick rows of the tightened box).
-        :param pool: a :class:`.parallel.NodePool`: each pass is split over its workers (:meth:`.parallel.RayPool.tighten`;
+        :param pool: a :class:`.parallel.NodePool`: each pass is split over its workers (:meth:`.pools.ProcessPool.tighten`;
             ``None``: this process runs it).
         """
         rel = self.rel
@@ -556,11 +556,11 @@ def branch_and_bound(
     :param flow_rows: next_state: the flow rows (:func:`.mccormick_lp.build_relaxation`; ``None``: the default).
     :param restarts: restarts of the start pair before OBBT (:func:`.local_search.restart_from_perturbations`, spread over
         the workers; ``None``: :func:`.local_search.default_restarts`).
-    :param workers: B&B workers (``1``: the sequential driver; ``>= 2``: rounds of nodes on Ray actors, :mod:`.parallel`).
-    :param address: the Ray cluster of the workers (``None``: a local Ray).
+    :param workers: B&B workers (``1``: the sequential driver; ``>= 2``: rounds of nodes on this process and spawned processes or Ray actors, :mod:`.parallel`).
+    :param address: the Ray cluster of the workers (``None``: processes of this machine).
     """
     inst, incumbent, budget = job.instance, job.start, job.budget
-    pool = make_pool(workers, address)  # Ray and its actors start now, beside the presolve below
+    pool = make_pool(workers, address)  # the workers start now, beside the presolve below
     info: dict[str, Any] = {}
     try:
         d_bounds = occupation_bounds(inst, budget)
