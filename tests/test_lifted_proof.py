@@ -229,9 +229,19 @@ def test_largest_T_search_returns_the_last_certified_grid_point(monkeypatch: pyt
         (["--kappa", "0.3", "--T", "0.01", "--search-T", "0.01", "0.02"], "--search-T: needs --kappa and replaces --T"),
         (["--kappa", "0.3", "--search-T", "0.02", "0.01"], "--search-T: must satisfy 0 < LO <= HI"),
         (["--kappa", "0.3", "--search-T", "0.012341", "0.012349"], "--search-T: [0.012341, 0.012349] holds no interval"),
+        (["--T", "0.01", "-1"], "--T: every interval must be a finite number > 0 (s)"),
+        (["--T", "0"], "--T: every interval must be a finite number > 0 (s)"),
+        (["--T", "nan"], "--T: every interval must be a finite number > 0 (s)"),
+        (["--region", "-1"], "--region: must be a finite number > 0"),
+        (["--level", "0"], "--level: must be a finite number > 0"),
+        (["--level", "inf"], "--level: must be a finite number > 0"),
+        (["--cells", "0"], "--cells: must be an integer >= 1"),
+        (["--boxes", "0"], "--boxes: must be an integer >= 1"),
+        (["--tol", "0"], "--tol: must be a number in (0, 1)"),
+        (["--tol", "1"], "--tol: must be a number in (0, 1)"),
     ],
 )
-def test_bad_kappa_and_search_arguments_are_one_line(capsys: pytest.CaptureFixture[str], argv, message):
+def test_bad_arguments_are_one_line_before_any_proof(capsys: pytest.CaptureFixture[str], argv, message):
     from sddc_gym.certificate import lifted
 
     with pytest.raises(SystemExit) as exc:

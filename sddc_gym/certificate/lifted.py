@@ -206,6 +206,16 @@ COMMAND = "python -m sddc_gym.certificate.lifted"
 
 def _check_args(p: Any, args: Any) -> None:
     """Refuse bad options in one line (``p.error``), before the gain proof's minutes."""
+    if args.T is not None and not all(math.isfinite(T) and T > 0 for T in args.T):
+        p.error(f"--T: every interval must be a finite number > 0 (s), got {args.T}")
+    for name, value in (("--region", args.region), ("--level", args.level)):
+        if not (math.isfinite(value) and value > 0):
+            p.error(f"{name}: must be a finite number > 0, got {value}")
+    for name, count in (("--cells", args.cells), ("--boxes", args.boxes)):
+        if count < 1:
+            p.error(f"{name}: must be an integer >= 1, got {count}")
+    if not (math.isfinite(args.tol) and 0 < args.tol < 1):
+        p.error(f"--tol: must be a number in (0, 1), got {args.tol}")
     if not all(math.isfinite(r) and r > 0 for r in args.decay_rates):
         p.error(f"--decay-rates: every rate must be a finite number > 0 (1/s), got {args.decay_rates}")
     if args.kappa is not None and not all(math.isfinite(k) and 0 <= k <= 1 for k in args.kappa):
