@@ -57,8 +57,10 @@ def test_a_lost_worker_is_one_line() -> None:
         (worker,) = pool._actors.result(timeout=60)
         os.kill(worker.submit(os.getpid).result(timeout=60), signal.SIGKILL)
         with pytest.raises(WorkerLost, match="^workers: a worker ended during the solve") as exc:
-            for _ in range(100):  # the executor notices the death on its next call at the latest
-                pool._result(pool._call(worker, "load", dict))
+            for _ in range(100):  # the executor notices the death on a call (its future fails) or before one (submit fails)
+                sent = pool._on_actors(lambda actors: [pool._call(actors[0], "load", dict)])
+                for answer in pool._result(sent):
+                    pool._result(answer)
                 time.sleep(0.1)
         assert len(str(exc.value).splitlines()) == 1
     finally:

@@ -122,7 +122,10 @@ class _RemotePool:
     _lost: tuple[type[BaseException], ...] = ()
 
     def _result(self, future: Future[Any]) -> Any:
-        """``future``'s answer; a worker gone is one :class:`WorkerLost` line."""
+        """``future``'s answer; a worker gone is one :class:`WorkerLost` line.
+
+        Used on a call's answer and on the start thread's sending (where a broken process pool raises at once).
+        """
         try:
             return future.result()
         except self._lost as exc:
@@ -168,7 +171,7 @@ class _RemotePool:
             ]
         )
         mine = [expand(self.model, node, sol, lb, ub, abs_gap, rel_gap, budget) for node, sol, lb in groups[0]]
-        answers = [mine, *([self._decode(res) for res in self._result(f)] for f in pending.result())]
+        answers = [mine, *([self._decode(res) for res in self._result(f)] for f in self._result(pending))]
         return [answers[i % k][i // k] for i in range(len(tasks))]
 
     def _decode(self, res: Any) -> Expansion | None:
@@ -190,7 +193,7 @@ class _RemotePool:
         )
         a, b = lo.copy(), hi.copy()
         mine = (a, b, self.model.obbt_pass(a, b, chunks[0], cut, work // k, budget))
-        return merge_boxes([mine, *(self._result(f) for f in pending.result())])
+        return merge_boxes([mine, *(self._result(f) for f in self._result(pending))])
 
     def restarts(self, cand: Candidate, indices: Sequence[int], budget: Budget) -> list[Candidate | None]:
         """See :meth:`NodePool.restarts`: this process takes indices from the front, the workers from the back.
@@ -226,8 +229,10 @@ class _RemotePool:
 
         pending = self._on_actors(feed)
         while (i := take(True)) is not None:
+            if pending.done():  # a worker lost: say so now, not after running the rest here
+                self._result(pending)
             found[i] = restart(self.model.inst, cand, i, budget)
-        pending.result()
+        self._result(pending)
         return [found[i] for i in indices]
 
     def close(self) -> None:
