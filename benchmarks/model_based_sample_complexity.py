@@ -12,11 +12,19 @@ chain, then actions, levels, next states and outages from the true instance; no 
 seen once), and the learner's own pessimistic solve (:func:`baselines.learners.model_based.pessimistic_design`,
 its default ``delta``, ``prior``, ``margin`` and oracle time limit) is scored on the true instance. This is the
 limit of the confidence sets alone: what any learner planning on them reaches after ``N`` well-spread steps.
+``--exact theta`` (or ``P``) replaces that part of the sets by the true values, to see which widths cost what.
+
+With ``--counts-of RUN ...`` nothing is trained either: the same pessimistic solve plans on the counts a trained
+``ppo-certificate-mf`` or ``model-based`` run saved at its newest resume point (``RUN`` is a ``train.py`` run
+folder; its instance from its ``config.yaml``), so the learner's own exploration is scored against uniform
+exploration of the same length. Reported beside it: the fewest packets sent at a cell the oracle's power policy
+uses, and the uniform count per cell.
 
 Example: python benchmarks/model_based_sample_complexity.py --instances paper 2 --seeds 0 1 2 \
              --max-steps 100000 --n-steps 1024 --out results/model_based_sample_complexity.json
          python benchmarks/model_based_sample_complexity.py --instances paper 2 4 8 \
              --synthetic-steps 20480 61440 204800 1000000 --out results/pessimism_by_steps.json
+         python benchmarks/model_based_sample_complexity.py --counts-of runs_mf/ppo-certificate-mf/0
 """
 
 from __future__ import annotations
@@ -143,13 +151,34 @@ def uniform_counts(inst: Any, steps: int, rng: Any) -> Any:
     return counts
 
 
-def synthetic_one(name: str, seed: int, steps_grid: list[int], limits: list[float] | None = None) -> list[dict[str, Any]]:
+def exact_part(conf: Any, inst: Any, part: str | None) -> Any:
+    """``conf`` with the outage bound (``"theta"``) or the transition box (``"P"``) replaced by the true values.
+
+    :param conf: the confidence model.
+    :param inst: the true instance.
+    :param part: ``None`` (``conf`` unchanged), ``"theta"`` or ``"P"``.
+    """
+    from dataclasses import replace
+
+    import numpy as np
+
+    if part == "theta":
+        return replace(conf, theta_hi=np.asarray(inst.theta, dtype=float))
+    if part == "P":
+        return replace(conf, P_lo=np.array(inst.mdp.transitions, dtype=float), P_hi=np.array(inst.mdp.transitions, dtype=float))
+    return conf
+
+
+def synthetic_one(
+    name: str, seed: int, steps_grid: list[int], limits: list[float] | None = None, exact: str | None = None
+) -> list[dict[str, Any]]:
     """The learner's pessimistic design from :func:`uniform_counts`, scored on the true instance, per step count.
 
     :param name: ``"paper"`` or a rung size.
     :param seed: seed of the counts.
     :param steps_grid: step counts, each ``>= 1``.
     :param limits: seconds per oracle solve, one row each on the same counts (``None``: the learner's default).
+    :param exact: ``"theta"`` or ``"P"``: that part of the sets is the true value (:func:`exact_part`).
     """
     import numpy as np
 
@@ -166,7 +195,7 @@ def synthetic_one(name: str, seed: int, steps_grid: list[int], limits: list[floa
     rng = np.random.default_rng(seed)
     rows = []
     for steps in steps_grid:
-        conf = confidence_model(uniform_counts(inst, steps, rng), opt.delta, opt.prior, opt.anytime)
+        conf = exact_part(confidence_model(uniform_counts(inst, steps, rng), opt.delta, opt.prior, opt.anytime), inst, exact)
         for limit in limits or [opt.oracle_time_limit]:  # the same counts for every limit
             cpu = time.process_time()
             d = pessimistic_design(conf, inst.threshold, inst.alpha, rhs, opt.margin, limit)
@@ -175,10 +204,55 @@ def synthetic_one(name: str, seed: int, steps_grid: list[int], limits: list[floa
                 dict(
                     instance=name, seed=seed, steps=steps, oracle_time_limit=limit, J_star=j_star, J=j, J_est=d.J_est,
                     regret=(j - j_star) / abs(j_star), kappa=k, kappa_bound=d.kappa_bound, threshold=inst.threshold,
-                    certified=bool(k <= inst.threshold + CERT_TOL), cpu_seconds=time.process_time() - cpu,
+                    certified=bool(k <= inst.threshold + CERT_TOL), cpu_seconds=time.process_time() - cpu, exact=exact,
                 )
             )  # fmt: skip
     return rows
+
+
+def counts_one(run_dir: Path) -> dict[str, Any]:
+    """The pessimistic design planned on a trained run's own counts (newest resume point), scored on the true instance.
+
+    :param run_dir: a ``train.py`` run folder of a learner that keeps counts.
+    :raises ValueError: one line: no config, no resume point, or no counts in it.
+    """
+    import numpy as np
+    import yaml
+
+    from baselines.jobs.resume import load_state, newest_resume_point, pair_paths
+    from baselines.jobs.runs import read_manifest
+    from baselines.jobs.training import RunSpec, spec_instance
+    from baselines.learners.model_based import pessimistic_design
+    from baselines.learners.model_estimate import ModelCounts, confidence_model
+    from baselines.learners.registry import ModelBasedOptions
+    from sddc_gym.certificate import CERT_TOL
+    from sddc_gym.codesign import solve
+
+    if not (run_dir / "config.yaml").is_file():
+        raise ValueError(f"--counts-of: {run_dir} has no config.yaml (not a train.py run folder)")
+    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
+    point = newest_resume_point(run_dir, read_manifest(run_dir))
+    if point is None:
+        raise ValueError(f"--counts-of: {run_dir} has no complete resume point")
+    state = load_state(pair_paths(run_dir, int(point["steps"]))[1])
+    if "counts" not in (state.get("algo") or {}):
+        raise ValueError(f"--counts-of: {run_dir}: its learner ({cfg.get('algo')}) keeps no counts")
+    counts = ModelCounts.from_dict(state["algo"]["counts"])
+    keys = ("T", "constants", "profile", "norm", "rung", "ladder")
+    inst = spec_instance(RunSpec(algo=str(cfg["algo"]), seed=int(cfg["seed"]), out=".", **{k: cfg[k] for k in keys if k in cfg}))
+    opt = ModelBasedOptions()
+    oracle = solve(inst)
+    j_star = float(oracle.cost)
+    rhs = dict(T=inst.T, safety=inst.safety, norm=inst.norm, bound_level=inst.bound_level, r_safe=inst.r_safe)
+    cpu = time.process_time()
+    d = pessimistic_design(confidence_model(counts, opt.delta, opt.prior, opt.anytime), inst.threshold, inst.alpha, rhs, opt.margin)
+    j, k = float(inst.cost(d.forklift_policy, d.power_policy)), float(inst.kappa(d.forklift_policy, d.power_policy))
+    used = np.asarray(oracle.power_policy) > 1e-6
+    return dict(
+        run=str(run_dir), steps=int(counts.tries.sum()), J_star=j_star, J=j, regret=(j - j_star) / abs(j_star), kappa=k,
+        threshold=inst.threshold, certified=bool(k <= inst.threshold + CERT_TOL), fewest_tries_used=int(counts.tries[used].min()),
+        uniform_tries=float(counts.tries.sum() / counts.tries.size), cpu_seconds=time.process_time() - cpu,
+    )  # fmt: skip
 
 
 def save_rows(out: Path | None, rows: list[dict[str, Any]]) -> None:
@@ -204,6 +278,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n-steps", type=int, default=None, help="steps per sub-env between two solves (default: the config's)")
     p.add_argument("--out", type=Path, default=None, help="JSON file (default: none)")
     p.add_argument("--synthetic-steps", type=int, nargs="+", default=None, help="no training: counts of N uniform steps")
+    p.add_argument("--exact", choices=("theta", "P"), default=None, help="with --synthetic-steps: that part of the sets is the true value")
+    p.add_argument("--counts-of", type=Path, nargs="+", default=None, metavar="RUN", help="no training: plan on these runs' own counts")
     p.add_argument(
         "--oracle-time-limit",
         type=float,
@@ -213,8 +289,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = p.parse_args(argv)
 
+    if args.synthetic_steps is not None and args.counts_of is not None:
+        p.error("--synthetic-steps and --counts-of: give one of them")
+    if args.exact is not None and args.synthetic_steps is None:
+        p.error("--exact: only with --synthetic-steps")
     if args.synthetic_steps is not None:
         return synthetic_main(args)
+    if args.counts_of is not None:
+        return counts_main(args)
     rows = []
     for name in args.instances:
         for seed in args.seeds:
@@ -248,7 +330,7 @@ def synthetic_main(args: argparse.Namespace) -> int:
     )
     for name in args.instances:
         for seed in args.seeds:
-            for r in synthetic_one(name, seed, args.synthetic_steps, limits):
+            for r in synthetic_one(name, seed, args.synthetic_steps, limits, args.exact):
                 rows.append(r)
                 cert = f"{'yes' if r['certified'] else 'NO'} ({r['kappa']:.4f} <= {r['threshold']:.4f})"
                 print(
@@ -257,6 +339,29 @@ def synthetic_main(args: argparse.Namespace) -> int:
                     flush=True,
                 )
                 save_rows(args.out, rows)
+    return 0
+
+
+def counts_main(args: argparse.Namespace) -> int:
+    """``--counts-of``: one table row per run folder; the JSON rewritten after each row.
+
+    :param args: the parsed arguments.
+    """
+    rows: list[dict[str, Any]] = []
+    print("| run | steps | regret | certified (true kappa <= threshold) | fewest packets at a cell the oracle uses | uniform per cell |")
+    print("|---|---:|---:|---|---:|---:|")
+    for run_dir in args.counts_of:
+        try:
+            r = counts_one(run_dir)
+        except ValueError as exc:
+            raise SystemExit(str(exc)) from None
+        rows.append(r)
+        cert = f"{'yes' if r['certified'] else 'NO'} ({r['kappa']:.4f} <= {r['threshold']:.4f})"
+        print(
+            f"| {run_dir} | {r['steps']} | {100 * r['regret']:.2f} % | {cert} | {r['fewest_tries_used']} | {r['uniform_tries']:.0f} |",
+            flush=True,
+        )
+        save_rows(args.out, rows)
     return 0
 
 

@@ -62,3 +62,45 @@ def test_bad_time_limits_are_one_line() -> None:
     with pytest.raises(SystemExit) as exc:
         bench.main(["--instances", "paper", "--synthetic-steps", "10", "--oracle-time-limit", "0"])
     assert "--oracle-time-limit" in str(exc.value.code) and len(str(exc.value.code).splitlines()) == 1
+
+
+def test_exact_part_replaces_only_that_part() -> None:
+    from baselines.learners.model_estimate import confidence_model
+
+    inst = paper_instance()
+    conf = confidence_model(bench.uniform_counts(inst, 5_000, np.random.default_rng(1)))
+    th = bench.exact_part(conf, inst, "theta")
+    assert np.array_equal(th.theta_hi, inst.theta) and np.array_equal(th.P_lo, conf.P_lo) and np.array_equal(th.P_hi, conf.P_hi)
+    pp = bench.exact_part(conf, inst, "P")
+    assert np.array_equal(pp.P_lo, inst.mdp.transitions) and np.array_equal(pp.P_hi, inst.mdp.transitions)
+    assert np.array_equal(pp.theta_hi, conf.theta_hi) and bench.exact_part(conf, inst, None) is conf
+
+
+def test_counts_of_plans_on_a_runs_own_counts(tmp_path, capsys) -> None:
+    """A short model-free run: the planner sees exactly the packets the run counted, and its design is scored truly."""
+    from baselines.jobs.training import RunSpec, train_run
+
+    spec = RunSpec(algo="ppo-certificate-mf", seed=0, out=str(tmp_path / "runs"), timesteps=1024, progress=False)
+    done = int(train_run(spec)["timesteps"])  # whole rollouts: 8 envs x 256 steps
+    out = tmp_path / "rows.json"
+    assert bench.main(["--counts-of", str(spec.run_dir), "--out", str(out)]) == 0
+    (row,) = json.loads(out.read_text())
+    assert row["steps"] == done and row["uniform_tries"] == pytest.approx(done / 4)  # paper instance: 2 states x 2 levels
+    assert row["regret"] >= -1e-9 or not row["certified"]  # a certified design cannot beat the oracle
+    assert row["J"] == pytest.approx(row["J_star"] * (1 + row["regret"]))
+    assert str(spec.run_dir) in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--counts-of", "nowhere"], "no config.yaml"),
+        (["--counts-of", "x", "--synthetic-steps", "10"], "give one of them"),
+        (["--exact", "theta"], "only with --synthetic-steps"),
+    ],
+)
+def test_counts_of_bad_input_is_one_line(argv: list[str], needle: str, capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        bench.main(argv)
+    text = str(exc.value.code) if isinstance(exc.value.code, str) else capsys.readouterr().err.strip().splitlines()[-1]
+    assert needle in text

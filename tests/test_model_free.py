@@ -10,7 +10,8 @@ import torch
 
 from baselines.config.envs import make_instance, make_train_env
 from baselines.config.schema import load_config
-from baselines.learners.certified_projection import cheapest_power, estimated_cost
+from baselines.learners.certificate_torch import policy_tables
+from baselines.learners.certified_projection import cheapest_power, estimated_cost, least_kappa_pair, project_policy
 from baselines.learners.model_estimate import (
     ConfidenceModel,
     ModelCounts,
@@ -187,10 +188,120 @@ def test_mf_rejects_bad_settings() -> None:
     inst = make_instance()
     env = make_train_env(inst, 1, "forklift", seed=0)
     cfg = load_config("ppo-certificate-mf")
-    for key, bad in (("cert_delta", 1.5), ("cert_prior", 0.0)):
+    for key, bad in (("cert_delta", 1.5), ("cert_prior", 0.0), ("cert_training", "optimistic")):
         c = cfg.with_learner(**{key: bad})
         with pytest.raises(ValueError, match=key):
             build_learner("ppo-certificate-mf", env, c, inst, "forklift", seed=0)
     with pytest.raises(ValueError, match="norm"):
         build_learner("ppo-certificate-mf", env, cfg, inst.with_norm("aggregated"), "forklift", seed=0)
     env.close()
+
+
+def test_estimate_mode_trains_on_the_plug_in_kappa_and_projects_on_the_sets() -> None:
+    """``cert_training: estimate``: the training term is kappa of the point estimates; the confidence model is unchanged."""
+    inst = make_instance()
+    cfg = load_config("ppo-certificate-mf").with_hyperparams(n_steps=64, batch_size=128, n_epochs=1)
+    env = make_train_env(inst, 2, "forklift", seed=1)
+    model = build_learner("ppo-certificate-mf", env, cfg.with_learner(cert_training="estimate"), inst, "forklift", seed=1)
+    model.learn(total_timesteps=256)
+    env.close()
+    conf = model.confidence()
+    assert np.all(conf.P_lo <= conf.P_hat) and np.any(conf.P_lo < conf.P_hi)  # the sets are still sets
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        pi, u = rng.dirichlet(np.ones(2), size=2), rng.dirichlet(np.ones(2), size=2)
+        plug_in = true_kappa(conf.P_hat, conf.theta_hat, pi, u, "next_state")
+        trained = float(model._kappa_of(torch.as_tensor(pi, dtype=torch.float32), torch.as_tensor(u, dtype=torch.float32)))
+        assert trained == pytest.approx(plug_in, rel=1e-5)
+        assert pessimistic_kappa(conf, pi, u) > plug_in  # what the projection and the bound use
+    assert model.projection is not None and model.projection["kappa_bound"] == pytest.approx(
+        pessimistic_kappa(conf, *policy_tables(model.policy, 2)), rel=1e-6
+    )
+
+
+def test_least_kappa_pair_is_the_least_over_deterministic_pairs() -> None:
+    """Brute force over every deterministic (pi, u); a level with few tries (wide bound) is not picked for being high."""
+    inst = random_instance(3, 2, 3, seed=2, norm="next_state")
+    counts = simulate(inst.P, inst.theta, 3_000, np.random.default_rng(1))
+    counts.tries[:, -1], counts.outage[:, -1] = 3, 0  # the top level barely tried: its upper bound is wide
+    conf = confidence_model(counts)
+    pi, u = least_kappa_pair(conf)
+    assert not np.any(u[:, -1] == 1.0)
+    eye_a, eye_l = np.eye(2), np.eye(3)
+    brute = min(
+        pessimistic_kappa(conf, eye_a[list(acts)], eye_l[list(levels)])
+        for acts in itertools.product(range(2), repeat=3)
+        for levels in itertools.product(range(3), repeat=3)
+    )
+    assert pessimistic_kappa(conf, pi, u) == pytest.approx(brute, abs=1e-15)
+    # bounds non-increasing in the level (the model-based learner's tightened sets): maximum power, as before
+    tight = ConfidenceModel(
+        conf.P_hat,
+        conf.theta_hat,
+        conf.P_lo,
+        conf.P_hi,
+        np.minimum.accumulate(conf.theta_hi, axis=1),
+        conf.initial_hat,
+        conf.cost_hat,
+        0.05,
+    )
+    assert np.all(least_kappa_pair(tight)[1][:, -1] == 1.0)
+
+
+def test_projection_falls_back_to_the_least_kappa_pair_when_nothing_certifies() -> None:
+    """A threshold below every candidate's kappa: the kept pair is the least-kappa pair, written into the network."""
+    inst = make_instance()
+    env = make_train_env(inst, 1, "forklift", seed=0)
+    model = build_learner("ppo-certificate-mf", env, load_config("ppo-certificate-mf"), inst, "forklift", seed=0)
+    env.close()
+    cost = inst.mdp.cost[:, :, None] + inst.weight * inst.channel.power_cost[None, None, :]
+    conf = ConfidenceModel(inst.P, inst.theta, inst.P, inst.P, inst.theta, inst.mdp.initial, cost, 0.0)
+    pi_s, u_s = least_kappa_pair(conf)
+    k_least = pessimistic_kappa(conf, pi_s, u_s)
+    learned = pessimistic_kappa(conf, *policy_tables(model.policy, 2))
+    assert k_least < learned  # the untrained (uniform) policy is worse
+    out = project_policy(model.policy, conf, threshold=0.5 * k_least, alpha=inst.alpha)
+    assert out["chosen"] == "least-kappa"
+    pi_w, u_w = policy_tables(model.policy, 2)
+    np.testing.assert_allclose(pi_w, pi_s, atol=1e-6)
+    np.testing.assert_allclose(u_w, u_s, atol=1e-6)
+    assert out["kappa_bound"] == pytest.approx(k_least, abs=1e-6) and np.isfinite(out["J_est"])
+    # with a threshold the least pair meets, the cheapest certified candidate is kept instead
+    out = project_policy(model.policy, conf, threshold=inst.threshold, alpha=inst.alpha)
+    assert out["chosen"] == "projected" and out["kappa_bound"] <= inst.threshold
+
+
+def test_a_write_that_drifts_above_the_certificate_is_solved_again_lower(monkeypatch) -> None:
+    """The first write lands above the rows (as a rank-deficient head does on big rungs); the retry holds the LP lower."""
+    import baselines.learners.certified_projection as cp
+
+    inst = make_instance()
+    env = make_train_env(inst, 1, "forklift", seed=0)
+    model = build_learner("ppo-certificate-mf", env, load_config("ppo-certificate-mf"), inst, "forklift", seed=0)
+    env.close()
+    cost = inst.mdp.cost[:, :, None] + inst.weight * inst.channel.power_cost[None, None, :]
+    conf = ConfidenceModel(inst.P, inst.theta, inst.P, inst.P, inst.theta, inst.mdp.initial, cost, 0.0)
+    calls: list[np.ndarray] = []
+    exact = cp.write_tables
+
+    def drifting(policy, forklift_policy, power_policy, floor=1e-9):
+        calls.append(power_policy.copy())
+        u = power_policy.copy()
+        if len(calls) == 1:  # less power than asked: kappa above the rows
+            u[:, 0] += 0.01
+            u[:, 1:] -= 0.01 / (u.shape[1] - 1)
+        exact(policy, forklift_policy, np.clip(u, 0.0, 1.0), floor)
+
+    monkeypatch.setattr(cp, "write_tables", drifting)
+    assert pessimistic_kappa(conf, *policy_tables(model.policy, 2)) > inst.threshold  # the untrained pair is not certified
+    out = cp.project_policy(model.policy, conf, inst.threshold, inst.alpha)
+    assert out["chosen"] == "projected" and len(calls) == 2
+    assert out["kappa_bound"] <= inst.threshold
+    assert pessimistic_kappa(conf, *policy_tables(model.policy, 2)) <= inst.threshold  # the tables the network holds
+    assert calls[1][:, -1].sum() > calls[0][:, -1].sum()  # the second LP was held lower: more power
+    # a certified learned pair is kept after one drifting write (no retry: the fallback is already certified)
+    calls.clear()
+    before = policy_tables(model.policy, 2)
+    out = cp.project_policy(model.policy, conf, inst.threshold, inst.alpha)
+    assert len(calls) == 1 and out["chosen"] == "learned"
+    np.testing.assert_allclose(policy_tables(model.policy, 2)[1], before[1], atol=1e-12)

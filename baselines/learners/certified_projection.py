@@ -8,16 +8,22 @@ actions and its power rows some slack or some excess. Power does not move the fo
 fixed forklift policy ``pi`` the cost ``J`` and the ``next_state`` certificate rows are both linear
 in ``u``; the cheapest ``u`` under the certificate is a linear program. The projection:
 
-1. candidates ``pi``: the learned rows and their argmax (deterministic) version;
+1. candidates ``pi``: the learned rows and their argmax (deterministic) version; only if no ``u`` certifies
+   either, the least-``kappa`` forklift policy (:func:`least_kappa_pair`: per state the action whose row is
+   least at the levels of least outage bound), so that an uncertifiable learned ``pi`` still leaves a
+   certified candidate where the model allows one;
 2. per candidate, the LP ``min_u sum_s d_pi(s) sum_{a,l} pi[s,a] u[s,l] c[s,a,l]`` subject to every
    certificate row ``<= threshold - margin``, where a row uses the confidence box of the transitions
    (:mod:`baselines.learners.model_estimate`; a point for a known model) through the LP dual of
    ``max_{lo <= q <= hi, sum q = 1} q . v``: ``min mu + hi . w - lo . z`` over ``w - z + mu = v``,
    ``w, z >= 0`` (no duality gap: the box meets the simplex), so the LP is exact;
 3. keep the cheapest pair by the (estimated) ``J`` among the learned pair and the LP solutions whose
-   certificate holds, and write it into the policy network (obs mode ``forklift`` only) by a
+   certificate holds (if none holds: the least-``kappa`` pair, when its ``kappa`` is below the learned pair's),
+   and write it into the policy network (obs mode ``forklift`` only) by a
    least-squares change of the action head's last layer at the ``N`` one-hot inputs; the written
-   tables are read back and their certificate re-checked (closed form), else the network is restored.
+   tables are read back and their certificate re-checked (closed form); if they drifted above it and the
+   learned pair is not certified either, the LP is solved again with its rows held lower by twice the drift and
+   written again (:data:`WRITE_TRIES` writes in all); a pair still above it restores the network.
 
 ``d_pi`` is the discounted occupation ``(1 - alpha) D0^T (I - alpha P_pi)^-1`` of the point estimates.
 """
@@ -32,7 +38,7 @@ import torch
 from scipy.optimize import linprog
 
 from .certificate_torch import policy_tables
-from .model_estimate import ConfidenceModel, pessimistic_kappa
+from .model_estimate import ConfidenceModel, pessimistic_kappa, pessimistic_rows
 
 
 def occupation(P: np.ndarray, forklift_policy: np.ndarray, initial: np.ndarray, alpha: float) -> np.ndarray:
@@ -139,6 +145,33 @@ def write_tables(policy: Any, forklift_policy: np.ndarray, power_policy: np.ndar
         head.bias.add_(torch.as_tensor(delta[-1], dtype=head.bias.dtype))
 
 
+#: Writes of a projected pair when the learned pair is not certified itself: after a write whose tables drift
+#: above the certificate, the LP is solved again with its rows held lower by twice the drift (the head's
+#: least-squares fit is not exact when the latent features of the ``N`` one-hot inputs are rank-deficient;
+#: measured: up to 3e-4 per probability on rung 64). A certified learned pair is kept after one failed write.
+WRITE_TRIES = 4
+
+
+def least_kappa_pair(conf: ConfidenceModel) -> tuple[np.ndarray, np.ndarray]:
+    """Per state the level of least outage bound, and the action whose (pessimistic) row is then least.
+
+    Every row is non-decreasing in ``v[s'] = sum_l u[s',l] theta_hi[s',l]`` entrywise (all terms non-negative),
+    so the level of least ``theta_hi`` at every state makes every ``v`` entry least at once; with ``u`` fixed,
+    row ``s`` depends on ``pi[s]`` only, so the per-state action makes every row least at once: the pair has
+    the least ``kappa`` of all deterministic pairs. Ties go to the higher level (maximum power for bounds
+    already made non-increasing in the level). Maximum power is not the answer in general: a level the learner
+    rarely tried has a wide bound.
+
+    :param conf: the confidence model (a known model as a point).
+    """
+    n, lv = conf.theta_hi.shape
+    m = conf.P_lo.shape[0]
+    level = lv - 1 - np.argmin(conf.theta_hi[:, ::-1], axis=1)
+    u = np.eye(lv)[level]
+    rows = np.stack([pessimistic_rows(conf, np.eye(m)[np.full(n, a)], u) for a in range(m)], axis=1)
+    return np.eye(m)[np.argmin(rows, axis=1)], u
+
+
 def project_policy(policy: Any, conf: ConfidenceModel, threshold: float, alpha: float, margin: float = 1e-6) -> dict[str, Any]:
     """Steps 1-3 of the module docstring, in place on ``policy`` (obs mode ``forklift``).
 
@@ -147,7 +180,9 @@ def project_policy(policy: Any, conf: ConfidenceModel, threshold: float, alpha: 
     :param threshold: the certificate's right-hand side.
     :param alpha: discount.
     :param margin: LP rows held at ``threshold - margin``.
-    :return: ``{"chosen", "J_est", "kappa_bound"}`` of the pair kept (``"learned"`` or ``"projected"``).
+    :return: ``{"chosen", "J_est", "kappa_bound"}`` of the pair kept: ``"learned"``, ``"projected"`` or, when no
+        candidate meets the certificate, ``"least-kappa"`` (:func:`least_kappa_pair`, if its ``kappa`` is below the
+        learned pair's; ``J_est`` is then that pair's estimate, else ``inf`` for an uncertified learned pair).
     """
     n = conf.theta_hi.shape[0]
     pi_l, u_l = policy_tables(policy, n)
@@ -155,19 +190,36 @@ def project_policy(policy: Any, conf: ConfidenceModel, threshold: float, alpha: 
     k_l = pessimistic_kappa(conf, pi_l, u_l)
     best_j = estimated_cost(conf, pi_l, u_l, alpha) if k_l <= threshold else np.inf
     greedy = np.eye(pi_l.shape[1])[np.argmax(pi_l, axis=1)]
-    for pi in (greedy, pi_l):
+    pi_s, u_s = least_kappa_pair(conf)
+    for pi in (greedy, pi_l, pi_s):
+        if pi is pi_s and np.isfinite(best_j):
+            break  # the least-kappa forklift policy is only the fallback of a learned policy no power can certify
         u = cheapest_power(conf, pi, threshold, alpha, margin)
         if u is not None and pessimistic_kappa(conf, pi, u) <= threshold:
             j = estimated_cost(conf, pi, u, alpha)
             if j < best_j - 1e-9:
                 best, best_j = ("projected", pi, u), j
-    if best[0] == "projected":
+    if not np.isfinite(best_j) and pessimistic_kappa(conf, pi_s, u_s) < k_l:
+        best, best_j = ("least-kappa", pi_s, u_s), estimated_cost(conf, pi_s, u_s, alpha)  # nothing certifies: the safest pair
+    if best[0] != "learned":
+        limit = threshold if best[0] == "projected" else k_l
         saved = {k: v.clone() for k, v in policy.action_net.state_dict().items()}
-        write_tables(policy, best[1], best[2])
-        pi_w, u_w = policy_tables(policy, n)
-        if pessimistic_kappa(conf, pi_w, u_w) > threshold:  # the written tables drifted: keep the learned pair
+        u, held, excess = best[2], margin, np.inf
+        for _ in range(WRITE_TRIES):
             policy.action_net.load_state_dict(saved)
-            best, best_j = ("learned", pi_l, u_l), estimated_cost(conf, pi_l, u_l, alpha)
+            write_tables(policy, best[1], u)
+            pi_w, u_w = policy_tables(policy, n)
+            excess = pessimistic_kappa(conf, pi_w, u_w) - limit
+            if excess <= 0.0 or best[0] != "projected" or k_l <= threshold:
+                break  # retried only when the learned pair, the one kept on failure, is not certified itself
+            held += 2.0 * excess  # the write drifted above the rows by `excess`: hold the LP that much lower
+            u_next = cheapest_power(conf, best[1], threshold, alpha, held)
+            if u_next is None:
+                break
+            u = u_next
+        if excess > 0.0:  # the written tables still fail: keep the learned pair
+            policy.action_net.load_state_dict(saved)
+            best, best_j = ("learned", pi_l, u_l), estimated_cost(conf, pi_l, u_l, alpha) if k_l <= threshold else np.inf
         else:
-            best = ("projected", pi_w, u_w)
+            best, best_j = (best[0], pi_w, u_w), estimated_cost(conf, pi_w, u_w, alpha)
     return {"chosen": best[0], "J_est": float(best_j), "kappa_bound": pessimistic_kappa(conf, best[1], best[2])}

@@ -55,8 +55,8 @@ from sddc_gym.envs.sb3 import SB3VecEnvAdapter
 from sddc_gym.forklift import FiniteMDP
 from sddc_gym.model import CodesignInstance
 
-from .certified_projection import cheapest_power, estimated_cost
-from .model_estimate import ConfidenceModel, ModelCounts, confidence_model, pessimistic_kappa, pessimistic_rows
+from .certified_projection import cheapest_power, estimated_cost, least_kappa_pair
+from .model_estimate import ConfidenceModel, ModelCounts, confidence_model, pessimistic_kappa
 from .registry import ModelBasedOptions
 from .step_counting import StepCounting
 
@@ -188,16 +188,6 @@ def instance_at_threshold(inst: CodesignInstance, target: float) -> CodesignInst
     return twin.with_T(twin.mati_of(target))
 
 
-def _least_kappa_pair(conf: ConfidenceModel) -> tuple[np.ndarray, np.ndarray]:
-    """The fallback: maximum power everywhere and, per state, the action whose pessimistic row is least."""
-    n, lv = conf.theta_hi.shape
-    m = conf.P_lo.shape[0]
-    u = np.zeros((n, lv))
-    u[:, -1] = 1.0
-    rows = np.stack([pessimistic_rows(conf, np.eye(m)[np.full(n, a)], u) for a in range(m)], axis=1)
-    return np.eye(m)[np.argmin(rows, axis=1)], u
-
-
 def pessimistic_design(
     conf: ConfidenceModel,
     threshold: float,
@@ -242,7 +232,7 @@ def pessimistic_design(
         excess = pessimistic_kappa(conf, pi0, np.asarray(res.power_policy, dtype=float)) - threshold
         target = target - max(excess, 1e-6)
     if best is None:
-        pi, u = _least_kappa_pair(conf)
+        pi, u = least_kappa_pair(conf)
         k = pessimistic_kappa(conf, pi, u)
         return Design(pi, u, k, estimated_cost(conf, pi, u, alpha), bool(k <= threshold), runs)
     pi, u = best

@@ -1,22 +1,27 @@
 """``ppo-certificate-mf``: ``ppo-certificate`` without the model: it estimates ``P`` and ``theta`` from its own steps.
 
 The learner never reads the instance's transitions or outage (nor its costs or ``D0``). It knows
-only the sizes ``(N, M, L)``, the certificate's right-hand side ``threshold`` and its norm
-(``next_state``, the ``proven-emulation`` profile's; the bound is derived for that norm only). After every
-rollout it adds the rollout's steps, read from the training env's per-step info
+only the sizes ``(N, M, L)``, the certificate's right-hand side ``threshold`` and its norm (one with
+the ``next_state`` rows: ``next_state`` or ``lifted``; the bound is derived for those rows only). After
+every rollout it adds the rollout's steps, read from the training env's per-step info
 (``forklift_state``, ``forklift_action``, ``power_level``, ``next_forklift_state``, ``outage``,
 ``step_cost``; the adapter's batched ``last_info``), to :class:`baselines.learners.model_estimate.ModelCounts`,
 and rebuilds the confidence model (:func:`baselines.learners.model_estimate.confidence_model`, level
-``cert_delta``, anytime Clopper-Pearson bounds). The constraint of the augmented Lagrangian is then
-the **pessimistic** ``kappa`` (:func:`baselines.learners.model_estimate.pessimistic_kappa_torch`), which bounds
-the true ``kappa`` of every policy pair at once with probability ``>= 1 - cert_delta``. Exploration
-comes from PPO's initially uniform policy, and from the bound itself: an unexplored cell has a wide
-interval, so the pessimistic rows push the policy away from transitions into poorly known states.
+``cert_delta``, anytime beta-binomial mixture bounds). The constraint of the augmented Lagrangian is then
+``kappa`` on the model ``cert_training`` names:
+
+* ``"pessimistic"`` (default): the confidence sets (:func:`baselines.learners.model_estimate.pessimistic_kappa_torch`),
+  which bound the true ``kappa`` of every policy pair at once with probability ``>= 1 - cert_delta``. A
+  rarely sampled cell has a wide interval, so the policy is pushed away from it and it stays rarely sampled:
+  the sets starve cells the optimum needs (docs/baselines.md, "Training on the estimates");
+* ``"estimate"``: the point estimates (a degenerate box at ``P_hat``, ``theta_hat``), so the policy heads for
+  the plug-in optimum and samples the cells it uses; certification is left to the projection.
 
 With ``final_projection`` (default on, obs mode ``forklift``) the end of ``learn`` runs
-:func:`baselines.learners.certified_projection.project_policy` on the **estimated** model: the cheapest pair
-(estimated ``J``) whose pessimistic certificate holds. Whether the pair is certified is decided by
-``evaluate.py`` with the true instance; the learner's bound is a confidence statement, not a proof.
+:func:`baselines.learners.certified_projection.project_policy` on the **confidence sets** in either mode: the
+cheapest pair (estimated ``J``) whose pessimistic certificate holds, or the least-``kappa`` pair if none does.
+Whether the pair is certified is decided by ``evaluate.py`` with the true instance; the learner's bound is a
+confidence statement, not a proof.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ from .registry import CertificateMFOptions
 from .step_counting import StepCounting
 
 _DEFAULT = CertificateMFOptions()  # the one default of every option (baselines.learners.registry)
+TRAINING_MODELS = ("pessimistic", "estimate")
 
 
 class PPOCertificateMF(StepCounting, PPOCertificate):
@@ -52,6 +58,7 @@ class PPOCertificateMF(StepCounting, PPOCertificate):
     :param cert_prior: pseudo-count of the point estimates.
     :param cert_anytime: split the level over sample counts (valid at the data-dependent final count).
     :param final_projection: the end-of-training projection on the estimated model.
+    :param cert_training: the model of the certificate term during training, ``"pessimistic"`` or ``"estimate"``.
     :param kwargs: the other :class:`~baselines.learners.ppo_certificate.PPOCertificate` / SB3 PPO arguments.
     """
 
@@ -71,6 +78,7 @@ class PPOCertificateMF(StepCounting, PPOCertificate):
         cert_prior: float = _DEFAULT.cert_prior,
         cert_anytime: bool = _DEFAULT.cert_anytime,
         final_projection: bool = _DEFAULT.final_projection,
+        cert_training: str = _DEFAULT.cert_training,
         **kwargs: Any,
     ) -> None:
         if get_norm(norm).row_kind != "next":
@@ -79,6 +87,9 @@ class PPOCertificateMF(StepCounting, PPOCertificate):
             raise ValueError(f"cert_delta: must be in (0, 1), got {cert_delta!r}")
         if not float(cert_prior) > 0.0:
             raise ValueError(f"cert_prior: must be > 0, got {cert_prior!r}")
+        if cert_training not in TRAINING_MODELS:
+            raise ValueError(f"cert_training: must be one of {', '.join(TRAINING_MODELS)}, got {cert_training!r}")
+        self.cert_training = str(cert_training)
         self.cert_delta = float(cert_delta)
         self.cert_prior = float(cert_prior)
         self.cert_anytime = bool(cert_anytime)
@@ -144,10 +155,10 @@ class PPOCertificateMF(StepCounting, PPOCertificate):
         return self._conf
 
     def _refresh_model(self) -> None:
-        self._conf = confidence_model(self.model_counts, self.cert_delta, self.cert_prior, self.cert_anytime)
-        self._conf_t = tuple(  # type: ignore[assignment]  # three tensors
-            th.as_tensor(x, dtype=th.float32, device=self.device) for x in (self._conf.P_lo, self._conf.P_hi, self._conf.theta_hi)
-        )
+        conf = self._conf = confidence_model(self.model_counts, self.cert_delta, self.cert_prior, self.cert_anytime)
+        # "estimate": a degenerate box at the point estimate, so the training term is the plug-in kappa
+        tables = (conf.P_lo, conf.P_hi, conf.theta_hi) if self.cert_training == "pessimistic" else (conf.P_hat, conf.P_hat, conf.theta_hat)
+        self._conf_t = tuple(th.as_tensor(x, dtype=th.float32, device=self.device) for x in tables)  # type: ignore[assignment]
 
     def collect_rollouts(self, env, callback, rollout_buffer, n_rollout_steps: int) -> bool:
         """The parent's rollout, then rebuild the confidence model from the updated counts."""

@@ -103,12 +103,17 @@ class CertificateMFOptions(CertificateOptions):
     :param cert_prior: pseudo-count of the point estimates.
     :param cert_anytime: time-uniform bounds (valid at the data-dependent final count).
     :param final_projection: the end-of-training projection on the estimated model (on by default).
+    :param cert_training: the model the certificate term uses *during* training: ``"pessimistic"`` (the
+        confidence sets, as the projection) or ``"estimate"`` (the point estimates, so a poorly known cell
+        is not avoided and gets sampled; the logged ``cert/kappa`` is then the plug-in value). The projection and
+        the returned bound use the sets either way.
     """
 
     cert_delta: float = 0.05
     cert_prior: float = 0.5
     cert_anytime: bool = True
     final_projection: bool = True
+    cert_training: str = "pessimistic"
 
 
 @dataclass(frozen=True)
