@@ -248,14 +248,19 @@ def test_least_kappa_pair_is_the_least_over_deterministic_pairs() -> None:
     assert np.all(least_kappa_pair(tight)[1][:, -1] == 1.0)
 
 
-def test_projection_falls_back_to_the_least_kappa_pair_when_nothing_certifies() -> None:
-    """A threshold below every candidate's kappa: the kept pair is the least-kappa pair, written into the network."""
+def untrained_with_known_model() -> tuple:
+    """The paper instance, an untrained model-free learner on it (uniform policy) and the true model as a point."""
     inst = make_instance()
     env = make_train_env(inst, 1, "forklift", seed=0)
     model = build_learner("ppo-certificate-mf", env, load_config("ppo-certificate-mf"), inst, "forklift", seed=0)
     env.close()
     cost = inst.mdp.cost[:, :, None] + inst.weight * inst.channel.power_cost[None, None, :]
-    conf = ConfidenceModel(inst.P, inst.theta, inst.P, inst.P, inst.theta, inst.mdp.initial, cost, 0.0)
+    return inst, model, ConfidenceModel(inst.P, inst.theta, inst.P, inst.P, inst.theta, inst.mdp.initial, cost, 0.0)
+
+
+def test_projection_falls_back_to_the_least_kappa_pair_when_nothing_certifies() -> None:
+    """A threshold below every candidate's kappa: the kept pair is the least-kappa pair, written into the network."""
+    inst, model, conf = untrained_with_known_model()
     pi_s, u_s = least_kappa_pair(conf)
     k_least = pessimistic_kappa(conf, pi_s, u_s)
     learned = pessimistic_kappa(conf, *policy_tables(model.policy, 2))
@@ -275,12 +280,7 @@ def test_a_write_that_drifts_above_the_certificate_is_solved_again_lower(monkeyp
     """The first write lands above the rows (as a rank-deficient head does on big rungs); the retry holds the LP lower."""
     import baselines.learners.certified_projection as cp
 
-    inst = make_instance()
-    env = make_train_env(inst, 1, "forklift", seed=0)
-    model = build_learner("ppo-certificate-mf", env, load_config("ppo-certificate-mf"), inst, "forklift", seed=0)
-    env.close()
-    cost = inst.mdp.cost[:, :, None] + inst.weight * inst.channel.power_cost[None, None, :]
-    conf = ConfidenceModel(inst.P, inst.theta, inst.P, inst.P, inst.theta, inst.mdp.initial, cost, 0.0)
+    inst, model, conf = untrained_with_known_model()
     calls: list[np.ndarray] = []
     exact = cp.write_tables
 
