@@ -1,9 +1,11 @@
-"""Train the SB3 baselines on SDDC-ArmForklift-v0 (paper instance), one run per seed.
+"""Train the SB3 baselines on SDDC-ArmForklift-v0 (paper instance), or a factory rung (--rung), one run per seed.
 
 The certificate profile (--profile, default proven: the lifted proof, next_state rows held to its
 kappa*(T) = 0.184, bound level b = 0.125, T = 0.015 s; proven-emulation: proven constants, next_state
 norm, b = 0.125, T = 0.005 s; paper: the paper's constants, printed aggregated norm, T = 0.05 s) fixes
-the instance ppo-certificate constrains; --T and --norm override its parts.
+the instance ppo-certificate constrains; --T and --norm override its parts. --rung N (with --ladder V, default
+0) trains on the shipped instance of factory rung N instead (SDDC-Factory-N<N>-v<V>), whose T, norm and
+constants are its own: --T, --norm, --constants and --profile are then refused.
 
 Each run writes runs/<algo>/<seed>/: model.zip, config.yaml (resolved), monitor.csv,
 tb/ (TensorBoard: `tensorboard --logdir runs`), checkpoints/model_<steps>_steps.zip and
@@ -28,6 +30,7 @@ seeds and write the same runs/ layout; a run that fails is reported (exit 1) and
 
 Example: python train.py --algo ppo-certificate --seeds 0 1 2 --workers 2 --timesteps 60000
          python train.py --algo ppo --seeds 0 1 --workers 2 --backend ray
+         python train.py --algo ppo-certificate-mf --rung 32 --timesteps 1000000 --out runs_n32
 """
 
 from __future__ import annotations
@@ -41,9 +44,13 @@ import argparse
 import sys
 from functools import partial
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from baselines.cli import OneLineParser, add_certificate_options, certificate_choice, check_writable, die, positive_int, seed_int
 from baselines.learners.registry import ALGOS
+
+if TYPE_CHECKING:
+    from sddc_gym.model import CodesignInstance
 
 #: ``fail(message)``: print one ``train.py: error: message`` line (the message names the flag) and exit 2.
 fail = partial(die, "train.py")
@@ -61,6 +68,10 @@ def build_parser() -> argparse.ArgumentParser:
         norm_help="certificate norm (default: the profile's; another norm drops the profile's bound level)",
         obs_mode_help="observation mode (default forklift: one-hot forklift state)",
     )
+    p.add_argument(
+        "--rung", type=positive_int, default=None, help="train on this factory rung's shipped instance (default: the paper instance)"
+    )
+    p.add_argument("--ladder", type=int, default=0, help="the factory ladder version of --rung (default 0: the -v0 ids)")
     p.add_argument("--config", type=Path, default=None, help="YAML hyperparameter file (default baselines/configs/<algo>.yaml)")
     p.add_argument("--out", type=Path, default=Path("runs"), help="output root (default runs/)")
     p.add_argument(
@@ -95,6 +106,26 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def rung_of(args: argparse.Namespace) -> CodesignInstance:
+    """The shipped instance of ``--rung`` on ``--ladder``; the certificate flags it fixes are refused.
+
+    :param args: the parsed command line (``args.rung`` set).
+    :raises ValueError: one line naming the flag.
+    """
+    from sddc_gym.certificate import DEFAULT_PROFILE
+    from sddc_gym.factory.rungs import RUNGS, VERSIONS, rung_instance
+
+    if args.rung not in RUNGS:
+        raise ValueError(f"--rung: must be one of {', '.join(map(str, RUNGS))}, got {args.rung}")
+    if args.ladder not in VERSIONS:
+        raise ValueError(f"--ladder: must be one of {', '.join(map(str, VERSIONS))}, got {args.ladder}")
+    given = [flag for flag, value in (("--T", args.T), ("--norm", args.norm)) if value is not None]
+    given += ["--constants"] * (args.constants != "default") + ["--profile"] * (args.profile != DEFAULT_PROFILE)
+    if given:
+        raise ValueError(f"--rung: the rung's instance fixes its T, norm, constants and profile; drop {', '.join(given)}")
+    return rung_instance(args.rung, args.ladder)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Parse, validate (exit 2 with one line on bad input) and train."""
     parser = build_parser()
@@ -103,6 +134,8 @@ def main(argv: list[str] | None = None) -> int:
         fail(f"--seeds: must be distinct non-negative integers, got {args.seeds}")
     if args.resume and args.overwrite:
         fail("--resume and --overwrite: choose one")
+    if args.rung is None and args.ladder != 0:
+        fail(f"--ladder: only with --rung, got --ladder {args.ladder}")
     from baselines.jobs.ray_backend import check_backend, probe_address
 
     try:
@@ -120,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         check_writable(args.out)
         cfg = load_config(args.algo, args.config)
-        instance = make_instance(args.T, args.constants, args.profile, args.norm)
+        instance = rung_of(args) if args.rung is not None else make_instance(args.T, args.constants, args.profile, args.norm)
     except ValueError as exc:
         fail(str(exc))
     entry = learner(args.algo)
@@ -149,6 +182,8 @@ def main(argv: list[str] | None = None) -> int:
             checkpoint_freq=args.checkpoint_freq,
             progress=not args.no_progress,
             **certificate_choice(args),
+            rung=args.rung,
+            ladder=args.ladder,
             resume=args.resume,
             overwrite=args.overwrite,
             trust_pickles=args.trust_pickles,

@@ -356,3 +356,31 @@ def test_train_under_the_default_proven_profile_records_the_certificate(tmp_path
     assert cfg["threshold"] == pytest.approx(inst.threshold) and cfg["xi"] == pytest.approx(inst.xi)
     model = load_model("ppo-certificate", runs / "ppo-certificate/0/model.zip")
     assert model.constraint_threshold == pytest.approx(inst.threshold) and model.norm == "lifted"
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["--rung", "3"], "--rung: must be one of 2, 4, 8"),
+        (["--rung", "8", "--ladder", "7"], "--ladder: must be one of 0, 1"),
+        (["--ladder", "1"], "--ladder: only with --rung"),
+        (["--rung", "8", "--T", "0.01"], "drop --T"),
+        (["--rung", "8", "--profile", "paper", "--constants", "estimated"], "drop --constants, --profile"),
+    ],
+)
+def test_train_rung_flags_are_checked_in_one_line(argv, needle, capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        train.main(["--algo", "ppo", *argv])
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and len(err.splitlines()) == 1 and needle in err
+
+
+def test_train_on_a_rung_records_the_rung_and_trains_on_its_instance(tmp_path) -> None:
+    """`--rung 8`: the run's config names the rung, and its T and threshold are the shipped rung's, not the paper's."""
+    from sddc_gym.factory.rungs import rung_instance
+
+    assert train.main(["--algo", "ppo", "--rung", "8", "--timesteps", "256", "--n-envs", "1", "--out", str(tmp_path), "--no-progress"]) == 0
+    cfg = yaml.safe_load((tmp_path / "ppo" / "0" / "config.yaml").read_text())
+    inst = rung_instance(8)
+    assert cfg["rung"] == 8 and cfg["T"] == pytest.approx(inst.T) and cfg["threshold"] == pytest.approx(inst.threshold)
+    assert inst.T != make_instance().T
