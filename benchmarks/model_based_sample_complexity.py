@@ -169,6 +169,30 @@ def exact_part(conf: Any, inst: Any, part: str | None) -> Any:
     return conf
 
 
+def planned_row(conf: Any, inst: Any, j_star: float, time_limit: float | None = None) -> dict[str, Any]:
+    """The learner's pessimistic design on ``conf`` (its defaults), scored on the true instance ``inst``.
+
+    :param conf: the confidence model.
+    :param inst: the true instance.
+    :param j_star: the oracle's cost on ``inst``.
+    :param time_limit: seconds per oracle solve (``None``: the learner's default).
+    :return: ``J``, ``J_est``, ``regret``, ``kappa``, ``kappa_bound``, ``threshold``, ``certified``, ``cpu_seconds``.
+    """
+    from baselines.learners.model_based import pessimistic_design
+    from baselines.learners.registry import ModelBasedOptions
+    from sddc_gym.certificate import CERT_TOL
+
+    opt = ModelBasedOptions()
+    rhs = dict(T=inst.T, safety=inst.safety, norm=inst.norm, bound_level=inst.bound_level, r_safe=inst.r_safe)
+    cpu = time.process_time()
+    d = pessimistic_design(conf, inst.threshold, inst.alpha, rhs, opt.margin, opt.oracle_time_limit if time_limit is None else time_limit)
+    j, k = float(inst.cost(d.forklift_policy, d.power_policy)), float(inst.kappa(d.forklift_policy, d.power_policy))
+    return dict(
+        J=j, J_est=d.J_est, regret=(j - j_star) / abs(j_star), kappa=k, kappa_bound=d.kappa_bound, threshold=inst.threshold,
+        certified=bool(k <= inst.threshold + CERT_TOL), cpu_seconds=time.process_time() - cpu,
+    )  # fmt: skip
+
+
 def synthetic_one(
     name: str, seed: int, steps_grid: list[int], limits: list[float] | None = None, exact: str | None = None
 ) -> list[dict[str, Any]]:
@@ -182,31 +206,20 @@ def synthetic_one(
     """
     import numpy as np
 
-    from baselines.learners.model_based import pessimistic_design
     from baselines.learners.model_estimate import confidence_model
     from baselines.learners.registry import ModelBasedOptions
-    from sddc_gym.certificate import CERT_TOL
     from sddc_gym.codesign import solve
 
     opt = ModelBasedOptions()
     inst = _instance(name)
     j_star = float(solve(inst).cost)
-    rhs = dict(T=inst.T, safety=inst.safety, norm=inst.norm, bound_level=inst.bound_level, r_safe=inst.r_safe)
     rng = np.random.default_rng(seed)
     rows = []
     for steps in steps_grid:
         conf = exact_part(confidence_model(uniform_counts(inst, steps, rng), opt.delta, opt.prior, opt.anytime), inst, exact)
         for limit in limits or [opt.oracle_time_limit]:  # the same counts for every limit
-            cpu = time.process_time()
-            d = pessimistic_design(conf, inst.threshold, inst.alpha, rhs, opt.margin, limit)
-            j, k = float(inst.cost(d.forklift_policy, d.power_policy)), float(inst.kappa(d.forklift_policy, d.power_policy))
-            rows.append(
-                dict(
-                    instance=name, seed=seed, steps=steps, oracle_time_limit=limit, J_star=j_star, J=j, J_est=d.J_est,
-                    regret=(j - j_star) / abs(j_star), kappa=k, kappa_bound=d.kappa_bound, threshold=inst.threshold,
-                    certified=bool(k <= inst.threshold + CERT_TOL), cpu_seconds=time.process_time() - cpu, exact=exact,
-                )
-            )  # fmt: skip
+            row = planned_row(conf, inst, j_star, limit)
+            rows.append(dict(instance=name, seed=seed, steps=steps, oracle_time_limit=limit, J_star=j_star, **row, exact=exact))
     return rows
 
 
@@ -222,10 +235,8 @@ def counts_one(run_dir: Path) -> dict[str, Any]:
     from baselines.jobs.resume import load_state, newest_resume_point, pair_paths
     from baselines.jobs.runs import read_manifest
     from baselines.jobs.training import RunSpec, spec_instance
-    from baselines.learners.model_based import pessimistic_design
     from baselines.learners.model_estimate import ModelCounts, confidence_model
     from baselines.learners.registry import ModelBasedOptions
-    from sddc_gym.certificate import CERT_TOL
     from sddc_gym.codesign import solve
 
     if not (run_dir / "config.yaml").is_file():
@@ -242,16 +253,11 @@ def counts_one(run_dir: Path) -> dict[str, Any]:
     inst = spec_instance(RunSpec(algo=str(cfg["algo"]), seed=int(cfg["seed"]), out=".", **{k: cfg[k] for k in keys if k in cfg}))
     opt = ModelBasedOptions()
     oracle = solve(inst)
-    j_star = float(oracle.cost)
-    rhs = dict(T=inst.T, safety=inst.safety, norm=inst.norm, bound_level=inst.bound_level, r_safe=inst.r_safe)
-    cpu = time.process_time()
-    d = pessimistic_design(confidence_model(counts, opt.delta, opt.prior, opt.anytime), inst.threshold, inst.alpha, rhs, opt.margin)
-    j, k = float(inst.cost(d.forklift_policy, d.power_policy)), float(inst.kappa(d.forklift_policy, d.power_policy))
+    row = planned_row(confidence_model(counts, opt.delta, opt.prior, opt.anytime), inst, float(oracle.cost))
     used = np.asarray(oracle.power_policy) > 1e-6
     return dict(
-        run=str(run_dir), steps=int(counts.tries.sum()), J_star=j_star, J=j, regret=(j - j_star) / abs(j_star), kappa=k,
-        threshold=inst.threshold, certified=bool(k <= inst.threshold + CERT_TOL), fewest_tries_used=int(counts.tries[used].min()),
-        uniform_tries=float(counts.tries.sum() / counts.tries.size), cpu_seconds=time.process_time() - cpu,
+        run=str(run_dir), steps=int(counts.tries.sum()), J_star=float(oracle.cost), **row,
+        fewest_tries_used=int(counts.tries[used].min()), uniform_tries=float(counts.tries.sum() / counts.tries.size),
     )  # fmt: skip
 
 
