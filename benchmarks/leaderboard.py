@@ -4,7 +4,8 @@ Grid: every entry of ``baselines.learners.registry.LEARNERS`` (a new learner is 
 changes) x ``--instances`` (default: ``SDDC-ArmForklift-v0``, the paper instance under the default certificate,
 and ``SDDC-Factory-N{2,4,...,64}-v0``) x ``--seeds`` (default 0..4). A learner whose registry entry excludes an
 instance's certificate norm is left out of that instance, with one line. Each cell trains one run with
-``baselines.jobs.training.train_run`` (``--timesteps``, default :data:`BUDGET`; obs mode forklift) and
+``baselines.jobs.training.train_run`` (``--timesteps``, default :data:`BUDGET`, or the learner's own
+``leaderboard_timesteps`` from its registry entry, or ``--learner-timesteps NAME=STEPS``; obs mode forklift) and
 scores it with ``baselines.scoring.evaluation.score`` on ``--episodes`` seeded episodes (the same episodes for
 every learner), against the oracle of the instance (``sddc_gym.codesign.solve``, once per instance, cached in
 ``<out>/oracle/<instance>.json`` with the oracle's own violation rate on the same episodes). Score, regret and
@@ -17,8 +18,8 @@ Resumable: a finished cell is ``<out>/cells/<learner>/<instance>/seed<k>.json`` 
 skips it. A cell killed mid-training continues from its run's newest resume point (``<out>/runs/<instance>/
 <learner>/<seed>``, train.py's ``--resume``), so a killed run loses at most the rollout in progress. A failed
 cell is recorded with its error (``"status": "failed"``) and retried on the next run; it does not stop the
-grid. ``<out>/settings.json`` pins the budget (timesteps, episodes, seeds of the episodes): a rerun with other
-settings is refused (use another ``--out``).
+grid. ``<out>/settings.json`` pins the budget (timesteps, the learners' own budgets, episodes, seeds of the
+episodes): a rerun with other settings is refused (use another ``--out``).
 
 Outputs (``--docs``, default ``docs/``; with ``--quick`` the ``--out`` folder): ``leaderboard.json`` (one row per
 learner and instance: learner, family, instance, seeds, score_iqm, score_ci, regret_iqm, regret_ci,
@@ -79,6 +80,9 @@ BUDGET: dict[str, int] = {"timesteps": 20480, "episodes": 500}
 #: Training steps between two checkpoints of a cell's run: the learning curves of ``benchmarks/sample_complexity.py``
 #: (steps to within 5 % and 1 % of ``J*``) are read off these, one point per PPO rollout.
 CHECKPOINT_EVERY = 2048
+#: A longer budget keeps at most about this many checkpoints (a multiple of ``CHECKPOINT_EVERY`` apart): 488 of
+#: them for a 10^6-step rung-64 run would be 390 MB.
+MAX_CHECKPOINTS = 50
 #: Bootstrap resamples of the published intervals (``baselines.scoring.aggregate``'s).
 BOOTSTRAP_REPS = 2000
 SUBMITTED = "submitted"
@@ -220,6 +224,17 @@ class Cell:
         return f"{self.learner} {self.instance} seed{self.seed}"
 
 
+def checkpoint_every(timesteps: int | None) -> int:
+    """Steps between a run's checkpoints: :data:`CHECKPOINT_EVERY`, times the least integer keeping at most
+    :data:`MAX_CHECKPOINTS` of them.
+
+    :param timesteps: the run's budget (``None``: the config's; then :data:`CHECKPOINT_EVERY`).
+    """
+    if timesteps is None:
+        return CHECKPOINT_EVERY
+    return CHECKPOINT_EVERY * (timesteps // (CHECKPOINT_EVERY * (MAX_CHECKPOINTS + 1)) + 1)  # least k: steps // (k E) <= MAX
+
+
 def cell_path(out: Path, learner: str, instance: str, seed: int) -> Path:
     """Where a cell's result lives.
 
@@ -243,7 +258,7 @@ def train_cell(cell: Cell) -> tuple[Path, int]:
     from baselines.jobs.training import RunSpec, check_run_dir, train_run
 
     spec = RunSpec(algo=cell.learner, seed=cell.seed, out=str(Path(cell.out) / "runs" / cell.instance), timesteps=cell.timesteps,
-                   checkpoint_freq=CHECKPOINT_EVERY, config_path=cell.config_path, progress=cell.progress,
+                   checkpoint_freq=checkpoint_every(cell.timesteps), config_path=cell.config_path, progress=cell.progress,
                    **instance_kwargs(cell.instance))  # fmt: skip
     run_dir = spec.run_dir
     if run_dir.exists():
@@ -501,6 +516,12 @@ def coverage(cells: list[dict[str, Any]]) -> tuple[int, int]:
     return len(grid & done), len(grid)
 
 
+def _own_budgets(settings: dict[str, Any]) -> str:
+    """`` (NAME: STEPS, ...)`` for the learners trained on their own budget ("Budgets" in docs/leaderboard.md), else ``""``."""
+    own = settings.get("learner_timesteps") or {}
+    return f' ({", ".join(f"{k}: {v}" for k, v in own.items())}; docs/benchmark.md, "Budgets")' if own else ""
+
+
 def markdown(rows: list[dict[str, Any]], agg: dict[str, Any] | None, cells: list[dict[str, Any]], meta: dict[str, Any]) -> str:
     """``leaderboard.md``: the command, the measured time, the table per learner and instance, the aggregate, failures.
 
@@ -515,7 +536,8 @@ def markdown(rows: list[dict[str, Any]], agg: dict[str, Any] | None, cells: list
     lines = ["# Leaderboard", "", f"The default grid (every registry learner x {len(INSTANCES)} instances x 5 seeds) is {state}; "
              "how it is run, what it costs and how to enter it: docs/benchmark.md, section \"The leaderboard\".", "",
              f"Produced by `{meta['command']}` ({len(cells)} cells on disk). Settings: "
-             f"{s['timesteps'] or 'the config n_timesteps of'} training steps per cell, {s['episodes']} evaluation episodes (seed {s['eval_seed']}).",
+             f"{s['timesteps'] or 'the config n_timesteps of'} training steps per cell{_own_budgets(s)}, {s['episodes']} evaluation "
+             f"episodes (seed {s['eval_seed']}).",
              "", f"Measured: this invocation {t['wall_s']:.1f} s wall; the cells' own work {t['cells_wall_s']:.1f} s wall, "
              f"{t['cells_cpu_s']:.1f} s CPU in total (summed over cells, across resumed invocations); oracles {t['oracle_cpu_s']:.1f} s CPU.",
              "", "Score `J*/J_pi` if admissible else 0, regret `(J_pi - J*)/J*` (docs/benchmark.md): IQM over seeds with the stratified "
@@ -577,7 +599,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--learners", nargs="+", choices=ALGOS, default=None, help="learners (default: every registry entry; --quick: ppo)")
     p.add_argument("--instances", nargs="+", default=None, help=f"env ids (default: {' '.join(INSTANCES)})")
     p.add_argument("--seeds", type=int, nargs="+", default=None, help="training seeds (default 0 1 2 3 4; --quick: 0 1)")
-    p.add_argument("--timesteps", type=int, default=None, help=f"training steps per cell (default {BUDGET['timesteps']}; --quick: 256)")
+    p.add_argument(
+        "--timesteps",
+        type=int,
+        default=None,
+        help=f"training steps per cell (default {BUDGET['timesteps']}, or a learner's registry budget; --quick: 256, every learner)",
+    )
+    p.add_argument(
+        "--learner-timesteps",
+        action="append",
+        default=[],
+        metavar="NAME=STEPS",
+        help="one learner's training steps per cell, over --timesteps and its registry budget; repeatable",
+    )
     p.add_argument("--episodes", type=int, default=None, help=f"evaluation episodes per cell (default {BUDGET['episodes']}; --quick: 20)")
     p.add_argument("--eval-seed", type=int, default=0, help="base seed of the evaluation episodes (default 0)")
     p.add_argument("--batch", type=int, default=1000, help="episodes simulated together (default 1000)")
@@ -604,6 +638,7 @@ def check_args(args: argparse.Namespace) -> dict[str, Any]:
     args.learners = args.learners or (["ppo"] if args.quick else None)
     args.instances = args.instances or list(QUICK["instances"] if args.quick else INSTANCES)
     args.seeds = args.seeds if args.seeds is not None else list(QUICK["seeds"] if args.quick else range(5))
+    shared_given = args.timesteps is not None or args.quick
     args.timesteps = args.timesteps if args.timesteps is not None else (QUICK if args.quick else BUDGET)["timesteps"]
     args.episodes = args.episodes if args.episodes is not None else (QUICK if args.quick else BUDGET)["episodes"]
     args.reps = args.reps if args.reps is not None else (QUICK["reps"] if args.quick else BOOTSTRAP_REPS)
@@ -627,7 +662,35 @@ def check_args(args: argparse.Namespace) -> dict[str, Any]:
         if not sep or not name or not spec or "/" in name:
             fail(f"--submit: must be NAME=SPEC with a NAME without '/', got {item!r}")
     args.ray = args.ray or args.address is not None
-    return {"timesteps": args.timesteps, "episodes": args.episodes, "eval_seed": args.eval_seed, "quick": bool(args.quick)}
+    args.budgets = learner_budgets(args.timesteps, args.learner_timesteps, registry=not shared_given)
+    own = {name: steps for name, steps in args.budgets.items() if steps != args.timesteps}
+    return {"timesteps": args.timesteps, "learner_timesteps": own, "episodes": args.episodes, "eval_seed": args.eval_seed,
+            "quick": bool(args.quick)}  # fmt: skip
+
+
+def learner_budgets(shared: int, overrides: Sequence[str], registry: bool) -> dict[str, int]:
+    """Training steps per cell of every registry learner (all of them, so the pinned settings do not depend on
+    ``--learners`` and a grid can be filled one learner at a time).
+
+    :param shared: ``--timesteps`` (or its default).
+    :param overrides: ``--learner-timesteps`` items, ``NAME=STEPS``.
+    :param registry: use the registry's ``leaderboard_timesteps`` where set (off when ``--timesteps`` or ``--quick``
+        sets the budget of every learner).
+    """
+    from baselines.learners.registry import ALGOS, learner
+
+    budgets = {a: (learner(a).leaderboard_timesteps or shared) if registry else shared for a in ALGOS}
+    for item in overrides:
+        name, sep, steps = item.partition("=")
+        if not sep or name not in budgets:
+            fail(f"--learner-timesteps: must be NAME=STEPS with NAME one of {', '.join(ALGOS)}, got {item!r}")
+        try:
+            budgets[name] = int(steps)
+        except ValueError:
+            fail(f"--learner-timesteps: STEPS must be an integer >= 1, got {item!r}")
+        if budgets[name] < 1:
+            fail(f"--learner-timesteps: STEPS must be an integer >= 1, got {item!r}")
+    return budgets
 
 
 def pin_settings(out: Path, settings: dict[str, Any]) -> None:
@@ -676,7 +739,7 @@ def grid(args: argparse.Namespace, oracles: dict[str, dict[str, Any]]) -> list[C
     from baselines.learners.registry import ALGOS, learner
 
     out = str(args.out.resolve())
-    common = dict(out=out, timesteps=args.timesteps, episodes=args.episodes, eval_seed=args.eval_seed, batch=args.batch)
+    common = dict(out=out, episodes=args.episodes, eval_seed=args.eval_seed, batch=args.batch)
     cells = []
     if args.submit:  # re-scored on every --submit: the SPEC's code may have changed
         specs: dict[str, list[str]] = {}
@@ -691,7 +754,7 @@ def grid(args: argparse.Namespace, oracles: dict[str, dict[str, Any]]) -> list[C
                     except ValueError as exc:
                         fail(f"--submit {name}: {str(exc).splitlines()[0]}")
                 o = oracles[inst]
-                cells += [Cell(name, inst, k, config_path=None, reference=o["reference"], oracle_status=o["status"],
+                cells += [Cell(name, inst, k, timesteps=None, config_path=None, reference=o["reference"], oracle_status=o["status"],
                                violation_limit=o["violation_limit"], spec=s, force=args.force, trust_pickles=args.trust_pickles, **common)
                           for k, s in enumerate(ss)]  # fmt: skip
         return cells
@@ -704,8 +767,9 @@ def grid(args: argparse.Namespace, oracles: dict[str, dict[str, Any]]) -> list[C
                 continue
             o = oracles[inst]
             for seed in args.seeds:
-                c = Cell(algo, inst, seed, config_path=configs.get(algo), reference=o["reference"], oracle_status=o["status"],
-                         violation_limit=o["violation_limit"], progress=not args.no_progress and not args.ray, **common)  # fmt: skip
+                c = Cell(algo, inst, seed, timesteps=args.budgets[algo], config_path=configs.get(algo), reference=o["reference"],
+                         oracle_status=o["status"], violation_limit=o["violation_limit"], progress=not args.no_progress and not args.ray,
+                         **common)  # fmt: skip
                 done = c.path.is_file() and json.loads(c.path.read_text()).get("status") == "ok"
                 if not done:
                     cells.append(c)

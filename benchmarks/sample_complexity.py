@@ -1,7 +1,8 @@
 """Sample complexity of every learner, read off the leaderboard's runs: environment steps to within 5 % and 1 % of J*.
 
-Each leaderboard cell's run keeps a checkpoint every ``CHECKPOINT_EVERY = 2048`` training steps
-(``benchmarks/leaderboard.py``); the curve of a run is its checkpoints, then at its last step the model it
+Each leaderboard cell's run keeps a checkpoint every ``CHECKPOINT_EVERY = 2048`` training steps, or a multiple of
+that keeping at most 50 for a long budget (``checkpoint_every`` of ``benchmarks/leaderboard.py``); the curve of a
+run is its checkpoints, then at its last step the model it
 delivers (``model.zip``: after the end-of-training projection of the certificate learners, the model the
 leaderboard scores). This script scores every point on the true instance without sampling: the
 policy's exact tables (obs mode ``forklift``), its exact discounted ``J`` and the instance certificate's verdict
@@ -220,7 +221,8 @@ def markdown(rows: list[dict[str, Any]], command: str) -> str:
     :param command: the command that produced it.
     """
     lines = ["# Sample complexity", "", f"Produced by `{command}` from the leaderboard's runs (benchmarks/sample_complexity.py "
-             "says how). Steps to eps: the first point of a run's curve (a checkpoint every 2048 steps, then the delivered model) that is certified with exact regret "
+             "says how). Steps to eps: the first point of a run's curve (a checkpoint every 2048 steps, or every 20480 for a "
+             "10^6-step budget, then the delivered model) that is certified with exact regret "
              "`(J - J*)/J* <= eps`; median over seeds with a bootstrap 95 % interval, `> budget` where not reached.", "",
              "| learner | instance | seeds | steps to 5 % [95 % CI] | reached | steps to 1 % [95 % CI] | reached |", "|---|---|---:|---|---:|---|---:|"]  # fmt: skip
     for r in rows:

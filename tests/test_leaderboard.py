@@ -149,6 +149,55 @@ def test_bad_input_is_one_line(lb, tmp_path, capsys) -> None:
         assert exc.value.code == 2 and len(err) == 1 and err[0].startswith("leaderboard.py: error: --submit x:"), err
 
 
+def test_learner_budgets_reach_the_cells_and_the_pinned_settings(lb, tmp_path, monkeypatch, capsys) -> None:
+    """The registry's own budget (ppo-certificate-mf), the shared one, ``--learner-timesteps``, and bad items."""
+    from baselines.learners.registry import learner
+
+    own = learner("ppo-certificate-mf").leaderboard_timesteps
+    assert own is not None and own > lb.BUDGET["timesteps"]
+    seen: dict[str, int | None] = {}
+
+    def work(cell):
+        seen[cell.learner] = cell.timesteps
+        row = {"episodes": 4, "violation_rate": 0.0, "exact_cost": 1.0, "cost_mean": 1.0, "certified": True, "kappa": 0.1,
+               "cost_undiscounted": 1.0}  # fmt: skip
+        return lb.cell_result(cell, "f", int(cell.timesteps), row, {"train_cpu_s": 0.0, "eval_cpu_s": 0.0, "wall_s": 0.0})
+
+    monkeypatch.setattr(lb, "run_cell", work)
+    base = ["--learners", "ppo", "ppo-certificate-mf", "--instances", N2, "--seeds", "0", "--episodes", "4", "--no-progress"]
+    out = tmp_path / "default"
+    write_oracles(out, (N2,))
+    assert lb.main([*base, "--out", str(out), "--docs", str(out)]) == 0
+    assert seen == {"ppo": lb.BUDGET["timesteps"], "ppo-certificate-mf": own}
+    pinned = json.loads((out / "settings.json").read_text())
+    assert pinned["timesteps"] == lb.BUDGET["timesteps"] and pinned["learner_timesteps"] == {"ppo-certificate-mf": own}
+    assert {r["learner"]: r["env_steps"] for r in json.loads((out / "leaderboard.json").read_text())["rows"]} == seen
+    assert f"(ppo-certificate-mf: {own};" in (out / "leaderboard.md").read_text()
+    # a grid filled one learner at a time pins the same settings: --learners is not part of them
+    assert lb.main([*base[:1], "ppo", *base[3:], "--out", str(out), "--docs", str(out)]) == 0
+
+    out = tmp_path / "shared"
+    write_oracles(out, (N2,))
+    argv = [*base, "--timesteps", "300", "--learner-timesteps", "ppo=200", "--out", str(out), "--docs", str(out)]
+    assert lb.main(argv) == 0
+    assert seen == {"ppo": 200, "ppo-certificate-mf": 300}  # --timesteps sets every learner's; NAME=STEPS wins over it
+    assert json.loads((out / "settings.json").read_text())["learner_timesteps"] == {"ppo": 200}
+    for item in ("ppo", "nobody=5", "ppo=0", "ppo=ten"):
+        with pytest.raises(SystemExit) as exc:
+            lb.main([*base, "--learner-timesteps", item, "--out", str(tmp_path / "bad")])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert exc.value.code == 2 and len(err) == 1 and "--learner-timesteps" in err[0], err
+
+
+@pytest.mark.parametrize("steps", [1, 2048, 20480, 102400, 102401, 1_000_000, 3_000_000])
+def test_checkpoint_spacing_keeps_at_most_fifty(lb, steps) -> None:
+    every = lb.checkpoint_every(steps)
+    assert every % lb.CHECKPOINT_EVERY == 0 and steps // every <= lb.MAX_CHECKPOINTS
+    # the least such multiple: one rollout closer and there would be too many
+    assert every == lb.CHECKPOINT_EVERY or steps // (every - lb.CHECKPOINT_EVERY) > lb.MAX_CHECKPOINTS
+    assert lb.checkpoint_every(None) == lb.CHECKPOINT_EVERY
+
+
 def test_submit_scores_a_callable(lb, tmp_path, monkeypatch) -> None:
     from sddc_gym.factory import rung_instance
 

@@ -32,4 +32,4 @@ learner:                       # ppo-certificate-mf's own options (defaults: bas
   cert_prior: 0.5              # pseudo-count of the point estimates (not of the bounds)
   cert_anytime: true           # time-uniform (beta-binomial mixture) bounds: valid at the data-dependent final count
   final_projection: true
-  cert_training: pessimistic   # the training term's model: the sets (pessimistic) or the point estimates (estimate)
+  cert_training: estimate      # the training term's model: the point estimates (estimate) or the sets (pessimistic)

@@ -106,14 +106,15 @@ class CertificateMFOptions(CertificateOptions):
     :param cert_training: the model the certificate term uses *during* training: ``"pessimistic"`` (the
         confidence sets, as the projection) or ``"estimate"`` (the point estimates, so a poorly known cell
         is not avoided and gets sampled; the logged ``cert/kappa`` is then the plug-in value). The projection and
-        the returned bound use the sets either way.
+        the returned bound use the sets either way. Default ``"estimate"``: at 10^6 steps it is the closer of the
+        two to ``J*`` on every rung measured (docs/baselines.md, "Training on the estimates").
     """
 
     cert_delta: float = 0.05
     cert_prior: float = 0.5
     cert_anytime: bool = True
     final_projection: bool = True
-    cert_training: str = "pessimistic"
+    cert_training: str = "estimate"
 
 
 @dataclass(frozen=True)
@@ -187,6 +188,9 @@ class Learner:
     :param family: its family in the leaderboard (``benchmarks/leaderboard.py``; ``None``: its name, as for ``ppo``,
         ``ppo-penalty`` and ``ppo-lagrangian``).
     :param sb3_base: ``"module:Class"`` of the SB3 algorithm whose keyword arguments its config's ``hyperparams`` may set.
+    :param leaderboard_timesteps: training steps of its leaderboard cells (``None``: the leaderboard's shared budget,
+        ``benchmarks/leaderboard.py``'s ``BUDGET``). Set for a learner that certifies from its own data: its confidence
+        sets, not its optimiser, need the steps (docs/benchmark.md, "Budgets").
     """
 
     cls: str
@@ -197,6 +201,7 @@ class Learner:
     norms: tuple[str, ...] | None = None
     family: str | None = None
     sb3_base: str = "stable_baselines3:PPO"
+    leaderboard_timesteps: int | None = None
 
     def option_names(self) -> tuple[str, ...]:
         """The names of its options."""
@@ -224,6 +229,7 @@ LEARNERS: dict[str, Learner] = {
         certificate=True,
         norms=("next_state", "lifted"),  # the pessimistic bound is derived for the next_state rows (lifted's too)
         family="model-free certified",
+        leaderboard_timesteps=1_000_000,  # its own sets allow 5 % of J* only near 10^6 steps (docs/baselines.md)
     ),
     "model-based": Learner(
         "baselines.learners.model_based:ModelBasedCertified",
