@@ -517,7 +517,7 @@ def coverage(cells: list[dict[str, Any]]) -> tuple[int, int]:
 
 
 def _own_budgets(settings: dict[str, Any]) -> str:
-    """`` (NAME: STEPS, ...)`` for the learners trained on their own budget ("Budgets" in docs/leaderboard.md), else ``""``."""
+    """`` (NAME: STEPS, ...)`` for the learners trained on their own budget (docs/benchmark.md, "Budgets"), else ``""``."""
     own = settings.get("learner_timesteps") or {}
     return f' ({", ".join(f"{k}: {v}" for k, v in own.items())}; docs/benchmark.md, "Budgets")' if own else ""
 
