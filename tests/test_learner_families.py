@@ -132,3 +132,37 @@ def test_train_py_smoke(algo: str, tmp_path: Path) -> None:
     if algo == "dqn":  # the greedy flat action, as its deterministic predict
         action, _ = model.predict(np.eye(2, dtype=np.float32), deterministic=True)
         assert np.array_equal(pi.argmax(axis=1) * 2 + u.argmax(axis=1), action)
+
+
+def test_recurrent_sequences_run_in_one_lstm_call_with_the_library_result() -> None:
+    """``SequenceLstmPolicy._process_sequence`` against sb3-contrib's own, and that training takes the one-call path."""
+    import torch as th
+    from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
+
+    from baselines.learners.recurrent_ppo import ResumableRecurrentPPO, SequenceLstmPolicy
+
+    th.manual_seed(0)
+    lstm = th.nn.LSTM(5, 8)
+    n_seq, length = 6, 7
+    feats = th.randn(n_seq * length, 5)
+    states = (th.randn(1, n_seq, 8), th.randn(1, n_seq, 8))
+    first = th.zeros(n_seq, length)
+    first[[0, 2, 3], 0] = 1.0  # starts at first steps only: the one-call path
+    mid = first.clone()
+    mid[4, 3] = 1.0  # a start inside a sequence: the library's loop
+    for starts, exact in ((first, False), (mid, True)):
+        ours = SequenceLstmPolicy._process_sequence(feats, states, starts.reshape(-1), lstm)
+        theirs = RecurrentActorCriticPolicy._process_sequence(feats, states, starts.reshape(-1), lstm)
+        for a, b in zip((ours[0], *ours[1]), (theirs[0], *theirs[1]), strict=True):
+            assert a.shape == b.shape
+            assert th.equal(a, b) if exact else th.allclose(a, b, atol=1e-6), (starts, float((a - b).abs().max()))
+
+    env = make_train_env(make_instance(), n_envs=2, seed=0, obs_mode="forklift")
+    model = ResumableRecurrentPPO("MlpPolicy", env, n_steps=64, batch_size=64, n_epochs=2, seed=0, device="cpu")
+    assert isinstance(model.policy, SequenceLstmPolicy)
+    calls = {"n": 0}
+    model.policy.lstm_actor.register_forward_hook(lambda *_: calls.__setitem__("n", calls["n"] + 1))
+    model.learn(128)  # one rollout of 2 envs x 64 steps; each env's first sequence starts an episode
+    collect_calls = 64  # one call per collected step (both envs at once), as the library
+    train_calls = 2 * (128 // 64)  # epochs x minibatches of 64: one call each (the library's loop: one per step)
+    assert calls["n"] == collect_calls + train_calls

@@ -11,17 +11,53 @@ from sb3_contrib import RecurrentPPO
 from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 
 
+class SequenceLstmPolicy(RecurrentActorCriticPolicy):
+    """sb3-contrib's LSTM actor-critic (``MlpLstmPolicy``), with one change of speed, not of result.
+
+    sb3-contrib runs the LSTM one step at a time over any sequence that holds an episode start
+    (``_process_sequence``). Its rollout buffer cuts the training sequences at episode starts, so a start can only be
+    a sequence's first step; resetting the states there and running the sequence in one LSTM call is the same
+    computation (up to float rounding) and, measured on this benchmark, several times faster (docs/baselines.md,
+    "Other SB3 families"). A start later in a sequence, and data collection (sequences of one step), take the
+    library's path unchanged.
+    """
+
+    @staticmethod
+    def _process_sequence(
+        features: th.Tensor, lstm_states: tuple[th.Tensor, th.Tensor], episode_starts: th.Tensor, lstm: th.nn.LSTM
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """The library's ``_process_sequence``, with a first-step-only reset folded into the initial states.
+
+        :param features: ``(n_seq * length, features)``, sequence-major as the library's.
+        :param lstm_states: ``(h, c)``, each ``(layers, n_seq, hidden)``.
+        :param episode_starts: ``(n_seq * length,)``, 1.0 where an episode starts.
+        :param lstm: the LSTM.
+        """
+        n_seq = lstm_states[0].shape[1]
+        starts = episode_starts.reshape((n_seq, -1))
+        if starts.shape[1] > 1 and bool(th.all(starts[:, 1:] == 0.0)):
+            keep = (1.0 - starts[:, 0]).view(1, n_seq, 1)
+            reset = (keep * lstm_states[0], keep * lstm_states[1])
+            return RecurrentActorCriticPolicy._process_sequence(features, reset, th.zeros_like(episode_starts), lstm)
+        return RecurrentActorCriticPolicy._process_sequence(features, lstm_states, episode_starts, lstm)
+
+
 class ResumableRecurrentPPO(RecurrentPPO):
     """sb3-contrib's ``RecurrentPPO``; the LSTM states at the rollout boundary are part of the resume state.
 
-    ``"MlpPolicy"`` (every config's default policy name) means sb3-contrib's ``MlpLstmPolicy`` here.
+    ``"MlpPolicy"`` (every config's default policy name) and ``"MlpLstmPolicy"`` mean :class:`SequenceLstmPolicy`
+    here: sb3-contrib's ``MlpLstmPolicy``, its training sequences run in one LSTM call each.
 
     :param policy: ``"MlpPolicy"`` or ``"MlpLstmPolicy"`` (the same LSTM actor-critic).
     :param env: the training VecEnv.
     :param kwargs: ``RecurrentPPO`` arguments.
     """
 
-    policy_aliases: ClassVar[dict[str, type[Any]]] = {**RecurrentPPO.policy_aliases, "MlpPolicy": RecurrentActorCriticPolicy}
+    policy_aliases: ClassVar[dict[str, type[Any]]] = {
+        **RecurrentPPO.policy_aliases,
+        "MlpPolicy": SequenceLstmPolicy,
+        "MlpLstmPolicy": SequenceLstmPolicy,
+    }
 
     def extra_state(self) -> dict[str, Any]:
         """The actor's and critic's LSTM states ``(h, c)`` (arrays)."""
