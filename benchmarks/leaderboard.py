@@ -23,7 +23,8 @@ episodes): a rerun with other settings is refused (use another ``--out``).
 
 Outputs (``--docs``, default ``docs/``; with ``--quick`` the ``--out`` folder): ``leaderboard.json`` (one row per
 learner and instance: learner, family, instance, seeds, score_iqm, score_ci, regret_iqm, regret_ci,
-violation_rate, violation_ci, certified_fraction, env_steps; plus the per-learner aggregate over instances),
+violation_rate, violation_ci, certified_fraction, env_steps; plus the per-learner aggregate over instances and
+the measured CPU cost per cell),
 ``leaderboard.md`` (the tables with 95 % intervals, the measured time, the command) and
 ``leaderboard_profile.png`` (performance profiles). IQM intervals: stratified bootstrap over seeds
 (``baselines.scoring.aggregate``, rliable's estimators); violation intervals: Wilson, pooled over the seeds'
@@ -422,6 +423,35 @@ def ordering(cells: list[dict[str, Any]]) -> tuple[list[str], list[str]]:
     return learners, [i for i in INSTANCES if i in seen] + sorted(seen - set(INSTANCES))
 
 
+def cost_table(cells: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, float]]]:
+    """Measured cost per cell: per learner and instance, the finished cells' count and mean ``train_cpu_s`` and
+    ``eval_cpu_s`` (CPU seconds of the cell's process: one torch thread).
+
+    :param cells: :func:`read_cells`.
+    """
+    ok = [c for c in cells if c.get("status") == "ok"]
+    learners, instances = ordering(ok)
+    table: dict[str, dict[str, dict[str, float]]] = {}
+    for name in learners:
+        for inst in instances:
+            cs = [c for c in ok if c["learner"] == name and c["instance"] == inst]
+            if cs:
+                table.setdefault(name, {})[inst] = {"cells": len(cs), "train_cpu_s": float(np.mean([c["train_cpu_s"] for c in cs])),
+                                                    "eval_cpu_s": float(np.mean([c["eval_cpu_s"] for c in cs]))}  # fmt: skip
+    return table
+
+
+def cost_markdown(table: dict[str, dict[str, dict[str, float]]]) -> list[str]:
+    """The lines of :func:`cost_table`'s table: a row per learner, a column per instance, ``train / score``."""
+    instances = list(dict.fromkeys(i for per in table.values() for i in per))
+    lines = ["", "Cost per cell, measured (CPU seconds of one torch thread, mean over the finished seeds: train / score):", "",
+             "| learner | " + " | ".join(instances) + " |", "|---|" + "---:|" * len(instances)]  # fmt: skip
+    for name, per in table.items():
+        cols = [f"{per[i]['train_cpu_s']:.1f} / {per[i]['eval_cpu_s']:.1f}" if i in per else "-" for i in instances]
+        lines.append(f"| {name} | " + " | ".join(cols) + " |")
+    return lines
+
+
 def leaderboard_rows(cells: list[dict[str, Any]], reps: int = BOOTSTRAP_REPS) -> list[dict[str, Any]]:
     """One row per learner and instance over its finished seeds (:data:`ROW_FIELDS`; failed cells left out).
 
@@ -555,6 +585,9 @@ def markdown(rows: list[dict[str, Any]], agg: dict[str, Any] | None, cells: list
             iqm, mean = d["iqm"], d["mean"]
             lines.append(f"| {name} | {d['runs']} x {d['tasks']} | {_ci(iqm['value'], [iqm['low'], iqm['high']])} | "
                          f"{_ci(mean['value'], [mean['low'], mean['high']])} |")  # fmt: skip
+    table = cost_table(cells)
+    if table:
+        lines += cost_markdown(table)
     failed = [c for c in cells if c.get("status") != "ok"]
     if failed:
         lines += ["", "Failed cells (retried on the next run):", ""]
@@ -583,7 +616,7 @@ def write_outputs(out: Path, docs: Path, meta: dict[str, Any]) -> list[dict[str,
     rows, agg = leaderboard_rows(cells, reps), overall(cells, reps)
     failed = [{k: c[k] for k in ("learner", "instance", "seed", "error")} for c in cells if c.get("status") != "ok"]
     docs.mkdir(parents=True, exist_ok=True)
-    data = {**meta, "rows": rows, "aggregate": agg, "failed": failed}
+    data = {**meta, "rows": rows, "aggregate": agg, "failed": failed, "cost": cost_table(cells)}
     atomic_write_text(docs / "leaderboard.json", json.dumps(data, indent=2) + "\n")
     atomic_write_text(docs / "leaderboard.md", markdown(rows, agg, cells, meta))
     if agg is not None:

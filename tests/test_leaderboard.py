@@ -60,6 +60,22 @@ def test_rows_against_independent_computations(lb) -> None:
     assert agg is None  # no instance that every learner has: no common aggregate
 
 
+def test_cost_table_is_the_mean_cpu_per_cell(lb) -> None:
+    rng = np.random.default_rng(3)
+    cells = [{**fake_cell(i), "train_cpu_s": float(rng.random()), "eval_cpu_s": float(rng.random())} for i in range(4)]
+    cells += [{**fake_cell(i, "a2c", PAPER, "a2c"), "train_cpu_s": 2.0 * i, "eval_cpu_s": 1.0} for i in range(2)]
+    cells.append({"learner": "ppo", "instance": N2, "seed": 9, "status": "failed", "error": "boom"})
+    table = lb.cost_table(cells)
+    mine = cells[:4]
+    assert table == {
+        "ppo": {N2: {"cells": 4, "train_cpu_s": pytest.approx(np.mean([c["train_cpu_s"] for c in mine])),
+                     "eval_cpu_s": pytest.approx(np.mean([c["eval_cpu_s"] for c in mine]))}},
+        "a2c": {PAPER: {"cells": 2, "train_cpu_s": 1.0, "eval_cpu_s": 1.0}},
+    }  # fmt: skip
+    lines = lb.cost_markdown(table)
+    assert lines[3] == f"| learner | {N2} | {PAPER} |" and lines[-1] == "| a2c | - | 1.0 / 1.0 |"
+
+
 def test_iqm_interval_is_the_stratified_bootstrap(lb) -> None:
     from rliable import metrics
 
@@ -107,6 +123,7 @@ def test_grid_resumes_and_records_failures(lb, tmp_path, monkeypatch) -> None:
     assert {(r["instance"], r["seeds"]) for r in board["rows"]} == {(PAPER, 2), (N2, 1)}
     assert board["failed"] == [{"learner": "ppo", "instance": N2, "seed": 1, "error": "RuntimeError: diverged"}]
     assert "diverged" in (out / "leaderboard.md").read_text() and (out / "leaderboard_profile.png").stat().st_size > 0
+    assert board["cost"] == lb.cost_table(lb.read_cells(out)) and "Cost per cell, measured" in (out / "leaderboard.md").read_text()
     from baselines.learners.registry import ALGOS
 
     # 3 finished cells of ppo, a learner every instance takes: the page says how much of the default grid that is
