@@ -423,15 +423,16 @@ def ordering(cells: list[dict[str, Any]]) -> tuple[list[str], list[str]]:
     return learners, [i for i in INSTANCES if i in seen] + sorted(seen - set(INSTANCES))
 
 
-def cost_table(cells: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, float]]]:
+def cost_table(cells: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, float | int]]]:
     """Measured cost per cell: per learner and instance, the finished cells' count and mean ``train_cpu_s`` and
-    ``eval_cpu_s`` (CPU seconds of the cell's process: one torch thread).
+    ``eval_cpu_s`` (CPU seconds of the cell's process: one torch thread; a cell resumed after a kill counts only its
+    last invocation's, a reused finished run none).
 
     :param cells: :func:`read_cells`.
     """
     ok = [c for c in cells if c.get("status") == "ok"]
     learners, instances = ordering(ok)
-    table: dict[str, dict[str, dict[str, float]]] = {}
+    table: dict[str, dict[str, dict[str, float | int]]] = {}
     for name in learners:
         for inst in instances:
             cs = [c for c in ok if c["learner"] == name and c["instance"] == inst]
@@ -441,10 +442,13 @@ def cost_table(cells: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, flo
     return table
 
 
-def cost_markdown(table: dict[str, dict[str, dict[str, float]]]) -> list[str]:
-    """The lines of :func:`cost_table`'s table: a row per learner, a column per instance, ``train / score``."""
-    instances = list(dict.fromkeys(i for per in table.values() for i in per))
-    lines = ["", "Cost per cell, measured (CPU seconds of one torch thread, mean over the finished seeds: train / score):", "",
+def cost_markdown(table: dict[str, dict[str, dict[str, float | int]]]) -> list[str]:
+    """The lines of :func:`cost_table`'s table: a row per learner, a column per instance (:func:`ordering`'s order),
+    ``train / score``."""
+    seen = {i for per in table.values() for i in per}
+    instances = [i for i in INSTANCES if i in seen] + sorted(seen - set(INSTANCES))
+    lines = ["", "Cost per cell, measured (CPU seconds of one torch thread, mean over the finished seeds: train / score; a cell "
+             "resumed after a kill counts its last invocation only):", "",
              "| learner | " + " | ".join(instances) + " |", "|---|" + "---:|" * len(instances)]  # fmt: skip
     for name, per in table.items():
         cols = [f"{per[i]['train_cpu_s']:.1f} / {per[i]['eval_cpu_s']:.1f}" if i in per else "-" for i in instances]
@@ -643,7 +647,8 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="NAME=STEPS",
-        help="one learner's training steps per cell, over --timesteps and its registry budget; repeatable",
+        help="one learner's training steps per cell, over --timesteps and its registry budget (pinned with the folder, even for a learner "
+        "not in --learners); repeatable",
     )
     p.add_argument("--episodes", type=int, default=None, help=f"evaluation episodes per cell (default {BUDGET['episodes']}; --quick: 20)")
     p.add_argument("--eval-seed", type=int, default=0, help="base seed of the evaluation episodes (default 0)")
@@ -734,7 +739,8 @@ def pin_settings(out: Path, settings: dict[str, Any]) -> None:
     """
     path = out / "settings.json"
     if path.is_file():
-        old = json.loads(path.read_text())
+        # a folder pinned before the learners' own budgets: every learner had the shared one
+        old = {"learner_timesteps": {}, **json.loads(path.read_text())}
         if old != settings:
             diff = ", ".join(f"{k} {old.get(k)!r} -> {v!r}" for k, v in settings.items() if old.get(k) != v)
             fail(f"--out: {out} holds cells of other settings ({diff}); pass another --out")

@@ -405,14 +405,19 @@ def _job(name: str, spec: Any) -> Any:
     return PolicyJob(name, spec, "forklift", PAPER, None, "default", "paper", None, None, 4, 0, 4)
 
 
-def test_a_recurrent_zip_is_scored_but_not_certifiable(tmp_path: Path) -> None:
+@pytest.mark.parametrize("ours", [False, True], ids=["sb3-contrib", "recurrent-ppo"])
+def test_a_recurrent_zip_is_scored_but_not_certifiable(tmp_path: Path, ours: bool) -> None:
+    """sb3-contrib's own zip, and one of ``recurrent-ppo`` (its policy class is ours): told apart, scored, not certified."""
     import gymnasium as gym
     from sb3_contrib import RecurrentPPO
 
+    from baselines.learners.recurrent_ppo import ResumableRecurrentPPO
     from baselines.scoring.adapters import RECURRENT_REASON, score_policy_job
-    from baselines.scoring.outside import PolicySpec
+    from baselines.scoring.outside import PolicySpec, detect_algo, zip_data
 
-    RecurrentPPO("MlpLstmPolicy", gym.make(PAPER, obs_mode="forklift"), device="cpu", seed=0).save(tmp_path / "lstm.zip")
+    cls = ResumableRecurrentPPO if ours else RecurrentPPO
+    cls("MlpLstmPolicy", gym.make(PAPER, obs_mode="forklift"), device="cpu", seed=0).save(tmp_path / "lstm.zip")
+    assert detect_algo(zip_data(tmp_path / "lstm.zip"), "lstm.zip") == "RecurrentPPO"
     result = score_policy_job(_job("lstm", PolicySpec("lstm", "zip", str(tmp_path / "lstm.zip"), algo="RecurrentPPO")))
     row = result["row"]
     assert result["problems"] == [] and row["exact_cost"] is None and row["certifiable"] is False and row["cert_reason"] == RECURRENT_REASON

@@ -73,7 +73,7 @@ def test_cost_table_is_the_mean_cpu_per_cell(lb) -> None:
         "a2c": {PAPER: {"cells": 2, "train_cpu_s": 1.0, "eval_cpu_s": 1.0}},
     }  # fmt: skip
     lines = lb.cost_markdown(table)
-    assert lines[3] == f"| learner | {N2} | {PAPER} |" and lines[-1] == "| a2c | - | 1.0 / 1.0 |"
+    assert lines[3] == f"| learner | {PAPER} | {N2} |" and lines[-1] == "| a2c | 1.0 / 1.0 | - |"  # the default instance order
 
 
 def test_iqm_interval_is_the_stratified_bootstrap(lb) -> None:
@@ -193,6 +193,16 @@ def test_learner_budgets_reach_the_cells_and_the_pinned_settings(lb, tmp_path, m
     # a grid filled one learner at a time pins the same settings: --learners is not part of them
     assert lb.main([*base[:1], "ppo", *base[3:], "--out", str(out), "--docs", str(out)]) == 0
 
+    # a folder pinned before the learners' own budgets (no such key) takes a run of the same budgets, not another
+    old = tmp_path / "old"
+    old.mkdir()
+    (old / "settings.json").write_text(json.dumps({"timesteps": 300, "episodes": 4, "eval_seed": 0, "quick": False}))
+    write_oracles(old, (N2,))
+    assert lb.main([*base, "--timesteps", "300", "--out", str(old), "--docs", str(old)]) == 0
+    with pytest.raises(SystemExit):
+        lb.main([*base, "--out", str(old), "--docs", str(old)])  # the registry's budget for ppo-certificate-mf: refused
+    assert "learner_timesteps {} -> {'ppo-certificate-mf'" in capsys.readouterr().err
+
     out = tmp_path / "shared"
     write_oracles(out, (N2,))
     argv = [*base, "--timesteps", "300", "--learner-timesteps", "ppo=200", "--out", str(out), "--docs", str(out)]
@@ -204,6 +214,21 @@ def test_learner_budgets_reach_the_cells_and_the_pinned_settings(lb, tmp_path, m
             lb.main([*base, "--learner-timesteps", item, "--out", str(tmp_path / "bad")])
         err = capsys.readouterr().err.strip().splitlines()
         assert exc.value.code == 2 and len(err) == 1 and "--learner-timesteps" in err[0], err
+
+
+def test_quick_sets_every_budget_and_a_cell_trains_with_its_checkpoint_spacing(lb, tmp_path, monkeypatch) -> None:
+    args = lb.build_parser().parse_args(["--quick", "--out", str(tmp_path / "q")])
+    settings = lb.check_args(args)
+    assert set(args.budgets.values()) == {lb.QUICK["timesteps"]} and settings["learner_timesteps"] == {}
+    import baselines.jobs.training as training
+
+    specs = []
+    monkeypatch.setattr(training, "train_run", lambda spec: specs.append(spec) or {"status": "done", "timesteps": spec.timesteps})
+    for steps in (lb.BUDGET["timesteps"], 1_000_000):
+        cell = lb.Cell("ppo-certificate-mf", N2, 0, out=str(tmp_path / f"c{steps}"), timesteps=steps, config_path=None, episodes=4,
+                       eval_seed=0, batch=4, reference=1.0, oracle_status="optimal", violation_limit=0.1)  # fmt: skip
+        assert lb.train_cell(cell)[1] == steps
+    assert [(s.timesteps, s.checkpoint_freq) for s in specs] == [(20480, 2048), (1_000_000, 20480)]
 
 
 @pytest.mark.parametrize("steps", [1, 2048, 20480, 102400, 102401, 1_000_000, 3_000_000])

@@ -150,8 +150,12 @@ def test_recurrent_sequences_run_in_one_lstm_call_with_the_library_result() -> N
     first[[0, 2, 3], 0] = 1.0  # starts at first steps only: the one-call path
     mid = first.clone()
     mid[4, 3] = 1.0  # a start inside a sequence: the library's loop
+    calls = {"n": 0}
+    lstm.register_forward_hook(lambda *_: calls.__setitem__("n", calls["n"] + 1))
     for starts, exact in ((first, False), (mid, True)):
+        calls["n"] = 0
         ours = SequenceLstmPolicy._process_sequence(feats, states, starts.reshape(-1), lstm)
+        assert calls["n"] == (length if exact else 1)  # the library's loop: one call per step; ours: one
         theirs = RecurrentActorCriticPolicy._process_sequence(feats, states, starts.reshape(-1), lstm)
         for a, b in zip((ours[0], *ours[1]), (theirs[0], *theirs[1]), strict=True):
             assert a.shape == b.shape

@@ -10,7 +10,7 @@ and rebuilds the confidence model (:func:`baselines.learners.model_estimate.conf
 ``cert_delta``, anytime beta-binomial mixture bounds). The constraint of the augmented Lagrangian is then
 ``kappa`` on the model ``cert_training`` names:
 
-* ``"pessimistic"`` (default): the confidence sets (:func:`baselines.learners.model_estimate.pessimistic_kappa_torch`),
+* ``"pessimistic"``: the confidence sets (:func:`baselines.learners.model_estimate.pessimistic_kappa_torch`),
   which bound the true ``kappa`` of every policy pair at once with probability ``>= 1 - cert_delta``. A
   rarely sampled cell has a wide interval, so the policy is pushed away from it and it stays rarely sampled:
   the sets starve cells the optimum needs (docs/baselines.md, "Training on the estimates");

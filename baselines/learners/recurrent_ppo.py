@@ -14,12 +14,13 @@ from sb3_contrib.common.recurrent.policies import RecurrentActorCriticPolicy
 class SequenceLstmPolicy(RecurrentActorCriticPolicy):
     """sb3-contrib's LSTM actor-critic (``MlpLstmPolicy``), with one change of speed, not of result.
 
-    sb3-contrib runs the LSTM one step at a time over any sequence that holds an episode start
-    (``_process_sequence``). Its rollout buffer cuts the training sequences at episode starts, so a start can only be
-    a sequence's first step; resetting the states there and running the sequence in one LSTM call is the same
-    computation (up to float rounding) and, measured on this benchmark, several times faster (docs/baselines.md,
-    "Other SB3 families"). A start later in a sequence, and data collection (sequences of one step), take the
-    library's path unchanged.
+    sb3-contrib runs the LSTM one step at a time over a minibatch of sequences whenever one of them holds an episode
+    start (``_process_sequence``). Its rollout buffer cuts the training sequences at episode starts, so a start can
+    only be a sequence's first step; resetting the states there and running the minibatch in one LSTM call is the
+    same computation (up to float rounding) and, measured on this benchmark, several times faster
+    (docs/baselines.md, "Other SB3 families"). A start later in a sequence, and data collection (sequences of one
+    step), take the library's path unchanged. A zip saved with it names this class as its policy; sb3-contrib alone
+    loads it with ``custom_objects={"policy_class": MlpLstmPolicy}``.
     """
 
     @staticmethod

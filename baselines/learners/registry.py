@@ -107,7 +107,8 @@ class CertificateMFOptions(CertificateOptions):
         confidence sets, as the projection) or ``"estimate"`` (the point estimates, so a poorly known cell
         is not avoided and gets sampled; the logged ``cert/kappa`` is then the plug-in value). The projection and
         the returned bound use the sets either way. Default ``"estimate"``: at 10^6 steps it is the closer of the
-        two to ``J*`` on every rung measured (docs/baselines.md, "Training on the estimates").
+        two to ``J*`` on the rungs run both ways, 8, 32 and 64 (clearly only on 32; docs/baselines.md, "Training on
+        the estimates").
     """
 
     cert_delta: float = 0.05

@@ -59,6 +59,7 @@ POLICY_MODULES = (
     ("sb3_contrib.qrdqn.", "QRDQN"),
     ("sb3_contrib.tqc.", "TQC"),
     ("sb3_contrib.common.recurrent.", "RecurrentPPO"),
+    ("baselines.learners.recurrent_ppo.", "RecurrentPPO"),  # recurrent-ppo's zips: sb3-contrib's LSTM policy, subclassed
     ("sb3_contrib.common.maskable.", "MaskablePPO"),
     ("sb3_contrib.ars.", "ARS"),
     ("sb3_contrib.crossq.", "CrossQ"),
