@@ -276,6 +276,20 @@ def test_projection_falls_back_to_the_least_kappa_pair_when_nothing_certifies() 
     assert out["chosen"] == "projected" and out["kappa_bound"] <= inst.threshold
 
 
+def test_a_projection_lp_past_its_time_limit_is_skipped_with_a_warning(monkeypatch) -> None:
+    """No LP finishes in its time: every candidate is skipped (one warning each), and the least-kappa pair is kept."""
+    import baselines.learners.certified_projection as cp
+
+    inst, model, conf = untrained_with_known_model()
+    assert cp.project_policy(model.policy, conf, inst.threshold, inst.alpha)["chosen"] == "projected"  # with time: an LP pair
+    _, model, _ = untrained_with_known_model()
+    monkeypatch.setattr(cp, "PROJECTION_LP_SECONDS", 0.0)
+    with pytest.warns(RuntimeWarning, match="HiGHS stopped at its limit"):
+        out = cp.project_policy(model.policy, conf, inst.threshold, inst.alpha)
+    pi_s, u_s = least_kappa_pair(conf)
+    assert out["chosen"] == "least-kappa" and out["kappa_bound"] == pytest.approx(pessimistic_kappa(conf, pi_s, u_s), abs=1e-6)
+
+
 def test_a_write_that_drifts_above_the_certificate_is_solved_again_lower(monkeypatch) -> None:
     """The first write lands above the rows (as a rank-deficient head does on big rungs); the retry holds the LP lower."""
     import baselines.learners.certified_projection as cp

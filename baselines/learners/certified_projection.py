@@ -30,6 +30,7 @@ in ``u``; the cheapest ``u`` under the certificate is a linear program. The proj
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import numpy as np
@@ -114,6 +115,12 @@ def cheapest_power(
     res = linprog(
         c, A_ub=A_ub.tocsr(), b_ub=np.full(n, threshold - margin), A_eq=A_eq, b_eq=b_eq, bounds=bounds, method="highs", options=options
     )
+    if res.status == 1:  # HiGHS's time (or iteration) limit: no power policy for this forklift policy, said once
+        warnings.warn(
+            f"cheapest_power: HiGHS stopped at its limit ({res.message.strip()}); this forklift policy is skipped",
+            RuntimeWarning,
+            stacklevel=2,
+        )
     if res.status != 0:
         return None
     u = np.clip(res.x[:nu].reshape(n, lv), 0.0, 1.0)
@@ -150,6 +157,10 @@ def write_tables(policy: Any, forklift_policy: np.ndarray, power_policy: np.ndar
 #: least-squares fit is not exact when the latent features of the ``N`` one-hot inputs are rank-deficient;
 #: measured: up to 3e-4 per probability on rung 64). A certified learned pair is kept after one failed write.
 WRITE_TRIES = 4
+#: Seconds HiGHS gets for one power LP of the projection. The LPs of a rung-64 learner take about 3 s (512 rows of a
+#: stochastic policy, 65k variables), but on the leaderboard one of them (rung 64, seed 3, 10^6 steps) ran for over
+#: 15 minutes inside HiGHS; past the limit that candidate is skipped with a warning, as an infeasible one is.
+PROJECTION_LP_SECONDS = 60.0
 
 
 def least_kappa_pair(conf: ConfidenceModel) -> tuple[np.ndarray, np.ndarray]:
@@ -194,7 +205,7 @@ def project_policy(policy: Any, conf: ConfidenceModel, threshold: float, alpha: 
     for pi in (greedy, pi_l, pi_s):
         if pi is pi_s and np.isfinite(best_j):
             break  # the least-kappa forklift policy is only the fallback of a learned policy no power can certify
-        u = cheapest_power(conf, pi, threshold, alpha, margin)
+        u = cheapest_power(conf, pi, threshold, alpha, margin, PROJECTION_LP_SECONDS)
         if u is not None and pessimistic_kappa(conf, pi, u) <= threshold:
             j = estimated_cost(conf, pi, u, alpha)
             if j < best_j - 1e-9:
@@ -213,7 +224,7 @@ def project_policy(policy: Any, conf: ConfidenceModel, threshold: float, alpha: 
             if excess <= 0.0 or best[0] != "projected" or k_l <= threshold:
                 break  # retried only when the learned pair, the one kept on failure, is not certified itself
             held += 2.0 * excess  # the write drifted above the rows by `excess`: hold the LP that much lower
-            u_next = cheapest_power(conf, best[1], threshold, alpha, held)
+            u_next = cheapest_power(conf, best[1], threshold, alpha, held, PROJECTION_LP_SECONDS)
             if u_next is None:
                 break
             u = u_next
