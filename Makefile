@@ -100,7 +100,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/oracle.py
 	$(PY) benchmarks/env_throughput.py
 
-# The leaderboard (docs/leaderboard.md): every learner x {paper, rungs 2..64} x 5 seeds (about 21 000 CPU-s, near 3 h on 2 cores, docs/benchmark.md).
+# The leaderboard (docs/leaderboard.md): every learner x {paper, rungs 2..64} x 5 seeds (15 503 CPU-s measured: about 2 h 10 min on 2 cores, docs/benchmark.md).
 # Resumable: run it again after a kill and it continues (cells in results/leaderboard/). On a Ray cluster:
 # make leaderboard LEADERBOARD_ARGS="--ray --address auto".
 LEADERBOARD_ARGS ?= --workers 2

@@ -36,7 +36,7 @@ run, or ``package.module:callable``; docs/benchmark.md), resolved and wrapped by
 ``baselines.scoring.adapters``; ``--force`` and ``--trust-pickles`` as there. Loading a zip or a callable runs the
 user's code: only submit what you trust. Its rows (family ``submitted``) join the learners' in the outputs.
 
-Examples: python benchmarks/leaderboard.py --workers 2           # the published grid (about 21 000 CPU-s: near 3 h on 2 cores)
+Examples: python benchmarks/leaderboard.py --workers 2           # the published grid (15 503 CPU-s measured: about 2 h 10 min on 2 cores)
           python benchmarks/leaderboard.py --quick               # the smoke run (about 40 s of CPU)
           python benchmarks/leaderboard.py --ray --address auto  # the grid on a running Ray cluster
           python benchmarks/leaderboard.py --submit mine=my_pkg.agent:policy
